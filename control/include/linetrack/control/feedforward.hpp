@@ -1,0 +1,66 @@
+#pragma once
+/// @file
+/// The lower level: the predictive feedforward that makes the manufacturer's joint controller
+/// behave like an "ideal robot" (paper sec. 1, refs [1,3]).
+///
+/// Model, per joint j, identified from the robot's measured response (ref. [3]):
+///   u(k) = y(k) + sum_{i=1..F} w_i (y(k+i) - y(k)) + sum_{m=1..P} v_m (y(k-m) - y(k))
+/// where u is the commanded and y the measured joint position. The weights are an FIR
+/// approximation of the inverse joint dynamics with unit DC gain by construction. At run time
+/// y is replaced by the desired joint trajectory q_d, so that the measured joints follow q_d.
+
+#include <array>
+#include <chrono>
+#include <cstddef>
+#include <span>
+#include <string>
+
+#include "linetrack/control/types.hpp"
+
+namespace linetrack::control {
+
+inline constexpr std::size_t kMaxFutureTaps = 64;
+inline constexpr std::size_t kMaxPastTaps = 8;
+
+struct FeedforwardModel {
+  std::chrono::nanoseconds period{0};
+  std::size_t future_taps = 0;
+  std::size_t past_taps = 0;
+  /// future[j][i-1] weighs y(k+i) - y(k) of joint j.
+  std::array<std::array<double, kMaxFutureTaps>, kJoints> future{};
+  /// past[j][m-1] weighs y(k-m) - y(k) of joint j.
+  std::array<std::array<double, kMaxPastTaps>, kJoints> past{};
+  /// RMS of the least-squares residual of each joint (rad), a quality figure.
+  std::array<double, kJoints> fit_rms_rad{};
+  std::size_t samples = 0;
+};
+
+/// Desired joint positions around step k: at(0) is q_d(k), at(i) is q_d(k+i), at(-m) q_d(k-m).
+class DesiredWindow {
+ public:
+  static constexpr std::ptrdiff_t kPast = static_cast<std::ptrdiff_t>(kMaxPastTaps);
+  static constexpr std::ptrdiff_t kFuture = static_cast<std::ptrdiff_t>(kMaxFutureTaps);
+  [[nodiscard]] const JointVector& at(std::ptrdiff_t offset) const noexcept {
+    return q_[static_cast<std::size_t>(offset + kPast)];
+  }
+  JointVector& at(std::ptrdiff_t offset) noexcept {
+    return q_[static_cast<std::size_t>(offset + kPast)];
+  }
+
+ private:
+  std::array<JointVector, kMaxPastTaps + kMaxFutureTaps + 1> q_{};
+};
+
+/// The commanded joint positions for step k. RT-safe.
+JointVector apply_feedforward_rt(const FeedforwardModel& model,
+                                 const DesiredWindow& desired) noexcept;
+
+/// Least-squares identification from one excitation run (setup time, allocates).
+/// @p commanded and @p measured hold one joint vector per period, aligned by step.
+/// Throws std::invalid_argument when the data are too short for the requested taps.
+FeedforwardModel identify_feedforward(std::span<const JointVector> commanded,
+                                      std::span<const JointVector> measured,
+                                      std::chrono::nanoseconds period, std::size_t future_taps,
+                                      std::size_t past_taps, double ridge);
+
+}  // namespace linetrack::control

@@ -1,0 +1,39 @@
+#pragma once
+/// @file
+/// Enforces joint position, velocity and acceleration limits on every setpoint.
+
+#include "linetrack/control/types.hpp"
+
+namespace linetrack::control {
+
+/// What the limiter had to do to a setpoint (bit set per kind, any joint).
+struct LimitReport {
+  bool position = false;
+  bool velocity = false;
+  bool acceleration = false;
+  [[nodiscard]] bool any() const noexcept { return position || velocity || acceleration; }
+};
+
+/// Clamps a stream of position setpoints (one per period) so that the finite differences stay
+/// within the limits and the joint can always brake before a position limit. As long as it is
+/// fed from a state at rest (reset_rt), its output never violates any limit.
+class SetpointLimiter {
+ public:
+  SetpointLimiter(const JointLimits& limits, double period_s);
+
+  /// Start from rest at @p q (already inside the position limits). RT-safe.
+  void reset_rt(const JointVector& q) noexcept;
+
+  /// Limits @p target and returns the setpoint actually allowed. RT-safe.
+  JointVector apply_rt(const JointVector& target, LimitReport& report) noexcept;
+
+  [[nodiscard]] const JointVector& last() const noexcept { return last_; }
+
+ private:
+  JointLimits limits_;
+  double period_s_;
+  JointVector last_ = JointVector::Zero();
+  JointVector velocity_ = JointVector::Zero();
+};
+
+}  // namespace linetrack::control

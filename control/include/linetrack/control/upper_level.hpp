@@ -1,0 +1,82 @@
+#pragma once
+/// @file
+/// The upper level (paper sec. 1): the desired TCP trajectory for the current and the next
+/// steps, from the line points the camera sees ahead of the TCP.
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+
+#include "linetrack/control/camera_module.hpp"
+#include "linetrack/control/reference_path.hpp"
+
+namespace linetrack::control {
+
+inline constexpr std::size_t kMaxLookahead = 63;
+
+/// Image measurements of one frame, one per look-ahead step i = 0..count-1 (i = 0: middle row).
+struct LookaheadRows {
+  std::size_t count = 0;
+  std::array<double, kMaxLookahead + 1> xi{};
+  std::array<double, kMaxLookahead + 1> eta{};
+  std::array<bool, kMaxLookahead + 1> valid{};
+};
+
+struct UpperLevelConfig {
+  std::size_t lookahead_steps = 7;
+  /// Degree of a least-squares polynomial (lateral over along-track) through the points of one
+  /// frame before they become desired positions; -1 uses every point as measured (eq. 1).
+  int smoothing_degree = -1;
+};
+
+/// Lateral desired offsets (work y) per absolute step, held beyond the newest measured step.
+class DesiredLateral {
+ public:
+  static constexpr std::size_t kCapacity = 256;
+  void reset_rt(double lateral) noexcept;
+  void set_rt(std::int64_t step, double lateral) noexcept;
+  [[nodiscard]] double get_rt(std::int64_t step) const noexcept;
+  [[nodiscard]] std::int64_t newest_step() const noexcept { return newest_; }
+
+ private:
+  std::array<double, kCapacity> lateral_{};
+  std::array<std::int64_t, kCapacity> step_{};
+  std::int64_t newest_ = -1;
+  double initial_ = 0.0;
+};
+
+class UpperLevel {
+ public:
+  UpperLevel(const ReferencePath& path, const CameraModule& camera, const UpperLevelConfig& config,
+             std::chrono::nanoseconds period);
+
+  void reset_rt(double initial_lateral) noexcept { desired_.reset_rt(initial_lateral); }
+
+  /// eq. 8: the normalised row coordinate eta for steps j..j+N in the image of step j (taken
+  /// at camera pose @p camera), from the reference trajectory. RT-safe.
+  void plan_rt(std::int64_t j, const Pose& camera, const CalibrationParams& params,
+               LookaheadRows& rows) const noexcept;
+
+  /// eqs. 1, 3: desired lateral positions for the validly measured steps of frame j.
+  /// Returns the number of steps updated. RT-safe.
+  std::size_t update_rt(std::int64_t j, const Pose& camera, const LookaheadRows& rows,
+                        const CalibrationParams& params) noexcept;
+
+  /// Desired flange pose of step @p step (reference along-track, height and orientation;
+  /// lateral from the camera). RT-safe.
+  [[nodiscard]] Pose desired_flange_rt(std::int64_t step) const noexcept;
+  [[nodiscard]] double desired_lateral_rt(std::int64_t step) const noexcept {
+    return desired_.get_rt(step);
+  }
+  [[nodiscard]] double along_rt(std::int64_t step) const noexcept;
+
+ private:
+  const ReferencePath& path_;
+  const CameraModule& camera_;
+  UpperLevelConfig config_;
+  std::chrono::nanoseconds period_;
+  DesiredLateral desired_;
+  Pose tcp_to_flange_;
+};
+
+}  // namespace linetrack::control

@@ -1,0 +1,61 @@
+#include "linetrack/control/setpoint_limiter.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace linetrack::control {
+
+SetpointLimiter::SetpointLimiter(const JointLimits& limits, double period_s)
+    : limits_(limits), period_s_(period_s) {}
+
+void SetpointLimiter::reset_rt(const JointVector& q) noexcept {
+  last_ = q;
+  velocity_.setZero();
+}
+
+JointVector SetpointLimiter::apply_rt(const JointVector& target, LimitReport& report) noexcept {
+  const double t = period_s_;
+  JointVector out;
+  for (Eigen::Index i = 0; i < static_cast<Eigen::Index>(kJoints); ++i) {
+    const double a = limits_.acceleration_max[i];
+    const double vmax = limits_.velocity_max[i];
+    const double v_prev = velocity_[i];
+    double v = (target[i] - last_[i]) / t;
+
+    // Highest speed from which the joint still stops before the limit with deceleration a,
+    // counting the distance covered in this step: v*t + v^2/(2a) <= distance.
+    const double room_up = std::max(0.0, limits_.position_max[i] - last_[i]);
+    const double room_down = std::max(0.0, last_[i] - limits_.position_min[i]);
+    const double v_up = -a * t + std::sqrt(a * a * t * t + 2.0 * a * room_up);
+    const double v_down = -(-a * t + std::sqrt(a * a * t * t + 2.0 * a * room_down));
+
+    double hi = std::min(vmax, v_up);
+    double lo = std::max(-vmax, v_down);
+    if (v > hi) {
+      v = hi;
+      report.velocity = report.velocity || hi == vmax;
+      report.position = report.position || hi != vmax;
+    } else if (v < lo) {
+      v = lo;
+      report.velocity = report.velocity || lo == -vmax;
+      report.position = report.position || lo != -vmax;
+    }
+    // The acceleration bound is applied last so it always holds; the braking bound above is
+    // reachable from any state this limiter produced, so the position limit holds as well.
+    const double v_acc_hi = v_prev + a * t;
+    const double v_acc_lo = v_prev - a * t;
+    if (v > v_acc_hi) {
+      v = v_acc_hi;
+      report.acceleration = true;
+    } else if (v < v_acc_lo) {
+      v = v_acc_lo;
+      report.acceleration = true;
+    }
+    out[i] = last_[i] + v * t;
+    velocity_[i] = v;
+  }
+  last_ = out;
+  return out;
+}
+
+}  // namespace linetrack::control

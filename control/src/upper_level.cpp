@@ -1,0 +1,137 @@
+#include "linetrack/control/upper_level.hpp"
+
+#include <Eigen/Dense>
+#include <algorithm>
+
+namespace linetrack::control {
+
+void DesiredLateral::reset_rt(double lateral) noexcept {
+  initial_ = lateral;
+  newest_ = -1;
+  step_.fill(-1);
+}
+
+void DesiredLateral::set_rt(std::int64_t step, double lateral) noexcept {
+  const auto slot = static_cast<std::size_t>(step) % kCapacity;
+  lateral_[slot] = lateral;
+  step_[slot] = step;
+  newest_ = std::max(newest_, step);
+}
+
+double DesiredLateral::get_rt(std::int64_t step) const noexcept {
+  if (newest_ < 0) {
+    return initial_;
+  }
+  // Beyond the newest measured step the lateral position is held (nothing seen yet).
+  std::int64_t s = std::min(step, newest_);
+  // Walk back to the nearest stored step (a row may have failed in the newest frames).
+  for (std::size_t n = 0; n < kCapacity && s >= 0; ++n, --s) {
+    const auto slot = static_cast<std::size_t>(s) % kCapacity;
+    if (step_[slot] == s) {
+      return lateral_[slot];
+    }
+  }
+  return initial_;
+}
+
+UpperLevel::UpperLevel(const ReferencePath& path, const CameraModule& camera,
+                       const UpperLevelConfig& config, std::chrono::nanoseconds period)
+    : path_(path),
+      camera_(camera),
+      config_(config),
+      period_(period),
+      tcp_to_flange_(camera.mount().flange_to_tcp.inverse()) {}
+
+double UpperLevel::along_rt(std::int64_t step) const noexcept {
+  return path_.along_rt(step * period_);
+}
+
+void UpperLevel::plan_rt(std::int64_t j, const Pose& camera, const CalibrationParams& params,
+                         LookaheadRows& rows) const noexcept {
+  rows.count = std::min(config_.lookahead_steps, kMaxLookahead) + 1;
+  const Pose& work = path_.config().work_frame;
+  for (std::size_t i = 0; i < rows.count; ++i) {
+    const std::int64_t l = j + static_cast<std::int64_t>(i);
+    const Vec3 on_plane = work * Vec3(along_rt(l), desired_.get_rt(l), 0.0);
+    double xi = 0.0;
+    double eta = 0.0;
+    rows.valid[i] = camera_.project_rt(camera, on_plane, params, xi, eta);
+    rows.xi[i] = xi;
+    rows.eta[i] = eta;
+  }
+}
+
+std::size_t UpperLevel::update_rt(std::int64_t j, const Pose& camera, const LookaheadRows& rows,
+                                  const CalibrationParams& params) noexcept {
+  std::array<Vec3, kMaxLookahead + 1> points;
+  std::array<bool, kMaxLookahead + 1> ok{};
+  std::size_t n_ok = 0;
+  for (std::size_t i = 0; i < rows.count; ++i) {
+    ok[i] = rows.valid[i] && camera_.line_point_rt(camera, rows.xi[i], rows.eta[i], params, points[i]);
+    n_ok += ok[i] ? 1 : 0;
+  }
+  const int degree = config_.smoothing_degree;
+  constexpr int kMaxDegree = 3;
+  Eigen::Matrix<double, kMaxDegree + 1, 1> coeff = Eigen::Matrix<double, kMaxDegree + 1, 1>::Zero();
+  const bool smooth = degree >= 0 && n_ok >= 2 * static_cast<std::size_t>(degree + 1);
+  double s0 = 0.0;
+  if (smooth) {
+    const auto m = static_cast<Eigen::Index>(degree + 1);
+    Eigen::Matrix<double, kMaxDegree + 1, kMaxDegree + 1> ata =
+        Eigen::Matrix<double, kMaxDegree + 1, kMaxDegree + 1>::Zero();
+    Eigen::Matrix<double, kMaxDegree + 1, 1> atb = Eigen::Matrix<double, kMaxDegree + 1, 1>::Zero();
+    s0 = along_rt(j);
+    for (std::size_t i = 0; i < rows.count; ++i) {
+      if (!ok[i]) {
+        continue;
+      }
+      Eigen::Matrix<double, kMaxDegree + 1, 1> basis = Eigen::Matrix<double, kMaxDegree + 1, 1>::Zero();
+      double p = 1.0;
+      const double ds = (points[i].x() - s0) * 10.0;  // decimetres keep the normal matrix tame
+      for (Eigen::Index d = 0; d < m; ++d) {
+        basis[d] = p;
+        p *= ds;
+      }
+      ata += basis * basis.transpose();
+      atb += basis * points[i].y();
+    }
+    for (Eigen::Index d = m; d <= kMaxDegree; ++d) {
+      ata(d, d) = 1.0;
+    }
+    coeff = ata.ldlt().solve(atb);
+  }
+  std::size_t updated = 0;
+  for (std::size_t i = 0; i < rows.count; ++i) {
+    if (!ok[i]) {
+      continue;
+    }
+    const std::int64_t l = j + static_cast<std::int64_t>(i);
+    double lateral = points[i].y();  // eq. 1: x_d(k+i) = x_s(k+i), lateral component
+    if (smooth) {
+      const double ds = (along_rt(l) - s0) * 10.0;
+      lateral = 0.0;
+      double p = 1.0;
+      for (int d = 0; d <= degree; ++d) {
+        lateral += coeff[d] * p;
+        p *= ds;
+      }
+    }
+    desired_.set_rt(l, lateral);
+    ++updated;
+  }
+  return updated;
+}
+
+Pose UpperLevel::desired_flange_rt(std::int64_t step) const noexcept {
+  Pose camera_like = Pose::Identity();
+  // The TCP shares the camera's reference orientation; its frame is the flange's times
+  // flange_to_tcp, so the flange pose follows by removing that transform.
+  const Mat3 tcp_rotation = path_.camera_orientation() *
+                            camera_.mount().flange_to_camera.linear().transpose() *
+                            camera_.mount().flange_to_tcp.linear();
+  camera_like.linear() = tcp_rotation;
+  camera_like.translation() = path_.tcp_position_rt(along_rt(step), desired_.get_rt(step));
+  return camera_like * tcp_to_flange_;
+}
+
+}  // namespace linetrack::control

@@ -1,0 +1,40 @@
+#pragma once
+/// @file
+/// The robot interface as the loop sees it: joint positions in, position setpoints out, once per
+/// cycle. Implemented by the simulated cell, later by the CiA 402 master and by replay.
+
+#include <array>
+#include <chrono>
+#include <cstddef>
+#include <cstdint>
+
+namespace linetrack::drivers {
+
+inline constexpr std::size_t kJoints = 6;
+using JointArray = std::array<double, kJoints>;
+
+/// Result of a driver call on the RT path.
+enum class DriverStatus : std::uint8_t { kOk, kNoData, kFault };
+
+/// Joint positions (rad) as the robot measured them, stamped on CLOCK_MONOTONIC.
+struct JointSample {
+  std::chrono::nanoseconds stamp{0};
+  JointArray position{};
+};
+
+/// Commanded joint positions (rad) for the cycle that starts at @p stamp.
+struct JointSetpoint {
+  std::chrono::nanoseconds stamp{0};
+  JointArray position{};
+};
+
+class RobotInterface {
+ public:
+  virtual ~RobotInterface() = default;
+  /// The encoder sample of this cycle. RT-safe.
+  virtual DriverStatus read_joints_rt(JointSample& sample) noexcept = 0;
+  /// The setpoint of this cycle; at most one per cycle. RT-safe.
+  virtual DriverStatus send_setpoint_rt(const JointSetpoint& setpoint) noexcept = 0;
+};
+
+}  // namespace linetrack::drivers

@@ -1,0 +1,144 @@
+#pragma once
+/// @file
+/// The simulated robot cell behind the real driver interfaces: a 6-axis arm with the
+/// manufacturer's delaying joint control, encoders, a triggered camera rendering the cable, and
+/// the truth (time offset, camera rotation, plane distance) that the controller never reads.
+
+#include <chrono>
+#include <cstdint>
+#include <memory>
+#include <random>
+#include <vector>
+
+#include "linetrack/control/camera_module.hpp"
+#include "linetrack/control/kinematics.hpp"
+#include "linetrack/drivers/camera.hpp"
+#include "linetrack/drivers/robot_interface.hpp"
+#include "linetrack/drivers/sim/joint_dynamics.hpp"
+#include "linetrack/drivers/sim/line_curve.hpp"
+#include "linetrack/drivers/sim/line_renderer.hpp"
+#include "linetrack/vision/intrinsics.hpp"
+
+namespace linetrack::drivers::sim {
+
+/// How the simulated truth differs from the nominal calibration (paper sec. 2).
+struct SimTruth {
+  /// True exposure centre minus trigger stamp (s).
+  double time_offset_s = 0.0;
+  /// Rotation of the real camera about its optical axis relative to the nominal mount (rad).
+  double optical_axis_rotation_rad = 0.0;
+  /// Relative error of the nominal camera-to-plane distance (true = (1 + e) x nominal).
+  double scale_error = 0.0;
+};
+
+struct SimCellConfig {
+  std::chrono::nanoseconds period{20'000'000};
+  std::uint64_t seed = 1;
+  control::DhParameters dh;
+  control::JointLimits limits;
+  control::CameraMount mount;          ///< nominal mount; the truth adds the rotation error
+  control::Pose work_frame = control::Pose::Identity();  ///< nominal work frame
+  vision::Intrinsics intrinsics;
+  std::vector<std::array<double, 2>> line_points;
+  RenderConfig render;
+  std::array<JointDynamicsConfig, control::kJoints> joints{};
+  std::size_t substeps = 20;
+  double encoder_counts_per_rev = 1048576.0;
+  double encoder_noise_rad = 1e-6;
+  double exposure_s = 0.002;
+  std::size_t motion_blur_samples = 1;
+  std::size_t latency_steps = 1;
+  SimTruth truth;
+};
+
+/// Counters of what the cell saw the controller do.
+struct SimCellStats {
+  std::uint64_t cycles = 0;
+  std::uint64_t missing_setpoints = 0;
+  std::uint64_t position_limit_violations = 0;
+  std::uint64_t velocity_limit_violations = 0;
+  std::uint64_t acceleration_limit_violations = 0;
+  std::uint64_t rows_rendered = 0;
+};
+
+class SimCell {
+ public:
+  SimCell(const SimCellConfig& config, const control::JointVector& initial_joints);
+  ~SimCell();
+  SimCell(const SimCell&) = delete;
+  SimCell& operator=(const SimCell&) = delete;
+
+  RobotInterface& robot() noexcept;
+  Camera& camera() noexcept;
+  Trigger& trigger() noexcept;
+
+  /// Back to tick 0 at rest at @p q (no allocation).
+  void restart(const control::JointVector& q) noexcept;
+  /// Integrates one period with the setpoint of this cycle. RT-safe.
+  void advance_rt() noexcept;
+  [[nodiscard]] std::int64_t tick() const noexcept { return tick_; }
+
+  // ---- Truth, for evaluation only ----
+  [[nodiscard]] control::JointVector true_joints() const noexcept;
+  [[nodiscard]] control::Pose true_tcp() const noexcept;
+  /// TCP in the true work frame (x along the path, y lateral, z above the true plane).
+  [[nodiscard]] control::Vec3 true_tcp_in_work() const noexcept;
+  /// Distance in the work plane between the true TCP and the true cable (m, signed: + is +y).
+  [[nodiscard]] double true_path_error_m() const noexcept;
+  /// Column of the cable in the middle row of the frame taken this cycle minus the image
+  /// centre (px), from the true exposure pose; NaN when no frame was taken this cycle.
+  [[nodiscard]] double true_pixel_error_px() const noexcept;
+  [[nodiscard]] const LineCurve& curve() const noexcept { return curve_; }
+  [[nodiscard]] const SimCellStats& stats() const noexcept { return stats_; }
+
+ private:
+  class Robot;
+  class CameraImpl;
+  class TriggerImpl;
+  struct Sample {
+    std::chrono::nanoseconds stamp{0};
+    control::JointVector q = control::JointVector::Zero();
+  };
+  [[nodiscard]] control::JointVector joints_at(std::chrono::nanoseconds t) const noexcept;
+  [[nodiscard]] control::Pose camera_in_work_at(std::chrono::nanoseconds t) const noexcept;
+  void take_frame_rt(std::uint64_t frame_id) noexcept;
+  void check_limits_rt(const control::JointVector& u) noexcept;
+
+  SimCellConfig config_;
+  control::ArmKinematics kinematics_;
+  LineCurve curve_;
+  LineRenderer renderer_;
+  control::Pose flange_to_camera_true_;
+  control::Pose base_to_true_work_;
+  std::vector<JointDynamics> joints_;
+  std::mt19937_64 encoder_rng_;
+  std::normal_distribution<double> encoder_noise_{0.0, 1.0};
+
+  std::vector<Sample> history_;  // ring of substep states
+  std::size_t history_head_ = 0;
+  std::size_t history_size_ = 0;
+
+  std::int64_t tick_ = 0;
+  control::JointVector encoder_ = control::JointVector::Zero();
+  control::JointVector setpoint_ = control::JointVector::Zero();
+  control::JointVector last_cmd_ = control::JointVector::Zero();
+  control::JointVector last_cmd_velocity_ = control::JointVector::Zero();
+  bool setpoint_this_cycle_ = false;
+  bool have_last_cmd_ = false;
+
+  // Camera state: the current frame's exposure poses and lazily rendered rows.
+  std::vector<std::uint8_t> image_;
+  std::vector<std::uint8_t> row_done_;
+  ExposurePoses exposure_;
+  std::uint64_t frame_id_ = 0;
+  std::int64_t frame_taken_tick_ = -1;
+  std::int64_t last_frame_offered_ = -1;
+  std::int64_t trigger_polled_tick_ = -1;
+
+  SimCellStats stats_;
+  std::unique_ptr<Robot> robot_;
+  std::unique_ptr<CameraImpl> camera_;
+  std::unique_ptr<TriggerImpl> trigger_;
+};
+
+}  // namespace linetrack::drivers::sim

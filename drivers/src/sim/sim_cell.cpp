@@ -1,0 +1,277 @@
+#include "linetrack/drivers/sim/sim_cell.hpp"
+
+#include <cmath>
+#include <numbers>
+
+namespace linetrack::drivers::sim {
+namespace {
+double seconds(std::chrono::nanoseconds t) { return static_cast<double>(t.count()) * 1e-9; }
+std::chrono::nanoseconds from_seconds(double s) {
+  return std::chrono::nanoseconds(static_cast<std::int64_t>(std::llround(s * 1e9)));
+}
+}  // namespace
+
+class SimCell::Robot final : public RobotInterface {
+ public:
+  explicit Robot(SimCell& cell) : cell_(cell) {}
+  DriverStatus read_joints_rt(JointSample& sample) noexcept override {
+    sample.stamp = cell_.tick_ * cell_.config_.period;
+    for (std::size_t j = 0; j < kJoints; ++j) {
+      sample.position[j] = cell_.encoder_[static_cast<Eigen::Index>(j)];
+    }
+    return DriverStatus::kOk;
+  }
+  DriverStatus send_setpoint_rt(const JointSetpoint& setpoint) noexcept override {
+    for (std::size_t j = 0; j < kJoints; ++j) {
+      cell_.setpoint_[static_cast<Eigen::Index>(j)] = setpoint.position[j];
+    }
+    cell_.setpoint_this_cycle_ = true;
+    return DriverStatus::kOk;
+  }
+
+ private:
+  SimCell& cell_;
+};
+
+class SimCell::CameraImpl final : public Camera {
+ public:
+  explicit CameraImpl(SimCell& cell) : cell_(cell) {}
+  DriverStatus try_take_frame_rt(FrameInfo& info) noexcept override {
+    const auto latency = static_cast<std::int64_t>(cell_.config_.latency_steps);
+    const std::int64_t newest = cell_.tick_ - latency;  // frame triggered `latency` cycles ago
+    if (newest < 0 || newest <= cell_.last_frame_offered_) {
+      return DriverStatus::kNoData;
+    }
+    cell_.last_frame_offered_ = newest;
+    cell_.take_frame_rt(static_cast<std::uint64_t>(newest));
+    info.frame_id = static_cast<std::uint64_t>(newest);
+    info.trigger_stamp = newest * cell_.config_.period;
+    info.width = cell_.config_.intrinsics.width_px;
+    info.height = cell_.config_.intrinsics.height_px;
+    return DriverStatus::kOk;
+  }
+  std::span<const std::uint8_t> row_rt(int row) noexcept override {
+    const int w = cell_.config_.intrinsics.width_px;
+    if (cell_.frame_taken_tick_ < 0 || row < 0 || row >= cell_.config_.intrinsics.height_px) {
+      return {};
+    }
+    const auto r = static_cast<std::size_t>(row);
+    std::span<std::uint8_t> pixels(cell_.image_.data() + r * static_cast<std::size_t>(w),
+                                   static_cast<std::size_t>(w));
+    if (cell_.row_done_[r] == 0U) {
+      cell_.renderer_.render_row_rt(cell_.exposure_, cell_.frame_id_, row, pixels);
+      cell_.row_done_[r] = 1U;
+      ++cell_.stats_.rows_rendered;
+    }
+    return pixels;
+  }
+
+ private:
+  SimCell& cell_;
+};
+
+class SimCell::TriggerImpl final : public Trigger {
+ public:
+  explicit TriggerImpl(SimCell& cell) : cell_(cell) {}
+  DriverStatus poll_edge_rt(std::chrono::nanoseconds& stamp) noexcept override {
+    // The sim fires one trigger per cycle, at the cycle's joint sample instant.
+    if (cell_.trigger_polled_tick_ >= cell_.tick_) {
+      return DriverStatus::kNoData;
+    }
+    cell_.trigger_polled_tick_ = cell_.tick_;
+    stamp = cell_.tick_ * cell_.config_.period;
+    return DriverStatus::kOk;
+  }
+
+ private:
+  SimCell& cell_;
+};
+
+SimCell::SimCell(const SimCellConfig& config, const control::JointVector& initial_joints)
+    : config_(config),
+      kinematics_(config.dh),
+      curve_(config.line_points),
+      renderer_(curve_, config.intrinsics, config.render),
+      encoder_rng_(config.seed ^ 0xE1C0DE5EEDULL),
+      robot_(std::make_unique<Robot>(*this)),
+      camera_(std::make_unique<CameraImpl>(*this)),
+      trigger_(std::make_unique<TriggerImpl>(*this)) {
+  flange_to_camera_true_ =
+      config_.mount.flange_to_camera *
+      Eigen::AngleAxisd(config_.truth.optical_axis_rotation_rad, control::Vec3::UnitZ());
+  // The true work plane lies farther from (or nearer to) the camera than nominal so that the
+  // camera-to-plane distance is (1 + e) times the nominal one at the start pose.
+  const control::Pose cam_nominal =
+      config_.work_frame.inverse() * kinematics_.forward_rt(initial_joints) * config_.mount.flange_to_camera;
+  const double height = cam_nominal.translation().z();
+  control::Pose true_work = config_.work_frame;
+  true_work.translate(control::Vec3(0.0, 0.0, -config_.truth.scale_error * height));
+  base_to_true_work_ = true_work.inverse();
+
+  const double period_s = seconds(config_.period);
+  for (std::size_t j = 0; j < control::kJoints; ++j) {
+    joints_.emplace_back(config_.joints[j], period_s, config_.substeps);
+  }
+  history_.resize(config_.substeps * (config_.latency_steps + 4) + 2);
+  image_.assign(static_cast<std::size_t>(config_.intrinsics.width_px) *
+                    static_cast<std::size_t>(config_.intrinsics.height_px),
+                0U);
+  row_done_.assign(static_cast<std::size_t>(config_.intrinsics.height_px), 0U);
+  exposure_.count = std::clamp<std::size_t>(config_.motion_blur_samples, 1, kMaxMotionSamples);
+  restart(initial_joints);
+}
+
+SimCell::~SimCell() = default;
+
+RobotInterface& SimCell::robot() noexcept { return *robot_; }
+Camera& SimCell::camera() noexcept { return *camera_; }
+Trigger& SimCell::trigger() noexcept { return *trigger_; }
+
+void SimCell::restart(const control::JointVector& q) noexcept {
+  tick_ = 0;
+  for (std::size_t j = 0; j < control::kJoints; ++j) {
+    joints_[j].reset(q[static_cast<Eigen::Index>(j)]);
+  }
+  history_head_ = 0;
+  history_size_ = 0;
+  history_[history_head_] = Sample{std::chrono::nanoseconds(0), q};
+  history_head_ = 1;
+  history_size_ = 1;
+  encoder_rng_.seed(config_.seed ^ 0xE1C0DE5EEDULL);
+  encoder_ = q;
+  setpoint_ = q;
+  last_cmd_ = q;
+  last_cmd_velocity_.setZero();
+  have_last_cmd_ = false;
+  setpoint_this_cycle_ = false;
+  frame_taken_tick_ = -1;
+  last_frame_offered_ = -1;
+  trigger_polled_tick_ = -1;
+  stats_ = SimCellStats{};
+}
+
+void SimCell::check_limits_rt(const control::JointVector& u) noexcept {
+  const double t = seconds(config_.period);
+  const auto& lim = config_.limits;
+  constexpr double kTol = 1e-9;
+  for (Eigen::Index j = 0; j < static_cast<Eigen::Index>(control::kJoints); ++j) {
+    if (u[j] < lim.position_min[j] - kTol || u[j] > lim.position_max[j] + kTol) {
+      ++stats_.position_limit_violations;
+    }
+    if (have_last_cmd_) {
+      const double v = (u[j] - last_cmd_[j]) / t;
+      if (std::abs(v) > lim.velocity_max[j] * (1.0 + kTol) + kTol) {
+        ++stats_.velocity_limit_violations;
+      }
+      if (std::abs(v - last_cmd_velocity_[j]) / t > lim.acceleration_max[j] * (1.0 + 1e-6) + 1e-6) {
+        ++stats_.acceleration_limit_violations;
+      }
+      last_cmd_velocity_[j] = v;
+    }
+  }
+  last_cmd_ = u;
+  have_last_cmd_ = true;
+}
+
+void SimCell::advance_rt() noexcept {
+  if (!setpoint_this_cycle_) {
+    ++stats_.missing_setpoints;  // the joint controller holds the last setpoint
+  }
+  check_limits_rt(setpoint_);
+  setpoint_this_cycle_ = false;
+  for (std::size_t j = 0; j < control::kJoints; ++j) {
+    joints_[j].command(setpoint_[static_cast<Eigen::Index>(j)]);
+    joints_[j].begin_cycle();
+  }
+  const std::chrono::nanoseconds t0 = tick_ * config_.period;
+  for (std::size_t s = 1; s <= config_.substeps; ++s) {
+    control::JointVector q;
+    for (std::size_t j = 0; j < control::kJoints; ++j) {
+      joints_[j].substep();
+      q[static_cast<Eigen::Index>(j)] = joints_[j].position();
+    }
+    // Substep instants as tick x period split into integer parts: no summed doubles.
+    const auto stamp = t0 + (config_.period * static_cast<std::int64_t>(s)) /
+                                static_cast<std::int64_t>(config_.substeps);
+    history_[history_head_] = Sample{stamp, q};
+    history_head_ = (history_head_ + 1) % history_.size();
+    history_size_ = std::min(history_size_ + 1, history_.size());
+  }
+  ++tick_;
+  ++stats_.cycles;
+  // Encoder: quantised to whole counts plus a little noise.
+  const double counts = config_.encoder_counts_per_rev / (2.0 * std::numbers::pi);
+  const control::JointVector q = true_joints();
+  for (Eigen::Index j = 0; j < static_cast<Eigen::Index>(control::kJoints); ++j) {
+    encoder_[j] = std::round(q[j] * counts) / counts + config_.encoder_noise_rad * encoder_noise_(encoder_rng_);
+  }
+}
+
+control::JointVector SimCell::joints_at(std::chrono::nanoseconds t) const noexcept {
+  const std::size_t n = history_.size();
+  const auto at = [&](std::size_t i) -> const Sample& {  // 0 = oldest
+    return history_[(history_head_ + n - history_size_ + i) % n];
+  };
+  if (t <= at(0).stamp) {
+    return at(0).q;
+  }
+  for (std::size_t i = history_size_ - 1; i > 0; --i) {
+    const Sample& b = at(i);
+    const Sample& a = at(i - 1);
+    if (t >= a.stamp && t <= b.stamp) {
+      const double w = seconds(t - a.stamp) / seconds(b.stamp - a.stamp);
+      return a.q + w * (b.q - a.q);
+    }
+  }
+  return at(history_size_ - 1).q;
+}
+
+control::Pose SimCell::camera_in_work_at(std::chrono::nanoseconds t) const noexcept {
+  return base_to_true_work_ * kinematics_.forward_rt(joints_at(t)) * flange_to_camera_true_;
+}
+
+void SimCell::take_frame_rt(std::uint64_t frame_id) noexcept {
+  frame_id_ = frame_id;
+  frame_taken_tick_ = tick_;
+  std::fill(row_done_.begin(), row_done_.end(), 0U);
+  const std::chrono::nanoseconds centre =
+      static_cast<std::int64_t>(frame_id) * config_.period + from_seconds(config_.truth.time_offset_s);
+  const std::size_t m = exposure_.count;
+  for (std::size_t i = 0; i < m; ++i) {
+    const double frac = m == 1 ? 0.0 : (static_cast<double>(i) + 0.5) / static_cast<double>(m) - 0.5;
+    exposure_.camera_in_work[i] = camera_in_work_at(centre + from_seconds(frac * config_.exposure_s));
+  }
+}
+
+control::JointVector SimCell::true_joints() const noexcept {
+  return history_[(history_head_ + history_.size() - 1) % history_.size()].q;
+}
+
+control::Pose SimCell::true_tcp() const noexcept {
+  return kinematics_.forward_rt(true_joints()) * config_.mount.flange_to_tcp;
+}
+
+control::Vec3 SimCell::true_tcp_in_work() const noexcept {
+  return base_to_true_work_ * true_tcp().translation();
+}
+
+double SimCell::true_path_error_m() const noexcept {
+  const control::Vec3 p = true_tcp_in_work();
+  return curve_.signed_distance_rt(p.x(), p.y());
+}
+
+double SimCell::true_pixel_error_px() const noexcept {
+  if (frame_taken_tick_ != tick_) {
+    return std::numeric_limits<double>::quiet_NaN();
+  }
+  const control::Pose mid =
+      camera_in_work_at(static_cast<std::int64_t>(frame_id_) * config_.period +
+                        from_seconds(config_.truth.time_offset_s));
+  const double col = renderer_.line_column(mid, config_.intrinsics.cy_px);
+  if (col < 0.0) {
+    return std::numeric_limits<double>::quiet_NaN();
+  }
+  return col - config_.intrinsics.cx_px;
+}
+
+}  // namespace linetrack::drivers::sim

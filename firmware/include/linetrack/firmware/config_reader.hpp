@@ -1,0 +1,85 @@
+#pragma once
+/// @file
+/// Schema-driven access to a YAML configuration with error messages that name the file, line,
+/// column and key path (or the --set argument). Used at setup only: errors are exceptions.
+
+#include <yaml-cpp/yaml.h>
+
+#include <array>
+#include <cstdint>
+#include <limits>
+#include <map>
+#include <optional>
+#include <set>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace linetrack::firmware {
+
+/// Root of the setup-time error hierarchy: bad configuration (exit code 2).
+class ConfigError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+struct Range {
+  double min = -std::numeric_limits<double>::infinity();
+  double max = std::numeric_limits<double>::infinity();
+  bool min_exclusive = false;
+};
+
+/// Reads typed values by dotted key path. In recording mode (strict = false) it never throws and
+/// only learns which keys the schema knows; the strict pass then reports the first problem.
+class ConfigReader {
+ public:
+  ConfigReader(std::string file, YAML::Node root, std::map<std::string, std::string> overrides,
+               bool strict);
+
+  double number(const std::string& path, Range range, std::optional<double> fallback = {});
+  std::int64_t integer(const std::string& path, std::int64_t min, std::int64_t max,
+                       std::optional<std::int64_t> fallback = {});
+  bool boolean(const std::string& path, std::optional<bool> fallback = {});
+  std::string string(const std::string& path, std::optional<std::string> fallback = {});
+  /// A list of exactly @p size numbers (size 0: any non-empty length).
+  std::vector<double> numbers(const std::string& path, std::size_t size, Range range,
+                              std::optional<std::vector<double>> fallback = {});
+  /// A list of [x, y] pairs.
+  std::vector<std::array<double, 2>> points(const std::string& path, std::size_t min_size);
+
+  /// Throws an "inconsistent" error located at @p path.
+  [[noreturn]] void inconsistent(const std::string& path, const std::string& what) const;
+  /// Throws an "out of range" error located at @p path.
+  [[noreturn]] void out_of_range(const std::string& path, const std::string& what) const;
+
+  /// After a recording pass: throws for the first key in the tree the schema does not know.
+  void check_unknown_keys() const;
+
+  [[nodiscard]] bool strict() const noexcept { return strict_; }
+  [[nodiscard]] const std::string& file() const noexcept { return file_; }
+
+ private:
+  [[nodiscard]] YAML::Node find(const std::string& path) const;
+  [[nodiscard]] std::string where(const std::string& path) const;
+  [[nodiscard]] std::string where(const std::string& path, const YAML::Mark& mark) const;
+  [[noreturn]] void fail(const std::string& path, const std::string& kind,
+                         const std::string& what) const;
+  [[noreturn]] void fail_at(const std::string& path, const YAML::Mark& mark,
+                            const std::string& kind, const std::string& what) const;
+  void check_unknown(const YAML::Node& node, const std::string& prefix) const;
+  double scalar_number(const std::string& path, const YAML::Node& node, Range range) const;
+
+  std::string file_;
+  YAML::Node root_;
+  std::map<std::string, std::string> overrides_;  // key path -> "--set k=v"
+  bool strict_;
+  std::set<std::string> known_;
+};
+
+/// Loads a YAML file and applies `key.path=value` overrides (each value parsed as YAML).
+/// Returns the root node and fills @p origins with key path -> argument text.
+YAML::Node load_yaml_with_overrides(const std::string& file,
+                                    const std::vector<std::string>& overrides,
+                                    std::map<std::string, std::string>& origins);
+
+}  // namespace linetrack::firmware

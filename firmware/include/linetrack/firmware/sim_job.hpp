@@ -1,0 +1,60 @@
+#pragma once
+/// @file
+/// The main job: the simulated cell closed by the cycle on a virtual clock, with evaluation
+/// against the simulated truth; and the identification run of the feedforward.
+
+#include <array>
+#include <cstdint>
+#include <optional>
+#include <ostream>
+#include <string>
+
+#include "linetrack/firmware/app_config.hpp"
+
+namespace linetrack::firmware {
+
+struct RunOptions {
+  std::optional<double> duration_s;  ///< default: the reference path plus 0.5 s
+  std::string csv_file;              ///< empty: no CSV
+};
+
+struct RunSummary {
+  std::uint64_t cycles = 0;
+  std::uint64_t cycles_evaluated = 0;
+  double simulated_s = 0.0;
+  double wall_s = 0.0;
+  double realtime_factor = 0.0;
+  double mean_path_error_mm = 0.0;
+  double max_path_error_mm = 0.0;
+  double rms_path_error_mm = 0.0;
+  double mean_pixel_error_px = 0.0;
+  double max_pixel_error_px = 0.0;
+  std::uint64_t frames = 0;
+  std::uint64_t rows_ok = 0;
+  std::uint64_t rows_failed = 0;
+  std::array<std::uint64_t, vision::kRowStatusCount> row_status{};
+  std::uint64_t setpoints_limited = 0;
+  std::uint64_t ik_failures = 0;
+  drivers::sim::SimCellStats sim;
+  bool feedforward = true;
+};
+
+/// Runs the closed loop in simulation. Throws ConfigError for a bad feedforward file.
+RunSummary run_sim(const AppConfig& config, const RunOptions& options);
+
+void print_summary_text(std::ostream& os, const RunSummary& s);
+void print_summary_json(std::ostream& os, const RunSummary& s);
+
+struct IdentifyResult {
+  control::FeedforwardModel model;
+  /// RMS tracking error of the excitation run without and with the identified feedforward,
+  /// replaying the same trajectory as desired positions (rad, all joints).
+  double rms_error_plain_rad = 0.0;
+  double rms_error_feedforward_rad = 0.0;
+};
+
+/// Excites every joint of the simulated robot through its robot interface, identifies the
+/// feedforward by least squares and validates it on a fresh trajectory.
+IdentifyResult identify(const AppConfig& config);
+
+}  // namespace linetrack::firmware

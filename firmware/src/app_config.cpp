@@ -1,0 +1,357 @@
+#include "linetrack/firmware/app_config.hpp"
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <iomanip>
+#include <numbers>
+#include <sstream>
+
+namespace linetrack::firmware {
+namespace {
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+constexpr Range kPositive{0.0, kInf, true};
+constexpr Range kNonNegative{0.0, kInf};
+constexpr Range kAny{};
+
+std::chrono::nanoseconds to_ns(double s) {
+  return std::chrono::nanoseconds(static_cast<std::int64_t>(std::llround(s * 1e9)));
+}
+
+std::array<double, 6> six(const std::vector<double>& v) {
+  std::array<double, 6> a{};
+  for (std::size_t i = 0; i < 6 && i < v.size(); ++i) {
+    a[i] = v[i];
+  }
+  return a;
+}
+
+control::JointVector joint_vector(const std::vector<double>& v) {
+  control::JointVector q = control::JointVector::Zero();
+  for (std::size_t i = 0; i < 6 && i < v.size(); ++i) {
+    q[static_cast<Eigen::Index>(i)] = v[i];
+  }
+  return q;
+}
+
+control::Vec3 vec3(const std::vector<double>& v) {
+  return v.size() == 3 ? control::Vec3(v[0], v[1], v[2]) : control::Vec3::Zero();
+}
+
+control::Pose pose_from(const std::vector<double>& xyz, const std::vector<double>& rpy) {
+  control::Pose p = control::Pose::Identity();
+  p.translation() = vec3(xyz);
+  if (rpy.size() == 3) {
+    p.linear() = (Eigen::AngleAxisd(rpy[2], control::Vec3::UnitZ()) *
+                  Eigen::AngleAxisd(rpy[1], control::Vec3::UnitY()) *
+                  Eigen::AngleAxisd(rpy[0], control::Vec3::UnitX()))
+                     .toRotationMatrix();
+  }
+  return p;
+}
+
+/// The whole schema. Run once in recording mode (learns the keys) and once strictly.
+AppConfig read_schema(ConfigReader& r) {
+  AppConfig c;
+  const double period_s = r.number("loop.period_s", {1e-4, 1.0});
+  c.cycle.period = to_ns(period_s);
+  c.sim.period = c.cycle.period;
+
+  // Robot
+  auto& dh = c.cycle.dh;
+  dh.a = six(r.numbers("robot.dh.a_m", 6, {-5.0, 5.0}));
+  dh.d = six(r.numbers("robot.dh.d_m", 6, {-5.0, 5.0}));
+  dh.alpha = six(r.numbers("robot.dh.alpha_rad", 6, {-4.0, 4.0}));
+  dh.theta_offset = six(r.numbers("robot.dh.theta_offset_rad", 6, {-7.0, 7.0},
+                                  std::vector<double>(6, 0.0)));
+  auto& lim = c.cycle.limits;
+  lim.position_min = joint_vector(r.numbers("robot.limits.position_min_rad", 6, {-7.0, 7.0}));
+  lim.position_max = joint_vector(r.numbers("robot.limits.position_max_rad", 6, {-7.0, 7.0}));
+  lim.velocity_max = joint_vector(r.numbers("robot.limits.velocity_rad_s", 6, kPositive));
+  lim.acceleration_max = joint_vector(r.numbers("robot.limits.acceleration_rad_s2", 6, kPositive));
+  c.home_joints = joint_vector(r.numbers("robot.home_joints_rad", 6, {-7.0, 7.0}));
+  c.cycle.mount.flange_to_tcp =
+      pose_from(r.numbers("robot.tool.flange_to_tcp_m", 3, {-2.0, 2.0}),
+                r.numbers("robot.tool.flange_to_tcp_rpy_rad", 3, {-4.0, 4.0}, std::vector<double>(3, 0.0)));
+  c.cycle.mount.flange_to_camera = pose_from(
+      r.numbers("robot.camera_mount.flange_to_camera_m", 3, {-2.0, 2.0}),
+      r.numbers("robot.camera_mount.flange_to_camera_rpy_rad", 3, {-4.0, 4.0}, std::vector<double>(3, 0.0)));
+
+  // Camera (nominal intrinsics; the simulated camera has the same)
+  auto& in = c.cycle.intrinsics;
+  in.width_px = static_cast<int>(r.integer("camera.width_px", 16, 4096));
+  in.height_px = static_cast<int>(r.integer("camera.height_px", 16, 4096));
+  const auto focal = r.numbers("camera.focal_length_px", 2, kPositive);
+  in.fx_px = focal[0];
+  in.fy_px = focal[1];
+  const auto pp = r.numbers("camera.principal_point_px", 2, kAny,
+                            std::vector<double>{(in.width_px - 1) * 0.5, (in.height_px - 1) * 0.5});
+  in.cx_px = pp[0];
+  in.cy_px = pp[1];
+  c.sim.exposure_s = r.number("camera.exposure_s", {1e-6, 0.1}, 0.002);
+  c.sim.latency_steps = static_cast<std::size_t>(r.integer("camera.latency_steps", 0, 16, 1));
+
+  // Cell: work frame and the programmed path
+  auto& ref = c.cycle.reference;
+  const auto origin = r.numbers("cell.work_frame.origin_m", 3, {-5.0, 5.0});
+  const double yaw = r.number("cell.work_frame.yaw_rad", {-7.0, 7.0}, 0.0);
+  ref.work_frame = pose_from(origin, {0.0, 0.0, yaw});
+  ref.tcp_height_m = r.number("cell.reference.tcp_height_m", kPositive);
+  ref.start_m = r.number("cell.reference.start_m", {-5.0, 5.0});
+  ref.end_m = r.number("cell.reference.end_m", {-5.0, 5.0});
+  ref.accel_mps2 = r.number("cell.reference.accel_mps2", {0.01, 50.0}, 3.0);
+  ref.speed_mps = r.number("sim.speed_mps", {0.001, 5.0}, 0.7);
+
+  // Vision
+  c.cycle.upper.lookahead_steps = static_cast<std::size_t>(
+      r.integer("vision.lookahead_steps", 0, static_cast<std::int64_t>(control::kMaxLookahead)));
+  auto& ex = c.cycle.extractor;
+  ex.search_halfwidth_px = static_cast<int>(r.integer("vision.search_halfwidth_px", 3, 2048, 30));
+  ex.min_contrast = r.number("vision.min_contrast", {1.0, 255.0}, 40.0);
+  ex.min_width_px = r.number("vision.min_width_px", kNonNegative, 2.0);
+  ex.max_width_px = r.number("vision.max_width_px", kPositive, 25.0);
+  ex.edge_margin_px = r.number("vision.edge_margin_px", {0.0, 20.0}, 3.0);
+
+  // Control
+  c.cycle.feedforward_enabled = r.boolean("control.feedforward", true);
+  c.feedforward_file = r.string("control.feedforward_file");
+  c.cycle.upper.smoothing_degree = static_cast<int>(r.integer("control.smoothing_degree", -1, 3, -1));
+
+  // Identification run
+  auto& id = c.identify;
+  id.duration_s = r.number("identify.duration_s", {1.0, 3600.0}, 30.0);
+  id.amplitude_rad = r.number("identify.amplitude_rad", {1e-5, 0.5}, 0.02);
+  id.min_frequency_hz = r.number("identify.min_frequency_hz", kPositive, 0.2);
+  id.max_frequency_hz = r.number("identify.max_frequency_hz", kPositive, 6.0);
+  id.future_taps = static_cast<std::size_t>(
+      r.integer("identify.future_taps", 1, static_cast<std::int64_t>(control::kMaxFutureTaps), 6));
+  id.past_taps = static_cast<std::size_t>(
+      r.integer("identify.past_taps", 0, static_cast<std::int64_t>(control::kMaxPastTaps), 2));
+  id.ridge = r.number("identify.ridge", {0.0, 1.0}, 1e-6);
+  id.seed = static_cast<std::uint64_t>(r.integer("identify.seed", 0, std::numeric_limits<std::int64_t>::max(), 7));
+
+  // Simulated cell
+  auto& s = c.sim;
+  s.seed = static_cast<std::uint64_t>(r.integer("sim.seed", 0, std::numeric_limits<std::int64_t>::max(), 1));
+  s.dh = dh;
+  s.limits = lim;
+  s.mount = c.cycle.mount;
+  s.work_frame = ref.work_frame;
+  s.intrinsics = in;
+  const auto dead = r.integer("sim.robot.dead_time_steps", 2, 16, 2);
+  const auto bw = r.numbers("sim.robot.bandwidth_hz", 6, {0.1, 100.0});
+  const auto damping = r.numbers("sim.robot.damping", 6, {0.05, 5.0});
+  for (std::size_t j = 0; j < 6; ++j) {
+    s.joints[j].dead_time_steps = static_cast<std::size_t>(dead);
+    s.joints[j].bandwidth_hz = bw[j];
+    s.joints[j].damping = damping[j];
+  }
+  s.substeps = static_cast<std::size_t>(r.integer("sim.robot.substeps", 1, 1000, 20));
+  s.encoder_counts_per_rev = r.number("sim.robot.encoder_counts_per_rev", {16.0, 1e12}, 1048576.0);
+  s.encoder_noise_rad = r.number("sim.robot.encoder_noise_rad", {0.0, 0.01}, 1e-6);
+  s.render.noise_sigma = r.number("sim.camera.noise_sigma", {0.0, 100.0}, 2.0);
+  s.render.background = r.number("sim.camera.background_grey", {0.0, 255.0}, 200.0);
+  s.render.line_grey = r.number("sim.camera.line_grey", {0.0, 255.0}, 40.0);
+  s.render.blur_sigma_px = r.number("sim.camera.blur_sigma_px", {0.05, 20.0}, 0.8);
+  s.motion_blur_samples = static_cast<std::size_t>(r.integer(
+      "sim.camera.motion_blur_samples", 1, static_cast<std::int64_t>(drivers::sim::kMaxMotionSamples), 1));
+  s.render.line_width_m = r.number("sim.line.width_m", {1e-4, 0.1}, 0.003);
+  s.line_points = r.points("sim.line.points", 2);
+  s.truth.time_offset_s = r.number("sim.truth.time_offset_s", {-0.5, 0.5}, 0.0);
+  s.truth.optical_axis_rotation_rad = r.number("sim.truth.optical_axis_rotation_rad", {-0.5, 0.5}, 0.0);
+  s.truth.scale_error = r.number("sim.truth.scale_error", {-0.5, 0.5}, 0.0);
+  s.render.seed = s.seed;
+
+  c.evaluation.skip_s = r.number("evaluation.skip_s", kNonNegative, 0.1);
+  return c;
+}
+
+void check_consistency(ConfigReader& r, AppConfig& c) {
+  const std::string structure = control::ArmKinematics::check_structure(c.cycle.dh);
+  if (!structure.empty()) {
+    r.inconsistent("robot.dh", structure);
+  }
+  for (Eigen::Index j = 0; j < 6; ++j) {
+    if (c.cycle.limits.position_min[j] >= c.cycle.limits.position_max[j]) {
+      r.inconsistent("robot.limits.position_max_rad[" + std::to_string(j) + "]",
+                     "must be greater than position_min_rad[" + std::to_string(j) + "]");
+    }
+    if (c.home_joints[j] < c.cycle.limits.position_min[j] || c.home_joints[j] > c.cycle.limits.position_max[j]) {
+      r.inconsistent("robot.home_joints_rad[" + std::to_string(j) + "]", "outside the joint position limits");
+    }
+  }
+  const auto& in = c.cycle.intrinsics;
+  if (in.cx_px < 0 || in.cx_px > in.width_px - 1 || in.cy_px < 0 || in.cy_px > in.height_px - 1) {
+    r.inconsistent("camera.principal_point_px", "must lie inside the image");
+  }
+  if (c.cycle.extractor.min_width_px >= c.cycle.extractor.max_width_px) {
+    r.inconsistent("vision.min_width_px", "must be less than vision.max_width_px");
+  }
+  if (c.sim.render.line_grey >= c.sim.render.background) {
+    r.inconsistent("sim.camera.line_grey", "the cable must be darker than sim.camera.background_grey");
+  }
+  const auto& ref = c.cycle.reference;
+  if (ref.end_m <= ref.start_m) {
+    r.inconsistent("cell.reference.end_m", "must be greater than cell.reference.start_m");
+  }
+  const double period_s = static_cast<double>(c.cycle.period.count()) * 1e-9;
+  if (c.identify.max_frequency_hz >= 0.5 / period_s) {
+    r.inconsistent("identify.max_frequency_hz", "must be below the Nyquist frequency 1/(2 loop.period_s)");
+  }
+  if (c.identify.min_frequency_hz >= c.identify.max_frequency_hz) {
+    r.inconsistent("identify.min_frequency_hz", "must be below identify.max_frequency_hz");
+  }
+  // The frame of step k arrives latency steps later: the exposure must be over by then.
+  const double exposure_end = c.sim.truth.time_offset_s + 0.5 * c.sim.exposure_s;
+  if (exposure_end > static_cast<double>(c.sim.latency_steps) * period_s) {
+    r.inconsistent("sim.truth.time_offset_s",
+                   "the exposure would end after its frame is delivered (camera.latency_steps x loop.period_s)");
+  }
+  if (c.identify.future_taps + c.sim.latency_steps > c.cycle.upper.lookahead_steps) {
+    r.inconsistent("identify.future_taps",
+                   "the feedforward would need desired positions beyond what the camera sees "
+                   "(vision.lookahead_steps - camera.latency_steps)");
+  }
+  // Line: strictly increasing x, covering the path plus what the camera sees ahead at the end.
+  const auto& pts = c.sim.line_points;
+  for (std::size_t i = 1; i < pts.size(); ++i) {
+    if (pts[i][0] <= pts[i - 1][0]) {
+      r.inconsistent("sim.line.points[" + std::to_string(i) + "]", "x must increase strictly along the line");
+    }
+  }
+  const double ahead = static_cast<double>(c.cycle.upper.lookahead_steps) * ref.speed_mps * period_s;
+  if (pts.front()[0] > ref.start_m - 0.02 || pts.back()[0] < ref.end_m + ahead + 0.02) {
+    std::ostringstream os;
+    os << "the line must cover the reference path [" << ref.start_m << ", " << ref.end_m
+       << "] plus the look-ahead distance " << ahead << " m (and 0.02 m margin)";
+    r.inconsistent("sim.line.points", os.str());
+  }
+  // Rows for the look-ahead must be inside the image (eq. 8 at the nominal camera height).
+  const control::JointVector q0 = start_joints(c);
+  const control::ArmKinematics kin(c.cycle.dh);
+  const control::Vec3 cam = c.cycle.reference.work_frame.inverse() *
+                            (kin.forward_rt(q0) * c.cycle.mount.flange_to_camera).translation();
+  if (cam.z() <= 0.0) {
+    r.inconsistent("cell.reference.tcp_height_m", "the camera would be below the work plane");
+  }
+  const double row = in.cy_px + in.fy_px * ahead / cam.z();
+  if (row + 1.0 > in.height_px - 1) {
+    std::ostringstream os;
+    os << "look-ahead step " << c.cycle.upper.lookahead_steps << " at " << ref.speed_mps
+       << " m/s maps to image row " << std::fixed << std::setprecision(1) << row
+       << ", outside the image (height " << in.height_px << ")";
+    r.inconsistent("vision.lookahead_steps", os.str());
+  }
+}
+
+}  // namespace
+
+AppConfig load_app_config(const std::string& file, const std::vector<std::string>& overrides) {
+  std::map<std::string, std::string> origins;
+  const YAML::Node root = load_yaml_with_overrides(file, overrides, origins);
+  ConfigReader recorder(file, root, origins, false);
+  (void)read_schema(recorder);
+  recorder.check_unknown_keys();
+  ConfigReader reader(file, root, origins, true);
+  AppConfig c = read_schema(reader);
+  c.file = file;
+  check_consistency(reader, c);
+  const std::filesystem::path ff(c.feedforward_file);
+  c.feedforward_file = ff.is_absolute() ? ff.string() : (std::filesystem::path(file).parent_path() / ff).string();
+  return c;
+}
+
+control::JointVector start_joints(const AppConfig& config) {
+  const control::ArmKinematics kin(config.cycle.dh);
+  const control::ReferencePath path(config.cycle.reference);
+  const control::CameraModule camera(kin, config.cycle.mount, config.cycle.reference.work_frame);
+  control::UpperLevel upper(path, camera, config.cycle.upper, config.cycle.period);
+  upper.reset_rt(0.0);
+  control::JointVector q;
+  if (kin.inverse_nearest_rt(upper.desired_flange_rt(0), config.home_joints, config.cycle.limits, q) !=
+      control::IkResult::kOk) {
+    throw ConfigError(config.file + ": inconsistent value 'cell.reference.start_m': the start pose of the "
+                      "reference path is not reachable within the joint limits from robot.home_joints_rad");
+  }
+  return q;
+}
+
+control::FeedforwardModel load_feedforward(const AppConfig& config) {
+  const std::string& file = config.feedforward_file;
+  std::map<std::string, std::string> none;
+  const YAML::Node root = load_yaml_with_overrides(file, {}, none);
+  control::FeedforwardModel m;
+  auto read = [&](ConfigReader& r) {
+    const double period_s = r.number("period_s", kPositive);
+    m.period = to_ns(period_s);
+    m.future_taps = static_cast<std::size_t>(r.integer("future_taps", 1, static_cast<std::int64_t>(control::kMaxFutureTaps)));
+    m.past_taps = static_cast<std::size_t>(r.integer("past_taps", 0, static_cast<std::int64_t>(control::kMaxPastTaps)));
+    m.samples = static_cast<std::size_t>(r.integer("samples", 0, std::numeric_limits<std::int64_t>::max(), 0));
+    (void)r.string("source", std::string());
+    for (std::size_t j = 0; j < 6; ++j) {
+      const std::string p = "joint" + std::to_string(j + 1);
+      const auto f = r.numbers(p + ".future", m.future_taps, kAny);
+      const auto pa = m.past_taps > 0 ? r.numbers(p + ".past", m.past_taps, kAny) : std::vector<double>{};
+      m.fit_rms_rad[j] = r.number(p + ".fit_rms_rad", kNonNegative, 0.0);
+      for (std::size_t i = 0; i < f.size() && i < control::kMaxFutureTaps; ++i) {
+        m.future[j][i] = f[i];
+      }
+      for (std::size_t i = 0; i < pa.size() && i < control::kMaxPastTaps; ++i) {
+        m.past[j][i] = pa[i];
+      }
+    }
+    return r.strict();
+  };
+  ConfigReader recorder(file, root, none, false);
+  read(recorder);
+  recorder.check_unknown_keys();
+  ConfigReader reader(file, root, none, true);
+  read(reader);
+  if (m.period != config.cycle.period) {
+    reader.inconsistent("period_s", "identified for another loop period than loop.period_s of " + config.file +
+                                        " (run `linetrack identify` again)");
+  }
+  if (m.future_taps + config.sim.latency_steps > config.cycle.upper.lookahead_steps) {
+    reader.inconsistent("future_taps", "needs more look-ahead than vision.lookahead_steps of " + config.file +
+                                           " provides");
+  }
+  return m;
+}
+
+void save_feedforward(const std::string& file, const control::FeedforwardModel& model,
+                      const std::string& comment) {
+  std::ostringstream os;
+  os << std::setprecision(17);
+  os << "# Feedforward (\"ideal robot\") identified by `linetrack identify`.\n# " << comment << "\n";
+  os << "period_s: " << static_cast<double>(model.period.count()) * 1e-9 << "\n";
+  os << "future_taps: " << model.future_taps << "\n";
+  os << "past_taps: " << model.past_taps << "\n";
+  os << "samples: " << model.samples << "\n";
+  for (std::size_t j = 0; j < 6; ++j) {
+    os << "joint" << j + 1 << ":\n  future: [";
+    for (std::size_t i = 0; i < model.future_taps; ++i) {
+      os << (i ? ", " : "") << model.future[j][i];
+    }
+    os << "]\n";
+    if (model.past_taps > 0) {
+      os << "  past: [";
+      for (std::size_t i = 0; i < model.past_taps; ++i) {
+        os << (i ? ", " : "") << model.past[j][i];
+      }
+      os << "]\n";
+    }
+    os << "  fit_rms_rad: " << model.fit_rms_rad[j] << "\n";
+  }
+  const std::string tmp = file + ".tmp";
+  {
+    std::ofstream out(tmp);
+    if (!out) {
+      throw std::runtime_error(file + ": cannot write");
+    }
+    out << os.str();
+  }
+  std::filesystem::rename(tmp, file);  // never leave a half-written model behind
+}
+
+}  // namespace linetrack::firmware

@@ -1,0 +1,75 @@
+// The linetrack executable: the deployable application.
+#include <CLI/CLI.hpp>
+
+#include <filesystem>
+#include <iostream>
+
+#include "linetrack/firmware/app_config.hpp"
+#include "linetrack/firmware/sim_job.hpp"
+
+namespace {
+constexpr int kExitConfig = 2;
+}
+
+int main(int argc, char** argv) {
+  using namespace linetrack::firmware;
+  CLI::App app{"linetrack: camera-guided fast line tracking with a two-level controller"};
+  app.require_subcommand(1);
+
+  std::string config_file;
+  std::vector<std::string> overrides;
+  RunOptions run_options;
+  bool json = false;
+  double duration = 0.0;
+
+  CLI::App* run = app.add_subcommand("run", "run the simulated cell on a virtual clock");
+  run->add_option("-c,--config", config_file, "cell configuration (YAML)")->required();
+  run->add_option("--set", overrides, "override a key: key.path=value (repeatable)");
+  run->add_option("--duration", duration, "simulated seconds (default: the path plus 0.5 s)")
+      ->check(CLI::PositiveNumber);
+  run->add_option("--csv", run_options.csv_file, "write one row per cycle");
+  run->add_flag("--json", json, "print the summary as one JSON object");
+
+  std::string out_file;
+  CLI::App* ident = app.add_subcommand("identify", "identify the feedforward from an excitation run");
+  ident->add_option("-c,--config", config_file, "cell configuration (YAML)")->required();
+  ident->add_option("--set", overrides, "override a key: key.path=value (repeatable)");
+  ident->add_option("--out", out_file, "model file (default: control.feedforward_file)");
+
+  CLI11_PARSE(app, argc, argv);
+
+  try {
+    const AppConfig config = load_app_config(config_file, overrides);
+    if (run->parsed()) {
+      if (duration > 0.0) {
+        run_options.duration_s = duration;
+      }
+      const RunSummary summary = run_sim(config, run_options);
+      if (json) {
+        print_summary_json(std::cout, summary);
+      } else {
+        print_summary_text(std::cout, summary);
+      }
+      return 0;
+    }
+    const IdentifyResult r = identify(config);
+    const std::string target = out_file.empty() ? config.feedforward_file : out_file;
+    std::ostringstream comment;
+    comment << "from " << config.file << "; validation RMS joint error: plain "
+            << r.rms_error_plain_rad << " rad, with feedforward " << r.rms_error_feedforward_rad << " rad";
+    save_feedforward(target, r.model, comment.str());
+    std::cout << "identified " << r.model.future_taps << " future + " << r.model.past_taps
+              << " past taps per joint from " << r.model.samples << " samples\n"
+              << "validation: RMS joint tracking error " << r.rms_error_plain_rad << " rad plain, "
+              << r.rms_error_feedforward_rad << " rad with feedforward (ratio "
+              << r.rms_error_plain_rad / r.rms_error_feedforward_rad << ")\n"
+              << "wrote " << target << "\n";
+    return 0;
+  } catch (const ConfigError& e) {
+    std::cerr << "linetrack: error: " << e.what() << "\n";
+    return kExitConfig;
+  } catch (const std::exception& e) {
+    std::cerr << "linetrack: error: " << e.what() << "\n";
+    return 1;
+  }
+}

@@ -1,0 +1,302 @@
+#include "linetrack/firmware/sim_job.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <iomanip>
+#include <numbers>
+#include <random>
+
+#include "linetrack/drivers/sim/sim_cell.hpp"
+#include "linetrack/rt/cycle.hpp"
+
+namespace linetrack::firmware {
+namespace {
+
+double seconds(std::chrono::nanoseconds t) { return static_cast<double>(t.count()) * 1e-9; }
+
+drivers::JointArray to_array(const control::JointVector& q) {
+  drivers::JointArray a{};
+  for (std::size_t j = 0; j < 6; ++j) {
+    a[j] = q[static_cast<Eigen::Index>(j)];
+  }
+  return a;
+}
+
+control::JointVector read_joints(drivers::RobotInterface& robot) {
+  drivers::JointSample s;
+  if (robot.read_joints_rt(s) != drivers::DriverStatus::kOk) {
+    throw std::runtime_error("robot interface gave no joint sample at start-up");
+  }
+  control::JointVector q;
+  for (std::size_t j = 0; j < 6; ++j) {
+    q[static_cast<Eigen::Index>(j)] = s.position[j];
+  }
+  return q;
+}
+
+/// A multisine per joint with random phases, scaled to respect velocity and acceleration limits.
+struct Excitation {
+  std::vector<std::vector<double>> freq;
+  std::vector<std::vector<double>> phase;
+  std::array<double, 6> amplitude{};
+  double ramp_s = 1.0;
+  control::JointVector at(const control::JointVector& centre, double t) const {
+    control::JointVector q = centre;
+    const double env = std::min({1.0, t / ramp_s});
+    for (std::size_t j = 0; j < 6; ++j) {
+      double v = 0.0;
+      for (std::size_t i = 0; i < freq[j].size(); ++i) {
+        v += std::sin(2.0 * std::numbers::pi * freq[j][i] * t + phase[j][i]);
+      }
+      q[static_cast<Eigen::Index>(j)] += env * amplitude[j] * v / std::sqrt(static_cast<double>(freq[j].size()));
+    }
+    return q;
+  }
+};
+
+Excitation make_excitation(const AppConfig& c, std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> uni(0.0, 1.0);
+  Excitation e;
+  constexpr std::size_t kSines = 24;
+  e.freq.resize(6);
+  e.phase.resize(6);
+  for (std::size_t j = 0; j < 6; ++j) {
+    double worst_acc = 0.0;
+    double worst_vel = 0.0;
+    for (std::size_t i = 0; i < kSines; ++i) {
+      // Log-spaced band with jitter so the joints are not excited identically.
+      const double a = static_cast<double>(i) + uni(rng);
+      const double f = c.identify.min_frequency_hz *
+                       std::pow(c.identify.max_frequency_hz / c.identify.min_frequency_hz, a / kSines);
+      e.freq[j].push_back(f);
+      e.phase[j].push_back(2.0 * std::numbers::pi * uni(rng));
+      worst_vel += 2.0 * std::numbers::pi * f;
+      worst_acc += std::pow(2.0 * std::numbers::pi * f, 2);
+    }
+    const double n = std::sqrt(static_cast<double>(kSines));
+    const auto jj = static_cast<Eigen::Index>(j);
+    double amp = c.identify.amplitude_rad;
+    amp = std::min(amp, 0.5 * c.cycle.limits.velocity_max[jj] * n / worst_vel);
+    amp = std::min(amp, 0.5 * c.cycle.limits.acceleration_max[jj] * n / worst_acc);
+    e.amplitude[j] = amp;
+  }
+  return e;
+}
+
+/// Sends @p commanded through the robot interface of a fresh cell; returns the measured joints.
+std::vector<control::JointVector> drive(const AppConfig& c, const control::JointVector& q0,
+                                        const std::vector<control::JointVector>& commanded) {
+  drivers::sim::SimCell cell(c.sim, q0);
+  std::vector<control::JointVector> measured;
+  measured.reserve(commanded.size());
+  for (std::size_t k = 0; k < commanded.size(); ++k) {
+    measured.push_back(read_joints(cell.robot()));
+    drivers::JointSetpoint sp;
+    sp.stamp = static_cast<std::int64_t>(k) * c.cycle.period;
+    sp.position = to_array(commanded[k]);
+    cell.robot().send_setpoint_rt(sp);
+    cell.advance_rt();
+  }
+  return measured;
+}
+
+}  // namespace
+
+IdentifyResult identify(const AppConfig& c) {
+  const control::JointVector q0 = start_joints(c);
+  const double period_s = seconds(c.cycle.period);
+  const auto n = static_cast<std::size_t>(std::llround(c.identify.duration_s / period_s));
+  const Excitation ex = make_excitation(c, c.identify.seed);
+  std::vector<control::JointVector> u(n);
+  for (std::size_t k = 0; k < n; ++k) {
+    u[k] = ex.at(q0, static_cast<double>(k) * period_s);
+  }
+  const std::vector<control::JointVector> y = drive(c, q0, u);
+  IdentifyResult result;
+  result.model = control::identify_feedforward(u, y, c.cycle.period, c.identify.future_taps,
+                                               c.identify.past_taps, c.identify.ridge);
+
+  // Validation on another multisine: track it as a desired trajectory, plain and with the model.
+  const Excitation val = make_excitation(c, c.identify.seed + 1000003);
+  std::vector<control::JointVector> qd(n);
+  for (std::size_t k = 0; k < n; ++k) {
+    qd[k] = val.at(q0, static_cast<double>(k) * period_s);
+  }
+  std::vector<control::JointVector> uff(n);
+  control::DesiredWindow w;
+  for (std::size_t k = 0; k < n; ++k) {
+    for (std::ptrdiff_t i = -static_cast<std::ptrdiff_t>(control::kMaxPastTaps);
+         i <= static_cast<std::ptrdiff_t>(control::kMaxFutureTaps); ++i) {
+      const auto idx = std::clamp<std::ptrdiff_t>(static_cast<std::ptrdiff_t>(k) + i, 0,
+                                                  static_cast<std::ptrdiff_t>(n) - 1);
+      w.at(i) = qd[static_cast<std::size_t>(idx)];
+    }
+    uff[k] = control::apply_feedforward_rt(result.model, w);
+  }
+  const auto y_plain = drive(c, q0, qd);
+  const auto y_ff = drive(c, q0, uff);
+  double e_plain = 0.0;
+  double e_ff = 0.0;
+  const std::size_t skip = n / 10;
+  for (std::size_t k = skip; k + skip < n; ++k) {
+    e_plain += (y_plain[k] - qd[k]).squaredNorm();
+    e_ff += (y_ff[k] - qd[k]).squaredNorm();
+  }
+  const double cnt = static_cast<double>(n - 2 * skip) * 6.0;
+  result.rms_error_plain_rad = std::sqrt(e_plain / cnt);
+  result.rms_error_feedforward_rad = std::sqrt(e_ff / cnt);
+  return result;
+}
+
+RunSummary run_sim(const AppConfig& c, const RunOptions& options) {
+  RunSummary s;
+  rt::CycleSetup setup = c.cycle;
+  s.feedforward = setup.feedforward_enabled;
+  setup.feedforward = load_feedforward(c);
+  const control::JointVector q0 = start_joints(c);
+  drivers::sim::SimCell cell(c.sim, q0);
+  rt::Cycle cycle(setup, rt::CycleDrivers{cell.robot(), cell.camera()});
+  cycle.start_rt(read_joints(cell.robot()));
+
+  const double duration_s =
+      options.duration_s.value_or(seconds(cycle.reference().duration()) + 0.5);
+  const auto cycles = static_cast<std::int64_t>(std::llround(duration_s / seconds(c.cycle.period)));
+  std::ofstream csv;
+  if (!options.csv_file.empty()) {
+    csv.open(options.csv_file);
+    if (!csv) {
+      throw std::runtime_error(options.csv_file + ": cannot write the CSV file");
+    }
+    csv << "t_s,along_m,path_error_mm,pixel_error_px,measured_pixel_error_px,rows_ok,limited";
+    for (const char* name : {"q", "q_cmd", "q_des"}) {
+      for (int j = 1; j <= 6; ++j) {
+        csv << "," << name << j << "_rad";
+      }
+    }
+    csv << "\n" << std::setprecision(9);
+  }
+
+  const control::CalibrationParams nominal;  // adaptation comes with its own issue
+  double sum_path = 0.0;
+  double sum_path2 = 0.0;
+  double sum_pix = 0.0;
+  std::uint64_t n_pix = 0;
+  const auto t_start = std::chrono::steady_clock::now();
+  for (std::int64_t k = 0; k < cycles; ++k) {
+    const std::chrono::nanoseconds t = k * c.cycle.period;
+    const rt::CycleRecord rec = cycle.step_rt(k, nominal);
+    // Truth at the instant of this cycle's encoder sample, for evaluation only.
+    const double path_mm = cell.true_path_error_m() * 1e3;
+    const double pix = cell.true_pixel_error_px();
+    cell.advance_rt();
+
+    s.frames += rec.frame ? 1 : 0;
+    s.rows_ok += rec.rows_ok;
+    s.rows_failed += rec.rows_failed;
+    for (std::size_t i = 0; i < vision::kRowStatusCount; ++i) {
+      s.row_status[i] += rec.row_status[i];
+    }
+    s.setpoints_limited += rec.limits.any() ? 1 : 0;
+    s.ik_failures += rec.ik_failed ? 1 : 0;
+    const bool evaluate = cycle.reference().cruising_rt(t) &&
+                          cycle.reference().cruising_rt(t - std::chrono::nanoseconds(
+                                                                static_cast<std::int64_t>(c.evaluation.skip_s * 1e9)));
+    if (evaluate) {
+      ++s.cycles_evaluated;
+      sum_path += std::abs(path_mm);
+      sum_path2 += path_mm * path_mm;
+      s.max_path_error_mm = std::max(s.max_path_error_mm, std::abs(path_mm));
+      if (std::isfinite(pix)) {
+        sum_pix += std::abs(pix);
+        ++n_pix;
+        s.max_pixel_error_px = std::max(s.max_pixel_error_px, std::abs(pix));
+      }
+    }
+    if (csv.is_open()) {
+      csv << seconds(t) << "," << cycle.reference().along_rt(t) << "," << path_mm << "," << pix << ","
+          << rec.measured_pixel_error_px << "," << rec.rows_ok << "," << (rec.limits.any() ? 1 : 0);
+      for (const auto* q : {&rec.q_measured, &rec.q_command, &rec.q_desired}) {
+        for (Eigen::Index j = 0; j < 6; ++j) {
+          csv << "," << (*q)[j];
+        }
+      }
+      csv << "\n";
+    }
+  }
+  const auto t_end = std::chrono::steady_clock::now();
+  s.cycles = static_cast<std::uint64_t>(cycles);
+  s.simulated_s = static_cast<double>(cycles) * seconds(c.cycle.period);
+  s.wall_s = std::chrono::duration<double>(t_end - t_start).count();
+  s.realtime_factor = s.wall_s > 0.0 ? s.simulated_s / s.wall_s : 0.0;
+  if (s.cycles_evaluated > 0) {
+    s.mean_path_error_mm = sum_path / static_cast<double>(s.cycles_evaluated);
+    s.rms_path_error_mm = std::sqrt(sum_path2 / static_cast<double>(s.cycles_evaluated));
+  }
+  if (n_pix > 0) {
+    s.mean_pixel_error_px = sum_pix / static_cast<double>(n_pix);
+  }
+  s.sim = cell.stats();
+  return s;
+}
+
+void print_summary_text(std::ostream& os, const RunSummary& s) {
+  os << std::fixed << std::setprecision(3);
+  os << "linetrack run (simulated cell, virtual clock)\n";
+  os << "  cycles            " << s.cycles << " (" << s.simulated_s << " s simulated, "
+     << s.cycles_evaluated << " evaluated at cruise speed)\n";
+  os << "  feedforward       " << (s.feedforward ? "on" : "off") << "\n";
+  os << "  path error        mean " << s.mean_path_error_mm << " mm, rms " << s.rms_path_error_mm
+     << " mm, max " << s.max_path_error_mm << " mm\n";
+  os << "  pixel error       mean " << s.mean_pixel_error_px << " px, max " << s.max_pixel_error_px
+     << " px (middle row)\n";
+  os << "  frames            " << s.frames << ", rows ok " << s.rows_ok << ", failed " << s.rows_failed;
+  for (std::size_t i = 1; i < vision::kRowStatusCount; ++i) {
+    if (s.row_status[i] > 0) {
+      os << " " << vision::to_string(static_cast<vision::RowStatus>(i)) << "=" << s.row_status[i];
+    }
+  }
+  os << "\n  setpoints limited " << s.setpoints_limited << ", IK failures " << s.ik_failures
+     << ", limit violations seen by the robot "
+     << s.sim.position_limit_violations + s.sim.velocity_limit_violations + s.sim.acceleration_limit_violations
+     << "\n";
+  os << "  speed             " << std::setprecision(1) << s.realtime_factor << "x real time ("
+     << std::setprecision(3) << s.wall_s << " s wall)\n";
+}
+
+void print_summary_json(std::ostream& os, const RunSummary& s) {
+  nlohmann::json rows;
+  for (std::size_t i = 0; i < vision::kRowStatusCount; ++i) {
+    rows[std::string(vision::to_string(static_cast<vision::RowStatus>(i)))] = s.row_status[i];
+  }
+  const nlohmann::json j = {
+      {"mean_path_error_mm", s.mean_path_error_mm},
+      {"max_path_error_mm", s.max_path_error_mm},
+      {"rms_path_error_mm", s.rms_path_error_mm},
+      {"mean_pixel_error_px", s.mean_pixel_error_px},
+      {"max_pixel_error_px", s.max_pixel_error_px},
+      {"cycles", s.cycles},
+      {"cycles_evaluated", s.cycles_evaluated},
+      {"simulated_s", s.simulated_s},
+      {"wall_s", s.wall_s},
+      {"realtime_factor", s.realtime_factor},
+      {"feedforward", s.feedforward},
+      {"frames", s.frames},
+      {"rows_ok", s.rows_ok},
+      {"rows_failed", s.rows_failed},
+      {"row_status", rows},
+      {"setpoints_limited", s.setpoints_limited},
+      {"ik_failures", s.ik_failures},
+      {"robot",
+       {{"missing_setpoints", s.sim.missing_setpoints},
+        {"position_limit_violations", s.sim.position_limit_violations},
+        {"velocity_limit_violations", s.sim.velocity_limit_violations},
+        {"acceleration_limit_violations", s.sim.acceleration_limit_violations}}},
+  };
+  os << j.dump() << "\n";
+}
+
+}  // namespace linetrack::firmware

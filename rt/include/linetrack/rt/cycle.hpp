@@ -1,0 +1,104 @@
+#pragma once
+/// @file
+/// One step of the closed loop, as a single RT-safe function: read encoders -> camera pose ->
+/// vision -> upper level -> feedforward -> limited setpoint. Everything it needs is allocated
+/// in the constructor; step_rt() performs no heap allocation, takes no locks, does not log and
+/// does not throw. The executive (rt/) and the simulated job both call it once per period.
+
+#include <array>
+#include <chrono>
+#include <cstdint>
+
+#include "linetrack/control/calibration.hpp"
+#include "linetrack/control/camera_module.hpp"
+#include "linetrack/control/feedforward.hpp"
+#include "linetrack/control/kinematics.hpp"
+#include "linetrack/control/reference_path.hpp"
+#include "linetrack/control/setpoint_limiter.hpp"
+#include "linetrack/control/upper_level.hpp"
+#include "linetrack/drivers/camera.hpp"
+#include "linetrack/drivers/robot_interface.hpp"
+#include "linetrack/vision/intrinsics.hpp"
+#include "linetrack/vision/line_extractor.hpp"
+
+namespace linetrack::rt {
+
+/// Everything the cycle is built from (nominal calibration only; never the truth).
+struct CycleSetup {
+  std::chrono::nanoseconds period{20'000'000};
+  control::DhParameters dh;
+  control::JointLimits limits;
+  control::CameraMount mount;
+  control::ReferencePathConfig reference;
+  vision::Intrinsics intrinsics;
+  vision::ExtractorConfig extractor;
+  control::UpperLevelConfig upper;
+  control::FeedforwardModel feedforward;
+  /// false: the desired joint positions are sent as they are (no lower level).
+  bool feedforward_enabled = true;
+};
+
+/// The drivers the cycle talks to.
+struct CycleDrivers {
+  drivers::RobotInterface& robot;
+  drivers::Camera& camera;
+};
+
+/// What one cycle did; plain data for telemetry, CSV and evaluation.
+struct CycleRecord {
+  std::int64_t tick = 0;
+  std::chrono::nanoseconds stamp{0};
+  drivers::DriverStatus robot_status = drivers::DriverStatus::kOk;
+  control::JointVector q_measured = control::JointVector::Zero();
+  control::JointVector q_desired = control::JointVector::Zero();
+  control::JointVector q_command = control::JointVector::Zero();
+  bool frame = false;
+  std::uint64_t frame_id = 0;
+  std::size_t rows_ok = 0;
+  std::size_t rows_failed = 0;
+  std::array<std::uint32_t, vision::kRowStatusCount> row_status{};
+  /// Measured line column in the middle row minus the image centre (px); NaN if not measured.
+  double measured_pixel_error_px = 0.0;
+  control::LimitReport limits;
+  bool ik_failed = false;
+  /// Version of the calibration parameter set used this cycle.
+  std::uint64_t params_version = 0;
+};
+
+class Cycle {
+ public:
+  Cycle(const CycleSetup& setup, CycleDrivers drivers);
+
+  /// Prepares a run from rest at the measured joints @p q (no allocation).
+  void start_rt(const control::JointVector& q) noexcept;
+
+  /// Runs step @p tick. RT-safe: no allocation, no locks, no logging, no exceptions.
+  CycleRecord step_rt(std::int64_t tick, const control::CalibrationParams& params) noexcept;
+
+  [[nodiscard]] const control::ArmKinematics& kinematics() const noexcept { return kinematics_; }
+  [[nodiscard]] const control::ReferencePath& reference() const noexcept { return reference_; }
+  [[nodiscard]] const control::UpperLevel& upper_level() const noexcept { return upper_; }
+  [[nodiscard]] const control::CameraModule& camera_module() const noexcept { return camera_module_; }
+  [[nodiscard]] const CycleSetup& setup() const noexcept { return setup_; }
+
+ private:
+  void measure_frame_rt(const drivers::FrameInfo& info, const control::CalibrationParams& params,
+                        CycleRecord& record) noexcept;
+  [[nodiscard]] std::size_t horizon() const noexcept;
+
+  CycleSetup setup_;
+  CycleDrivers drivers_;
+  control::ArmKinematics kinematics_;
+  control::ReferencePath reference_;
+  control::CameraModule camera_module_;
+  control::UpperLevel upper_;
+  vision::LineExtractor extractor_;
+  control::SetpointLimiter limiter_;
+  control::PoseHistory history_;
+  control::DesiredWindow window_;
+  control::LookaheadRows rows_;
+  std::array<control::JointVector, control::kMaxPastTaps> past_desired_{};
+  std::array<double, control::kMaxLookahead + 1> last_column_{};
+};
+
+}  // namespace linetrack::rt

@@ -1,0 +1,151 @@
+#include "linetrack/rt/cycle.hpp"
+
+#include <cmath>
+#include <limits>
+
+namespace linetrack::rt {
+namespace {
+
+control::JointVector to_vector(const drivers::JointArray& a) noexcept {
+  control::JointVector q;
+  for (std::size_t j = 0; j < control::kJoints; ++j) {
+    q[static_cast<Eigen::Index>(j)] = a[j];
+  }
+  return q;
+}
+
+}  // namespace
+
+Cycle::Cycle(const CycleSetup& setup, CycleDrivers drivers)
+    : setup_(setup),
+      drivers_(drivers),
+      kinematics_(setup_.dh),
+      reference_(setup_.reference),
+      camera_module_(kinematics_, setup_.mount, setup_.reference.work_frame),
+      upper_(reference_, camera_module_, setup_.upper, setup_.period),
+      extractor_(setup_.extractor),
+      limiter_(setup_.limits, static_cast<double>(setup_.period.count()) * 1e-9) {}
+
+std::size_t Cycle::horizon() const noexcept {
+  return setup_.feedforward_enabled ? setup_.feedforward.future_taps : 0;
+}
+
+void Cycle::start_rt(const control::JointVector& q) noexcept {
+  limiter_.reset_rt(q);
+  history_.clear_rt();
+  past_desired_.fill(q);
+  last_column_.fill(-1.0);
+  const control::Vec3 tcp_work = setup_.reference.work_frame.inverse() *
+                                 (kinematics_.forward_rt(q) * setup_.mount.flange_to_tcp).translation();
+  upper_.reset_rt(tcp_work.y());
+}
+
+void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
+                             const control::CalibrationParams& params,
+                             CycleRecord& record) noexcept {
+  record.frame = true;
+  record.frame_id = info.frame_id;
+  control::Pose camera;
+  if (!camera_module_.camera_pose_at_rt(history_, info.trigger_stamp, params, camera)) {
+    record.rows_failed = rows_.count;
+    return;
+  }
+  // The step a frame belongs to is the trigger stamp in periods (stamps are tick x period).
+  const std::int64_t j = (info.trigger_stamp + setup_.period / 2) / setup_.period;
+  upper_.plan_rt(j, camera, params, rows_);
+  const vision::Intrinsics& in = setup_.intrinsics;
+  for (std::size_t i = 0; i < rows_.count; ++i) {
+    const double row = in.row_of(rows_.eta[i]);
+    const auto r0 = static_cast<int>(std::floor(row));
+    vision::RowStatus status = vision::RowStatus::kOutsideImage;
+    double column = 0.0;
+    if (rows_.valid[i] && r0 >= 0 && r0 + 1 < info.height) {
+      const double predicted = in.column_of(rows_.xi[i]);
+      std::array<vision::RowMeasurement, 2> m{};
+      for (int k = 0; k < 2; ++k) {
+        const auto pixels = drivers_.camera.row_rt(r0 + k);
+        m[static_cast<std::size_t>(k)] = extractor_.measure_rt(pixels, predicted);
+        if (m[static_cast<std::size_t>(k)].status != vision::RowStatus::kOk) {
+          // One bounded retry over the whole row (the prediction may be off after a jump).
+          m[static_cast<std::size_t>(k)] = extractor_.measure_rt(pixels, -1.0);
+        }
+      }
+      status = m[0].status != vision::RowStatus::kOk ? m[0].status : m[1].status;
+      const double w = row - r0;
+      column = (1.0 - w) * m[0].column_px + w * m[1].column_px;
+    }
+    ++record.row_status[static_cast<std::size_t>(status)];
+    rows_.valid[i] = status == vision::RowStatus::kOk;
+    if (rows_.valid[i]) {
+      rows_.xi[i] = in.xi_of(column);  // eta stays the planned (fractional) row
+      last_column_[i] = column;
+      ++record.rows_ok;
+    } else {
+      ++record.rows_failed;
+    }
+  }
+  record.measured_pixel_error_px = rows_.valid[0] ? last_column_[0] - in.cx_px
+                                                  : std::numeric_limits<double>::quiet_NaN();
+  upper_.update_rt(j, camera, rows_, params);
+}
+
+CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& params) noexcept {
+  CycleRecord record;
+  record.tick = tick;
+  record.stamp = tick * setup_.period;
+  record.params_version = params.version;
+  record.measured_pixel_error_px = std::numeric_limits<double>::quiet_NaN();
+
+  drivers::JointSample sample;
+  record.robot_status = drivers_.robot.read_joints_rt(sample);
+  if (record.robot_status == drivers::DriverStatus::kOk) {
+    record.q_measured = to_vector(sample.position);
+    history_.push_rt(sample.stamp, record.q_measured);
+  } else {
+    record.q_measured = limiter_.last();
+  }
+
+  drivers::FrameInfo info;
+  if (drivers_.camera.try_take_frame_rt(info) == drivers::DriverStatus::kOk) {
+    measure_frame_rt(info, params, record);
+  }
+
+  // Desired joints for steps tick .. tick + H (IK of the desired flange poses, each seeded by
+  // its predecessor so the branch stays continuous), and the past desired for the filter.
+  const std::size_t h = horizon();
+  control::JointVector seed = past_desired_[0];
+  for (std::size_t i = 0; i <= h; ++i) {
+    control::JointVector q;
+    const control::Pose flange = upper_.desired_flange_rt(tick + static_cast<std::int64_t>(i));
+    if (kinematics_.inverse_nearest_rt(flange, seed, setup_.limits, q) != control::IkResult::kOk) {
+      q = seed;  // hold: never jump to another branch or outside the limits
+      record.ik_failed = true;
+    }
+    window_.at(static_cast<std::ptrdiff_t>(i)) = q;
+    seed = q;
+  }
+  for (std::size_t m = 1; m <= setup_.feedforward.past_taps; ++m) {
+    window_.at(-static_cast<std::ptrdiff_t>(m)) = past_desired_[m - 1];
+  }
+  record.q_desired = window_.at(0);
+
+  const control::JointVector target = setup_.feedforward_enabled
+                                          ? control::apply_feedforward_rt(setup_.feedforward, window_)
+                                          : window_.at(0);
+  record.q_command = limiter_.apply_rt(target, record.limits);
+
+  drivers::JointSetpoint setpoint;
+  setpoint.stamp = record.stamp;
+  for (std::size_t j = 0; j < control::kJoints; ++j) {
+    setpoint.position[j] = record.q_command[static_cast<Eigen::Index>(j)];
+  }
+  drivers_.robot.send_setpoint_rt(setpoint);
+
+  for (std::size_t m = past_desired_.size() - 1; m > 0; --m) {
+    past_desired_[m] = past_desired_[m - 1];
+  }
+  past_desired_[0] = record.q_desired;
+  return record;
+}
+
+}  // namespace linetrack::rt

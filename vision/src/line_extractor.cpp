@@ -1,0 +1,117 @@
+#include "linetrack/vision/line_extractor.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace linetrack::vision {
+
+std::string_view to_string(RowStatus status) noexcept {
+  switch (status) {
+    case RowStatus::kOk:
+      return "ok";
+    case RowStatus::kOutsideImage:
+      return "outside_image";
+    case RowStatus::kNoContrast:
+      return "no_contrast";
+    case RowStatus::kBadWidth:
+      return "bad_width";
+    case RowStatus::kAtWindowBorder:
+      return "at_window_border";
+  }
+  return "unknown";
+}
+
+RowMeasurement LineExtractor::measure_rt(std::span<const std::uint8_t> row,
+                                         double predicted_column) const noexcept {
+  RowMeasurement m;
+  const int width = static_cast<int>(row.size());
+  int lo = 0;
+  int hi = width - 1;
+  if (predicted_column >= 0.0) {
+    const auto c = static_cast<int>(std::lround(predicted_column));
+    lo = std::max(0, c - config_.search_halfwidth_px);
+    hi = std::min(width - 1, c + config_.search_halfwidth_px);
+  }
+  if (hi - lo < 4) {
+    m.status = RowStatus::kOutsideImage;
+    return m;
+  }
+  auto px = [&](int u) { return static_cast<double>(row[static_cast<std::size_t>(u)]); };
+
+  // Darkest point of a 3-tap smoothed profile, brightest as background reference.
+  int u_min = lo + 1;
+  double v_min = 1e9;
+  double v_max = -1e9;
+  for (int u = lo + 1; u < hi; ++u) {
+    const double v = (px(u - 1) + 2.0 * px(u) + px(u + 1)) * 0.25;
+    if (v < v_min) {
+      v_min = v;
+      u_min = u;
+    }
+    v_max = std::max(v_max, v);
+  }
+  // Background: mean of the pixels clearly outside the dark run.
+  const double exclude = config_.max_width_px * 0.5 + config_.edge_margin_px + 2.0;
+  double bg_sum = 0.0;
+  int bg_n = 0;
+  for (int u = lo; u <= hi; ++u) {
+    if (std::abs(u - u_min) > exclude) {
+      bg_sum += px(u);
+      ++bg_n;
+    }
+  }
+  const double background = bg_n >= 4 ? bg_sum / bg_n : v_max;
+  m.contrast = background - v_min;
+  if (m.contrast < config_.min_contrast) {
+    m.status = RowStatus::kNoContrast;
+    return m;
+  }
+  // Half-level crossings left and right of the minimum, linearly interpolated.
+  const double half = background - 0.5 * m.contrast;
+  int ul = u_min;
+  while (ul > lo && px(ul) < half) {
+    --ul;
+  }
+  int ur = u_min;
+  while (ur < hi && px(ur) < half) {
+    ++ur;
+  }
+  if (px(ul) < half || px(ur) < half) {
+    m.status = RowStatus::kAtWindowBorder;
+    return m;
+  }
+  const double xl = ul + (px(ul) - half) / (px(ul) - px(ul + 1));
+  const double xr = ur - (px(ur) - half) / (px(ur) - px(ur - 1));
+  m.width_px = xr - xl;
+  if (m.width_px < config_.min_width_px || m.width_px > config_.max_width_px) {
+    m.status = RowStatus::kBadWidth;
+    return m;
+  }
+  // Darkness-weighted centroid over the run plus margins; symmetric tails keep it unbiased.
+  const auto c_lo = static_cast<int>(std::floor(xl - config_.edge_margin_px));
+  const auto c_hi = static_cast<int>(std::ceil(xr + config_.edge_margin_px));
+  if (c_lo < lo || c_hi > hi) {
+    m.status = RowStatus::kAtWindowBorder;
+    return m;
+  }
+  // Fractional end weights make the window exactly [xl - e, xr + e] wide.
+  const double a = xl - config_.edge_margin_px;
+  const double b = xr + config_.edge_margin_px;
+  double sw = 0.0;
+  double swu = 0.0;
+  for (int u = c_lo; u <= c_hi; ++u) {
+    const double cover = std::clamp(std::min(u + 0.5, b) - std::max(u - 0.5, a), 0.0, 1.0);
+    const double w = (background - px(u)) * cover;
+    sw += w;
+    swu += w * u;
+  }
+  if (sw <= 0.0) {
+    m.status = RowStatus::kNoContrast;
+    return m;
+  }
+  m.column_px = swu / sw;
+  m.status = RowStatus::kOk;
+  return m;
+}
+
+}  // namespace linetrack::vision
