@@ -53,6 +53,8 @@ control:
   feedforward: true
   feedforward_file: feedforward/sim-paper.yaml   # written by `linetrack identify`
   smoothing_degree: -1
+  fusion: newest                    # repeated measurements of a step: newest | mean
+  limit_margin: 0.02
 
 identify:
   duration_s: 30.0

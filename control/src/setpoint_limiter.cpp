@@ -10,6 +10,7 @@ SetpointLimiter::SetpointLimiter(const JointLimits& limits, double period_s)
 
 void SetpointLimiter::reset_rt(const JointVector& q) noexcept {
   last_ = q;
+  previous_target_ = q;
   velocity_.setZero();
 }
 
@@ -20,7 +21,13 @@ JointVector SetpointLimiter::apply_rt(const JointVector& target, LimitReport& re
     const double a = limits_.acceleration_max[i];
     const double vmax = limits_.velocity_max[i];
     const double v_prev = velocity_[i];
-    double v = (target[i] - last_[i]) / t;
+    // Follow the target's own velocity and close any lag left by earlier limiting no faster
+    // than a braking profile allows: chasing the target position directly would overshoot and
+    // chatter between the acceleration bounds.
+    const double v_target = (target[i] - previous_target_[i]) / t;
+    const double lag = previous_target_[i] - last_[i];
+    const double catch_up = std::min(std::abs(lag) / t, std::sqrt(a * std::abs(lag)));
+    double v = v_target + std::copysign(catch_up, lag);
 
     // Highest speed from which the joint still stops before the limit with deceleration a,
     // counting the distance covered in this step: v*t + v^2/(2a) <= distance.
@@ -55,6 +62,7 @@ JointVector SetpointLimiter::apply_rt(const JointVector& target, LimitReport& re
     velocity_[i] = v;
   }
   last_ = out;
+  previous_target_ = target;
   return out;
 }
 

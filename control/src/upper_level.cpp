@@ -11,10 +11,16 @@ void DesiredLateral::reset_rt(double lateral) noexcept {
   step_.fill(-1);
 }
 
-void DesiredLateral::set_rt(std::int64_t step, double lateral) noexcept {
+void DesiredLateral::add_rt(std::int64_t step, double lateral, Fusion fusion) noexcept {
   const auto slot = static_cast<std::size_t>(step) % kCapacity;
-  lateral_[slot] = lateral;
-  step_[slot] = step;
+  if (step_[slot] != step) {
+    step_[slot] = step;
+    sum_[slot] = 0.0;
+    count_[slot] = 0;
+  }
+  sum_[slot] += lateral;
+  ++count_[slot];
+  lateral_[slot] = fusion == Fusion::kMean ? sum_[slot] / count_[slot] : lateral;
   newest_ = std::max(newest_, step);
 }
 
@@ -116,7 +122,7 @@ std::size_t UpperLevel::update_rt(std::int64_t j, const Pose& camera, const Look
         p *= ds;
       }
     }
-    desired_.set_rt(l, lateral);
+    desired_.add_rt(l, lateral, config_.fusion);
     ++updated;
   }
   return updated;

@@ -116,6 +116,13 @@ AppConfig read_schema(ConfigReader& r) {
   // Control
   c.cycle.feedforward_enabled = r.boolean("control.feedforward", true);
   c.feedforward_file = r.string("control.feedforward_file");
+  const std::string fusion = r.string("control.fusion", std::string("newest"));
+  if (fusion == "mean") {
+    c.cycle.upper.fusion = control::Fusion::kMean;
+  } else if (fusion != "newest" && r.strict()) {
+    r.out_of_range("control.fusion", "'" + fusion + "' is not one of: newest, mean");
+  }
+  c.cycle.limit_margin = r.number("control.limit_margin", {0.0, 0.5}, 0.02);
   c.cycle.upper.smoothing_degree = static_cast<int>(r.integer("control.smoothing_degree", -1, 3, -1));
 
   // Identification run

@@ -16,6 +16,16 @@ control::JointVector to_vector(const drivers::JointArray& a) noexcept {
 
 }  // namespace
 
+control::JointLimits commanded_limits(const control::JointLimits& limits, double margin) noexcept {
+  control::JointLimits l = limits;
+  const control::JointVector shrink = 0.5 * margin * (limits.position_max - limits.position_min);
+  l.position_min += shrink;
+  l.position_max -= shrink;
+  l.velocity_max *= 1.0 - margin;
+  l.acceleration_max *= 1.0 - margin;
+  return l;
+}
+
 Cycle::Cycle(const CycleSetup& setup, CycleDrivers drivers)
     : setup_(setup),
       drivers_(drivers),
@@ -24,7 +34,8 @@ Cycle::Cycle(const CycleSetup& setup, CycleDrivers drivers)
       camera_module_(kinematics_, setup_.mount, setup_.reference.work_frame),
       upper_(reference_, camera_module_, setup_.upper, setup_.period),
       extractor_(setup_.extractor),
-      limiter_(setup_.limits, static_cast<double>(setup_.period.count()) * 1e-9) {}
+      limits_(commanded_limits(setup_.limits, setup_.limit_margin)),
+      limiter_(limits_, static_cast<double>(setup_.period.count()) * 1e-9) {}
 
 std::size_t Cycle::horizon() const noexcept {
   return setup_.feedforward_enabled ? setup_.feedforward.future_taps : 0;
@@ -117,7 +128,7 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
   for (std::size_t i = 0; i <= h; ++i) {
     control::JointVector q;
     const control::Pose flange = upper_.desired_flange_rt(tick + static_cast<std::int64_t>(i));
-    if (kinematics_.inverse_nearest_rt(flange, seed, setup_.limits, q) != control::IkResult::kOk) {
+    if (kinematics_.inverse_nearest_rt(flange, seed, limits_, q) != control::IkResult::kOk) {
       q = seed;  // hold: never jump to another branch or outside the limits
       record.ik_failed = true;
     }

@@ -71,42 +71,45 @@ double LineCurve::slope_rt(double x) const noexcept {
          (3.0 * b * b - 1.0) * h * m_[i + 1] / 6.0;
 }
 
-double LineCurve::curvature_rt(double x) const noexcept {
+double LineCurve::second_derivative_rt(double x) const noexcept {
   if (x < x_.front() || x > x_.back()) {
     return 0.0;
   }
   const std::size_t i = segment(x);
   const double h = x_[i + 1] - x_[i];
-  const double a = (x_[i + 1] - x) / h;
-  const double b = (x - x_[i]) / h;
-  const double ypp = a * m_[i] + b * m_[i + 1];
+  return ((x_[i + 1] - x) * m_[i] + (x - x_[i]) * m_[i + 1]) / h;
+}
+
+double LineCurve::curvature_rt(double x) const noexcept {
   const double yp = slope_rt(x);
-  return ypp / std::pow(1.0 + yp * yp, 1.5);
+  return second_derivative_rt(x) / std::pow(1.0 + yp * yp, 1.5);
 }
 
 double LineCurve::signed_distance_rt(double x, double y) const noexcept {
-  // Closest point parameter t minimises (t - x)^2 + (y(t) - y)^2.
+  // Closest point parameter t minimises (t - x)^2 + (y(t) - y)^2 (Newton; converges in 2-3
+  // steps because the start value is within a few millimetres of the answer).
   double t = x;
-  for (int it = 0; it < 8; ++it) {
-    const double yt = y_rt(t);
-    const double d1 = slope_rt(t);
-    const double k = curvature_rt(t) * std::pow(1.0 + d1 * d1, 1.5);  // y''
+  double yt = y_rt(t);
+  double d1 = slope_rt(t);
+  for (int it = 0; it < 6; ++it) {
     const double g = (t - x) + (yt - y) * d1;
-    const double gp = 1.0 + d1 * d1 + (yt - y) * k;
+    const double gp = 1.0 + d1 * d1 + (yt - y) * second_derivative_rt(t);
     if (gp <= 1e-12) {
       break;
     }
     const double step = g / gp;
     t -= step;
-    if (std::abs(step) < 1e-13) {
+    yt = y_rt(t);
+    d1 = slope_rt(t);
+    if (std::abs(step) < 1e-11) {
       break;
     }
   }
   const double dx = x - t;
-  const double dy = y - y_rt(t);
-  const double dist = std::hypot(dx, dy);
+  const double dy = y - yt;
+  const double dist = std::sqrt(dx * dx + dy * dy);
   // Sign: side of the tangent normal (-slope, 1).
-  return (-slope_rt(t) * dx + dy) >= 0.0 ? dist : -dist;
+  return (-d1 * dx + dy) >= 0.0 ? dist : -dist;
 }
 
 double LineCurve::min_radius() const {

@@ -14,15 +14,12 @@ std::uint64_t splitmix64(std::uint64_t x) noexcept {
   return x ^ (x >> 31U);
 }
 
-/// Two independent standard normals for one pixel pair (Box-Muller).
-std::array<double, 2> gaussian_pair(std::uint64_t seed, std::uint64_t frame, std::uint64_t row,
-                                    std::uint64_t pair) noexcept {
+/// Index into the noise table for one pixel: a hash of (seed, frame, row, column).
+std::size_t noise_index(std::uint64_t seed, std::uint64_t frame, std::uint64_t row,
+                        std::uint64_t column) noexcept {
   const std::uint64_t h =
-      splitmix64(seed ^ splitmix64(frame * 0x100000001B3ULL ^ splitmix64(row * 0x10001ULL + pair)));
-  const double u1 = (static_cast<double>(h >> 40U) + 0.5) / 16777216.0;  // (0, 1)
-  const double u2 = static_cast<double>((h >> 16U) & 0xFFFFFFULL) / 16777216.0;
-  const double r = std::sqrt(-2.0 * std::log(u1));
-  return {r * std::cos(2.0 * std::numbers::pi * u2), r * std::sin(2.0 * std::numbers::pi * u2)};
+      splitmix64(seed ^ splitmix64(frame * 0x100000001B3ULL ^ splitmix64((row << 16U) + column)));
+  return static_cast<std::size_t>(h & (kNoiseTableSize - 1));
 }
 
 /// Integral of the blurred box profile 0.5*(erf((d+w/2)/(sqrt2 s)) - erf((d-w/2)/(sqrt2 s))).
@@ -45,7 +42,17 @@ double coverage(double d0, double d1, double w, double s) noexcept {
 
 LineRenderer::LineRenderer(const LineCurve& curve, const vision::Intrinsics& intrinsics,
                            const RenderConfig& config)
-    : curve_(curve), intrinsics_(intrinsics), config_(config) {}
+    : curve_(curve), intrinsics_(intrinsics), config_(config), noise_(kNoiseTableSize) {
+  // Standard normal samples (Box-Muller on splitmix64 output), drawn once per seed.
+  for (std::size_t i = 0; i < kNoiseTableSize; i += 2) {
+    const std::uint64_t h = splitmix64(config_.seed * 0x9E3779B97F4A7C15ULL + i);
+    const double u1 = (static_cast<double>(h >> 40U) + 0.5) / 16777216.0;  // (0, 1)
+    const double u2 = static_cast<double>((h >> 16U) & 0xFFFFFFULL) / 16777216.0;
+    const double r = std::sqrt(-2.0 * std::log(u1));
+    noise_[i] = r * std::cos(2.0 * std::numbers::pi * u2);
+    noise_[i + 1] = r * std::sin(2.0 * std::numbers::pi * u2);
+  }
+}
 
 void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame_id, int row,
                                  std::span<std::uint8_t> out) const noexcept {
@@ -93,28 +100,23 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
     }
   }
   const double contrast = config_.background - config_.line_grey;
-  for (int u = 0; u < n_px; u += 2) {
-    const auto noise = gaussian_pair(config_.seed, frame_id, static_cast<std::uint64_t>(row),
-                                     static_cast<std::uint64_t>(u / 2));
-    for (int k = 0; k < 2 && u + k < n_px; ++k) {
-      const int p = u + k;
-      double cov = 0.0;
-      if (touched[static_cast<std::size_t>(p)]) {
-        double sum = 0.0;
-        for (std::size_t m = 0; m < poses.count; ++m) {
-          const PlanePoint a = plane_point(poses.camera_in_work[m], p - 0.5);
-          const PlanePoint b = plane_point(poses.camera_in_work[m], p + 0.5);
-          const double s_m = std::max(1e-6, config_.blur_sigma_px * a.depth / intrinsics_.fx_px);
-          sum += coverage(curve_.signed_distance_rt(a.x, a.y), curve_.signed_distance_rt(b.x, b.y),
-                          config_.line_width_m, s_m);
-        }
-        cov = sum / static_cast<double>(poses.count);
+  for (int p = 0; p < n_px; ++p) {
+    double cov = 0.0;
+    if (touched[static_cast<std::size_t>(p)]) {
+      double sum = 0.0;
+      for (std::size_t m = 0; m < poses.count; ++m) {
+        const PlanePoint a = plane_point(poses.camera_in_work[m], p - 0.5);
+        const PlanePoint b = plane_point(poses.camera_in_work[m], p + 0.5);
+        const double s_m = std::max(1e-6, config_.blur_sigma_px * a.depth / intrinsics_.fx_px);
+        sum += coverage(curve_.signed_distance_rt(a.x, a.y), curve_.signed_distance_rt(b.x, b.y),
+                        config_.line_width_m, s_m);
       }
-      const double v = config_.background - contrast * cov +
-                       config_.noise_sigma * noise[static_cast<std::size_t>(k)];
-      out[static_cast<std::size_t>(p)] =
-          static_cast<std::uint8_t>(std::clamp(std::lround(v), 0L, 255L));
+      cov = sum / static_cast<double>(poses.count);
     }
+    const double noise = noise_[noise_index(config_.seed, frame_id, static_cast<std::uint64_t>(row),
+                                            static_cast<std::uint64_t>(p))];
+    const double v = config_.background - contrast * cov + config_.noise_sigma * noise;
+    out[static_cast<std::size_t>(p)] = static_cast<std::uint8_t>(std::clamp(v + 0.5, 0.0, 255.0));
   }
 }
 

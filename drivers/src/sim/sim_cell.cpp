@@ -142,7 +142,7 @@ void SimCell::restart(const control::JointVector& q) noexcept {
   setpoint_ = q;
   last_cmd_ = q;
   last_cmd_velocity_.setZero();
-  have_last_cmd_ = false;
+  have_last_cmd_ = true;  // at rest: the first setpoint is checked against the true position
   setpoint_this_cycle_ = false;
   frame_taken_tick_ = -1;
   last_frame_offered_ = -1;

@@ -33,6 +33,7 @@ class SetpointLimiter {
   JointLimits limits_;
   double period_s_;
   JointVector last_ = JointVector::Zero();
+  JointVector previous_target_ = JointVector::Zero();
   JointVector velocity_ = JointVector::Zero();
 };
 

@@ -22,8 +22,15 @@ struct LookaheadRows {
   std::array<bool, kMaxLookahead + 1> valid{};
 };
 
+/// How repeated measurements of one step (seen in several frames) become its desired position.
+enum class Fusion : std::uint8_t {
+  kNewest,  ///< the newest frame's measurement replaces older ones (paper, eq. 1)
+  kMean,    ///< the mean of all measurements so far: less jitter between cycles at high rates
+};
+
 struct UpperLevelConfig {
   std::size_t lookahead_steps = 7;
+  Fusion fusion = Fusion::kNewest;
   /// Degree of a least-squares polynomial (lateral over along-track) through the points of one
   /// frame before they become desired positions; -1 uses every point as measured (eq. 1).
   int smoothing_degree = -1;
@@ -34,12 +41,15 @@ class DesiredLateral {
  public:
   static constexpr std::size_t kCapacity = 256;
   void reset_rt(double lateral) noexcept;
-  void set_rt(std::int64_t step, double lateral) noexcept;
+  /// Adds a measurement of @p step, fused with earlier ones of the same step by @p fusion.
+  void add_rt(std::int64_t step, double lateral, Fusion fusion) noexcept;
   [[nodiscard]] double get_rt(std::int64_t step) const noexcept;
   [[nodiscard]] std::int64_t newest_step() const noexcept { return newest_; }
 
  private:
   std::array<double, kCapacity> lateral_{};
+  std::array<double, kCapacity> sum_{};
+  std::array<std::uint32_t, kCapacity> count_{};
   std::array<std::int64_t, kCapacity> step_{};
   std::int64_t newest_ = -1;
   double initial_ = 0.0;

@@ -36,7 +36,13 @@ struct CycleSetup {
   control::FeedforwardModel feedforward;
   /// false: the desired joint positions are sent as they are (no lower level).
   bool feedforward_enabled = true;
+  /// Fraction of the joint limits kept in reserve by the setpoint limiter (encoder noise and
+  /// quantisation make the measured start differ slightly from the robot's own setpoint).
+  double limit_margin = 0.02;
 };
+
+/// The limits the cycle commands within: @p limits shrunk by @p margin.
+control::JointLimits commanded_limits(const control::JointLimits& limits, double margin) noexcept;
 
 /// The drivers the cycle talks to.
 struct CycleDrivers {
@@ -93,6 +99,7 @@ class Cycle {
   control::CameraModule camera_module_;
   control::UpperLevel upper_;
   vision::LineExtractor extractor_;
+  control::JointLimits limits_;
   control::SetpointLimiter limiter_;
   control::PoseHistory history_;
   control::DesiredWindow window_;

@@ -16,6 +16,7 @@ class LineCurve {
   /// Lateral position y at along-track x (linear extension beyond the ends). RT-safe.
   [[nodiscard]] double y_rt(double x) const noexcept;
   [[nodiscard]] double slope_rt(double x) const noexcept;
+  [[nodiscard]] double second_derivative_rt(double x) const noexcept;
   [[nodiscard]] double curvature_rt(double x) const noexcept;
   /// Signed distance of (x, y) from the curve (positive on the +y side), exact (Newton on the
   /// closest point). RT-safe.

@@ -2,12 +2,14 @@
 /// @file
 /// Renders rows of the simulated camera image: a dark cable on a bright work plane seen through
 /// a pinhole camera, with anti-aliased edges, Gaussian optical blur, optional motion blur and
-/// Gaussian pixel noise. Noise comes from a counter-based generator keyed by (frame, row, column),
+/// Gaussian pixel noise. The noise of a pixel is a table of 2^16 standard normal samples indexed
+/// by a hash of (seed, frame, row, column): independent of the order in which rows are rendered,
 /// so rendering only the requested rows gives exactly the pixels of a full-frame render.
 
 #include <array>
 #include <cstdint>
 #include <span>
+#include <vector>
 
 #include "linetrack/control/types.hpp"
 #include "linetrack/drivers/sim/line_curve.hpp"
@@ -25,6 +27,7 @@ struct RenderConfig {
 };
 
 inline constexpr std::size_t kMaxMotionSamples = 16;
+inline constexpr std::size_t kNoiseTableSize = std::size_t{1} << 16U;
 
 /// Camera poses (in the frame of the true work plane, z = 0 on the plane) spread over one
 /// exposure; a single pose means no motion blur.
@@ -50,6 +53,7 @@ class LineRenderer {
   const LineCurve& curve_;
   vision::Intrinsics intrinsics_;
   RenderConfig config_;
+  std::vector<double> noise_;
 };
 
 }  // namespace linetrack::drivers::sim
