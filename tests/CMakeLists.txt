@@ -9,3 +9,11 @@ function(linetrack_test name)
     LINETRACK_BINARY="$<TARGET_FILE:linetrack>")
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 endfunction()
+
+linetrack_test(control_tests control/kinematics_test.cpp control/setpoint_limiter_test.cpp
+  control/feedforward_test.cpp control/camera_module_test.cpp)
+linetrack_test(vision_tests vision/line_extractor_test.cpp)
+linetrack_test(drivers_tests drivers/sim_cell_test.cpp)
+linetrack_test(rt_cycle_allocation_test rt/cycle_allocation_test.cpp)
+linetrack_test(firmware_tests firmware/config_test.cpp firmware/run_test.cpp)
+add_dependencies(firmware_tests linetrack)

@@ -50,38 +50,50 @@ RowMeasurement LineExtractor::measure_rt(std::span<const std::uint8_t> row,
     }
     v_max = std::max(v_max, v);
   }
-  // Background: mean of the pixels clearly outside the dark run.
-  const double exclude = config_.max_width_px * 0.5 + config_.edge_margin_px + 2.0;
-  double bg_sum = 0.0;
-  int bg_n = 0;
-  for (int u = lo; u <= hi; ++u) {
-    if (std::abs(u - u_min) > exclude) {
-      bg_sum += px(u);
-      ++bg_n;
+  // Background: first the brightest (smoothed) level, then the mean of the pixels outside the
+  // dark run found with it, so that a wide run cannot pull the estimate down.
+  double background = v_max;
+  double xl = 0.0;
+  double xr = 0.0;
+  for (int pass = 0; pass < 2; ++pass) {
+    m.contrast = background - v_min;
+    if (m.contrast < config_.min_contrast) {
+      m.status = RowStatus::kNoContrast;
+      return m;
     }
+    // Half-level crossings left and right of the minimum, linearly interpolated.
+    const double half = background - 0.5 * m.contrast;
+    int ul = u_min;
+    while (ul > lo && px(ul) < half) {
+      --ul;
+    }
+    int ur = u_min;
+    while (ur < hi && px(ur) < half) {
+      ++ur;
+    }
+    if (px(ul) < half || px(ur) < half) {
+      m.status = RowStatus::kAtWindowBorder;
+      return m;
+    }
+    xl = ul + (px(ul) - half) / (px(ul) - px(ul + 1));
+    xr = ur - (px(ur) - half) / (px(ur) - px(ur - 1));
+    if (pass == 1) {
+      break;
+    }
+    const double keep_out = config_.edge_margin_px + 2.0;
+    double sum = 0.0;
+    int n = 0;
+    for (int u = lo; u <= hi; ++u) {
+      if (u < xl - keep_out || u > xr + keep_out) {
+        sum += px(u);
+        ++n;
+      }
+    }
+    if (n < 4) {
+      break;
+    }
+    background = sum / n;
   }
-  const double background = bg_n >= 4 ? bg_sum / bg_n : v_max;
-  m.contrast = background - v_min;
-  if (m.contrast < config_.min_contrast) {
-    m.status = RowStatus::kNoContrast;
-    return m;
-  }
-  // Half-level crossings left and right of the minimum, linearly interpolated.
-  const double half = background - 0.5 * m.contrast;
-  int ul = u_min;
-  while (ul > lo && px(ul) < half) {
-    --ul;
-  }
-  int ur = u_min;
-  while (ur < hi && px(ur) < half) {
-    ++ur;
-  }
-  if (px(ul) < half || px(ur) < half) {
-    m.status = RowStatus::kAtWindowBorder;
-    return m;
-  }
-  const double xl = ul + (px(ul) - half) / (px(ul) - px(ul + 1));
-  const double xr = ur - (px(ur) - half) / (px(ur) - px(ur - 1));
   m.width_px = xr - xl;
   if (m.width_px < config_.min_width_px || m.width_px > config_.max_width_px) {
     m.status = RowStatus::kBadWidth;

@@ -1,0 +1,91 @@
+#include "linetrack/control/setpoint_limiter.hpp"
+
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "../property_count.hpp"
+
+namespace linetrack::control {
+namespace {
+
+JointLimits limits() {
+  JointLimits l;
+  l.position_min = JointVector::Constant(-1.0);
+  l.position_max = JointVector::Constant(1.0);
+  l.velocity_max = JointVector::Constant(2.0);
+  l.acceleration_max = JointVector::Constant(10.0);
+  return l;
+}
+
+TEST(SetpointLimiter, FeasibleTargetsPassUnchanged) {
+  SetpointLimiter lim(limits(), 0.01);
+  lim.reset_rt(JointVector::Zero());
+  for (int k = 1; k < 200; ++k) {
+    const double t = k * 0.01;
+    const JointVector target = JointVector::Constant(0.3 * (1.0 - std::cos(t)));  // starts at rest
+    LimitReport r;
+    const JointVector out = lim.apply_rt(target, r);
+    EXPECT_FALSE(r.any()) << "k=" << k;
+    EXPECT_NEAR((out - target).norm(), 0.0, 1e-12);
+  }
+}
+
+// Property: whatever the targets (jumps, noise, outside the range), the output respects position,
+// velocity and acceleration limits.
+TEST(SetpointLimiter, RandomTargetsNeverBreakLimits) {
+  const double t = 0.004;
+  const JointLimits l = limits();
+  std::mt19937_64 rng(42);
+  std::uniform_real_distribution<double> u(-3.0, 3.0);
+  const std::size_t runs = tests::property_count(50);
+  for (std::size_t run = 0; run < runs; ++run) {
+    SetpointLimiter lim(l, t);
+    JointVector prev = JointVector::Zero();
+    JointVector v_prev = JointVector::Zero();
+    lim.reset_rt(prev);
+    for (int k = 0; k < 2000; ++k) {
+      JointVector target;
+      for (int j = 0; j < 6; ++j) {
+        target[j] = (k / 100) % 2 == 0 ? u(rng) : 0.9 * std::sin(k * 0.05 * (j + 1));
+      }
+      LimitReport r;
+      const JointVector out = lim.apply_rt(target, r);
+      const JointVector v = (out - prev) / t;
+      for (int j = 0; j < 6; ++j) {
+        ASSERT_GE(out[j], l.position_min[j] - 1e-12);
+        ASSERT_LE(out[j], l.position_max[j] + 1e-12);
+        ASSERT_LE(std::abs(v[j]), l.velocity_max[j] + 1e-9);
+        ASSERT_LE(std::abs(v[j] - v_prev[j]) / t, l.acceleration_max[j] * (1 + 1e-9));
+      }
+      prev = out;
+      v_prev = v;
+    }
+  }
+}
+
+TEST(SetpointLimiter, ConvergesToAStepWithoutChatter) {
+  const double t = 0.004;
+  SetpointLimiter lim(limits(), t);
+  lim.reset_rt(JointVector::Zero());
+  const JointVector target = JointVector::Constant(0.5);
+  JointVector out;
+  int sign_changes = 0;
+  double prev_v = 0.0;
+  JointVector prev = JointVector::Zero();
+  for (int k = 0; k < 1000; ++k) {
+    LimitReport r;
+    out = lim.apply_rt(target, r);
+    const double v = (out[0] - prev[0]) / t;
+    if (std::abs(v) > 1e-9 && std::abs(prev_v) > 1e-9 && (v > 0) != (prev_v > 0)) {
+      ++sign_changes;
+    }
+    prev_v = v;
+    prev = out;
+  }
+  EXPECT_NEAR(out[0], 0.5, 1e-9);
+  EXPECT_LE(sign_changes, 1) << "the limiter oscillated around the target";
+}
+
+}  // namespace
+}  // namespace linetrack::control

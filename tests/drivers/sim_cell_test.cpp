@@ -1,0 +1,116 @@
+#include "linetrack/drivers/sim/sim_cell.hpp"
+
+#include <gtest/gtest.h>
+
+#include <vector>
+
+#include "linetrack/firmware/app_config.hpp"
+
+namespace linetrack::drivers::sim {
+namespace {
+
+firmware::AppConfig paper_config(const std::vector<std::string>& overrides = {}) {
+  return firmware::load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-paper.yaml",
+                                   overrides);
+}
+
+TEST(LineCurve, PassesThroughItsPointsAndMeasuresDistance) {
+  const std::vector<std::array<double, 2>> pts{{0.0, 0.0}, {0.1, 0.02}, {0.2, -0.01}, {0.4, 0.0}};
+  const LineCurve c(pts);
+  for (const auto& p : pts) {
+    EXPECT_NEAR(c.y_rt(p[0]), p[1], 1e-12);
+  }
+  // A point straight above a locally straight part: distance = offset * cos(slope angle).
+  const double x = 0.3;
+  const double d = c.signed_distance_rt(x, c.y_rt(x) + 0.001);
+  const double slope = c.slope_rt(x);
+  EXPECT_NEAR(d, 0.001 / std::sqrt(1.0 + slope * slope), 2e-6);
+  EXPECT_LT(c.signed_distance_rt(x, c.y_rt(x) - 0.001), 0.0);
+}
+
+TEST(JointDynamics, DeadTimeAndUnitGain) {
+  JointDynamicsConfig cfg;
+  cfg.dead_time_steps = 3;
+  cfg.bandwidth_hz = 4.0;
+  cfg.damping = 0.8;
+  JointDynamics j(cfg, 0.01, 10);
+  j.reset(0.0);
+  std::vector<double> y;
+  for (int k = 0; k < 300; ++k) {
+    j.command(1.0);  // a step commanded at k = 0
+    j.begin_cycle();
+    for (int s = 0; s < 10; ++s) {
+      j.substep();
+    }
+    y.push_back(j.position());
+  }
+  for (int k = 0; k < 3; ++k) {
+    EXPECT_EQ(y[static_cast<std::size_t>(k)], 0.0) << "moved during the dead time, k=" << k;
+  }
+  EXPECT_GT(y[3], 0.0);
+  EXPECT_NEAR(y.back(), 1.0, 1e-9);
+}
+
+TEST(SimCell, LazyRowsEqualTheFullFrame) {
+  const firmware::AppConfig c = paper_config({"sim.camera.motion_blur_samples=4"});
+  const control::JointVector q0 = firmware::start_joints(c);
+  SimCell a(c.sim, q0);
+  SimCell b(c.sim, q0);
+  for (int k = 0; k < 3; ++k) {
+    a.advance_rt();
+    b.advance_rt();
+  }
+  FrameInfo fa;
+  FrameInfo fb;
+  ASSERT_EQ(a.camera().try_take_frame_rt(fa), DriverStatus::kOk);
+  ASSERT_EQ(b.camera().try_take_frame_rt(fb), DriverStatus::kOk);
+  EXPECT_EQ(fa.frame_id, fb.frame_id);
+  // a: every row top to bottom (the full frame); b: a few rows in another order.
+  std::vector<std::vector<std::uint8_t>> full;
+  for (int r = 0; r < fa.height; ++r) {
+    const auto px = a.camera().row_rt(r);
+    full.emplace_back(px.begin(), px.end());
+  }
+  for (int r : {500, 287, 13, 288, 575, 0}) {
+    const auto px = b.camera().row_rt(r);
+    ASSERT_EQ(std::vector<std::uint8_t>(px.begin(), px.end()), full[static_cast<std::size_t>(r)])
+        << "row " << r;
+  }
+  EXPECT_TRUE(b.camera().row_rt(fa.height).empty());
+  // The frame is not offered twice.
+  EXPECT_EQ(a.camera().try_take_frame_rt(fa), DriverStatus::kNoData);
+}
+
+TEST(SimCell, EncodersAreQuantisedAndTheTruthStaysHidden) {
+  const firmware::AppConfig c = paper_config({"sim.robot.encoder_noise_rad=0"});
+  const control::JointVector q0 = firmware::start_joints(c);
+  SimCell cell(c.sim, q0);
+  cell.advance_rt();
+  JointSample s;
+  ASSERT_EQ(cell.robot().read_joints_rt(s), DriverStatus::kOk);
+  const double step = 2.0 * M_PI / c.sim.encoder_counts_per_rev;
+  for (std::size_t j = 0; j < 6; ++j) {
+    const double counts = s.position[j] / step;
+    EXPECT_NEAR(counts, std::round(counts), 1e-6);
+    EXPECT_LE(std::abs(s.position[j] - cell.true_joints()[static_cast<Eigen::Index>(j)]), step);
+  }
+}
+
+TEST(SimCell, CountsSetpointsThatBreakLimits) {
+  const firmware::AppConfig c = paper_config();
+  const control::JointVector q0 = firmware::start_joints(c);
+  SimCell cell(c.sim, q0);
+  JointSetpoint sp;
+  for (std::size_t j = 0; j < 6; ++j) {
+    sp.position[j] = q0[static_cast<Eigen::Index>(j)];
+  }
+  sp.position[0] += 0.5;  // 25 rad/s in one 20 ms step
+  cell.robot().send_setpoint_rt(sp);
+  cell.advance_rt();
+  EXPECT_GE(cell.stats().velocity_limit_violations, 1U);
+  cell.advance_rt();  // no setpoint this cycle
+  EXPECT_EQ(cell.stats().missing_setpoints, 1U);
+}
+
+}  // namespace
+}  // namespace linetrack::drivers::sim

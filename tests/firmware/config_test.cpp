@@ -1,0 +1,187 @@
+#include "linetrack/firmware/app_config.hpp"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+namespace linetrack::firmware {
+namespace {
+
+using ::testing::HasSubstr;
+
+std::string read_file(const std::string& path) {
+  std::ifstream in(path);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+class ConfigTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = std::filesystem::temp_directory_path() /
+           ("linetrack-config-" + std::to_string(::getpid()) + "-" +
+            ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    std::filesystem::create_directories(dir_ / "feedforward");
+    const std::string src = LINETRACK_SOURCE_DIR;
+    paper_ = read_file(src + "/config/sim-paper.yaml");
+    std::filesystem::copy_file(src + "/config/feedforward/sim-paper.yaml",
+                               dir_ / "feedforward" / "sim-paper.yaml");
+  }
+  void TearDown() override { std::filesystem::remove_all(dir_); }
+
+  /// Writes the paper config with @p from replaced by @p to; returns the path.
+  std::string variant(const std::string& from, const std::string& to) {
+    std::string text = paper_;
+    const auto pos = text.find(from);
+    EXPECT_NE(pos, std::string::npos) << from;
+    text.replace(pos, from.size(), to);
+    const std::string path = (dir_ / "cell.yaml").string();
+    std::ofstream(path) << text;
+    return path;
+  }
+  /// 1-based line of the first occurrence of @p needle in the written file.
+  static int line_of(const std::string& path, const std::string& needle) {
+    std::ifstream in(path);
+    std::string line;
+    for (int n = 1; std::getline(in, line); ++n) {
+      if (line.find(needle) != std::string::npos) {
+        return n;
+      }
+    }
+    return -1;
+  }
+  static std::string error_of(const std::string& path, const std::vector<std::string>& sets = {}) {
+    try {
+      (void)load_app_config(path, sets);
+    } catch (const ConfigError& e) {
+      return e.what();
+    }
+    return "no error";
+  }
+
+  std::filesystem::path dir_;
+  std::string paper_;
+};
+
+TEST_F(ConfigTest, ShippedConfigsLoad) {
+  const std::string src = LINETRACK_SOURCE_DIR;
+  for (const char* name : {"sim-paper", "sim-fast"}) {
+    const AppConfig c = load_app_config(src + "/config/" + name + ".yaml", {});
+    EXPECT_NO_THROW((void)load_feedforward(c)) << name;
+  }
+}
+
+TEST_F(ConfigTest, UnknownKeyNamesFileLineColumnAndPath) {
+  const std::string p = variant("  speed_mps: 0.7\n", "  speed_mps: 0.7\n  speed_mpss: 0.9\n");
+  const std::string e = error_of(p);
+  EXPECT_THAT(e, HasSubstr(p + ":" + std::to_string(line_of(p, "speed_mpss")) + ":3: unknown key 'sim.speed_mpss'"));
+}
+
+TEST_F(ConfigTest, MissingKeyNamesItsParent) {
+  const std::string p = variant("  period_s: 0.020", "  # no period");
+  const std::string e = error_of(p);
+  EXPECT_THAT(e, HasSubstr(p + ":"));
+  EXPECT_THAT(e, HasSubstr("missing key 'loop.period_s'"));
+}
+
+TEST_F(ConfigTest, WrongTypeNamesTheValue) {
+  const std::string p = variant("period_s: 0.020", "period_s: fast");
+  EXPECT_THAT(error_of(p), HasSubstr(p + ":" + std::to_string(line_of(p, "period_s: fast")) +
+                                     ":13: wrong type 'loop.period_s': expected a number, got 'fast'"));
+  const std::string q = variant("focal_length_px: [1000.0, 1000.0]", "focal_length_px: 1000.0");
+  EXPECT_THAT(error_of(q), HasSubstr("wrong type 'camera.focal_length_px': expected a list of 2 numbers"));
+}
+
+TEST_F(ConfigTest, OutOfRangeNamesTheBounds) {
+  const std::string p = variant("speed_mps: 0.7", "speed_mps: -0.7");
+  EXPECT_THAT(error_of(p), HasSubstr(":" + std::to_string(line_of(p, "speed_mps: -0.7")) +
+                                     ":14: out of range 'sim.speed_mps': -0.7 not in [0.001, 5]"));
+  const std::string q = variant("bandwidth_hz: [4.0, 4.0, 4.0, 6.0", "bandwidth_hz: [4.0, 4.0, 4.0, 600.0");
+  EXPECT_THAT(error_of(q), HasSubstr("out of range 'sim.robot.bandwidth_hz[3]'"));
+}
+
+TEST_F(ConfigTest, InconsistentLookaheadOutsideTheImage) {
+  const std::string p = variant("lookahead_steps: 7", "lookahead_steps: 12");
+  const std::string e = error_of(p);
+  EXPECT_THAT(e, HasSubstr(p + ":" + std::to_string(line_of(p, "lookahead_steps: 12")) +
+                           ":20: inconsistent value 'vision.lookahead_steps'"));
+  EXPECT_THAT(e, HasSubstr("outside the image"));
+}
+
+TEST_F(ConfigTest, InconsistentLinePoints) {
+  const std::string p = variant("[0.1, 0.0], [0.15, 0.0]", "[0.1, 0.0], [0.05, 0.0]");
+  EXPECT_THAT(error_of(p), HasSubstr("inconsistent value 'sim.line.points[7]': x must increase"));
+  const std::string q = variant("end_m: 1.35", "end_m: 1.65");
+  EXPECT_THAT(error_of(q), HasSubstr("inconsistent value 'sim.line.points': the line must cover"));
+}
+
+TEST_F(ConfigTest, InconsistentTimeOffsetBeyondTheFrameLatency) {
+  const std::string p = variant("time_offset_s: 0.0", "time_offset_s: 0.025");
+  EXPECT_THAT(error_of(p), HasSubstr("inconsistent value 'sim.truth.time_offset_s'"));
+}
+
+TEST_F(ConfigTest, OverridesAreValidatedLikeTheFile) {
+  const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
+  const AppConfig c = load_app_config(p, {"sim.speed_mps=0.8", "sim.seed=5",
+                                          "sim.line.points=[[-1, 0], [3, 0.01]]"});
+  EXPECT_EQ(c.cycle.reference.speed_mps, 0.8);
+  EXPECT_EQ(c.sim.seed, 5U);
+  EXPECT_EQ(c.sim.line_points.size(), 2U);
+  EXPECT_THAT(error_of(p, {"sim.speed_mps=abc"}),
+              HasSubstr("--set sim.speed_mps=abc: wrong type 'sim.speed_mps'"));
+  EXPECT_THAT(error_of(p, {"sim.speed_mps=9"}),
+              HasSubstr("--set sim.speed_mps=9: out of range 'sim.speed_mps'"));
+  EXPECT_THAT(error_of(p, {"sim.sped_mps=1"}),
+              HasSubstr("--set sim.sped_mps=1: unknown key 'sim.sped_mps'"));
+  EXPECT_THAT(error_of(p, {"loop.period_s.x=1"}), HasSubstr("--set loop.period_s.x=1: wrong type"));
+  EXPECT_THAT(error_of(p, {"noequals"}), HasSubstr("--set noequals: expected key.path=value"));
+}
+
+TEST_F(ConfigTest, RequiredKeysOfTheIssueExist) {
+  const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
+  EXPECT_NO_THROW((void)load_app_config(
+      p, {"loop.period_s=0.02", "sim.seed=3", "sim.speed_mps=0.7", "sim.truth.time_offset_s=0.01",
+          "sim.truth.optical_axis_rotation_rad=0.015", "sim.truth.scale_error=0.003",
+          "sim.camera.noise_sigma=2"}));
+}
+
+TEST_F(ConfigTest, FeedforwardFileIsCheckedAgainstTheLoop) {
+  const std::string p = variant("period_s: 0.020", "period_s: 0.018");
+  const AppConfig c = load_app_config(p, {});
+  try {
+    (void)load_feedforward(c);
+    FAIL() << "no error";
+  } catch (const ConfigError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("feedforward/sim-paper.yaml:"));
+    EXPECT_THAT(e.what(), HasSubstr("inconsistent value 'period_s'"));
+  }
+}
+
+TEST_F(ConfigTest, SyntaxErrorIsLocated) {
+  const std::string p = variant("loop:\n", "loop:\n  period_s: [0.02\n");
+  EXPECT_THAT(error_of(p), HasSubstr(p + ":"));
+  EXPECT_THAT(error_of(p), HasSubstr("syntax error"));
+}
+
+// The executable: exit code 2, one message, and nothing started (no CSV written).
+TEST_F(ConfigTest, ExecutableExitsWithCode2AndStartsNothing) {
+  const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7\n  bogus: 1");
+  const std::string csv = (dir_ / "out.csv").string();
+  const std::string err = (dir_ / "err.txt").string();
+  const std::string cmd = std::string(LINETRACK_BINARY) + " run -c " + p + " --csv " + csv + " 2>" + err;
+  const int status = std::system(cmd.c_str());
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 2);
+  EXPECT_FALSE(std::filesystem::exists(csv));
+  const std::string msg = read_file(err);
+  EXPECT_THAT(msg, HasSubstr("unknown key 'sim.bogus'"));
+  EXPECT_EQ(std::count(msg.begin(), msg.end(), '\n'), 1) << msg;
+}
+
+}  // namespace
+}  // namespace linetrack::firmware
