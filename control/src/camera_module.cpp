@@ -46,8 +46,7 @@ bool CameraModule::project_rt(const Pose& camera, const Vec3& world,
 }
 
 bool CameraModule::line_point_rt(const Pose& camera, double xi, double eta,
-                                 const CalibrationParams& params,
-                                 Vec3& work_point) const noexcept {
+                                 const CalibrationParams& params, Vec3& work_point) const noexcept {
   const double c = std::cos(params.optical_axis_rotation_rad);
   const double s = std::sin(params.optical_axis_rotation_rad);
   // eq. 11: R_alpha applied to the measurement (first order: xi - dalpha*eta, eta + dalpha*xi).

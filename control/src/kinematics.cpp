@@ -85,10 +85,10 @@ std::size_t ArmKinematics::inverse_all_rt(
       const double th3 = gamma - beta;
       const double th2 =
           std::atan2(v, u) - std::atan2(link3 * std::sin(gamma), a2 + link3 * std::cos(gamma));
-      const Mat3 r03 = (dh_transform(th1, d1, a1, dh_.alpha[0]) *
-                        dh_transform(th2, 0.0, a2, dh_.alpha[1]) *
-                        dh_transform(th3, 0.0, a3, dh_.alpha[2]))
-                           .linear();
+      const Mat3 r03 =
+          (dh_transform(th1, d1, a1, dh_.alpha[0]) * dh_transform(th2, 0.0, a2, dh_.alpha[1]) *
+           dh_transform(th3, 0.0, a3, dh_.alpha[2]))
+              .linear();
       const Mat3 r36 = r03.transpose() * flange.linear();
       // With alpha4 = pi/2, alpha5 = -pi/2: z-column = (-c4 s5, -s4 s5, c5),
       // bottom row = (s5 c6, -s5 s6, c5).

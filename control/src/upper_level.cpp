@@ -73,7 +73,8 @@ std::size_t UpperLevel::update_rt(std::int64_t j, const Pose& camera, const Look
   std::array<bool, kMaxLookahead + 1> ok{};
   std::size_t n_ok = 0;
   for (std::size_t i = 0; i < rows.count; ++i) {
-    ok[i] = rows.valid[i] && camera_.line_point_rt(camera, rows.xi[i], rows.eta[i], params, points[i]);
+    ok[i] =
+        rows.valid[i] && camera_.line_point_rt(camera, rows.xi[i], rows.eta[i], params, points[i]);
     n_ok += ok[i] ? 1 : 0;
   }
   const int degree = config_.smoothing_degree;
@@ -82,7 +83,7 @@ std::size_t UpperLevel::update_rt(std::int64_t j, const Pose& camera, const Look
   const bool smooth = degree >= 0 && n_ok >= 2 * static_cast<std::size_t>(degree + 1);
   double s0 = 0.0;
   if (smooth) {
-    const auto m = static_cast<Eigen::Index>(degree + 1);
+    const Eigen::Index m = static_cast<Eigen::Index>(degree) + 1;
     Eigen::Matrix<double, kMaxDegree + 1, kMaxDegree + 1> ata =
         Eigen::Matrix<double, kMaxDegree + 1, kMaxDegree + 1>::Zero();
     Eigen::Matrix<double, kMaxDegree + 1, 1> atb = Eigen::Matrix<double, kMaxDegree + 1, 1>::Zero();
@@ -91,7 +92,8 @@ std::size_t UpperLevel::update_rt(std::int64_t j, const Pose& camera, const Look
       if (!ok[i]) {
         continue;
       }
-      Eigen::Matrix<double, kMaxDegree + 1, 1> basis = Eigen::Matrix<double, kMaxDegree + 1, 1>::Zero();
+      Eigen::Matrix<double, kMaxDegree + 1, 1> basis =
+          Eigen::Matrix<double, kMaxDegree + 1, 1>::Zero();
       double p = 1.0;
       const double ds = (points[i].x() - s0) * 10.0;  // decimetres keep the normal matrix tame
       for (Eigen::Index d = 0; d < m; ++d) {

@@ -63,20 +63,21 @@ AppConfig read_schema(ConfigReader& r) {
   dh.a = six(r.numbers("robot.dh.a_m", 6, {-5.0, 5.0}));
   dh.d = six(r.numbers("robot.dh.d_m", 6, {-5.0, 5.0}));
   dh.alpha = six(r.numbers("robot.dh.alpha_rad", 6, {-4.0, 4.0}));
-  dh.theta_offset = six(r.numbers("robot.dh.theta_offset_rad", 6, {-7.0, 7.0},
-                                  std::vector<double>(6, 0.0)));
+  dh.theta_offset =
+      six(r.numbers("robot.dh.theta_offset_rad", 6, {-7.0, 7.0}, std::vector<double>(6, 0.0)));
   auto& lim = c.cycle.limits;
   lim.position_min = joint_vector(r.numbers("robot.limits.position_min_rad", 6, {-7.0, 7.0}));
   lim.position_max = joint_vector(r.numbers("robot.limits.position_max_rad", 6, {-7.0, 7.0}));
   lim.velocity_max = joint_vector(r.numbers("robot.limits.velocity_rad_s", 6, kPositive));
   lim.acceleration_max = joint_vector(r.numbers("robot.limits.acceleration_rad_s2", 6, kPositive));
   c.home_joints = joint_vector(r.numbers("robot.home_joints_rad", 6, {-7.0, 7.0}));
-  c.cycle.mount.flange_to_tcp =
-      pose_from(r.numbers("robot.tool.flange_to_tcp_m", 3, {-2.0, 2.0}),
-                r.numbers("robot.tool.flange_to_tcp_rpy_rad", 3, {-4.0, 4.0}, std::vector<double>(3, 0.0)));
-  c.cycle.mount.flange_to_camera = pose_from(
-      r.numbers("robot.camera_mount.flange_to_camera_m", 3, {-2.0, 2.0}),
-      r.numbers("robot.camera_mount.flange_to_camera_rpy_rad", 3, {-4.0, 4.0}, std::vector<double>(3, 0.0)));
+  c.cycle.mount.flange_to_tcp = pose_from(
+      r.numbers("robot.tool.flange_to_tcp_m", 3, {-2.0, 2.0}),
+      r.numbers("robot.tool.flange_to_tcp_rpy_rad", 3, {-4.0, 4.0}, std::vector<double>(3, 0.0)));
+  c.cycle.mount.flange_to_camera =
+      pose_from(r.numbers("robot.camera_mount.flange_to_camera_m", 3, {-2.0, 2.0}),
+                r.numbers("robot.camera_mount.flange_to_camera_rpy_rad", 3, {-4.0, 4.0},
+                          std::vector<double>(3, 0.0)));
 
   // Camera (nominal intrinsics; the simulated camera has the same)
   auto& in = c.cycle.intrinsics;
@@ -123,7 +124,8 @@ AppConfig read_schema(ConfigReader& r) {
     r.out_of_range("control.fusion", "'" + fusion + "' is not one of: newest, mean");
   }
   c.cycle.limit_margin = r.number("control.limit_margin", {0.0, 0.5}, 0.02);
-  c.cycle.upper.smoothing_degree = static_cast<int>(r.integer("control.smoothing_degree", -1, 3, -1));
+  c.cycle.upper.smoothing_degree =
+      static_cast<int>(r.integer("control.smoothing_degree", -1, 3, -1));
 
   // Identification run
   auto& id = c.identify;
@@ -136,11 +138,13 @@ AppConfig read_schema(ConfigReader& r) {
   id.past_taps = static_cast<std::size_t>(
       r.integer("identify.past_taps", 0, static_cast<std::int64_t>(control::kMaxPastTaps), 2));
   id.ridge = r.number("identify.ridge", {0.0, 1.0}, 1e-6);
-  id.seed = static_cast<std::uint64_t>(r.integer("identify.seed", 0, std::numeric_limits<std::int64_t>::max(), 7));
+  id.seed = static_cast<std::uint64_t>(
+      r.integer("identify.seed", 0, std::numeric_limits<std::int64_t>::max(), 7));
 
   // Simulated cell
   auto& s = c.sim;
-  s.seed = static_cast<std::uint64_t>(r.integer("sim.seed", 0, std::numeric_limits<std::int64_t>::max(), 1));
+  s.seed = static_cast<std::uint64_t>(
+      r.integer("sim.seed", 0, std::numeric_limits<std::int64_t>::max(), 1));
   s.dh = dh;
   s.limits = lim;
   s.mount = c.cycle.mount;
@@ -161,12 +165,14 @@ AppConfig read_schema(ConfigReader& r) {
   s.render.background = r.number("sim.camera.background_grey", {0.0, 255.0}, 200.0);
   s.render.line_grey = r.number("sim.camera.line_grey", {0.0, 255.0}, 40.0);
   s.render.blur_sigma_px = r.number("sim.camera.blur_sigma_px", {0.05, 20.0}, 0.8);
-  s.motion_blur_samples = static_cast<std::size_t>(r.integer(
-      "sim.camera.motion_blur_samples", 1, static_cast<std::int64_t>(drivers::sim::kMaxMotionSamples), 1));
+  s.motion_blur_samples = static_cast<std::size_t>(
+      r.integer("sim.camera.motion_blur_samples", 1,
+                static_cast<std::int64_t>(drivers::sim::kMaxMotionSamples), 1));
   s.render.line_width_m = r.number("sim.line.width_m", {1e-4, 0.1}, 0.003);
   s.line_points = r.points("sim.line.points", 2);
   s.truth.time_offset_s = r.number("sim.truth.time_offset_s", {-0.5, 0.5}, 0.0);
-  s.truth.optical_axis_rotation_rad = r.number("sim.truth.optical_axis_rotation_rad", {-0.5, 0.5}, 0.0);
+  s.truth.optical_axis_rotation_rad =
+      r.number("sim.truth.optical_axis_rotation_rad", {-0.5, 0.5}, 0.0);
   s.truth.scale_error = r.number("sim.truth.scale_error", {-0.5, 0.5}, 0.0);
   s.render.seed = s.seed;
 
@@ -184,8 +190,10 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
       r.inconsistent("robot.limits.position_max_rad[" + std::to_string(j) + "]",
                      "must be greater than position_min_rad[" + std::to_string(j) + "]");
     }
-    if (c.home_joints[j] < c.cycle.limits.position_min[j] || c.home_joints[j] > c.cycle.limits.position_max[j]) {
-      r.inconsistent("robot.home_joints_rad[" + std::to_string(j) + "]", "outside the joint position limits");
+    if (c.home_joints[j] < c.cycle.limits.position_min[j] ||
+        c.home_joints[j] > c.cycle.limits.position_max[j]) {
+      r.inconsistent("robot.home_joints_rad[" + std::to_string(j) + "]",
+                     "outside the joint position limits");
     }
   }
   const auto& in = c.cycle.intrinsics;
@@ -196,7 +204,8 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
     r.inconsistent("vision.min_width_px", "must be less than vision.max_width_px");
   }
   if (c.sim.render.line_grey >= c.sim.render.background) {
-    r.inconsistent("sim.camera.line_grey", "the cable must be darker than sim.camera.background_grey");
+    r.inconsistent("sim.camera.line_grey",
+                   "the cable must be darker than sim.camera.background_grey");
   }
   const auto& ref = c.cycle.reference;
   if (ref.end_m <= ref.start_m) {
@@ -204,7 +213,8 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
   }
   const double period_s = static_cast<double>(c.cycle.period.count()) * 1e-9;
   if (c.identify.max_frequency_hz >= 0.5 / period_s) {
-    r.inconsistent("identify.max_frequency_hz", "must be below the Nyquist frequency 1/(2 loop.period_s)");
+    r.inconsistent("identify.max_frequency_hz",
+                   "must be below the Nyquist frequency 1/(2 loop.period_s)");
   }
   if (c.identify.min_frequency_hz >= c.identify.max_frequency_hz) {
     r.inconsistent("identify.min_frequency_hz", "must be below identify.max_frequency_hz");
@@ -213,7 +223,8 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
   const double exposure_end = c.sim.truth.time_offset_s + 0.5 * c.sim.exposure_s;
   if (exposure_end > static_cast<double>(c.sim.latency_steps) * period_s) {
     r.inconsistent("sim.truth.time_offset_s",
-                   "the exposure would end after its frame is delivered (camera.latency_steps x loop.period_s)");
+                   "the exposure would end after its frame is delivered (camera.latency_steps x "
+                   "loop.period_s)");
   }
   if (c.identify.future_taps + c.sim.latency_steps > c.cycle.upper.lookahead_steps) {
     r.inconsistent("identify.future_taps",
@@ -224,10 +235,12 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
   const auto& pts = c.sim.line_points;
   for (std::size_t i = 1; i < pts.size(); ++i) {
     if (pts[i][0] <= pts[i - 1][0]) {
-      r.inconsistent("sim.line.points[" + std::to_string(i) + "]", "x must increase strictly along the line");
+      r.inconsistent("sim.line.points[" + std::to_string(i) + "]",
+                     "x must increase strictly along the line");
     }
   }
-  const double ahead = static_cast<double>(c.cycle.upper.lookahead_steps) * ref.speed_mps * period_s;
+  const double ahead =
+      static_cast<double>(c.cycle.upper.lookahead_steps) * ref.speed_mps * period_s;
   if (pts.front()[0] > ref.start_m - 0.02 || pts.back()[0] < ref.end_m + ahead + 0.02) {
     std::ostringstream os;
     os << "the line must cover the reference path [" << ref.start_m << ", " << ref.end_m
@@ -265,7 +278,8 @@ AppConfig load_app_config(const std::string& file, const std::vector<std::string
   c.file = file;
   check_consistency(reader, c);
   const std::filesystem::path ff(c.feedforward_file);
-  c.feedforward_file = ff.is_absolute() ? ff.string() : (std::filesystem::path(file).parent_path() / ff).string();
+  c.feedforward_file =
+      ff.is_absolute() ? ff.string() : (std::filesystem::path(file).parent_path() / ff).string();
   return c;
 }
 
@@ -276,10 +290,12 @@ control::JointVector start_joints(const AppConfig& config) {
   control::UpperLevel upper(path, camera, config.cycle.upper, config.cycle.period);
   upper.reset_rt(0.0);
   control::JointVector q;
-  if (kin.inverse_nearest_rt(upper.desired_flange_rt(0), config.home_joints, config.cycle.limits, q) !=
-      control::IkResult::kOk) {
-    throw ConfigError(config.file + ": inconsistent value 'cell.reference.start_m': the start pose of the "
-                      "reference path is not reachable within the joint limits from robot.home_joints_rad");
+  if (kin.inverse_nearest_rt(upper.desired_flange_rt(0), config.home_joints, config.cycle.limits,
+                             q) != control::IkResult::kOk) {
+    throw ConfigError(
+        config.file +
+        ": inconsistent value 'cell.reference.start_m': the start pose of the "
+        "reference path is not reachable within the joint limits from robot.home_joints_rad");
   }
   return q;
 }
@@ -292,14 +308,18 @@ control::FeedforwardModel load_feedforward(const AppConfig& config) {
   auto read = [&](ConfigReader& r) {
     const double period_s = r.number("period_s", kPositive);
     m.period = to_ns(period_s);
-    m.future_taps = static_cast<std::size_t>(r.integer("future_taps", 1, static_cast<std::int64_t>(control::kMaxFutureTaps)));
-    m.past_taps = static_cast<std::size_t>(r.integer("past_taps", 0, static_cast<std::int64_t>(control::kMaxPastTaps)));
-    m.samples = static_cast<std::size_t>(r.integer("samples", 0, std::numeric_limits<std::int64_t>::max(), 0));
+    m.future_taps = static_cast<std::size_t>(
+        r.integer("future_taps", 1, static_cast<std::int64_t>(control::kMaxFutureTaps)));
+    m.past_taps = static_cast<std::size_t>(
+        r.integer("past_taps", 0, static_cast<std::int64_t>(control::kMaxPastTaps)));
+    m.samples = static_cast<std::size_t>(
+        r.integer("samples", 0, std::numeric_limits<std::int64_t>::max(), 0));
     (void)r.string("source", std::string());
     for (std::size_t j = 0; j < 6; ++j) {
       const std::string p = "joint" + std::to_string(j + 1);
       const auto f = r.numbers(p + ".future", m.future_taps, kAny);
-      const auto pa = m.past_taps > 0 ? r.numbers(p + ".past", m.past_taps, kAny) : std::vector<double>{};
+      const auto pa =
+          m.past_taps > 0 ? r.numbers(p + ".past", m.past_taps, kAny) : std::vector<double>{};
       m.fit_rms_rad[j] = r.number(p + ".fit_rms_rad", kNonNegative, 0.0);
       for (std::size_t i = 0; i < f.size() && i < control::kMaxFutureTaps; ++i) {
         m.future[j][i] = f[i];
@@ -316,12 +336,12 @@ control::FeedforwardModel load_feedforward(const AppConfig& config) {
   ConfigReader reader(file, root, none, true);
   read(reader);
   if (m.period != config.cycle.period) {
-    reader.inconsistent("period_s", "identified for another loop period than loop.period_s of " + config.file +
-                                        " (run `linetrack identify` again)");
+    reader.inconsistent("period_s", "identified for another loop period than loop.period_s of " +
+                                        config.file + " (run `linetrack identify` again)");
   }
   if (m.future_taps + config.sim.latency_steps > config.cycle.upper.lookahead_steps) {
-    reader.inconsistent("future_taps", "needs more look-ahead than vision.lookahead_steps of " + config.file +
-                                           " provides");
+    reader.inconsistent("future_taps", "needs more look-ahead than vision.lookahead_steps of " +
+                                           config.file + " provides");
   }
   return m;
 }
@@ -330,7 +350,8 @@ void save_feedforward(const std::string& file, const control::FeedforwardModel& 
                       const std::string& comment) {
   std::ostringstream os;
   os << std::setprecision(17);
-  os << "# Feedforward (\"ideal robot\") identified by `linetrack identify`.\n# " << comment << "\n";
+  os << "# Feedforward (\"ideal robot\") identified by `linetrack identify`.\n# " << comment
+     << "\n";
   os << "period_s: " << static_cast<double>(model.period.count()) * 1e-9 << "\n";
   os << "future_taps: " << model.future_taps << "\n";
   os << "past_taps: " << model.past_taps << "\n";

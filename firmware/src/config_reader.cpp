@@ -30,9 +30,9 @@ std::string range_text(Range r) {
 
 }  // namespace
 
-ConfigReader::ConfigReader(std::string file, YAML::Node root,
+ConfigReader::ConfigReader(std::string file, const YAML::Node& root,
                            std::map<std::string, std::string> overrides, bool strict)
-    : file_(std::move(file)), root_(std::move(root)), overrides_(std::move(overrides)), strict_(strict) {}
+    : file_(std::move(file)), root_(root), overrides_(std::move(overrides)), strict_(strict) {}
 
 YAML::Node ConfigReader::find(const std::string& path) const {
   YAML::Node cur;
@@ -167,8 +167,9 @@ std::int64_t ConfigReader::integer(const std::string& path, std::int64_t min, st
     fail_at(path, n.Mark(), "wrong type", "expected an integer");
   }
   if (strict_ && (v < min || v > max)) {
-    fail_at(path, n.Mark(), "out of range",
-            std::to_string(v) + " not in [" + std::to_string(min) + ", " + std::to_string(max) + "]");
+    fail_at(
+        path, n.Mark(), "out of range",
+        std::to_string(v) + " not in [" + std::to_string(min) + ", " + std::to_string(max) + "]");
   }
   return v;
 }
@@ -238,7 +239,8 @@ std::vector<double> ConfigReader::numbers(const std::string& path, std::size_t s
       return std::vector<double>(want, 0.0);
     }
     fail_at(path, n.Mark(), "wrong type",
-            "expected a list of " + (size == 0 ? std::string("numbers") : std::to_string(size) + " numbers"));
+            "expected a list of " +
+                (size == 0 ? std::string("numbers") : std::to_string(size) + " numbers"));
   }
   std::vector<double> out;
   for (std::size_t i = 0; i < n.size(); ++i) {
@@ -302,8 +304,8 @@ void ConfigReader::check_unknown(const YAML::Node& node, const std::string& pref
       continue;
     }
     bool is_parent = false;
-    for (auto it = known_.lower_bound(path + "."); it != known_.end() && it->rfind(path + ".", 0) == 0;
-         ++it) {
+    for (auto it = known_.lower_bound(path + ".");
+         it != known_.end() && it->rfind(path + ".", 0) == 0; ++it) {
       is_parent = true;
       break;
     }
@@ -360,7 +362,8 @@ YAML::Node load_yaml_with_overrides(const std::string& file,
       }
       YAML::Node next = cur[parts[i]];
       if (next.IsDefined() && !next.IsMap()) {
-        throw ConfigError(origin + ": wrong type '" + key + "': '" + parts[i] + "' is not a mapping");
+        throw ConfigError(origin + ": wrong type '" + key + "': '" + parts[i] +
+                          "' is not a mapping");
       }
       if (!next.IsDefined()) {
         cur[parts[i]] = YAML::Node(YAML::NodeType::Map);

@@ -1,6 +1,5 @@
 // The linetrack executable: the deployable application.
 #include <CLI/CLI.hpp>
-
 #include <filesystem>
 #include <iostream>
 
@@ -31,7 +30,8 @@ int main(int argc, char** argv) {
   run->add_flag("--json", json, "print the summary as one JSON object");
 
   std::string out_file;
-  CLI::App* ident = app.add_subcommand("identify", "identify the feedforward from an excitation run");
+  CLI::App* ident =
+      app.add_subcommand("identify", "identify the feedforward from an excitation run");
   ident->add_option("-c,--config", config_file, "cell configuration (YAML)")->required();
   ident->add_option("--set", overrides, "override a key: key.path=value (repeatable)");
   ident->add_option("--out", out_file, "model file (default: control.feedforward_file)");
@@ -56,7 +56,8 @@ int main(int argc, char** argv) {
     const std::string target = out_file.empty() ? config.feedforward_file : out_file;
     std::ostringstream comment;
     comment << "from " << config.file << "; validation RMS joint error: plain "
-            << r.rms_error_plain_rad << " rad, with feedforward " << r.rms_error_feedforward_rad << " rad";
+            << r.rms_error_plain_rad << " rad, with feedforward " << r.rms_error_feedforward_rad
+            << " rad";
     save_feedforward(target, r.model, comment.str());
     std::cout << "identified " << r.model.future_taps << " future + " << r.model.past_taps
               << " past taps per joint from " << r.model.samples << " samples\n"

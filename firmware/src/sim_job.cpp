@@ -1,11 +1,10 @@
 #include "linetrack/firmware/sim_job.hpp"
 
-#include <nlohmann/json.hpp>
-
 #include <chrono>
 #include <cmath>
 #include <fstream>
 #include <iomanip>
+#include <nlohmann/json.hpp>
 #include <numbers>
 #include <random>
 
@@ -51,7 +50,8 @@ struct Excitation {
       for (std::size_t i = 0; i < freq[j].size(); ++i) {
         v += std::sin(2.0 * std::numbers::pi * freq[j][i] * t + phase[j][i]);
       }
-      q[static_cast<Eigen::Index>(j)] += env * amplitude[j] * v / std::sqrt(static_cast<double>(freq[j].size()));
+      q[static_cast<Eigen::Index>(j)] +=
+          env * amplitude[j] * v / std::sqrt(static_cast<double>(freq[j].size()));
     }
     return q;
   }
@@ -70,8 +70,9 @@ Excitation make_excitation(const AppConfig& c, std::uint64_t seed) {
     for (std::size_t i = 0; i < kSines; ++i) {
       // Log-spaced band with jitter so the joints are not excited identically.
       const double a = static_cast<double>(i) + uni(rng);
-      const double f = c.identify.min_frequency_hz *
-                       std::pow(c.identify.max_frequency_hz / c.identify.min_frequency_hz, a / kSines);
+      const double f =
+          c.identify.min_frequency_hz *
+          std::pow(c.identify.max_frequency_hz / c.identify.min_frequency_hz, a / kSines);
       e.freq[j].push_back(f);
       e.phase[j].push_back(2.0 * std::numbers::pi * uni(rng));
       worst_vel += 2.0 * std::numbers::pi * f;
@@ -202,9 +203,10 @@ RunSummary run_sim(const AppConfig& c, const RunOptions& options) {
     }
     s.setpoints_limited += rec.limits.any() ? 1 : 0;
     s.ik_failures += rec.ik_failed ? 1 : 0;
-    const bool evaluate = cycle.reference().cruising_rt(t) &&
-                          cycle.reference().cruising_rt(t - std::chrono::nanoseconds(
-                                                                static_cast<std::int64_t>(c.evaluation.skip_s * 1e9)));
+    const bool evaluate =
+        cycle.reference().cruising_rt(t) &&
+        cycle.reference().cruising_rt(
+            t - std::chrono::nanoseconds(static_cast<std::int64_t>(c.evaluation.skip_s * 1e9)));
     if (evaluate) {
       ++s.cycles_evaluated;
       sum_path += std::abs(path_mm);
@@ -217,8 +219,9 @@ RunSummary run_sim(const AppConfig& c, const RunOptions& options) {
       }
     }
     if (csv.is_open()) {
-      csv << seconds(t) << "," << cycle.reference().along_rt(t) << "," << path_mm << "," << pix << ","
-          << rec.measured_pixel_error_px << "," << rec.rows_ok << "," << (rec.limits.any() ? 1 : 0);
+      csv << seconds(t) << "," << cycle.reference().along_rt(t) << "," << path_mm << "," << pix
+          << "," << rec.measured_pixel_error_px << "," << rec.rows_ok << ","
+          << (rec.limits.any() ? 1 : 0);
       for (const auto* q : {&rec.q_measured, &rec.q_command, &rec.q_desired}) {
         for (Eigen::Index j = 0; j < 6; ++j) {
           csv << "," << (*q)[j];
@@ -253,7 +256,8 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
      << " mm, max " << s.max_path_error_mm << " mm\n";
   os << "  pixel error       mean " << s.mean_pixel_error_px << " px, max " << s.max_pixel_error_px
      << " px (middle row)\n";
-  os << "  frames            " << s.frames << ", rows ok " << s.rows_ok << ", failed " << s.rows_failed;
+  os << "  frames            " << s.frames << ", rows ok " << s.rows_ok << ", failed "
+     << s.rows_failed;
   for (std::size_t i = 1; i < vision::kRowStatusCount; ++i) {
     if (s.row_status[i] > 0) {
       os << " " << vision::to_string(static_cast<vision::RowStatus>(i)) << "=" << s.row_status[i];
@@ -261,7 +265,8 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
   }
   os << "\n  setpoints limited " << s.setpoints_limited << ", IK failures " << s.ik_failures
      << ", limit violations seen by the robot "
-     << s.sim.position_limit_violations + s.sim.velocity_limit_violations + s.sim.acceleration_limit_violations
+     << s.sim.position_limit_violations + s.sim.velocity_limit_violations +
+            s.sim.acceleration_limit_violations
      << "\n";
   os << "  speed             " << std::setprecision(1) << s.realtime_factor << "x real time ("
      << std::setprecision(3) << s.wall_s << " s wall)\n";

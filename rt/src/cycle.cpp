@@ -46,8 +46,9 @@ void Cycle::start_rt(const control::JointVector& q) noexcept {
   history_.clear_rt();
   past_desired_.fill(q);
   last_column_.fill(-1.0);
-  const control::Vec3 tcp_work = setup_.reference.work_frame.inverse() *
-                                 (kinematics_.forward_rt(q) * setup_.mount.flange_to_tcp).translation();
+  const control::Vec3 tcp_work =
+      setup_.reference.work_frame.inverse() *
+      (kinematics_.forward_rt(q) * setup_.mount.flange_to_tcp).translation();
   upper_.reset_rt(tcp_work.y());
 }
 
@@ -95,8 +96,8 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
       ++record.rows_failed;
     }
   }
-  record.measured_pixel_error_px = rows_.valid[0] ? last_column_[0] - in.cx_px
-                                                  : std::numeric_limits<double>::quiet_NaN();
+  record.measured_pixel_error_px =
+      rows_.valid[0] ? last_column_[0] - in.cx_px : std::numeric_limits<double>::quiet_NaN();
   upper_.update_rt(j, camera, rows_, params);
 }
 
@@ -140,9 +141,9 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
   }
   record.q_desired = window_.at(0);
 
-  const control::JointVector target = setup_.feedforward_enabled
-                                          ? control::apply_feedforward_rt(setup_.feedforward, window_)
-                                          : window_.at(0);
+  const control::JointVector target =
+      setup_.feedforward_enabled ? control::apply_feedforward_rt(setup_.feedforward, window_)
+                                 : window_.at(0);
   record.q_command = limiter_.apply_rt(target, record.limits);
 
   drivers::JointSetpoint setpoint;

@@ -58,7 +58,9 @@ TEST(Feedforward, IdentifiesTheExactInverseOfAKnownPlant) {
   std::vector<Plant> p2(kJoints);
   DesiredWindow w;
   double worst = 0.0;
-  auto qd = [](long k) { return JointVector::Constant(std::sin(0.05 * static_cast<double>(std::max(0L, k)))); };
+  auto qd = [](long k) {
+    return JointVector::Constant(std::sin(0.05 * static_cast<double>(std::max(0L, k))));
+  };
   for (long k = 0; k < 400; ++k) {
     for (std::ptrdiff_t i = -8; i <= 64; ++i) {
       w.at(i) = qd(k + i);

@@ -1,5 +1,3 @@
-#include "linetrack/firmware/app_config.hpp"
-
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
@@ -7,6 +5,8 @@
 #include <filesystem>
 #include <fstream>
 #include <sstream>
+
+#include "linetrack/firmware/app_config.hpp"
 
 namespace linetrack::firmware {
 namespace {
@@ -79,7 +79,8 @@ TEST_F(ConfigTest, ShippedConfigsLoad) {
 TEST_F(ConfigTest, UnknownKeyNamesFileLineColumnAndPath) {
   const std::string p = variant("  speed_mps: 0.7\n", "  speed_mps: 0.7\n  speed_mpss: 0.9\n");
   const std::string e = error_of(p);
-  EXPECT_THAT(e, HasSubstr(p + ":" + std::to_string(line_of(p, "speed_mpss")) + ":3: unknown key 'sim.speed_mpss'"));
+  EXPECT_THAT(e, HasSubstr(p + ":" + std::to_string(line_of(p, "speed_mpss")) +
+                           ":3: unknown key 'sim.speed_mpss'"));
 }
 
 TEST_F(ConfigTest, MissingKeyNamesItsParent) {
@@ -91,17 +92,20 @@ TEST_F(ConfigTest, MissingKeyNamesItsParent) {
 
 TEST_F(ConfigTest, WrongTypeNamesTheValue) {
   const std::string p = variant("period_s: 0.020", "period_s: fast");
-  EXPECT_THAT(error_of(p), HasSubstr(p + ":" + std::to_string(line_of(p, "period_s: fast")) +
-                                     ":13: wrong type 'loop.period_s': expected a number, got 'fast'"));
+  EXPECT_THAT(error_of(p),
+              HasSubstr(p + ":" + std::to_string(line_of(p, "period_s: fast")) +
+                        ":13: wrong type 'loop.period_s': expected a number, got 'fast'"));
   const std::string q = variant("focal_length_px: [1000.0, 1000.0]", "focal_length_px: 1000.0");
-  EXPECT_THAT(error_of(q), HasSubstr("wrong type 'camera.focal_length_px': expected a list of 2 numbers"));
+  EXPECT_THAT(error_of(q),
+              HasSubstr("wrong type 'camera.focal_length_px': expected a list of 2 numbers"));
 }
 
 TEST_F(ConfigTest, OutOfRangeNamesTheBounds) {
   const std::string p = variant("speed_mps: 0.7", "speed_mps: -0.7");
   EXPECT_THAT(error_of(p), HasSubstr(":" + std::to_string(line_of(p, "speed_mps: -0.7")) +
                                      ":14: out of range 'sim.speed_mps': -0.7 not in [0.001, 5]"));
-  const std::string q = variant("bandwidth_hz: [4.0, 4.0, 4.0, 6.0", "bandwidth_hz: [4.0, 4.0, 4.0, 600.0");
+  const std::string q =
+      variant("bandwidth_hz: [4.0, 4.0, 4.0, 6.0", "bandwidth_hz: [4.0, 4.0, 4.0, 600.0");
   EXPECT_THAT(error_of(q), HasSubstr("out of range 'sim.robot.bandwidth_hz[3]'"));
 }
 
@@ -127,8 +131,8 @@ TEST_F(ConfigTest, InconsistentTimeOffsetBeyondTheFrameLatency) {
 
 TEST_F(ConfigTest, OverridesAreValidatedLikeTheFile) {
   const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
-  const AppConfig c = load_app_config(p, {"sim.speed_mps=0.8", "sim.seed=5",
-                                          "sim.line.points=[[-1, 0], [3, 0.01]]"});
+  const AppConfig c = load_app_config(
+      p, {"sim.speed_mps=0.8", "sim.seed=5", "sim.line.points=[[-1, 0], [3, 0.01]]"});
   EXPECT_EQ(c.cycle.reference.speed_mps, 0.8);
   EXPECT_EQ(c.sim.seed, 5U);
   EXPECT_EQ(c.sim.line_points.size(), 2U);
@@ -173,7 +177,8 @@ TEST_F(ConfigTest, ExecutableExitsWithCode2AndStartsNothing) {
   const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7\n  bogus: 1");
   const std::string csv = (dir_ / "out.csv").string();
   const std::string err = (dir_ / "err.txt").string();
-  const std::string cmd = std::string(LINETRACK_BINARY) + " run -c " + p + " --csv " + csv + " 2>" + err;
+  const std::string cmd =
+      std::string(LINETRACK_BINARY) + " run -c " + p + " --csv " + csv + " 2>" + err;
   const int status = std::system(cmd.c_str());
   ASSERT_TRUE(WIFEXITED(status));
   EXPECT_EQ(WEXITSTATUS(status), 2);

@@ -1,10 +1,10 @@
 // The closed loop in simulation against the must-show figures of the foundation issue.
-#include "linetrack/firmware/sim_job.hpp"
-
 #include <gtest/gtest.h>
 
 #include <filesystem>
 #include <fstream>
+
+#include "linetrack/firmware/sim_job.hpp"
 
 namespace linetrack::firmware {
 namespace {
@@ -42,7 +42,8 @@ TEST(SimRun, TheCalibrationErrorsMatter) {
   const RunSummary perfect = run_sim(paper(), {});
   const RunSummary wrong = run_sim(paper(kPaperErrors), {});
   EXPECT_GE(wrong.mean_path_error_mm, 2.5 * perfect.mean_path_error_mm)
-      << perfect.mean_path_error_mm << " mm perfect, " << wrong.mean_path_error_mm << " mm with errors";
+      << perfect.mean_path_error_mm << " mm perfect, " << wrong.mean_path_error_mm
+      << " mm with errors";
   EXPECT_GT(wrong.mean_pixel_error_px, perfect.mean_pixel_error_px);
 }
 
@@ -57,7 +58,8 @@ TEST(SimRun, DeterministicForASeed) {
 
 TEST(SimRun, CsvHasOneRowPerCycle) {
   const std::string csv = (std::filesystem::temp_directory_path() /
-                           ("linetrack-run-" + std::to_string(::getpid()) + ".csv")).string();
+                           ("linetrack-run-" + std::to_string(::getpid()) + ".csv"))
+                              .string();
   RunOptions o;
   o.csv_file = csv;
   o.duration_s = 1.0;
@@ -83,7 +85,8 @@ TEST(Identify, ReproducesTheCommittedModelAndBeatsPlainCommands) {
   for (std::size_t j = 0; j < 6; ++j) {
     for (std::size_t i = 0; i < r.model.future_taps; ++i) {
       EXPECT_NEAR(committed.future[j][i], r.model.future[j][i], 1e-6)
-          << "config/feedforward/sim-paper.yaml is stale: run `linetrack identify -c config/sim-paper.yaml`";
+          << "config/feedforward/sim-paper.yaml is stale: run `linetrack identify -c "
+             "config/sim-paper.yaml`";
     }
   }
 }

@@ -81,7 +81,8 @@ TEST(CycleAllocation, NoHeapAllocationOver10000Cycles) {
       cell.advance_rt();
     }
   }
-  EXPECT_EQ(g_allocations.load(), 0U) << "heap allocations inside step_rt over " << cycles << " cycles";
+  EXPECT_EQ(g_allocations.load(), 0U)
+      << "heap allocations inside step_rt over " << cycles << " cycles";
   EXPECT_GT(frames, 9000U) << "the cycles must really have processed frames";
 }
 

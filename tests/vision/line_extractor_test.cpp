@@ -29,7 +29,8 @@ control::Pose camera_over(double x, double y, double height, double yaw) {
 }
 
 struct Scene {
-  std::vector<std::array<double, 2>> points{{-1.0, 0.0}, {0.0, 0.01}, {0.3, 0.03}, {0.6, -0.02}, {1.0, 0.0}};
+  std::vector<std::array<double, 2>> points{
+      {-1.0, 0.0}, {0.0, 0.01}, {0.3, 0.03}, {0.6, -0.02}, {1.0, 0.0}};
   LineCurve curve{points};
   Intrinsics in{};
   RenderConfig rc{};

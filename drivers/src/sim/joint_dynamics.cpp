@@ -7,7 +7,9 @@ namespace linetrack::drivers::sim {
 
 JointDynamics::JointDynamics(const JointDynamicsConfig& config, double period_s,
                              std::size_t substeps)
-    : dead_time_(config.dead_time_steps), period_s_(period_s), queue_(config.dead_time_steps + 2, 0.0) {
+    : dead_time_(config.dead_time_steps),
+      period_s_(period_s),
+      queue_(config.dead_time_steps + 2, 0.0) {
   const double w = 2.0 * std::numbers::pi * config.bandwidth_hz;
   const double z = config.damping;
   // q'' = w^2 (s - q) - 2 z w q', with the setpoint s ramping at a constant rate ds per cycle.

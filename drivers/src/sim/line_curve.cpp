@@ -58,7 +58,8 @@ double LineCurve::y_rt(double x) const noexcept {
   const double h = x_[i + 1] - x_[i];
   const double a = (x_[i + 1] - x) / h;
   const double b = (x - x_[i]) / h;
-  return a * y_[i] + b * y_[i + 1] + ((a * a * a - a) * m_[i] + (b * b * b - b) * m_[i + 1]) * h * h / 6.0;
+  return a * y_[i] + b * y_[i + 1] +
+         ((a * a * a - a) * m_[i] + (b * b * b - b) * m_[i + 1]) * h * h / 6.0;
 }
 
 double LineCurve::slope_rt(double x) const noexcept {

@@ -71,8 +71,8 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
   auto plane_point = [&](const control::Pose& cam, double u) {
     const control::Vec3 d = cam.linear() * control::Vec3(intrinsics_.xi_of(u), eta, 1.0);
     const double lambda = -cam.translation().z() / d.z();
-    return PlanePoint{cam.translation().x() + lambda * d.x(), cam.translation().y() + lambda * d.y(),
-                      lambda};
+    return PlanePoint{cam.translation().x() + lambda * d.x(),
+                      cam.translation().y() + lambda * d.y(), lambda};
   };
   for (std::size_t m = 0; m < poses.count; ++m) {
     const control::Pose& cam = poses.camera_in_work[m];
@@ -123,8 +123,7 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
 double LineRenderer::line_column(const control::Pose& camera_in_work, double row) const noexcept {
   const double eta = intrinsics_.eta_of(row);
   auto f = [&](double u) {
-    const control::Vec3 d =
-        camera_in_work.linear() * control::Vec3(intrinsics_.xi_of(u), eta, 1.0);
+    const control::Vec3 d = camera_in_work.linear() * control::Vec3(intrinsics_.xi_of(u), eta, 1.0);
     const double lambda = -camera_in_work.translation().z() / d.z();
     const double x = camera_in_work.translation().x() + lambda * d.x();
     const double y = camera_in_work.translation().y() + lambda * d.y();

@@ -101,8 +101,9 @@ SimCell::SimCell(const SimCellConfig& config, const control::JointVector& initia
       Eigen::AngleAxisd(config_.truth.optical_axis_rotation_rad, control::Vec3::UnitZ());
   // The true work plane lies farther from (or nearer to) the camera than nominal so that the
   // camera-to-plane distance is (1 + e) times the nominal one at the start pose.
-  const control::Pose cam_nominal =
-      config_.work_frame.inverse() * kinematics_.forward_rt(initial_joints) * config_.mount.flange_to_camera;
+  const control::Pose cam_nominal = config_.work_frame.inverse() *
+                                    kinematics_.forward_rt(initial_joints) *
+                                    config_.mount.flange_to_camera;
   const double height = cam_nominal.translation().z();
   control::Pose true_work = config_.work_frame;
   true_work.translate(control::Vec3(0.0, 0.0, -config_.truth.scale_error * height));
@@ -203,7 +204,8 @@ void SimCell::advance_rt() noexcept {
   const double counts = config_.encoder_counts_per_rev / (2.0 * std::numbers::pi);
   const control::JointVector q = true_joints();
   for (Eigen::Index j = 0; j < static_cast<Eigen::Index>(control::kJoints); ++j) {
-    encoder_[j] = std::round(q[j] * counts) / counts + config_.encoder_noise_rad * encoder_noise_(encoder_rng_);
+    encoder_[j] = std::round(q[j] * counts) / counts +
+                  config_.encoder_noise_rad * encoder_noise_(encoder_rng_);
   }
 }
 
@@ -234,12 +236,14 @@ void SimCell::take_frame_rt(std::uint64_t frame_id) noexcept {
   frame_id_ = frame_id;
   frame_taken_tick_ = tick_;
   std::fill(row_done_.begin(), row_done_.end(), 0U);
-  const std::chrono::nanoseconds centre =
-      static_cast<std::int64_t>(frame_id) * config_.period + from_seconds(config_.truth.time_offset_s);
+  const std::chrono::nanoseconds centre = static_cast<std::int64_t>(frame_id) * config_.period +
+                                          from_seconds(config_.truth.time_offset_s);
   const std::size_t m = exposure_.count;
   for (std::size_t i = 0; i < m; ++i) {
-    const double frac = m == 1 ? 0.0 : (static_cast<double>(i) + 0.5) / static_cast<double>(m) - 0.5;
-    exposure_.camera_in_work[i] = camera_in_work_at(centre + from_seconds(frac * config_.exposure_s));
+    const double frac =
+        m == 1 ? 0.0 : (static_cast<double>(i) + 0.5) / static_cast<double>(m) - 0.5;
+    exposure_.camera_in_work[i] =
+        camera_in_work_at(centre + from_seconds(frac * config_.exposure_s));
   }
 }
 

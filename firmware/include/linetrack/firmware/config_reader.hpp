@@ -33,8 +33,8 @@ struct Range {
 /// only learns which keys the schema knows; the strict pass then reports the first problem.
 class ConfigReader {
  public:
-  ConfigReader(std::string file, YAML::Node root, std::map<std::string, std::string> overrides,
-               bool strict);
+  ConfigReader(std::string file, const YAML::Node& root,
+               std::map<std::string, std::string> overrides, bool strict);
 
   double number(const std::string& path, Range range, std::optional<double> fallback = {});
   std::int64_t integer(const std::string& path, std::int64_t min, std::int64_t max,

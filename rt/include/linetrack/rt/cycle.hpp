@@ -84,7 +84,9 @@ class Cycle {
   [[nodiscard]] const control::ArmKinematics& kinematics() const noexcept { return kinematics_; }
   [[nodiscard]] const control::ReferencePath& reference() const noexcept { return reference_; }
   [[nodiscard]] const control::UpperLevel& upper_level() const noexcept { return upper_; }
-  [[nodiscard]] const control::CameraModule& camera_module() const noexcept { return camera_module_; }
+  [[nodiscard]] const control::CameraModule& camera_module() const noexcept {
+    return camera_module_;
+  }
   [[nodiscard]] const CycleSetup& setup() const noexcept { return setup_; }
 
  private:

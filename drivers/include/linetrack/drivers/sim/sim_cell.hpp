@@ -36,7 +36,7 @@ struct SimCellConfig {
   std::uint64_t seed = 1;
   control::DhParameters dh;
   control::JointLimits limits;
-  control::CameraMount mount;          ///< nominal mount; the truth adds the rotation error
+  control::CameraMount mount;  ///< nominal mount; the truth adds the rotation error
   control::Pose work_frame = control::Pose::Identity();  ///< nominal work frame
   vision::Intrinsics intrinsics;
   std::vector<std::array<double, 2>> line_points;
