@@ -24,8 +24,8 @@ target_compile_options(linetrack_warnings INTERFACE -Wall -Wextra -Wpedantic -Ws
 add_subdirectory(control)
 add_subdirectory(vision)
 add_subdirectory(drivers)
-add_subdirectory(adapt)
 add_subdirectory(rt)
+add_subdirectory(adapt)
 add_subdirectory(firmware)
 
 if(LINETRACK_BUILD_TESTS)

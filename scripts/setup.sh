@@ -8,7 +8,7 @@ packages=(
   clang-format clang-tidy
   libeigen3-dev libspdlog-dev libfmt-dev libyaml-cpp-dev libcli11-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev googletest libbenchmark-dev
-  python3
+  python3 python3-matplotlib
 )
 
 missing=()

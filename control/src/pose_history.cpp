@@ -1,11 +1,13 @@
 #include "linetrack/control/pose_history.hpp"
 
+#include <algorithm>
+
 namespace linetrack::control {
 
 void PoseHistory::push_rt(std::chrono::nanoseconds stamp, const JointVector& q) noexcept {
   entries_[head_] = Entry{stamp, q};
-  head_ = (head_ + 1) % kCapacity;
-  if (size_ < kCapacity) {
+  head_ = (head_ + 1) % entries_.size();
+  if (size_ < entries_.size()) {
     ++size_;
   }
 }
@@ -27,9 +29,24 @@ bool PoseHistory::interpolate_rt(std::chrono::nanoseconds stamp, JointVector& q)
     const Entry& b = from_oldest(i);
     const Entry& a = from_oldest(i - 1);
     if (stamp >= a.stamp && stamp <= b.stamp) {
-      const double w = static_cast<double>((stamp - a.stamp).count()) /
-                       static_cast<double>((b.stamp - a.stamp).count());
-      q = a.q + w * (b.q - a.q);
+      // Lagrange polynomial through the bracketing samples and one more on each side where they
+      // exist: linear interpolation would shrink an oscillating motion by (w T)^2 / 8, which
+      // the test motion would read as a scale error.
+      const std::size_t first = i >= 2 ? i - 2 : i - 1;
+      const std::size_t last = std::min(size_ - 1, i + 1);
+      const double t = static_cast<double>(stamp.count());
+      q.setZero();
+      for (std::size_t m = first; m <= last; ++m) {
+        double w = 1.0;
+        const double tm = static_cast<double>(from_oldest(m).stamp.count());
+        for (std::size_t n = first; n <= last; ++n) {
+          if (n != m) {
+            const double tn = static_cast<double>(from_oldest(n).stamp.count());
+            w *= (t - tn) / (tm - tn);
+          }
+        }
+        q += w * from_oldest(m).q;
+      }
       return true;
     }
   }

@@ -40,6 +40,40 @@ double DesiredLateral::get_rt(std::int64_t step) const noexcept {
   return initial_;
 }
 
+namespace {
+
+/// Lateral position at along-track @p s from the valid points (ordered along the line), linear
+/// between the two valid neighbours of point @p i that bracket s (or the nearest pair).
+double interpolate_lateral(const std::array<Vec3, kMaxLookahead + 1>& p,
+                           const std::array<bool, kMaxLookahead + 1>& ok, std::size_t count,
+                           std::size_t i, double s) noexcept {
+  auto neighbour = [&](std::size_t from, int dir) -> std::ptrdiff_t {
+    for (auto j = static_cast<std::ptrdiff_t>(from) + dir;
+         j >= 0 && j < static_cast<std::ptrdiff_t>(count); j += dir) {
+      if (ok[static_cast<std::size_t>(j)]) {
+        return j;
+      }
+    }
+    return -1;
+  };
+  const bool ahead = s > p[i].x();
+  std::ptrdiff_t j = neighbour(i, ahead ? 1 : -1);
+  if (j < 0) {
+    j = neighbour(i, ahead ? -1 : 1);
+  }
+  if (j < 0) {
+    return p[i].y();
+  }
+  const Vec3& a = p[i];
+  const Vec3& b = p[static_cast<std::size_t>(j)];
+  if (std::abs(b.x() - a.x()) < 1e-9) {
+    return a.y();
+  }
+  return a.y() + (b.y() - a.y()) * (s - a.x()) / (b.x() - a.x());
+}
+
+}  // namespace
+
 UpperLevel::UpperLevel(const ReferencePath& path, const CameraModule& camera,
                        const UpperLevelConfig& config, std::chrono::nanoseconds period)
     : path_(path),
@@ -114,7 +148,11 @@ std::size_t UpperLevel::update_rt(std::int64_t j, const Pose& camera, const Look
       continue;
     }
     const std::int64_t l = j + static_cast<std::int64_t>(i);
-    double lateral = points[i].y();  // eq. 1: x_d(k+i) = x_s(k+i), lateral component
+    // eq. 1: x_d(k+i) = x_s(k+i), lateral component. The row of step k+i was chosen from the
+    // reference (eq. 8), but with corrected time, rotation and scale the point seen lies a little
+    // before or behind along(k+i): take the line's lateral position at along(k+i) from the
+    // measured points on either side.
+    double lateral = interpolate_lateral(points, ok, rows.count, i, along_rt(l));
     if (smooth) {
       const double ds = (along_rt(l) - s0) * 10.0;
       lateral = 0.0;

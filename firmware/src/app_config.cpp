@@ -176,6 +176,41 @@ AppConfig read_schema(ConfigReader& r) {
   s.truth.scale_error = r.number("sim.truth.scale_error", {-0.5, 0.5}, 0.0);
   s.render.seed = s.seed;
 
+  // Adaptation
+  auto& a = c.adapt;
+  a.test_motion.amplitude_m = r.number("adapt.test_motion.amplitude_m", {1e-4, 0.5}, 0.02);
+  a.test_motion.max_speed_mps = r.number("adapt.test_motion.max_speed_mps", {1e-3, 2.0}, 0.1);
+  a.test_motion.duration_s = r.number("adapt.test_motion.duration_s", {0.1, 60.0}, 3.0);
+  a.settle_s = r.number("adapt.test_motion.settle_s", {0.0, 10.0}, 0.2);
+  a.time_scale.iterations =
+      static_cast<std::size_t>(r.integer("adapt.time_scale.iterations", 1, 20, 3));
+  a.time_scale.min_frames =
+      static_cast<std::size_t>(r.integer("adapt.time_scale.min_frames", 4, 100000, 30));
+  a.time_scale.max_se_time_offset_s =
+      r.number("adapt.time_scale.max_se_time_offset_s", kPositive, 3e-4);
+  a.time_scale.max_se_scale_error =
+      r.number("adapt.time_scale.max_se_scale_error", kPositive, 3e-4);
+  auto& ad = a.adaptation;
+  ad.online_rotation = r.boolean("adapt.rotation.online", true);
+  ad.update_every_frames =
+      static_cast<std::size_t>(r.integer("adapt.rotation.update_every_frames", 1, 10000, 5));
+  ad.rotation.window =
+      static_cast<std::size_t>(r.integer("adapt.rotation.window", 10, 1000000, 600));
+  ad.rotation.min_equations =
+      static_cast<std::size_t>(r.integer("adapt.rotation.min_equations", 1, 1000000, 60));
+  ad.rotation.min_baseline_m = r.number("adapt.rotation.min_baseline_m", kPositive, 0.02);
+  ad.rotation.outlier_gate_rad = r.number("adapt.rotation.outlier_gate_rad", kPositive, 0.05);
+  ad.rotation.max_se_rad = r.number("adapt.rotation.max_se_rad", kPositive, 2e-3);
+  auto& g = ad.guard;
+  g.max_abs_time_offset_s = r.number("adapt.guard.max_abs_time_offset_s", kPositive, 0.05);
+  g.max_abs_rotation_rad = r.number("adapt.guard.max_abs_rotation_rad", kPositive, 0.1);
+  g.max_abs_scale_error = r.number("adapt.guard.max_abs_scale_error", kPositive, 0.05);
+  g.max_rate_time_offset = r.number("adapt.guard.max_rate_time_offset", kPositive, 0.05);
+  g.max_rate_rotation_rad_s = r.number("adapt.guard.max_rate_rotation_rad_s", kPositive, 0.05);
+  g.max_rate_scale_per_s = r.number("adapt.guard.max_rate_scale_per_s", kPositive, 0.05);
+  a.max_passes = static_cast<std::size_t>(r.integer("adapt.convergence.max_passes", 1, 100, 6));
+  a.rotation_change_rad = r.number("adapt.convergence.rotation_change_rad", kPositive, 1e-4);
+
   c.evaluation.skip_s = r.number("evaluation.skip_s", kNonNegative, 0.1);
   return c;
 }
@@ -254,6 +289,14 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
                             (kin.forward_rt(q0) * c.cycle.mount.flange_to_camera).translation();
   if (cam.z() <= 0.0) {
     r.inconsistent("cell.reference.tcp_height_m", "the camera would be below the work plane");
+  }
+  // The test motion must keep the line inside the image (half the half-width at most).
+  const double half_width_m = 0.5 * in.width_px * cam.z() / in.fx_px;
+  if (c.adapt.test_motion.amplitude_m > 0.5 * half_width_m) {
+    std::ostringstream os;
+    os << "the line would leave the middle of the image: at most " << 0.5 * half_width_m
+       << " m at this camera height";
+    r.inconsistent("adapt.test_motion.amplitude_m", os.str());
   }
   const double row = in.cy_px + in.fy_px * ahead / cam.z();
   if (row + 1.0 > in.height_px - 1) {
@@ -344,6 +387,51 @@ control::FeedforwardModel load_feedforward(const AppConfig& config) {
                                            config.file + " provides");
   }
   return m;
+}
+
+control::CalibrationParams load_calibration(const std::string& file) {
+  std::map<std::string, std::string> none;
+  const YAML::Node root = load_yaml_with_overrides(file, {}, none);
+  control::CalibrationParams p;
+  auto read = [&](ConfigReader& r) {
+    p.time_offset_s = r.number("time_offset_s", {-0.5, 0.5});
+    p.scale_error = r.number("scale_error", {-0.5, 0.5});
+    p.optical_axis_rotation_rad = r.number("optical_axis_rotation_rad", {-0.5, 0.5});
+    for (const char* k : {"dk_steps", "se_time_offset_s", "se_scale_error", "residual_rms_m",
+                          "condition", "frames"}) {
+      (void)r.number(k, {}, 0.0);
+    }
+    (void)r.boolean("accepted", true);
+    (void)r.string("source", std::string());
+  };
+  ConfigReader recorder(file, root, none, false);
+  read(recorder);
+  recorder.check_unknown_keys();
+  ConfigReader reader(file, root, none, true);
+  read(reader);
+  p.version = 1;
+  return p;
+}
+
+void save_calibration(const std::string& file, const control::CalibrationParams& params,
+                      const std::vector<std::string>& extra) {
+  std::ostringstream os;
+  os << std::setprecision(17) << "# Calibration written by `linetrack calibrate`.\n"
+     << "time_offset_s: " << params.time_offset_s << "\n"
+     << "scale_error: " << params.scale_error << "\n"
+     << "optical_axis_rotation_rad: " << params.optical_axis_rotation_rad << "\n";
+  for (const std::string& line : extra) {
+    os << line << "\n";
+  }
+  const std::string tmp = file + ".tmp";
+  {
+    std::ofstream out(tmp);
+    if (!out) {
+      throw std::runtime_error(file + ": cannot write");
+    }
+    out << os.str();
+  }
+  std::filesystem::rename(tmp, file);
 }
 
 void save_feedforward(const std::string& file, const control::FeedforwardModel& model,

@@ -4,7 +4,9 @@
 #include <iostream>
 
 #include "linetrack/firmware/app_config.hpp"
+#include "linetrack/firmware/experiment.hpp"
 #include "linetrack/firmware/sim_job.hpp"
+#include "linetrack/firmware/sim_session.hpp"
 
 namespace {
 constexpr int kExitConfig = 2;
@@ -28,6 +30,29 @@ int main(int argc, char** argv) {
       ->check(CLI::PositiveNumber);
   run->add_option("--csv", run_options.csv_file, "write one row per cycle");
   run->add_flag("--json", json, "print the summary as one JSON object");
+  std::string calibration_file;
+  run->add_option("--calibration", calibration_file,
+                  "start with a calibration file from `calibrate`");
+  run->add_flag("--adapt", run_options.adapt_online,
+                "adapt the camera rotation during the run (adaptation thread)");
+
+  std::string calib_out = "calibration.yaml";
+  CLI::App* calib = app.add_subcommand("calibrate", "run the test motion and estimate dk and dm");
+  calib->add_option("-c,--config", config_file, "cell configuration (YAML)")->required();
+  calib->add_option("--set", overrides, "override a key: key.path=value (repeatable)");
+  calib->add_option("--out", calib_out, "calibration file to write");
+  calib->add_flag("--json", json, "print the result as one JSON object");
+
+  std::string experiment_name;
+  std::string out_dir = "table1";
+  CLI::App* experiment = app.add_subcommand("experiment", "reproduce an experiment of the paper");
+  experiment->add_option("name", experiment_name, "experiment: table1")
+      ->required()
+      ->check(CLI::IsMember({"table1"}));
+  experiment->add_option("-c,--config", config_file, "cell configuration (YAML)")->required();
+  experiment->add_option("--set", overrides, "override a key: key.path=value (repeatable)");
+  experiment->add_option("--out", out_dir, "directory for table1.md, table1.csv, figure4.png");
+  experiment->add_flag("--json", json, "print the table as one JSON object");
 
   std::string out_file;
   CLI::App* ident =
@@ -40,9 +65,37 @@ int main(int argc, char** argv) {
 
   try {
     const AppConfig config = load_app_config(config_file, overrides);
+    if (experiment->parsed()) {
+      const Table1 table = run_table1(config, out_dir);
+      if (json) {
+        print_table1_json(std::cout, table);
+      } else {
+        print_table1_text(std::cout, table);
+        std::cout << "wrote " << out_dir << "/table1.md, " << out_dir << "/table1.csv, " << out_dir
+                  << "/figure4.png\n";
+      }
+      return 0;
+    }
+    if (calib->parsed()) {
+      SimSession session(config, linetrack::control::CalibrationParams{}, false);
+      const CalibrationResult r = session.calibrate();
+      print_calibration(json, std::cout, r, config);
+      if (!r.estimate.accepted) {
+        std::cerr << "linetrack: error: estimate not accepted: " << r.estimate.reason << "\n";
+        return 1;
+      }
+      save_calibration(calib_out, calibration_params(r), calibration_lines(r));
+      if (!json) {
+        std::cout << "wrote " << calib_out << "\n";
+      }
+      return 0;
+    }
     if (run->parsed()) {
       if (duration > 0.0) {
         run_options.duration_s = duration;
+      }
+      if (!calibration_file.empty()) {
+        run_options.initial = load_calibration(calibration_file);
       }
       const RunSummary summary = run_sim(config, run_options);
       if (json) {
@@ -69,6 +122,9 @@ int main(int argc, char** argv) {
   } catch (const ConfigError& e) {
     std::cerr << "linetrack: error: " << e.what() << "\n";
     return kExitConfig;
+  } catch (const TaskError& e) {
+    std::cerr << "linetrack: error: " << e.what() << "\n";
+    return 1;
   } catch (const std::exception& e) {
     std::cerr << "linetrack: error: " << e.what() << "\n";
     return 1;

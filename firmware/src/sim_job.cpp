@@ -9,6 +9,7 @@
 #include <random>
 
 #include "linetrack/drivers/sim/sim_cell.hpp"
+#include "linetrack/firmware/sim_session.hpp"
 #include "linetrack/rt/cycle.hpp"
 
 namespace linetrack::firmware {
@@ -154,96 +155,8 @@ IdentifyResult identify(const AppConfig& c) {
 }
 
 RunSummary run_sim(const AppConfig& c, const RunOptions& options) {
-  RunSummary s;
-  rt::CycleSetup setup = c.cycle;
-  s.feedforward = setup.feedforward_enabled;
-  setup.feedforward = load_feedforward(c);
-  const control::JointVector q0 = start_joints(c);
-  drivers::sim::SimCell cell(c.sim, q0);
-  rt::Cycle cycle(setup, rt::CycleDrivers{cell.robot(), cell.camera()});
-  cycle.start_rt(read_joints(cell.robot()));
-
-  const double duration_s =
-      options.duration_s.value_or(seconds(cycle.reference().duration()) + 0.5);
-  const auto cycles = static_cast<std::int64_t>(std::llround(duration_s / seconds(c.cycle.period)));
-  std::ofstream csv;
-  if (!options.csv_file.empty()) {
-    csv.open(options.csv_file);
-    if (!csv) {
-      throw std::runtime_error(options.csv_file + ": cannot write the CSV file");
-    }
-    csv << "t_s,along_m,path_error_mm,pixel_error_px,measured_pixel_error_px,rows_ok,limited";
-    for (const char* name : {"q", "q_cmd", "q_des"}) {
-      for (int j = 1; j <= 6; ++j) {
-        csv << "," << name << j << "_rad";
-      }
-    }
-    csv << "\n" << std::setprecision(9);
-  }
-
-  const control::CalibrationParams nominal;  // adaptation comes with its own issue
-  double sum_path = 0.0;
-  double sum_path2 = 0.0;
-  double sum_pix = 0.0;
-  std::uint64_t n_pix = 0;
-  const auto t_start = std::chrono::steady_clock::now();
-  for (std::int64_t k = 0; k < cycles; ++k) {
-    const std::chrono::nanoseconds t = k * c.cycle.period;
-    const rt::CycleRecord rec = cycle.step_rt(k, nominal);
-    // Truth at the instant of this cycle's encoder sample, for evaluation only.
-    const double path_mm = cell.true_path_error_m() * 1e3;
-    const double pix = cell.true_pixel_error_px();
-    cell.advance_rt();
-
-    s.frames += rec.frame ? 1 : 0;
-    s.rows_ok += rec.rows_ok;
-    s.rows_failed += rec.rows_failed;
-    for (std::size_t i = 0; i < vision::kRowStatusCount; ++i) {
-      s.row_status[i] += rec.row_status[i];
-    }
-    s.setpoints_limited += rec.limits.any() ? 1 : 0;
-    s.ik_failures += rec.ik_failed ? 1 : 0;
-    const bool evaluate =
-        cycle.reference().cruising_rt(t) &&
-        cycle.reference().cruising_rt(
-            t - std::chrono::nanoseconds(static_cast<std::int64_t>(c.evaluation.skip_s * 1e9)));
-    if (evaluate) {
-      ++s.cycles_evaluated;
-      sum_path += std::abs(path_mm);
-      sum_path2 += path_mm * path_mm;
-      s.max_path_error_mm = std::max(s.max_path_error_mm, std::abs(path_mm));
-      if (std::isfinite(pix)) {
-        sum_pix += std::abs(pix);
-        ++n_pix;
-        s.max_pixel_error_px = std::max(s.max_pixel_error_px, std::abs(pix));
-      }
-    }
-    if (csv.is_open()) {
-      csv << seconds(t) << "," << cycle.reference().along_rt(t) << "," << path_mm << "," << pix
-          << "," << rec.measured_pixel_error_px << "," << rec.rows_ok << ","
-          << (rec.limits.any() ? 1 : 0);
-      for (const auto* q : {&rec.q_measured, &rec.q_command, &rec.q_desired}) {
-        for (Eigen::Index j = 0; j < 6; ++j) {
-          csv << "," << (*q)[j];
-        }
-      }
-      csv << "\n";
-    }
-  }
-  const auto t_end = std::chrono::steady_clock::now();
-  s.cycles = static_cast<std::uint64_t>(cycles);
-  s.simulated_s = static_cast<double>(cycles) * seconds(c.cycle.period);
-  s.wall_s = std::chrono::duration<double>(t_end - t_start).count();
-  s.realtime_factor = s.wall_s > 0.0 ? s.simulated_s / s.wall_s : 0.0;
-  if (s.cycles_evaluated > 0) {
-    s.mean_path_error_mm = sum_path / static_cast<double>(s.cycles_evaluated);
-    s.rms_path_error_mm = std::sqrt(sum_path2 / static_cast<double>(s.cycles_evaluated));
-  }
-  if (n_pix > 0) {
-    s.mean_pixel_error_px = sum_pix / static_cast<double>(n_pix);
-  }
-  s.sim = cell.stats();
-  return s;
+  SimSession session(c, options.initial, options.adapt_online);
+  return session.run_pass(options);
 }
 
 void print_summary_text(std::ostream& os, const RunSummary& s) {

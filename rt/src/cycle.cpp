@@ -42,6 +42,7 @@ std::size_t Cycle::horizon() const noexcept {
 }
 
 void Cycle::start_rt(const control::JointVector& q) noexcept {
+  motion_ = Motion::kTrack;
   limiter_.reset_rt(q);
   history_.clear_rt();
   past_desired_.fill(q);
@@ -52,20 +53,59 @@ void Cycle::start_rt(const control::JointVector& q) noexcept {
   upper_.reset_rt(tcp_work.y());
 }
 
+void Cycle::hold_rt(const control::JointVector& q) noexcept {
+  hold_flange_ = kinematics_.forward_rt(q);
+  motion_ = Motion::kHold;
+}
+
+void Cycle::start_test_motion_rt(const control::TestMotion& motion,
+                                 std::int64_t start_tick) noexcept {
+  test_motion_ = &motion;
+  test_motion_start_ = start_tick;
+  motion_ = Motion::kTestMotion;
+}
+
+control::Pose Cycle::desired_flange_rt(std::int64_t step) const noexcept {
+  switch (motion_) {
+    case Motion::kTrack:
+      return upper_.desired_flange_rt(step);
+    case Motion::kHold:
+      return hold_flange_;
+    case Motion::kTestMotion: {
+      control::Pose p = hold_flange_;
+      p.translation() += test_motion_->direction() *
+                         test_motion_->offset_rt((step - test_motion_start_) * setup_.period);
+      return p;
+    }
+  }
+  return hold_flange_;
+}
+
 void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
                              const control::CalibrationParams& params,
                              CycleRecord& record) noexcept {
   record.frame = true;
   record.frame_id = info.frame_id;
-  control::Pose camera;
-  if (!camera_module_.camera_pose_at_rt(history_, info.trigger_stamp, params, camera)) {
-    record.rows_failed = rows_.count;
-    return;
-  }
+  record.trigger_stamp = info.trigger_stamp;
   // The step a frame belongs to is the trigger stamp in periods (stamps are tick x period).
   const std::int64_t j = (info.trigger_stamp + setup_.period / 2) / setup_.period;
-  upper_.plan_rt(j, camera, params, rows_);
+  record.frame_step = j;
+  control::Pose camera;
+  if (!camera_module_.camera_pose_at_rt(history_, info.trigger_stamp, params, camera)) {
+    record.rows_failed = setup_.upper.lookahead_steps + 1;
+    return;
+  }
   const vision::Intrinsics& in = setup_.intrinsics;
+  if (motion_ == Motion::kTrack) {
+    upper_.plan_rt(j, camera, params, rows_);  // eq. 8
+  } else {
+    // Holding or in the test motion only the middle row is read (paper sec. 2.1), searched
+    // around where the line was last seen.
+    rows_.count = 1;
+    rows_.eta[0] = in.eta_of(in.cy_px);
+    rows_.xi[0] = last_column_[0] >= 0.0 ? in.xi_of(last_column_[0]) : 0.0;
+    rows_.valid[0] = true;
+  }
   for (std::size_t i = 0; i < rows_.count; ++i) {
     const double row = in.row_of(rows_.eta[i]);
     const auto r0 = static_cast<int>(std::floor(row));
@@ -98,7 +138,10 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
   }
   record.measured_pixel_error_px =
       rows_.valid[0] ? last_column_[0] - in.cx_px : std::numeric_limits<double>::quiet_NaN();
-  upper_.update_rt(j, camera, rows_, params);
+  record.rows = rows_;
+  if (motion_ == Motion::kTrack) {
+    upper_.update_rt(j, camera, rows_, params);
+  }
 }
 
 CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& params) noexcept {
@@ -106,6 +149,7 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
   record.tick = tick;
   record.stamp = tick * setup_.period;
   record.params_version = params.version;
+  record.motion = motion_;
   record.measured_pixel_error_px = std::numeric_limits<double>::quiet_NaN();
 
   drivers::JointSample sample;
@@ -128,7 +172,7 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
   control::JointVector seed = past_desired_[0];
   for (std::size_t i = 0; i <= h; ++i) {
     control::JointVector q;
-    const control::Pose flange = upper_.desired_flange_rt(tick + static_cast<std::int64_t>(i));
+    const control::Pose flange = desired_flange_rt(tick + static_cast<std::int64_t>(i));
     if (kinematics_.inverse_nearest_rt(flange, seed, limits_, q) != control::IkResult::kOk) {
       q = seed;  // hold: never jump to another branch or outside the limits
       record.ik_failed = true;

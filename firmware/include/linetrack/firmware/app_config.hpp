@@ -8,7 +8,10 @@
 #include <string>
 #include <vector>
 
+#include "linetrack/adapt/adaptation.hpp"
+#include "linetrack/adapt/time_scale_estimator.hpp"
 #include "linetrack/control/feedforward.hpp"
+#include "linetrack/control/test_motion.hpp"
 #include "linetrack/drivers/sim/sim_cell.hpp"
 #include "linetrack/firmware/config_reader.hpp"
 #include "linetrack/rt/cycle.hpp"
@@ -32,6 +35,18 @@ struct EvaluationConfig {
   double skip_s = 0.1;
 };
 
+/// The adaptation of the calibration (paper sec. 2).
+struct AdaptConfig {
+  control::TestMotionConfig test_motion;
+  double settle_s = 0.2;  ///< standing still before and after the test motion
+  adapt::TimeScaleConfig time_scale;
+  adapt::AdaptationConfig adaptation;
+  /// `experiment table1`: passes along the path until the rotation estimate changed by less than
+  /// rotation_change_rad over a whole pass (and is accepted), at most max_passes.
+  std::size_t max_passes = 6;
+  double rotation_change_rad = 1e-4;
+};
+
 struct AppConfig {
   std::string file;
   rt::CycleSetup cycle;  ///< cycle.feedforward is filled by load_feedforward()
@@ -39,6 +54,7 @@ struct AppConfig {
   control::JointVector home_joints = control::JointVector::Zero();
   drivers::sim::SimCellConfig sim;
   IdentifyConfig identify;
+  AdaptConfig adapt;
   EvaluationConfig evaluation;
 };
 
@@ -51,6 +67,14 @@ control::JointVector start_joints(const AppConfig& config);
 
 /// Reads an identified feedforward model; checks it against the loop period and look-ahead.
 control::FeedforwardModel load_feedforward(const AppConfig& config);
+
+/// Reads a calibration file written by `linetrack calibrate` (keys time_offset_s, scale_error,
+/// optical_axis_rotation_rad). Throws ConfigError naming file, line and key.
+control::CalibrationParams load_calibration(const std::string& file);
+
+/// Writes a calibration file; @p extra lines (already "key: value") are appended as they are.
+void save_calibration(const std::string& file, const control::CalibrationParams& params,
+                      const std::vector<std::string>& extra);
 
 /// Writes an identified model in the format load_feedforward() reads.
 void save_feedforward(const std::string& file, const control::FeedforwardModel& model,

@@ -9,6 +9,7 @@
 #include <ostream>
 #include <string>
 
+#include "linetrack/control/calibration.hpp"
 #include "linetrack/firmware/app_config.hpp"
 
 namespace linetrack::firmware {
@@ -16,6 +17,10 @@ namespace linetrack::firmware {
 struct RunOptions {
   std::optional<double> duration_s;  ///< default: the reference path plus 0.5 s
   std::string csv_file;              ///< empty: no CSV
+  /// Calibration the loop starts with (nominal by default, or from `linetrack calibrate`).
+  control::CalibrationParams initial;
+  /// Adapt dalpha during the run in the adaptation thread.
+  bool adapt_online = false;
 };
 
 struct RunSummary {
@@ -37,9 +42,17 @@ struct RunSummary {
   std::uint64_t ik_failures = 0;
   drivers::sim::SimCellStats sim;
   bool feedforward = true;
+  /// Calibration in use at the end of the run, and how often the adaptation published.
+  control::CalibrationParams params;
+  std::uint64_t params_published = 0;
+  std::uint64_t records_dropped = 0;
+  /// The rotation estimate at the end (online adaptation only).
+  bool has_rotation = false;
+  double rotation_se_rad = 0.0;
+  std::size_t rotation_equations = 0;
 };
 
-/// Runs the closed loop in simulation. Throws ConfigError for a bad feedforward file.
+/// Runs the closed loop in simulation (one pass). Throws ConfigError for a bad feedforward file.
 RunSummary run_sim(const AppConfig& config, const RunOptions& options);
 
 void print_summary_text(std::ostream& os, const RunSummary& s);

@@ -15,6 +15,7 @@
 #include "linetrack/control/kinematics.hpp"
 #include "linetrack/control/reference_path.hpp"
 #include "linetrack/control/setpoint_limiter.hpp"
+#include "linetrack/control/test_motion.hpp"
 #include "linetrack/control/upper_level.hpp"
 #include "linetrack/drivers/camera.hpp"
 #include "linetrack/drivers/robot_interface.hpp"
@@ -50,16 +51,36 @@ struct CycleDrivers {
   drivers::Camera& camera;
 };
 
-/// What one cycle did; plain data for telemetry, CSV and evaluation.
+/// Where the desired trajectory comes from.
+enum class Motion : std::uint8_t {
+  kTrack,       ///< follow the line: the upper level (paper sec. 1)
+  kHold,        ///< stand still at the pose given to hold_rt()
+  kTestMotion,  ///< the test motion of paper sec. 2.1 around the held pose
+};
+
+/// What one cycle did; plain data for telemetry, CSV, evaluation and the adaptation.
+/// Copies never throw (fixed-size members only), which the lock-free ring requires.
 struct CycleRecord {
+  CycleRecord() noexcept = default;
+  CycleRecord(const CycleRecord&) noexcept = default;
+  CycleRecord& operator=(const CycleRecord&) noexcept = default;
+  ~CycleRecord() = default;
+
   std::int64_t tick = 0;
   std::chrono::nanoseconds stamp{0};
   drivers::DriverStatus robot_status = drivers::DriverStatus::kOk;
   control::JointVector q_measured = control::JointVector::Zero();
   control::JointVector q_desired = control::JointVector::Zero();
   control::JointVector q_command = control::JointVector::Zero();
+  Motion motion = Motion::kTrack;
   bool frame = false;
   std::uint64_t frame_id = 0;
+  /// Step of the frame (its trigger stamp in periods) and the stamp itself.
+  std::int64_t frame_step = 0;
+  std::chrono::nanoseconds trigger_stamp{0};
+  /// Raw image measurements of the frame: xi from the image, eta of the row read (not corrected
+  /// by the calibration parameters), one per look-ahead step.
+  control::LookaheadRows rows;
   std::size_t rows_ok = 0;
   std::size_t rows_failed = 0;
   std::array<std::uint32_t, vision::kRowStatusCount> row_status{};
@@ -78,6 +99,14 @@ class Cycle {
   /// Prepares a run from rest at the measured joints @p q (no allocation).
   void start_rt(const control::JointVector& q) noexcept;
 
+  /// Stand still at the flange pose of joints @p q (e.g. before the test motion). RT-safe.
+  void hold_rt(const control::JointVector& q) noexcept;
+  /// Runs @p motion around the held pose from step @p start_tick on; @p motion must outlive it.
+  void start_test_motion_rt(const control::TestMotion& motion, std::int64_t start_tick) noexcept;
+  /// Back to following the line. RT-safe.
+  void track_rt() noexcept { motion_ = Motion::kTrack; }
+  [[nodiscard]] Motion motion() const noexcept { return motion_; }
+
   /// Runs step @p tick. RT-safe: no allocation, no locks, no logging, no exceptions.
   CycleRecord step_rt(std::int64_t tick, const control::CalibrationParams& params) noexcept;
 
@@ -93,6 +122,7 @@ class Cycle {
   void measure_frame_rt(const drivers::FrameInfo& info, const control::CalibrationParams& params,
                         CycleRecord& record) noexcept;
   [[nodiscard]] std::size_t horizon() const noexcept;
+  [[nodiscard]] control::Pose desired_flange_rt(std::int64_t step) const noexcept;
 
   CycleSetup setup_;
   CycleDrivers drivers_;
@@ -108,6 +138,10 @@ class Cycle {
   control::LookaheadRows rows_;
   std::array<control::JointVector, control::kMaxPastTaps> past_desired_{};
   std::array<double, control::kMaxLookahead + 1> last_column_{};
+  Motion motion_ = Motion::kTrack;
+  control::Pose hold_flange_ = control::Pose::Identity();
+  const control::TestMotion* test_motion_ = nullptr;
+  std::int64_t test_motion_start_ = 0;
 };
 
 }  // namespace linetrack::rt

@@ -1,0 +1,70 @@
+#pragma once
+/// @file
+/// The adaptation thread: pops the loop's cycle records from a bounded SPSC ring, runs the
+/// Adaptation on them and publishes each new parameter set through the lock-free double buffer.
+/// It runs at a lower priority than the loop; the loop never waits for it (a full ring drops
+/// the record and counts it).
+
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <thread>
+
+#include "linetrack/adapt/adaptation.hpp"
+#include "linetrack/control/calibration.hpp"
+#include "linetrack/rt/cycle.hpp"
+#include "linetrack/rt/double_buffer.hpp"
+#include "linetrack/rt/spsc_ring.hpp"
+
+namespace linetrack::adapt {
+
+class AdaptationThread {
+ public:
+  static constexpr std::size_t kRingCapacity = 512;
+  using Ring = rt::SpscRing<rt::CycleRecord, kRingCapacity>;
+  using Parameters = rt::DoubleBuffer<control::CalibrationParams>;
+  /// A record with this tick tells the thread that a new run starts (Adaptation::new_run()).
+  static constexpr std::int64_t kNewRunTick = -1;
+
+  /// @p nice: niceness of the thread (SCHED_OTHER), above the loop's priority.
+  AdaptationThread(Adaptation& adaptation, int nice);
+  ~AdaptationThread();
+  AdaptationThread(const AdaptationThread&) = delete;
+  AdaptationThread& operator=(const AdaptationThread&) = delete;
+
+  /// Loop side (producer). RT-safe.
+  Ring& ring() noexcept { return *ring_; }
+  /// Loop side (reader: read_rt()). RT-safe.
+  Parameters& parameters() noexcept { return *parameters_; }
+
+  /// Test hook, set before start(): called in the thread before each record is consumed.
+  void set_hook(std::function<void(const rt::CycleRecord&)> hook) { hook_ = std::move(hook); }
+
+  void start();
+  /// Finishes the records already in the ring, then joins.
+  void stop();
+
+  /// Records consumed so far (acquire: everything the thread did for them is visible).
+  [[nodiscard]] std::uint64_t consumed() const noexcept {
+    return consumed_.load(std::memory_order_acquire);
+  }
+  [[nodiscard]] std::uint64_t published() const noexcept {
+    return published_.load(std::memory_order_acquire);
+  }
+
+ private:
+  void run();
+
+  Adaptation& adaptation_;
+  int nice_;
+  std::unique_ptr<Ring> ring_;
+  std::unique_ptr<Parameters> parameters_;
+  std::function<void(const rt::CycleRecord&)> hook_;
+  std::atomic<bool> running_{false};
+  std::atomic<std::uint64_t> consumed_{0};
+  std::atomic<std::uint64_t> published_{0};
+  std::thread thread_;
+};
+
+}  // namespace linetrack::adapt

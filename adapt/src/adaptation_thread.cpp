@@ -1,0 +1,68 @@
+#include "linetrack/adapt/adaptation_thread.hpp"
+
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+
+#include <chrono>
+
+namespace linetrack::adapt {
+
+AdaptationThread::AdaptationThread(Adaptation& adaptation, int nice)
+    : adaptation_(adaptation),
+      nice_(nice),
+      ring_(std::make_unique<Ring>()),
+      parameters_(std::make_unique<Parameters>()) {
+  parameters_->write(adaptation_.params());
+}
+
+AdaptationThread::~AdaptationThread() { stop(); }
+
+void AdaptationThread::start() {
+  if (running_.exchange(true)) {
+    return;
+  }
+  thread_ = std::thread([this] { run(); });
+}
+
+void AdaptationThread::stop() {
+  if (!running_.exchange(false)) {
+    return;
+  }
+  if (thread_.joinable()) {
+    thread_.join();
+  }
+}
+
+void AdaptationThread::run() {
+  // Lower priority than the loop: a positive niceness for this thread only (Linux: per tid).
+  (void)setpriority(PRIO_PROCESS, static_cast<id_t>(::syscall(SYS_gettid)), nice_);
+  rt::CycleRecord record;
+  int idle = 0;
+  while (true) {
+    if (ring_->try_pop(record)) {
+      idle = 0;
+      if (hook_) {
+        hook_(record);
+      }
+      if (record.tick == kNewRunTick) {
+        adaptation_.new_run();
+      } else if (adaptation_.consume(record)) {
+        parameters_->write(adaptation_.params());
+        published_.fetch_add(1, std::memory_order_release);
+      }
+      consumed_.fetch_add(1, std::memory_order_release);
+      continue;
+    }
+    if (!running_.load(std::memory_order_acquire)) {
+      break;  // stop() asked and the ring is drained
+    }
+    if (++idle < 64) {
+      std::this_thread::yield();
+    } else {
+      std::this_thread::sleep_for(std::chrono::microseconds(200));
+    }
+  }
+}
+
+}  // namespace linetrack::adapt

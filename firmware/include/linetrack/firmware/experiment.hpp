@@ -1,0 +1,51 @@
+#pragma once
+/// @file
+/// `linetrack calibrate` output and `linetrack experiment table1`: the paper's Table 1 (the five
+/// adaptation configurations plus the perfectly calibrated reference) on one line, seed and
+/// noise, each row evaluated after its adaptation has converged.
+
+#include <ostream>
+#include <string>
+#include <vector>
+
+#include "linetrack/firmware/sim_job.hpp"
+#include "linetrack/firmware/sim_session.hpp"
+
+namespace linetrack::firmware {
+
+/// The calibration a test-motion result gives (dk and dm; dalpha stays nominal).
+control::CalibrationParams calibration_params(const CalibrationResult& r);
+/// Extra lines for the calibration file (standard errors, excitation, frames).
+std::vector<std::string> calibration_lines(const CalibrationResult& r);
+void print_calibration(bool json, std::ostream& os, const CalibrationResult& r,
+                       const AppConfig& config);
+
+struct Table1Row {
+  std::string key;    ///< none, time_scale, orientation, all, time_orientation, perfect
+  std::string label;  ///< as in the paper
+  bool adapt_time = false;
+  bool adapt_scale = false;
+  bool adapt_rotation = false;
+  double paper_pixel_px = 0.0;  ///< the paper's figures (0: no such row in the paper)
+  double paper_pixel_max_px = 0.0;
+  double paper_path_mm = 0.0;
+  RunSummary summary;  ///< the evaluation pass
+  control::CalibrationParams estimated;
+  std::size_t passes = 1;  ///< passes along the path until converged, plus the evaluation pass
+  bool converged = true;
+};
+
+struct Table1 {
+  std::vector<Table1Row> rows;
+  drivers::sim::SimTruth truth;
+  CalibrationResult calibration;
+  std::string convergence;  ///< the rule, in words
+  std::string out_dir;
+};
+
+/// Runs the experiment and writes DIR/table1.md, DIR/table1.csv and DIR/figure4.png.
+Table1 run_table1(const AppConfig& config, const std::string& out_dir);
+void print_table1_text(std::ostream& os, const Table1& t);
+void print_table1_json(std::ostream& os, const Table1& t);
+
+}  // namespace linetrack::firmware

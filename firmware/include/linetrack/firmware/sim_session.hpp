@@ -1,0 +1,74 @@
+#pragma once
+/// @file
+/// A simulated cell with the loop and, optionally, the adaptation thread: passes along the path,
+/// the test motion of paper sec. 2.1, and the evaluation against the simulated truth.
+///
+/// On the virtual clock the session lets the adaptation thread take each cycle's record before
+/// the next cycle runs (lockstep: simulated time stands still meanwhile). That models an
+/// estimator that keeps up with the loop and makes runs deterministic; the cycle itself never
+/// waits, and with lockstep off (or on the wall clock) nothing waits for the adaptation.
+
+#include <memory>
+#include <optional>
+#include <stdexcept>
+
+#include "linetrack/adapt/adaptation.hpp"
+#include "linetrack/adapt/adaptation_thread.hpp"
+#include "linetrack/adapt/time_scale_estimator.hpp"
+#include "linetrack/firmware/app_config.hpp"
+#include "linetrack/firmware/sim_job.hpp"
+
+namespace linetrack::firmware {
+
+/// The task cannot be carried out as asked (e.g. the line is not visible for the test motion).
+class TaskError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+struct CalibrationResult {
+  adapt::TimeScaleEstimate estimate;
+  control::Vec3 direction = control::Vec3::Zero();  ///< of the test motion (base frame)
+  drivers::sim::SimTruth truth;                     ///< for reporting only
+};
+
+class SimSession {
+ public:
+  /// @p initial: the parameters the loop starts with. @p online: run the adaptation thread
+  /// (dalpha during tracking). @p lockstep: see the file comment.
+  SimSession(const AppConfig& config, const control::CalibrationParams& initial, bool online,
+             bool lockstep = true);
+  ~SimSession();
+  SimSession(const SimSession&) = delete;
+  SimSession& operator=(const SimSession&) = delete;
+
+  /// One pass along the path from the start pose; adaptation state carries over between passes.
+  RunSummary run_pass(const RunOptions& options);
+  /// The test motion at the start pose and the estimate of dk and dm (paper sec. 2.1).
+  /// Throws TaskError when the line is not visible in the middle row.
+  CalibrationResult calibrate();
+
+  /// The parameter set the loop would use now.
+  [[nodiscard]] control::CalibrationParams params();
+  /// The rotation estimator's state (only with online adaptation; read while the thread idles).
+  [[nodiscard]] std::optional<adapt::RotationEstimate> rotation() const;
+  [[nodiscard]] adapt::AdaptationThread* thread() noexcept { return thread_.get(); }
+
+ private:
+  void push_record(const rt::CycleRecord& record);
+  control::JointVector read_start();
+
+  AppConfig config_;
+  rt::CycleSetup setup_;
+  control::JointVector q0_;
+  drivers::sim::SimCell cell_;
+  rt::Cycle cycle_;
+  control::CalibrationParams fixed_;
+  bool lockstep_;
+  std::unique_ptr<adapt::Adaptation> adaptation_;
+  std::unique_ptr<adapt::AdaptationThread> thread_;
+  std::uint64_t pushed_ = 0;
+  std::uint64_t dropped_ = 0;
+};
+
+}  // namespace linetrack::firmware

@@ -1,0 +1,250 @@
+#include "linetrack/firmware/sim_session.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <iomanip>
+#include <thread>
+
+namespace linetrack::firmware {
+namespace {
+
+double seconds(std::chrono::nanoseconds t) { return static_cast<double>(t.count()) * 1e-9; }
+
+rt::CycleSetup setup_of(const AppConfig& c) {
+  rt::CycleSetup s = c.cycle;
+  s.feedforward = load_feedforward(c);
+  return s;
+}
+
+}  // namespace
+
+SimSession::SimSession(const AppConfig& config, const control::CalibrationParams& initial,
+                       bool online, bool lockstep)
+    : config_(config),
+      setup_(setup_of(config)),
+      q0_(start_joints(config)),
+      cell_(config.sim, q0_),
+      cycle_(setup_, rt::CycleDrivers{cell_.robot(), cell_.camera()}),
+      fixed_(initial),
+      lockstep_(lockstep) {
+  if (online) {
+    adapt::AdaptationConfig ac = config_.adapt.adaptation;
+    ac.online_rotation = true;
+    adaptation_ = std::make_unique<adapt::Adaptation>(setup_, ac, initial);
+    thread_ = std::make_unique<adapt::AdaptationThread>(*adaptation_, 5);
+    thread_->start();
+  }
+}
+
+SimSession::~SimSession() {
+  if (thread_) {
+    thread_->stop();
+  }
+}
+
+control::CalibrationParams SimSession::params() {
+  return thread_ ? thread_->parameters().read_rt() : fixed_;
+}
+
+std::optional<adapt::RotationEstimate> SimSession::rotation() const {
+  if (!adaptation_) {
+    return std::nullopt;
+  }
+  return adaptation_->rotation();
+}
+
+void SimSession::push_record(const rt::CycleRecord& record) {
+  if (!thread_) {
+    return;
+  }
+  if (thread_->ring().try_push_rt(record)) {
+    ++pushed_;
+  } else {
+    ++dropped_;
+  }
+  if (lockstep_) {
+    while (thread_->consumed() < pushed_) {
+      std::this_thread::yield();
+    }
+  }
+}
+
+control::JointVector SimSession::read_start() {
+  drivers::JointSample s;
+  if (cell_.robot().read_joints_rt(s) != drivers::DriverStatus::kOk) {
+    throw TaskError("robot interface gave no joint sample at start-up");
+  }
+  control::JointVector q;
+  for (std::size_t j = 0; j < 6; ++j) {
+    q[static_cast<Eigen::Index>(j)] = s.position[j];
+  }
+  return q;
+}
+
+RunSummary SimSession::run_pass(const RunOptions& options) {
+  RunSummary s;
+  s.feedforward = setup_.feedforward_enabled;
+  cell_.restart(q0_);
+  if (thread_) {
+    rt::CycleRecord marker;
+    marker.tick = adapt::AdaptationThread::kNewRunTick;
+    push_record(marker);
+  }
+  cycle_.start_rt(read_start());
+  const std::uint64_t published_before = thread_ ? thread_->published() : 0;
+  const std::uint64_t dropped_before = dropped_;
+
+  const double duration_s =
+      options.duration_s.value_or(seconds(cycle_.reference().duration()) + 0.5);
+  const auto cycles = static_cast<std::int64_t>(std::llround(duration_s / seconds(setup_.period)));
+  std::ofstream csv;
+  if (!options.csv_file.empty()) {
+    csv.open(options.csv_file);
+    if (!csv) {
+      throw std::runtime_error(options.csv_file + ": cannot write the CSV file");
+    }
+    csv << "t_s,along_m,path_error_mm,pixel_error_px,measured_pixel_error_px,rows_ok,limited,"
+           "time_offset_s,optical_axis_rotation_rad,scale_error";
+    for (const char* name : {"q", "q_cmd", "q_des"}) {
+      for (int j = 1; j <= 6; ++j) {
+        csv << "," << name << j << "_rad";
+      }
+    }
+    csv << "\n" << std::setprecision(9);
+  }
+
+  double sum_path = 0.0;
+  double sum_path2 = 0.0;
+  double sum_pix = 0.0;
+  std::uint64_t n_pix = 0;
+  const auto skip =
+      std::chrono::nanoseconds(static_cast<std::int64_t>(config_.evaluation.skip_s * 1e9));
+  control::CalibrationParams params = fixed_;
+  const auto t_start = std::chrono::steady_clock::now();
+  for (std::int64_t k = 0; k < cycles; ++k) {
+    const std::chrono::nanoseconds t = k * setup_.period;
+    params = thread_ ? thread_->parameters().read_rt() : fixed_;
+    const rt::CycleRecord rec = cycle_.step_rt(k, params);
+    // Truth at the instant of this cycle's encoder sample, for evaluation only.
+    const double path_mm = cell_.true_path_error_m() * 1e3;
+    const double pix = cell_.true_pixel_error_px();
+    cell_.advance_rt();
+    push_record(rec);
+
+    s.frames += rec.frame ? 1 : 0;
+    s.rows_ok += rec.rows_ok;
+    s.rows_failed += rec.rows_failed;
+    for (std::size_t i = 0; i < vision::kRowStatusCount; ++i) {
+      s.row_status[i] += rec.row_status[i];
+    }
+    s.setpoints_limited += rec.limits.any() ? 1 : 0;
+    s.ik_failures += rec.ik_failed ? 1 : 0;
+    const bool evaluate =
+        cycle_.reference().cruising_rt(t) && cycle_.reference().cruising_rt(t - skip);
+    if (evaluate) {
+      ++s.cycles_evaluated;
+      sum_path += std::abs(path_mm);
+      sum_path2 += path_mm * path_mm;
+      s.max_path_error_mm = std::max(s.max_path_error_mm, std::abs(path_mm));
+      if (std::isfinite(pix)) {
+        sum_pix += std::abs(pix);
+        ++n_pix;
+        s.max_pixel_error_px = std::max(s.max_pixel_error_px, std::abs(pix));
+      }
+    }
+    if (csv.is_open()) {
+      csv << seconds(t) << "," << cycle_.reference().along_rt(t) << "," << path_mm << "," << pix
+          << "," << rec.measured_pixel_error_px << "," << rec.rows_ok << ","
+          << (rec.limits.any() ? 1 : 0) << "," << params.time_offset_s << ","
+          << params.optical_axis_rotation_rad << "," << params.scale_error;
+      for (const auto* q : {&rec.q_measured, &rec.q_command, &rec.q_desired}) {
+        for (Eigen::Index j = 0; j < 6; ++j) {
+          csv << "," << (*q)[j];
+        }
+      }
+      csv << "\n";
+    }
+  }
+  const auto t_end = std::chrono::steady_clock::now();
+  s.cycles = static_cast<std::uint64_t>(cycles);
+  s.simulated_s = static_cast<double>(cycles) * seconds(setup_.period);
+  s.wall_s = std::chrono::duration<double>(t_end - t_start).count();
+  s.realtime_factor = s.wall_s > 0.0 ? s.simulated_s / s.wall_s : 0.0;
+  if (s.cycles_evaluated > 0) {
+    s.mean_path_error_mm = sum_path / static_cast<double>(s.cycles_evaluated);
+    s.rms_path_error_mm = std::sqrt(sum_path2 / static_cast<double>(s.cycles_evaluated));
+  }
+  if (n_pix > 0) {
+    s.mean_pixel_error_px = sum_pix / static_cast<double>(n_pix);
+  }
+  s.sim = cell_.stats();
+  s.params = this->params();
+  if (thread_) {
+    s.params_published = thread_->published() - published_before;
+    s.records_dropped = dropped_ - dropped_before;
+    if (lockstep_) {
+      const adapt::RotationEstimate e = adaptation_->rotation();
+      s.has_rotation = true;
+      s.rotation_se_rad = e.se_rad;
+      s.rotation_equations = e.equations;
+    }
+  }
+  return s;
+}
+
+CalibrationResult SimSession::calibrate() {
+  CalibrationResult result;
+  result.truth = config_.sim.truth;
+  cell_.restart(q0_);
+  cycle_.start_rt(read_start());
+  cycle_.hold_rt(q0_);
+  const double period_s = seconds(setup_.period);
+  const auto settle = static_cast<std::int64_t>(std::ceil(config_.adapt.settle_s / period_s)) +
+                      static_cast<std::int64_t>(config_.sim.latency_steps) + 2;
+  std::int64_t k = 0;
+  rt::CycleRecord last_frame;
+  bool have_frame = false;
+  control::PoseHistory joints(static_cast<std::size_t>(
+      2 * settle + std::llround(4.0 * config_.adapt.test_motion.duration_s / period_s) + 16));
+  auto step = [&]() {
+    const rt::CycleRecord rec = cycle_.step_rt(k, fixed_);
+    joints.push_rt(rec.stamp, rec.q_measured);
+    cell_.advance_rt();
+    ++k;
+    return rec;
+  };
+  for (; k < settle;) {
+    const rt::CycleRecord rec = step();
+    if (rec.frame) {
+      last_frame = rec;
+      have_frame = true;
+    }
+  }
+  if (!have_frame || last_frame.rows.count == 0 || !last_frame.rows.valid[0]) {
+    throw TaskError(
+        "test motion refused: the line is not visible in the middle image row at the "
+        "start pose (no valid measurement in the last frame before the motion)");
+  }
+  // Along the camera's x axis (the image rows): the middle row's footprint on the plane is then
+  // the same line in every image, so it sees the same line point whatever the line's angle.
+  result.direction = cycle_.reference().camera_orientation().col(0);
+
+  const control::TestMotion motion(config_.adapt.test_motion, result.direction);
+  const std::int64_t k0 = k;
+  cycle_.start_test_motion_rt(motion, k0);
+  const std::int64_t end = k0 + motion.duration() / setup_.period + settle;
+  std::vector<adapt::MiddleRowSample> samples;
+  while (k < end) {
+    const rt::CycleRecord rec = step();
+    if (rec.frame && rec.rows.count > 0 && rec.rows.valid[0] && rec.frame_step >= k0) {
+      samples.push_back({rec.trigger_stamp, rec.rows.xi[0], rec.rows.eta[0]});
+    }
+  }
+  result.estimate =
+      adapt::estimate_time_scale(samples, joints, cycle_.camera_module(), result.direction,
+                                 setup_.period, fixed_, config_.adapt.time_scale);
+  return result;
+}
+
+}  // namespace linetrack::firmware
