@@ -11,5 +11,10 @@ ctest --preset release -j"$(nproc)"
 if [[ "${LINETRACK_QUICK:-0}" != 1 ]]; then
   scripts/build.sh asan
   ctest --preset asan -j"$(nproc)"
+  # ThreadSanitizer: the cross-thread primitives (10^7 handoffs each) and the adaptation thread.
+  cmake --preset tsan >/dev/null
+  cmake --build --preset tsan --target rt_primitives_tests adapt_tests -- -j"$(nproc)"
+  LINETRACK_STRESS_HANDOFFS=10000000 TSAN_OPTIONS=halt_on_error=1 build/tsan/tests/rt_primitives_tests
+  TSAN_OPTIONS=halt_on_error=1 build/tsan/tests/adapt_tests --gtest_filter='AdaptationThread.*'
 fi
 echo "test.sh: all tests passed"

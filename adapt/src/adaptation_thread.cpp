@@ -19,9 +19,11 @@ AdaptationThread::AdaptationThread(Adaptation& adaptation, int nice)
 AdaptationThread::~AdaptationThread() { stop(); }
 
 void AdaptationThread::start() {
-  if (running_.exchange(true)) {
+  if (started_) {
     return;
   }
+  started_ = true;
+  running_.store(true, std::memory_order_release);
   thread_ = std::thread([this] { run(); });
 }
 

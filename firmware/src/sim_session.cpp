@@ -33,7 +33,6 @@ SimSession::SimSession(const AppConfig& config, const control::CalibrationParams
     ac.online_rotation = true;
     adaptation_ = std::make_unique<adapt::Adaptation>(setup_, ac, initial);
     thread_ = std::make_unique<adapt::AdaptationThread>(*adaptation_, 5);
-    thread_->start();
   }
 }
 
@@ -64,7 +63,8 @@ void SimSession::push_record(const rt::CycleRecord& record) {
     ++dropped_;
   }
   if (lockstep_) {
-    while (thread_->consumed() < pushed_) {
+    // A stopped adaptation thread consumes nothing: the loop then just runs on.
+    while (thread_->running() && thread_->consumed() < pushed_) {
       std::this_thread::yield();
     }
   }
@@ -87,6 +87,7 @@ RunSummary SimSession::run_pass(const RunOptions& options) {
   s.feedforward = setup_.feedforward_enabled;
   cell_.restart(q0_);
   if (thread_) {
+    thread_->start();  // no-op when running; started late so tests can set a hook first
     rt::CycleRecord marker;
     marker.tick = adapt::AdaptationThread::kNewRunTick;
     push_record(marker);

@@ -41,9 +41,11 @@ class AdaptationThread {
   /// Test hook, set before start(): called in the thread before each record is consumed.
   void set_hook(std::function<void(const rt::CycleRecord&)> hook) { hook_ = std::move(hook); }
 
+  /// Starts the thread once; later calls (also after stop()) do nothing.
   void start();
   /// Finishes the records already in the ring, then joins.
   void stop();
+  [[nodiscard]] bool running() const noexcept { return running_.load(std::memory_order_acquire); }
 
   /// Records consumed so far (acquire: everything the thread did for them is visible).
   [[nodiscard]] std::uint64_t consumed() const noexcept {
@@ -62,6 +64,7 @@ class AdaptationThread {
   std::unique_ptr<Parameters> parameters_;
   std::function<void(const rt::CycleRecord&)> hook_;
   std::atomic<bool> running_{false};
+  bool started_ = false;
   std::atomic<std::uint64_t> consumed_{0};
   std::atomic<std::uint64_t> published_{0};
   std::thread thread_;

@@ -52,6 +52,7 @@ class SimSession {
   [[nodiscard]] control::CalibrationParams params();
   /// The rotation estimator's state (only with online adaptation; read while the thread idles).
   [[nodiscard]] std::optional<adapt::RotationEstimate> rotation() const;
+  /// The adaptation thread (null without online adaptation); it starts with the first pass.
   [[nodiscard]] adapt::AdaptationThread* thread() noexcept { return thread_.get(); }
 
  private:

@@ -1,0 +1,115 @@
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "linetrack/adapt/adaptation.hpp"
+#include "linetrack/adapt/rotation_estimator.hpp"
+#include "linetrack/firmware/sim_session.hpp"
+
+namespace linetrack::adapt {
+namespace {
+
+firmware::AppConfig paper(const std::vector<std::string>& sets) {
+  return firmware::load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-paper.yaml",
+                                   sets);
+}
+
+// The test motion (paper sec. 2.1) on the simulated cell recovers dk and dm, for several truths.
+TEST(TimeScaleEstimator, RecoversTimeOffsetAndScaleFromTheTestMotion) {
+  struct Truth {
+    double dt, rot, dm;
+  };
+  for (const Truth& t : {Truth{0.010, 0.015, 0.003}, Truth{-0.007, -0.02, -0.004},
+                         Truth{0.0, 0.0, 0.0}, Truth{0.015, 0.005, 0.006}}) {
+    const auto c = paper({"sim.truth.time_offset_s=" + std::to_string(t.dt),
+                          "sim.truth.optical_axis_rotation_rad=" + std::to_string(t.rot),
+                          "sim.truth.scale_error=" + std::to_string(t.dm)});
+    firmware::SimSession s(c, control::CalibrationParams{}, false);
+    const firmware::CalibrationResult r = s.calibrate();
+    SCOPED_TRACE("truth " + std::to_string(t.dt) + " s, " + std::to_string(t.dm));
+    EXPECT_TRUE(r.estimate.accepted) << r.estimate.reason;
+    EXPECT_NEAR(r.estimate.time_offset_s, t.dt, 0.5e-3);
+    EXPECT_NEAR(r.estimate.scale_error, t.dm, 5e-4);
+    EXPECT_NEAR(r.estimate.dk_steps * 0.020, r.estimate.time_offset_s, 1e-12);
+    EXPECT_GT(r.estimate.frames, 100U);
+    EXPECT_LT(r.estimate.se_time_offset_s, 2e-4);
+  }
+}
+
+TEST(TimeScaleEstimator, TooLittleExcitationIsNotAccepted) {
+  const auto c = paper({"sim.truth.time_offset_s=0.01", "adapt.test_motion.amplitude_m=0.0002",
+                        "adapt.test_motion.max_speed_mps=0.002"});
+  firmware::SimSession s(c, control::CalibrationParams{}, false);
+  const firmware::CalibrationResult r = s.calibrate();
+  EXPECT_FALSE(r.estimate.accepted);
+  EXPECT_NE(r.estimate.reason.find("standard error"), std::string::npos) << r.estimate.reason;
+}
+
+TEST(TimeScaleEstimator, RefusesWhenTheLineIsNotVisible) {
+  // The cable runs 0.2 m beside the path: outside the 0.3 m wide field of view.
+  const auto c = paper({"sim.line.points=[[-1, 0.2], [3, 0.2]]"});
+  firmware::SimSession s(c, control::CalibrationParams{}, false);
+  EXPECT_THROW((void)s.calibrate(), firmware::TaskError);
+}
+
+// Synthetic frames of a straight line seen by a camera moving along it, with a known rotation:
+// eq. 15 recovers it, and a fifth of the rows replaced by garbage does not move the median.
+TEST(RotationEstimator, RecoversTheRotationAndIgnoresBadRows) {
+  control::DhParameters dh;  // unused by the geometry below
+  const control::ArmKinematics kin(dh);
+  const control::CameraModule module(kin, control::CameraMount{}, control::Pose::Identity());
+  RotationConfig cfg;
+  cfg.min_equations = 20;
+  RotationEstimator est(module, cfg);
+  control::CalibrationParams truth;
+  truth.optical_axis_rotation_rad = 0.012;
+  const control::CalibrationParams nominal;
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> junk(-0.3, 0.3);
+  std::uniform_int_distribution<int> pick(0, 4);
+  const double step = 0.014;
+  for (int k = 0; k < 80; ++k) {
+    FrameRecord f;
+    f.step = k;
+    f.camera.linear().col(0) = control::Vec3(0, 1, 0);
+    f.camera.linear().col(1) = control::Vec3(1, 0, 0);
+    f.camera.linear().col(2) = control::Vec3(0, 0, -1);
+    f.camera.translation() = control::Vec3(step * k, 0.002 * std::sin(0.3 * k), 0.4);
+    f.rows.count = 8;
+    for (std::size_t i = 0; i < f.rows.count; ++i) {
+      // The line y = 0.01 + 0.05 x; measured where the rows of steps k + i cross it.
+      const double x = step * (k + static_cast<double>(i));
+      const control::Vec3 p(x, 0.01 + 0.05 * x, 0.0);
+      double xi = 0.0;
+      double eta = 0.0;
+      ASSERT_TRUE(module.project_rt(f.camera, p, truth, xi, eta));
+      f.rows.xi[i] = pick(rng) == 0 && i > 0 ? junk(rng) : xi;
+      f.rows.eta[i] = eta;
+      f.rows.valid[i] = true;
+    }
+    est.add_frame(f, nominal);
+  }
+  const RotationEstimate e = est.estimate();
+  EXPECT_TRUE(e.accepted);
+  EXPECT_GT(e.equations, 100U);
+  EXPECT_NEAR(e.rotation_rad, 0.012, 2e-4);
+}
+
+TEST(Guard, BoundsAndRatesHold) {
+  GuardConfig g;
+  g.max_abs_rotation_rad = 0.05;
+  g.max_rate_rotation_rad_s = 0.01;
+  control::CalibrationParams cur;
+  control::CalibrationParams want;
+  want.optical_axis_rotation_rad = 0.2;
+  want.time_offset_s = 0.5;
+  const auto out = guard_parameters(cur, want, 1.0, g);
+  EXPECT_DOUBLE_EQ(out.optical_axis_rotation_rad, 0.01);  // rate
+  EXPECT_DOUBLE_EQ(out.time_offset_s, g.max_rate_time_offset * 1.0);
+  control::CalibrationParams near = cur;
+  near.optical_axis_rotation_rad = 0.049;
+  EXPECT_DOUBLE_EQ(guard_parameters(near, want, 10.0, g).optical_axis_rotation_rad, 0.05);  // bound
+}
+
+}  // namespace
+}  // namespace linetrack::adapt

@@ -1,0 +1,110 @@
+// Table 1 of the paper reproduced in simulation: the must-show criteria of the adaptation issue
+// on both shipped configs with the paper's errors, and on further line shapes and error sets.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <map>
+
+#include "linetrack/firmware/experiment.hpp"
+
+namespace linetrack::firmware {
+namespace {
+
+// Two further cables (natural splines through these points): C has bends of opposite sign down
+// to ~100 mm radius, D is a regular wave of +-38 mm with ~150 mm radius.
+const char* const kLineC =
+    "[[-0.2, 0.0], [-0.15, 0.0], [-0.1, 0.0], [-0.05, 0.0], [0.0, 0.0], [0.05, 0.0], [0.1, 0.0], "
+    "[0.15, -5e-05], [0.2, 0.00168], [0.25, 0.01066], [0.3, 0.02567], [0.35, 0.03194], "
+    "[0.4, 0.01564], [0.45, -0.015], [0.5, -0.04162], [0.55, -0.0495], [0.6, -0.03466], "
+    "[0.65, -0.00632], [0.7, 0.0195], [0.75, 0.03064], [0.8, 0.02598], [0.85, 0.01436], "
+    "[0.9, 0.00648], [0.95, 0.00632], [1.0, 0.00868], [1.05, 0.0045], [1.1, -0.01034], "
+    "[1.15, -0.03], [1.2, -0.04162], [1.25, -0.0345], [1.3, -0.00868], [1.35, 0.02368], "
+    "[1.4, 0.04548], [1.45, 0.04564], [1.5, 0.02598], [1.55, -0.00064], [1.6, -0.0195], "
+    "[1.65, -0.02368], [1.7, -0.0173], [1.75, -0.0105]]";
+const char* const kLineD =
+    "[[-0.2, 0.0], [-0.15, 0.0], [-0.1, 0.0], [-0.05, 0.0], [0.0, 0.0], [0.05, 0.0], [0.1, 0.0], "
+    "[0.15, 0.00174], [0.2, 0.00986], [0.25, 0.01902], [0.3, 0.01742], [0.35, 0.0], "
+    "[0.4, -0.02351], [0.45, -0.03804], [0.5, -0.03804], [0.55, -0.02351], [0.6, 0.0], "
+    "[0.65, 0.02351], [0.7, 0.03804], [0.75, 0.03804], [0.8, 0.02351], [0.85, 0.0], "
+    "[0.9, -0.02351], [0.95, -0.03804], [1.0, -0.03804], [1.05, -0.02351], [1.1, 0.0], "
+    "[1.15, 0.02351], [1.2, 0.03804], [1.25, 0.03804], [1.3, 0.02351], [1.35, 0.0], "
+    "[1.4, -0.02351], [1.45, -0.03804], [1.5, -0.03804], [1.55, -0.02351], [1.6, 0.0], "
+    "[1.65, 0.02351], [1.7, 0.03804], [1.75, 0.03804]]";
+
+struct Case {
+  std::string config;
+  double time_offset_s;
+  double rotation_rad;
+  double scale_error;
+  std::string line;  // empty: the config's own line
+};
+
+Table1 run(const Case& c) {
+  std::vector<std::string> sets = {
+      "sim.truth.time_offset_s=" + std::to_string(c.time_offset_s),
+      "sim.truth.optical_axis_rotation_rad=" + std::to_string(c.rotation_rad),
+      "sim.truth.scale_error=" + std::to_string(c.scale_error)};
+  if (!c.line.empty()) {
+    sets.push_back("sim.line.points=" + c.line);
+  }
+  const AppConfig config =
+      load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/" + c.config + ".yaml", sets);
+  const auto dir = std::filesystem::temp_directory_path() /
+                   ("linetrack-table1-" + std::to_string(::getpid()) + "-" + c.config);
+  Table1 t = run_table1(config, dir.string());
+  EXPECT_TRUE(std::filesystem::exists(dir / "table1.md"));
+  EXPECT_TRUE(std::filesystem::exists(dir / "table1.csv"));
+  EXPECT_TRUE(std::filesystem::exists(dir / "figure4.png"));
+  std::filesystem::remove_all(dir);
+  return t;
+}
+
+void expect_criteria(const Table1& t) {
+  std::map<std::string, const Table1Row*> r;
+  for (const Table1Row& row : t.rows) {
+    r[row.key] = &row;
+  }
+  auto path = [&](const char* k) { return r.at(k)->summary.mean_path_error_mm; };
+  SCOPED_TRACE("none " + std::to_string(path("none")) + ", orientation " +
+               std::to_string(path("orientation")) + ", time_scale " +
+               std::to_string(path("time_scale")) + ", time_orientation " +
+               std::to_string(path("time_orientation")) + ", all " + std::to_string(path("all")) +
+               ", perfect " + std::to_string(path("perfect")) + " mm");
+  EXPECT_LE(path("all"), 1.15 * path("perfect"));
+  EXPECT_GE(path("none"), 3.0 * path("all"));
+  // Ordered as in the paper's Table 1: none > orientation > time+scale > time+orientation > all.
+  EXPECT_GT(path("none"), path("orientation"));
+  EXPECT_GT(path("orientation"), path("time_scale"));
+  EXPECT_GT(path("time_scale"), path("time_orientation"));
+  EXPECT_GT(path("time_orientation"), path("all"));
+  const Table1Row& all = *r.at("all");
+  EXPECT_TRUE(all.converged);
+  EXPECT_NEAR(all.estimated.time_offset_s, t.truth.time_offset_s, 0.5e-3);
+  EXPECT_NEAR(all.estimated.optical_axis_rotation_rad, t.truth.optical_axis_rotation_rad, 1e-3);
+  EXPECT_NEAR(all.estimated.scale_error, t.truth.scale_error, 5e-4);
+  // Rows that do not adapt a parameter report it nominal.
+  EXPECT_EQ(r.at("none")->estimated.optical_axis_rotation_rad, 0.0);
+  EXPECT_EQ(r.at("time_scale")->estimated.optical_axis_rotation_rad, 0.0);
+  EXPECT_EQ(r.at("time_orientation")->estimated.scale_error, 0.0);
+}
+
+TEST(Table1, PaperConfigWithThePapersErrors) {
+  expect_criteria(run({"sim-paper", 0.010, 0.015, 0.003, ""}));
+}
+
+TEST(Table1, FastConfigWithThePapersErrors) {
+  expect_criteria(run({"sim-fast", 0.010, 0.015, 0.003, ""}));
+}
+
+TEST(Table1, LineCWithNegativeErrorsOnBothConfigs) {
+  expect_criteria(run({"sim-paper", -0.010, -0.015, -0.003, kLineC}));
+  expect_criteria(run({"sim-fast", -0.009, -0.020, -0.002, kLineC}));
+}
+
+TEST(Table1, LineDWithMixedSigns) {
+  expect_criteria(run({"sim-paper", 0.008, 0.010, -0.004, kLineD}));
+  expect_criteria(run({"sim-paper", -0.010, -0.015, 0.003, kLineD}));
+}
+
+}  // namespace
+}  // namespace linetrack::firmware
