@@ -9,20 +9,15 @@ double seconds(std::chrono::nanoseconds t) { return static_cast<double>(t.count(
 }  // namespace
 
 ReferencePath::ReferencePath(const ReferencePathConfig& config) : config_(config) {
+  // Speed ramps v = V (3 tau^2 - 2 tau^3) over Ta: peak acceleration 1.5 V / Ta = accel_mps2 and
+  // no jumps in acceleration, so the feedforward never needs an impulse the limits would clip.
   const double length = config_.end_m - config_.start_m;
   const double a = config_.accel_mps2;
-  const double v = config_.speed_mps;
-  if (v * v / a <= length) {
-    peak_speed_ = v;
-    accel_time_s_ = v / a;
-    cruise_time_s_ = (length - v * v / a) / v;
-  } else {  // triangular profile: never reaches cruise speed
-    peak_speed_ = std::sqrt(a * length);
-    accel_time_s_ = peak_speed_ / a;
-    cruise_time_s_ = 0.0;
-  }
-  duration_ = std::chrono::nanoseconds(
-      static_cast<std::int64_t>(std::ceil((2.0 * accel_time_s_ + cruise_time_s_) * 1e9)));
+  peak_speed_ = std::min(config_.speed_mps, std::sqrt(a * length / 1.5));
+  accel_time_s_ = 1.5 * peak_speed_ / a;
+  cruise_time_s_ = std::max(0.0, (length - peak_speed_ * accel_time_s_) / peak_speed_);
+  duration_ = std::chrono::nanoseconds(static_cast<std::int64_t>(
+      std::ceil((config_.start_delay_s + 2.0 * accel_time_s_ + cruise_time_s_) * 1e9)));
   const Mat3 w = config_.work_frame.linear();
   camera_orientation_.col(0) = w.col(1);
   camera_orientation_.col(1) = w.col(0);
@@ -30,36 +25,39 @@ ReferencePath::ReferencePath(const ReferencePathConfig& config) : config_(config
 }
 
 double ReferencePath::along_rt(std::chrono::nanoseconds t_ns) const noexcept {
-  const double t = std::max(0.0, seconds(t_ns));
-  const double a = config_.accel_mps2;
+  const double t = std::max(0.0, seconds(t_ns) - config_.start_delay_s);
   const double ta = accel_time_s_;
   const double tc = cruise_time_s_;
+  const double v = peak_speed_;
   double s = 0.0;
   if (t < ta) {
-    s = 0.5 * a * t * t;
+    const double u = t / ta;
+    s = v * ta * (u * u * u - 0.5 * u * u * u * u);
   } else if (t < ta + tc) {
-    s = 0.5 * a * ta * ta + peak_speed_ * (t - ta);
+    s = 0.5 * v * ta + v * (t - ta);
   } else {
-    const double td = std::min(t - ta - tc, ta);
-    s = 0.5 * a * ta * ta + peak_speed_ * tc + peak_speed_ * td - 0.5 * a * td * td;
+    const double u = std::min(1.0, (t - ta - tc) / ta);
+    s = 0.5 * v * ta + v * tc + v * ta * (u - u * u * u + 0.5 * u * u * u * u);
   }
   return config_.start_m + s;
 }
 
 double ReferencePath::speed_rt(std::chrono::nanoseconds t_ns) const noexcept {
-  const double t = std::max(0.0, seconds(t_ns));
+  const double t = std::max(0.0, seconds(t_ns) - config_.start_delay_s);
   const double ta = accel_time_s_;
   if (t < ta) {
-    return config_.accel_mps2 * t;
+    const double u = t / ta;
+    return peak_speed_ * (3.0 * u * u - 2.0 * u * u * u);
   }
   if (t < ta + cruise_time_s_) {
     return peak_speed_;
   }
-  return std::max(0.0, peak_speed_ - config_.accel_mps2 * (t - ta - cruise_time_s_));
+  const double u = std::min(1.0, (t - ta - cruise_time_s_) / ta);
+  return peak_speed_ * (1.0 - 3.0 * u * u + 2.0 * u * u * u);
 }
 
 bool ReferencePath::cruising_rt(std::chrono::nanoseconds t_ns) const noexcept {
-  const double t = seconds(t_ns);
+  const double t = seconds(t_ns) - config_.start_delay_s;
   return cruise_time_s_ > 0.0 && t >= accel_time_s_ && t < accel_time_s_ + cruise_time_s_;
 }
 

@@ -102,6 +102,7 @@ AppConfig read_schema(ConfigReader& r) {
   ref.start_m = r.number("cell.reference.start_m", {-5.0, 5.0});
   ref.end_m = r.number("cell.reference.end_m", {-5.0, 5.0});
   ref.accel_mps2 = r.number("cell.reference.accel_mps2", {0.01, 50.0}, 3.0);
+  ref.start_delay_s = r.number("cell.reference.start_delay_s", {0.0, 10.0}, 0.2);
   ref.speed_mps = r.number("sim.speed_mps", {0.001, 5.0}, 0.7);
 
   // Vision

@@ -19,7 +19,7 @@ AppConfig config(const std::string& name) {
 }
 
 TEST(AdaptationThread, LoopRunsOnWhileTheAdaptationIsStalled) {
-  // sim-fast: a pass has more cycles (665) than the ring holds (512).
+  // sim-fast: a pass has more cycles than the ring holds.
   const AppConfig c = config("sim-fast");
   SimSession session(c, control::CalibrationParams{}, true, /*lockstep=*/false);
   std::mutex m;
@@ -38,7 +38,7 @@ TEST(AdaptationThread, LoopRunsOnWhileTheAdaptationIsStalled) {
   // The whole pass ran while the adaptation thread was stuck on its first record.
   EXPECT_EQ(stalled.load(), 1);
   EXPECT_EQ(session.thread()->consumed(), 0U);
-  EXPECT_EQ(s.cycles, 665U);
+  EXPECT_GT(s.cycles, adapt::AdaptationThread::kRingCapacity);
   EXPECT_GT(s.records_dropped, 0U) << "a full ring must drop, not block";
   EXPECT_EQ(s.params_published, 0U);
   EXPECT_EQ(s.sim.velocity_limit_violations + s.sim.acceleration_limit_violations, 0U);

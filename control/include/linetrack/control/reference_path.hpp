@@ -1,7 +1,8 @@
 #pragma once
 /// @file
 /// The programmed (reference) path: a straight line along the x axis of the work frame at a
-/// constant TCP height, driven with a trapezoidal speed profile. Lateral (work y) positions come
+/// constant TCP height, started after a delay (so the feedforward sees the start coming) with
+/// smooth speed ramps (continuous acceleration) to a cruise speed. Lateral (work y) positions come
 /// from the camera; everything else from this path (paper eq. 1: DOF the image cannot determine).
 
 #include <chrono>
@@ -18,7 +19,8 @@ struct ReferencePathConfig {
   double start_m = 0.0;
   double end_m = 1.2;
   double speed_mps = 0.7;
-  double accel_mps2 = 3.0;
+  double accel_mps2 = 3.0;  ///< peak acceleration of the ramps
+  double start_delay_s = 0.2;
 };
 
 class ReferencePath {
