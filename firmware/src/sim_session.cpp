@@ -53,7 +53,7 @@ std::optional<adapt::RotationEstimate> SimSession::rotation() const {
   return adaptation_->rotation();
 }
 
-void SimSession::push_record(const rt::CycleRecord& record) {
+void SimSession::push_record(const rt::CycleRecord& record) noexcept {
   if (!thread_) {
     return;
   }
@@ -82,23 +82,93 @@ control::JointVector SimSession::read_start() {
   return q;
 }
 
-RunSummary SimSession::run_pass(const RunOptions& options) {
-  RunSummary s;
-  s.feedforward = setup_.feedforward_enabled;
+void SimSession::begin_pass(PassState& st) {
+  st = PassState{};
+  st.summary.feedforward = setup_.feedforward_enabled;
   cell_.restart(q0_);
   if (thread_) {
     thread_->start();  // no-op when running; started late so tests can set a hook first
     rt::CycleRecord marker;
     marker.tick = adapt::AdaptationThread::kNewRunTick;
     push_record(marker);
+    st.published_before = thread_->published();
   }
+  st.dropped_before = dropped_;
+  st.skip = std::chrono::nanoseconds(static_cast<std::int64_t>(config_.evaluation.skip_s * 1e9));
   cycle_.start_rt(read_start());
-  const std::uint64_t published_before = thread_ ? thread_->published() : 0;
-  const std::uint64_t dropped_before = dropped_;
+}
 
+rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
+  RunSummary& s = st.summary;
+  const std::chrono::nanoseconds t = k * setup_.period;
+  st.params = thread_ ? thread_->parameters().read_rt() : fixed_;
+  const rt::CycleRecord rec = cycle_.step_rt(k, st.params);
+  // Truth at the instant of this cycle's encoder sample, for evaluation only.
+  st.path_mm = cell_.true_path_error_m() * 1e3;
+  st.pixel_px = cell_.true_pixel_error_px();
+  cell_.advance_rt();
+  push_record(rec);
+  ++s.cycles;
+  s.frames += rec.frame ? 1 : 0;
+  s.rows_ok += rec.rows_ok;
+  s.rows_failed += rec.rows_failed;
+  for (std::size_t i = 0; i < vision::kRowStatusCount; ++i) {
+    s.row_status[i] += rec.row_status[i];
+  }
+  s.setpoints_limited += rec.limits.any() ? 1 : 0;
+  s.ik_failures += rec.ik_failed ? 1 : 0;
+  const bool evaluate = rec.motion == rt::Motion::kTrack && cycle_.reference().cruising_rt(t) &&
+                        cycle_.reference().cruising_rt(t - st.skip);
+  if (evaluate) {
+    ++s.cycles_evaluated;
+    st.sum_path += std::abs(st.path_mm);
+    st.sum_path2 += st.path_mm * st.path_mm;
+    s.max_path_error_mm = std::max(s.max_path_error_mm, std::abs(st.path_mm));
+    if (std::isfinite(st.pixel_px)) {
+      st.sum_pixel += std::abs(st.pixel_px);
+      ++st.n_pixel;
+      s.max_pixel_error_px = std::max(s.max_pixel_error_px, std::abs(st.pixel_px));
+    }
+  }
+  return rec;
+}
+
+void SimSession::finish_pass(PassState& st, double wall_s) {
+  RunSummary& s = st.summary;
+  s.simulated_s = static_cast<double>(cell_.tick()) * seconds(setup_.period);
+  s.wall_s = wall_s;
+  s.realtime_factor = s.wall_s > 0.0 ? s.simulated_s / s.wall_s : 0.0;
+  if (s.cycles_evaluated > 0) {
+    s.mean_path_error_mm = st.sum_path / static_cast<double>(s.cycles_evaluated);
+    s.rms_path_error_mm = std::sqrt(st.sum_path2 / static_cast<double>(s.cycles_evaluated));
+  }
+  if (st.n_pixel > 0) {
+    s.mean_pixel_error_px = st.sum_pixel / static_cast<double>(st.n_pixel);
+  }
+  s.sim = cell_.stats();
+  s.params = this->params();
+  if (thread_) {
+    s.params_published = thread_->published() - st.published_before;
+    s.records_dropped = dropped_ - st.dropped_before;
+    if (lockstep_) {
+      const adapt::RotationEstimate e = adaptation_->rotation();
+      s.has_rotation = true;
+      s.rotation_se_rad = e.se_rad;
+      s.rotation_equations = e.equations;
+    }
+  }
+}
+
+std::int64_t SimSession::pass_cycles(const RunOptions& options) const {
   const double duration_s =
       options.duration_s.value_or(seconds(cycle_.reference().duration()) + 0.5);
-  const auto cycles = static_cast<std::int64_t>(std::llround(duration_s / seconds(setup_.period)));
+  return static_cast<std::int64_t>(std::llround(duration_s / seconds(setup_.period)));
+}
+
+RunSummary SimSession::run_pass(const RunOptions& options) {
+  PassState st;
+  begin_pass(st);
+  const std::int64_t cycles = pass_cycles(options);
   std::ofstream csv;
   if (!options.csv_file.empty()) {
     csv.open(options.csv_file);
@@ -114,51 +184,16 @@ RunSummary SimSession::run_pass(const RunOptions& options) {
     }
     csv << "\n" << std::setprecision(9);
   }
-
-  double sum_path = 0.0;
-  double sum_path2 = 0.0;
-  double sum_pix = 0.0;
-  std::uint64_t n_pix = 0;
-  const auto skip =
-      std::chrono::nanoseconds(static_cast<std::int64_t>(config_.evaluation.skip_s * 1e9));
-  control::CalibrationParams params = fixed_;
   const auto t_start = std::chrono::steady_clock::now();
   for (std::int64_t k = 0; k < cycles; ++k) {
-    const std::chrono::nanoseconds t = k * setup_.period;
-    params = thread_ ? thread_->parameters().read_rt() : fixed_;
-    const rt::CycleRecord rec = cycle_.step_rt(k, params);
-    // Truth at the instant of this cycle's encoder sample, for evaluation only.
-    const double path_mm = cell_.true_path_error_m() * 1e3;
-    const double pix = cell_.true_pixel_error_px();
-    cell_.advance_rt();
-    push_record(rec);
-
-    s.frames += rec.frame ? 1 : 0;
-    s.rows_ok += rec.rows_ok;
-    s.rows_failed += rec.rows_failed;
-    for (std::size_t i = 0; i < vision::kRowStatusCount; ++i) {
-      s.row_status[i] += rec.row_status[i];
-    }
-    s.setpoints_limited += rec.limits.any() ? 1 : 0;
-    s.ik_failures += rec.ik_failed ? 1 : 0;
-    const bool evaluate =
-        cycle_.reference().cruising_rt(t) && cycle_.reference().cruising_rt(t - skip);
-    if (evaluate) {
-      ++s.cycles_evaluated;
-      sum_path += std::abs(path_mm);
-      sum_path2 += path_mm * path_mm;
-      s.max_path_error_mm = std::max(s.max_path_error_mm, std::abs(path_mm));
-      if (std::isfinite(pix)) {
-        sum_pix += std::abs(pix);
-        ++n_pix;
-        s.max_pixel_error_px = std::max(s.max_pixel_error_px, std::abs(pix));
-      }
-    }
+    const rt::CycleRecord rec = step_once(k, st);
     if (csv.is_open()) {
-      csv << seconds(t) << "," << cycle_.reference().along_rt(t) << "," << path_mm << "," << pix
-          << "," << rec.measured_pixel_error_px << "," << rec.rows_ok << ","
-          << (rec.limits.any() ? 1 : 0) << "," << params.time_offset_s << ","
-          << params.optical_axis_rotation_rad << "," << params.scale_error;
+      const std::chrono::nanoseconds t = k * setup_.period;
+      const control::CalibrationParams& p = st.params;
+      csv << seconds(t) << "," << cycle_.reference().along_rt(t) << "," << st.path_mm << ","
+          << st.pixel_px << "," << rec.measured_pixel_error_px << "," << rec.rows_ok << ","
+          << (rec.limits.any() ? 1 : 0) << "," << p.time_offset_s << ","
+          << p.optical_axis_rotation_rad << "," << p.scale_error;
       for (const auto* q : {&rec.q_measured, &rec.q_command, &rec.q_desired}) {
         for (Eigen::Index j = 0; j < 6; ++j) {
           csv << "," << (*q)[j];
@@ -167,31 +202,9 @@ RunSummary SimSession::run_pass(const RunOptions& options) {
       csv << "\n";
     }
   }
-  const auto t_end = std::chrono::steady_clock::now();
-  s.cycles = static_cast<std::uint64_t>(cycles);
-  s.simulated_s = static_cast<double>(cycles) * seconds(setup_.period);
-  s.wall_s = std::chrono::duration<double>(t_end - t_start).count();
-  s.realtime_factor = s.wall_s > 0.0 ? s.simulated_s / s.wall_s : 0.0;
-  if (s.cycles_evaluated > 0) {
-    s.mean_path_error_mm = sum_path / static_cast<double>(s.cycles_evaluated);
-    s.rms_path_error_mm = std::sqrt(sum_path2 / static_cast<double>(s.cycles_evaluated));
-  }
-  if (n_pix > 0) {
-    s.mean_pixel_error_px = sum_pix / static_cast<double>(n_pix);
-  }
-  s.sim = cell_.stats();
-  s.params = this->params();
-  if (thread_) {
-    s.params_published = thread_->published() - published_before;
-    s.records_dropped = dropped_ - dropped_before;
-    if (lockstep_) {
-      const adapt::RotationEstimate e = adaptation_->rotation();
-      s.has_rotation = true;
-      s.rotation_se_rad = e.se_rad;
-      s.rotation_equations = e.equations;
-    }
-  }
-  return s;
+  finish_pass(st,
+              std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count());
+  return st.summary;
 }
 
 CalibrationResult SimSession::calibrate() {

@@ -56,7 +56,26 @@ class SimSession {
   [[nodiscard]] adapt::AdaptationThread* thread() noexcept { return thread_.get(); }
 
  private:
-  void push_record(const rt::CycleRecord& record);
+  /// Accumulators of one pass.
+  struct PassState {
+    RunSummary summary;
+    control::CalibrationParams params;
+    double path_mm = 0.0;   ///< truth of the last cycle
+    double pixel_px = 0.0;  ///< truth of the last cycle
+    double sum_path = 0.0;
+    double sum_path2 = 0.0;
+    double sum_pixel = 0.0;
+    std::uint64_t n_pixel = 0;
+    std::uint64_t published_before = 0;
+    std::uint64_t dropped_before = 0;
+    std::chrono::nanoseconds skip{0};
+  };
+  void begin_pass(PassState& st);
+  /// One cycle of the loop on the simulated cell, with evaluation. RT-safe (allocation-free).
+  rt::CycleRecord step_once(std::int64_t k, PassState& st) noexcept;
+  void finish_pass(PassState& st, double wall_s);
+  [[nodiscard]] std::int64_t pass_cycles(const RunOptions& options) const;
+  void push_record(const rt::CycleRecord& record) noexcept;
   control::JointVector read_start();
 
   AppConfig config_;

@@ -1,0 +1,96 @@
+#pragma once
+/// @file
+/// The RT executive: a periodic loop on a LoopClock that wakes at start + n x period (absolute
+/// sleeps, so the schedule never drifts), runs one CycleBody step per slot, measures wake-up
+/// latency and compute time without allocating, and applies the overrun policy.
+
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <string>
+
+#include "linetrack/rt/loop_clock.hpp"
+#include "linetrack/rt/spsc_ring.hpp"
+
+namespace linetrack::rt {
+
+enum class OverrunPolicy : std::uint8_t {
+  kContinue,  ///< count the overrun and continue on the next free slot of the grid
+  kFault,     ///< fault after max_consecutive_overruns overruns in a row
+};
+
+struct ExecutiveConfig {
+  std::chrono::nanoseconds period{4'000'000};
+  int priority = 80;  ///< SCHED_FIFO priority of the loop thread; 0 keeps SCHED_OTHER
+  int cpu = -1;       ///< CPU the loop thread is pinned to; -1: no affinity
+  bool lock_memory = true;
+  std::size_t prefault_stack_bytes = 256 * 1024;
+  OverrunPolicy overrun_policy = OverrunPolicy::kContinue;
+  std::uint32_t max_consecutive_overruns = 10;
+};
+
+/// What prepare_loop_thread() achieved; problems lists what failed (empty: fully RT).
+struct RtSetup {
+  bool preempt_rt = false;  ///< /sys/kernel/realtime reads 1
+  bool sched_fifo = false;
+  bool affinity = false;
+  bool memory_locked = false;
+  std::string problems;
+  [[nodiscard]] bool realtime() const noexcept { return sched_fifo && memory_locked; }
+};
+
+/// Call in the loop thread before run(): scheduling class and priority, affinity, mlockall and
+/// a prefaulted stack. Not RT (setup time).
+RtSetup prepare_loop_thread(const ExecutiveConfig& config);
+
+enum class CycleAction : std::uint8_t { kContinue, kStop };
+
+class CycleBody {
+ public:
+  virtual ~CycleBody() = default;
+  /// One step in slot @p tick (its start is start + tick x period). @p stop_requested: a stop
+  /// was asked for (signal); the body brings the robot to a controlled stop and returns kStop
+  /// when it is at rest. RT-safe.
+  virtual CycleAction cycle_rt(std::int64_t tick, bool stop_requested) noexcept = 0;
+};
+
+/// Per-cycle timing, handed to the telemetry thread through a ring.
+struct TimingSample {
+  std::int64_t tick = 0;
+  std::chrono::nanoseconds wakeup_latency{};
+  std::chrono::nanoseconds compute{};
+  bool overrun = false;
+};
+using TimingRing = SpscRing<TimingSample, 4096>;
+
+enum class ExecutiveResult : std::uint8_t { kStopped, kFault };
+
+struct ExecutiveStats {
+  std::uint64_t cycles = 0;
+  std::uint64_t overruns = 0;
+  std::uint64_t skipped_slots = 0;
+  std::uint32_t max_consecutive_overruns = 0;
+  std::int64_t last_tick = -1;
+};
+
+class Executive {
+ public:
+  Executive(const ExecutiveConfig& config, LoopClock& clock) : config_(config), clock_(clock) {}
+
+  /// Runs until the body returns kStop or the overrun policy faults. @p timing (optional)
+  /// receives one sample per cycle (dropped when full); @p stop (optional) is polled once per
+  /// cycle. RT-safe after prepare_loop_thread().
+  ExecutiveResult run(CycleBody& body, TimingRing* timing, const std::atomic<bool>* stop) noexcept;
+
+  [[nodiscard]] const ExecutiveStats& stats() const noexcept { return stats_; }
+  /// Start of slot 0 on the clock (valid once run() started).
+  [[nodiscard]] std::chrono::nanoseconds start() const noexcept { return start_; }
+
+ private:
+  ExecutiveConfig config_;
+  LoopClock& clock_;
+  ExecutiveStats stats_;
+  std::chrono::nanoseconds start_{0};
+};
+
+}  // namespace linetrack::rt

@@ -1,0 +1,127 @@
+#include "linetrack/rt/executive.hpp"
+
+#include <pthread.h>
+#include <sched.h>
+#include <sys/mman.h>
+#include <time.h>
+
+#include <cerrno>
+#include <cstring>
+#include <fstream>
+
+namespace linetrack::rt {
+
+std::chrono::nanoseconds MonotonicClock::now_rt() noexcept {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return std::chrono::seconds(ts.tv_sec) + std::chrono::nanoseconds(ts.tv_nsec);
+}
+
+void MonotonicClock::sleep_until_rt(std::chrono::nanoseconds deadline) noexcept {
+  timespec ts{};
+  ts.tv_sec = static_cast<time_t>(deadline.count() / 1'000'000'000);
+  ts.tv_nsec = static_cast<long>(deadline.count() % 1'000'000'000);
+  while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
+    // A signal woke us early: the deadline is absolute, so sleeping again is exact.
+  }
+}
+
+namespace {
+
+[[gnu::noinline]] void prefault_stack(std::size_t bytes) {
+  // Touch the pages the loop may use so that no page fault happens on the RT path.
+  constexpr std::size_t kChunk = 4096;
+  unsigned char page[kChunk];
+  std::memset(page, 0, sizeof(page));
+  asm volatile("" : : "r"(page) : "memory");  // keep the writes
+  if (bytes > kChunk) {
+    prefault_stack(bytes - kChunk);
+  }
+}
+
+}  // namespace
+
+RtSetup prepare_loop_thread(const ExecutiveConfig& config) {
+  RtSetup s;
+  {
+    std::ifstream rt("/sys/kernel/realtime");
+    int v = 0;
+    s.preempt_rt = rt && (rt >> v) && v == 1;
+  }
+  if (!s.preempt_rt) {
+    s.problems += "kernel is not PREEMPT_RT (/sys/kernel/realtime); ";
+  }
+  if (config.priority > 0) {
+    sched_param p{};
+    p.sched_priority = config.priority;
+    const int err = pthread_setschedparam(pthread_self(), SCHED_FIFO, &p);
+    s.sched_fifo = err == 0;
+    if (err != 0) {
+      s.problems += std::string("SCHED_FIFO ") + std::to_string(config.priority) + ": " +
+                    std::strerror(err) + "; ";
+    }
+  }
+  if (config.cpu >= 0) {
+    cpu_set_t set;
+    CPU_ZERO(&set);
+    CPU_SET(static_cast<unsigned>(config.cpu), &set);
+    const int err = pthread_setaffinity_np(pthread_self(), sizeof(set), &set);
+    s.affinity = err == 0;
+    if (err != 0) {
+      s.problems +=
+          "affinity to CPU " + std::to_string(config.cpu) + ": " + std::strerror(err) + "; ";
+    }
+  }
+  if (config.lock_memory) {
+    s.memory_locked = mlockall(MCL_CURRENT | MCL_FUTURE) == 0;
+    if (!s.memory_locked) {
+      s.problems += std::string("mlockall: ") + std::strerror(errno) + "; ";
+    }
+  }
+  prefault_stack(config.prefault_stack_bytes);
+  return s;
+}
+
+ExecutiveResult Executive::run(CycleBody& body, TimingRing* timing,
+                               const std::atomic<bool>* stop) noexcept {
+  const std::chrono::nanoseconds period = config_.period;
+  // Slot 0 starts one period from now; every later slot is start + n x period.
+  start_ = clock_.now_rt() + period;
+  std::uint32_t consecutive = 0;
+  std::int64_t n = 0;
+  while (true) {
+    const std::chrono::nanoseconds target = start_ + n * period;
+    clock_.sleep_until_rt(target);
+    const std::chrono::nanoseconds wake = clock_.now_rt();
+    const bool stop_requested = stop != nullptr && stop->load(std::memory_order_relaxed);
+    const CycleAction action = body.cycle_rt(n, stop_requested);
+    const std::chrono::nanoseconds end = clock_.now_rt();
+    ++stats_.cycles;
+    stats_.last_tick = n;
+    const bool overrun = end > target + period;
+    if (timing != nullptr) {
+      (void)timing->try_push_rt(TimingSample{n, wake - target, end - wake, overrun});
+    }
+    if (action == CycleAction::kStop) {
+      return ExecutiveResult::kStopped;
+    }
+    std::int64_t next = n + 1;
+    if (overrun) {
+      ++stats_.overruns;
+      ++consecutive;
+      stats_.max_consecutive_overruns = std::max(stats_.max_consecutive_overruns, consecutive);
+      if (config_.overrun_policy == OverrunPolicy::kFault &&
+          consecutive >= config_.max_consecutive_overruns) {
+        return ExecutiveResult::kFault;
+      }
+      // Continue on the next slot that has not begun yet: the grid stays start + n x period.
+      next = (end - start_) / period + 1;
+      stats_.skipped_slots += static_cast<std::uint64_t>(next - n - 1);
+    } else {
+      consecutive = 0;
+    }
+    n = next;
+  }
+}
+
+}  // namespace linetrack::rt

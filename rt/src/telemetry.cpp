@@ -1,0 +1,93 @@
+#include "linetrack/rt/telemetry.hpp"
+
+#include <spdlog/spdlog.h>
+
+namespace linetrack::rt {
+namespace {
+
+const char* name(LogEvent e) {
+  switch (e) {
+    case LogEvent::kStarted:
+      return "loop started";
+    case LogEvent::kOverrun:
+      return "overrun (compute us)";
+    case LogEvent::kStopRequested:
+      return "stop requested: bringing the robot to a controlled stop";
+    case LogEvent::kStopped:
+      return "robot at rest, loop stopped";
+    case LogEvent::kRowsFailed:
+      return "image rows failed";
+    case LogEvent::kIkFailure:
+      return "inverse kinematics failed, setpoint held";
+    case LogEvent::kRecordsDropped:
+      return "adaptation ring full, records dropped";
+  }
+  return "event";
+}
+
+}  // namespace
+
+Telemetry::Telemetry(std::chrono::milliseconds log_interval)
+    : log_interval_(log_interval),
+      timing_(std::make_unique<TimingRing>()),
+      log_(std::make_unique<LogRing>()),
+      summary_(std::make_unique<TimingSummary>()) {}
+
+Telemetry::~Telemetry() { stop(); }
+
+void Telemetry::start() {
+  if (running_.exchange(true)) {
+    return;
+  }
+  thread_ = std::thread([this] { run(); });
+}
+
+void Telemetry::stop() {
+  if (!running_.exchange(false)) {
+    return;
+  }
+  if (thread_.joinable()) {
+    thread_.join();
+  }
+  summary_->samples_dropped = timing_->dropped();
+  summary_->logs_dropped = log_->dropped();
+}
+
+bool Telemetry::drain() {
+  bool any = false;
+  TimingSample t;
+  while (timing_->try_pop(t)) {
+    summary_->wakeup_latency.record(t.wakeup_latency);
+    summary_->compute.record(t.compute);
+    summary_->overruns += t.overrun ? 1 : 0;
+    any = true;
+  }
+  LogRecord r;
+  while (log_->try_pop(r)) {
+    spdlog::info("[loop tick {}] {} {}", r.tick, name(r.event), r.value);
+    any = true;
+  }
+  return any;
+}
+
+void Telemetry::run() {
+  auto next_log = std::chrono::steady_clock::now() + log_interval_;
+  while (running_.load(std::memory_order_acquire)) {
+    if (!drain()) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    }
+    if (std::chrono::steady_clock::now() >= next_log) {
+      next_log += log_interval_;
+      const TimingSummary& s = *summary_;
+      spdlog::info(
+          "loop: {} cycles, wake-up latency p99 {} us max {:.1f} us, compute p99 {} us "
+          "max {:.1f} us, {} overruns",
+          s.compute.count(), s.wakeup_latency.percentile_us(0.99),
+          static_cast<double>(s.wakeup_latency.max().count()) * 1e-3, s.compute.percentile_us(0.99),
+          static_cast<double>(s.compute.max().count()) * 1e-3, s.overruns);
+    }
+  }
+  drain();
+}
+
+}  // namespace linetrack::rt
