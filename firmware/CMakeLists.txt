@@ -1,4 +1,4 @@
-find_package(nlohmann_json 3.10 REQUIRED)
+
 
 # The application library: configuration, the simulated job, identification. The executable
 # and the tests link it.

@@ -57,6 +57,20 @@ AppConfig read_schema(ConfigReader& r) {
   const double period_s = r.number("loop.period_s", {1e-4, 1.0});
   c.cycle.period = to_ns(period_s);
   c.sim.period = c.cycle.period;
+  c.executive.period = c.cycle.period;
+  c.executive.priority = static_cast<int>(r.integer("loop.priority", 0, 99, 80));
+  c.executive.cpu = static_cast<int>(r.integer("loop.cpu", -1, 1023, -1));
+  c.executive.lock_memory = r.boolean("loop.lock_memory", true);
+  c.executive.prefault_stack_bytes =
+      static_cast<std::size_t>(r.integer("loop.prefault_stack_bytes", 0, 64 << 20, 256 * 1024));
+  const std::string policy = r.string("loop.overrun_policy", std::string("continue"));
+  if (policy == "fault") {
+    c.executive.overrun_policy = rt::OverrunPolicy::kFault;
+  } else if (policy != "continue" && r.strict()) {
+    r.out_of_range("loop.overrun_policy", "'" + policy + "' is not one of: continue, fault");
+  }
+  c.executive.max_consecutive_overruns =
+      static_cast<std::uint32_t>(r.integer("loop.max_consecutive_overruns", 1, 1000000, 10));
 
   // Robot
   auto& dh = c.cycle.dh;

@@ -1,5 +1,7 @@
 // The linetrack executable: the deployable application.
 #include <CLI/CLI.hpp>
+#include <atomic>
+#include <csignal>
 #include <filesystem>
 #include <iostream>
 
@@ -10,7 +12,10 @@
 
 namespace {
 constexpr int kExitConfig = 2;
-}
+constexpr int kExitNoRealtime = 3;
+std::atomic<bool> g_stop{false};
+extern "C" void on_signal(int /*signal*/) { g_stop.store(true); }
+}  // namespace
 
 int main(int argc, char** argv) {
   using namespace linetrack::firmware;
@@ -35,6 +40,11 @@ int main(int argc, char** argv) {
                   "start with a calibration file from `calibrate`");
   run->add_flag("--adapt", run_options.adapt_online,
                 "adapt the camera rotation during the run (adaptation thread)");
+  bool realtime = false;
+  bool require_rt = false;
+  run->add_flag("--realtime", realtime, "run on the wall clock under the RT executive");
+  run->add_flag("--require-rt", require_rt,
+                "with --realtime: fail (exit code 3) without real-time scheduling");
 
   std::string calib_out = "calibration.yaml";
   CLI::App* calib = app.add_subcommand("calibrate", "run the test motion and estimate dk and dm");
@@ -96,6 +106,35 @@ int main(int argc, char** argv) {
       }
       if (!calibration_file.empty()) {
         run_options.initial = load_calibration(calibration_file);
+      }
+      if (realtime) {
+        struct sigaction sa {};
+        sa.sa_handler = on_signal;
+        sigemptyset(&sa.sa_mask);
+        sigaction(SIGINT, &sa, nullptr);
+        sigaction(SIGTERM, &sa, nullptr);
+        SimSession session(config, run_options.initial, run_options.adapt_online,
+                           /*lockstep=*/false);
+        RealtimeOptions ro;
+        ro.executive = config.executive;
+        ro.require_rt = require_rt;
+        RunSummary summary;
+        try {
+          summary = session.run_realtime(run_options, ro, &g_stop);
+        } catch (const RtUnavailableError& e) {
+          std::cerr << "linetrack: error: " << e.what() << "\n";
+          return kExitNoRealtime;
+        }
+        if (!summary.rt_ok) {
+          std::cerr << "linetrack: warning: the loop runs without real-time guarantees: "
+                    << summary.rt_problems << "\n";
+        }
+        if (json) {
+          print_summary_json(std::cout, summary);
+        } else {
+          print_summary_text(std::cout, summary);
+        }
+        return summary.fault ? 1 : 0;
       }
       const RunSummary summary = run_sim(config, run_options);
       if (json) {

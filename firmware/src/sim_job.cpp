@@ -161,7 +161,7 @@ RunSummary run_sim(const AppConfig& c, const RunOptions& options) {
 
 void print_summary_text(std::ostream& os, const RunSummary& s) {
   os << std::fixed << std::setprecision(3);
-  os << "linetrack run (simulated cell, virtual clock)\n";
+  os << "linetrack run (simulated cell, " << (s.realtime ? "wall clock" : "virtual clock") << ")\n";
   os << "  cycles            " << s.cycles << " (" << s.simulated_s << " s simulated, "
      << s.cycles_evaluated << " evaluated at cruise speed)\n";
   os << "  feedforward       " << (s.feedforward ? "on" : "off") << "\n";
@@ -183,6 +183,19 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
      << "\n";
   os << "  speed             " << std::setprecision(1) << s.realtime_factor << "x real time ("
      << std::setprecision(3) << s.wall_s << " s wall)\n";
+  if (s.realtime) {
+    auto line = [&](const char* name, const TimingReport& t) {
+      os << "  " << name << std::setprecision(1) << "p50 " << t.p50_us << " us, p99 " << t.p99_us
+         << " us, p99.9 " << t.p999_us << " us, max " << t.max_us << " us\n";
+    };
+    os << "  real time         " << (s.rt_ok ? "SCHED_FIFO + mlockall" : "NOT real-time: ")
+       << (s.rt_ok ? "" : s.rt_problems) << (s.preempt_rt ? ", PREEMPT_RT kernel" : "") << "\n";
+    line("wake-up latency   ", s.wakeup_latency);
+    line("compute           ", s.compute);
+    os << "  overruns          " << s.overruns << " (" << s.skipped_slots << " slots skipped)"
+       << (s.fault ? ", FAULT by the overrun policy" : "")
+       << (s.stopped_by_signal ? ", stopped by signal (controlled stop)" : "") << "\n";
+  }
 }
 
 void print_summary_json(std::ostream& os, const RunSummary& s) {
@@ -190,7 +203,7 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
   for (std::size_t i = 0; i < vision::kRowStatusCount; ++i) {
     rows[std::string(vision::to_string(static_cast<vision::RowStatus>(i)))] = s.row_status[i];
   }
-  const nlohmann::json j = {
+  nlohmann::json j = {
       {"mean_path_error_mm", s.mean_path_error_mm},
       {"max_path_error_mm", s.max_path_error_mm},
       {"rms_path_error_mm", s.rms_path_error_mm},
@@ -214,6 +227,21 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
         {"velocity_limit_violations", s.sim.velocity_limit_violations},
         {"acceleration_limit_violations", s.sim.acceleration_limit_violations}}},
   };
+  if (s.realtime) {
+    auto t = [](const TimingReport& r) {
+      return nlohmann::json{
+          {"p50", r.p50_us}, {"p99", r.p99_us}, {"p999", r.p999_us}, {"max", r.max_us}};
+    };
+    j["timing"] = {{"wakeup_latency_us", t(s.wakeup_latency)},
+                   {"compute_us", t(s.compute)},
+                   {"overruns", s.overruns},
+                   {"skipped_slots", s.skipped_slots},
+                   {"realtime", s.rt_ok},
+                   {"preempt_rt", s.preempt_rt},
+                   {"problems", s.rt_problems}};
+    j["stopped_by_signal"] = s.stopped_by_signal;
+    j["fault"] = s.fault;
+  }
   os << j.dump() << "\n";
 }
 

@@ -6,6 +6,8 @@
 #include <iomanip>
 #include <thread>
 
+#include "linetrack/rt/loop_clock.hpp"
+
 namespace linetrack::firmware {
 namespace {
 
@@ -205,6 +207,118 @@ RunSummary SimSession::run_pass(const RunOptions& options) {
   finish_pass(st,
               std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count());
   return st.summary;
+}
+
+/// The loop body on the wall clock: one cycle per slot of the executive.
+class RealtimeBody final : public rt::CycleBody {
+ public:
+  RealtimeBody(SimSession& session, SimSession::PassState& st, std::int64_t cycles,
+               rt::LogRing& log, void (*hook)(bool))
+      : s_(session), st_(st), cycles_(cycles), log_(log), hook_(hook) {}
+
+  rt::CycleAction cycle_rt(std::int64_t tick, bool stop_requested) noexcept override {
+    if (hook_ != nullptr) {
+      hook_(true);
+    }
+    // Slots skipped after an overrun: the robot went on without setpoints (the cell counts).
+    while (s_.cell_.tick() < tick) {
+      s_.cell_.advance_rt();
+    }
+    if (stop_requested && !stopping_) {
+      stopping_ = true;
+      s_.st_stopped_by_signal_ = true;
+      // Controlled stop: hold where the last setpoint was; the limiter brakes within the limits.
+      s_.cycle_.hold_rt(last_command_);
+      stop_deadline_ = tick + std::chrono::seconds(3) / s_.setup_.period;
+      (void)log_.try_push_rt(rt::LogRecord{tick, rt::LogEvent::kStopRequested, 0.0});
+    }
+    const rt::CycleRecord rec = s_.step_once(tick, st_);
+    const bool at_rest = started_ && (rec.q_command - last_command_).cwiseAbs().maxCoeff() < 1e-7;
+    still_ = at_rest ? still_ + 1 : 0;
+    last_command_ = rec.q_command;
+    started_ = true;
+    if (rec.ik_failed) {
+      (void)log_.try_push_rt(rt::LogRecord{tick, rt::LogEvent::kIkFailure, 0.0});
+    }
+    if (hook_ != nullptr) {
+      hook_(false);
+    }
+    if (stopping_ && (still_ >= 5 || tick >= stop_deadline_)) {
+      (void)log_.try_push_rt(rt::LogRecord{tick, rt::LogEvent::kStopped, 0.0});
+      return rt::CycleAction::kStop;
+    }
+    return !stopping_ && tick + 1 >= cycles_ ? rt::CycleAction::kStop : rt::CycleAction::kContinue;
+  }
+
+ private:
+  SimSession& s_;
+  SimSession::PassState& st_;
+  std::int64_t cycles_;
+  rt::LogRing& log_;
+  void (*hook_)(bool);
+  bool stopping_ = false;
+  bool started_ = false;
+  int still_ = 0;
+  std::int64_t stop_deadline_ = 0;
+  control::JointVector last_command_ = control::JointVector::Zero();
+};
+
+RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOptions& rt_options,
+                                    const std::atomic<bool>* stop) {
+  if (!options.csv_file.empty()) {
+    throw ConfigError("--csv: not available with --realtime (the loop does no file I/O)");
+  }
+  PassState st;
+  begin_pass(st);
+  st_stopped_by_signal_ = false;
+  const std::int64_t cycles = pass_cycles(options);
+  rt::Telemetry telemetry;
+  telemetry.start();
+  rt::ExecutiveConfig ec = rt_options.executive;
+  ec.period = setup_.period;
+  rt::MonotonicClock clock;
+  rt::Executive executive(ec, clock);
+  RealtimeBody body(*this, st, cycles, telemetry.log(), rt_options.cycle_hook);
+  rt::RtSetup setup;
+  rt::ExecutiveResult result = rt::ExecutiveResult::kStopped;
+  bool refused = false;
+  const auto t_start = std::chrono::steady_clock::now();
+  std::thread loop([&] {
+    setup = rt::prepare_loop_thread(ec);
+    if (rt_options.require_rt && !setup.realtime()) {
+      refused = true;  // nothing started: the robot was never commanded
+      return;
+    }
+    (void)telemetry.log().try_push_rt(rt::LogRecord{0, rt::LogEvent::kStarted, 0.0});
+    result = executive.run(body, &telemetry.timing(), stop);
+  });
+  loop.join();
+  const double wall =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+  telemetry.stop();
+  if (refused) {
+    throw RtUnavailableError("--require-rt: no real-time scheduling for the loop thread: " +
+                             setup.problems);
+  }
+  finish_pass(st, wall);
+  RunSummary& s = st.summary;
+  s.realtime = true;
+  s.rt_ok = setup.realtime();
+  s.preempt_rt = setup.preempt_rt;
+  s.rt_problems = setup.problems;
+  const rt::TimingSummary& ts = telemetry.summary();
+  auto report = [](const rt::TimingHistogram& h) {
+    return TimingReport{h.percentile_us(0.5), h.percentile_us(0.99), h.percentile_us(0.999),
+                        static_cast<double>(h.max().count()) * 1e-3};
+  };
+  s.wakeup_latency = report(ts.wakeup_latency);
+  s.compute = report(ts.compute);
+  s.overruns = executive.stats().overruns;
+  s.skipped_slots = executive.stats().skipped_slots;
+  s.timing_samples_dropped = ts.samples_dropped;
+  s.stopped_by_signal = st_stopped_by_signal_;
+  s.fault = result == rt::ExecutiveResult::kFault;
+  return s;
 }
 
 CalibrationResult SimSession::calibrate() {

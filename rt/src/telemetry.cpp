@@ -1,5 +1,6 @@
 #include "linetrack/rt/telemetry.hpp"
 
+#include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
 namespace linetrack::rt {
@@ -23,6 +24,15 @@ const char* name(LogEvent e) {
       return "adaptation ring full, records dropped";
   }
   return "event";
+}
+
+/// Telemetry logs to stderr: stdout carries the run's summary (possibly JSON).
+std::shared_ptr<spdlog::logger> logger() {
+  static const std::shared_ptr<spdlog::logger> log = [] {
+    auto existing = spdlog::get("linetrack");
+    return existing ? existing : spdlog::stderr_color_mt("linetrack");
+  }();
+  return log;
 }
 
 }  // namespace
@@ -64,7 +74,7 @@ bool Telemetry::drain() {
   }
   LogRecord r;
   while (log_->try_pop(r)) {
-    spdlog::info("[loop tick {}] {} {}", r.tick, name(r.event), r.value);
+    logger()->info("[loop tick {}] {} {}", r.tick, name(r.event), r.value);
     any = true;
   }
   return any;
@@ -79,7 +89,7 @@ void Telemetry::run() {
     if (std::chrono::steady_clock::now() >= next_log) {
       next_log += log_interval_;
       const TimingSummary& s = *summary_;
-      spdlog::info(
+      logger()->info(
           "loop: {} cycles, wake-up latency p99 {} us max {:.1f} us, compute p99 {} us "
           "max {:.1f} us, {} overruns",
           s.compute.count(), s.wakeup_latency.percentile_us(0.99),

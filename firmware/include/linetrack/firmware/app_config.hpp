@@ -15,6 +15,7 @@
 #include "linetrack/drivers/sim/sim_cell.hpp"
 #include "linetrack/firmware/config_reader.hpp"
 #include "linetrack/rt/cycle.hpp"
+#include "linetrack/rt/executive.hpp"
 
 namespace linetrack::firmware {
 
@@ -49,7 +50,8 @@ struct AdaptConfig {
 
 struct AppConfig {
   std::string file;
-  rt::CycleSetup cycle;  ///< cycle.feedforward is filled by load_feedforward()
+  rt::ExecutiveConfig executive;  ///< the loop on the wall clock (`run --realtime`)
+  rt::CycleSetup cycle;           ///< cycle.feedforward is filled by load_feedforward()
   std::string feedforward_file;
   control::JointVector home_joints = control::JointVector::Zero();
   drivers::sim::SimCellConfig sim;

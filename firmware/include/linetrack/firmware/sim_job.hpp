@@ -23,6 +23,14 @@ struct RunOptions {
   bool adapt_online = false;
 };
 
+/// Percentiles of a timing histogram (microseconds).
+struct TimingReport {
+  double p50_us = 0.0;
+  double p99_us = 0.0;
+  double p999_us = 0.0;
+  double max_us = 0.0;
+};
+
 struct RunSummary {
   std::uint64_t cycles = 0;
   std::uint64_t cycles_evaluated = 0;
@@ -50,6 +58,18 @@ struct RunSummary {
   bool has_rotation = false;
   double rotation_se_rad = 0.0;
   std::size_t rotation_equations = 0;
+  /// Wall-clock runs (`run --realtime`) only.
+  bool realtime = false;
+  bool rt_ok = false;       ///< SCHED_FIFO and mlockall succeeded
+  bool preempt_rt = false;  ///< the kernel is PREEMPT_RT
+  std::string rt_problems;  ///< what the RT set-up could not do
+  TimingReport wakeup_latency;
+  TimingReport compute;  ///< the cycle (vision + both control levels), sim drivers included
+  std::uint64_t overruns = 0;
+  std::uint64_t skipped_slots = 0;
+  std::uint64_t timing_samples_dropped = 0;
+  bool stopped_by_signal = false;
+  bool fault = false;  ///< the overrun policy stopped the loop
 };
 
 /// Runs the closed loop in simulation (one pass). Throws ConfigError for a bad feedforward file.

@@ -17,8 +17,23 @@
 #include "linetrack/adapt/time_scale_estimator.hpp"
 #include "linetrack/firmware/app_config.hpp"
 #include "linetrack/firmware/sim_job.hpp"
+#include "linetrack/rt/executive.hpp"
+#include "linetrack/rt/telemetry.hpp"
 
 namespace linetrack::firmware {
+
+/// `--require-rt` and the loop thread could not get real-time scheduling (exit code 3).
+class RtUnavailableError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+struct RealtimeOptions {
+  rt::ExecutiveConfig executive;
+  bool require_rt = false;
+  /// Tests: called in the loop thread right before (true) and after (false) each cycle.
+  void (*cycle_hook)(bool begin) = nullptr;
+};
 
 /// The task cannot be carried out as asked (e.g. the line is not visible for the test motion).
 class TaskError : public std::runtime_error {
@@ -44,6 +59,13 @@ class SimSession {
 
   /// One pass along the path from the start pose; adaptation state carries over between passes.
   RunSummary run_pass(const RunOptions& options);
+  /// One pass on the wall clock: the loop in its own thread under the RT executive (SCHED_FIFO,
+  /// mlockall, absolute sleeps), timing to the telemetry thread. When @p stop becomes true the
+  /// loop brings the robot to a controlled stop, then returns. Construct the session with
+  /// lockstep = false: nothing may wait for the adaptation here.
+  /// Throws RtUnavailableError with require_rt when real-time scheduling is not available.
+  RunSummary run_realtime(const RunOptions& options, const RealtimeOptions& rt_options,
+                          const std::atomic<bool>* stop);
   /// The test motion at the start pose and the estimate of dk and dm (paper sec. 2.1).
   /// Throws TaskError when the line is not visible in the middle row.
   CalibrationResult calibrate();
@@ -56,6 +78,7 @@ class SimSession {
   [[nodiscard]] adapt::AdaptationThread* thread() noexcept { return thread_.get(); }
 
  private:
+  friend class RealtimeBody;
   /// Accumulators of one pass.
   struct PassState {
     RunSummary summary;
@@ -89,6 +112,7 @@ class SimSession {
   std::unique_ptr<adapt::AdaptationThread> thread_;
   std::uint64_t pushed_ = 0;
   std::uint64_t dropped_ = 0;
+  bool st_stopped_by_signal_ = false;
 };
 
 }  // namespace linetrack::firmware

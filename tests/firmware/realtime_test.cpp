@@ -1,0 +1,191 @@
+// `run --realtime`: the loop thread under the RT executive on the wall clock. Heap allocations
+// in the loop thread are counted by a replaced operator new; SIGTERM gives a controlled stop.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <new>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <thread>
+
+#include "linetrack/firmware/sim_session.hpp"
+
+namespace {
+std::atomic<std::size_t> g_loop_allocations{0};
+std::atomic<std::size_t> g_loop_cycles{0};
+thread_local bool t_loop_thread = false;
+
+void* counted_alloc(std::size_t n) {
+  if (t_loop_thread) {
+    g_loop_allocations.fetch_add(1, std::memory_order_relaxed);
+  }
+  if (void* p = std::malloc(n == 0 ? 1 : n)) {
+    return p;
+  }
+  throw std::bad_alloc();
+}
+
+// From the loop's first cycle on, everything the loop thread does counts (the executive's own
+// code between cycles included), until the thread ends.
+void hook(bool begin) {
+  if (begin) {
+    t_loop_thread = true;
+    g_loop_cycles.fetch_add(1, std::memory_order_relaxed);
+  }
+}
+}  // namespace
+
+void* operator new(std::size_t n) { return counted_alloc(n); }
+void* operator new[](std::size_t n) { return counted_alloc(n); }
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+
+namespace linetrack::firmware {
+namespace {
+
+using ::testing::HasSubstr;
+
+TEST(Realtime, NoHeapAllocationInTheLoopThreadOver10000Cycles) {
+  // The counter must see allocations of a thread marked as the loop, or zero proves nothing.
+  std::thread([] {
+    t_loop_thread = true;
+    delete new int(1);
+  }).join();
+  ASSERT_EQ(g_loop_allocations.load(), 1U);
+  g_loop_allocations = 0;
+  // A 1 ms loop so that 10^4 cycles take seconds, with a feedforward identified for it.
+  const std::string src = LINETRACK_SOURCE_DIR;
+  const auto dir =
+      std::filesystem::temp_directory_path() / ("linetrack-rt-" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  const std::string ff = (dir / "ff.yaml").string();
+  std::vector<std::string> sets = {"loop.period_s=0.001", "control.feedforward_file=" + ff,
+                                   "sim.robot.substeps=2", "camera.exposure_s=0.0005"};
+  AppConfig c = load_app_config(src + "/config/sim-paper.yaml", sets);
+  save_feedforward(ff, identify(c).model, "test");
+  SimSession session(c, control::CalibrationParams{}, /*online=*/true, /*lockstep=*/false);
+  RealtimeOptions ro;
+  ro.executive = c.executive;
+  ro.cycle_hook = hook;
+  std::uint64_t cycles = 0;
+  std::uint64_t overruns = 0;
+  while (g_loop_cycles.load() < 10000) {
+    RunOptions o;
+    o.adapt_online = true;
+    const RunSummary s = session.run_realtime(o, ro, nullptr);
+    EXPECT_TRUE(s.realtime);
+    cycles += s.cycles;
+    overruns += s.overruns;
+  }
+  std::printf("%zu loop cycles, %llu overruns, %zu allocations in the loop thread\n",
+              g_loop_cycles.load(), static_cast<unsigned long long>(overruns),
+              g_loop_allocations.load());
+  EXPECT_GE(cycles, 10000U);
+  EXPECT_EQ(g_loop_allocations.load(), 0U);
+  std::filesystem::remove_all(dir);
+}
+
+struct Child {
+  int status = 0;
+  std::string out;
+  std::string err;
+};
+
+/// Runs linetrack with @p args; sends SIGTERM after @p term_after (0: never).
+Child run_linetrack(const std::vector<std::string>& args, std::chrono::milliseconds term_after) {
+  const auto dir = std::filesystem::temp_directory_path();
+  const std::string out = (dir / ("lt-out-" + std::to_string(::getpid()))).string();
+  const std::string err = (dir / ("lt-err-" + std::to_string(::getpid()))).string();
+  const pid_t pid = ::fork();
+  if (pid == 0) {
+    (void)std::freopen(out.c_str(), "w", stdout);
+    (void)std::freopen(err.c_str(), "w", stderr);
+    std::vector<char*> argv;
+    std::string bin = LINETRACK_BINARY;
+    argv.push_back(bin.data());
+    std::vector<std::string> copy = args;
+    for (std::string& a : copy) {
+      argv.push_back(a.data());
+    }
+    argv.push_back(nullptr);
+    ::execv(bin.c_str(), argv.data());
+    std::_Exit(127);
+  }
+  Child c;
+  if (term_after.count() > 0) {
+    std::this_thread::sleep_for(term_after);
+    ::kill(pid, SIGTERM);
+  }
+  // Never hang the test suite: a child that does not end in 60 s is killed (and fails below).
+  for (int i = 0; i < 600; ++i) {
+    if (::waitpid(pid, &c.status, WNOHANG) == pid) {
+      break;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    if (i == 599) {
+      ::kill(pid, SIGKILL);
+      ::waitpid(pid, &c.status, 0);
+    }
+  }
+  std::stringstream so;
+  so << std::ifstream(out).rdbuf();
+  std::stringstream se;
+  se << std::ifstream(err).rdbuf();
+  c.out = so.str();
+  c.err = se.str();
+  std::filesystem::remove(out);
+  std::filesystem::remove(err);
+  return c;
+}
+
+TEST(Realtime, SigtermBringsTheRobotToAControlledStop) {
+  const std::string cfg = std::string(LINETRACK_SOURCE_DIR) + "/config/sim-paper.yaml";
+  // 30 s of path would be far longer than the test: the signal ends it after one second, in
+  // the middle of the motion.
+  const Child c = run_linetrack({"run", "-c", cfg, "--realtime", "--json", "--duration", "30",
+                                 "--set", "cell.reference.end_m=1.3"},
+                                std::chrono::milliseconds(1500));
+  ASSERT_TRUE(WIFEXITED(c.status)) << c.err;
+  EXPECT_EQ(WEXITSTATUS(c.status), 0) << c.err;
+  const auto j = nlohmann::json::parse(c.out);
+  EXPECT_TRUE(j["stopped_by_signal"].get<bool>());
+  EXPECT_LT(j["cycles"].get<int>(), 1500);  // it did not run the 30 s
+  EXPECT_EQ(j["robot"]["velocity_limit_violations"].get<int>(), 0);
+  EXPECT_EQ(j["robot"]["acceleration_limit_violations"].get<int>(), 0);
+  EXPECT_EQ(j["robot"]["position_limit_violations"].get<int>(), 0);
+  EXPECT_THAT(c.err, HasSubstr("controlled stop"));
+  EXPECT_THAT(c.err, HasSubstr("robot at rest"));
+}
+
+TEST(Realtime, RequireRtFailsWithExitCode3WithoutRealtimeScheduling) {
+  const std::string cfg = std::string(LINETRACK_SOURCE_DIR) + "/config/sim-paper.yaml";
+  // Priority 0 asks for SCHED_OTHER: the loop then has no real-time scheduling, as without
+  // privileges.
+  const Child strict =
+      run_linetrack({"run", "-c", cfg, "--realtime", "--require-rt", "--set", "loop.priority=0"},
+                    std::chrono::milliseconds(0));
+  ASSERT_TRUE(WIFEXITED(strict.status));
+  EXPECT_EQ(WEXITSTATUS(strict.status), 3);
+  EXPECT_THAT(strict.err, HasSubstr("--require-rt"));
+  EXPECT_EQ(strict.out, "");  // nothing ran
+  const Child lenient = run_linetrack(
+      {"run", "-c", cfg, "--realtime", "--duration", "0.5", "--set", "loop.priority=0"},
+      std::chrono::milliseconds(0));
+  ASSERT_TRUE(WIFEXITED(lenient.status));
+  EXPECT_EQ(WEXITSTATUS(lenient.status), 0);
+  EXPECT_THAT(lenient.err, HasSubstr("warning: the loop runs without real-time guarantees"));
+}
+
+}  // namespace
+}  // namespace linetrack::firmware
