@@ -17,6 +17,11 @@ control::CalibrationParams guard_parameters(const control::CalibrationParams& cu
                                             const control::CalibrationParams& proposed,
                                             double elapsed_s, const GuardConfig& g) {
   control::CalibrationParams out = proposed;
+  if (!std::isfinite(proposed.time_offset_s) ||
+      !std::isfinite(proposed.optical_axis_rotation_rad) || !std::isfinite(proposed.scale_error) ||
+      !std::isfinite(elapsed_s)) {
+    return current;  // never publish a non-finite parameter
+  }
   out.time_offset_s = step_towards(current.time_offset_s, proposed.time_offset_s,
                                    g.max_rate_time_offset * elapsed_s, g.max_abs_time_offset_s);
   out.optical_axis_rotation_rad =
@@ -45,6 +50,10 @@ void Adaptation::new_run() {
 }
 
 bool Adaptation::consume(const rt::CycleRecord& record) {
+  if (record.run_id != run_id_) {
+    run_id_ = record.run_id;  // a new run: steps restart, frames must not pair across runs
+    new_run();
+  }
   if (record.robot_status == drivers::DriverStatus::kOk) {
     history_.push_rt(record.stamp, record.q_measured);
   }

@@ -47,9 +47,7 @@ void AdaptationThread::run() {
       if (hook_) {
         hook_(record);
       }
-      if (record.tick == kNewRunTick) {
-        adaptation_.new_run();
-      } else if (adaptation_.consume(record)) {
+      if (adaptation_.consume(record)) {
         parameters_->write(adaptation_.params());
         published_.fetch_add(1, std::memory_order_release);
       }

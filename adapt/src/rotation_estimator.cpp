@@ -9,11 +9,13 @@ RotationEstimator::RotationEstimator(const control::CameraModule& camera,
                                      const RotationConfig& config)
     : camera_(camera), config_(config) {
   values_.reserve(config_.window);
+  value_frames_.reserve(config_.window);
 }
 
 void RotationEstimator::clear() {
   present_.fill(false);
   values_.clear();
+  value_frames_.clear();
   next_ = 0;
   rejected_ = 0;
 }
@@ -27,6 +29,8 @@ double RotationEstimator::mismatch(const FrameRecord& k, std::size_t i, const Fr
     return 0.0;
   }
   // Frame k's rows around look-ahead i, as work-plane points: the line seen from camera k.
+  // The three valid rows nearest i (at the far border: the last three), so the rows with the
+  // longest baseline also give equations.
   std::array<control::Vec3, 3> q;
   std::size_t n = 0;
   const std::size_t lo = i >= 1 ? i - 1 : 0;
@@ -59,7 +63,7 @@ double RotationEstimator::mismatch(const FrameRecord& k, std::size_t i, const Fr
     }
     y += w * q[m].y();
   }
-  ok = true;
+  ok = std::isfinite(y) && std::isfinite(pl.y());
   return y - pl.y();
 }
 
@@ -86,11 +90,14 @@ bool RotationEstimator::solve_eq15(const FrameRecord& k, std::size_t i, const Fr
     return false;
   }
   delta = -d0 / slope;
-  return true;
+  return std::isfinite(delta);
 }
 
 void RotationEstimator::add_frame(const FrameRecord& f, const control::CalibrationParams& current) {
   const std::size_t n = frames_.size();
+  // The outlier gate needs an estimate to gate against: until there is one, values are taken as
+  // they come (the median of the first min_equations values then seeds it).
+  const bool gate = true;
   const double estimate_now = values_.size() >= config_.min_equations
                                   ? estimate().rotation_rad
                                   : current.optical_axis_rotation_rad;
@@ -108,14 +115,16 @@ void RotationEstimator::add_frame(const FrameRecord& f, const control::Calibrati
       continue;
     }
     const double value = current.optical_axis_rotation_rad + delta;
-    if (std::abs(value - estimate_now) > config_.outlier_gate_rad) {
+    if (gate && std::abs(value - estimate_now) > config_.outlier_gate_rad) {
       ++rejected_;
       continue;
     }
     if (values_.size() < config_.window) {
       values_.push_back(value);
+      value_frames_.push_back(f.step);
     } else {
       values_[next_] = value;
+      value_frames_[next_] = f.step;
       next_ = (next_ + 1) % config_.window;
     }
   }
@@ -139,8 +148,14 @@ RotationEstimate RotationEstimator::estimate() const {
     x = std::abs(x - e.rotation_rad);
   }
   std::nth_element(v.begin(), mid, v.end());
-  // Efficiency of the median: its standard error is ~1.25 sigma / sqrt(n).
-  e.se_rad = 1.25 * 1.4826 * *mid / std::sqrt(static_cast<double>(v.size()));
+  // Efficiency of the median: its standard error is ~1.25 sigma / sqrt(n). The values of one
+  // frame l share its middle-row measurement (and neighbouring frames share rows), so they are
+  // not independent: n counts the frames that contributed, not the equations.
+  std::vector<std::int64_t> frames = value_frames_;
+  std::sort(frames.begin(), frames.end());
+  const auto distinct =
+      static_cast<double>(std::distance(frames.begin(), std::unique(frames.begin(), frames.end())));
+  e.se_rad = 1.25 * 1.4826 * *mid / std::sqrt(std::max(1.0, distinct));
   e.accepted = e.equations >= config_.min_equations && e.se_rad <= config_.max_se_rad;
   return e;
 }

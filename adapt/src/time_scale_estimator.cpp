@@ -96,6 +96,10 @@ TimeScaleEstimate estimate_time_scale(const std::vector<MiddleRowSample>& sample
     why << "standard error of the scale " << est.se_scale_error << " > "
         << config.max_se_scale_error << "; ";
   }
+  if (est.condition > config.max_condition) {
+    why << "condition number " << est.condition << " > " << config.max_condition
+        << " (dk and dm not separable); ";
+  }
   est.reason = why.str();
   est.accepted = est.reason.empty();
   if (!est.accepted) {

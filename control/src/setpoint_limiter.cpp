@@ -14,8 +14,17 @@ void SetpointLimiter::reset_rt(const JointVector& q) noexcept {
   velocity_.setZero();
 }
 
-JointVector SetpointLimiter::apply_rt(const JointVector& target, LimitReport& report) noexcept {
+void SetpointLimiter::robot_held_rt() noexcept {
+  velocity_.setZero();
+  previous_target_ = last_;
+}
+
+JointVector SetpointLimiter::apply_rt(const JointVector& target_in, LimitReport& report) noexcept {
   const double t = period_s_;
+  // A non-finite target (NaN from upstream) must never reach the robot: hold the last target.
+  const bool finite = target_in.allFinite();
+  report.non_finite = report.non_finite || !finite;
+  const JointVector target = finite ? target_in : previous_target_;
   JointVector out;
   for (Eigen::Index i = 0; i < static_cast<Eigen::Index>(kJoints); ++i) {
     const double a = limits_.acceleration_max[i];

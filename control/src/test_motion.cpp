@@ -14,13 +14,15 @@ TestMotion::TestMotion(const TestMotionConfig& config, const Vec3& direction)
   const double d = config_.duration_s;
   const double f_max =
       std::max(0.0, (config_.max_speed_mps / a - std::numbers::pi / d) / (2.0 * std::numbers::pi));
-  const double periods = std::max(1.0, std::floor(f_max * d));
-  frequency_hz_ = periods / d;
-  if (frequency_hz_ > f_max && f_max > 0.0) {
-    // Fewer than one period fits: stretch the duration instead of breaking the speed bound.
-    frequency_hz_ = f_max;
+  double periods = std::floor(f_max * d);
+  double duration = d;
+  if (periods < 1.0) {
+    // Not one period fits: stretch the duration so that one does, within the speed bound:
+    // A (2 pi / D + pi / D) <= v_max.
+    periods = 1.0;
+    duration = 3.0 * std::numbers::pi * a / config_.max_speed_mps;
   }
-  const double duration = periods / frequency_hz_;
+  frequency_hz_ = periods / duration;
   duration_ = std::chrono::nanoseconds(static_cast<std::int64_t>(std::ceil(duration * 1e9)));
 }
 

@@ -62,7 +62,7 @@ AppConfig read_schema(ConfigReader& r) {
   c.executive.cpu = static_cast<int>(r.integer("loop.cpu", -1, 1023, -1));
   c.executive.lock_memory = r.boolean("loop.lock_memory", true);
   c.executive.prefault_stack_bytes =
-      static_cast<std::size_t>(r.integer("loop.prefault_stack_bytes", 0, 64 << 20, 256 * 1024));
+      static_cast<std::size_t>(r.integer("loop.prefault_stack_bytes", 0, 4 << 20, 256 * 1024));
   const std::string policy = r.string("loop.overrun_policy", std::string("continue"));
   if (policy == "fault") {
     c.executive.overrun_policy = rt::OverrunPolicy::kFault;
@@ -205,6 +205,7 @@ AppConfig read_schema(ConfigReader& r) {
       r.number("adapt.time_scale.max_se_time_offset_s", kPositive, 3e-4);
   a.time_scale.max_se_scale_error =
       r.number("adapt.time_scale.max_se_scale_error", kPositive, 3e-4);
+  a.time_scale.max_condition = r.number("adapt.time_scale.max_condition", {1.0, 1e12}, 100.0);
   auto& ad = a.adaptation;
   ad.online_rotation = r.boolean("adapt.rotation.online", true);
   ad.update_every_frames =
@@ -217,16 +218,17 @@ AppConfig read_schema(ConfigReader& r) {
   ad.rotation.outlier_gate_rad = r.number("adapt.rotation.outlier_gate_rad", kPositive, 0.05);
   ad.rotation.max_se_rad = r.number("adapt.rotation.max_se_rad", kPositive, 2e-3);
   auto& g = ad.guard;
-  g.max_abs_time_offset_s = r.number("adapt.guard.max_abs_time_offset_s", kPositive, 0.05);
-  g.max_abs_rotation_rad = r.number("adapt.guard.max_abs_rotation_rad", kPositive, 0.1);
-  g.max_abs_scale_error = r.number("adapt.guard.max_abs_scale_error", kPositive, 0.05);
-  g.max_rate_time_offset = r.number("adapt.guard.max_rate_time_offset", kPositive, 0.05);
-  g.max_rate_rotation_rad_s = r.number("adapt.guard.max_rate_rotation_rad_s", kPositive, 0.05);
-  g.max_rate_scale_per_s = r.number("adapt.guard.max_rate_scale_per_s", kPositive, 0.05);
+  g.max_abs_time_offset_s = r.number("adapt.guard.max_abs_time_offset_s", {0.0, 1.0, true}, 0.05);
+  g.max_abs_rotation_rad = r.number("adapt.guard.max_abs_rotation_rad", {0.0, 1.0, true}, 0.1);
+  g.max_abs_scale_error = r.number("adapt.guard.max_abs_scale_error", {0.0, 1.0, true}, 0.05);
+  g.max_rate_time_offset = r.number("adapt.guard.max_rate_time_offset", {0.0, 1.0, true}, 0.05);
+  g.max_rate_rotation_rad_s =
+      r.number("adapt.guard.max_rate_rotation_rad_s", {0.0, 1.0, true}, 0.05);
+  g.max_rate_scale_per_s = r.number("adapt.guard.max_rate_scale_per_s", {0.0, 1.0, true}, 0.05);
   a.max_passes = static_cast<std::size_t>(r.integer("adapt.convergence.max_passes", 1, 100, 6));
   a.rotation_change_rad = r.number("adapt.convergence.rotation_change_rad", kPositive, 1e-4);
 
-  c.evaluation.skip_s = r.number("evaluation.skip_s", kNonNegative, 0.1);
+  c.evaluation.skip_s = r.number("evaluation.skip_s", {0.0, 100.0}, 0.1);
   return c;
 }
 
@@ -268,6 +270,19 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
   }
   if (c.identify.min_frequency_hz >= c.identify.max_frequency_hz) {
     r.inconsistent("identify.min_frequency_hz", "must be below identify.max_frequency_hz");
+  }
+  if (c.adapt.adaptation.rotation.min_equations > c.adapt.adaptation.rotation.window) {
+    r.inconsistent("adapt.rotation.min_equations", "must not exceed adapt.rotation.window");
+  }
+  const double samples = c.identify.duration_s / period_s;
+  if (samples > 200000.0) {
+    r.inconsistent("identify.duration_s",
+                   "more than 200000 loop periods (the least squares would need gigabytes)");
+  }
+  // The simulated cell keeps the joint states of the last (latency + 4) periods.
+  if (c.sim.truth.time_offset_s - 0.5 * c.sim.exposure_s < -3.0 * period_s) {
+    r.inconsistent("sim.truth.time_offset_s",
+                   "the exposure may start at most 3 loop periods before its trigger");
   }
   // The frame of step k arrives latency steps later: the exposure must be over by then.
   const double exposure_end = c.sim.truth.time_offset_s + 0.5 * c.sim.exposure_s;

@@ -37,10 +37,17 @@ ConfigReader::ConfigReader(std::string file, const YAML::Node& root,
 YAML::Node ConfigReader::find(const std::string& path) const {
   YAML::Node cur;
   cur.reset(root_);
+  std::string walked;
   for (const std::string& part : split_path(path)) {
     if (!cur.IsMap()) {
+      if (strict_ && cur.IsDefined() && !cur.IsNull() && !walked.empty()) {
+        // e.g. `sim.truth: ~`: a section given as a scalar must not silently mean "defaults".
+        throw ConfigError(where(walked, cur.Mark()) + ": wrong type '" + walked +
+                          "': expected a mapping");
+      }
       return YAML::Node(YAML::NodeType::Undefined);
     }
+    walked = walked.empty() ? part : walked + "." + part;
     const YAML::Node& lookup = cur;  // const operator[] never inserts into the tree
     const YAML::Node next = lookup[part];
     if (!next.IsDefined()) {
@@ -297,9 +304,13 @@ void ConfigReader::check_unknown(const YAML::Node& node, const std::string& pref
   if (!node.IsMap()) {
     return;
   }
+  std::set<std::string> seen;
   for (const auto& kv : node) {
     const std::string key = kv.first.Scalar();
     const std::string path = prefix.empty() ? key : prefix + "." + key;
+    if (!seen.insert(key).second) {
+      throw ConfigError(where(path, kv.first.Mark()) + ": duplicate key '" + path + "'");
+    }
     if (known_.count(path) != 0) {
       continue;
     }
@@ -336,6 +347,8 @@ YAML::Node load_yaml_with_overrides(const std::string& file,
   } catch (const YAML::ParserException& e) {
     throw ConfigError(file + ":" + std::to_string(e.mark.line + 1) + ":" +
                       std::to_string(e.mark.column + 1) + ": syntax error: " + e.msg);
+  } catch (const std::exception& e) {
+    throw ConfigError(file + ": cannot read: " + e.what());
   }
   if (!root.IsMap()) {
     throw ConfigError(file + ":1:1: wrong type '': the configuration must be a mapping");
@@ -347,6 +360,12 @@ YAML::Node load_yaml_with_overrides(const std::string& file,
       throw ConfigError(origin + ": expected key.path=value");
     }
     const std::string key = arg.substr(0, eq);
+    if (key.back() == '.' || key.find("..") != std::string::npos) {
+      throw ConfigError(origin + ": empty key segment in '" + key + "'");
+    }
+    if (eq + 1 == arg.size()) {
+      throw ConfigError(origin + ": empty value for '" + key + "'");
+    }
     YAML::Node value;
     try {
       value = YAML::Load(arg.substr(eq + 1));

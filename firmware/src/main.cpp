@@ -32,7 +32,7 @@ int main(int argc, char** argv) {
   run->add_option("-c,--config", config_file, "cell configuration (YAML)")->required();
   run->add_option("--set", overrides, "override a key: key.path=value (repeatable)");
   run->add_option("--duration", duration, "simulated seconds (default: the path plus 0.5 s)")
-      ->check(CLI::PositiveNumber);
+      ->check(CLI::Range(1e-3, 1e5));
   run->add_option("--csv", run_options.csv_file, "write one row per cycle");
   run->add_flag("--json", json, "print the summary as one JSON object");
   std::string calibration_file;

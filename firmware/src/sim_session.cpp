@@ -90,9 +90,6 @@ void SimSession::begin_pass(PassState& st) {
   cell_.restart(q0_);
   if (thread_) {
     thread_->start();  // no-op when running; started late so tests can set a hook first
-    rt::CycleRecord marker;
-    marker.tick = adapt::AdaptationThread::kNewRunTick;
-    push_record(marker);
     st.published_before = thread_->published();
   }
   st.dropped_before = dropped_;
@@ -221,8 +218,11 @@ class RealtimeBody final : public rt::CycleBody {
       hook_(true);
     }
     // Slots skipped after an overrun: the robot went on without setpoints (the cell counts).
-    while (s_.cell_.tick() < tick) {
-      s_.cell_.advance_rt();
+    if (s_.cell_.tick() < tick) {
+      while (s_.cell_.tick() < tick) {
+        s_.cell_.advance_rt();
+      }
+      s_.cycle_.robot_held_rt();
     }
     if (stop_requested && !stopping_) {
       stopping_ = true;
@@ -268,6 +268,9 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
   if (!options.csv_file.empty()) {
     throw ConfigError("--csv: not available with --realtime (the loop does no file I/O)");
   }
+  // Nothing may wait for the adaptation on the wall clock.
+  const bool lockstep = lockstep_;
+  lockstep_ = false;
   PassState st;
   begin_pass(st);
   st_stopped_by_signal_ = false;
@@ -293,6 +296,7 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
     result = executive.run(body, &telemetry.timing(), stop);
   });
   loop.join();
+  lockstep_ = lockstep;
   const double wall =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
   telemetry.stop();
@@ -337,12 +341,14 @@ CalibrationResult SimSession::calibrate() {
       2 * settle + std::llround(4.0 * config_.adapt.test_motion.duration_s / period_s) + 16));
   auto step = [&]() {
     const rt::CycleRecord rec = cycle_.step_rt(k, fixed_);
-    joints.push_rt(rec.stamp, rec.q_measured);
+    if (rec.robot_status == drivers::DriverStatus::kOk) {
+      joints.push_rt(rec.stamp, rec.q_measured);
+    }
     cell_.advance_rt();
     ++k;
     return rec;
   };
-  for (; k < settle;) {
+  while (k < settle) {
     const rt::CycleRecord rec = step();
     if (rec.frame) {
       last_frame = rec;

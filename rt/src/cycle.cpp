@@ -35,14 +35,19 @@ Cycle::Cycle(const CycleSetup& setup, CycleDrivers drivers)
       upper_(reference_, camera_module_, setup_.upper, setup_.period),
       extractor_(setup_.extractor),
       limits_(commanded_limits(setup_.limits, setup_.limit_margin)),
-      limiter_(limits_, static_cast<double>(setup_.period.count()) * 1e-9) {}
+      limiter_(limits_, static_cast<double>(setup_.period.count()) * 1e-9),
+      period_s_(static_cast<double>(setup_.period.count()) * 1e-9) {}
+
+void Cycle::robot_held_rt() noexcept { limiter_.robot_held_rt(); }
 
 std::size_t Cycle::horizon() const noexcept {
   return setup_.feedforward_enabled ? setup_.feedforward.future_taps : 0;
 }
 
-void Cycle::start_rt(const control::JointVector& q) noexcept {
+void Cycle::start_rt(const control::JointVector& q, std::chrono::nanoseconds epoch) noexcept {
   motion_ = Motion::kTrack;
+  epoch_ = epoch;
+  ++run_id_;
   limiter_.reset_rt(q);
   history_.clear_rt();
   past_desired_.fill(q);
@@ -87,8 +92,8 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
   record.frame = true;
   record.frame_id = info.frame_id;
   record.trigger_stamp = info.trigger_stamp;
-  // The step a frame belongs to is the trigger stamp in periods (stamps are tick x period).
-  const std::int64_t j = (info.trigger_stamp + setup_.period / 2) / setup_.period;
+  // The step a frame belongs to: its trigger stamp in periods since the epoch of the run.
+  const std::int64_t j = (info.trigger_stamp - epoch_ + setup_.period / 2) / setup_.period;
   record.frame_step = j;
   control::Pose camera;
   if (!camera_module_.camera_pose_at_rt(history_, info.trigger_stamp, params, camera)) {
@@ -108,7 +113,9 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
   }
   for (std::size_t i = 0; i < rows_.count; ++i) {
     const double row = in.row_of(rows_.eta[i]);
-    const auto r0 = static_cast<int>(std::floor(row));
+    // Range-check before the cast: eta can be huge (or NaN) for a point far outside the view.
+    const bool in_range = std::isfinite(row) && row >= 0.0 && row < in.height_px;
+    const int r0 = in_range ? static_cast<int>(std::floor(row)) : -1;
     vision::RowStatus status = vision::RowStatus::kOutsideImage;
     double column = 0.0;
     if (rows_.valid[i] && r0 >= 0 && r0 + 1 < info.height) {
@@ -147,7 +154,8 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
 CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& params) noexcept {
   CycleRecord record;
   record.tick = tick;
-  record.stamp = tick * setup_.period;
+  record.run_id = run_id_;
+  record.stamp = epoch_ + tick * setup_.period;
   record.params_version = params.version;
   record.motion = motion_;
   record.measured_pixel_error_px = std::numeric_limits<double>::quiet_NaN();
@@ -156,6 +164,7 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
   record.robot_status = drivers_.robot.read_joints_rt(sample);
   if (record.robot_status == drivers::DriverStatus::kOk) {
     record.q_measured = to_vector(sample.position);
+    record.stamp = sample.stamp;  // the driver's stamp on CLOCK_MONOTONIC
     history_.push_rt(sample.stamp, record.q_measured);
   } else {
     record.q_measured = limiter_.last();
@@ -173,7 +182,13 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
   for (std::size_t i = 0; i <= h; ++i) {
     control::JointVector q;
     const control::Pose flange = desired_flange_rt(tick + static_cast<std::int64_t>(i));
-    if (kinematics_.inverse_nearest_rt(flange, seed, limits_, q) != control::IkResult::kOk) {
+    // The nearest solution may be another branch (e.g. a wrist flip) when the current one left
+    // the limits: a step no joint could make in two periods is treated as a failure too.
+    const bool ok =
+        kinematics_.inverse_nearest_rt(flange, seed, limits_, q) == control::IkResult::kOk &&
+        ((q - seed).cwiseAbs().array() <= 2.0 * period_s_ * limits_.velocity_max.array() + 1e-6)
+            .all();
+    if (!ok) {
       q = seed;  // hold: never jump to another branch or outside the limits
       record.ik_failed = true;
     }

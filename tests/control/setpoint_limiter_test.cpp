@@ -64,6 +64,24 @@ TEST(SetpointLimiter, RandomTargetsNeverBreakLimits) {
   }
 }
 
+TEST(SetpointLimiter, NonFiniteTargetsNeverReachTheRobot) {
+  SetpointLimiter lim(limits(), 0.01);
+  lim.reset_rt(JointVector::Constant(0.1));
+  JointVector target = JointVector::Constant(0.1);
+  target[2] = std::numeric_limits<double>::quiet_NaN();
+  target[4] = std::numeric_limits<double>::infinity();
+  for (int k = 0; k < 5; ++k) {
+    LimitReport r;
+    const JointVector out = lim.apply_rt(target, r);
+    EXPECT_TRUE(out.allFinite());
+    EXPECT_TRUE(r.non_finite);
+    EXPECT_NEAR((out - JointVector::Constant(0.1)).norm(), 0.0, 1e-12);
+  }
+  LimitReport r;
+  EXPECT_TRUE(lim.apply_rt(JointVector::Constant(0.1001), r).allFinite());
+  EXPECT_FALSE(r.non_finite);
+}
+
 TEST(SetpointLimiter, ConvergesToAStepWithoutChatter) {
   const double t = 0.004;
   SetpointLimiter lim(limits(), t);

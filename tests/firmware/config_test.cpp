@@ -166,6 +166,26 @@ TEST_F(ConfigTest, FeedforwardFileIsCheckedAgainstTheLoop) {
   }
 }
 
+TEST_F(ConfigTest, SectionsKeysAndValuesThatWouldSilentlyMeanDefaults) {
+  const std::string p = variant("  speed_mps: 0.7\n", "  speed_mps: 0.7\n");
+  EXPECT_THAT(error_of(p, {"sim.truth=5"}),
+              HasSubstr("wrong type 'sim.truth': expected a mapping"));
+  EXPECT_THAT(error_of(p, {"sim.truth="}), HasSubstr("empty value for 'sim.truth'"));
+  EXPECT_THAT(error_of(p, {"sim.truth.time_offset_s.=1"}), HasSubstr("empty key segment"));
+  EXPECT_THAT(error_of(p, {"control.feedforward_file=."}), HasSubstr("no error"));
+  const AppConfig c = load_app_config(p, {"control.feedforward_file=."});
+  try {
+    (void)load_feedforward(c);
+    FAIL() << "a directory was read as a model";
+  } catch (const ConfigError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("cannot read"));
+  }
+  // (variant() rewrites the same file: this one last)
+  const std::string q = variant("  speed_mps: 0.7\n", "  speed_mps: 0.7\n  speed_mps: 0.9\n");
+  EXPECT_THAT(error_of(q), HasSubstr(":" + std::to_string(line_of(q, "speed_mps: 0.9")) +
+                                     ":3: duplicate key 'sim.speed_mps'"));
+}
+
 TEST_F(ConfigTest, SyntaxErrorIsLocated) {
   const std::string p = variant("loop:\n", "loop:\n  period_s: [0.02\n");
   EXPECT_THAT(error_of(p), HasSubstr(p + ":"));

@@ -75,6 +75,10 @@ RowMeasurement LineExtractor::measure_rt(std::span<const std::uint8_t> row,
       m.status = RowStatus::kAtWindowBorder;
       return m;
     }
+    if (ul >= u_min || ur <= u_min || px(ul) <= px(ul + 1) || px(ur) <= px(ur - 1)) {
+      m.status = RowStatus::kBadWidth;  // no dark run around the minimum
+      return m;
+    }
     xl = ul + (px(ul) - half) / (px(ul) - px(ul + 1));
     xr = ur - (px(ur) - half) / (px(ur) - px(ur - 1));
     if (pass == 1) {
@@ -95,7 +99,7 @@ RowMeasurement LineExtractor::measure_rt(std::span<const std::uint8_t> row,
     background = sum / n;
   }
   m.width_px = xr - xl;
-  if (m.width_px < config_.min_width_px || m.width_px > config_.max_width_px) {
+  if (!(m.width_px >= config_.min_width_px && m.width_px <= config_.max_width_px)) {
     m.status = RowStatus::kBadWidth;
     return m;
   }

@@ -156,7 +156,8 @@ void SimCell::check_limits_rt(const control::JointVector& u) noexcept {
   const auto& lim = config_.limits;
   constexpr double kTol = 1e-9;
   for (Eigen::Index j = 0; j < static_cast<Eigen::Index>(control::kJoints); ++j) {
-    if (u[j] < lim.position_min[j] - kTol || u[j] > lim.position_max[j] + kTol) {
+    if (!std::isfinite(u[j]) || u[j] < lim.position_min[j] - kTol ||
+        u[j] > lim.position_max[j] + kTol) {
       ++stats_.position_limit_violations;
     }
     if (have_last_cmd_) {

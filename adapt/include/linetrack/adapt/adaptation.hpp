@@ -61,6 +61,7 @@ class Adaptation {
   control::CalibrationParams params_;
   std::size_t frames_since_update_ = 0;
   std::int64_t last_publish_tick_ = -1;
+  std::uint32_t run_id_ = 0;
 };
 
 }  // namespace linetrack::adapt

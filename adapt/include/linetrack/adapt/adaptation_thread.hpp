@@ -24,8 +24,6 @@ class AdaptationThread {
   static constexpr std::size_t kRingCapacity = 512;
   using Ring = rt::SpscRing<rt::CycleRecord, kRingCapacity>;
   using Parameters = rt::DoubleBuffer<control::CalibrationParams>;
-  /// A record with this tick tells the thread that a new run starts (Adaptation::new_run()).
-  static constexpr std::int64_t kNewRunTick = -1;
 
   /// @p nice: niceness of the thread (SCHED_OTHER), above the loop's priority.
   AdaptationThread(Adaptation& adaptation, int nice);

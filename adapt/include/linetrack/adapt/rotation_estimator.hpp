@@ -35,7 +35,7 @@ struct FrameRecord {
 
 struct RotationEstimate {
   double rotation_rad = 0.0;
-  double se_rad = 0.0;  ///< 1.4826 MAD / sqrt(n): the robust standard error of the median
+  double se_rad = 0.0;  ///< 1.25 x 1.4826 MAD / sqrt(frames): robust standard error of the median
   std::size_t equations = 0;
   std::uint64_t rejected = 0;
   bool accepted = false;
@@ -68,7 +68,8 @@ class RotationEstimator {
   RotationConfig config_;
   std::array<FrameRecord, control::kMaxLookahead + 1> frames_{};  // by step modulo size
   std::array<bool, control::kMaxLookahead + 1> present_{};
-  std::vector<double> values_;  // absolute dalpha values, ring of config_.window
+  std::vector<double> values_;              // absolute dalpha values, ring of config_.window
+  std::vector<std::int64_t> value_frames_;  // the frame l each value came from
   std::size_t next_ = 0;
   std::uint64_t rejected_ = 0;
 };

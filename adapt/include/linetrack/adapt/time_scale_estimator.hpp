@@ -28,6 +28,8 @@ struct TimeScaleConfig {
   /// An estimate is accepted only when both standard errors are below these (excitation).
   double max_se_time_offset_s = 3e-4;
   double max_se_scale_error = 3e-4;
+  /// ... and the condition number of the normalised normal matrix is below this.
+  double max_condition = 100.0;
 };
 
 struct TimeScaleEstimate {

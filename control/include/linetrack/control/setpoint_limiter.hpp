@@ -11,7 +11,10 @@ struct LimitReport {
   bool position = false;
   bool velocity = false;
   bool acceleration = false;
-  [[nodiscard]] bool any() const noexcept { return position || velocity || acceleration; }
+  bool non_finite = false;  ///< the target was NaN or infinite and was replaced by the last one
+  [[nodiscard]] bool any() const noexcept {
+    return position || velocity || acceleration || non_finite;
+  }
 };
 
 /// Clamps a stream of position setpoints (one per period) so that the finite differences stay
@@ -23,6 +26,10 @@ class SetpointLimiter {
 
   /// Start from rest at @p q (already inside the position limits). RT-safe.
   void reset_rt(const JointVector& q) noexcept;
+
+  /// The robot held the last setpoint for one or more periods (missed slots): it is at that
+  /// position with zero commanded velocity now. RT-safe.
+  void robot_held_rt() noexcept;
 
   /// Limits @p target and returns the setpoint actually allowed. RT-safe.
   JointVector apply_rt(const JointVector& target, LimitReport& report) noexcept;

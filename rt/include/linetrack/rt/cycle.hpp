@@ -73,6 +73,8 @@ struct CycleRecord {
   control::JointVector q_desired = control::JointVector::Zero();
   control::JointVector q_command = control::JointVector::Zero();
   Motion motion = Motion::kTrack;
+  /// Increases with every start_rt(): records of different runs never pair.
+  std::uint32_t run_id = 0;
   bool frame = false;
   std::uint64_t frame_id = 0;
   /// Step of the frame (its trigger stamp in periods) and the stamp itself.
@@ -96,8 +98,13 @@ class Cycle {
  public:
   Cycle(const CycleSetup& setup, CycleDrivers drivers);
 
-  /// Prepares a run from rest at the measured joints @p q (no allocation).
-  void start_rt(const control::JointVector& q) noexcept;
+  /// Prepares a run from rest at the measured joints @p q; @p epoch is the stamp of step 0 on
+  /// the drivers' clock (frames are assigned to steps relative to it). No allocation.
+  void start_rt(const control::JointVector& q,
+                std::chrono::nanoseconds epoch = std::chrono::nanoseconds(0)) noexcept;
+  /// The robot held its last setpoint for missed slots (overrun): the limiter restarts from
+  /// rest there. RT-safe.
+  void robot_held_rt() noexcept;
 
   /// Stand still at the flange pose of joints @p q (e.g. before the test motion). RT-safe.
   void hold_rt(const control::JointVector& q) noexcept;
@@ -138,6 +145,9 @@ class Cycle {
   control::LookaheadRows rows_;
   std::array<control::JointVector, control::kMaxPastTaps> past_desired_{};
   std::array<double, control::kMaxLookahead + 1> last_column_{};
+  double period_s_;
+  std::chrono::nanoseconds epoch_{0};
+  std::uint32_t run_id_ = 0;
   Motion motion_ = Motion::kTrack;
   control::Pose hold_flange_ = control::Pose::Identity();
   const control::TestMotion* test_motion_ = nullptr;

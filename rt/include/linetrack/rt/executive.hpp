@@ -24,7 +24,7 @@ struct ExecutiveConfig {
   int priority = 80;  ///< SCHED_FIFO priority of the loop thread; 0 keeps SCHED_OTHER
   int cpu = -1;       ///< CPU the loop thread is pinned to; -1: no affinity
   bool lock_memory = true;
-  std::size_t prefault_stack_bytes = 256 * 1024;
+  std::size_t prefault_stack_bytes = std::size_t{256} * 1024;
   OverrunPolicy overrun_policy = OverrunPolicy::kContinue;
   std::uint32_t max_consecutive_overruns = 10;
 };
