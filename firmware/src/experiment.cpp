@@ -290,7 +290,7 @@ void print_table1_text(std::ostream& os, const Table1& t) {
     } else {
       os << "-";
     }
-    os << "\n";
+    os << (r.converged ? "" : "   (not converged)") << "\n";
   }
   os << "  estimates (dk, dalpha, dm) of the 'all' row: ";
   for (const Table1Row& r : t.rows) {
