@@ -1,6 +1,7 @@
 #include "linetrack/firmware/config_reader.hpp"
 
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 
@@ -337,6 +338,11 @@ void ConfigReader::check_unknown_keys() const {
 YAML::Node load_yaml_with_overrides(const std::string& file,
                                     const std::vector<std::string>& overrides,
                                     std::map<std::string, std::string>& origins) {
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(file, ec)) {
+    // Checked here: yaml-cpp leaks a buffer when asked to read a directory.
+    throw ConfigError(file + ": cannot read: not a regular file");
+  }
   std::ifstream in(file);
   if (!in) {
     throw ConfigError(file + ": cannot open the configuration file");
