@@ -35,12 +35,16 @@ PREEMPT_RT: $(cat /sys/kernel/realtime 2>/dev/null || echo no). Shared, virtuali
   echo "## 2. Line extraction vs a full-frame OpenCV pipeline"
   echo
   echo "Command: \`$bin/bench_extraction\`. 200 rendered 768x576 frames (noise 2 grey levels), truth"
-  echo "from the renderer's geometry, the 16 rows the paper config reads."
+  echo "from the renderer's geometry, the 16 rows the paper config reads; ours searches around a"
+  echo "prediction 4 px off, OpenCV filters the whole frame, ViSP tracks."
   echo
   "$bin/bench_extraction"
   echo
-  echo "ViSP's moving-edge tracker (vpMeNurbs) is installed by scripts/setup-bench.sh but not yet"
-  echo "wired into this benchmark."
+  echo "ViSP: two vpMeNurbs trackers (range 5 px, 60 sites, threshold 2000, sample step 4, 8 control"
+  echo "points), initialised on the true edges of the first frame at rows 200..560 and tracked frame"
+  echo "to frame (about 2.5 px of motion per frame); a row counts as failed when a curve does not"
+  echo "cross it (row 575 lies beyond the tracked curves). Moving edges locate an edge to about a"
+  echo "pixel, which the RMS shows; tuning them further is possible and was not attempted."
   echo
   echo "## 3. Loop wake-up latency vs cyclictest"
   echo

@@ -7,6 +7,9 @@
 #include <cmath>
 #include <cstdio>
 #include <opencv2/imgproc.hpp>
+#ifdef LINETRACK_WITH_VISP
+#include "visp_peer.hpp"
+#endif
 #include <random>
 #include <vector>
 
@@ -49,7 +52,8 @@ int main() {
   const std::vector<int> rows = {287, 306, 325, 344, 364, 383, 402, 421,
                                  440, 460, 479, 498, 517, 536, 556, 575};
   std::mt19937_64 rng(11);
-  std::uniform_real_distribution<double> jitter(-0.004, 0.004);
+  // Frame-to-frame motion small enough for a tracker (about 2.5 px laterally).
+  std::uniform_real_distribution<double> jitter(-0.001, 0.001);
   double t_ours = 0.0;
   double t_cv = 0.0;
   double e2_ours = 0.0;
@@ -57,6 +61,13 @@ int main() {
   int n = 0;
   int cv_fail = 0;
   std::vector<std::uint8_t> image(static_cast<std::size_t>(in.width_px * in.height_px));
+#ifdef LINETRACK_WITH_VISP
+  // ViSP: two moving-edge NURBS trackers, one per edge of the dark line; the centre is their mean.
+  bench::VispPeer* visp = bench::visp_create(in.width_px, in.height_px);
+  double t_visp = 0.0;
+  double e2_visp = 0.0;
+  int visp_fail = 0;
+#endif
   for (int f = 0; f < frames; ++f) {
     const double x = 0.05 + 0.004 * f;
     drivers::sim::ExposurePoses poses;
@@ -99,6 +110,35 @@ int main() {
       col_cv[i] = xr > xf ? 0.5 * (xf + xr) : -1.0;
     }
     const auto a2 = std::chrono::steady_clock::now();
+#ifdef LINETRACK_WITH_VISP
+    const double half_px = 0.5 * rc.line_width_m / (0.4 / in.fx_px);
+    const auto v0 = std::chrono::steady_clock::now();
+    if (f == 0) {
+      std::vector<std::pair<double, double>> l;
+      std::vector<std::pair<double, double>> r;
+      for (int k = 200; k < in.height_px - 10; k += 40) {
+        const double c = renderer.line_column(poses.camera_in_work[0], k);
+        l.emplace_back(k, c - half_px);
+        r.emplace_back(k, c + half_px);
+      }
+      bench::visp_init(visp, image.data(), l, r);
+    } else {
+      bench::visp_track(visp, image.data());
+    }
+    std::vector<double> col_visp(rows.size());
+    for (std::size_t i = 0; i < rows.size(); ++i) {
+      col_visp[i] = bench::visp_center(visp, rows[i]);
+    }
+    t_visp +=
+        std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - v0).count();
+    for (std::size_t i = 0; i < rows.size(); ++i) {
+      if (col_visp[i] < 0) {
+        ++visp_fail;
+      } else {
+        e2_visp += std::pow(col_visp[i] - truth[i], 2);
+      }
+    }
+#endif
     t_ours += std::chrono::duration<double, std::micro>(a1 - a0).count();
     t_cv += std::chrono::duration<double, std::micro>(a2 - a1).count();
     for (std::size_t i = 0; i < rows.size(); ++i) {
@@ -120,7 +160,18 @@ int main() {
   std::printf(
       "| OpenCV blur + Sobel full frame, per-row edge pair | %.1f | %.4f | %d (%d failed) |\n",
       t_cv / frames, rms_cv, n, cv_fail);
+#ifdef LINETRACK_WITH_VISP
+  const double rms_visp = std::sqrt(e2_visp / std::max(1, n - visp_fail));
+  std::printf(
+      "| ViSP vpMeNurbs, one tracker per edge (mean of both) | %.1f | %.4f | %d (%d failed) |\n",
+      t_visp / frames, rms_visp, n, visp_fail);
+  bench::visp_destroy(visp);
+#endif
   std::printf("\nratios (OpenCV / ours): time %.1fx, RMS error %.2fx\n", t_cv / t_ours,
               rms_cv / rms_ours);
+#ifdef LINETRACK_WITH_VISP
+  std::printf("ratios (ViSP / ours): time %.1fx, RMS error %.2fx\n", t_visp / t_ours,
+              rms_visp / rms_ours);
+#endif
   return 0;
 }
