@@ -128,7 +128,9 @@ Table1 run_table1(const AppConfig& config, const std::string& out_dir) {
   rule << "rows that adapt the orientation repeat the pass along the path, the adaptation carried "
           "over, until the estimate is accepted and changed by less than "
        << config.adapt.rotation_change_rad * 1e3 << " mrad over a pass (at most "
-       << config.adapt.max_passes << " passes); the row is then evaluated on one more pass";
+       << config.adapt.max_passes
+       << " passes); every row is then evaluated on one more pass with image and encoder noise "
+          "from a held-out seed (the adaptation keeps running)";
   t.convergence = rule.str();
 
   t.rows = {
@@ -205,6 +207,9 @@ Table1 run_table1(const AppConfig& config, const std::string& out_dir) {
       }
       row.passes = p + 1;
     }
+    // The evaluation pass sees noise the adaptation never saw (a held-out seed): the converged
+    // parameters are judged out of sample.
+    session.reseed(config.sim.seed + 1000003);
     row.summary = session.run_pass(eval);
     row.estimated = row.summary.params;
   }

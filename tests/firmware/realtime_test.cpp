@@ -60,7 +60,7 @@ TEST(Realtime, NoHeapAllocationInTheLoopThreadOver10000Cycles) {
   // The counter must see allocations of a thread marked as the loop, or zero proves nothing.
   std::thread([] {
     t_loop_thread = true;
-    delete new int(1);
+    ::operator delete(::operator new(16));  // explicit: a new-expression may be elided
   }).join();
   ASSERT_EQ(g_loop_allocations.load(), 1U);
   g_loop_allocations = 0;

@@ -54,9 +54,10 @@ TEST(CycleAllocation, NoHeapAllocationOver10000Cycles) {
 
   // The counter must see allocations at all, or a zero below would prove nothing.
   g_counting = true;
-  auto* probe = new int(1);
+  // An explicit call of the replaceable operator (a new-expression may be elided).
+  void* probe = ::operator new(16);
   g_counting = false;
-  delete probe;
+  ::operator delete(probe);
   ASSERT_EQ(g_allocations.load(), 1U);
   g_allocations = 0;
 

@@ -43,6 +43,11 @@ double coverage(double d0, double d1, double w, double s) noexcept {
 LineRenderer::LineRenderer(const LineCurve& curve, const vision::Intrinsics& intrinsics,
                            const RenderConfig& config)
     : curve_(curve), intrinsics_(intrinsics), config_(config), noise_(kNoiseTableSize) {
+  reseed(config_.seed);
+}
+
+void LineRenderer::reseed(std::uint64_t seed) {
+  config_.seed = seed;
   // Standard normal samples (Box-Muller on splitmix64 output), drawn once per seed.
   for (std::size_t i = 0; i < kNoiseTableSize; i += 2) {
     const std::uint64_t h = splitmix64(config_.seed * 0x9E3779B97F4A7C15ULL + i);

@@ -128,6 +128,11 @@ RobotInterface& SimCell::robot() noexcept { return *robot_; }
 Camera& SimCell::camera() noexcept { return *camera_; }
 Trigger& SimCell::trigger() noexcept { return *trigger_; }
 
+void SimCell::reseed(std::uint64_t seed) {
+  config_.seed = seed;
+  renderer_.reseed(seed);
+}
+
 void SimCell::restart(const control::JointVector& q) noexcept {
   tick_ = 0;
   for (std::size_t j = 0; j < control::kJoints; ++j) {

@@ -57,6 +57,8 @@ class SimSession {
   SimSession(const SimSession&) = delete;
   SimSession& operator=(const SimSession&) = delete;
 
+  /// Noise of the simulated images and encoders from @p seed on (held-out evaluation).
+  void reseed(std::uint64_t seed) { cell_.reseed(seed); }
   /// One pass along the path from the start pose; adaptation state carries over between passes.
   RunSummary run_pass(const RunOptions& options);
   /// One pass on the wall clock: the loop in its own thread under the RT executive (SCHED_FIFO,

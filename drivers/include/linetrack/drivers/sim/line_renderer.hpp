@@ -47,6 +47,9 @@ class LineRenderer {
 
   /// Sub-pixel column where the cable centre crosses row @p row for one camera pose, or a
   /// negative value when it does not cross the row inside the image (evaluation only).
+  /// New noise (setup time: rebuilds the table).
+  void reseed(std::uint64_t seed);
+
   [[nodiscard]] double line_column(const control::Pose& camera_in_work, double row) const noexcept;
 
  private:

@@ -72,6 +72,8 @@ class SimCell {
   Camera& camera() noexcept;
   Trigger& trigger() noexcept;
 
+  /// Image and encoder noise from another seed from the next restart on (setup time).
+  void reseed(std::uint64_t seed);
   /// Back to tick 0 at rest at @p q (no allocation).
   void restart(const control::JointVector& q) noexcept;
   /// Integrates one period with the setpoint of this cycle. RT-safe.
