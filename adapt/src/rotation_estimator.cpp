@@ -12,14 +12,6 @@ RotationEstimator::RotationEstimator(const control::CameraModule& camera,
   value_frames_.reserve(config_.window);
 }
 
-void RotationEstimator::clear() {
-  present_.fill(false);
-  values_.clear();
-  value_frames_.clear();
-  next_ = 0;
-  rejected_ = 0;
-}
-
 double RotationEstimator::mismatch(const FrameRecord& k, std::size_t i, const FrameRecord& l,
                                    const control::CalibrationParams& p, bool& ok) const {
   ok = false;
@@ -95,9 +87,8 @@ bool RotationEstimator::solve_eq15(const FrameRecord& k, std::size_t i, const Fr
 
 void RotationEstimator::add_frame(const FrameRecord& f, const control::CalibrationParams& current) {
   const std::size_t n = frames_.size();
-  // The outlier gate needs an estimate to gate against: until there is one, values are taken as
-  // they come (the median of the first min_equations values then seeds it).
-  const bool gate = true;
+  // Values are gated against the running median once there is one, before that against the
+  // parameter in use.
   const double estimate_now = values_.size() >= config_.min_equations
                                   ? estimate().rotation_rad
                                   : current.optical_axis_rotation_rad;
@@ -115,7 +106,7 @@ void RotationEstimator::add_frame(const FrameRecord& f, const control::Calibrati
       continue;
     }
     const double value = current.optical_axis_rotation_rad + delta;
-    if (gate && std::abs(value - estimate_now) > config_.outlier_gate_rad) {
+    if (std::abs(value - estimate_now) > config_.outlier_gate_rad) {
       ++rejected_;
       continue;
     }

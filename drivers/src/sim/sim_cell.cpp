@@ -148,7 +148,6 @@ void SimCell::restart(const control::JointVector& q) noexcept {
   setpoint_ = q;
   last_cmd_ = q;
   last_cmd_velocity_.setZero();
-  have_last_cmd_ = true;  // at rest: the first setpoint is checked against the true position
   setpoint_this_cycle_ = false;
   frame_taken_tick_ = -1;
   last_frame_offered_ = -1;
@@ -165,19 +164,17 @@ void SimCell::check_limits_rt(const control::JointVector& u) noexcept {
         u[j] > lim.position_max[j] + kTol) {
       ++stats_.position_limit_violations;
     }
-    if (have_last_cmd_) {
-      const double v = (u[j] - last_cmd_[j]) / t;
-      if (std::abs(v) > lim.velocity_max[j] * (1.0 + kTol) + kTol) {
-        ++stats_.velocity_limit_violations;
-      }
-      if (std::abs(v - last_cmd_velocity_[j]) / t > lim.acceleration_max[j] * (1.0 + 1e-6) + 1e-6) {
-        ++stats_.acceleration_limit_violations;
-      }
-      last_cmd_velocity_[j] = v;
+    // restart() leaves the cell at rest, so even the first setpoint is checked.
+    const double v = (u[j] - last_cmd_[j]) / t;
+    if (std::abs(v) > lim.velocity_max[j] * (1.0 + kTol) + kTol) {
+      ++stats_.velocity_limit_violations;
     }
+    if (std::abs(v - last_cmd_velocity_[j]) / t > lim.acceleration_max[j] * (1.0 + 1e-6) + 1e-6) {
+      ++stats_.acceleration_limit_violations;
+    }
+    last_cmd_velocity_[j] = v;
   }
   last_cmd_ = u;
-  have_last_cmd_ = true;
 }
 
 void SimCell::advance_rt() noexcept {

@@ -52,7 +52,6 @@ class RotationEstimator {
   [[nodiscard]] RotationEstimate estimate() const;
   /// Drops the stored frames (not the values): the next frame pairs with nothing before it.
   void forget_frames() { present_.fill(false); }
-  void clear();
 
   /// eq. 15 solved for the remaining rotation: point measured at look-ahead index @p i of
   /// frame @p k, and in the middle row of frame @p l. False when the pair gives no equation.

@@ -126,7 +126,6 @@ class SimCell {
   control::JointVector last_cmd_ = control::JointVector::Zero();
   control::JointVector last_cmd_velocity_ = control::JointVector::Zero();
   bool setpoint_this_cycle_ = false;
-  bool have_last_cmd_ = false;
 
   // Camera state: the current frame's exposure poses and lazily rendered rows.
   std::vector<std::uint8_t> image_;
