@@ -64,7 +64,10 @@ bool Adaptation::consume(const rt::CycleRecord& record) {
   FrameRecord f;
   f.step = record.frame_step;
   f.rows = record.rows;
-  if (!camera_.camera_pose_at_rt(history_, record.trigger_stamp, params_, f.camera)) {
+  control::CalibrationParams later = params_;
+  later.time_offset_s += kTimeOffsetProbeS;
+  if (!camera_.camera_pose_at_rt(history_, record.trigger_stamp, params_, f.camera) ||
+      !camera_.camera_pose_at_rt(history_, record.trigger_stamp, later, f.camera_later)) {
     return false;
   }
   rotation_.add_frame(f, params_);

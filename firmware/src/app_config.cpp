@@ -1,5 +1,6 @@
 #include "linetrack/firmware/app_config.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -210,8 +211,13 @@ AppConfig read_schema(ConfigReader& r) {
   ad.online_rotation = r.boolean("adapt.rotation.online", true);
   ad.update_every_frames =
       static_cast<std::size_t>(r.integer("adapt.rotation.update_every_frames", 1, 10000, 5));
-  ad.rotation.window =
-      static_cast<std::size_t>(r.integer("adapt.rotation.window", 10, 1000000, 600));
+  // The fit needs the bends of the path inside its window: the window is a time, the
+  // equations it holds follow from the loop period and the look-ahead.
+  const double window_s = r.number("adapt.rotation.window_s", {0.05, 600.0}, 2.0);
+  ad.rotation.window = static_cast<std::size_t>(
+      std::ceil(window_s / (static_cast<double>(c.cycle.period.count()) * 1e-9)) *
+      static_cast<double>(std::max<std::size_t>(c.cycle.upper.lookahead_steps, 1)));
+  ad.rotation.time_offset_prior_s = r.number("adapt.rotation.time_offset_prior_s", kPositive, 0.02);
   ad.rotation.min_equations =
       static_cast<std::size_t>(r.integer("adapt.rotation.min_equations", 1, 1000000, 60));
   ad.rotation.min_baseline_m = r.number("adapt.rotation.min_baseline_m", kPositive, 0.02);
@@ -272,7 +278,9 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
     r.inconsistent("identify.min_frequency_hz", "must be below identify.max_frequency_hz");
   }
   if (c.adapt.adaptation.rotation.min_equations > c.adapt.adaptation.rotation.window) {
-    r.inconsistent("adapt.rotation.min_equations", "must not exceed adapt.rotation.window");
+    r.inconsistent("adapt.rotation.min_equations",
+                   "must not exceed the equations of adapt.rotation.window_s (" +
+                       std::to_string(c.adapt.adaptation.rotation.window) + ")");
   }
   const double samples = c.identify.duration_s / period_s;
   if (samples > 200000.0) {

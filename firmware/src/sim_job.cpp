@@ -181,6 +181,16 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
      << s.sim.position_limit_violations + s.sim.velocity_limit_violations +
             s.sim.acceleration_limit_violations
      << "\n";
+  if (s.adapting) {
+    os << "  calibration       dk " << s.params.time_offset_s * 1e3 << " ms, dalpha "
+       << s.params.optical_axis_rotation_rad * 1e3 << " mrad, dm " << s.params.scale_error << " ("
+       << s.params_published << " published, " << s.records_dropped << " records dropped)\n";
+  }
+  if (s.has_rotation) {
+    os << "  rotation fit      " << s.rotation_equations << " equations, SE "
+       << s.rotation_se_rad * 1e3 << " mrad; the bends point to dk "
+       << s.rotation_time_offset_s * 1e3 << " +- " << s.rotation_se_time_offset_s * 1e3 << " ms\n";
+  }
   os << "  speed             " << std::setprecision(1) << s.realtime_factor << "x real time ("
      << std::setprecision(3) << s.wall_s << " s wall)\n";
   if (s.realtime) {
@@ -227,6 +237,19 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
         {"velocity_limit_violations", s.sim.velocity_limit_violations},
         {"acceleration_limit_violations", s.sim.acceleration_limit_violations}}},
   };
+  if (s.adapting) {
+    j["calibration"] = {{"time_offset_s", s.params.time_offset_s},
+                        {"optical_axis_rotation_rad", s.params.optical_axis_rotation_rad},
+                        {"scale_error", s.params.scale_error},
+                        {"published", s.params_published},
+                        {"records_dropped", s.records_dropped}};
+  }
+  if (s.has_rotation) {
+    j["rotation_fit"] = {{"equations", s.rotation_equations},
+                         {"se_rad", s.rotation_se_rad},
+                         {"time_offset_s", s.rotation_time_offset_s},
+                         {"se_time_offset_s", s.rotation_se_time_offset_s}};
+  }
   if (s.realtime) {
     auto t = [](const TimingReport& r) {
       return nlohmann::json{

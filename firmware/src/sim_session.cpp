@@ -147,6 +147,7 @@ void SimSession::finish_pass(PassState& st, double wall_s) {
   s.sim = cell_.stats();
   s.params = this->params();
   if (thread_) {
+    s.adapting = true;
     s.params_published = thread_->published() - st.published_before;
     s.records_dropped = dropped_ - st.dropped_before;
     if (lockstep_) {
@@ -154,6 +155,8 @@ void SimSession::finish_pass(PassState& st, double wall_s) {
       s.has_rotation = true;
       s.rotation_se_rad = e.se_rad;
       s.rotation_equations = e.equations;
+      s.rotation_time_offset_s = e.time_offset_s;
+      s.rotation_se_time_offset_s = e.se_time_offset_s;
     }
   }
 }

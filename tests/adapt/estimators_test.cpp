@@ -75,6 +75,9 @@ TEST(RotationEstimator, RecoversTheRotationAndIgnoresBadRows) {
     f.camera.linear().col(1) = control::Vec3(1, 0, 0);
     f.camera.linear().col(2) = control::Vec3(0, 0, -1);
     f.camera.translation() = control::Vec3(step * k, 0.002 * std::sin(0.3 * k), 0.4);
+    f.camera_later = f.camera;
+    f.camera_later.translation() =
+        control::Vec3(step * (k + 0.05), 0.002 * std::sin(0.3 * (k + 0.05)), 0.4);
     f.rows.count = 8;
     for (std::size_t i = 0; i < f.rows.count; ++i) {
       // The line y = 0.01 + 0.05 x; measured where the rows of steps k + i cross it.
@@ -93,6 +96,71 @@ TEST(RotationEstimator, RecoversTheRotationAndIgnoresBadRows) {
   EXPECT_TRUE(e.accepted);
   EXPECT_GT(e.equations, 100U);
   EXPECT_NEAR(e.rotation_rad, 0.012, 2e-4);
+}
+
+// A bending line followed by a camera that moves with it, the poses taken 10 ms too early (an
+// uncompensated time offset): the bends make the offset look like a rotation that changes sign
+// with the curvature. The joint fit of eq. 13 separates the two.
+TEST(RotationEstimator, SeparatesAnUncompensatedTimeOffsetOnBends) {
+  control::DhParameters dh;
+  const control::ArmKinematics kin(dh);
+  const control::CameraModule module(kin, control::CameraMount{}, control::Pose::Identity());
+  const double period = 0.02;
+  const double speed = 0.7;
+  const double dk = 0.010;
+  const double alpha = -0.008;
+  auto line = [](double x) { return 0.03 * std::sin(9.0 * x) + 0.01 * std::sin(23.0 * x); };
+  auto camera_at = [&](double t) {
+    control::Pose c = control::Pose::Identity();
+    c.linear().col(0) = control::Vec3(0, 1, 0);
+    c.linear().col(1) = control::Vec3(1, 0, 0);
+    c.linear().col(2) = control::Vec3(0, 0, -1);
+    const double x = speed * t;
+    c.translation() = control::Vec3(x, line(x - 0.01), 0.4);  // follows the line, a bit late
+    return c;
+  };
+  control::CalibrationParams truth;
+  truth.optical_axis_rotation_rad = alpha;
+  auto run = [&](double prior_s) {
+    RotationConfig cfg;
+    cfg.min_equations = 20;
+    cfg.window = 4000;
+    cfg.time_offset_prior_s = prior_s;
+    RotationEstimator est(module, cfg);
+    const control::CalibrationParams nominal;
+    std::mt19937_64 rng(11);
+    std::normal_distribution<double> noise(0.0, 2e-5);  // ~0.02 px at f = 1000 px
+    for (int k = 0; k < 120; ++k) {
+      const double t = period * k;
+      FrameRecord f;
+      f.step = k;
+      f.camera = camera_at(t);
+      f.camera_later = camera_at(t + kTimeOffsetProbeS);
+      const control::Pose real = camera_at(t + dk);
+      f.rows.count = 8;
+      for (std::size_t i = 0; i < f.rows.count; ++i) {
+        const double x = speed * (t + period * static_cast<double>(i));
+        double xi = 0.0;
+        double eta = 0.0;
+        EXPECT_TRUE(module.project_rt(real, control::Vec3(x, line(x), 0.0), truth, xi, eta));
+        f.rows.xi[i] = xi + noise(rng);
+        f.rows.eta[i] = eta;
+        f.rows.valid[i] = true;
+      }
+      est.add_frame(f, nominal);
+    }
+    return est.estimate();
+  };
+  const RotationEstimate joint = run(0.05);
+  const RotationEstimate plain = run(1e-6);  // dk pinned at the nominal: plain eq. 15
+  EXPECT_TRUE(joint.accepted);
+  EXPECT_NEAR(joint.rotation_rad, alpha, 5e-4);
+  EXPECT_NEAR(joint.time_offset_s, dk, 1.5e-3);
+  // The same data without the nuisance: the rotation absorbs the offset (the test has teeth).
+  EXPECT_GT(std::abs(plain.rotation_rad - alpha), 4.0 * std::abs(joint.rotation_rad - alpha));
+  RecordProperty("joint_rotation_rad", std::to_string(joint.rotation_rad));
+  RecordProperty("plain_rotation_rad", std::to_string(plain.rotation_rad));
+  RecordProperty("joint_time_offset_s", std::to_string(joint.time_offset_s));
 }
 
 TEST(Guard, BoundsAndRatesHold) {

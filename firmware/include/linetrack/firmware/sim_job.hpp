@@ -58,6 +58,9 @@ struct RunSummary {
   bool has_rotation = false;
   double rotation_se_rad = 0.0;
   std::size_t rotation_equations = 0;
+  double rotation_time_offset_s = 0.0;  ///< the time offset the fit's bends point to
+  double rotation_se_time_offset_s = 0.0;
+  bool adapting = false;  ///< the adaptation thread ran
   /// Wall-clock runs (`run --realtime`) only.
   bool realtime = false;
   bool rt_ok = false;       ///< SCHED_FIFO and mlockall succeeded
