@@ -8,6 +8,7 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
 option(LINETRACK_WERROR "Treat warnings as errors" ON)
 option(LINETRACK_BUILD_TESTS "Build the unit tests" ON)
+option(LINETRACK_FUZZ "Build the libFuzzer targets (clang; the fuzz preset)" OFF)
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(yaml-cpp REQUIRED)
@@ -29,6 +30,9 @@ add_subdirectory(rt)
 add_subdirectory(adapt)
 add_subdirectory(firmware)
 
+if(LINETRACK_FUZZ)
+  add_subdirectory(tests/fuzz)
+endif()
 if(LINETRACK_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)

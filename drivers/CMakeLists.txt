@@ -1,9 +1,16 @@
 # Driver interfaces and their implementations: today the simulated cell; hardware (CiA 402 over
 # SocketCAN, Aravis, V4L2, libgpiod) and replay drivers come next behind the same interfaces.
 add_library(linetrack_drivers
-  src/sim/line_curve.cpp src/sim/joint_dynamics.cpp src/sim/line_renderer.cpp src/sim/sim_cell.cpp)
+  src/sim/line_curve.cpp src/sim/joint_dynamics.cpp src/sim/line_renderer.cpp src/sim/sim_cell.cpp
+  src/mcap/mcap_writer.cpp src/mcap/mcap_reader.cpp src/tap.cpp src/replay.cpp)
 add_library(linetrack::drivers ALIAS linetrack_drivers)
 target_include_directories(linetrack_drivers PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 # The simulated arm reuses the controller's kinematics code (with the true mount and plane) and
 # the pinhole intrinsics type; the interfaces themselves depend on nothing.
 target_link_libraries(linetrack_drivers PUBLIC linetrack_control linetrack_vision PRIVATE linetrack_warnings)
+
+# MCAP recordings: zstd chunks (libzstd), CRC-32 from zlib.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
+find_package(ZLIB REQUIRED)
+target_link_libraries(linetrack_drivers PRIVATE PkgConfig::ZSTD ZLIB::ZLIB)

@@ -3,8 +3,14 @@
 # The application library: configuration, the simulated job, identification. The executable
 # and the tests link it.
 add_library(linetrack_app src/config_reader.cpp src/app_config.cpp src/sim_job.cpp
-  src/sim_session.cpp src/experiment.cpp)
+  src/sim_session.cpp src/experiment.cpp src/recording.cpp src/replay.cpp)
 add_library(linetrack::app ALIAS linetrack_app)
+# The version recorded in every recording: the project version and the commit it was built from.
+execute_process(COMMAND git describe --always --dirty --abbrev=12
+  WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} OUTPUT_VARIABLE LINETRACK_GIT
+  OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+set_source_files_properties(src/recording.cpp PROPERTIES COMPILE_DEFINITIONS
+  "LINETRACK_VERSION=\"${PROJECT_VERSION}+${LINETRACK_GIT}\"")
 target_include_directories(linetrack_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(linetrack_app PUBLIC linetrack_rt linetrack_adapt linetrack_drivers yaml-cpp
   PRIVATE nlohmann_json::nlohmann_json linetrack_warnings)

@@ -80,11 +80,35 @@ PREEMPT_RT: $(cat /sys/kernel/realtime 2>/dev/null || echo no). Shared, virtuali
   echo
   echo "| config | realtime factor (virtual clock, whole closed loop incl. rendering) |"
   echo "|---|---|"
+  declare -A simrf
   for c in sim-paper sim-fast; do
     rf=$(build/release/firmware/linetrack run -c config/$c.yaml --json | sed -n 's/.*"realtime_factor":\([0-9.]*\).*/\1/p')
+    simrf[$c]=$rf
     echo "| $c | ${rf} x |"
   done
   echo
-  echo "Replay speed: replay does not exist yet (recording and replay issue)."
+  echo "## 5. Recording and replay speed"
+  echo
+  echo "Each config recorded (\`run --record\`, the rows read and, separately, whole frames), then"
+  echo "\`replay --check\` (virtual clock, bit-for-bit comparison of every output). Peer: the"
+  echo "simulated run of section 4 (same process tree, same machine state)."
+  echo
+  echo "| config | frames | file MB | cycles | replay realtime factor | replay / simulation | check |"
+  echo "|---|---|---|---|---|---|---|"
+  tmp=$(mktemp -d)
+  for c in sim-paper sim-fast; do
+    for mode in rows full; do
+      build/release/firmware/linetrack run -c config/$c.yaml --record "$tmp/$c-$mode.mcap" \
+        --record-frames "$mode" >/dev/null 2>&1
+      j=$(build/release/firmware/linetrack replay "$tmp/$c-$mode.mcap" --check --json || true)
+      rrf=$(sed -n 's/.*"realtime_factor":\([0-9.]*\).*/\1/p' <<<"$j")
+      cyc=$(sed -n 's/.*"cycles":\([0-9]*\).*/\1/p' <<<"$j")
+      ok=$(grep -q '"identical":true' <<<"$j" && echo bit-identical || echo DIFFERS)
+      mb=$(awk -v b="$(stat -c %s "$tmp/$c-$mode.mcap")" 'BEGIN { printf "%.1f", b / 1048576 }')
+      ratio=$(awk -v a="$rrf" -v b="${simrf[$c]}" 'BEGIN { printf "%.1f", a / (b > 0 ? b : 1) }')
+      echo "| $c | $mode | $mb | $cyc | ${rrf} x | ${ratio} | $ok |"
+    done
+  done
+  rm -rf "$tmp"
 } >"$report"
 echo "wrote $report"

@@ -9,6 +9,9 @@ packages=(
   libeigen3-dev libspdlog-dev libfmt-dev libyaml-cpp-dev libcli11-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   python3 python3-matplotlib
+  libzstd-dev zlib1g-dev
+  clang-14 libfuzzer-14-dev libclang-rt-14-dev
+  nodejs
 )
 
 missing=()
@@ -18,15 +21,27 @@ for p in "${packages[@]}"; do
   fi
 done
 
-if ((${#missing[@]} == 0)); then
-  exit 0
+# Debian's nodejs comes without npm (NodeSource's includes it).
+if ! command -v npm >/dev/null 2>&1 && ! dpkg-query -W -f='${Status}' npm 2>/dev/null | grep -q "install ok installed"; then
+  missing+=(npm)
 fi
 
-echo "setup.sh: installing ${missing[*]}" >&2
-sudo_cmd=()
-if [[ $(id -u) -ne 0 ]]; then
-  sudo_cmd=(sudo)
+if ((${#missing[@]} > 0)); then
+  echo "setup.sh: installing ${missing[*]}" >&2
+  sudo_cmd=()
+  if [[ $(id -u) -ne 0 ]]; then
+    sudo_cmd=(sudo)
+  fi
+  export DEBIAN_FRONTEND=noninteractive
+  "${sudo_cmd[@]}" apt-get update -q
+  "${sudo_cmd[@]}" apt-get install -y -q --no-install-recommends "${missing[@]}"
 fi
-export DEBIAN_FRONTEND=noninteractive
-"${sudo_cmd[@]}" apt-get update -q
-"${sudo_cmd[@]}" apt-get install -y -q --no-install-recommends "${missing[@]}"
+
+# The independent MCAP reader for the recording tests (Foxglove's @mcap/core and the ros2msg
+# decoder, pinned by package-lock.json), from the npm registry; redone only when the lock changes.
+node_dir="$(dirname "$0")/../tests/firmware/mcap_node"
+if ! cmp -s "$node_dir/package-lock.json" "$node_dir/node_modules/.linetrack-lock"; then
+  echo "setup.sh: npm ci in tests/firmware/mcap_node" >&2
+  (cd "$node_dir" && npm ci --no-audit --no-fund --loglevel=error &&
+    cp package-lock.json node_modules/.linetrack-lock)
+fi

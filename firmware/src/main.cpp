@@ -4,9 +4,13 @@
 #include <csignal>
 #include <filesystem>
 #include <iostream>
+#include <memory>
 
+#include "linetrack/drivers/mcap/mcap.hpp"
 #include "linetrack/firmware/app_config.hpp"
 #include "linetrack/firmware/experiment.hpp"
+#include "linetrack/firmware/recording.hpp"
+#include "linetrack/firmware/replay.hpp"
 #include "linetrack/firmware/sim_job.hpp"
 #include "linetrack/firmware/sim_session.hpp"
 
@@ -42,6 +46,12 @@ int main(int argc, char** argv) {
                 "adapt the camera rotation during the run (adaptation thread)");
   bool realtime = false;
   bool require_rt = false;
+  std::string record_file;
+  std::string record_frames = "rows";
+  run->add_option("--record", record_file, "record the run to an MCAP file");
+  run->add_option("--record-frames", record_frames,
+                  "rows: the rows the loop read (default); full: whole frames")
+      ->check(CLI::IsMember({"rows", "full"}));
   run->add_flag("--realtime", realtime, "run on the wall clock under the RT executive");
   run->add_flag("--require-rt", require_rt,
                 "with --realtime: fail (exit code 3) without real-time scheduling");
@@ -71,7 +81,74 @@ int main(int argc, char** argv) {
   ident->add_option("--set", overrides, "override a key: key.path=value (repeatable)");
   ident->add_option("--out", out_file, "model file (default: control.feedforward_file)");
 
+  std::string replay_file;
+  bool check = false;
+  CLI::App* replay_cmd = app.add_subcommand(
+      "replay", "feed a recording's driver inputs to the cycle (virtual clock) and compare");
+  replay_cmd->add_option("file", replay_file, "recording (.mcap)")->required();
+  replay_cmd->add_option("--set", overrides, "what-if: override a key of the recorded config");
+  replay_cmd->add_flag("--check", check, "compare every output with the recording, bit for bit");
+  replay_cmd->add_flag("--json", json, "print the summary as one JSON object");
+  std::string fix_file;
+  std::string fix_out;
+  CLI::App* fix_cmd = app.add_subcommand(
+      "record-fix", "recover a cut-off or damaged recording up to its last good chunk");
+  fix_cmd->add_option("file", fix_file, "damaged recording")->required();
+  fix_cmd->add_option("--out", fix_out, "output (default: FILE with .fixed.mcap)");
+
   CLI11_PARSE(app, argc, argv);
+
+  if (replay_cmd->parsed()) {
+    try {
+      ReplayOptions ro;
+      ro.overrides = overrides;
+      ro.check = check;
+      const ReplaySummary s = replay(replay_file, ro);
+      if (json) {
+        print_replay_json(std::cout, s);
+      } else {
+        print_replay_text(std::cout, s);
+      }
+      return s.first_difference ? 1 : 0;
+    } catch (const linetrack::drivers::mcap::FormatError& e) {
+      std::cerr << "linetrack: error: " << e.what() << "\n";
+      return kExitConfig;
+    } catch (const ConfigError& e) {
+      std::cerr << "linetrack: error: " << e.what() << "\n";
+      return kExitConfig;
+    } catch (const std::exception& e) {
+      std::cerr << "linetrack: error: " << e.what() << "\n";
+      return 1;
+    }
+  }
+  if (fix_cmd->parsed()) {
+    try {
+      if (fix_out.empty()) {
+        std::filesystem::path p(fix_file);
+        fix_out = (p.parent_path() / (p.stem().string() + ".fixed.mcap")).string();
+      }
+      if (std::filesystem::exists(fix_out) && std::filesystem::equivalent(fix_out, fix_file)) {
+        std::cerr << "linetrack: error: --out must not be the damaged file itself\n";
+        return kExitConfig;
+      }
+      const auto report = fix_recording(fix_file, fix_out);
+      if (report.complete) {
+        std::cout << fix_file << " was complete (" << report.chunks << " chunks, "
+                  << report.messages << " messages); rewrote it to " << fix_out << "\n";
+      } else {
+        std::cout << fix_file << ": " << report.problem << "\nrecovered " << report.chunks
+                  << " chunks, " << report.messages << " messages (intact up to offset "
+                  << report.good_end << ") into " << fix_out << "\n";
+      }
+      return 0;
+    } catch (const linetrack::drivers::mcap::FormatError& e) {
+      std::cerr << "linetrack: error: " << e.what() << "\n";
+      return kExitConfig;
+    } catch (const std::exception& e) {
+      std::cerr << "linetrack: error: " << e.what() << "\n";
+      return 1;
+    }
+  }
 
   try {
     const AppConfig config = load_app_config(config_file, overrides);
@@ -107,6 +184,28 @@ int main(int argc, char** argv) {
       if (!calibration_file.empty()) {
         run_options.initial = load_calibration(calibration_file);
       }
+      std::unique_ptr<Recorder> recorder;
+      if (!record_file.empty()) {
+        RecordingOptions ro;
+        ro.file = record_file;
+        ro.full_frames = record_frames == "full";
+        ro.wait_for_space = !realtime;  // the wall-clock loop never waits: it drops and counts
+        ro.config_file = config_file;
+        ro.overrides = overrides;
+        for (int i = 0; i < argc; ++i) {
+          ro.command += (i > 0 ? " " : "") + std::string(argv[i]);
+        }
+        recorder = std::make_unique<Recorder>(ro, config);
+        run_options.recorder = recorder.get();
+      }
+      auto finish_recording = [&] {
+        if (recorder) {
+          recorder->finish();
+          std::cerr << "linetrack: recorded " << recorder->cycles_written() << " cycles to "
+                    << record_file << " (" << recorder->cycles_dropped() << " cycles and "
+                    << recorder->frames_dropped() << " frames dropped by full rings)\n";
+        }
+      };
       if (realtime) {
         struct sigaction sa {};
         sa.sa_handler = on_signal;
@@ -125,6 +224,7 @@ int main(int argc, char** argv) {
           std::cerr << "linetrack: error: " << e.what() << "\n";
           return kExitNoRealtime;
         }
+        finish_recording();
         if (!summary.rt_ok) {
           std::cerr << "linetrack: warning: the loop runs without real-time guarantees: "
                     << summary.rt_problems << "\n";
@@ -137,6 +237,7 @@ int main(int argc, char** argv) {
         return summary.fault ? 1 : 0;
       }
       const RunSummary summary = run_sim(config, run_options);
+      finish_recording();
       if (json) {
         print_summary_json(std::cout, summary);
       } else {

@@ -27,7 +27,9 @@ SimSession::SimSession(const AppConfig& config, const control::CalibrationParams
       setup_(setup_of(config)),
       q0_(start_joints(config)),
       cell_(config.sim, q0_),
-      cycle_(setup_, rt::CycleDrivers{cell_.robot(), cell_.camera()}),
+      robot_tap_(cell_.robot(), io_),
+      camera_tap_(cell_.camera(), io_),
+      cycle_(setup_, rt::CycleDrivers{robot_tap_, camera_tap_}),
       fixed_(initial),
       lockstep_(lockstep) {
   if (online) {
@@ -84,7 +86,15 @@ control::JointVector SimSession::read_start() {
   return q;
 }
 
-void SimSession::begin_pass(PassState& st) {
+void SimSession::note_event_rt(LoopEventKind kind, const control::JointVector& q) noexcept {
+  if (recorder_ != nullptr && pending_.events < kMaxEventsPerCycle) {
+    pending_.event[pending_.events++] = LoopEvent{kind, q, 0};
+  }
+}
+
+void SimSession::begin_pass(PassState& st, Recorder* recorder) {
+  recorder_ = recorder;
+  pending_.events = 0;
   st = PassState{};
   st.summary.feedforward = setup_.feedforward_enabled;
   cell_.restart(q0_);
@@ -94,14 +104,35 @@ void SimSession::begin_pass(PassState& st) {
   }
   st.dropped_before = dropped_;
   st.skip = std::chrono::nanoseconds(static_cast<std::int64_t>(config_.evaluation.skip_s * 1e9));
-  cycle_.start_rt(read_start());
+  const control::JointVector q = read_start();
+  cycle_.start_rt(q);
+  note_event_rt(LoopEventKind::kStart, q);
 }
 
 rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
   RunSummary& s = st.summary;
   const std::chrono::nanoseconds t = k * setup_.period;
   st.params = thread_ ? thread_->parameters().read_rt() : fixed_;
+  std::chrono::steady_clock::time_point t0;
+  if (recorder_ != nullptr) {
+    io_ = drivers::CycleIo{};
+    camera_tap_.set_frame_buffer_rt(recorder_->claim_frame_rt(), recorder_->full_frames());
+    t0 = std::chrono::steady_clock::now();
+  }
   const rt::CycleRecord rec = cycle_.step_rt(k, st.params);
+  if (recorder_ != nullptr) {
+    pending_.compute_ns =
+        std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now() - t0)
+            .count();
+    pending_.tick = k;
+    pending_.params = st.params;
+    pending_.io = io_;
+    pending_.pixels =
+        io_.frame.status == drivers::DriverStatus::kOk && camera_tap_.frame_buffered();
+    pending_.out = rec;
+    recorder_->push_rt(pending_);
+    pending_.events = 0;
+  }
   // Truth at the instant of this cycle's encoder sample, for evaluation only.
   st.path_mm = cell_.true_path_error_m() * 1e3;
   st.pixel_px = cell_.true_pixel_error_px();
@@ -169,7 +200,7 @@ std::int64_t SimSession::pass_cycles(const RunOptions& options) const {
 
 RunSummary SimSession::run_pass(const RunOptions& options) {
   PassState st;
-  begin_pass(st);
+  begin_pass(st, options.recorder);
   const std::int64_t cycles = pass_cycles(options);
   std::ofstream csv;
   if (!options.csv_file.empty()) {
@@ -206,6 +237,7 @@ RunSummary SimSession::run_pass(const RunOptions& options) {
   }
   finish_pass(st,
               std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count());
+  recorder_ = nullptr;
   return st.summary;
 }
 
@@ -226,12 +258,14 @@ class RealtimeBody final : public rt::CycleBody {
         s_.cell_.advance_rt();
       }
       s_.cycle_.robot_held_rt();
+      s_.note_event_rt(LoopEventKind::kRobotHeld, control::JointVector::Zero());
     }
     if (stop_requested && !stopping_) {
       stopping_ = true;
       s_.st_stopped_by_signal_ = true;
       // Controlled stop: hold where the last setpoint was; the limiter brakes within the limits.
       s_.cycle_.hold_rt(last_command_);
+      s_.note_event_rt(LoopEventKind::kHold, last_command_);
       stop_deadline_ = tick + std::chrono::seconds(3) / s_.setup_.period;
       (void)log_.try_push_rt(rt::LogRecord{tick, rt::LogEvent::kStopRequested, 0.0});
     }
@@ -275,7 +309,7 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
   const bool lockstep = lockstep_;
   lockstep_ = false;
   PassState st;
-  begin_pass(st);
+  begin_pass(st, options.recorder);
   st_stopped_by_signal_ = false;
   const std::int64_t cycles = pass_cycles(options);
   rt::Telemetry telemetry;
@@ -299,6 +333,7 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
     result = executive.run(body, &telemetry.timing(), stop);
   });
   loop.join();
+  recorder_ = nullptr;
   lockstep_ = lockstep;
   const double wall =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();

@@ -7,7 +7,9 @@
 #include <new>
 
 #include "linetrack/drivers/sim/sim_cell.hpp"
+#include "linetrack/drivers/tap.hpp"
 #include "linetrack/firmware/app_config.hpp"
+#include "linetrack/firmware/recording.hpp"
 #include "linetrack/rt/cycle.hpp"
 
 namespace {
@@ -85,6 +87,53 @@ TEST(CycleAllocation, NoHeapAllocationOver10000Cycles) {
   EXPECT_EQ(g_allocations.load(), 0U)
       << "heap allocations inside step_rt over " << cycles << " cycles";
   EXPECT_GT(frames, 9000U) << "the cycles must really have processed frames";
+}
+
+// The recording path on the loop side: the taps between the cycle and its drivers, the frame
+// buffer claimed from the recorder and the hand-over of each cycle (the recorder thread, which
+// allocates freely, is not counted: the counter is per thread).
+TEST(CycleAllocation, RecordingAddsNoHeapAllocationOnTheLoopThread) {
+  firmware::AppConfig c =
+      firmware::load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-paper.yaml", {});
+  CycleSetup setup = c.cycle;
+  setup.feedforward = firmware::load_feedforward(c);
+  const control::JointVector q0 = firmware::start_joints(c);
+  drivers::sim::SimCell cell(c.sim, q0);
+  drivers::CycleIo io;
+  drivers::RobotTap robot(cell.robot(), io);
+  drivers::CameraTap camera(cell.camera(), io);
+  Cycle cycle(setup, CycleDrivers{robot, camera});
+  firmware::RecordingOptions ro;
+  ro.file = std::string(::testing::TempDir()) + "/alloc.mcap";
+  ro.config_file = std::string(LINETRACK_SOURCE_DIR) + "/config/sim-paper.yaml";
+  ro.wait_for_space = false;  // the wall-clock mode: never waits
+  auto recorder = std::make_unique<firmware::Recorder>(ro, c);
+  auto pending = std::make_unique<firmware::RecordedCycle>();
+  const control::CalibrationParams params;
+  g_allocations = 0;
+  drivers::JointSample s;
+  ASSERT_EQ(cell.robot().read_joints_rt(s), drivers::DriverStatus::kOk);
+  cycle.start_rt(q0);
+  std::size_t pushed_frames = 0;
+  for (std::int64_t k = 0; k < 140; ++k) {
+    g_counting = true;
+    io = drivers::CycleIo{};
+    camera.set_frame_buffer_rt(recorder->claim_frame_rt(), false);
+    const CycleRecord rec = cycle.step_rt(k, params);
+    pending->tick = k;
+    pending->io = io;
+    pending->out = rec;
+    pending->pixels = io.frame.status == drivers::DriverStatus::kOk && camera.frame_buffered();
+    pushed_frames += pending->pixels ? 1 : 0;
+    recorder->push_rt(*pending);
+    g_counting = false;
+    cell.advance_rt();
+  }
+  EXPECT_EQ(g_allocations.load(), 0U) << "heap allocations on the loop side of the recording";
+  // Frames went through (the rest was refused by the full ring and counted, never waited for).
+  EXPECT_GT(pushed_frames, 10U);
+  recorder->finish();
+  EXPECT_GT(recorder->cycles_written(), 0U);
 }
 
 }  // namespace

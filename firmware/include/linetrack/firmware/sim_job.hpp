@@ -14,6 +14,8 @@
 
 namespace linetrack::firmware {
 
+class Recorder;
+
 struct RunOptions {
   std::optional<double> duration_s;  ///< default: the reference path plus 0.5 s
   std::string csv_file;              ///< empty: no CSV
@@ -21,6 +23,8 @@ struct RunOptions {
   control::CalibrationParams initial;
   /// Adapt dalpha during the run in the adaptation thread.
   bool adapt_online = false;
+  /// Record the run (`--record`); not owned.
+  Recorder* recorder = nullptr;
 };
 
 /// Percentiles of a timing histogram (microseconds).

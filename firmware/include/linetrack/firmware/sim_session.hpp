@@ -15,7 +15,9 @@
 #include "linetrack/adapt/adaptation.hpp"
 #include "linetrack/adapt/adaptation_thread.hpp"
 #include "linetrack/adapt/time_scale_estimator.hpp"
+#include "linetrack/drivers/tap.hpp"
 #include "linetrack/firmware/app_config.hpp"
+#include "linetrack/firmware/recording.hpp"
 #include "linetrack/firmware/sim_job.hpp"
 #include "linetrack/rt/executive.hpp"
 #include "linetrack/rt/telemetry.hpp"
@@ -95,7 +97,9 @@ class SimSession {
     std::uint64_t dropped_before = 0;
     std::chrono::nanoseconds skip{0};
   };
-  void begin_pass(PassState& st);
+  void begin_pass(PassState& st, Recorder* recorder);
+  /// Notes what the session tells the cycle besides step_rt, for the recording. RT-safe.
+  void note_event_rt(LoopEventKind kind, const control::JointVector& q) noexcept;
   /// One cycle of the loop on the simulated cell, with evaluation. RT-safe (allocation-free).
   rt::CycleRecord step_once(std::int64_t k, PassState& st) noexcept;
   void finish_pass(PassState& st, double wall_s);
@@ -107,7 +111,13 @@ class SimSession {
   rt::CycleSetup setup_;
   control::JointVector q0_;
   drivers::sim::SimCell cell_;
+  // The cycle talks to the cell through the recording taps (pass-through unless recording).
+  drivers::CycleIo io_;
+  drivers::RobotTap robot_tap_;
+  drivers::CameraTap camera_tap_;
   rt::Cycle cycle_;
+  Recorder* recorder_ = nullptr;
+  RecordedCycle pending_;
   control::CalibrationParams fixed_;
   bool lockstep_;
   std::unique_ptr<adapt::Adaptation> adaptation_;

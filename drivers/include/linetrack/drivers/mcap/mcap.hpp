@@ -1,0 +1,204 @@
+#pragma once
+/// @file
+/// A small MCAP (https://mcap.dev/spec, major version 0) writer and reader: the recording format
+/// of `linetrack run --record` and the input of `linetrack replay`. Chunked, zstd-compressed,
+/// indexed (message indexes, chunk indexes, statistics, summary offsets), CRC-checked.
+///
+/// Not RT: both allocate and do file I/O. They run in the recorder thread and in replay.
+///
+/// @par Damage
+/// The writer completes every chunk with one write() and flushes it, so a crash or kill -9 while
+/// recording loses at most the chunk being filled. The reader checks every record's length
+/// against the file, every chunk's CRC and size, every message's channel; in
+/// ReadMode::kStrict it throws FormatError at the first problem, naming the record and its
+/// offset; in ReadMode::kRecover it delivers everything before the first bad chunk and reports
+/// where and why it stopped (what `linetrack record-fix` uses).
+
+#include <cstdint>
+#include <cstdio>
+#include <functional>
+#include <map>
+#include <span>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace linetrack::drivers::mcap {
+
+/// Bad input: not MCAP, truncated, corrupted, inconsistent. what() names the file, the record
+/// and its byte offset.
+class FormatError : public std::runtime_error {
+ public:
+  FormatError(const std::string& what, std::uint64_t offset)
+      : std::runtime_error(what), offset_(offset) {}
+  [[nodiscard]] std::uint64_t offset() const noexcept { return offset_; }
+
+ private:
+  std::uint64_t offset_;
+};
+
+using KeyValueMap = std::map<std::string, std::string>;
+
+struct Schema {
+  std::uint16_t id = 0;
+  std::string name;
+  std::string encoding;
+  std::vector<std::uint8_t> data;
+};
+
+struct Channel {
+  std::uint16_t id = 0;
+  std::uint16_t schema_id = 0;
+  std::string topic;
+  std::string message_encoding;
+  KeyValueMap metadata;
+};
+
+struct Metadata {
+  std::string name;
+  KeyValueMap metadata;
+};
+
+struct Attachment {
+  std::uint64_t log_time = 0;
+  std::uint64_t create_time = 0;
+  std::string name;
+  std::string media_type;
+  std::vector<std::uint8_t> data;
+};
+
+/// A message as the reader hands it out; @p data is valid during the callback only.
+struct MessageView {
+  std::uint16_t channel_id = 0;
+  std::uint32_t sequence = 0;
+  std::uint64_t log_time = 0;
+  std::uint64_t publish_time = 0;
+  std::span<const std::uint8_t> data;
+  std::uint64_t chunk_offset = 0;  ///< file offset of the chunk holding it
+};
+
+enum class Compression : std::uint8_t { kNone, kZstd };
+
+struct WriterOptions {
+  std::string profile;  ///< "" : no well-known profile (custom schemas)
+  std::string library = "linetrack";
+  Compression compression = Compression::kZstd;
+  int zstd_level = 3;
+  std::size_t chunk_size = 1U << 20;  ///< uncompressed bytes after which a chunk is completed
+};
+
+class Writer {
+ public:
+  /// Creates @p path (truncating it). Throws std::runtime_error when it cannot.
+  Writer(const std::string& path, const WriterOptions& options);
+  ~Writer();
+  Writer(const Writer&) = delete;
+  Writer& operator=(const Writer&) = delete;
+
+  std::uint16_t add_schema(const std::string& name, const std::string& encoding,
+                           std::span<const std::uint8_t> data);
+  std::uint16_t add_channel(const std::string& topic, std::uint16_t schema_id,
+                            const std::string& message_encoding, const KeyValueMap& metadata = {});
+  void write_message(std::uint16_t channel_id, std::uint32_t sequence, std::uint64_t log_time,
+                     std::uint64_t publish_time, std::span<const std::uint8_t> data);
+  void write_metadata(const Metadata& metadata);
+  void write_attachment(const Attachment& attachment);
+  /// Completes the chunk being filled (if any) and flushes it to the file.
+  void flush_chunk();
+  /// Writes the last chunk, the summary and the footer. Idempotent; the destructor calls it.
+  void close();
+  [[nodiscard]] std::uint64_t bytes_written() const noexcept { return offset_; }
+
+ private:
+  struct ChunkIndexEntry {
+    std::uint64_t start_time = 0;
+    std::uint64_t end_time = 0;
+    std::uint64_t offset = 0;
+    std::uint64_t length = 0;
+    std::map<std::uint16_t, std::uint64_t> index_offsets;
+    std::uint64_t index_length = 0;
+    std::uint64_t compressed_size = 0;
+    std::uint64_t uncompressed_size = 0;
+  };
+  struct IndexEntry {
+    std::uint64_t offset = 0;
+    std::uint64_t length = 0;
+    std::uint64_t log_time = 0;
+    std::uint64_t create_time = 0;
+    std::uint64_t data_size = 0;
+    std::string name;
+    std::string media_type;
+  };
+  void write_raw(std::span<const std::uint8_t> bytes);
+
+  std::string path_;
+  WriterOptions options_;
+  std::FILE* file_ = nullptr;
+  std::uint64_t offset_ = 0;
+  std::uint32_t data_crc_ = 0;
+  bool closed_ = false;
+  std::vector<Schema> schemas_;
+  std::vector<Channel> channels_;
+  // The chunk being filled: its records, and per channel the (log time, offset) of each message.
+  std::vector<std::uint8_t> chunk_;
+  std::map<std::uint16_t, std::vector<std::pair<std::uint64_t, std::uint64_t>>> chunk_index_;
+  std::uint64_t chunk_start_time_ = 0;
+  std::uint64_t chunk_end_time_ = 0;
+  std::vector<ChunkIndexEntry> chunk_indexes_;
+  std::vector<IndexEntry> metadata_indexes_;
+  std::vector<IndexEntry> attachment_indexes_;
+  std::map<std::uint16_t, std::uint64_t> channel_counts_;
+  std::uint64_t message_count_ = 0;
+  std::uint64_t start_time_ = 0;
+  std::uint64_t end_time_ = 0;
+};
+
+enum class ReadMode : std::uint8_t { kStrict, kRecover };
+
+/// What a read found.
+struct ReadReport {
+  bool complete = false;  ///< footer, summary and trailing magic present and consistent
+  std::uint64_t chunks = 0;
+  std::uint64_t messages = 0;
+  /// kRecover: end of the last good record before the damage (the file is intact up to here).
+  std::uint64_t good_end = 0;
+  std::string problem;  ///< empty when complete; else what stopped the read, with its offset
+};
+
+class Reader {
+ public:
+  /// Reads @p path into memory. Throws FormatError when it is not an MCAP file at all.
+  explicit Reader(const std::string& path);
+  /// From bytes (tests, the fuzzer); @p name is used in messages.
+  Reader(std::vector<std::uint8_t> bytes, std::string name);
+
+  /// Visits the data section in file order; messages of a chunk after its CRC was checked.
+  ReadReport read(const std::function<void(const MessageView&)>& on_message,
+                  ReadMode mode = ReadMode::kStrict);
+
+  [[nodiscard]] const std::map<std::uint16_t, Schema>& schemas() const noexcept { return schemas_; }
+  [[nodiscard]] const std::map<std::uint16_t, Channel>& channels() const noexcept {
+    return channels_;
+  }
+  [[nodiscard]] const std::vector<Metadata>& metadata() const noexcept { return metadata_; }
+  [[nodiscard]] const std::vector<Attachment>& attachments() const noexcept { return attachments_; }
+  [[nodiscard]] const std::string& library() const noexcept { return library_; }
+  [[nodiscard]] const std::string& profile() const noexcept { return profile_; }
+
+ private:
+  void read_records(std::span<const std::uint8_t> records, std::uint64_t base, bool in_chunk,
+                    std::uint64_t chunk_offset,
+                    const std::function<void(const MessageView&)>& on_message, ReadReport& report);
+  void check_summary(std::uint64_t data_end, ReadReport& report);
+
+  std::string name_;
+  std::vector<std::uint8_t> bytes_;
+  std::string profile_;
+  std::string library_;
+  std::map<std::uint16_t, Schema> schemas_;
+  std::map<std::uint16_t, Channel> channels_;
+  std::vector<Metadata> metadata_;
+  std::vector<Attachment> attachments_;
+};
+
+}  // namespace linetrack::drivers::mcap

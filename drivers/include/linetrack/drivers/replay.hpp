@@ -1,0 +1,58 @@
+#pragma once
+/// @file
+/// Replay drivers: the robot interface and the camera answering each cycle with what a
+/// recording says the real drivers answered (drivers/tap.hpp). The replay session sets the
+/// inputs of the next cycle before each step; the drivers keep what the cycle sent, for the
+/// comparison with the recording. RT-safe (no allocation after construction).
+
+#include <array>
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "linetrack/drivers/tap.hpp"
+
+namespace linetrack::drivers {
+
+class ReplayRobot final : public RobotInterface {
+ public:
+  /// The recorded I/O of the next cycle. RT-safe.
+  void set_next_rt(const CycleIo& io) noexcept {
+    io_ = io;
+    sent_ = false;
+  }
+  DriverStatus read_joints_rt(JointSample& sample) noexcept override;
+  DriverStatus send_setpoint_rt(const JointSetpoint& setpoint) noexcept override;
+  /// What the cycle sent this step (valid if sent()).
+  [[nodiscard]] const JointSetpoint& sent_setpoint() const noexcept { return sent_setpoint_; }
+  [[nodiscard]] bool sent() const noexcept { return sent_; }
+
+ private:
+  CycleIo io_;
+  JointSetpoint sent_setpoint_;
+  bool sent_ = false;
+};
+
+class ReplayCamera final : public Camera {
+ public:
+  /// Setup: frames up to @p max_width x @p max_height.
+  ReplayCamera(int max_width, int max_height);
+  /// The recorded take of the next cycle, with its pixels (rows not recorded are missing unless
+  /// @p full_frame). RT-safe.
+  void set_next_rt(const FrameTake& take, std::span<const std::uint8_t> pixels,
+                   bool full_frame) noexcept;
+  DriverStatus try_take_frame_rt(FrameInfo& info) noexcept override;
+  std::span<const std::uint8_t> row_rt(int row) noexcept override;
+  /// Rows the cycle asked for that the recording does not hold (a what-if reading other rows).
+  [[nodiscard]] std::uint64_t rows_missing() const noexcept { return rows_missing_; }
+
+ private:
+  FrameTake take_;
+  bool taken_ = false;
+  bool full_frame_ = false;
+  std::vector<std::uint8_t> pixels_;
+  std::vector<std::uint8_t> have_row_;
+  std::uint64_t rows_missing_ = 0;
+};
+
+}  // namespace linetrack::drivers

@@ -1,0 +1,69 @@
+#include "linetrack/drivers/tap.hpp"
+
+#include <algorithm>
+#include <cstring>
+
+namespace linetrack::drivers {
+
+DriverStatus RobotTap::read_joints_rt(JointSample& sample) noexcept {
+  const DriverStatus s = inner_.read_joints_rt(sample);
+  io_.joints_read = true;
+  io_.joints_status = s;
+  io_.joints = sample;
+  return s;
+}
+
+DriverStatus RobotTap::send_setpoint_rt(const JointSetpoint& setpoint) noexcept {
+  const DriverStatus s = inner_.send_setpoint_rt(setpoint);
+  io_.setpoint_sent = true;
+  io_.setpoint_status = s;
+  io_.setpoint = setpoint;
+  return s;
+}
+
+DriverStatus CameraTap::try_take_frame_rt(FrameInfo& info) noexcept {
+  const DriverStatus s = inner_.try_take_frame_rt(info);
+  io_.frame_taken = true;
+  io_.frame.status = s;
+  io_.frame.rows_read = 0;
+  io_.frame.rows_not_noted = 0;
+  buffered_ = false;
+  if (s != DriverStatus::kOk) {
+    return s;
+  }
+  io_.frame.info = info;
+  width_ = info.width;
+  height_ = info.height;
+  buffered_ =
+      width_ > 0 && height_ > 0 &&
+      static_cast<std::size_t>(width_) * static_cast<std::size_t>(height_) <= buffer_.size();
+  if (buffered_ && full_frame_) {
+    for (int r = 0; r < height_; ++r) {
+      copy_row_rt(r, inner_.row_rt(r));
+    }
+  }
+  return s;
+}
+
+std::span<const std::uint8_t> CameraTap::row_rt(int row) noexcept {
+  const std::span<const std::uint8_t> pixels = inner_.row_rt(row);
+  if (io_.frame.rows_read < kMaxRowsRead) {
+    io_.frame.rows[io_.frame.rows_read++] = static_cast<std::int16_t>(std::clamp(row, -1, 32767));
+  } else {
+    ++io_.frame.rows_not_noted;
+  }
+  if (buffered_ && !full_frame_) {
+    copy_row_rt(row, pixels);
+  }
+  return pixels;
+}
+
+void CameraTap::copy_row_rt(int row, std::span<const std::uint8_t> pixels) noexcept {
+  if (row < 0 || row >= height_ || pixels.size() != static_cast<std::size_t>(width_)) {
+    return;
+  }
+  std::memcpy(buffer_.data() + static_cast<std::size_t>(row) * static_cast<std::size_t>(width_),
+              pixels.data(), pixels.size());
+}
+
+}  // namespace linetrack::drivers

@@ -1,0 +1,162 @@
+#pragma once
+/// @file
+/// Recording of a run (`linetrack run --record FILE.mcap`) and loading it back for replay.
+///
+/// What is recorded, one MCAP channel per stream (ros2msg schemas, CDR encoding, so standard
+/// viewers decode every channel; the images are sensor_msgs/msg/Image, mono8):
+/// - inputs, what the loop read: `/robot/joints`, `/camera/frame` (the take and the rows read),
+///   `/camera/image` (the rows read, or the whole frame, with `record.frames: full`),
+///   `/loop/params` (the parameter set each cycle used), `/loop/events`
+///   (start, hold, robot-held: what the session told the cycle besides step_rt);
+/// - outputs, what it produced: `/robot/setpoint`, `/loop/cycle` (desired and commanded joints,
+///   line points, row status, limiter report, ...), `/loop/timing`;
+/// - `/recorder/stats`: drops of the recorder's rings (the loop never waits for the recorder
+///   on the wall clock; a full ring drops, and the drop is recorded);
+/// - attachments `config.yaml` and `feedforward.yaml` (the exact files), metadata `linetrack`
+///   (format version, build version, the --set overrides, the frames mode).
+///
+/// The loop side (Recorder::*_rt) is RT-safe: fixed-size records into an SPSC ring, frame
+/// pixels into a SlotRing; the recorder thread encodes and writes.
+
+#include <atomic>
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "linetrack/drivers/mcap/mcap.hpp"
+#include "linetrack/drivers/tap.hpp"
+#include "linetrack/firmware/app_config.hpp"
+#include "linetrack/rt/cycle.hpp"
+#include "linetrack/rt/slot_ring.hpp"
+#include "linetrack/rt/spsc_ring.hpp"
+
+namespace linetrack::firmware {
+
+/// Recordings of another format version are refused by replay.
+inline constexpr const char* kRecordingFormatVersion = "1";
+/// The build's version, recorded and compared by replay.
+const char* build_version() noexcept;
+
+/// What the session told the cycle besides step_rt, in order, before the step of its tick.
+enum class LoopEventKind : std::uint8_t { kStart = 0, kHold = 1, kRobotHeld = 2, kTrack = 3 };
+struct LoopEvent {
+  LoopEventKind kind = LoopEventKind::kStart;
+  control::JointVector q = control::JointVector::Zero();
+  std::int64_t epoch_ns = 0;
+};
+inline constexpr std::size_t kMaxEventsPerCycle = 4;
+
+/// One cycle as the recorder gets it.
+struct RecordedCycle {
+  RecordedCycle() noexcept = default;
+  RecordedCycle(const RecordedCycle&) noexcept = default;
+  RecordedCycle& operator=(const RecordedCycle&) noexcept = default;
+  ~RecordedCycle() = default;
+
+  std::int64_t tick = 0;
+  std::uint8_t events = 0;
+  std::array<LoopEvent, kMaxEventsPerCycle> event{};
+  control::CalibrationParams params;
+  drivers::CycleIo io;
+  bool pixels = false;  ///< this cycle's frame went to the frame ring
+  rt::CycleRecord out;
+  std::int64_t compute_ns = 0;
+};
+
+struct FrameHeader {
+  std::int64_t tick = 0;
+  std::int32_t width = 0;
+  std::int32_t height = 0;
+};
+
+struct RecordingOptions {
+  std::string file;
+  bool full_frames = false;  ///< whole frames instead of the rows the loop read
+  /// Virtual clock: the session waits for ring space (simulated time stands still), so nothing
+  /// is dropped. Wall clock: never waits, drops and counts.
+  bool wait_for_space = true;
+  std::string config_file;             ///< recorded as the attachment config.yaml
+  std::vector<std::string> overrides;  ///< the --set arguments
+  std::string command;                 ///< the command line, for the record
+};
+
+class Recorder {
+ public:
+  /// Opens the file and starts the recorder thread. Throws std::runtime_error (file, config).
+  Recorder(const RecordingOptions& options, const AppConfig& config);
+  ~Recorder();
+  Recorder(const Recorder&) = delete;
+  Recorder& operator=(const Recorder&) = delete;
+
+  /// Loop side. A frame buffer for the next cycle's frame (empty when the ring is full).
+  std::span<std::uint8_t> claim_frame_rt() noexcept;
+  /// Loop side. Hands one cycle over (with its frame, if @p c.pixels). Never blocks unless
+  /// wait_for_space (virtual clock only).
+  void push_rt(const RecordedCycle& c) noexcept;
+  [[nodiscard]] bool full_frames() const noexcept { return options_.full_frames; }
+
+  /// Drains the rings, writes the summary and closes the file. Idempotent. Throws on I/O errors.
+  void finish();
+  [[nodiscard]] std::uint64_t cycles_written() const noexcept { return written_.load(); }
+  [[nodiscard]] std::uint64_t cycles_dropped() const noexcept { return ring_->dropped(); }
+  [[nodiscard]] std::uint64_t frames_dropped() const noexcept { return frames_.dropped(); }
+
+ private:
+  void run();
+  void write(const RecordedCycle& c);
+  void write_stats(std::int64_t tick);
+
+  RecordingOptions options_;
+  std::size_t frame_bytes_;
+  std::unique_ptr<rt::SpscRing<RecordedCycle, 256>> ring_;
+  rt::SlotRing<FrameHeader> frames_;
+  rt::SlotRing<FrameHeader>::Slot* claimed_ = nullptr;
+  std::unique_ptr<drivers::mcap::Writer> writer_;
+  std::map<std::string, std::uint16_t> channel_;
+  std::map<std::string, std::uint32_t> sequence_;
+  std::vector<std::uint8_t> image_;
+  std::atomic<bool> stop_{false};
+  std::atomic<std::uint64_t> written_{0};
+  std::uint64_t stats_cycles_dropped_ = 0;
+  std::uint64_t stats_frames_dropped_ = 0;
+  std::uint64_t frames_missing_ = 0;
+  std::int64_t last_tick_ = 0;
+  std::string error_;
+  bool finished_ = false;
+  std::thread thread_;
+};
+
+/// A recording read back: the config files, and per cycle what the loop read and produced.
+struct Recording {
+  std::string file;
+  std::string format_version;
+  std::string build_version;
+  std::string config_yaml;
+  std::string feedforward_yaml;
+  std::vector<std::string> overrides;
+  bool full_frames = false;
+  struct Cycle {
+    RecordedCycle rec;
+    bool have_out = false;
+    std::vector<std::uint8_t> pixels;  ///< width x height, rows not recorded zero
+  };
+  std::vector<Cycle> cycles;
+  std::uint64_t cycles_dropped = 0;  ///< by the recorder while recording
+  std::uint64_t frames_dropped = 0;
+  bool incomplete_tail = false;  ///< the last cycle was cut off (not replayed)
+};
+
+/// Reads @p file. Throws drivers::mcap::FormatError (bad file: names the record and offset, or
+/// the channel and message), ConfigError for an incompatible version.
+Recording load_recording(const std::string& file);
+/// The same from an open reader (tests, the fuzzer); @p file names it in messages.
+Recording load_recording(drivers::mcap::Reader& reader, const std::string& file);
+
+/// `linetrack record-fix`: copies everything before the first damage of @p in into a complete
+/// file @p out. Returns the read report of @p in.
+drivers::mcap::ReadReport fix_recording(const std::string& in, const std::string& out);
+
+}  // namespace linetrack::firmware

@@ -1,0 +1,67 @@
+#pragma once
+/// @file
+/// `linetrack replay FILE.mcap`: the recorded driver inputs fed to the same cycle through the
+/// replay drivers, on a virtual clock (the recorded ticks), with the recorded parameter sets.
+///
+/// Bit-exact with the same build and config, because: the cycle is deterministic (IEEE-754
+/// double arithmetic in a fixed order, no wall-clock reads, no threads, no uninitialised state);
+/// its inputs are exactly what it read when recording (joint samples, frame takes, the pixels
+/// of every row it read, the parameter set of each cycle, the start/hold events); the recorded
+/// parameter sets stand in for the adaptation thread, whose timing is not reproducible on the
+/// wall clock. `--check` compares every output field bit for bit (NaN included).
+///
+/// With `--set` (a what-if) the same inputs drive a changed controller; the robot does not
+/// respond to the new setpoints (the encoders are the recorded ones), so the summary reports
+/// what the controller would have commanded, and how far that is from the recorded commands.
+
+#include <cstdint>
+#include <optional>
+#include <ostream>
+#include <string>
+#include <vector>
+
+namespace linetrack::firmware {
+
+struct ReplayOptions {
+  std::vector<std::string> overrides;  ///< --set, applied after the recorded ones
+  bool check = false;
+};
+
+struct ReplayDifference {
+  std::int64_t tick = 0;
+  std::string field;
+  std::string recorded;
+  std::string replayed;
+};
+
+struct ReplaySummary {
+  std::string file;
+  std::string recorded_build;
+  bool same_build = true;
+  std::uint64_t cycles = 0;
+  std::uint64_t frames = 0;
+  std::uint64_t rows_ok = 0;
+  std::uint64_t rows_failed = 0;
+  std::uint64_t rows_missing = 0;  ///< rows read that the recording does not hold
+  std::uint64_t setpoints_limited = 0;
+  std::uint64_t ik_failures = 0;
+  double mean_measured_pixel_error_px = 0.0;
+  double max_measured_pixel_error_px = 0.0;
+  double max_command_change_rad = 0.0;  ///< |replayed - recorded| over joints and cycles
+  double mean_command_change_rad = 0.0;
+  std::uint64_t recorded_cycles_dropped = 0;
+  std::uint64_t recorded_frames_dropped = 0;
+  bool checked = false;
+  std::uint64_t differing_cycles = 0;
+  std::optional<ReplayDifference> first_difference;
+  double wall_s = 0.0;
+  double simulated_s = 0.0;
+  double realtime_factor = 0.0;
+};
+
+/// Throws drivers::mcap::FormatError or ConfigError on bad input (exit code 2).
+ReplaySummary replay(const std::string& file, const ReplayOptions& options);
+void print_replay_text(std::ostream& os, const ReplaySummary& s);
+void print_replay_json(std::ostream& os, const ReplaySummary& s);
+
+}  // namespace linetrack::firmware

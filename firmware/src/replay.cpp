@@ -1,0 +1,299 @@
+#include "linetrack/firmware/replay.hpp"
+
+#include <unistd.h>
+
+#include <bit>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <iomanip>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "linetrack/drivers/replay.hpp"
+#include "linetrack/firmware/app_config.hpp"
+#include "linetrack/firmware/config_reader.hpp"
+#include "linetrack/firmware/recording.hpp"
+
+namespace linetrack::firmware {
+namespace {
+
+/// The recorded config files in a private temporary directory, removed again.
+class TempDir {
+ public:
+  TempDir() {
+    std::string tmpl =
+        (std::filesystem::temp_directory_path() / "linetrack-replay-XXXXXX").string();
+    if (::mkdtemp(tmpl.data()) == nullptr) {
+      throw std::runtime_error("cannot create a temporary directory for the recorded config");
+    }
+    path_ = tmpl;
+  }
+  ~TempDir() {
+    std::error_code ec;
+    std::filesystem::remove_all(path_, ec);
+  }
+  TempDir(const TempDir&) = delete;
+  TempDir& operator=(const TempDir&) = delete;
+  [[nodiscard]] const std::filesystem::path& path() const { return path_; }
+
+ private:
+  std::filesystem::path path_;
+};
+
+void write_file(const std::filesystem::path& p, const std::string& text) {
+  std::ofstream out(p, std::ios::binary);
+  out << text;
+  if (!out) {
+    throw std::runtime_error(p.string() + ": cannot write");
+  }
+}
+
+std::string show(double v) {
+  std::ostringstream os;
+  os << std::setprecision(17) << v << " (0x" << std::hex << std::bit_cast<std::uint64_t>(v) << ")";
+  return os.str();
+}
+
+struct Diff {
+  std::optional<ReplayDifference> first;
+  std::int64_t tick = 0;
+  template <class T>
+  void same(const char* field, const T& recorded, const T& replayed) {
+    if (first) {
+      return;
+    }
+    bool equal = false;
+    if constexpr (std::is_same_v<T, double>) {
+      equal = std::bit_cast<std::uint64_t>(recorded) == std::bit_cast<std::uint64_t>(replayed);
+    } else {
+      equal = recorded == replayed;
+    }
+    if (!equal) {
+      ReplayDifference d;
+      d.tick = tick;
+      d.field = field;
+      if constexpr (std::is_same_v<T, double>) {
+        d.recorded = show(recorded);
+        d.replayed = show(replayed);
+      } else {
+        d.recorded = std::to_string(static_cast<long long>(recorded));
+        d.replayed = std::to_string(static_cast<long long>(replayed));
+      }
+      first = d;
+    }
+  }
+  void joints(const std::string& name, const control::JointVector& a,
+              const control::JointVector& b) {
+    for (Eigen::Index j = 0; j < 6; ++j) {
+      same((name + "[" + std::to_string(j) + "]").c_str(), a[j], b[j]);
+    }
+  }
+};
+
+std::optional<ReplayDifference> compare(const rt::CycleRecord& a, const rt::CycleRecord& b,
+                                        const drivers::JointSetpoint& sa,
+                                        const drivers::JointSetpoint& sb) {
+  Diff d;
+  d.tick = a.tick;
+  d.same("stamp_ns", a.stamp.count(), b.stamp.count());
+  d.same("robot_status", static_cast<int>(a.robot_status), static_cast<int>(b.robot_status));
+  d.joints("q_measured", a.q_measured, b.q_measured);
+  d.joints("q_desired", a.q_desired, b.q_desired);
+  d.joints("q_command", a.q_command, b.q_command);
+  for (std::size_t j = 0; j < 6; ++j) {
+    d.same(("setpoint[" + std::to_string(j) + "]").c_str(), sa.position[j], sb.position[j]);
+  }
+  d.same("setpoint.stamp_ns", sa.stamp.count(), sb.stamp.count());
+  d.same("motion", static_cast<int>(a.motion), static_cast<int>(b.motion));
+  d.same("run_id", a.run_id, b.run_id);
+  d.same("frame", a.frame, b.frame);
+  d.same("frame_id", a.frame_id, b.frame_id);
+  d.same("frame_step", a.frame_step, b.frame_step);
+  d.same("trigger_stamp_ns", a.trigger_stamp.count(), b.trigger_stamp.count());
+  d.same("rows.count", a.rows.count, b.rows.count);
+  for (std::size_t i = 0; i < std::min(a.rows.count, b.rows.count); ++i) {
+    const std::string k = "[" + std::to_string(i) + "]";
+    d.same(("rows.xi" + k).c_str(), a.rows.xi[i], b.rows.xi[i]);
+    d.same(("rows.eta" + k).c_str(), a.rows.eta[i], b.rows.eta[i]);
+    d.same(("rows.valid" + k).c_str(), a.rows.valid[i], b.rows.valid[i]);
+  }
+  d.same("rows_ok", a.rows_ok, b.rows_ok);
+  d.same("rows_failed", a.rows_failed, b.rows_failed);
+  for (std::size_t i = 0; i < a.row_status.size(); ++i) {
+    d.same(("row_status[" + std::to_string(i) + "]").c_str(), a.row_status[i], b.row_status[i]);
+  }
+  d.same("measured_pixel_error_px", a.measured_pixel_error_px, b.measured_pixel_error_px);
+  d.same("limits.position", a.limits.position, b.limits.position);
+  d.same("limits.velocity", a.limits.velocity, b.limits.velocity);
+  d.same("limits.acceleration", a.limits.acceleration, b.limits.acceleration);
+  d.same("limits.non_finite", a.limits.non_finite, b.limits.non_finite);
+  d.same("ik_failed", a.ik_failed, b.ik_failed);
+  d.same("params_version", a.params_version, b.params_version);
+  return d.first;
+}
+
+}  // namespace
+
+ReplaySummary replay(const std::string& file, const ReplayOptions& options) {
+  const Recording recording = load_recording(file);
+  ReplaySummary s;
+  s.file = file;
+  s.recorded_build = recording.build_version;
+  s.same_build = recording.build_version == build_version();
+  s.recorded_cycles_dropped = recording.cycles_dropped;
+  s.recorded_frames_dropped = recording.frames_dropped;
+  s.checked = options.check;
+  AppConfig config;
+  {
+    TempDir dir;
+    write_file(dir.path() / "config.yaml", recording.config_yaml);
+    write_file(dir.path() / "feedforward.yaml", recording.feedforward_yaml);
+    std::vector<std::string> overrides = recording.overrides;
+    overrides.emplace_back("control.feedforward_file=feedforward.yaml");
+    overrides.insert(overrides.end(), options.overrides.begin(), options.overrides.end());
+    config = load_app_config((dir.path() / "config.yaml").string(), overrides);
+    config.cycle.feedforward = load_feedforward(config);
+    config.file = file + " (recorded config.yaml)";
+  }
+  int max_w = config.cycle.intrinsics.width_px;
+  int max_h = config.cycle.intrinsics.height_px;
+  for (const Recording::Cycle& c : recording.cycles) {
+    max_w = std::max(max_w, c.rec.io.frame.info.width);
+    max_h = std::max(max_h, c.rec.io.frame.info.height);
+  }
+  drivers::ReplayRobot robot;
+  drivers::ReplayCamera camera(max_w, max_h);
+  rt::Cycle cycle(config.cycle, rt::CycleDrivers{robot, camera});
+  double sum_pixel = 0.0;
+  std::uint64_t n_pixel = 0;
+  double sum_change = 0.0;
+  std::uint64_t n_change = 0;
+  const auto t0 = std::chrono::steady_clock::now();
+  for (const Recording::Cycle& c : recording.cycles) {
+    for (std::size_t i = 0; i < c.rec.events; ++i) {
+      const LoopEvent& e = c.rec.event[i];
+      switch (e.kind) {
+        case LoopEventKind::kStart:
+          cycle.start_rt(e.q, std::chrono::nanoseconds(e.epoch_ns));
+          break;
+        case LoopEventKind::kHold:
+          cycle.hold_rt(e.q);
+          break;
+        case LoopEventKind::kRobotHeld:
+          cycle.robot_held_rt();
+          break;
+        case LoopEventKind::kTrack:
+          cycle.track_rt();
+          break;
+      }
+    }
+    robot.set_next_rt(c.rec.io);
+    camera.set_next_rt(c.rec.io.frame, c.pixels, recording.full_frames);
+    const rt::CycleRecord out = cycle.step_rt(c.rec.tick, c.rec.params);
+    ++s.cycles;
+    s.frames += out.frame ? 1 : 0;
+    s.rows_ok += out.rows_ok;
+    s.rows_failed += out.rows_failed;
+    s.setpoints_limited += out.limits.any() ? 1 : 0;
+    s.ik_failures += out.ik_failed ? 1 : 0;
+    if (std::isfinite(out.measured_pixel_error_px)) {
+      sum_pixel += std::abs(out.measured_pixel_error_px);
+      ++n_pixel;
+      s.max_measured_pixel_error_px =
+          std::max(s.max_measured_pixel_error_px, std::abs(out.measured_pixel_error_px));
+    }
+    if (c.have_out) {
+      const double change = (out.q_command - c.rec.out.q_command).cwiseAbs().maxCoeff();
+      s.max_command_change_rad = std::max(s.max_command_change_rad, change);
+      sum_change += change;
+      ++n_change;
+    }
+    if (options.check) {
+      std::optional<ReplayDifference> d;
+      if (!c.have_out) {
+        d = ReplayDifference{c.rec.tick, "/loop/cycle", "missing", "present"};
+      } else {
+        d = compare(c.rec.out, out, c.rec.io.setpoint, robot.sent_setpoint());
+      }
+      if (d) {
+        ++s.differing_cycles;
+        if (!s.first_difference) {
+          s.first_difference = d;
+        }
+      }
+    }
+  }
+  s.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  s.rows_missing = camera.rows_missing();
+  s.mean_measured_pixel_error_px = n_pixel > 0 ? sum_pixel / static_cast<double>(n_pixel) : 0.0;
+  s.mean_command_change_rad = n_change > 0 ? sum_change / static_cast<double>(n_change) : 0.0;
+  s.simulated_s =
+      static_cast<double>(s.cycles) * static_cast<double>(config.cycle.period.count()) * 1e-9;
+  s.realtime_factor = s.wall_s > 0.0 ? s.simulated_s / s.wall_s : 0.0;
+  return s;
+}
+
+void print_replay_text(std::ostream& os, const ReplaySummary& s) {
+  os << std::setprecision(6);
+  os << "linetrack replay " << s.file << " (recorded by linetrack " << s.recorded_build
+     << (s.same_build ? ", this build" : ", ANOTHER build: bit-exactness not expected") << ")\n";
+  os << "  cycles            " << s.cycles << " (" << s.simulated_s << " s), frames " << s.frames
+     << ", rows ok " << s.rows_ok << ", failed " << s.rows_failed << ", not recorded "
+     << s.rows_missing << "\n";
+  os << "  measured pixel    mean " << s.mean_measured_pixel_error_px << " px, max "
+     << s.max_measured_pixel_error_px << " px (middle row, from the images)\n";
+  os << "  setpoints limited " << s.setpoints_limited << ", IK failures " << s.ik_failures << "\n";
+  os << "  command change    max " << s.max_command_change_rad << " rad, mean "
+     << s.mean_command_change_rad << " rad (replayed - recorded)\n";
+  os << "  recorder drops    " << s.recorded_cycles_dropped << " cycles, "
+     << s.recorded_frames_dropped << " frames while recording\n";
+  if (s.checked) {
+    if (s.first_difference) {
+      const ReplayDifference& d = *s.first_difference;
+      os << "  check             FAILED: " << s.differing_cycles << " cycles differ; first at tick "
+         << d.tick << ", " << d.field << ": recorded " << d.recorded << ", replayed " << d.replayed
+         << "\n";
+    } else {
+      os << "  check             bit-identical: every output of all " << s.cycles
+         << " cycles equals the recording\n";
+    }
+  }
+  os << "  speed             " << std::setprecision(1) << std::fixed << s.realtime_factor
+     << "x real time (" << std::setprecision(3) << s.wall_s << " s wall)\n";
+}
+
+void print_replay_json(std::ostream& os, const ReplaySummary& s) {
+  nlohmann::json j = {{"file", s.file},
+                      {"recorded_build", s.recorded_build},
+                      {"same_build", s.same_build},
+                      {"cycles", s.cycles},
+                      {"frames", s.frames},
+                      {"rows_ok", s.rows_ok},
+                      {"rows_failed", s.rows_failed},
+                      {"rows_missing", s.rows_missing},
+                      {"setpoints_limited", s.setpoints_limited},
+                      {"ik_failures", s.ik_failures},
+                      {"mean_measured_pixel_error_px", s.mean_measured_pixel_error_px},
+                      {"max_measured_pixel_error_px", s.max_measured_pixel_error_px},
+                      {"max_command_change_rad", s.max_command_change_rad},
+                      {"mean_command_change_rad", s.mean_command_change_rad},
+                      {"recorded_cycles_dropped", s.recorded_cycles_dropped},
+                      {"recorded_frames_dropped", s.recorded_frames_dropped},
+                      {"wall_s", s.wall_s},
+                      {"realtime_factor", s.realtime_factor}};
+  if (s.checked) {
+    j["check"] = {{"identical", !s.first_difference.has_value()},
+                  {"differing_cycles", s.differing_cycles}};
+    if (s.first_difference) {
+      j["check"]["first_difference"] = {{"tick", s.first_difference->tick},
+                                        {"field", s.first_difference->field},
+                                        {"recorded", s.first_difference->recorded},
+                                        {"replayed", s.first_difference->replayed}};
+    }
+  }
+  os << j.dump() << "\n";
+}
+
+}  // namespace linetrack::firmware

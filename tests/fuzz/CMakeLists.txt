@@ -1,0 +1,4 @@
+# libFuzzer (clang-14, Debian's libfuzzer-14-dev): configure with the `fuzz` preset.
+add_executable(mcap_reader_fuzzer mcap_reader_fuzzer.cpp)
+target_link_libraries(mcap_reader_fuzzer PRIVATE linetrack_app)
+target_link_options(mcap_reader_fuzzer PRIVATE -fsanitize=fuzzer)
