@@ -2,7 +2,9 @@
 # SocketCAN, Aravis, V4L2, libgpiod) and replay drivers come next behind the same interfaces.
 add_library(linetrack_drivers
   src/sim/line_curve.cpp src/sim/joint_dynamics.cpp src/sim/line_renderer.cpp src/sim/sim_cell.cpp
-  src/mcap/mcap_writer.cpp src/mcap/mcap_reader.cpp src/tap.cpp src/replay.cpp)
+  src/mcap/mcap_writer.cpp src/mcap/mcap_reader.cpp src/tap.cpp src/replay.cpp
+  src/can/socketcan_bus.cpp src/canopen/canopen.cpp src/canopen/cia402_master.cpp
+  src/canopen/drive_sim.cpp)
 add_library(linetrack::drivers ALIAS linetrack_drivers)
 target_include_directories(linetrack_drivers PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 # The simulated arm reuses the controller's kinematics code (with the true mount and plane) and

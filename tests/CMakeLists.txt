@@ -13,7 +13,7 @@ endfunction()
 linetrack_test(control_tests control/kinematics_test.cpp control/setpoint_limiter_test.cpp
   control/feedforward_test.cpp control/camera_module_test.cpp)
 linetrack_test(vision_tests vision/line_extractor_test.cpp)
-linetrack_test(drivers_tests drivers/sim_cell_test.cpp drivers/mcap_test.cpp)
+linetrack_test(drivers_tests drivers/sim_cell_test.cpp drivers/mcap_test.cpp drivers/canopen_test.cpp)
 linetrack_test(rt_cycle_allocation_test rt/cycle_allocation_test.cpp)
 linetrack_test(firmware_tests firmware/config_test.cpp firmware/run_test.cpp)
 add_dependencies(firmware_tests linetrack)

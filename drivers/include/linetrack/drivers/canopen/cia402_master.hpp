@@ -1,0 +1,131 @@
+#pragma once
+/// @file
+/// The robot interface over CANopen: a master for the six CiA 402 joint drives in cyclic
+/// synchronous position mode (CSP).
+///
+/// Start-up (start(), not RT): NMT reset communication, boot-up of every node, expedited SDOs to
+/// configure each node (heartbeat producer 0x1017, mode 0x6060 = 8, interpolation period 0x60C2
+/// from the loop period, RPDO1 = controlword 0x6040 + target 0x607A, TPDO1 on SYNC = statusword
+/// 0x6041 + position actual 0x6064), NMT start, then the CiA 402 state machine to "operation
+/// enabled" (fault reset first if needed) with the actual position as the first target, so
+/// nothing moves. SDO timeouts and aborts are errors naming the node, object and abort code.
+///
+/// Cycle (RT): read_joints_rt() sends SYNC and collects the six TPDOs until the deadline (a
+/// fraction of the period); send_setpoint_rt() sends the six RPDOs. Positions are drive counts
+/// converted with counts per revolution and gear ratio from config. The joint sample's stamp is
+/// the SYNC instant (the drives sample on SYNC), on CLOCK_MONOTONIC.
+///
+/// Supervision: heartbeat consumer per node; EMCY decoded (code and register, named); missed
+/// TPDOs counted per node, the configured number in a row is a fault; CAN error frames, bus-off
+/// and a link that went down are faults; a drive leaving "operation enabled" is a fault. Bad
+/// frames (wrong DLC, unexpected COB-IDs, stray SDO replies) are counted, never fatal. After a
+/// fault every drive gets quick stop (controlword 0x0002, the target held), so the drives brake
+/// by their own quick-stop ramp: never a jump. read_joints_rt() then returns kFault.
+
+#include <array>
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+
+#include "linetrack/drivers/can/can_bus.hpp"
+#include "linetrack/drivers/canopen/canopen.hpp"
+#include "linetrack/drivers/robot_interface.hpp"
+
+namespace linetrack::drivers::canopen {
+
+/// A start-up failure (setup only): names the node, the object and what went wrong.
+class CanopenError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+struct MasterConfig {
+  std::array<std::uint8_t, kJoints> node_ids{1, 2, 3, 4, 5, 6};
+  std::array<double, kJoints> counts_per_rev{};  ///< encoder counts per motor revolution
+  std::array<double, kJoints> gear_ratio{};      ///< motor revolutions per joint revolution
+  std::chrono::nanoseconds period{4'000'000};
+  double tpdo_deadline_fraction = 0.5;  ///< of the period after SYNC
+  std::uint32_t missed_tpdo_limit = 3;  ///< in a row: fault
+  std::uint16_t heartbeat_ms = 50;
+  std::uint16_t heartbeat_timeout_ms = 150;
+  std::chrono::milliseconds sdo_timeout{200};
+  std::chrono::milliseconds boot_timeout{3000};
+};
+
+enum class MasterFault : std::uint8_t {
+  kNone,
+  kTpdoMissing,
+  kEmergency,
+  kHeartbeatLost,
+  kBusOff,
+  kCanError,
+  kSendFailed,
+  kDriveLeftOperation,
+};
+const char* to_string(MasterFault f) noexcept;
+
+struct NodeStats {
+  std::uint64_t tpdo_received = 0;
+  std::uint64_t tpdo_missed = 0;
+  std::uint64_t tpdo_late = 0;  ///< arrived after the deadline (found at the next cycle)
+  std::uint32_t missed_in_a_row = 0;
+  std::uint64_t emcy = 0;
+  std::uint16_t last_emcy_code = 0;
+  std::uint8_t last_emcy_register = 0;
+  std::uint64_t heartbeats = 0;
+  std::uint16_t statusword = 0;
+};
+
+struct MasterStats {
+  std::uint64_t cycles = 0;
+  std::uint64_t bad_frames = 0;       ///< wrong DLC, unexpected COB-ID, stray SDO replies
+  std::uint64_t error_frames = 0;
+  std::array<NodeStats, kJoints> node{};
+  MasterFault fault = MasterFault::kNone;
+  int fault_joint = -1;  ///< 0-based, -1: the bus
+  std::int64_t fault_cycle = -1;
+};
+
+class Cia402Master final : public RobotInterface {
+ public:
+  Cia402Master(can::CanBus& bus, const can::Clock& clock, const MasterConfig& config);
+
+  /// Setup: brings every node to "operation enabled" at its actual position. Throws
+  /// CanopenError.
+  void start();
+  /// Setup: disable operation and stop the nodes (after a run or a fault).
+  void shutdown() noexcept;
+
+  DriverStatus read_joints_rt(JointSample& sample) noexcept override;
+  DriverStatus send_setpoint_rt(const JointSetpoint& setpoint) noexcept override;
+
+  /// Not RT: a copy of the statistics (read after the run, or while it idles).
+  [[nodiscard]] MasterStats stats() const noexcept { return stats_; }
+  /// "node 3 (joint 3): TPDO missing 3 cycles in a row" etc.; empty without a fault.
+  [[nodiscard]] std::string fault_text() const;
+  [[nodiscard]] bool faulted() const noexcept { return stats_.fault != MasterFault::kNone; }
+
+ private:
+  void handle_rt(const can::CanFrame& f, bool in_window) noexcept;
+  void raise_rt(MasterFault fault, int joint) noexcept;
+  [[nodiscard]] int joint_of(std::uint32_t id, std::uint32_t base) const noexcept;
+  std::uint32_t sdo(std::uint8_t node, bool write, std::uint16_t index, std::uint8_t sub,
+                    std::uint32_t value, std::uint8_t size);
+  [[nodiscard]] double to_rad(std::size_t j, std::int32_t counts) const noexcept;
+  [[nodiscard]] std::int32_t to_counts(std::size_t j, double rad) const noexcept;
+
+  can::CanBus& bus_;
+  const can::Clock& clock_;
+  MasterConfig config_;
+  MasterStats stats_;
+  std::array<std::int32_t, kJoints> position_{};
+  std::array<std::int32_t, kJoints> target_{};
+  std::array<bool, kJoints> got_{};
+  std::array<std::chrono::nanoseconds, kJoints> last_heartbeat_{};
+  bool started_ = false;
+  bool quick_stop_sent_ = false;
+};
+
+}  // namespace linetrack::drivers::canopen

@@ -1,0 +1,75 @@
+#pragma once
+/// @file
+/// Six CiA 402 drives on a CAN bus, the peer of the master in tests and of `linetrack-drivesim`:
+/// SDO server (expedited) over the object dictionary entries the master configures, NMT with
+/// boot-up, heartbeat producer, the CiA 402 state machine, TPDO1 on SYNC (statusword + position
+/// actual), RPDO1 (controlword + target) latched at the next SYNC as CiA 301 prescribes for
+/// synchronous PDOs, and per joint the simulated cell's joint dynamics (the drive's own dead time
+/// is one cycle less than the cell's: the SYNC latching is the other). Quick stop brakes on a
+/// ramp (0x6085). Fault injection per node: drop TPDOs, send an EMCY, go to fault, stop the
+/// heartbeat. Not RT (a simulator).
+
+#include <array>
+#include <chrono>
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <vector>
+
+#include "linetrack/drivers/can/can_bus.hpp"
+#include "linetrack/drivers/canopen/canopen.hpp"
+#include "linetrack/drivers/robot_interface.hpp"
+#include "linetrack/drivers/sim/joint_dynamics.hpp"
+
+namespace linetrack::drivers::canopen {
+
+struct DriveSimConfig {
+  std::array<std::uint8_t, kJoints> node_ids{1, 2, 3, 4, 5, 6};
+  std::array<double, kJoints> counts_per_rev{};
+  std::array<double, kJoints> gear_ratio{};
+  std::array<sim::JointDynamicsConfig, kJoints> dynamics{};  ///< the cell's (dead time incl.)
+  std::size_t substeps = 8;
+  std::array<double, kJoints> initial_rad{};
+  double quick_stop_decel_rad_s2 = 8.0;
+};
+
+struct DriveFaults {
+  std::uint64_t drop_tpdo_from_sync = ~0ULL;  ///< drop TPDOs of SYNC n, n+1, ...
+  std::uint64_t drop_tpdo_count = 0;
+  std::uint64_t emcy_at_sync = ~0ULL;          ///< send EMCY (and enter fault) at SYNC n
+  std::uint16_t emcy_code = 0x2310;
+  std::uint64_t fault_at_sync = ~0ULL;          ///< enter fault silently at SYNC n
+  std::uint64_t heartbeat_off_from_sync = ~0ULL;
+  bool reject_mode = false;  ///< abort the write of 0x6060 (invalid value for parameter)
+};
+
+class DriveSimulator {
+ public:
+  DriveSimulator(can::CanBus& bus, const DriveSimConfig& config);
+  ~DriveSimulator();
+
+  /// Processes one frame from the bus (replies go out on the bus).
+  void handle(const can::CanFrame& f);
+  /// Sends the heartbeats that are due at @p now.
+  void poll(std::chrono::nanoseconds now);
+
+  DriveFaults& faults(std::size_t joint) { return faults_.at(joint); }
+  [[nodiscard]] DriveState state(std::size_t joint) const;
+  [[nodiscard]] NmtState nmt(std::size_t joint) const;
+  [[nodiscard]] double position_rad(std::size_t joint) const;
+  [[nodiscard]] double velocity_rad_s(std::size_t joint) const;
+  [[nodiscard]] std::uint64_t syncs() const noexcept { return syncs_; }
+  /// SDO requests served, in order (index << 8 | sub), per node: the configuration sequence.
+  [[nodiscard]] const std::vector<std::uint32_t>& sdo_log(std::size_t joint) const;
+
+ private:
+  struct Node;
+  void on_sync();
+  can::CanBus& bus_;
+  DriveSimConfig config_;
+  std::vector<std::unique_ptr<Node>> nodes_;
+  std::array<DriveFaults, kJoints> faults_{};
+  std::uint64_t syncs_ = 0;
+};
+
+}  // namespace linetrack::drivers::canopen

@@ -1,0 +1,115 @@
+#include "linetrack/drivers/can/socketcan_bus.hpp"
+
+#include <linux/can.h>
+#include <linux/can/error.h>
+#include <linux/can/raw.h>
+#include <net/if.h>
+#include <poll.h>
+#include <sys/ioctl.h>
+#include <sys/socket.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+#include <stdexcept>
+
+namespace linetrack::drivers::can {
+
+std::chrono::nanoseconds MonotonicClock::now() const noexcept {
+  timespec ts{};
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return std::chrono::seconds(ts.tv_sec) + std::chrono::nanoseconds(ts.tv_nsec);
+}
+
+SocketCanBus::SocketCanBus(const std::string& interface, const std::vector<CanFilter>& filters)
+    : interface_(interface) {
+  fd_ = ::socket(PF_CAN, SOCK_RAW | SOCK_NONBLOCK | SOCK_CLOEXEC, CAN_RAW);
+  if (fd_ < 0) {
+    throw std::runtime_error("CAN interface '" + interface +
+                             "': no SocketCAN in this kernel (socket: " + std::strerror(errno) +
+                             ")");
+  }
+  ifreq ifr{};
+  std::strncpy(ifr.ifr_name, interface.c_str(), IFNAMSIZ - 1);
+  if (::ioctl(fd_, SIOCGIFINDEX, &ifr) < 0) {
+    const std::string why = std::strerror(errno);
+    ::close(fd_);
+    throw std::runtime_error("CAN interface '" + interface + "' not found (" + why + ")");
+  }
+  std::vector<can_filter> f;
+  for (const CanFilter& c : filters) {
+    f.push_back(can_filter{c.value, c.mask | CAN_EFF_FLAG | CAN_RTR_FLAG});
+  }
+  const can_err_mask_t errors = CAN_ERR_MASK;
+  if (::setsockopt(fd_, SOL_CAN_RAW, CAN_RAW_FILTER, f.data(),
+                   static_cast<socklen_t>(f.size() * sizeof(can_filter))) < 0 ||
+      ::setsockopt(fd_, SOL_CAN_RAW, CAN_RAW_ERR_FILTER, &errors, sizeof(errors)) < 0) {
+    const std::string why = std::strerror(errno);
+    ::close(fd_);
+    throw std::runtime_error("CAN interface '" + interface + "': filters: " + why);
+  }
+  sockaddr_can addr{};
+  addr.can_family = AF_CAN;
+  addr.can_ifindex = ifr.ifr_ifindex;
+  if (::bind(fd_, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) < 0) {
+    const std::string why = std::strerror(errno);
+    ::close(fd_);
+    throw std::runtime_error("CAN interface '" + interface + "': bind: " + why);
+  }
+}
+
+SocketCanBus::~SocketCanBus() {
+  if (fd_ >= 0) {
+    ::close(fd_);
+  }
+}
+
+bool SocketCanBus::send_rt(const CanFrame& frame) noexcept {
+  can_frame f{};
+  f.can_id = frame.id & CAN_SFF_MASK;
+  f.can_dlc = frame.dlc;
+  std::memcpy(f.data, frame.data.data(), 8);
+  const ssize_t n = ::write(fd_, &f, sizeof(f));
+  if (n != static_cast<ssize_t>(sizeof(f))) {
+    if (errno == ENETDOWN || errno == ENODEV || errno == ENXIO) {
+      down_ = true;
+    }
+    return false;
+  }
+  return true;
+}
+
+bool SocketCanBus::receive_rt(CanFrame& frame, std::chrono::nanoseconds timeout) noexcept {
+  pollfd p{fd_, POLLIN, 0};
+  const auto ns = std::max<std::int64_t>(0, timeout.count());
+  const timespec ts{static_cast<time_t>(ns / 1'000'000'000), static_cast<long>(ns % 1'000'000'000)};
+  const int r = ::ppoll(&p, 1, &ts, nullptr);
+  if (r <= 0) {
+    return false;
+  }
+  if ((p.revents & (POLLERR | POLLHUP)) != 0) {
+    down_ = true;
+  }
+  can_frame f{};
+  const ssize_t n = ::read(fd_, &f, sizeof(f));
+  if (n != static_cast<ssize_t>(sizeof(f))) {
+    if (n < 0 && (errno == ENETDOWN || errno == ENODEV)) {
+      down_ = true;
+    }
+    return false;
+  }
+  timespec now{};
+  clock_gettime(CLOCK_MONOTONIC, &now);
+  frame.stamp = std::chrono::seconds(now.tv_sec) + std::chrono::nanoseconds(now.tv_nsec);
+  frame.error = (f.can_id & CAN_ERR_FLAG) != 0;
+  frame.id = frame.error ? (f.can_id & CAN_ERR_MASK) : (f.can_id & CAN_SFF_MASK);
+  frame.dlc = f.can_dlc;
+  std::memcpy(frame.data.data(), f.data, 8);
+  if (frame.error && (frame.id & CAN_ERR_BUSOFF) != 0) {
+    down_ = true;
+  }
+  return true;
+}
+
+}  // namespace linetrack::drivers::can

@@ -1,0 +1,342 @@
+#include "linetrack/drivers/canopen/drive_sim.hpp"
+
+#include <cmath>
+#include <numbers>
+
+namespace linetrack::drivers::canopen {
+
+using can::CanFrame;
+
+namespace {
+constexpr std::uint32_t key(std::uint16_t index, std::uint8_t sub) {
+  return (static_cast<std::uint32_t>(index) << 8) | sub;
+}
+}  // namespace
+
+struct DriveSimulator::Node {
+  struct Entry {
+    std::uint32_t value = 0;
+    std::uint8_t size = 4;
+    bool read_only = false;
+  };
+  std::uint8_t id = 0;
+  std::size_t joint = 0;
+  double counts_per_rad = 1.0;
+  NmtState nmt = NmtState::kBootUp;
+  DriveState drive = DriveState::kSwitchOnDisabled;
+  std::map<std::uint32_t, Entry> od;
+  sim::JointDynamics dynamics;
+  std::int32_t latched_target = 0;  ///< from the last RPDO, taken at the next SYNC
+  bool have_rpdo = false;
+  double hold_rad = 0.0;
+  double qs_velocity = 0.0;
+  std::chrono::nanoseconds next_heartbeat{0};
+  std::vector<std::uint32_t> sdo_log;
+
+  Node(const sim::JointDynamicsConfig& c, double period_s, std::size_t substeps)
+      : dynamics(c, period_s, substeps), dyn_config(c), dyn_period(period_s), dyn_substeps(substeps) {}
+  sim::JointDynamicsConfig dyn_config;
+  double dyn_period;
+  std::size_t dyn_substeps;
+
+  [[nodiscard]] double interpolation_period() const {
+    const double v = static_cast<double>(od.at(key(kInterpolationPeriod, 1)).value);
+    const auto e = static_cast<std::int8_t>(od.at(key(kInterpolationPeriod, 2)).value & 0xFF);
+    return v > 0.0 ? v * std::pow(10.0, e) : 0.02;
+  }
+  /// The dynamics run one interpolation period per SYNC: rebuilt when the period changes.
+  void adopt_period() {
+    const double p = interpolation_period();
+    if (std::abs(p - dyn_period) > 1e-9) {
+      const double q = dynamics.position();
+      dynamics = sim::JointDynamics(dyn_config, p, dyn_substeps);
+      dynamics.reset(q);
+      dyn_period = p;
+    }
+  }
+
+  void reset_od() {
+    od.clear();
+    od[key(kHeartbeatProducer, 0)] = {0, 2, false};
+    od[key(kModesOfOperation, 0)] = {0, 1, false};
+    od[key(kInterpolationPeriod, 1)] = {0, 1, false};
+    od[key(kInterpolationPeriod, 2)] = {0, 1, false};
+    od[key(0x1400, 1)] = {0x80000000U | (kRpdo1Base + id), 4, false};
+    od[key(0x1400, 2)] = {0xFF, 1, false};
+    od[key(0x1600, 0)] = {0, 1, false};
+    od[key(0x1600, 1)] = {0, 4, false};
+    od[key(0x1600, 2)] = {0, 4, false};
+    od[key(0x1800, 1)] = {0x80000000U | (kTpdo1Base + id), 4, false};
+    od[key(0x1800, 2)] = {0xFF, 1, false};
+    od[key(0x1A00, 0)] = {0, 1, false};
+    od[key(0x1A00, 1)] = {0, 4, false};
+    od[key(0x1A00, 2)] = {0, 4, false};
+    od[key(kControlword, 0)] = {0, 2, false};
+    od[key(kStatusword, 0)] = {0, 2, true};
+    od[key(kPositionActual, 0)] = {0, 4, true};
+    od[key(kTargetPosition, 0)] = {0, 4, false};
+  }
+  [[nodiscard]] std::int32_t actual_counts() const {
+    return static_cast<std::int32_t>(std::llround(dynamics.position() * counts_per_rad));
+  }
+  void controlword(std::uint16_t cw) {
+    od[key(kControlword, 0)].value = cw;
+    if (drive == DriveState::kFault) {
+      if ((cw & kCwFaultReset) != 0) {
+        drive = DriveState::kSwitchOnDisabled;
+      }
+      return;
+    }
+    const bool ev = (cw & 0x0002) != 0;  // enable voltage
+    const bool qs = (cw & 0x0004) != 0;  // quick stop (low active)
+    const bool so = (cw & 0x0001) != 0;  // switch on
+    const bool eo = (cw & 0x0008) != 0;  // enable operation
+    if (!ev) {
+      drive = DriveState::kSwitchOnDisabled;
+      return;
+    }
+    if (!qs) {
+      if (drive == DriveState::kOperationEnabled) {
+        drive = DriveState::kQuickStopActive;
+        qs_velocity = dynamics.velocity();
+        hold_rad = dynamics.position();
+      } else if (drive != DriveState::kQuickStopActive) {
+        drive = DriveState::kSwitchOnDisabled;
+      }
+      return;
+    }
+    if (drive == DriveState::kQuickStopActive) {
+      return;  // leaves only by disable voltage (or enable operation, not supported here)
+    }
+    if (!so) {
+      drive = DriveState::kReadyToSwitchOn;  // shutdown
+    } else if (!eo) {
+      if (drive == DriveState::kReadyToSwitchOn || drive == DriveState::kOperationEnabled) {
+        drive = DriveState::kSwitchedOn;
+      }
+    } else if (drive == DriveState::kSwitchedOn || drive == DriveState::kOperationEnabled ||
+               drive == DriveState::kReadyToSwitchOn) {
+      if (drive != DriveState::kOperationEnabled) {
+        latched_target = static_cast<std::int32_t>(od[key(kTargetPosition, 0)].value);
+        have_rpdo = true;
+      }
+      drive = DriveState::kOperationEnabled;
+    }
+  }
+};
+
+DriveSimulator::DriveSimulator(can::CanBus& bus, const DriveSimConfig& config)
+    : bus_(bus), config_(config) {
+  for (std::size_t j = 0; j < kJoints; ++j) {
+    // The period comes from 0x60C2 once configured; 20 ms until then (the drive is idle).
+    sim::JointDynamicsConfig dc = config_.dynamics[j];
+    dc.dead_time_steps = dc.dead_time_steps > 0 ? dc.dead_time_steps - 1 : 0;
+    auto n = std::make_unique<Node>(dc, 0.02, config_.substeps);
+    n->id = config_.node_ids[j];
+    n->joint = j;
+    n->counts_per_rad = config_.counts_per_rev[j] * config_.gear_ratio[j] / (2.0 * std::numbers::pi);
+    n->dynamics.reset(config_.initial_rad[j]);
+    n->hold_rad = config_.initial_rad[j];
+    n->reset_od();
+    nodes_.push_back(std::move(n));
+  }
+}
+
+DriveSimulator::~DriveSimulator() = default;
+
+DriveState DriveSimulator::state(std::size_t j) const { return nodes_.at(j)->drive; }
+NmtState DriveSimulator::nmt(std::size_t j) const { return nodes_.at(j)->nmt; }
+double DriveSimulator::position_rad(std::size_t j) const { return nodes_.at(j)->dynamics.position(); }
+double DriveSimulator::velocity_rad_s(std::size_t j) const {
+  return nodes_.at(j)->dynamics.velocity();
+}
+const std::vector<std::uint32_t>& DriveSimulator::sdo_log(std::size_t j) const {
+  return nodes_.at(j)->sdo_log;
+}
+
+void DriveSimulator::poll(std::chrono::nanoseconds now) {
+  for (auto& n : nodes_) {
+    const std::uint32_t ms = n->od[key(kHeartbeatProducer, 0)].value;
+    if (ms == 0 || n->nmt == NmtState::kBootUp || syncs_ >= faults_[n->joint].heartbeat_off_from_sync) {
+      continue;
+    }
+    if (now >= n->next_heartbeat) {
+      (void)bus_.send_rt(heartbeat_frame(n->id, n->nmt));
+      n->next_heartbeat = now + std::chrono::milliseconds(ms);
+    }
+  }
+}
+
+void DriveSimulator::on_sync() {
+  for (auto& np : nodes_) {
+    Node& n = *np;
+    if (n.nmt != NmtState::kOperational) {
+      continue;
+    }
+    const DriveFaults& f = faults_[n.joint];
+    if (syncs_ == f.emcy_at_sync) {
+      (void)bus_.send_rt(emcy_frame(n.id, f.emcy_code, 0x03));
+      n.drive = DriveState::kFault;
+    }
+    if (syncs_ == f.fault_at_sync) {
+      n.drive = DriveState::kFault;
+    }
+    const bool tpdo_on = (n.od[key(0x1800, 1)].value & 0x80000000U) == 0 &&
+                         n.od[key(0x1A00, 0)].value == 2;
+    const bool dropped =
+        syncs_ >= f.drop_tpdo_from_sync && syncs_ < f.drop_tpdo_from_sync + f.drop_tpdo_count;
+    n.od[key(kStatusword, 0)].value = statusword_of(n.drive);
+    if (tpdo_on && !dropped) {
+      CanFrame t;
+      t.id = n.od[key(0x1800, 1)].value & 0x7FF;
+      t.dlc = 6;
+      put_u16(t, 0, statusword_of(n.drive));
+      put_u32(t, 2, static_cast<std::uint32_t>(n.actual_counts()));
+      (void)bus_.send_rt(t);
+    }
+    // The next period: the latched target (operation enabled), the quick-stop ramp, or hold.
+    const double period_s = n.dyn_period;
+    double setpoint = n.hold_rad;
+    if (n.drive == DriveState::kOperationEnabled && n.have_rpdo) {
+      setpoint = static_cast<double>(n.latched_target) / n.counts_per_rad;
+      n.hold_rad = n.dynamics.position();
+    } else if (n.drive == DriveState::kQuickStopActive) {
+      const double dv = config_.quick_stop_decel_rad_s2 * period_s;
+      n.qs_velocity = std::abs(n.qs_velocity) <= dv ? 0.0 : n.qs_velocity - std::copysign(dv, n.qs_velocity);
+      n.hold_rad += n.qs_velocity * period_s;
+      setpoint = n.hold_rad;
+    } else if (n.drive != DriveState::kOperationEnabled) {
+      n.hold_rad = n.dynamics.position();
+      setpoint = n.hold_rad;
+    }
+    n.dynamics.command(setpoint);
+    n.dynamics.begin_cycle();
+    for (std::size_t s = 0; s < config_.substeps; ++s) {
+      n.dynamics.substep();
+    }
+  }
+  ++syncs_;
+}
+
+void DriveSimulator::handle(const CanFrame& f) {
+  if (f.error) {
+    return;
+  }
+  if (f.id == kNmt && f.dlc == 2) {
+    for (auto& n : nodes_) {
+      if (f.data[1] != 0 && f.data[1] != n->id) {
+        continue;
+      }
+      switch (static_cast<NmtCommand>(f.data[0])) {
+        case NmtCommand::kStart:
+          n->nmt = NmtState::kOperational;
+          n->adopt_period();
+          break;
+        case NmtCommand::kStop: n->nmt = NmtState::kStopped; break;
+        case NmtCommand::kPreOperational: n->nmt = NmtState::kPreOperational; break;
+        case NmtCommand::kResetNode:
+        case NmtCommand::kResetCommunication: {
+          const double q = n->dynamics.position();
+          const DriveState d = n->drive;
+          n->reset_od();
+          n->drive = d == DriveState::kFault ? DriveState::kFault : DriveState::kSwitchOnDisabled;
+          n->have_rpdo = false;
+          n->hold_rad = q;
+          n->sdo_log.clear();
+          (void)bus_.send_rt(heartbeat_frame(n->id, NmtState::kBootUp));
+          n->nmt = NmtState::kPreOperational;
+          break;
+        }
+      }
+    }
+    return;
+  }
+  if (f.id == kSync) {
+    on_sync();
+    return;
+  }
+  for (auto& np : nodes_) {
+    Node& n = *np;
+    if (f.id == (n.od[key(0x1400, 1)].value & 0x7FF) && (n.od[key(0x1400, 1)].value & 0x80000000U) == 0) {
+      if (n.nmt != NmtState::kOperational || f.dlc != 6) {
+        return;
+      }
+      n.controlword(get_u16(f, 0));
+      n.latched_target = static_cast<std::int32_t>(get_u32(f, 2));
+      n.od[key(kTargetPosition, 0)].value = static_cast<std::uint32_t>(n.latched_target);
+      n.have_rpdo = true;
+      return;
+    }
+    if (f.id != kSdoRxBase + n.id || f.dlc != 8 || n.nmt == NmtState::kStopped) {
+      continue;
+    }
+    const std::uint16_t index = get_u16(f, 1);
+    const std::uint8_t sub = f.data[3];
+    n.sdo_log.push_back(key(index, sub));
+    CanFrame r;
+    r.id = kSdoTxBase + n.id;
+    r.dlc = 8;
+    put_u16(r, 1, index);
+    r.data[3] = sub;
+    auto abort = [&](std::uint32_t code) {
+      r.data[0] = 0x80;
+      put_u32(r, 4, code);
+      (void)bus_.send_rt(r);
+    };
+    const auto it = n.od.find(key(index, sub));
+    if (it == n.od.end()) {
+      const bool index_known = n.od.lower_bound(key(index, 0)) != n.od.end() &&
+                               (n.od.lower_bound(key(index, 0))->first >> 8) == index;
+      abort(index_known ? 0x06090011 : 0x06020000);
+      return;
+    }
+    const std::uint8_t cs = f.data[0];
+    if ((cs & 0xE0) == 0x20) {  // download
+      if ((cs & 0x02) == 0) {
+        abort(0x05040001);  // segmented: not supported
+        return;
+      }
+      const std::uint8_t size = (cs & 0x01) != 0 ? static_cast<std::uint8_t>(4 - ((cs >> 2) & 3)) : 4;
+      if (it->second.read_only) {
+        abort(0x06010002);
+        return;
+      }
+      if (size != it->second.size) {
+        abort(0x06070010);
+        return;
+      }
+      std::uint32_t v = get_u32(f, 4);
+      if (size < 4) {
+        v &= (1U << (8 * size)) - 1;
+      }
+      if (index == kModesOfOperation &&
+          (static_cast<std::int8_t>(v) != kModeCsp || faults_[n.joint].reject_mode)) {
+        abort(0x06090030);
+        return;
+      }
+      it->second.value = v;
+      if (index == kControlword) {
+        n.controlword(static_cast<std::uint16_t>(v));
+      }
+      r.data[0] = 0x60;
+      (void)bus_.send_rt(r);
+      return;
+    }
+    if (cs == 0x40) {  // upload
+      std::uint32_t v = it->second.value;
+      if (index == kStatusword) {
+        v = statusword_of(n.drive);
+      } else if (index == kPositionActual) {
+        v = static_cast<std::uint32_t>(n.actual_counts());
+      }
+      r.data[0] = static_cast<std::uint8_t>(0x43 | ((4 - it->second.size) << 2));
+      put_u32(r, 4, v);
+      (void)bus_.send_rt(r);
+      return;
+    }
+    abort(0x05040001);
+    return;
+  }
+}
+
+}  // namespace linetrack::drivers::canopen

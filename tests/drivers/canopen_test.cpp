@@ -1,0 +1,352 @@
+// The CiA 402 master against the drive simulator over an in-process CAN bus (the same protocol
+// code runs over vcan0 in the emulated target): start-up, the cycle's frame pattern, faults.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <deque>
+#include <numbers>
+
+#include "linetrack/drivers/canopen/cia402_master.hpp"
+#include "linetrack/drivers/canopen/drive_sim.hpp"
+
+namespace linetrack::drivers::canopen {
+namespace {
+
+using ::testing::HasSubstr;
+using can::CanFrame;
+
+class ManualClock final : public can::Clock {
+ public:
+  [[nodiscard]] std::chrono::nanoseconds now() const noexcept override { return t; }
+  std::chrono::nanoseconds t{1'000'000'000};
+};
+
+// Two endpoints on one bus: what the master sends reaches the simulator at once (its replies
+// queue up for the master); every frame is logged in bus order, like a capture.
+struct Bus {
+  struct Master final : can::CanBus {
+    Bus* bus = nullptr;
+    bool send_rt(const CanFrame& f) noexcept override {
+      if (bus->down) {
+        return false;
+      }
+      bus->log.push_back(f);
+      if (bus->sim != nullptr) {
+        bus->sim->handle(f);
+      }
+      return true;
+    }
+    bool receive_rt(CanFrame& f, std::chrono::nanoseconds) noexcept override {
+      if (bus->to_master.empty()) {
+        return false;
+      }
+      f = bus->to_master.front();
+      bus->to_master.pop_front();
+      return true;
+    }
+    [[nodiscard]] bool link_down() const noexcept override { return bus->down; }
+  };
+  struct Sim final : can::CanBus {
+    Bus* bus = nullptr;
+    bool send_rt(const CanFrame& f) noexcept override {
+      bus->log.push_back(f);
+      bus->to_master.push_back(f);
+      return true;
+    }
+    bool receive_rt(CanFrame&, std::chrono::nanoseconds) noexcept override { return false; }
+    [[nodiscard]] bool link_down() const noexcept override { return false; }
+  };
+  Bus() {
+    master.bus = this;
+    sim_end.bus = this;
+  }
+  Master master;
+  Sim sim_end;
+  DriveSimulator* sim = nullptr;
+  std::deque<CanFrame> to_master;
+  std::vector<CanFrame> log;
+  bool down = false;
+};
+
+constexpr double kCounts = 1048576.0;
+
+struct Rig {
+  Rig() {
+    DriveSimConfig dc;
+    for (std::size_t j = 0; j < kJoints; ++j) {
+      dc.counts_per_rev[j] = kCounts;
+      dc.gear_ratio[j] = 1.0;
+      dc.dynamics[j] = sim::JointDynamicsConfig{2, 5.0, 0.8};
+      dc.initial_rad[j] = 0.1 * static_cast<double>(j) - 0.2;
+    }
+    sim = std::make_unique<DriveSimulator>(bus.sim_end, dc);
+    bus.sim = sim.get();
+    mc.period = std::chrono::milliseconds(4);
+    for (std::size_t j = 0; j < kJoints; ++j) {
+      mc.counts_per_rev[j] = kCounts;
+      mc.gear_ratio[j] = 1.0;
+    }
+    mc.missed_tpdo_limit = 3;
+    master = std::make_unique<Cia402Master>(bus.master, clock, mc);
+  }
+  // One cycle as the loop runs it: heartbeats due, read, then a setpoint.
+  DriverStatus cycle(const JointArray& q, JointSample* out = nullptr) {
+    sim->poll(clock.t);
+    JointSample s;
+    const DriverStatus st = master->read_joints_rt(s);
+    JointSetpoint sp;
+    sp.position = q;
+    (void)master->send_setpoint_rt(sp);
+    clock.t += mc.period;
+    if (out != nullptr) {
+      *out = s;
+    }
+    return st;
+  }
+  JointArray start_position() const {
+    JointArray q{};
+    for (std::size_t j = 0; j < kJoints; ++j) {
+      q[j] = 0.1 * static_cast<double>(j) - 0.2;
+    }
+    return q;
+  }
+  Bus bus;
+  ManualClock clock;
+  MasterConfig mc;
+  std::unique_ptr<DriveSimulator> sim;
+  std::unique_ptr<Cia402Master> master;
+};
+
+constexpr std::uint32_t key(std::uint16_t index, std::uint8_t sub) {
+  return (static_cast<std::uint32_t>(index) << 8) | sub;
+}
+
+TEST(Cia402Master, StartUpConfiguresEveryNodeAndEnablesAtTheActualPosition) {
+  Rig r;
+  r.master->start();
+  const std::vector<std::uint32_t> config = {
+      key(0x1017, 0), key(0x6060, 0), key(0x60C2, 1), key(0x60C2, 2), key(0x1400, 1),
+      key(0x1600, 0), key(0x1600, 1), key(0x1600, 2), key(0x1600, 0), key(0x1400, 2),
+      key(0x1400, 1), key(0x1800, 1), key(0x1A00, 0), key(0x1A00, 1), key(0x1A00, 2),
+      key(0x1A00, 0), key(0x1800, 2), key(0x1800, 1), key(0x6041, 0), key(0x6064, 0),
+      key(0x607A, 0), key(0x6040, 0), key(0x6041, 0), key(0x6040, 0), key(0x6041, 0),
+      key(0x6040, 0), key(0x6041, 0)};
+  for (std::size_t j = 0; j < kJoints; ++j) {
+    EXPECT_EQ(r.sim->state(j), DriveState::kOperationEnabled) << "joint " << j;
+    EXPECT_EQ(r.sim->nmt(j), NmtState::kOperational);
+    EXPECT_EQ(r.sim->sdo_log(j), config) << "joint " << j;
+  }
+  // The first cycles hold the start pose: nothing jumps.
+  for (int k = 0; k < 50; ++k) {
+    JointSample s;
+    ASSERT_EQ(r.cycle(r.start_position(), &s), DriverStatus::kOk) << k;
+    for (std::size_t j = 0; j < kJoints; ++j) {
+      EXPECT_NEAR(s.position[j], r.start_position()[j], 2.0 * std::numbers::pi / kCounts);
+    }
+  }
+}
+
+// Per cycle on the bus: one SYNC, then the six TPDOs, then the six RPDOs, before the next SYNC;
+// and the drives follow the commanded trajectory.
+TEST(Cia402Master, EachCycleIsSyncSixTpdosSixRpdosAndTheDrivesFollow) {
+  Rig r;
+  r.master->start();
+  const std::size_t first = r.bus.log.size();
+  const JointArray q0 = r.start_position();
+  double worst = 0.0;
+  for (int k = 0; k < 500; ++k) {
+    JointArray q = q0;
+    const double t = 0.004 * k;
+    for (std::size_t j = 0; j < kJoints; ++j) {
+      q[j] += 0.05 * (1.0 - std::cos(2.0 * std::numbers::pi * 0.5 * t));
+    }
+    JointSample s;
+    ASSERT_EQ(r.cycle(q, &s), DriverStatus::kOk) << k;
+    if (k > 100) {
+      worst = std::max(worst, std::abs(s.position[2] - q[2]));
+    }
+  }
+  EXPECT_LT(worst, 0.01);  // a lagging but following drive
+  EXPECT_GT(worst, 1e-5);  // and not a copy of the command
+  std::size_t i = first;
+  int cycles = 0;
+  while (i < r.bus.log.size()) {
+    // Heartbeats may come anywhere; leave them out of the pattern.
+    std::vector<std::uint32_t> ids;
+    for (; i < r.bus.log.size(); ++i) {
+      const std::uint32_t id = r.bus.log[i].id;
+      if (id >= kHeartbeatBase && id < kHeartbeatBase + 0x80) {
+        continue;
+      }
+      if (id == kSync && !ids.empty()) {
+        break;
+      }
+      ids.push_back(id);
+    }
+    ASSERT_EQ(ids.size(), 13U) << "cycle " << cycles;
+    EXPECT_EQ(ids[0], kSync);
+    for (std::size_t n = 0; n < 6; ++n) {
+      EXPECT_EQ(ids[1 + n], kTpdo1Base + 1 + n);
+      EXPECT_EQ(ids[7 + n], kRpdo1Base + 1 + n);
+    }
+    ++cycles;
+  }
+  EXPECT_EQ(cycles, 500);
+  const MasterStats st = r.master->stats();
+  for (const NodeStats& n : st.node) {
+    EXPECT_EQ(n.tpdo_missed, 0U);
+    EXPECT_EQ(n.tpdo_received, 500U);
+    EXPECT_GT(n.heartbeats, 30U);
+  }
+  EXPECT_FALSE(r.master->faulted());
+}
+
+TEST(Cia402Master, OneMissedTpdoIsSurvivedThreeInARowStopTheRobotOnItsRamp) {
+  Rig r;
+  r.master->start();
+  JointArray q = r.start_position();
+  r.sim->faults(2).drop_tpdo_from_sync = 20;
+  r.sim->faults(2).drop_tpdo_count = 1;
+  for (int k = 0; k < 60; ++k) {
+    const DriverStatus s = r.cycle(q);
+    EXPECT_EQ(s, k == 20 ? DriverStatus::kNoData : DriverStatus::kOk) << k;
+  }
+  EXPECT_FALSE(r.master->faulted());
+  EXPECT_EQ(r.master->stats().node[2].tpdo_missed, 1U);
+  // Moving at speed, then node 3 goes silent for good.
+  for (int k = 0; k < 200; ++k) {
+    q[1] += 0.004 * 0.5;  // 0.5 rad/s on joint 2
+    ASSERT_EQ(r.cycle(q), DriverStatus::kOk);
+  }
+  const double v_before = r.sim->velocity_rad_s(1);
+  EXPECT_GT(v_before, 0.4);
+  r.sim->faults(2).drop_tpdo_from_sync = r.sim->syncs();
+  r.sim->faults(2).drop_tpdo_count = 1000;
+  int faulted_at = -1;
+  double last = r.sim->position_rad(1);
+  double max_dv = 0.0;
+  double prev_v = v_before;
+  for (int k = 0; k < 300; ++k) {
+    q[1] += 0.004 * 0.5;  // the loop keeps commanding: the master must not pass it on
+    const DriverStatus s = r.cycle(q);
+    if (s == DriverStatus::kFault && faulted_at < 0) {
+      faulted_at = k;
+    }
+    const double v = (r.sim->position_rad(1) - last) / 0.004;
+    max_dv = std::max(max_dv, std::abs(v - prev_v));
+    prev_v = v;
+    last = r.sim->position_rad(1);
+  }
+  EXPECT_EQ(faulted_at, 2);  // the third missed TPDO in a row
+  const MasterStats st = r.master->stats();
+  EXPECT_EQ(st.fault, MasterFault::kTpdoMissing);
+  EXPECT_EQ(st.fault_joint, 2);
+  EXPECT_THAT(r.master->fault_text(), HasSubstr("node 3"));
+  for (std::size_t j = 0; j < kJoints; ++j) {
+    EXPECT_EQ(r.sim->state(j), DriveState::kQuickStopActive) << j;
+    EXPECT_NEAR(r.sim->velocity_rad_s(j), 0.0, 1e-3) << "stopped";
+  }
+  // Braked, no jump: the velocity changes by at most the quick-stop ramp (8 rad/s^2) plus the
+  // drive's own dynamics per cycle.
+  EXPECT_LT(max_dv, 8.0 * 0.004 * 3.0);
+}
+
+TEST(Cia402Master, AnEmergencyIsAFaultReportedByName) {
+  Rig r;
+  r.master->start();
+  r.sim->faults(4).emcy_at_sync = 10;
+  DriverStatus s = DriverStatus::kOk;
+  for (int k = 0; k < 15; ++k) {
+    s = r.cycle(r.start_position());
+  }
+  EXPECT_EQ(s, DriverStatus::kFault);
+  EXPECT_EQ(r.master->stats().fault, MasterFault::kEmergency);
+  EXPECT_THAT(r.master->fault_text(), HasSubstr("node 5"));
+  EXPECT_THAT(r.master->fault_text(), HasSubstr("0x2310 (continuous over-current)"));
+}
+
+TEST(Cia402Master, HeartbeatLossIsAFault) {
+  Rig r;
+  r.master->start();
+  r.sim->faults(5).heartbeat_off_from_sync = 25;
+  int faulted_at = -1;
+  for (int k = 0; k < 120 && faulted_at < 0; ++k) {
+    if (r.cycle(r.start_position()) == DriverStatus::kFault) {
+      faulted_at = k;
+    }
+  }
+  ASSERT_GT(faulted_at, 25);
+  // Within the consumer timeout (150 ms) plus one producer period (50 ms): 50 cycles of 4 ms.
+  EXPECT_LE(faulted_at, 25 + 50 + 2);
+  EXPECT_EQ(r.master->stats().fault, MasterFault::kHeartbeatLost);
+  EXPECT_EQ(r.master->stats().fault_joint, 5);
+}
+
+TEST(Cia402Master, ALinkThatGoesDownIsBusOff) {
+  Rig r;
+  r.master->start();
+  (void)r.cycle(r.start_position());
+  r.bus.down = true;
+  EXPECT_EQ(r.cycle(r.start_position()), DriverStatus::kFault);
+  EXPECT_EQ(r.master->stats().fault, MasterFault::kBusOff);
+  // An error frame from the controller is a fault too.
+  Rig r2;
+  r2.master->start();
+  CanFrame err;
+  err.error = true;
+  err.id = 0x40;  // CAN_ERR_BUSOFF
+  r2.bus.to_master.push_back(err);
+  EXPECT_EQ(r2.cycle(r2.start_position()), DriverStatus::kFault);
+  EXPECT_EQ(r2.master->stats().error_frames, 1U);
+}
+
+TEST(Cia402Master, BadFramesAreCountedNotFatal) {
+  Rig r;
+  r.master->start();
+  CanFrame short_tpdo;
+  short_tpdo.id = kTpdo1Base + 1;
+  short_tpdo.dlc = 3;
+  CanFrame foreign;
+  foreign.id = 0x123;
+  foreign.dlc = 8;
+  CanFrame stray_sdo;
+  stray_sdo.id = kSdoTxBase + 2;
+  stray_sdo.dlc = 8;
+  r.bus.to_master.push_back(short_tpdo);
+  r.bus.to_master.push_back(foreign);
+  r.bus.to_master.push_back(stray_sdo);
+  EXPECT_EQ(r.cycle(r.start_position()), DriverStatus::kOk);
+  EXPECT_EQ(r.master->stats().bad_frames, 3U);
+  EXPECT_FALSE(r.master->faulted());
+}
+
+TEST(Cia402Master, StartUpErrorsNameTheNodeObjectAndAbortCode) {
+  {
+    Rig r;
+    r.sim->faults(3).reject_mode = true;
+    try {
+      r.master->start();
+      FAIL() << "started although node 4 refused CSP";
+    } catch (const CanopenError& e) {
+      EXPECT_THAT(e.what(), HasSubstr("node 4"));
+      EXPECT_THAT(e.what(), HasSubstr("0x6060"));
+      EXPECT_THAT(e.what(), HasSubstr("invalid value for parameter"));
+    }
+  }
+  {
+    Rig r;
+    r.mc.node_ids[5] = 9;  // no such node on the bus
+    r.master = std::make_unique<Cia402Master>(r.bus.master, r.clock, r.mc);
+    try {
+      r.master->start();
+      FAIL() << "started without node 9";
+    } catch (const CanopenError& e) {
+      EXPECT_THAT(e.what(), HasSubstr("no boot-up"));
+      EXPECT_THAT(e.what(), HasSubstr("9"));
+    }
+  }
+}
+
+}  // namespace
+}  // namespace linetrack::drivers::canopen
