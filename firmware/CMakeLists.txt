@@ -17,3 +17,7 @@ target_link_libraries(linetrack_app PUBLIC linetrack_rt linetrack_adapt linetrac
 
 add_executable(linetrack src/main.cpp)
 target_link_libraries(linetrack PRIVATE linetrack_app CLI11::CLI11 linetrack_warnings)
+
+# The drive simulator: six CiA 402 drives on a SocketCAN interface (tests, the emulated target).
+add_executable(linetrack-drivesim src/drivesim_main.cpp)
+target_link_libraries(linetrack-drivesim PRIVATE linetrack_app CLI11::CLI11 linetrack_warnings)

@@ -12,6 +12,7 @@ packages=(
   libzstd-dev zlib1g-dev
   clang-14 libfuzzer-14-dev libclang-rt-14-dev
   nodejs
+  qemu-system-x86 busybox-static can-utils kmod cpio tshark
 )
 
 missing=()

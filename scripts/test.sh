@@ -7,10 +7,13 @@ scripts/setup.sh
 scripts/check-format.sh
 scripts/build.sh release
 scripts/check-tidy.sh
-ctest --preset release -j"$(nproc)"
+# The emulated RT target (label target, scripts/target.sh) is not part of this run yet: under
+# QEMU TCG its closed-loop tracking still varies with host timing (see docs/target.md). Run it
+# alone with `ctest --preset release -L target`.
+ctest --preset release -j"$(nproc)" -LE target
 if [[ "${LINETRACK_QUICK:-0}" != 1 ]]; then
   scripts/build.sh asan
-  ctest --preset asan -j"$(nproc)"
+  ctest --preset asan -j"$(nproc)" -LE target
   # ThreadSanitizer: the cross-thread primitives (10^7 handoffs each) and the adaptation thread.
   cmake --preset tsan >/dev/null
   cmake --build --preset tsan --target rt_primitives_tests adapt_tests firmware_recorder_tests \

@@ -28,6 +28,15 @@ linetrack_test(firmware_recorder_tests firmware/recorder_thread_test.cpp)
 target_link_libraries(firmware_recording_tests PRIVATE nlohmann_json::nlohmann_json)
 add_dependencies(firmware_recording_tests linetrack)
 
+# The emulated PREEMPT_RT target (QEMU): CANopen over vcan0 against the drive simulator, the
+# capture decoded by tshark. Label `target`; scripts/test.sh runs it alone (TCG timing suffers
+# from parallel load).
+if(CMAKE_BUILD_TYPE STREQUAL "Release")
+  add_test(NAME target.emulated_rt
+    COMMAND ${PROJECT_SOURCE_DIR}/scripts/target.sh ${CMAKE_BINARY_DIR}/target-out)
+  set_tests_properties(target.emulated_rt PROPERTIES LABELS target TIMEOUT 900 RUN_SERIAL ON)
+endif()
+
 # Benchmarks (not tests): built with the tests, run by scripts/bench.sh.
 add_executable(bench_cycle bench/bench_cycle.cpp)
 target_link_libraries(bench_cycle PRIVATE linetrack_app linetrack_warnings)

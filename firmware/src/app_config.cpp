@@ -6,6 +6,7 @@
 #include <fstream>
 #include <iomanip>
 #include <numbers>
+#include <set>
 #include <sstream>
 
 namespace linetrack::firmware {
@@ -133,6 +134,38 @@ AppConfig read_schema(ConfigReader& r) {
   // Control
   c.cycle.feedforward_enabled = r.boolean("control.feedforward", true);
   c.feedforward_file = r.string("control.feedforward_file");
+  {
+    const std::string kind = r.string("robot.interface", std::string("sim"));
+    if (kind == "canopen") {
+      c.robot_interface = RobotInterfaceKind::kCanopen;
+    } else if (kind != "sim" && r.strict()) {
+      r.out_of_range("robot.interface", "'" + kind + "' is not one of: sim, canopen");
+    }
+    auto& m = c.canopen.master;
+    c.canopen.interface = r.string("robot.canopen.interface", std::string("vcan0"));
+    const auto ids =
+        r.numbers("robot.canopen.node_ids", 6, {1.0, 127.0}, std::vector<double>{1, 2, 3, 4, 5, 6});
+    const auto counts = r.numbers("robot.canopen.counts_per_rev", 6, {16.0, 1e12},
+                                  std::vector<double>(6, 1048576.0));
+    const auto gear =
+        r.numbers("robot.canopen.gear_ratio", 6, {1e-3, 1e4}, std::vector<double>(6, 1.0));
+    for (std::size_t j = 0; j < 6; ++j) {
+      m.node_ids[j] = static_cast<std::uint8_t>(ids[j]);
+      m.counts_per_rev[j] = counts[j];
+      m.gear_ratio[j] = gear[j];
+    }
+    m.tpdo_deadline_fraction = r.number("robot.canopen.tpdo_deadline_fraction", {0.05, 0.95}, 0.5);
+    m.missed_tpdo_limit =
+        static_cast<std::uint32_t>(r.integer("robot.canopen.missed_tpdo_limit", 1, 1000, 3));
+    m.heartbeat_ms =
+        static_cast<std::uint16_t>(r.integer("robot.canopen.heartbeat_ms", 1, 10000, 50));
+    m.heartbeat_timeout_ms =
+        static_cast<std::uint16_t>(r.integer("robot.canopen.heartbeat_timeout_ms", 1, 60000, 150));
+    m.sdo_timeout =
+        std::chrono::milliseconds(r.integer("robot.canopen.sdo_timeout_ms", 1, 60000, 200));
+    m.boot_timeout =
+        std::chrono::milliseconds(r.integer("robot.canopen.boot_timeout_ms", 1, 600000, 3000));
+  }
   const std::string fusion = r.string("control.fusion", std::string("newest"));
   if (fusion == "mean") {
     c.cycle.upper.fusion = control::Fusion::kMean;
@@ -276,6 +309,17 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
   }
   if (c.identify.min_frequency_hz >= c.identify.max_frequency_hz) {
     r.inconsistent("identify.min_frequency_hz", "must be below identify.max_frequency_hz");
+  }
+  if (c.robot_interface == RobotInterfaceKind::kCanopen) {
+    c.canopen.master.period = c.cycle.period;
+    std::set<int> ids(c.canopen.master.node_ids.begin(), c.canopen.master.node_ids.end());
+    if (ids.size() != 6) {
+      r.inconsistent("robot.canopen.node_ids", "the six node ids must differ");
+    }
+    if (c.canopen.master.heartbeat_timeout_ms <= c.canopen.master.heartbeat_ms) {
+      r.inconsistent("robot.canopen.heartbeat_timeout_ms",
+                     "must exceed robot.canopen.heartbeat_ms");
+    }
   }
   if (c.adapt.adaptation.rotation.min_equations > c.adapt.adaptation.rotation.window) {
     r.inconsistent("adapt.rotation.min_equations",

@@ -6,6 +6,8 @@
 #include <iostream>
 #include <memory>
 
+#include "linetrack/drivers/can/socketcan_bus.hpp"
+#include "linetrack/drivers/canopen/cia402_master.hpp"
 #include "linetrack/drivers/mcap/mcap.hpp"
 #include "linetrack/firmware/app_config.hpp"
 #include "linetrack/firmware/experiment.hpp"
@@ -206,6 +208,27 @@ int main(int argc, char** argv) {
                     << recorder->frames_dropped() << " frames dropped by full rings)\n";
         }
       };
+      std::unique_ptr<linetrack::drivers::can::SocketCanBus> can_bus;
+      linetrack::drivers::can::MonotonicClock can_clock;
+      std::unique_ptr<linetrack::drivers::canopen::Cia402Master> master;
+      if (config.robot_interface == RobotInterfaceKind::kCanopen) {
+        if (!realtime) {
+          throw ConfigError(config.file +
+                            ": robot.interface: canopen drives real time: use run --realtime");
+        }
+        namespace co = linetrack::drivers::canopen;
+        std::vector<linetrack::drivers::can::CanFilter> filters;
+        for (const std::uint8_t n : config.canopen.master.node_ids) {
+          for (const std::uint32_t base :
+               {co::kTpdo1Base, co::kEmcyBase, co::kHeartbeatBase, co::kSdoTxBase}) {
+            filters.push_back({base + n, 0x7FF});
+          }
+        }
+        can_bus = std::make_unique<linetrack::drivers::can::SocketCanBus>(config.canopen.interface,
+                                                                          filters);
+        master = std::make_unique<co::Cia402Master>(*can_bus, can_clock, config.canopen.master);
+        master->start();
+      }
       if (realtime) {
         struct sigaction sa {};
         sa.sa_handler = on_signal;
@@ -213,7 +236,7 @@ int main(int argc, char** argv) {
         sigaction(SIGINT, &sa, nullptr);
         sigaction(SIGTERM, &sa, nullptr);
         SimSession session(config, run_options.initial, run_options.adapt_online,
-                           /*lockstep=*/false);
+                           /*lockstep=*/false, master.get());
         RealtimeOptions ro;
         ro.executive = config.executive;
         ro.require_rt = require_rt;
@@ -225,6 +248,12 @@ int main(int argc, char** argv) {
           return kExitNoRealtime;
         }
         finish_recording();
+        if (master) {
+          master->shutdown();
+          summary.canopen = master->stats();
+          summary.robot_fault = master->fault_text();
+          summary.fault = summary.fault || master->faulted();
+        }
         if (!summary.rt_ok) {
           std::cerr << "linetrack: warning: the loop runs without real-time guarantees: "
                     << summary.rt_problems << "\n";
@@ -262,6 +291,9 @@ int main(int argc, char** argv) {
   } catch (const ConfigError& e) {
     std::cerr << "linetrack: error: " << e.what() << "\n";
     return kExitConfig;
+  } catch (const linetrack::drivers::canopen::CanopenError& e) {
+    std::cerr << "linetrack: error: " << e.what() << "\n";
+    return 1;
   } catch (const TaskError& e) {
     std::cerr << "linetrack: error: " << e.what() << "\n";
     return 1;

@@ -193,6 +193,18 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
   }
   os << "  speed             " << std::setprecision(1) << s.realtime_factor << "x real time ("
      << std::setprecision(3) << s.wall_s << " s wall)\n";
+  if (s.canopen) {
+    const auto& c = *s.canopen;
+    os << "  CANopen           " << c.cycles << " cycles, bad frames " << c.bad_frames
+       << ", error frames " << c.error_frames << "\n";
+    for (std::size_t j = 0; j < c.node.size(); ++j) {
+      const auto& n = c.node[j];
+      os << "    joint " << j + 1 << "         TPDO received " << n.tpdo_received << ", missed "
+         << n.tpdo_missed << ", late " << n.tpdo_late << ", EMCY " << n.emcy << ", heartbeats "
+         << n.heartbeats << "\n";
+    }
+    os << "  robot fault       " << (s.robot_fault.empty() ? "none" : s.robot_fault) << "\n";
+  }
   if (s.realtime) {
     auto line = [&](const char* name, const TimingReport& t) {
       os << "  " << name << std::setprecision(1) << "p50 " << t.p50_us << " us, p99 " << t.p99_us
@@ -249,6 +261,24 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
                          {"se_rad", s.rotation_se_rad},
                          {"time_offset_s", s.rotation_time_offset_s},
                          {"se_time_offset_s", s.rotation_se_time_offset_s}};
+  }
+  if (s.canopen) {
+    nlohmann::json nodes = nlohmann::json::array();
+    for (const auto& n : s.canopen->node) {
+      nodes.push_back({{"tpdo_received", n.tpdo_received},
+                       {"tpdo_missed", n.tpdo_missed},
+                       {"tpdo_late", n.tpdo_late},
+                       {"emcy", n.emcy},
+                       {"last_emcy_code", n.last_emcy_code},
+                       {"heartbeats", n.heartbeats}});
+    }
+    j["canopen"] = {{"cycles", s.canopen->cycles},
+                    {"bad_frames", s.canopen->bad_frames},
+                    {"error_frames", s.canopen->error_frames},
+                    {"fault", drivers::canopen::to_string(s.canopen->fault)},
+                    {"fault_joint", s.canopen->fault_joint},
+                    {"fault_text", s.robot_fault},
+                    {"nodes", nodes}};
   }
   if (s.realtime) {
     auto t = [](const TimingReport& r) {

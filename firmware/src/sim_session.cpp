@@ -22,16 +22,18 @@ rt::CycleSetup setup_of(const AppConfig& c) {
 }  // namespace
 
 SimSession::SimSession(const AppConfig& config, const control::CalibrationParams& initial,
-                       bool online, bool lockstep)
+                       bool online, bool lockstep, drivers::RobotInterface* external_robot)
     : config_(config),
       setup_(setup_of(config)),
       q0_(start_joints(config)),
       cell_(config.sim, q0_),
-      robot_tap_(cell_.robot(), io_),
+      robot_tap_(external_robot != nullptr ? *external_robot : cell_.robot(), io_),
       camera_tap_(cell_.camera(), io_),
       cycle_(setup_, rt::CycleDrivers{robot_tap_, camera_tap_}),
+      external_robot_(external_robot),
       fixed_(initial),
       lockstep_(lockstep) {
+  cell_.set_external_robot(external_robot != nullptr);
   if (online) {
     adapt::AdaptationConfig ac = config_.adapt.adaptation;
     ac.online_rotation = true;
@@ -76,7 +78,8 @@ void SimSession::push_record(const rt::CycleRecord& record) noexcept {
 
 control::JointVector SimSession::read_start() {
   drivers::JointSample s;
-  if (cell_.robot().read_joints_rt(s) != drivers::DriverStatus::kOk) {
+  drivers::RobotInterface& robot = external_robot_ != nullptr ? *external_robot_ : cell_.robot();
+  if (robot.read_joints_rt(s) != drivers::DriverStatus::kOk) {
     throw TaskError("robot interface gave no joint sample at start-up");
   }
   control::JointVector q;
@@ -105,6 +108,7 @@ void SimSession::begin_pass(PassState& st, Recorder* recorder) {
   st.dropped_before = dropped_;
   st.skip = std::chrono::nanoseconds(static_cast<std::int64_t>(config_.evaluation.skip_s * 1e9));
   const control::JointVector q = read_start();
+  start_q_ = q;
   cycle_.start_rt(q);
   note_event_rt(LoopEventKind::kStart, q);
 }
@@ -120,6 +124,21 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
     t0 = std::chrono::steady_clock::now();
   }
   const rt::CycleRecord rec = cycle_.step_rt(k, st.params);
+  if (external_robot_ != nullptr) {
+    // The arm is real (here: the drives): the cell's camera sees it where the drives say.
+    if (io_.joints_read && io_.joints_status == drivers::DriverStatus::kOk) {
+      control::JointVector q;
+      for (std::size_t j = 0; j < control::kJoints; ++j) {
+        q[static_cast<Eigen::Index>(j)] = io_.joints.position[j];
+      }
+      cell_.external_sample_rt(io_.joints.stamp, q);
+    }
+    if (io_.setpoint_sent && io_.setpoint_status == drivers::DriverStatus::kOk) {
+      cell_.external_setpoint_rt(rec.q_command);
+    }
+    io_.joints_read = false;
+    io_.setpoint_sent = false;
+  }
   if (recorder_ != nullptr) {
     pending_.compute_ns =
         std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now() - t0)
@@ -248,10 +267,22 @@ class RealtimeBody final : public rt::CycleBody {
                rt::LogRing& log, void (*hook)(bool))
       : s_(session), st_(st), cycles_(cycles), log_(log), hook_(hook) {}
 
+  void set_executive(const rt::Executive* e) noexcept { executive_ = e; }
+
   rt::CycleAction cycle_rt(std::int64_t tick, bool stop_requested) noexcept override {
     if (hook_ != nullptr) {
       hook_(true);
     }
+    if (!epoch_set_ && s_.external_robot_ != nullptr && executive_ != nullptr) {
+      // A real robot stamps on CLOCK_MONOTONIC: the cell's camera and the cycle's step grid
+      // start at the executive's slot 0 on the same clock.
+      const std::chrono::nanoseconds epoch = executive_->start();
+      s_.cell_.set_epoch(epoch);
+      s_.cycle_.start_rt(s_.start_q_, epoch);
+      s_.note_event_rt(LoopEventKind::kStart, s_.start_q_);
+      s_.pending_.event[s_.pending_.events - 1].epoch_ns = epoch.count();
+    }
+    epoch_set_ = true;
     // Slots skipped after an overrun: the robot went on without setpoints (the cell counts).
     if (s_.cell_.tick() < tick) {
       while (s_.cell_.tick() < tick) {
@@ -270,6 +301,16 @@ class RealtimeBody final : public rt::CycleBody {
       (void)log_.try_push_rt(rt::LogRecord{tick, rt::LogEvent::kStopRequested, 0.0});
     }
     const rt::CycleRecord rec = s_.step_once(tick, st_);
+    if (rec.robot_status == drivers::DriverStatus::kFault) {
+      // The robot interface faulted and stops the robot itself (quick stop): wait out its ramp.
+      if (robot_fault_cycles_++ == 0) {
+        (void)log_.try_push_rt(rt::LogRecord{tick, rt::LogEvent::kStopRequested, 0.0});
+      }
+      if (robot_fault_cycles_ * s_.setup_.period >= std::chrono::seconds(1)) {
+        s_.robot_faulted_ = true;
+        return rt::CycleAction::kStop;
+      }
+    }
     const bool at_rest = started_ && (rec.q_command - last_command_).cwiseAbs().maxCoeff() < 1e-7;
     still_ = at_rest ? still_ + 1 : 0;
     last_command_ = rec.q_command;
@@ -295,6 +336,9 @@ class RealtimeBody final : public rt::CycleBody {
   void (*hook_)(bool);
   bool stopping_ = false;
   bool started_ = false;
+  bool epoch_set_ = false;
+  std::int64_t robot_fault_cycles_ = 0;
+  const rt::Executive* executive_ = nullptr;
   int still_ = 0;
   std::int64_t stop_deadline_ = 0;
   control::JointVector last_command_ = control::JointVector::Zero();
@@ -319,6 +363,8 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
   rt::MonotonicClock clock;
   rt::Executive executive(ec, clock);
   RealtimeBody body(*this, st, cycles, telemetry.log(), rt_options.cycle_hook);
+  body.set_executive(&executive);
+  robot_faulted_ = false;
   rt::RtSetup setup;
   rt::ExecutiveResult result = rt::ExecutiveResult::kStopped;
   bool refused = false;
@@ -359,7 +405,7 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
   s.skipped_slots = executive.stats().skipped_slots;
   s.timing_samples_dropped = ts.samples_dropped;
   s.stopped_by_signal = st_stopped_by_signal_;
-  s.fault = result == rt::ExecutiveResult::kFault;
+  s.fault = result == rt::ExecutiveResult::kFault || robot_faulted_;
   return s;
 }
 

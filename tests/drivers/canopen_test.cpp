@@ -13,8 +13,8 @@
 namespace linetrack::drivers::canopen {
 namespace {
 
-using ::testing::HasSubstr;
 using can::CanFrame;
+using ::testing::HasSubstr;
 
 class ManualClock final : public can::Clock {
  public:

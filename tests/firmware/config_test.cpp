@@ -208,5 +208,33 @@ TEST_F(ConfigTest, ExecutableExitsWithCode2AndStartsNothing) {
   EXPECT_EQ(std::count(msg.begin(), msg.end(), '\n'), 1) << msg;
 }
 
+// The CANopen robot interface: its keys are validated like the rest, it needs the wall clock,
+// and without SocketCAN (this host's kernel) it refuses to start, naming the interface.
+TEST_F(ConfigTest, CanopenRobotInterfaceKeysAndRefusals) {
+  const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
+  EXPECT_THAT(error_of(p, {"robot.interface=ethercat"}),
+              HasSubstr("'ethercat' is not one of: sim, canopen"));
+  EXPECT_THAT(error_of(p, {"robot.interface=canopen", "robot.canopen.node_ids=[1, 2, 3, 4, 5, 5]"}),
+              HasSubstr("robot.canopen.node_ids"));
+  EXPECT_THAT(error_of(p, {"robot.interface=canopen", "robot.canopen.heartbeat_timeout_ms=40"}),
+              HasSubstr("must exceed robot.canopen.heartbeat_ms"));
+  const AppConfig c = load_app_config(
+      p, {"robot.interface=canopen", "robot.canopen.gear_ratio=[100, 100, 80, 50, 50, 50]"});
+  EXPECT_EQ(c.robot_interface, RobotInterfaceKind::kCanopen);
+  EXPECT_EQ(c.canopen.master.gear_ratio[2], 80.0);
+  EXPECT_EQ(c.canopen.master.period, c.cycle.period);
+  const std::string err = (dir_ / "err.txt").string();
+  auto run = [&](const std::string& args) {
+    const int status = std::system(
+        (std::string(LINETRACK_BINARY) + " run -c " + p + " " + args + " >/dev/null 2>" + err)
+            .c_str());
+    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  };
+  EXPECT_EQ(run("--set robot.interface=canopen"), 2);
+  EXPECT_THAT(read_file(err), HasSubstr("use run --realtime"));
+  EXPECT_EQ(run("--realtime --set robot.interface=canopen --set robot.canopen.interface=vcan7"), 1);
+  EXPECT_THAT(read_file(err), ::testing::ContainsRegex("CAN interface 'vcan7'"));
+}
+
 }  // namespace
 }  // namespace linetrack::firmware

@@ -38,6 +38,7 @@ SocketCanBus::SocketCanBus(const std::string& interface, const std::vector<CanFi
     throw std::runtime_error("CAN interface '" + interface + "' not found (" + why + ")");
   }
   std::vector<can_filter> f;
+  f.reserve(filters.size());
   for (const CanFilter& c : filters) {
     f.push_back(can_filter{c.value, c.mask | CAN_EFF_FLAG | CAN_RTR_FLAG});
   }

@@ -31,86 +31,147 @@ DriveState drive_state(std::uint16_t sw) noexcept {
 
 std::uint16_t statusword_of(DriveState s) noexcept {
   switch (s) {
-    case DriveState::kNotReadyToSwitchOn: return 0x0000;
-    case DriveState::kSwitchOnDisabled: return 0x0040;
-    case DriveState::kReadyToSwitchOn: return 0x0021;
-    case DriveState::kSwitchedOn: return 0x0023;
-    case DriveState::kOperationEnabled: return 0x0027;
-    case DriveState::kQuickStopActive: return 0x0007;
-    case DriveState::kFaultReactionActive: return 0x000F;
-    case DriveState::kFault: return 0x0008;
+    case DriveState::kNotReadyToSwitchOn:
+      return 0x0000;
+    case DriveState::kSwitchOnDisabled:
+      return 0x0040;
+    case DriveState::kReadyToSwitchOn:
+      return 0x0021;
+    case DriveState::kSwitchedOn:
+      return 0x0023;
+    case DriveState::kOperationEnabled:
+      return 0x0027;
+    case DriveState::kQuickStopActive:
+      return 0x0007;
+    case DriveState::kFaultReactionActive:
+      return 0x000F;
+    case DriveState::kFault:
+      return 0x0008;
   }
   return 0x0008;
 }
 
 const char* to_string(DriveState s) noexcept {
   switch (s) {
-    case DriveState::kNotReadyToSwitchOn: return "not ready to switch on";
-    case DriveState::kSwitchOnDisabled: return "switch on disabled";
-    case DriveState::kReadyToSwitchOn: return "ready to switch on";
-    case DriveState::kSwitchedOn: return "switched on";
-    case DriveState::kOperationEnabled: return "operation enabled";
-    case DriveState::kQuickStopActive: return "quick stop active";
-    case DriveState::kFaultReactionActive: return "fault reaction active";
-    case DriveState::kFault: return "fault";
+    case DriveState::kNotReadyToSwitchOn:
+      return "not ready to switch on";
+    case DriveState::kSwitchOnDisabled:
+      return "switch on disabled";
+    case DriveState::kReadyToSwitchOn:
+      return "ready to switch on";
+    case DriveState::kSwitchedOn:
+      return "switched on";
+    case DriveState::kOperationEnabled:
+      return "operation enabled";
+    case DriveState::kQuickStopActive:
+      return "quick stop active";
+    case DriveState::kFaultReactionActive:
+      return "fault reaction active";
+    case DriveState::kFault:
+      return "fault";
   }
   return "?";
 }
 
 const char* sdo_abort_name(std::uint32_t code) noexcept {
   switch (code) {
-    case 0x05030000: return "toggle bit not alternated";
-    case 0x05040000: return "SDO protocol timed out";
-    case 0x05040001: return "client/server command specifier not valid or unknown";
-    case 0x05040005: return "out of memory";
-    case 0x06010000: return "unsupported access to an object";
-    case 0x06010001: return "attempt to read a write only object";
-    case 0x06010002: return "attempt to write a read only object";
-    case 0x06020000: return "object does not exist in the object dictionary";
-    case 0x06040041: return "object cannot be mapped to the PDO";
-    case 0x06040042: return "the number and length of the objects to be mapped would exceed PDO length";
-    case 0x06040043: return "general parameter incompatibility reason";
-    case 0x06060000: return "access failed due to a hardware error";
-    case 0x06070010: return "data type does not match, length of service parameter does not match";
-    case 0x06090011: return "sub-index does not exist";
-    case 0x06090030: return "invalid value for parameter";
-    case 0x06090031: return "value of parameter written too high";
-    case 0x06090032: return "value of parameter written too low";
-    case 0x08000000: return "general error";
-    case 0x08000020: return "data cannot be transferred or stored to the application";
-    case 0x08000021: return "data cannot be transferred because of local control";
-    case 0x08000022: return "data cannot be transferred because of the present device state";
-    default: return "unknown abort code";
+    case 0x05030000:
+      return "toggle bit not alternated";
+    case 0x05040000:
+      return "SDO protocol timed out";
+    case 0x05040001:
+      return "client/server command specifier not valid or unknown";
+    case 0x05040005:
+      return "out of memory";
+    case 0x06010000:
+      return "unsupported access to an object";
+    case 0x06010001:
+      return "attempt to read a write only object";
+    case 0x06010002:
+      return "attempt to write a read only object";
+    case 0x06020000:
+      return "object does not exist in the object dictionary";
+    case 0x06040041:
+      return "object cannot be mapped to the PDO";
+    case 0x06040042:
+      return "the number and length of the objects to be mapped would exceed PDO length";
+    case 0x06040043:
+      return "general parameter incompatibility reason";
+    case 0x06060000:
+      return "access failed due to a hardware error";
+    case 0x06070010:
+      return "data type does not match, length of service parameter does not match";
+    case 0x06090011:
+      return "sub-index does not exist";
+    case 0x06090030:
+      return "invalid value for parameter";
+    case 0x06090031:
+      return "value of parameter written too high";
+    case 0x06090032:
+      return "value of parameter written too low";
+    case 0x08000000:
+      return "general error";
+    case 0x08000020:
+      return "data cannot be transferred or stored to the application";
+    case 0x08000021:
+      return "data cannot be transferred because of local control";
+    case 0x08000022:
+      return "data cannot be transferred because of the present device state";
+    default:
+      return "unknown abort code";
   }
 }
 
 const char* emcy_name(std::uint16_t code) noexcept {
   switch (code) {
-    case 0x0000: return "error reset or no error";
-    case 0x2310: return "continuous over-current";
-    case 0x3210: return "DC link over-voltage";
-    case 0x3220: return "DC link under-voltage";
-    case 0x4210: return "excess temperature device";
-    case 0x5441: return "safe torque off active";
-    case 0x7121: return "motor blocked";
-    case 0x7305: return "incremental sensor 1 fault";
-    case 0x8130: return "life guard error or heartbeat error";
-    case 0x8611: return "following error";
-    case 0x8612: return "reference limit";
-    default: break;
+    case 0x0000:
+      return "error reset or no error";
+    case 0x2310:
+      return "continuous over-current";
+    case 0x3210:
+      return "DC link over-voltage";
+    case 0x3220:
+      return "DC link under-voltage";
+    case 0x4210:
+      return "excess temperature device";
+    case 0x5441:
+      return "safe torque off active";
+    case 0x7121:
+      return "motor blocked";
+    case 0x7305:
+      return "incremental sensor 1 fault";
+    case 0x8130:
+      return "life guard error or heartbeat error";
+    case 0x8611:
+      return "following error";
+    case 0x8612:
+      return "reference limit";
+    default:
+      break;
   }
   switch (code >> 12) {
-    case 0x1: return "generic error";
-    case 0x2: return "current";
-    case 0x3: return "voltage";
-    case 0x4: return "temperature";
-    case 0x5: return "device hardware";
-    case 0x6: return "device software";
-    case 0x7: return "additional modules";
-    case 0x8: return "monitoring";
-    case 0x9: return "external error";
-    case 0xF: return (code >> 8) == 0xFF ? "device specific" : "additional functions";
-    default: return "unknown error code";
+    case 0x1:
+      return "generic error";
+    case 0x2:
+      return "current";
+    case 0x3:
+      return "voltage";
+    case 0x4:
+      return "temperature";
+    case 0x5:
+      return "device hardware";
+    case 0x6:
+      return "device software";
+    case 0x7:
+      return "additional modules";
+    case 0x8:
+      return "monitoring";
+    case 0x9:
+      return "external error";
+    case 0xF:
+      return (code >> 8) == 0xFF ? "device specific" : "additional functions";
+    default:
+      return "unknown error code";
   }
 }
 
@@ -147,8 +208,8 @@ CanFrame emcy_frame(std::uint8_t node, std::uint16_t code, std::uint8_t error_re
   return f;
 }
 
-CanFrame sdo_download(std::uint8_t node, std::uint16_t index, std::uint8_t sub,
-                      std::uint32_t value, std::uint8_t size) noexcept {
+CanFrame sdo_download(std::uint8_t node, std::uint16_t index, std::uint8_t sub, std::uint32_t value,
+                      std::uint8_t size) noexcept {
   CanFrame f;
   f.id = kSdoRxBase + node;
   f.dlc = 8;

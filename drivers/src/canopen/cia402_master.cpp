@@ -11,14 +11,22 @@ using can::CanFrame;
 
 const char* to_string(MasterFault f) noexcept {
   switch (f) {
-    case MasterFault::kNone: return "none";
-    case MasterFault::kTpdoMissing: return "TPDO missing";
-    case MasterFault::kEmergency: return "emergency (EMCY)";
-    case MasterFault::kHeartbeatLost: return "heartbeat lost";
-    case MasterFault::kBusOff: return "bus-off / link down";
-    case MasterFault::kCanError: return "CAN error frame";
-    case MasterFault::kSendFailed: return "send failed";
-    case MasterFault::kDriveLeftOperation: return "drive left operation enabled";
+    case MasterFault::kNone:
+      return "none";
+    case MasterFault::kTpdoMissing:
+      return "TPDO missing";
+    case MasterFault::kEmergency:
+      return "emergency (EMCY)";
+    case MasterFault::kHeartbeatLost:
+      return "heartbeat lost";
+    case MasterFault::kBusOff:
+      return "bus-off / link down";
+    case MasterFault::kCanError:
+      return "CAN error frame";
+    case MasterFault::kSendFailed:
+      return "send failed";
+    case MasterFault::kDriveLeftOperation:
+      return "drive left operation enabled";
   }
   return "?";
 }
@@ -41,7 +49,8 @@ double Cia402Master::to_rad(std::size_t j, std::int32_t counts) const noexcept {
 }
 
 std::int32_t Cia402Master::to_counts(std::size_t j, double rad) const noexcept {
-  const double c = rad / (2.0 * std::numbers::pi) * config_.counts_per_rev[j] * config_.gear_ratio[j];
+  const double c =
+      rad / (2.0 * std::numbers::pi) * config_.counts_per_rev[j] * config_.gear_ratio[j];
   if (!std::isfinite(c)) {
     return 0;
   }
@@ -56,8 +65,8 @@ std::uint32_t Cia402Master::sdo(std::uint8_t node, bool write, std::uint16_t ind
        << std::hex << index << ":" << std::dec << int(sub);
     return os.str();
   };
-  const CanFrame req = write ? sdo_download(node, index, sub, value, size)
-                             : sdo_upload(node, index, sub);
+  const CanFrame req =
+      write ? sdo_download(node, index, sub, value, size) : sdo_upload(node, index, sub);
   if (!bus_.send_rt(req)) {
     throw CanopenError(where() + ": cannot send (interface down?)");
   }
@@ -98,13 +107,11 @@ std::uint32_t Cia402Master::sdo(std::uint8_t node, bool write, std::uint16_t ind
       case SdoReply::Kind::kMalformed:
         break;
     }
-    throw CanopenError(where() + ": malformed reply (command byte 0x" +
-                       [&] {
-                         std::ostringstream os;
-                         os << std::hex << int(f.data[0]);
-                         return os.str();
-                       }() +
-                       ")");
+    throw CanopenError(where() + ": malformed reply (command byte 0x" + [&] {
+      std::ostringstream os;
+      os << std::hex << int(f.data[0]);
+      return os.str();
+    }() + ")");
   }
 }
 
@@ -179,10 +186,9 @@ void Cia402Master::start() {
     position_[j] = static_cast<std::int32_t>(sdo(n, false, kPositionActual, 0, 0, 0));
     target_[j] = position_[j];
     sdo(n, true, kTargetPosition, 0, static_cast<std::uint32_t>(target_[j]), 4);
-    for (const auto& [cw, want] :
-         {std::pair{kCwShutdown, DriveState::kReadyToSwitchOn},
-          std::pair{kCwSwitchOn, DriveState::kSwitchedOn},
-          std::pair{kCwEnableOperation, DriveState::kOperationEnabled}}) {
+    for (const auto& [cw, want] : {std::pair{kCwShutdown, DriveState::kReadyToSwitchOn},
+                                   std::pair{kCwSwitchOn, DriveState::kSwitchedOn},
+                                   std::pair{kCwEnableOperation, DriveState::kOperationEnabled}}) {
       sdo(n, true, kControlword, 0, cw, 2);
       const DriveState s = state();
       if (s != want) {
@@ -197,15 +203,17 @@ void Cia402Master::start() {
 }
 
 void Cia402Master::shutdown() noexcept {
-  for (std::size_t j = 0; j < kJoints && started_; ++j) {
-    CanFrame f;
-    f.id = kRpdo1Base + config_.node_ids[j];
-    f.dlc = 6;
-    put_u16(f, 0, quick_stop_sent_ ? kCwQuickStop : kCwSwitchOn);  // disable operation
-    put_u32(f, 2, static_cast<std::uint32_t>(target_[j]));
-    (void)bus_.send_rt(f);
+  if (!started_) {
+    return;
   }
-  (void)bus_.send_rt(sync_frame());
+  // By SDO, which takes effect at once (an RPDO would wait for a SYNC): disable operation, or
+  // leave the drives in quick stop after a fault.
+  for (std::size_t j = 0; j < kJoints && !quick_stop_sent_; ++j) {
+    try {
+      (void)sdo(config_.node_ids[j], true, kControlword, 0, kCwSwitchOn, 2);
+    } catch (const CanopenError&) {  // NOLINT(bugprone-empty-catch): best effort at the end
+    }
+  }
   started_ = false;
 }
 
@@ -214,6 +222,8 @@ void Cia402Master::raise_rt(MasterFault fault, int joint) noexcept {
     stats_.fault = fault;
     stats_.fault_joint = joint;
     stats_.fault_cycle = static_cast<std::int64_t>(stats_.cycles);
+    stats_.fault_missed_in_a_row =
+        joint >= 0 ? stats_.node[static_cast<std::size_t>(joint)].missed_in_a_row : 0;
   }
 }
 
@@ -281,8 +291,9 @@ DriverStatus Cia402Master::read_joints_rt(JointSample& sample) noexcept {
     raise_rt(bus_.link_down() ? MasterFault::kBusOff : MasterFault::kSendFailed, -1);
   }
   const auto deadline =
-      sync_time + std::chrono::nanoseconds(static_cast<std::int64_t>(
-                      config_.tpdo_deadline_fraction * static_cast<double>(config_.period.count())));
+      sync_time +
+      std::chrono::nanoseconds(static_cast<std::int64_t>(
+          config_.tpdo_deadline_fraction * static_cast<double>(config_.period.count())));
   while (!std::all_of(got_.begin(), got_.end(), [](bool b) { return b; })) {
     const auto left = deadline - clock_.now();
     if (left.count() <= 0 || !bus_.receive_rt(f, left)) {
@@ -298,9 +309,7 @@ DriverStatus Cia402Master::read_joints_rt(JointSample& sample) noexcept {
       n.missed_in_a_row = 0;
       const DriveState s = drive_state(n.statusword);
       if (s != DriveState::kOperationEnabled && !quick_stop_sent_) {
-        raise_rt(s == DriveState::kFault ? MasterFault::kDriveLeftOperation
-                                         : MasterFault::kDriveLeftOperation,
-                 static_cast<int>(j));
+        raise_rt(MasterFault::kDriveLeftOperation, static_cast<int>(j));
       }
     } else {
       all = false;
@@ -365,7 +374,7 @@ std::string Cia402Master::fault_text() const {
       os << ": EMCY 0x" << std::hex << n.last_emcy_code << " (" << emcy_name(n.last_emcy_code)
          << "), error register 0x" << int(n.last_emcy_register) << std::dec;
     } else if (stats_.fault == MasterFault::kTpdoMissing) {
-      os << ": " << n.missed_in_a_row << " cycles in a row";
+      os << ": " << stats_.fault_missed_in_a_row << " cycles in a row";
     } else if (stats_.fault == MasterFault::kDriveLeftOperation) {
       os << ": state '" << to_string(drive_state(n.statusword)) << "'";
     }

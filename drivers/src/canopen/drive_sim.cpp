@@ -1,5 +1,6 @@
 #include "linetrack/drivers/canopen/drive_sim.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 
@@ -34,7 +35,10 @@ struct DriveSimulator::Node {
   std::vector<std::uint32_t> sdo_log;
 
   Node(const sim::JointDynamicsConfig& c, double period_s, std::size_t substeps)
-      : dynamics(c, period_s, substeps), dyn_config(c), dyn_period(period_s), dyn_substeps(substeps) {}
+      : dynamics(c, period_s, substeps),
+        dyn_config(c),
+        dyn_period(period_s),
+        dyn_substeps(substeps) {}
   sim::JointDynamicsConfig dyn_config;
   double dyn_period;
   std::size_t dyn_substeps;
@@ -134,7 +138,8 @@ DriveSimulator::DriveSimulator(can::CanBus& bus, const DriveSimConfig& config)
     auto n = std::make_unique<Node>(dc, 0.02, config_.substeps);
     n->id = config_.node_ids[j];
     n->joint = j;
-    n->counts_per_rad = config_.counts_per_rev[j] * config_.gear_ratio[j] / (2.0 * std::numbers::pi);
+    n->counts_per_rad =
+        config_.counts_per_rev[j] * config_.gear_ratio[j] / (2.0 * std::numbers::pi);
     n->dynamics.reset(config_.initial_rad[j]);
     n->hold_rad = config_.initial_rad[j];
     n->reset_od();
@@ -146,7 +151,9 @@ DriveSimulator::~DriveSimulator() = default;
 
 DriveState DriveSimulator::state(std::size_t j) const { return nodes_.at(j)->drive; }
 NmtState DriveSimulator::nmt(std::size_t j) const { return nodes_.at(j)->nmt; }
-double DriveSimulator::position_rad(std::size_t j) const { return nodes_.at(j)->dynamics.position(); }
+double DriveSimulator::position_rad(std::size_t j) const {
+  return nodes_.at(j)->dynamics.position();
+}
 double DriveSimulator::velocity_rad_s(std::size_t j) const {
   return nodes_.at(j)->dynamics.velocity();
 }
@@ -157,7 +164,8 @@ const std::vector<std::uint32_t>& DriveSimulator::sdo_log(std::size_t j) const {
 void DriveSimulator::poll(std::chrono::nanoseconds now) {
   for (auto& n : nodes_) {
     const std::uint32_t ms = n->od[key(kHeartbeatProducer, 0)].value;
-    if (ms == 0 || n->nmt == NmtState::kBootUp || syncs_ >= faults_[n->joint].heartbeat_off_from_sync) {
+    if (ms == 0 || n->nmt == NmtState::kBootUp ||
+        syncs_ >= faults_[n->joint].heartbeat_off_from_sync) {
       continue;
     }
     if (now >= n->next_heartbeat) {
@@ -165,6 +173,23 @@ void DriveSimulator::poll(std::chrono::nanoseconds now) {
       n->next_heartbeat = now + std::chrono::milliseconds(ms);
     }
   }
+}
+
+void DriveSimulator::advance_held() {
+  for (auto& np : nodes_) {
+    Node& n = *np;
+    if (n.nmt != NmtState::kOperational) {
+      continue;
+    }
+    n.dynamics.command(n.drive == DriveState::kOperationEnabled && n.have_rpdo
+                           ? static_cast<double>(n.latched_target) / n.counts_per_rad
+                           : n.hold_rad);
+    n.dynamics.begin_cycle();
+    for (std::size_t s = 0; s < config_.substeps; ++s) {
+      n.dynamics.substep();
+    }
+  }
+  ++held_periods_;
 }
 
 void DriveSimulator::on_sync() {
@@ -181,8 +206,8 @@ void DriveSimulator::on_sync() {
     if (syncs_ == f.fault_at_sync) {
       n.drive = DriveState::kFault;
     }
-    const bool tpdo_on = (n.od[key(0x1800, 1)].value & 0x80000000U) == 0 &&
-                         n.od[key(0x1A00, 0)].value == 2;
+    const bool tpdo_on =
+        (n.od[key(0x1800, 1)].value & 0x80000000U) == 0 && n.od[key(0x1A00, 0)].value == 2;
     const bool dropped =
         syncs_ >= f.drop_tpdo_from_sync && syncs_ < f.drop_tpdo_from_sync + f.drop_tpdo_count;
     n.od[key(kStatusword, 0)].value = statusword_of(n.drive);
@@ -202,7 +227,8 @@ void DriveSimulator::on_sync() {
       n.hold_rad = n.dynamics.position();
     } else if (n.drive == DriveState::kQuickStopActive) {
       const double dv = config_.quick_stop_decel_rad_s2 * period_s;
-      n.qs_velocity = std::abs(n.qs_velocity) <= dv ? 0.0 : n.qs_velocity - std::copysign(dv, n.qs_velocity);
+      n.qs_velocity =
+          std::abs(n.qs_velocity) <= dv ? 0.0 : n.qs_velocity - std::copysign(dv, n.qs_velocity);
       n.hold_rad += n.qs_velocity * period_s;
       setpoint = n.hold_rad;
     } else if (n.drive != DriveState::kOperationEnabled) {
@@ -232,8 +258,12 @@ void DriveSimulator::handle(const CanFrame& f) {
           n->nmt = NmtState::kOperational;
           n->adopt_period();
           break;
-        case NmtCommand::kStop: n->nmt = NmtState::kStopped; break;
-        case NmtCommand::kPreOperational: n->nmt = NmtState::kPreOperational; break;
+        case NmtCommand::kStop:
+          n->nmt = NmtState::kStopped;
+          break;
+        case NmtCommand::kPreOperational:
+          n->nmt = NmtState::kPreOperational;
+          break;
         case NmtCommand::kResetNode:
         case NmtCommand::kResetCommunication: {
           const double q = n->dynamics.position();
@@ -252,12 +282,30 @@ void DriveSimulator::handle(const CanFrame& f) {
     return;
   }
   if (f.id == kSync) {
+    // The drives lock their cycle to SYNC; when SYNCs stay away (the master skipped slots) their
+    // own clock goes on, holding the last target. A SYNC counts as missing only when the next
+    // one is at least 0.75 periods beyond its slot, so reception jitter never adds periods.
+    if (f.stamp.count() > 0 && !nodes_.empty()) {
+      if (anchor_.count() == 0) {
+        anchor_ = f.stamp;
+        anchor_count_ = syncs_ + held_periods_;
+      }
+      const double period_ns = nodes_.front()->dyn_period * 1e9;
+      const auto due = static_cast<std::int64_t>(
+          std::floor(static_cast<double>((f.stamp - anchor_).count()) / period_ns + 0.25));
+      std::int64_t missing =
+          due - static_cast<std::int64_t>(syncs_ + held_periods_ - anchor_count_);
+      for (missing = std::min<std::int64_t>(missing, 50); missing > 0; --missing) {
+        advance_held();
+      }
+    }
     on_sync();
     return;
   }
   for (auto& np : nodes_) {
     Node& n = *np;
-    if (f.id == (n.od[key(0x1400, 1)].value & 0x7FF) && (n.od[key(0x1400, 1)].value & 0x80000000U) == 0) {
+    if (f.id == (n.od[key(0x1400, 1)].value & 0x7FF) &&
+        (n.od[key(0x1400, 1)].value & 0x80000000U) == 0) {
       if (n.nmt != NmtState::kOperational || f.dlc != 6) {
         return;
       }
@@ -296,7 +344,8 @@ void DriveSimulator::handle(const CanFrame& f) {
         abort(0x05040001);  // segmented: not supported
         return;
       }
-      const std::uint8_t size = (cs & 0x01) != 0 ? static_cast<std::uint8_t>(4 - ((cs >> 2) & 3)) : 4;
+      const std::uint8_t size =
+          (cs & 0x01) != 0 ? static_cast<std::uint8_t>(4 - ((cs >> 2) & 3)) : 4;
       if (it->second.read_only) {
         abort(0x06010002);
         return;

@@ -15,7 +15,7 @@ class SimCell::Robot final : public RobotInterface {
  public:
   explicit Robot(SimCell& cell) : cell_(cell) {}
   DriverStatus read_joints_rt(JointSample& sample) noexcept override {
-    sample.stamp = cell_.tick_ * cell_.config_.period;
+    sample.stamp = cell_.epoch_ + cell_.tick_ * cell_.config_.period;
     for (std::size_t j = 0; j < kJoints; ++j) {
       sample.position[j] = cell_.encoder_[static_cast<Eigen::Index>(j)];
     }
@@ -45,7 +45,7 @@ class SimCell::CameraImpl final : public Camera {
     cell_.last_frame_offered_ = newest;
     cell_.take_frame_rt(static_cast<std::uint64_t>(newest));
     info.frame_id = static_cast<std::uint64_t>(newest);
-    info.trigger_stamp = newest * cell_.config_.period;
+    info.trigger_stamp = cell_.epoch_ + newest * cell_.config_.period;
     info.width = cell_.config_.intrinsics.width_px;
     info.height = cell_.config_.intrinsics.height_px;
     return DriverStatus::kOk;
@@ -79,7 +79,7 @@ class SimCell::TriggerImpl final : public Trigger {
       return DriverStatus::kNoData;
     }
     cell_.trigger_polled_tick_ = cell_.tick_;
-    stamp = cell_.tick_ * cell_.config_.period;
+    stamp = cell_.epoch_ + cell_.tick_ * cell_.config_.period;
     return DriverStatus::kOk;
   }
 
@@ -177,7 +177,35 @@ void SimCell::check_limits_rt(const control::JointVector& u) noexcept {
   last_cmd_ = u;
 }
 
+void SimCell::external_sample_rt(std::chrono::nanoseconds stamp,
+                                 const control::JointVector& q) noexcept {
+  const std::chrono::nanoseconds t = stamp - epoch_;
+  const Sample& last = history_[(history_head_ + history_.size() - 1) % history_.size()];
+  if (t <= last.stamp) {
+    return;  // histories only grow
+  }
+  history_[history_head_] = Sample{t, q};
+  history_head_ = (history_head_ + 1) % history_.size();
+  history_size_ = std::min(history_size_ + 1, history_.size());
+  encoder_ = q;
+}
+
+void SimCell::external_setpoint_rt(const control::JointVector& u) noexcept {
+  setpoint_ = u;
+  setpoint_this_cycle_ = true;
+}
+
 void SimCell::advance_rt() noexcept {
+  if (external_) {
+    if (!setpoint_this_cycle_) {
+      ++stats_.missing_setpoints;
+    }
+    check_limits_rt(setpoint_);
+    setpoint_this_cycle_ = false;
+    ++tick_;
+    ++stats_.cycles;
+    return;
+  }
   if (!setpoint_this_cycle_) {
     ++stats_.missing_setpoints;  // the joint controller holds the last setpoint
   }

@@ -12,6 +12,7 @@
 #include "linetrack/adapt/time_scale_estimator.hpp"
 #include "linetrack/control/feedforward.hpp"
 #include "linetrack/control/test_motion.hpp"
+#include "linetrack/drivers/canopen/cia402_master.hpp"
 #include "linetrack/drivers/sim/sim_cell.hpp"
 #include "linetrack/firmware/config_reader.hpp"
 #include "linetrack/rt/cycle.hpp"
@@ -48,12 +49,22 @@ struct AdaptConfig {
   double rotation_change_rad = 1e-4;
 };
 
+/// Which robot interface the loop drives.
+enum class RobotInterfaceKind : std::uint8_t { kSim, kCanopen };
+
+struct CanopenConfig {
+  std::string interface = "vcan0";
+  drivers::canopen::MasterConfig master;
+};
+
 struct AppConfig {
   std::string file;
   rt::ExecutiveConfig executive;  ///< the loop on the wall clock (`run --realtime`)
   rt::CycleSetup cycle;           ///< cycle.feedforward is filled by load_feedforward()
   std::string feedforward_file;
   control::JointVector home_joints = control::JointVector::Zero();
+  RobotInterfaceKind robot_interface = RobotInterfaceKind::kSim;
+  CanopenConfig canopen;
   drivers::sim::SimCellConfig sim;
   IdentifyConfig identify;
   AdaptConfig adapt;

@@ -76,7 +76,10 @@ struct RunSummary {
   std::uint64_t skipped_slots = 0;
   std::uint64_t timing_samples_dropped = 0;
   bool stopped_by_signal = false;
-  bool fault = false;  ///< the overrun policy stopped the loop
+  bool fault = false;  ///< the overrun policy or a robot fault stopped the loop
+  /// The CANopen robot interface (robot.interface: canopen).
+  std::optional<drivers::canopen::MasterStats> canopen;
+  std::string robot_fault;  ///< the robot interface's fault, by name
 };
 
 /// Runs the closed loop in simulation (one pass). Throws ConfigError for a bad feedforward file.

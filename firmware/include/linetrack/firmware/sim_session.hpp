@@ -53,8 +53,10 @@ class SimSession {
  public:
   /// @p initial: the parameters the loop starts with. @p online: run the adaptation thread
   /// (dalpha during tracking). @p lockstep: see the file comment.
+  /// @p external_robot (optional, not owned): the loop drives it instead of the simulated arm
+  /// (e.g. the CANopen master); the cell then renders from the positions it reports.
   SimSession(const AppConfig& config, const control::CalibrationParams& initial, bool online,
-             bool lockstep = true);
+             bool lockstep = true, drivers::RobotInterface* external_robot = nullptr);
   ~SimSession();
   SimSession(const SimSession&) = delete;
   SimSession& operator=(const SimSession&) = delete;
@@ -118,6 +120,8 @@ class SimSession {
   rt::Cycle cycle_;
   Recorder* recorder_ = nullptr;
   RecordedCycle pending_;
+  drivers::RobotInterface* external_robot_ = nullptr;
+  control::JointVector start_q_ = control::JointVector::Zero();
   control::CalibrationParams fixed_;
   bool lockstep_;
   std::unique_ptr<adapt::Adaptation> adaptation_;
@@ -125,6 +129,7 @@ class SimSession {
   std::uint64_t pushed_ = 0;
   std::uint64_t dropped_ = 0;
   bool st_stopped_by_signal_ = false;
+  bool robot_faulted_ = false;
 };
 
 }  // namespace linetrack::firmware

@@ -85,8 +85,8 @@ CanFrame sync_frame() noexcept;
 CanFrame heartbeat_frame(std::uint8_t node, NmtState state) noexcept;
 CanFrame emcy_frame(std::uint8_t node, std::uint16_t code, std::uint8_t error_register) noexcept;
 /// Expedited download request of @p size (1, 2 or 4) bytes.
-CanFrame sdo_download(std::uint8_t node, std::uint16_t index, std::uint8_t sub,
-                      std::uint32_t value, std::uint8_t size) noexcept;
+CanFrame sdo_download(std::uint8_t node, std::uint16_t index, std::uint8_t sub, std::uint32_t value,
+                      std::uint8_t size) noexcept;
 CanFrame sdo_upload(std::uint8_t node, std::uint16_t index, std::uint8_t sub) noexcept;
 
 /// A decoded SDO reply.
@@ -105,7 +105,8 @@ inline std::uint16_t get_u16(const CanFrame& f, std::size_t at) noexcept {
   return static_cast<std::uint16_t>(f.data[at] | (f.data[at + 1] << 8));
 }
 inline std::uint32_t get_u32(const CanFrame& f, std::size_t at) noexcept {
-  return static_cast<std::uint32_t>(f.data[at]) | (static_cast<std::uint32_t>(f.data[at + 1]) << 8) |
+  return static_cast<std::uint32_t>(f.data[at]) |
+         (static_cast<std::uint32_t>(f.data[at + 1]) << 8) |
          (static_cast<std::uint32_t>(f.data[at + 2]) << 16) |
          (static_cast<std::uint32_t>(f.data[at + 3]) << 24);
 }

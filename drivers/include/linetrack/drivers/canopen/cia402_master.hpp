@@ -80,11 +80,12 @@ struct NodeStats {
 
 struct MasterStats {
   std::uint64_t cycles = 0;
-  std::uint64_t bad_frames = 0;       ///< wrong DLC, unexpected COB-ID, stray SDO replies
+  std::uint64_t bad_frames = 0;  ///< wrong DLC, unexpected COB-ID, stray SDO replies
   std::uint64_t error_frames = 0;
   std::array<NodeStats, kJoints> node{};
   MasterFault fault = MasterFault::kNone;
   int fault_joint = -1;  ///< 0-based, -1: the bus
+  std::uint32_t fault_missed_in_a_row = 0;
   std::int64_t fault_cycle = -1;
 };
 

@@ -36,9 +36,9 @@ struct DriveSimConfig {
 struct DriveFaults {
   std::uint64_t drop_tpdo_from_sync = ~0ULL;  ///< drop TPDOs of SYNC n, n+1, ...
   std::uint64_t drop_tpdo_count = 0;
-  std::uint64_t emcy_at_sync = ~0ULL;          ///< send EMCY (and enter fault) at SYNC n
+  std::uint64_t emcy_at_sync = ~0ULL;  ///< send EMCY (and enter fault) at SYNC n
   std::uint16_t emcy_code = 0x2310;
-  std::uint64_t fault_at_sync = ~0ULL;          ///< enter fault silently at SYNC n
+  std::uint64_t fault_at_sync = ~0ULL;  ///< enter fault silently at SYNC n
   std::uint64_t heartbeat_off_from_sync = ~0ULL;
   bool reject_mode = false;  ///< abort the write of 0x6060 (invalid value for parameter)
 };
@@ -59,17 +59,23 @@ class DriveSimulator {
   [[nodiscard]] double position_rad(std::size_t joint) const;
   [[nodiscard]] double velocity_rad_s(std::size_t joint) const;
   [[nodiscard]] std::uint64_t syncs() const noexcept { return syncs_; }
+  /// Periods that passed without a SYNC (late SYNCs), the drives holding their targets.
+  [[nodiscard]] std::uint64_t held_periods() const noexcept { return held_periods_; }
   /// SDO requests served, in order (index << 8 | sub), per node: the configuration sequence.
   [[nodiscard]] const std::vector<std::uint32_t>& sdo_log(std::size_t joint) const;
 
  private:
   struct Node;
   void on_sync();
+  void advance_held();
   can::CanBus& bus_;
   DriveSimConfig config_;
   std::vector<std::unique_ptr<Node>> nodes_;
   std::array<DriveFaults, kJoints> faults_{};
   std::uint64_t syncs_ = 0;
+  std::uint64_t held_periods_ = 0;
+  std::chrono::nanoseconds anchor_{0};  // first SYNC's stamp
+  std::uint64_t anchor_count_ = 0;
 };
 
 }  // namespace linetrack::drivers::canopen

@@ -78,6 +78,18 @@ class SimCell {
   void restart(const control::JointVector& q) noexcept;
   /// Integrates one period with the setpoint of this cycle. RT-safe.
   void advance_rt() noexcept;
+
+  /// Stamps the cell reports (joint samples, trigger stamps and edges) are @p epoch plus the
+  /// cell's own tick x period: on the wall clock, the executive's start on CLOCK_MONOTONIC.
+  void set_epoch(std::chrono::nanoseconds epoch) noexcept { epoch_ = epoch; }
+  /// An external robot (e.g. drives over CANopen) moves the arm: the cell integrates nothing and
+  /// renders its images from the joint positions the robot reported (external_sample_rt), and
+  /// checks the setpoints sent to it against the limits (external_setpoint_rt). Setup time.
+  void set_external_robot(bool external) noexcept { external_ = external; }
+  /// The robot's joint positions at @p stamp (on the epoch's clock). RT-safe.
+  void external_sample_rt(std::chrono::nanoseconds stamp, const control::JointVector& q) noexcept;
+  /// A setpoint sent to the external robot this cycle. RT-safe.
+  void external_setpoint_rt(const control::JointVector& u) noexcept;
   [[nodiscard]] std::int64_t tick() const noexcept { return tick_; }
 
   // ---- Truth, for evaluation only ----
@@ -121,6 +133,8 @@ class SimCell {
   std::size_t history_size_ = 0;
 
   std::int64_t tick_ = 0;
+  std::chrono::nanoseconds epoch_{0};
+  bool external_ = false;
   control::JointVector encoder_ = control::JointVector::Zero();
   control::JointVector setpoint_ = control::JointVector::Zero();
   control::JointVector last_cmd_ = control::JointVector::Zero();

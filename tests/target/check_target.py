@@ -1,0 +1,106 @@
+#!/usr/bin/env python3
+"""Host-side checks of a target run (scripts/target.sh): the guest's results, the closed loop's
+numbers, and the vcan0 capture as decoded by Wireshark's CANopen dissector (tshark)."""
+import csv
+import json
+import sys
+
+out, elapsed = sys.argv[1], int(sys.argv[2])
+console = open(f"{out}/console.txt", errors="replace").read().splitlines()
+results = {}
+files = {}
+for line in console:
+    if line.startswith("TARGET-RESULT "):
+        _, name, verdict, *detail = line.split(" ")
+        results[name] = (verdict, " ".join(detail))
+    elif line.startswith("TARGET-FILE "):
+        _, name, *rest = line.split(" ", 2)
+        files[name] = rest[0] if rest else ""
+failures = []
+
+
+def check(cond, what):
+    print(("  ok    " if cond else "  FAIL  ") + what)
+    if not cond:
+        failures.append(what)
+
+
+print(f"target: guest ran {elapsed} s (boot + tests, QEMU TCG)")
+for name, (verdict, detail) in results.items():
+    check(verdict == "PASS", f"guest {name}: {detail}")
+
+# 1. Closed loop over vcan0.
+try:
+    run = json.loads(files.get("canopen.json", "") or "{}")
+except json.JSONDecodeError:
+    run = {}
+co = run.get("canopen", {})
+check(bool(co), "closed loop: summary with a CANopen section")
+if co:
+    missed = [n["tpdo_missed"] for n in co["nodes"]]
+    check(co["cycles"] >= 2000, f"closed loop: {co['cycles']} CANopen cycles (>= 2000)")
+    check(sum(missed) == 0, f"closed loop: missed TPDOs per node {missed}")
+    check(co["fault"] == "none", f"closed loop: robot fault '{co['fault']}' {co.get('fault_text', '')}")
+    check(co["bad_frames"] == 0 and co["error_frames"] == 0,
+          f"closed loop: bad frames {co['bad_frames']}, error frames {co['error_frames']}")
+    viol = sum(run["robot"][k] for k in ("position_limit_violations", "velocity_limit_violations",
+                                         "acceleration_limit_violations"))
+    check(viol == 0, f"closed loop: limit violations seen at the setpoints: {viol}")
+    try:
+        sim = json.loads(files.get("sim.json", "") or "{}")
+    except json.JSONDecodeError:
+        sim = {}
+    a, b = run.get("mean_path_error_mm", float("nan")), sim.get("mean_path_error_mm", float("nan"))
+    check(a == a and b == b and a <= 3.0 * b + 0.05,
+          f"closed loop: mean path error {a:.4f} mm over CANopen vs {b:.4f} mm all-sim")
+    print(f"        timing in the guest (TCG, not representative): "
+          f"{json.dumps(run.get('timing', {}).get('compute_us', {}))}")
+else:
+    print("        " + files.get("canopen.err", "")[:2000])
+    print("        " + files.get("drivesim.err", "")[:2000])
+
+# 2. The capture, decoded by tshark -d can.subdissector,canopen.
+rows = list(csv.reader(open(f"{out}/vcan0.fields.csv")))
+SYNC, TPDO1, RPDO1, SDO_RX, NMT_EC = 0x1, 0x3, 0x4, 0xC, 0xE
+
+
+def num(s):
+    return int(s, 0) if s else -1
+
+
+frames = [(num(r[1]), num(r[2]), num(r[3]), num(r[4])) for r in rows if len(r) >= 5]
+check(len(frames) > 2000 * 13, f"capture: {len(frames)} frames decoded by tshark")
+# Per cycle: one SYNC, the six TPDOs after it, the six RPDOs before the next SYNC (heartbeats
+# and SDO traffic at start-up and shutdown aside). The first SYNC is the start-up read of the
+# joints (no setpoint follows it).
+syncs = [i for i, f in enumerate(frames) if f[0] == SYNC]
+good = bad = 0
+first_bad = None
+for k in range(1, len(syncs)):
+    end = syncs[k + 1] if k + 1 < len(syncs) else len(frames)
+    seq = [f for f in frames[syncs[k] + 1:end] if f[0] in (TPDO1, RPDO1)]
+    want = [(TPDO1, n) for n in range(1, 7)]
+    got_t = sorted((f[0], f[1]) for f in seq[:6])
+    got_r = sorted((f[0], f[1]) for f in seq[6:])
+    if got_t == want and got_r == [(RPDO1, n) for n in range(1, 7)]:
+        good += 1
+    else:
+        bad += 1
+        first_bad = first_bad or (k, seq)
+check(bad == 0 and good >= 2000,
+      f"capture: {good} cycles of SYNC, 6 TPDOs, 6 RPDOs; {bad} other" +
+      (f" (first: cycle {first_bad[0]}: {first_bad[1][:14]})" if first_bad else ""))
+expected = [(0x1017, 0), (0x6060, 0), (0x60C2, 1), (0x60C2, 2), (0x1400, 1), (0x1600, 0),
+            (0x1600, 1), (0x1600, 2), (0x1600, 0), (0x1400, 2), (0x1400, 1), (0x1800, 1),
+            (0x1A00, 0), (0x1A00, 1), (0x1A00, 2), (0x1A00, 0), (0x1800, 2), (0x1800, 1),
+            (0x6041, 0), (0x6064, 0), (0x607A, 0), (0x6040, 0), (0x6041, 0), (0x6040, 0),
+            (0x6041, 0), (0x6040, 0), (0x6041, 0)]
+first_sync = syncs[0] if syncs else len(frames)
+for node in range(1, 7):
+    seq = [(f[2], f[3]) for f in frames[:first_sync] if f[0] == SDO_RX and f[1] == node]
+    check(seq == expected, f"capture: SDO configuration sequence of node {node} "
+          f"({len(seq)} requests before the first SYNC)")
+nmt = [f for f in frames[:first_sync] if f[0] == 0x0]
+check(len(nmt) >= 2, f"capture: NMT commands before the first SYNC: {len(nmt)}")
+print("target: " + ("all passed" if not failures else f"{len(failures)} FAILED"))
+sys.exit(1 if failures else 0)

@@ -1,0 +1,45 @@
+#!/bin/sh
+# Runs inside the emulated PREEMPT_RT target (busybox, real kernel drivers). Prints one
+# "TARGET-RESULT <name> PASS|FAIL <detail>" line per test; the host (scripts/target.sh) decides.
+# The vcan0 capture goes to the second serial port for the host's tshark check.
+cfg=/cfg/sim-paper.yaml
+result() { echo "TARGET-RESULT $1 $2 $3"; }
+kernel_rt=$(cat /sys/kernel/realtime 2>/dev/null || echo 0)
+result kernel "$([ "$kernel_rt" = 1 ] && echo PASS || echo FAIL)" "realtime=$kernel_rt $(uname -r)"
+
+# 1. Closed loop over vcan0: the CANopen master in `linetrack run` against the drive simulator
+#    in another process, the simulated camera; >= 2000 cycles of 20 ms.
+cd /tmp
+candump -l vcan0 >/dev/null 2>&1 &
+dump=$!
+linetrack-drivesim --priority 90 -c $cfg 2>/tmp/drivesim.err &
+sim=$!
+sleep 1
+# TCG is slow and jittery: the TPDOs get 80 % of the 20 ms period.
+linetrack run --realtime --require-rt -c $cfg --set robot.interface=canopen \
+  --set robot.canopen.tpdo_deadline_fraction=0.8 --duration 41 \
+  --json >/tmp/canopen.json 2>/tmp/canopen.err
+rc=$?
+sleep 0.2
+kill $sim $dump 2>/dev/null
+wait $sim 2>/dev/null
+wait $dump 2>/dev/null
+echo "TARGET-FILE canopen.json $(cat /tmp/canopen.json)"
+echo "TARGET-FILE canopen.err $(tr '\n' ' ' </tmp/canopen.err)"
+echo "TARGET-FILE drivesim.err $(tr '\n' ' ' </tmp/drivesim.err)"
+result closed_loop "$([ $rc = 0 ] && echo PASS || echo FAIL)" "exit=$rc"
+# The same run with the simulated arm, for the tracking comparison.
+linetrack run --realtime -c $cfg --duration 41 --json >/tmp/sim.json 2>/dev/null
+echo "TARGET-FILE sim.json $(cat /tmp/sim.json)"
+log=$(ls /tmp/candump-*.log 2>/dev/null | head -1)
+if [ -n "$log" ]; then
+  # Too large for the serial console: a tar on the virtio disk the host reads back.
+  mv "$log" /tmp/candump.log
+  if tar -cf /dev/vda -C /tmp candump.log canopen.json sim.json && sync; then
+    result capture PASS "$(wc -l </tmp/candump.log) frames"
+  else
+    result capture FAIL "cannot write the results disk /dev/vda"
+  fi
+else
+  result capture FAIL "no candump log"
+fi
