@@ -89,9 +89,10 @@ control::JointVector SimSession::read_start() {
   return q;
 }
 
-void SimSession::note_event_rt(LoopEventKind kind, const control::JointVector& q) noexcept {
+void SimSession::note_event_rt(LoopEventKind kind, const control::JointVector& q,
+                               std::chrono::nanoseconds epoch) noexcept {
   if (recorder_ != nullptr && pending_.events < kMaxEventsPerCycle) {
-    pending_.event[pending_.events++] = LoopEvent{kind, q, 0};
+    pending_.event[pending_.events++] = LoopEvent{kind, q, epoch.count()};
   }
 }
 
@@ -279,8 +280,7 @@ class RealtimeBody final : public rt::CycleBody {
       const std::chrono::nanoseconds epoch = executive_->start();
       s_.cell_.set_epoch(epoch);
       s_.cycle_.start_rt(s_.start_q_, epoch);
-      s_.note_event_rt(LoopEventKind::kStart, s_.start_q_);
-      s_.pending_.event[s_.pending_.events - 1].epoch_ns = epoch.count();
+      s_.note_event_rt(LoopEventKind::kStart, s_.start_q_, epoch);
     }
     epoch_set_ = true;
     // Slots skipped after an overrun: the robot went on without setpoints (the cell counts).

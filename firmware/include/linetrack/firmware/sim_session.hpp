@@ -101,7 +101,8 @@ class SimSession {
   };
   void begin_pass(PassState& st, Recorder* recorder);
   /// Notes what the session tells the cycle besides step_rt, for the recording. RT-safe.
-  void note_event_rt(LoopEventKind kind, const control::JointVector& q) noexcept;
+  void note_event_rt(LoopEventKind kind, const control::JointVector& q,
+                     std::chrono::nanoseconds epoch = std::chrono::nanoseconds(0)) noexcept;
   /// One cycle of the loop on the simulated cell, with evaluation. RT-safe (allocation-free).
   rt::CycleRecord step_once(std::int64_t k, PassState& st) noexcept;
   void finish_pass(PassState& st, double wall_s);
