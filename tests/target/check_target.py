@@ -59,6 +59,32 @@ else:
     print("        " + files.get("canopen.err", "")[:2000])
     print("        " + files.get("drivesim.err", "")[:2000])
 
+# 3. Faults: a controlled stop reported by name, no limit violation at the setpoints.
+faults = {}
+for line in console:
+    if line.startswith("TARGET-FAULT "):
+        _, name, code, *rest = line.split(" ", 3)
+        try:
+            faults[name] = (code, json.loads(rest[0]) if rest else {})
+        except json.JSONDecodeError:
+            faults[name] = (code, {})
+expect = {"tpdo_once": ("exit=0", "none", None), "tpdo_lost": ("exit=1", "TPDO missing", 2),
+          "emcy": ("exit=1", "emergency (EMCY)", 4), "heartbeat": ("exit=1", "heartbeat lost", 5),
+          "busoff": ("exit=1", "bus-off / link down", -1)}
+for name, (code, fault, joint) in expect.items():
+    got_code, j = faults.get(name, ("missing", {}))
+    c = j.get("canopen", {})
+    viol = sum(j.get("robot", {}).get(k, 0) for k in
+               ("position_limit_violations", "velocity_limit_violations",
+                "acceleration_limit_violations")) if j else -1
+    ok = got_code == code and c.get("fault") == fault and viol == 0 and \
+        (joint is None or c.get("fault_joint") == joint)
+    check(ok, f"fault {name}: {got_code}, '{c.get('fault')}' joint {c.get('fault_joint')}, "
+          f"{viol} limit violations; {c.get('fault_text', '')}")
+    if name == "tpdo_once" and c:
+        check(c["nodes"][2]["tpdo_missed"] == 1, f"fault tpdo_once: node 3 missed "
+              f"{c['nodes'][2]['tpdo_missed']} TPDO, survived")
+
 # 2. The capture, decoded by tshark -d can.subdissector,canopen.
 rows = list(csv.reader(open(f"{out}/vcan0.fields.csv")))
 SYNC, TPDO1, RPDO1, SDO_RX, NMT_EC = 0x1, 0x3, 0x4, 0xC, 0xE

@@ -31,10 +31,31 @@ result closed_loop "$([ $rc = 0 ] && echo PASS || echo FAIL)" "exit=$rc"
 # The same run with the simulated arm, for the tracking comparison.
 linetrack run --realtime -c $cfg --duration 41 --json >/tmp/sim.json 2>/dev/null
 echo "TARGET-FILE sim.json $(cat /tmp/sim.json)"
-log=$(ls /tmp/candump-*.log 2>/dev/null | head -1)
+# 3. Faults over vcan0: each a short run against a drive simulator told to misbehave at SYNC 400
+#    (8 s in); the loop must end in a controlled stop reported by name (exit 1), one lost TPDO
+#    must be survived (exit 0).
+fault_run() {  # name, drivesim options, [command run meanwhile]
+  linetrack-drivesim --priority 90 -c $cfg $2 2>/tmp/ds-$1.err &
+  ds=$!
+  sleep 1
+  [ -n "$3" ] && sh -c "$3" &
+  linetrack run --realtime --require-rt -c $cfg --set robot.interface=canopen \
+    --set robot.canopen.tpdo_deadline_fraction=0.8 --duration 14 --json >/tmp/f-$1.json \
+    2>/tmp/f-$1.err
+  echo "TARGET-FAULT $1 exit=$? $(cat /tmp/f-$1.json)"
+  kill $ds 2>/dev/null
+  wait $ds 2>/dev/null
+  ip link set vcan0 up
+}
+mv /tmp/candump-*.log /tmp/candump.log 2>/dev/null
+fault_run tpdo_once "--drop-tpdo 3,400,1"
+fault_run tpdo_lost "--drop-tpdo 3,400,100000"
+fault_run emcy "--emcy 5,400,0x2310"
+fault_run heartbeat "--heartbeat-off 6,400"
+fault_run busoff "" "sleep 9; ip link set vcan0 down"
+log=$(ls /tmp/candump.log 2>/dev/null | head -1)
 if [ -n "$log" ]; then
   # Too large for the serial console: a tar on the virtio disk the host reads back.
-  mv "$log" /tmp/candump.log
   if tar -cf /dev/vda -C /tmp candump.log canopen.json sim.json && sync; then
     result capture PASS "$(wc -l </tmp/candump.log) frames"
   else
