@@ -420,7 +420,6 @@ Recording load_recording(const std::string& file) {
 Recording load_recording(drivers::mcap::Reader& reader, const std::string& file) {
   Recording rec;
   rec.file = file;
-  std::map<std::uint16_t, std::string> topic;
   auto cycle_at = [&](std::int64_t tick) -> Recording::Cycle& {
     if (rec.cycles.empty() || rec.cycles.back().rec.tick != tick) {
       rec.cycles.emplace_back();
@@ -429,18 +428,8 @@ Recording load_recording(drivers::mcap::Reader& reader, const std::string& file)
     return rec.cycles.back();
   };
   auto on_message = [&](const drivers::mcap::MessageView& m) {
-    if (topic.empty()) {
-      for (const auto& [id, ch] : reader.channels()) {
-        topic[id] = ch.topic;
-      }
-    }
-    const auto it = topic.find(m.channel_id);
-    if (it == topic.end()) {
-      for (const auto& [id, ch] : reader.channels()) {
-        topic[id] = ch.topic;
-      }
-    }
-    const std::string& t = topic[m.channel_id];
+    // The reader delivers no message whose channel it has not seen.
+    const std::string& t = reader.channels().at(m.channel_id).topic;
     const std::string what = file + ": message " + std::to_string(m.sequence) + " on " + t +
                              " (chunk at offset " + std::to_string(m.chunk_offset) + ")";
     CdrReader r(m.data, what);

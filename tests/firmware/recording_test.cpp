@@ -266,7 +266,6 @@ TEST(RecordReplay, AnIndependentReaderReadsOurFiles) {
   const auto j = nlohmann::json::parse(r.out);
   drivers::mcap::Reader ours(paper_recording());
   std::map<std::string, int> counts;
-  std::map<std::uint16_t, std::string> topic;
   const auto report = ours.read([&](const drivers::mcap::MessageView& m) {
     ++counts[ours.channels().at(m.channel_id).topic];
   });
