@@ -13,6 +13,7 @@ packages=(
   clang-14 libfuzzer-14-dev libclang-rt-14-dev
   nodejs
   qemu-system-x86 busybox-static can-utils kmod cpio tshark
+  libgpiod-dev gpiod linux-source-6.1 linux-headers-rt-amd64
 )
 
 missing=()

@@ -63,6 +63,10 @@ int main(int argc, char** argv) {
       dc.initial_rad[j] = q0[static_cast<Eigen::Index>(j)];
     }
     dc.substeps = c.sim.substeps;
+    for (std::size_t j = 0; j < 6; ++j) {
+      dc.velocity_max[j] = c.sim.limits.velocity_max[static_cast<Eigen::Index>(j)];
+      dc.acceleration_max[j] = c.sim.limits.acceleration_max[static_cast<Eigen::Index>(j)];
+    }
     std::vector<linetrack::drivers::can::CanFilter> filters = {{co::kNmt, 0x7FF},
                                                                {co::kSync, 0x7FF}};
     for (const std::uint8_t n : dc.node_ids) {
@@ -117,15 +121,29 @@ int main(int argc, char** argv) {
     const linetrack::drivers::can::MonotonicClock clock;
     std::cerr << "linetrack-drivesim: six drives on "
               << (interface.empty() ? c.canopen.interface : interface) << "\n";
+    // Stalls of this process (an iteration far longer than the 1 ms receive timeout) are
+    // counted: a late reply is then this simulator's, not the master's.
+    const std::chrono::nanoseconds stall_threshold = std::chrono::milliseconds(5);
+    std::uint64_t stalls = 0;
+    std::chrono::nanoseconds longest{0};
+    std::chrono::nanoseconds last = clock.now();
     while (!g_stop.load()) {
       linetrack::drivers::can::CanFrame f;
       if (bus.receive_rt(f, std::chrono::milliseconds(1))) {
         sim.handle(f);
       }
-      sim.poll(clock.now());
+      const std::chrono::nanoseconds now = clock.now();
+      sim.poll(now);
+      if (sim.syncs() > 0) {
+        stalls += now - last > stall_threshold ? 1 : 0;
+        longest = std::max(longest, now - last);
+      }
+      last = now;
     }
     std::cerr << "linetrack-drivesim: " << sim.syncs() << " SYNCs, " << sim.held_periods()
-              << " periods without SYNC;";
+              << " periods without SYNC, " << sim.setpoint_violations()
+              << " setpoint limit violations, " << stalls << " stalls > 5 ms (longest "
+              << static_cast<double>(longest.count()) * 1e-6 << " ms);";
     for (std::size_t j = 0; j < 6; ++j) {
       std::cerr << " node " << int(dc.node_ids[j]) << " " << co::to_string(sim.state(j)) << ";";
     }

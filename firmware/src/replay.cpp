@@ -182,7 +182,8 @@ ReplaySummary replay(const std::string& file, const ReplayOptions& options) {
           cycle.hold_rt(e.q);
           break;
         case LoopEventKind::kRobotHeld:
-          cycle.robot_held_rt();
+          // The event's epoch field carries the held time (skipped slots x period).
+          cycle.robot_held_rt(std::chrono::nanoseconds(e.epoch_ns) / cycle.setup().period);
           break;
         case LoopEventKind::kTrack:
           cycle.track_rt();

@@ -116,7 +116,6 @@ void SimSession::begin_pass(PassState& st, Recorder* recorder) {
 
 rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
   RunSummary& s = st.summary;
-  const std::chrono::nanoseconds t = k * setup_.period;
   st.params = thread_ ? thread_->parameters().read_rt() : fixed_;
   std::chrono::steady_clock::time_point t0;
   if (recorder_ != nullptr) {
@@ -167,6 +166,8 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
   }
   s.setpoints_limited += rec.limits.any() ? 1 : 0;
   s.ik_failures += rec.ik_failed ? 1 : 0;
+  // The reference is timed by the plan's steps (they pause while the robot is held).
+  const std::chrono::nanoseconds t = rec.step * setup_.period;
   const bool evaluate = rec.motion == rt::Motion::kTrack && cycle_.reference().cruising_rt(t) &&
                         cycle_.reference().cruising_rt(t - st.skip);
   if (evaluate) {
@@ -285,11 +286,13 @@ class RealtimeBody final : public rt::CycleBody {
     epoch_set_ = true;
     // Slots skipped after an overrun: the robot went on without setpoints (the cell counts).
     if (s_.cell_.tick() < tick) {
+      const std::int64_t skipped = tick - s_.cell_.tick();
       while (s_.cell_.tick() < tick) {
         s_.cell_.advance_rt();
       }
-      s_.cycle_.robot_held_rt();
-      s_.note_event_rt(LoopEventKind::kRobotHeld, control::JointVector::Zero());
+      s_.cycle_.robot_held_rt(skipped);
+      s_.note_event_rt(LoopEventKind::kRobotHeld, control::JointVector::Zero(),
+                       skipped * s_.setup_.period);
     }
     if (stop_requested && !stopping_) {
       stopping_ = true;

@@ -38,7 +38,13 @@ Cycle::Cycle(const CycleSetup& setup, CycleDrivers drivers)
       limiter_(limits_, static_cast<double>(setup_.period.count()) * 1e-9),
       period_s_(static_cast<double>(setup_.period.count()) * 1e-9) {}
 
-void Cycle::robot_held_rt() noexcept { limiter_.robot_held_rt(); }
+void Cycle::robot_held_rt(std::int64_t skipped_slots) noexcept {
+  limiter_.robot_held_rt();
+  if (skipped_slots > 0) {
+    step_offset_ += skipped_slots;
+    epoch_ += skipped_slots * setup_.period;
+  }
+}
 
 std::size_t Cycle::horizon() const noexcept {
   return setup_.feedforward_enabled ? setup_.feedforward.future_taps : 0;
@@ -47,6 +53,7 @@ std::size_t Cycle::horizon() const noexcept {
 void Cycle::start_rt(const control::JointVector& q, std::chrono::nanoseconds epoch) noexcept {
   motion_ = Motion::kTrack;
   epoch_ = epoch;
+  step_offset_ = 0;
   ++run_id_;
   limiter_.reset_rt(q);
   history_.clear_rt();
@@ -66,7 +73,7 @@ void Cycle::hold_rt(const control::JointVector& q) noexcept {
 void Cycle::start_test_motion_rt(const control::TestMotion& motion,
                                  std::int64_t start_tick) noexcept {
   test_motion_ = &motion;
-  test_motion_start_ = start_tick;
+  test_motion_start_ = start_tick - step_offset_;
   motion_ = Motion::kTestMotion;
 }
 
@@ -153,9 +160,11 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
 
 CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& params) noexcept {
   CycleRecord record;
+  const std::int64_t step = tick - step_offset_;
   record.tick = tick;
+  record.step = step;
   record.run_id = run_id_;
-  record.stamp = epoch_ + tick * setup_.period;
+  record.stamp = epoch_ + step * setup_.period;
   record.params_version = params.version;
   record.motion = motion_;
   record.measured_pixel_error_px = std::numeric_limits<double>::quiet_NaN();
@@ -181,7 +190,7 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
   control::JointVector seed = past_desired_[0];
   for (std::size_t i = 0; i <= h; ++i) {
     control::JointVector q;
-    const control::Pose flange = desired_flange_rt(tick + static_cast<std::int64_t>(i));
+    const control::Pose flange = desired_flange_rt(step + static_cast<std::int64_t>(i));
     // The nearest solution may be another branch (e.g. a wrist flip) when the current one left
     // the limits: a step no joint could make in two periods is treated as a failure too.
     const bool ok =

@@ -42,6 +42,14 @@ void hook(bool begin) {
     g_loop_cycles.fetch_add(1, std::memory_order_relaxed);
   }
 }
+// Stalls the loop thread once, for 150 ms (7.5 periods of 20 ms) before the cycle 60 of a run
+// (1.2 s in: mid-path, at full speed).
+std::atomic<int> g_stall_cycle{0};
+void stall_hook(bool begin) {
+  if (begin && g_stall_cycle.fetch_add(1) == 60) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(150));
+  }
+}
 }  // namespace
 
 void* operator new(std::size_t n) { return counted_alloc(n); }
@@ -94,6 +102,36 @@ TEST(Realtime, NoHeapAllocationInTheLoopThreadOver10000Cycles) {
   EXPECT_GE(cycles, 10000U);
   EXPECT_EQ(g_loop_allocations.load(), 0U);
   std::filesystem::remove_all(dir);
+}
+
+TEST(Realtime, AStalledLoopResumesThePlanWhereTheRobotWasHeld) {
+  // An overrun skips slots; the robot holds its last setpoint meanwhile. The plan must resume
+  // from there (not jump ahead by the missed steps and chase the line at the limits).
+  const std::string src = LINETRACK_SOURCE_DIR;
+  const AppConfig c = load_app_config(src + "/config/sim-paper.yaml", {});
+  RunOptions o;  // the whole path
+  RealtimeOptions ro;
+  ro.executive = c.executive;
+  SimSession calm(c, control::CalibrationParams{}, /*online=*/false, /*lockstep=*/false);
+  const RunSummary base = calm.run_realtime(o, ro, nullptr);
+  SimSession stalled(c, control::CalibrationParams{}, /*online=*/false, /*lockstep=*/false);
+  ro.cycle_hook = stall_hook;
+  g_stall_cycle = 0;
+  const RunSummary s = stalled.run_realtime(o, ro, nullptr);
+  std::printf("calm: %.4f mm (%llu skipped slots); stalled: %.4f mm, max %.3f mm, %llu skipped\n",
+              base.mean_path_error_mm, static_cast<unsigned long long>(base.skipped_slots),
+              s.mean_path_error_mm, s.max_path_error_mm,
+              static_cast<unsigned long long>(s.skipped_slots));
+  ASSERT_GE(s.skipped_slots, 6U);  // the stall happened
+  EXPECT_GT(s.cycles_evaluated, 50U);
+  // One lost 150 ms costs a transient, not the run: the robot restarts from rest (the limiter
+  // brings it back to speed within the acceleration limits) on the plan it left. Jumping ahead
+  // by the 7 missed steps instead (10 mm of path at 0.7 m/s) gave 0.66 mm mean, 6.2 mm max;
+  // resuming gives 0.15 / 1.9 mm (the per-joint limits bend the path while it speeds up).
+  EXPECT_LT(s.max_path_error_mm, 3.0);
+  EXPECT_LT(s.mean_path_error_mm, 0.3);
+  EXPECT_EQ(s.sim.velocity_limit_violations, 0U);
+  EXPECT_EQ(s.sim.position_limit_violations, 0U);
 }
 
 struct Child {

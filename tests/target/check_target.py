@@ -3,6 +3,7 @@
 numbers, and the vcan0 capture as decoded by Wireshark's CANopen dissector (tshark)."""
 import csv
 import json
+import re
 import sys
 
 out, elapsed = sys.argv[1], int(sys.argv[2])
@@ -17,6 +18,22 @@ for line in console:
         _, name, *rest = line.split(" ", 2)
         files[name] = rest[0] if rest else ""
 failures = []
+drivesim = {}
+for line in console:
+    if line.startswith("TARGET-DRIVESIM "):
+        _, name, rest = line.split(" ", 2)
+        drivesim[name] = rest
+    elif line.startswith("TARGET-ATTEMPT "):
+        print("  note  " + line[len("TARGET-ATTEMPT "):])
+
+
+def drive_report(text):
+    """The drive simulator's closing line: setpoint violations and its own stalls."""
+    v = re.search(r"(\d+) setpoint limit violations", text or "")
+    st = re.search(r"(\d+) stalls > 5 ms", text or "")
+    held = re.search(r"(\d+) periods without SYNC", text or "")
+    return (int(v.group(1)) if v else -1, int(st.group(1)) if st else -1,
+            int(held.group(1)) if held else -1)
 
 
 def check(cond, what):
@@ -46,6 +63,13 @@ if co:
     viol = sum(run["robot"][k] for k in ("position_limit_violations", "velocity_limit_violations",
                                          "acceleration_limit_violations"))
     check(viol == 0, f"closed loop: limit violations seen at the setpoints: {viol}")
+    dv, dst, held = drive_report(files.get("drivesim.err", ""))
+    check(dv == 0, f"closed loop: setpoints the drives followed that broke a limit: {dv} "
+          f"({held} periods without SYNC)")
+    skipped = run.get("timing", {}).get("skipped_slots", -1)
+    check(skipped == 0 and dst == 0,
+          f"closed loop: undisturbed by the emulator on attempt {files.get('closed_loop.attempts')}"
+          f" (loop skipped slots {skipped}, drive simulator stalls {dst})")
     try:
         sim = json.loads(files.get("sim.json", "") or "{}")
     except json.JSONDecodeError:
@@ -77,10 +101,12 @@ for name, (code, fault, joint) in expect.items():
     viol = sum(j.get("robot", {}).get(k, 0) for k in
                ("position_limit_violations", "velocity_limit_violations",
                 "acceleration_limit_violations")) if j else -1
-    ok = got_code == code and c.get("fault") == fault and viol == 0 and \
+    dv, dst, held = drive_report(drivesim.get(name))
+    ok = got_code == code and c.get("fault") == fault and viol == 0 and dv == 0 and \
         (joint is None or c.get("fault_joint") == joint)
     check(ok, f"fault {name}: {got_code}, '{c.get('fault')}' joint {c.get('fault_joint')}, "
-          f"{viol} limit violations; {c.get('fault_text', '')}")
+          f"{viol} limit violations at the master's setpoints, {dv} in what the drives followed "
+          f"({held} periods without SYNC, {dst} simulator stalls); {c.get('fault_text', '')}")
     if name == "tpdo_once" and c:
         check(c["nodes"][2]["tpdo_missed"] == 1, f"fault tpdo_once: node 3 missed "
               f"{c['nodes'][2]['tpdo_missed']} TPDO, survived")

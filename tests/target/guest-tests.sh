@@ -7,52 +7,82 @@ result() { echo "TARGET-RESULT $1 $2 $3"; }
 kernel_rt=$(cat /sys/kernel/realtime 2>/dev/null || echo 0)
 result kernel "$([ "$kernel_rt" = 1 ] && echo PASS || echo FAIL)" "realtime=$kernel_rt $(uname -r)"
 
+# TCG is no real-time machine: a guest stall (host load, translation) can skip a slot of the
+# loop or delay the drive simulator. Such an attempt is marked "disturbed" by the loop's own
+# overrun count or the simulator's stall count and repeated (at most 3 times); every criterion
+# is judged on the last attempt, and a disturbed last attempt fails.
+disturbed() {  # loop json, drivesim stderr
+  grep -q '"skipped_slots":0,' "$1" && grep -q ' 0 stalls > 5 ms' "$2" && return 1
+  return 0
+}
+
 # 1. Closed loop over vcan0: the CANopen master in `linetrack run` against the drive simulator
 #    in another process, the simulated camera; >= 2000 cycles of 20 ms.
 cd /tmp
-candump -l vcan0 >/dev/null 2>&1 &
-dump=$!
-linetrack-drivesim --priority 90 -c $cfg 2>/tmp/drivesim.err &
-sim=$!
-sleep 1
-# TCG is slow and jittery: the TPDOs get 80 % of the 20 ms period.
-linetrack run --realtime --require-rt -c $cfg --set robot.interface=canopen \
-  --set robot.canopen.tpdo_deadline_fraction=0.8 --duration 41 \
-  --json >/tmp/canopen.json 2>/tmp/canopen.err
-rc=$?
-sleep 0.2
-kill $sim $dump 2>/dev/null
-wait $sim 2>/dev/null
-wait $dump 2>/dev/null
+attempt=0
+while :; do
+  attempt=$((attempt + 1))
+  rm -f /tmp/candump-*.log
+  candump -l vcan0 >/dev/null 2>&1 &
+  dump=$!
+  linetrack-drivesim --priority 90 -c $cfg 2>/tmp/drivesim.err &
+  sim=$!
+  sleep 1
+  # TCG is slow and jittery: the TPDOs get 80 % of the 20 ms period.
+  linetrack run --realtime --require-rt -c $cfg --set robot.interface=canopen \
+    --set robot.canopen.tpdo_deadline_fraction=0.8 --duration 41 \
+    --json >/tmp/canopen.json 2>/tmp/canopen.err
+  rc=$?
+  sleep 0.2
+  kill $sim $dump 2>/dev/null
+  wait $sim 2>/dev/null
+  wait $dump 2>/dev/null
+  disturbed /tmp/canopen.json /tmp/drivesim.err || break
+  echo "TARGET-ATTEMPT closed_loop $attempt disturbed: $(tail -1 /tmp/drivesim.err)"
+  [ $attempt -ge 3 ] && break
+done
 echo "TARGET-FILE canopen.json $(cat /tmp/canopen.json)"
 echo "TARGET-FILE canopen.err $(tr '\n' ' ' </tmp/canopen.err)"
 echo "TARGET-FILE drivesim.err $(tr '\n' ' ' </tmp/drivesim.err)"
+echo "TARGET-FILE closed_loop.attempts $attempt"
 result closed_loop "$([ $rc = 0 ] && echo PASS || echo FAIL)" "exit=$rc"
+mv /tmp/candump-*.log /tmp/candump.log 2>/dev/null
 # The same run with the simulated arm, for the tracking comparison.
 linetrack run --realtime -c $cfg --duration 41 --json >/tmp/sim.json 2>/dev/null
 echo "TARGET-FILE sim.json $(cat /tmp/sim.json)"
-# 3. Faults over vcan0: each a short run against a drive simulator told to misbehave at SYNC 400
-#    (8 s in); the loop must end in a controlled stop reported by name (exit 1), one lost TPDO
-#    must be survived (exit 0).
+
+# 3. Faults over vcan0: each a short run against a drive simulator told to misbehave at SYNC 60
+#    (1.2 s in, the arm at full speed on the line); the loop must end in a controlled stop
+#    reported by name (exit 1), one lost TPDO must be survived (exit 0). The drive simulator
+#    checks every setpoint its drives followed (targets, holds, the quick-stop ramp).
 fault_run() {  # name, drivesim options, [command run meanwhile]
-  linetrack-drivesim --priority 90 -c $cfg $2 2>/tmp/ds-$1.err &
-  ds=$!
-  sleep 1
-  [ -n "$3" ] && sh -c "$3" &
-  linetrack run --realtime --require-rt -c $cfg --set robot.interface=canopen \
-    --set robot.canopen.tpdo_deadline_fraction=0.8 --duration 14 --json >/tmp/f-$1.json \
-    2>/tmp/f-$1.err
-  echo "TARGET-FAULT $1 exit=$? $(cat /tmp/f-$1.json)"
-  kill $ds 2>/dev/null
-  wait $ds 2>/dev/null
-  ip link set vcan0 up
+  a=0
+  while :; do
+    a=$((a + 1))
+    linetrack-drivesim --priority 90 -c $cfg $2 2>/tmp/ds-$1.err &
+    ds=$!
+    sleep 1
+    [ -n "$3" ] && sh -c "$3" &
+    linetrack run --realtime --require-rt -c $cfg --set robot.interface=canopen \
+      --set robot.canopen.tpdo_deadline_fraction=0.8 --duration 4 --json >/tmp/f-$1.json \
+      2>/tmp/f-$1.err
+    code=$?
+    kill $ds 2>/dev/null
+    wait $ds 2>/dev/null
+    ip link set vcan0 up
+    disturbed /tmp/f-$1.json /tmp/ds-$1.err || break
+    echo "TARGET-ATTEMPT $1 $a disturbed: $(tail -1 /tmp/ds-$1.err)"
+    [ $a -ge 3 ] && break
+  done
+  echo "TARGET-DRIVESIM $1 $(tail -1 /tmp/ds-$1.err)"
+  echo "TARGET-FAULT $1 exit=$code $(cat /tmp/f-$1.json)"
 }
-mv /tmp/candump-*.log /tmp/candump.log 2>/dev/null
-fault_run tpdo_once "--drop-tpdo 3,400,1"
-fault_run tpdo_lost "--drop-tpdo 3,400,100000"
-fault_run emcy "--emcy 5,400,0x2310"
-fault_run heartbeat "--heartbeat-off 6,400"
-fault_run busoff "" "sleep 9; ip link set vcan0 down"
+fault_run tpdo_once "--drop-tpdo 3,60,1"
+fault_run tpdo_lost "--drop-tpdo 3,60,100000"
+fault_run emcy "--emcy 5,60,0x2310"
+fault_run heartbeat "--heartbeat-off 6,60"
+# The link goes down after the 60th SYNC on the bus.
+fault_run busoff "" "candump -n 60 vcan0,080:7FF >/dev/null; ip link set vcan0 down"
 log=$(ls /tmp/candump.log 2>/dev/null | head -1)
 if [ -n "$log" ]; then
   # Too large for the serial console: a tar on the virtio disk the host reads back.

@@ -10,6 +10,8 @@
 #include <time.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <array>
 #include <cerrno>
 #include <cstring>
 #include <stdexcept>
@@ -41,6 +43,13 @@ SocketCanBus::SocketCanBus(const std::string& interface, const std::vector<CanFi
   f.reserve(filters.size());
   for (const CanFilter& c : filters) {
     f.push_back(can_filter{c.value, c.mask | CAN_EFF_FLAG | CAN_RTR_FLAG});
+  }
+  // Kernel receive stamps: a frame's arrival is known even when the reader ran late.
+  const int on = 1;
+  if (::setsockopt(fd_, SOL_SOCKET, SO_TIMESTAMPNS, &on, sizeof(on)) < 0) {
+    const std::string why = std::strerror(errno);
+    ::close(fd_);
+    throw std::runtime_error("CAN interface '" + interface + "': SO_TIMESTAMPNS: " + why);
   }
   const can_err_mask_t errors = CAN_ERR_MASK;
   if (::setsockopt(fd_, SOL_CAN_RAW, CAN_RAW_FILTER, f.data(),
@@ -93,16 +102,38 @@ bool SocketCanBus::receive_rt(CanFrame& frame, std::chrono::nanoseconds timeout)
     down_ = true;
   }
   can_frame f{};
-  const ssize_t n = ::read(fd_, &f, sizeof(f));
+  iovec iov{&f, sizeof(f)};
+  alignas(cmsghdr) std::array<char, CMSG_SPACE(sizeof(timespec))> control{};
+  msghdr msg{};
+  msg.msg_iov = &iov;
+  msg.msg_iovlen = 1;
+  msg.msg_control = control.data();
+  msg.msg_controllen = control.size();
+  const ssize_t n = ::recvmsg(fd_, &msg, MSG_DONTWAIT);
   if (n != static_cast<ssize_t>(sizeof(f))) {
     if (n < 0 && (errno == ENETDOWN || errno == ENODEV)) {
       down_ = true;
     }
     return false;
   }
-  timespec now{};
-  clock_gettime(CLOCK_MONOTONIC, &now);
-  frame.stamp = std::chrono::seconds(now.tv_sec) + std::chrono::nanoseconds(now.tv_nsec);
+  timespec mono{};
+  clock_gettime(CLOCK_MONOTONIC, &mono);
+  const auto to_ns = [](const timespec& t) {
+    return std::chrono::seconds(t.tv_sec) + std::chrono::nanoseconds(t.tv_nsec);
+  };
+  frame.stamp = to_ns(mono);
+  for (cmsghdr* c = CMSG_FIRSTHDR(&msg); c != nullptr; c = CMSG_NXTHDR(&msg, c)) {
+    if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SCM_TIMESTAMPNS) {
+      // The kernel stamps on CLOCK_REALTIME: mapped into CLOCK_MONOTONIC by the two clocks'
+      // offset right now (a clock step between reception and here would shift it; never into
+      // the future: the stamp is capped at now).
+      timespec rx{};
+      std::memcpy(&rx, CMSG_DATA(c), sizeof(rx));
+      timespec real{};
+      clock_gettime(CLOCK_REALTIME, &real);
+      frame.stamp = std::min(frame.stamp, to_ns(rx) - (to_ns(real) - to_ns(mono)));
+    }
+  }
   frame.error = (f.can_id & CAN_ERR_FLAG) != 0;
   frame.id = frame.error ? (f.can_id & CAN_ERR_MASK) : (f.can_id & CAN_SFF_MASK);
   frame.dlc = f.can_dlc;

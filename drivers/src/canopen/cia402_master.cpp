@@ -297,6 +297,11 @@ DriverStatus Cia402Master::read_joints_rt(JointSample& sample) noexcept {
   while (!std::all_of(got_.begin(), got_.end(), [](bool b) { return b; })) {
     const auto left = deadline - clock_.now();
     if (left.count() <= 0 || !bus_.receive_rt(f, left)) {
+      // Deadline passed. The loop itself may have been delayed past it (preempted): frames
+      // already queued whose receive stamp is inside the window still count, later ones not.
+      while (bus_.receive_rt(f, std::chrono::nanoseconds(0))) {
+        handle_rt(f, f.stamp.count() != 0 && f.stamp >= sync_time && f.stamp <= deadline);
+      }
       break;
     }
     handle_rt(f, true);
@@ -352,8 +357,10 @@ DriverStatus Cia402Master::send_setpoint_rt(const JointSetpoint& setpoint) noexc
     put_u16(f, 0, fault ? kCwQuickStop : kCwEnableOperation);
     put_u32(f, 2, static_cast<std::uint32_t>(target_[j]));
     if (!bus_.send_rt(f)) {
-      raise_rt(bus_.link_down() ? MasterFault::kBusOff : MasterFault::kSendFailed,
-               static_cast<int>(j));
+      // A link down is the bus's fault, not this node's; a refused send names the node.
+      const bool down = bus_.link_down();
+      raise_rt(down ? MasterFault::kBusOff : MasterFault::kSendFailed,
+               down ? -1 : static_cast<int>(j));
     }
   }
   quick_stop_sent_ = quick_stop_sent_ || fault;

@@ -31,6 +31,10 @@ struct DriveSimulator::Node {
   bool have_rpdo = false;
   double hold_rad = 0.0;
   double qs_velocity = 0.0;
+  double last_setpoint = 0.0;  ///< the setpoint of the previous period, for the limit check
+  double last_velocity = 0.0;
+  bool checked = false;
+  bool fault_ramp = false;  ///< in fault after operation: ramping down, then holding
   std::chrono::nanoseconds next_heartbeat{0};
   std::vector<std::uint32_t> sdo_log;
 
@@ -88,6 +92,7 @@ struct DriveSimulator::Node {
     if (drive == DriveState::kFault) {
       if ((cw & kCwFaultReset) != 0) {
         drive = DriveState::kSwitchOnDisabled;
+        fault_ramp = false;
       }
       return;
     }
@@ -101,9 +106,11 @@ struct DriveSimulator::Node {
     }
     if (!qs) {
       if (drive == DriveState::kOperationEnabled) {
+        // The ramp starts from the demand (the last setpoint and its rate), as a drive's
+        // profile generator does: starting from the actual position would jump the setpoint.
         drive = DriveState::kQuickStopActive;
-        qs_velocity = dynamics.velocity();
-        hold_rad = dynamics.position();
+        qs_velocity = last_velocity;
+        hold_rad = last_setpoint;
       } else if (drive != DriveState::kQuickStopActive) {
         drive = DriveState::kSwitchOnDisabled;
       }
@@ -181,13 +188,9 @@ void DriveSimulator::advance_held() {
     if (n.nmt != NmtState::kOperational) {
       continue;
     }
-    n.dynamics.command(n.drive == DriveState::kOperationEnabled && n.have_rpdo
-                           ? static_cast<double>(n.latched_target) / n.counts_per_rad
-                           : n.hold_rad);
-    n.dynamics.begin_cycle();
-    for (std::size_t s = 0; s < config_.substeps; ++s) {
-      n.dynamics.substep();
-    }
+    follow(n.joint, n.drive == DriveState::kOperationEnabled && n.have_rpdo
+                        ? static_cast<double>(n.latched_target) / n.counts_per_rad
+                        : n.hold_rad);
   }
   ++held_periods_;
 }
@@ -199,12 +202,20 @@ void DriveSimulator::on_sync() {
       continue;
     }
     const DriveFaults& f = faults_[n.joint];
+    const bool was_enabled = n.drive == DriveState::kOperationEnabled ||
+                             n.drive == DriveState::kQuickStopActive;
     if (syncs_ == f.emcy_at_sync) {
       (void)bus_.send_rt(emcy_frame(n.id, f.emcy_code, 0x03));
       n.drive = DriveState::kFault;
     }
     if (syncs_ == f.fault_at_sync) {
       n.drive = DriveState::kFault;
+    }
+    if (was_enabled && n.drive == DriveState::kFault) {
+      // Fault reaction "slow down on the quick-stop ramp" (0x605E = 2), then hold.
+      n.qs_velocity = n.last_velocity;
+      n.hold_rad = n.last_setpoint;
+      n.fault_ramp = true;
     }
     const bool tpdo_on =
         (n.od[key(0x1800, 1)].value & 0x80000000U) == 0 && n.od[key(0x1A00, 0)].value == 2;
@@ -225,7 +236,8 @@ void DriveSimulator::on_sync() {
     if (n.drive == DriveState::kOperationEnabled && n.have_rpdo) {
       setpoint = static_cast<double>(n.latched_target) / n.counts_per_rad;
       n.hold_rad = n.dynamics.position();
-    } else if (n.drive == DriveState::kQuickStopActive) {
+    } else if (n.drive == DriveState::kQuickStopActive ||
+               (n.drive == DriveState::kFault && n.fault_ramp)) {
       const double dv = config_.quick_stop_decel_rad_s2 * period_s;
       n.qs_velocity =
           std::abs(n.qs_velocity) <= dv ? 0.0 : n.qs_velocity - std::copysign(dv, n.qs_velocity);
@@ -234,14 +246,32 @@ void DriveSimulator::on_sync() {
     } else if (n.drive != DriveState::kOperationEnabled) {
       n.hold_rad = n.dynamics.position();
       setpoint = n.hold_rad;
+      n.checked = false;  // not powered: the motor follows nothing, nothing to check
     }
-    n.dynamics.command(setpoint);
-    n.dynamics.begin_cycle();
-    for (std::size_t s = 0; s < config_.substeps; ++s) {
-      n.dynamics.substep();
-    }
+    follow(n.joint, setpoint);
   }
   ++syncs_;
+}
+
+void DriveSimulator::follow(std::size_t joint, double setpoint) {
+  Node& n = *nodes_.at(joint);
+  const double t = n.dyn_period;
+  const double v = (setpoint - n.last_setpoint) / t;
+  if (n.checked) {
+    const double vmax = config_.velocity_max[joint];
+    const double amax = config_.acceleration_max[joint];
+    const bool bad_v = vmax > 0.0 && std::abs(v) > vmax * (1.0 + 1e-6);
+    const bool bad_a = amax > 0.0 && std::abs(v - n.last_velocity) / t > amax * (1.0 + 1e-6);
+    violations_ += (bad_v || bad_a) ? 1 : 0;
+  }
+  n.checked = true;
+  n.last_setpoint = setpoint;
+  n.last_velocity = v;
+  n.dynamics.command(setpoint);
+  n.dynamics.begin_cycle();
+  for (std::size_t s = 0; s < config_.substeps; ++s) {
+    n.dynamics.substep();
+  }
 }
 
 void DriveSimulator::handle(const CanFrame& f) {

@@ -197,10 +197,14 @@ void SimCell::external_setpoint_rt(const control::JointVector& u) noexcept {
 
 void SimCell::advance_rt() noexcept {
   if (external_) {
+    // The drives follow the setpoints; when none was sent (a skipped slot, or the stop after a
+    // robot fault) they do what their own fault or timeout reaction says, checked by them.
     if (!setpoint_this_cycle_) {
       ++stats_.missing_setpoints;
+      last_cmd_velocity_.setZero();  // they held: the next setpoint starts from rest
+    } else {
+      check_limits_rt(setpoint_);
     }
-    check_limits_rt(setpoint_);
     setpoint_this_cycle_ = false;
     ++tick_;
     ++stats_.cycles;

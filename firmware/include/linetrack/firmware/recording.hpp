@@ -45,6 +45,8 @@ enum class LoopEventKind : std::uint8_t { kStart = 0, kHold = 1, kRobotHeld = 2,
 struct LoopEvent {
   LoopEventKind kind = LoopEventKind::kStart;
   control::JointVector q = control::JointVector::Zero();
+  /// kStart: the stamp of step 0; kRobotHeld: the time the robot was held (skipped slots x
+  /// period), by which the plan's epoch moves.
   std::int64_t epoch_ns = 0;
 };
 inline constexpr std::size_t kMaxEventsPerCycle = 4;

@@ -67,6 +67,9 @@ struct CycleRecord {
   ~CycleRecord() = default;
 
   std::int64_t tick = 0;
+  /// Step of the plan this cycle ran: the tick minus the slots the robot held (see
+  /// Cycle::robot_held_rt). Equal to the tick in a run without overruns.
+  std::int64_t step = 0;
   std::chrono::nanoseconds stamp{0};
   drivers::DriverStatus robot_status = drivers::DriverStatus::kOk;
   control::JointVector q_measured = control::JointVector::Zero();
@@ -102,9 +105,10 @@ class Cycle {
   /// the drivers' clock (frames are assigned to steps relative to it). No allocation.
   void start_rt(const control::JointVector& q,
                 std::chrono::nanoseconds epoch = std::chrono::nanoseconds(0)) noexcept;
-  /// The robot held its last setpoint for missed slots (overrun): the limiter restarts from
-  /// rest there. RT-safe.
-  void robot_held_rt() noexcept;
+  /// The robot held its last setpoint for @p skipped_slots missed slots (overrun): the limiter
+  /// restarts from rest there, and the plan resumes where it stopped instead of jumping ahead
+  /// by the missed steps (its epoch moves by the held time). RT-safe.
+  void robot_held_rt(std::int64_t skipped_slots) noexcept;
 
   /// Stand still at the flange pose of joints @p q (e.g. before the test motion). RT-safe.
   void hold_rt(const control::JointVector& q) noexcept;
@@ -147,6 +151,8 @@ class Cycle {
   std::array<double, control::kMaxLookahead + 1> last_column_{};
   double period_s_;
   std::chrono::nanoseconds epoch_{0};
+  /// Ticks minus plan steps: the slots the robot held in this run.
+  std::int64_t step_offset_ = 0;
   std::uint32_t run_id_ = 0;
   Motion motion_ = Motion::kTrack;
   control::Pose hold_flange_ = control::Pose::Identity();

@@ -31,6 +31,9 @@ struct DriveSimConfig {
   std::size_t substeps = 8;
   std::array<double, kJoints> initial_rad{};
   double quick_stop_decel_rad_s2 = 8.0;
+  /// Joint limits the drive checks the setpoint of every period against (0: not checked).
+  std::array<double, kJoints> velocity_max{};
+  std::array<double, kJoints> acceleration_max{};
 };
 
 struct DriveFaults {
@@ -61,6 +64,10 @@ class DriveSimulator {
   [[nodiscard]] std::uint64_t syncs() const noexcept { return syncs_; }
   /// Periods that passed without a SYNC (late SYNCs), the drives holding their targets.
   [[nodiscard]] std::uint64_t held_periods() const noexcept { return held_periods_; }
+  /// Periods in which the setpoint a drive followed (target, hold or quick-stop ramp) broke the
+  /// joint's velocity or acceleration limit, over all drives: what the drives saw, not the
+  /// master's intent (a held period while moving counts).
+  [[nodiscard]] std::uint64_t setpoint_violations() const noexcept { return violations_; }
   /// SDO requests served, in order (index << 8 | sub), per node: the configuration sequence.
   [[nodiscard]] const std::vector<std::uint32_t>& sdo_log(std::size_t joint) const;
 
@@ -68,12 +75,14 @@ class DriveSimulator {
   struct Node;
   void on_sync();
   void advance_held();
+  void follow(std::size_t joint, double setpoint);
   can::CanBus& bus_;
   DriveSimConfig config_;
   std::vector<std::unique_ptr<Node>> nodes_;
   std::array<DriveFaults, kJoints> faults_{};
   std::uint64_t syncs_ = 0;
   std::uint64_t held_periods_ = 0;
+  std::uint64_t violations_ = 0;
   std::chrono::nanoseconds anchor_{0};  // first SYNC's stamp
   std::uint64_t anchor_count_ = 0;
 };
