@@ -4,7 +4,8 @@ add_library(linetrack_drivers
   src/sim/line_curve.cpp src/sim/joint_dynamics.cpp src/sim/line_renderer.cpp src/sim/sim_cell.cpp
   src/mcap/mcap_writer.cpp src/mcap/mcap_reader.cpp src/tap.cpp src/replay.cpp
   src/can/socketcan_bus.cpp src/canopen/canopen.cpp src/canopen/cia402_master.cpp
-  src/canopen/drive_sim.cpp)
+  src/canopen/drive_sim.cpp src/clock.cpp src/trigger/edge_associator.cpp
+  src/trigger/sim_trigger.cpp src/trigger/gpiod_trigger.cpp)
 add_library(linetrack::drivers ALIAS linetrack_drivers)
 target_include_directories(linetrack_drivers PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 # The simulated arm reuses the controller's kinematics code (with the true mount and plane) and
@@ -16,3 +17,11 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
 find_package(ZLIB REQUIRED)
 target_link_libraries(linetrack_drivers PRIVATE PkgConfig::ZSTD ZLIB::ZLIB)
+
+# GPIO trigger: libgpiod 1.6 (the v1 API), linked statically so the target's initramfs needs no
+# extra library. The trigger's threads hand records to the loop through the RT primitives'
+# SpscRing (header-only; drivers do not link the loop).
+pkg_check_modules(GPIOD REQUIRED libgpiod>=1.6)
+target_include_directories(linetrack_drivers PRIVATE ${GPIOD_INCLUDE_DIRS}
+  ${CMAKE_SOURCE_DIR}/rt/include)
+target_link_libraries(linetrack_drivers PRIVATE -l:libgpiod.a Threads::Threads)

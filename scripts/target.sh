@@ -11,7 +11,7 @@ out="${1:-build/target-out}"
 cache=build/target-cache
 mkdir -p "$cache" "$out"
 scripts/build.sh release >/dev/null
-cmake --build build/release --target linetrack linetrack-drivesim >/dev/null
+cmake --build build/release --target linetrack linetrack-drivesim linetrack-gpio-peer >/dev/null
 
 # Kernel: the current PREEMPT_RT image of the release (cached).
 kpkg=$(apt-cache depends linux-image-rt-amd64 2>/dev/null | awk '/Depends: linux-image-[0-9]/ {print $2; exit}')
@@ -27,6 +27,25 @@ if [[ ! -f "$kdir/boot/vmlinuz-$kver" ]]; then
 fi
 mods="$kdir/lib/modules/$kver/kernel"
 
+# gpio-sim is not in Debian's kernels: built out of tree from Debian's own kernel source
+# (linux-source-6.1) against the RT kernel's headers, once (cached). irq_sim becomes a module of
+# its own; its irq_to_desc() is not exported, generic_handle_irq() does the same.
+gsim="$cache/gpio-sim/$kver"
+if [[ ! -f "$gsim/gpio-sim.ko" || ! -f "$gsim/irq_sim.ko" ]]; then
+  rm -rf "$gsim" && mkdir -p "$gsim/src"
+  src=$(ls /usr/src/linux-source-6.1.tar.xz)
+  tar -xJf "$src" -C "$gsim/src" --wildcards --strip-components=1 \
+    '*/drivers/gpio/gpio-sim.c' '*/drivers/gpio/gpiolib.h' '*/kernel/irq/irq_sim.c'
+  cp "$gsim/src/drivers/gpio/gpio-sim.c" "$gsim/src/drivers/gpio/gpiolib.h" "$gsim/"
+  sed -e 's/handle_simple_irq(irq_to_desc(irqnum))/generic_handle_irq(irqnum)/' \
+    "$gsim/src/kernel/irq/irq_sim.c" >"$gsim/irq_sim.c"
+  grep -q 'generic_handle_irq(irqnum)' "$gsim/irq_sim.c" || { echo "target: irq_sim.c patch failed"; exit 1; }
+  printf '\n#include <linux/module.h>\nMODULE_LICENSE("GPL");\n' >>"$gsim/irq_sim.c"
+  printf 'obj-m += irq_sim.o gpio-sim.o\n' >"$gsim/Kbuild"
+  make -C "/usr/src/linux-headers-$kver" M="$(cd "$gsim" && pwd)" modules >"$gsim/build.log" 2>&1 ||
+    { tail -20 "$gsim/build.log"; echo "target: building gpio-sim failed"; exit 1; }
+fi
+
 # Initramfs.
 ird=$(mktemp -d)
 trap 'rm -rf "$ird"' EXIT
@@ -40,15 +59,18 @@ copy_bin() {  # binary and the libraries ldd lists
   done
 }
 for b in build/release/firmware/linetrack build/release/firmware/linetrack-drivesim \
+  build/release/tests/linetrack-gpio-peer \
   "$(command -v ip)" "$(command -v candump)" "$(command -v cansend)"; do
   copy_bin "$b"
 done
 mkdir -p "$ird/lib64" && cp -L /lib64/ld-linux-x86-64.so.2 "$ird/lib64/"
 for m in net/can/can.ko net/can/can-raw.ko drivers/net/can/dev/can-dev.ko drivers/net/can/vcan.ko \
   drivers/virtio/virtio.ko drivers/virtio/virtio_ring.ko drivers/virtio/virtio_pci_modern_dev.ko \
-  drivers/virtio/virtio_pci_legacy_dev.ko drivers/virtio/virtio_pci.ko drivers/block/virtio_blk.ko; do
+  drivers/virtio/virtio_pci_legacy_dev.ko drivers/virtio/virtio_pci.ko drivers/block/virtio_blk.ko \
+  fs/configfs/configfs.ko; do
   cp "$mods/$m" "$ird/lib/modules/"
 done
+cp "$gsim/irq_sim.ko" "$gsim/gpio-sim.ko" "$ird/lib/modules/"
 cp -r config/sim-paper.yaml config/sim-fast.yaml config/feedforward "$ird/cfg/"
 cp tests/target/guest-tests.sh "$ird/tests/"
 cat >"$ird/init" <<'INIT'
@@ -60,7 +82,8 @@ mount -t sysfs sys /sys
 mount -t devtmpfs dev /dev
 mount -t tmpfs tmp /tmp
 for m in can can-raw can-dev vcan virtio_ring virtio virtio_pci_modern_dev virtio_pci_legacy_dev \
-  virtio_pci virtio_blk; do insmod /lib/modules/$m.ko; done
+  virtio_pci virtio_blk configfs irq_sim gpio-sim; do insmod /lib/modules/$m.ko; done
+mount -t configfs none /sys/kernel/config
 ip link set lo up
 ip link add dev vcan0 type vcan && ip link set vcan0 up
 echo TARGET-BOOTED

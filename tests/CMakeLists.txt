@@ -13,7 +13,8 @@ endfunction()
 linetrack_test(control_tests control/kinematics_test.cpp control/setpoint_limiter_test.cpp
   control/feedforward_test.cpp control/camera_module_test.cpp)
 linetrack_test(vision_tests vision/line_extractor_test.cpp)
-linetrack_test(drivers_tests drivers/sim_cell_test.cpp drivers/mcap_test.cpp drivers/canopen_test.cpp)
+linetrack_test(drivers_tests drivers/sim_cell_test.cpp drivers/mcap_test.cpp drivers/canopen_test.cpp
+  drivers/trigger_test.cpp)
 linetrack_test(rt_cycle_allocation_test rt/cycle_allocation_test.cpp)
 linetrack_test(firmware_tests firmware/config_test.cpp firmware/run_test.cpp)
 add_dependencies(firmware_tests linetrack)
@@ -31,6 +32,9 @@ add_dependencies(firmware_recording_tests linetrack)
 # The emulated PREEMPT_RT target (QEMU): CANopen over vcan0 against the drive simulator, the
 # capture decoded by tshark. Label `target`; scripts/test.sh runs it alone (TCG timing suffers
 # from parallel load).
+# The trigger test's peer on gpio-sim (sysfs only), run inside the target.
+add_executable(linetrack-gpio-peer target/gpio_peer.cpp)
+target_link_libraries(linetrack-gpio-peer PRIVATE linetrack_warnings)
 if(CMAKE_BUILD_TYPE STREQUAL "Release")
   add_test(NAME target.emulated_rt
     COMMAND ${PROJECT_SOURCE_DIR}/scripts/target.sh ${CMAKE_BINARY_DIR}/target-out)

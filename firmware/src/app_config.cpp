@@ -131,6 +131,36 @@ AppConfig read_schema(ConfigReader& r) {
   ex.max_width_px = r.number("vision.max_width_px", kPositive, 25.0);
   ex.edge_margin_px = r.number("vision.edge_margin_px", {0.0, 20.0}, 3.0);
 
+  {
+    // Trigger
+    const auto ns = [](double s) {
+      return std::chrono::nanoseconds(static_cast<std::int64_t>(std::llround(s * 1e9)));
+    };
+    const std::string kind = r.string("trigger.driver", std::string("sim"));
+    if (kind == "gpiod") {
+      c.trigger.kind = TriggerKind::kGpiod;
+    } else if (kind != "sim" && r.strict()) {
+      r.out_of_range("trigger.driver", "'" + kind + "' is not one of: sim, gpiod");
+    }
+    auto& g = c.trigger.gpiod;
+    g.chip = r.string("trigger.chip", std::string("gpiochip0"));
+    g.output_line = static_cast<unsigned>(r.integer("trigger.output_line", 0, 511, 0));
+    g.pulse_width = ns(r.number("trigger.pulse_width_s", {1e-6, 0.5}, 0.001));
+    g.offset = ns(r.number("trigger.offset_s", {0.0, 1.0}, 0.0));
+    g.strobe_line = static_cast<int>(r.integer("trigger.strobe_line", -1, 511, -1));
+    g.strobe_window = ns(r.number("trigger.strobe_window_s", {1e-5, 1.0}, 0.010));
+    g.edge_delivery = ns(r.number("trigger.edge_delivery_s", {0.0, 1.0}, 0.005));
+    g.priority = static_cast<int>(r.integer("trigger.priority", 0, 99, 85));
+    auto& sm = c.trigger.sim;
+    sm.offset = g.offset;
+    sm.strobe_wired = r.boolean("trigger.sim.strobe_wired", true);
+    sm.strobe_window = g.strobe_window;
+    sm.strobe_delay = ns(r.number("trigger.sim.strobe_delay_s", {0.0, 1.0}, 0.0015));
+    sm.strobe_jitter = ns(r.number("trigger.sim.strobe_jitter_s", {0.0, 0.1}, 0.0001));
+    sm.missing_every =
+        static_cast<std::uint64_t>(r.integer("trigger.sim.missing_every", 0, 1000000, 0));
+    sm.extra_every = static_cast<std::uint64_t>(r.integer("trigger.sim.extra_every", 0, 1000000, 0));
+  }
   // Control
   c.cycle.feedforward_enabled = r.boolean("control.feedforward", true);
   c.feedforward_file = r.string("control.feedforward_file");
@@ -309,6 +339,19 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
   }
   if (c.identify.min_frequency_hz >= c.identify.max_frequency_hz) {
     r.inconsistent("identify.min_frequency_hz", "must be below identify.max_frequency_hz");
+  }
+  if (c.trigger.gpiod.pulse_width >= c.cycle.period) {
+    r.inconsistent("trigger.pulse_width_s", "must be shorter than loop.period_s");
+  }
+  if (c.trigger.gpiod.offset >= c.cycle.period) {
+    r.inconsistent("trigger.offset_s", "must be shorter than loop.period_s");
+  }
+  if (c.trigger.gpiod.strobe_window >= c.cycle.period) {
+    r.inconsistent("trigger.strobe_window_s", "must be shorter than loop.period_s");
+  }
+  if (c.trigger.sim.strobe_delay + c.trigger.sim.strobe_jitter >= c.trigger.gpiod.strobe_window) {
+    r.inconsistent("trigger.sim.strobe_delay_s", "plus the jitter must lie inside "
+                                                 "trigger.strobe_window_s");
   }
   if (c.robot_interface == RobotInterfaceKind::kCanopen) {
     c.canopen.master.period = c.cycle.period;

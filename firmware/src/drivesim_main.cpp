@@ -121,29 +121,29 @@ int main(int argc, char** argv) {
     const linetrack::drivers::can::MonotonicClock clock;
     std::cerr << "linetrack-drivesim: six drives on "
               << (interface.empty() ? c.canopen.interface : interface) << "\n";
-    // Stalls of this process (an iteration far longer than the 1 ms receive timeout) are
-    // counted: a late reply is then this simulator's, not the master's.
-    const std::chrono::nanoseconds stall_threshold = std::chrono::milliseconds(5);
-    std::uint64_t stalls = 0;
+    // Replies later than half a period after the SYNC's arrival (its kernel stamp) are this
+    // simulator's own lateness (e.g. an emulator stall), not the master's: counted and reported.
+    const auto late_after = std::chrono::nanoseconds(
+        static_cast<std::int64_t>(c.cycle.period.count() / 2));
+    std::uint64_t late_replies = 0;
     std::chrono::nanoseconds longest{0};
-    std::chrono::nanoseconds last = clock.now();
     while (!g_stop.load()) {
       linetrack::drivers::can::CanFrame f;
       if (bus.receive_rt(f, std::chrono::milliseconds(1))) {
         sim.handle(f);
+        if (!f.error && f.id == co::kSync && sim.syncs() > 1) {
+          const std::chrono::nanoseconds latency = clock.now() - f.stamp;
+          late_replies += latency > late_after ? 1 : 0;
+          longest = std::max(longest, latency);
+        }
       }
-      const std::chrono::nanoseconds now = clock.now();
-      sim.poll(now);
-      if (sim.syncs() > 0) {
-        stalls += now - last > stall_threshold ? 1 : 0;
-        longest = std::max(longest, now - last);
-      }
-      last = now;
+      sim.poll(clock.now());
     }
     std::cerr << "linetrack-drivesim: " << sim.syncs() << " SYNCs, " << sim.held_periods()
               << " periods without SYNC, " << sim.setpoint_violations()
-              << " setpoint limit violations, " << stalls << " stalls > 5 ms (longest "
-              << static_cast<double>(longest.count()) * 1e-6 << " ms);";
+              << " setpoint limit violations, " << late_replies
+              << " late replies (longest " << static_cast<double>(longest.count()) * 1e-6
+              << " ms after the SYNC);";
     for (std::size_t j = 0; j < 6; ++j) {
       std::cerr << " node " << int(dc.node_ids[j]) << " " << co::to_string(sim.state(j)) << ";";
     }

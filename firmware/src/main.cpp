@@ -13,6 +13,7 @@
 #include "linetrack/firmware/experiment.hpp"
 #include "linetrack/firmware/recording.hpp"
 #include "linetrack/firmware/replay.hpp"
+#include "linetrack/firmware/trigger_test.hpp"
 #include "linetrack/firmware/sim_job.hpp"
 #include "linetrack/firmware/sim_session.hpp"
 
@@ -98,7 +99,38 @@ int main(int argc, char** argv) {
   fix_cmd->add_option("file", fix_file, "damaged recording")->required();
   fix_cmd->add_option("--out", fix_out, "output (default: FILE with .fixed.mcap)");
 
+  std::size_t trigger_count = 100;
+  CLI::App* trigger_cmd = app.add_subcommand(
+      "trigger-test", "fire N triggers and report trigger, strobe and association timing");
+  trigger_cmd->add_option("-c,--config", config_file, "cell configuration (YAML)")->required();
+  trigger_cmd->add_option("--set", overrides, "override a key: key.path=value");
+  trigger_cmd->add_option("--count", trigger_count, "pulses to fire (default 100)")
+      ->check(CLI::Range(std::size_t{1}, std::size_t{1000000}));
+  trigger_cmd->add_flag("--json", json, "print the report as one JSON object");
+
   CLI11_PARSE(app, argc, argv);
+
+  if (trigger_cmd->parsed()) {
+    try {
+      const AppConfig c = load_app_config(config_file, overrides);
+      const TriggerTestReport r = run_trigger_test(c, trigger_count);
+      if (json) {
+        print_trigger_test_json(std::cout, r);
+      } else {
+        print_trigger_test_text(std::cout, r);
+      }
+      return 0;
+    } catch (const ConfigError& e) {
+      std::cerr << "linetrack: error: " << e.what() << "\n";
+      return kExitConfig;
+    } catch (const linetrack::drivers::TriggerError& e) {
+      std::cerr << "linetrack: error: " << e.what() << "\n";
+      return kExitConfig;
+    } catch (const std::exception& e) {
+      std::cerr << "linetrack: error: " << e.what() << "\n";
+      return 1;
+    }
+  }
 
   if (replay_cmd->parsed()) {
     try {

@@ -8,12 +8,19 @@ kernel_rt=$(cat /sys/kernel/realtime 2>/dev/null || echo 0)
 result kernel "$([ "$kernel_rt" = 1 ] && echo PASS || echo FAIL)" "realtime=$kernel_rt $(uname -r)"
 
 # TCG is no real-time machine: a guest stall (host load, translation) can skip a slot of the
-# loop or delay the drive simulator. Such an attempt is marked "disturbed" by the loop's own
-# overrun count or the simulator's stall count and repeated (at most 3 times); every criterion
-# is judged on the last attempt, and a disturbed last attempt fails.
+# loop or delay the drive simulator. An attempt that shows such a disturbance (the loop's own
+# overrun count, the simulator's late replies) *and* a symptom it can cause (limit violations in
+# what the drives followed, for the closed loop also missed TPDOs) is repeated, at most 3 times;
+# every criterion is judged on the last attempt.
 disturbed() {  # loop json, drivesim stderr
-  grep -q '"skipped_slots":0,' "$1" && grep -q ' 0 stalls > 5 ms' "$2" && return 1
+  grep -q '"skipped_slots":0,' "$1" && grep -q ' 0 late replies' "$2" && return 1
   return 0
+}
+retry() {  # loop json, drivesim stderr, [also on missed TPDOs]
+  disturbed "$1" "$2" || return 1
+  grep -q ' 0 setpoint limit violations' "$2" || return 0
+  [ -n "$3" ] && grep -q '"tpdo_missed":[1-9]' "$1" && return 0
+  return 1
 }
 
 # 1. Closed loop over vcan0: the CANopen master in `linetrack run` against the drive simulator
@@ -37,7 +44,7 @@ while :; do
   kill $sim $dump 2>/dev/null
   wait $sim 2>/dev/null
   wait $dump 2>/dev/null
-  disturbed /tmp/canopen.json /tmp/drivesim.err || break
+  retry /tmp/canopen.json /tmp/drivesim.err tpdo || break
   echo "TARGET-ATTEMPT closed_loop $attempt disturbed: $(tail -1 /tmp/drivesim.err)"
   [ $attempt -ge 3 ] && break
 done
@@ -70,7 +77,7 @@ fault_run() {  # name, drivesim options, [command run meanwhile]
     kill $ds 2>/dev/null
     wait $ds 2>/dev/null
     ip link set vcan0 up
-    disturbed /tmp/f-$1.json /tmp/ds-$1.err || break
+    retry /tmp/f-$1.json /tmp/ds-$1.err || break
     echo "TARGET-ATTEMPT $1 $a disturbed: $(tail -1 /tmp/ds-$1.err)"
     [ $a -ge 3 ] && break
   done
@@ -83,10 +90,35 @@ fault_run emcy "--emcy 5,60,0x2310"
 fault_run heartbeat "--heartbeat-off 6,60"
 # The link goes down after the 60th SYNC on the bus.
 fault_run busoff "" "candump -n 60 vcan0,080:7FF >/dev/null; ip link set vcan0 down"
+# 4. The trigger on gpio-sim: `linetrack trigger-test` with the libgpiod driver fires 200 pulses
+#    on line 0 and reads strobe edges on line 1; the peer (sysfs only) watches line 0 and answers
+#    each pulse with an edge 2 ms later, except pulses 10, 25 and 40. The host compares.
+g=/sys/kernel/config/gpio-sim/lt
+if mkdir $g $g/bank0 && echo 8 >$g/bank0/num_lines && echo 1 >$g/live; then
+  chip=$(cat $g/bank0/chip_name)
+  simdir=/sys/devices/platform/$(cat $g/dev_name)/$chip
+  linetrack-gpio-peer $simdir 0 1 2000 7 10,25,40 >/tmp/peer.txt 2>/tmp/peer.err &
+  peer=$!
+  sleep 0.5
+  linetrack trigger-test -c $cfg --set trigger.driver=gpiod --set trigger.chip=$chip \
+    --set trigger.output_line=0 --set trigger.strobe_line=1 --set trigger.pulse_width_s=0.005 \
+    --set trigger.strobe_window_s=0.010 --count 200 --json >/tmp/trigger.json 2>/tmp/trigger.err
+  rc=$?
+  wait $peer
+  echo "TARGET-FILE trigger.err $(tr '\n' ' ' </tmp/trigger.err) $(tr '\n' ' ' </tmp/peer.err)"
+  result trigger "$([ $rc = 0 ] && echo PASS || echo FAIL)" "trigger-test exit=$rc, chip $chip"
+  # A bad line is refused by name, nothing started.
+  linetrack trigger-test -c $cfg --set trigger.driver=gpiod --set trigger.chip=$chip \
+    --set trigger.output_line=9 --count 1 >/dev/null 2>/tmp/trigger-bad.err
+  echo "TARGET-FILE trigger-bad $? $(cat /tmp/trigger-bad.err)"
+else
+  result trigger FAIL "cannot create the gpio-sim chip"
+fi
+
 log=$(ls /tmp/candump.log 2>/dev/null | head -1)
 if [ -n "$log" ]; then
   # Too large for the serial console: a tar on the virtio disk the host reads back.
-  if tar -cf /dev/vda -C /tmp candump.log canopen.json sim.json && sync; then
+  if tar -cf /dev/vda -C /tmp candump.log canopen.json sim.json trigger.json peer.txt && sync; then
     result capture PASS "$(wc -l </tmp/candump.log) frames"
   else
     result capture FAIL "cannot write the results disk /dev/vda"

@@ -18,12 +18,6 @@
 
 namespace linetrack::drivers::can {
 
-std::chrono::nanoseconds MonotonicClock::now() const noexcept {
-  timespec ts{};
-  clock_gettime(CLOCK_MONOTONIC, &ts);
-  return std::chrono::seconds(ts.tv_sec) + std::chrono::nanoseconds(ts.tv_nsec);
-}
-
 SocketCanBus::SocketCanBus(const std::string& interface, const std::vector<CanFilter>& filters)
     : interface_(interface) {
   fd_ = ::socket(PF_CAN, SOCK_RAW | SOCK_NONBLOCK | SOCK_CLOEXEC, CAN_RAW);

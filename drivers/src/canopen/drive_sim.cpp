@@ -312,22 +312,20 @@ void DriveSimulator::handle(const CanFrame& f) {
     return;
   }
   if (f.id == kSync) {
-    // The drives lock their cycle to SYNC; when SYNCs stay away (the master skipped slots) their
-    // own clock goes on, holding the last target. A SYNC counts as missing only when the next
-    // one is at least 0.75 periods beyond its slot, so reception jitter never adds periods.
+    // The drives lock their cycle to SYNC. Each SYNC restarts a drive's own period timer; when
+    // it runs out (one period plus 95 % tolerance) with no SYNC, the drive runs a period on its
+    // own, holding the last target (the master skipped a slot). A SYNC that is merely late
+    // (wake-up latency) never adds periods.
     if (f.stamp.count() > 0 && !nodes_.empty()) {
-      if (anchor_.count() == 0) {
-        anchor_ = f.stamp;
-        anchor_count_ = syncs_ + held_periods_;
-      }
       const double period_ns = nodes_.front()->dyn_period * 1e9;
-      const auto due = static_cast<std::int64_t>(
-          std::floor(static_cast<double>((f.stamp - anchor_).count()) / period_ns + 0.25));
-      std::int64_t missing =
-          due - static_cast<std::int64_t>(syncs_ + held_periods_ - anchor_count_);
-      for (missing = std::min<std::int64_t>(missing, 50); missing > 0; --missing) {
-        advance_held();
+      if (last_sync_.count() > 0) {
+        const double gap = static_cast<double>((f.stamp - last_sync_).count()) / period_ns;
+        auto missing = static_cast<std::int64_t>(std::floor(gap - 0.95));
+        for (missing = std::min<std::int64_t>(missing, 50); missing > 0; --missing) {
+          advance_held();
+        }
       }
+      last_sync_ = f.stamp;
     }
     on_sync();
     return;

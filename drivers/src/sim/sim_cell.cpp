@@ -70,23 +70,6 @@ class SimCell::CameraImpl final : public Camera {
   SimCell& cell_;
 };
 
-class SimCell::TriggerImpl final : public Trigger {
- public:
-  explicit TriggerImpl(SimCell& cell) : cell_(cell) {}
-  DriverStatus poll_edge_rt(std::chrono::nanoseconds& stamp) noexcept override {
-    // The sim fires one trigger per cycle, at the cycle's joint sample instant.
-    if (cell_.trigger_polled_tick_ >= cell_.tick_) {
-      return DriverStatus::kNoData;
-    }
-    cell_.trigger_polled_tick_ = cell_.tick_;
-    stamp = cell_.epoch_ + cell_.tick_ * cell_.config_.period;
-    return DriverStatus::kOk;
-  }
-
- private:
-  SimCell& cell_;
-};
-
 SimCell::SimCell(const SimCellConfig& config, const control::JointVector& initial_joints)
     : config_(config),
       kinematics_(config.dh),
@@ -94,8 +77,7 @@ SimCell::SimCell(const SimCellConfig& config, const control::JointVector& initia
       renderer_(curve_, config.intrinsics, config.render),
       encoder_rng_(config.seed ^ 0xE1C0DE5EEDULL),
       robot_(std::make_unique<Robot>(*this)),
-      camera_(std::make_unique<CameraImpl>(*this)),
-      trigger_(std::make_unique<TriggerImpl>(*this)) {
+      camera_(std::make_unique<CameraImpl>(*this)) {
   flange_to_camera_true_ =
       config_.mount.flange_to_camera *
       Eigen::AngleAxisd(config_.truth.optical_axis_rotation_rad, control::Vec3::UnitZ());
@@ -126,7 +108,6 @@ SimCell::~SimCell() = default;
 
 RobotInterface& SimCell::robot() noexcept { return *robot_; }
 Camera& SimCell::camera() noexcept { return *camera_; }
-Trigger& SimCell::trigger() noexcept { return *trigger_; }
 
 void SimCell::reseed(std::uint64_t seed) {
   config_.seed = seed;
@@ -151,7 +132,6 @@ void SimCell::restart(const control::JointVector& q) noexcept {
   setpoint_this_cycle_ = false;
   frame_taken_tick_ = -1;
   last_frame_offered_ = -1;
-  trigger_polled_tick_ = -1;
   stats_ = SimCellStats{};
 }
 

@@ -29,12 +29,4 @@ class Camera {
   virtual std::span<const std::uint8_t> row_rt(int row) noexcept = 0;
 };
 
-/// Hardware trigger: edges (trigger outputs or strobe inputs) stamped on CLOCK_MONOTONIC.
-class Trigger {
- public:
-  virtual ~Trigger() = default;
-  /// Oldest edge not yet taken; kNoData when there is none. RT-safe.
-  virtual DriverStatus poll_edge_rt(std::chrono::nanoseconds& stamp) noexcept = 0;
-};
-
 }  // namespace linetrack::drivers

@@ -14,6 +14,8 @@
 #include "linetrack/control/test_motion.hpp"
 #include "linetrack/drivers/canopen/cia402_master.hpp"
 #include "linetrack/drivers/sim/sim_cell.hpp"
+#include "linetrack/drivers/trigger/gpiod_trigger.hpp"
+#include "linetrack/drivers/trigger/sim_trigger.hpp"
 #include "linetrack/firmware/config_reader.hpp"
 #include "linetrack/rt/cycle.hpp"
 #include "linetrack/rt/executive.hpp"
@@ -57,6 +59,14 @@ struct CanopenConfig {
   drivers::canopen::MasterConfig master;
 };
 
+/// The hardware trigger (`trigger.*`): GPIO through libgpiod, or simulated.
+enum class TriggerKind : std::uint8_t { kSim, kGpiod };
+struct TriggerConfig {
+  TriggerKind kind = TriggerKind::kSim;
+  drivers::GpiodTriggerConfig gpiod;
+  drivers::SimTriggerConfig sim;
+};
+
 struct AppConfig {
   std::string file;
   rt::ExecutiveConfig executive;  ///< the loop on the wall clock (`run --realtime`)
@@ -65,6 +75,7 @@ struct AppConfig {
   control::JointVector home_joints = control::JointVector::Zero();
   RobotInterfaceKind robot_interface = RobotInterfaceKind::kSim;
   CanopenConfig canopen;
+  TriggerConfig trigger;
   drivers::sim::SimCellConfig sim;
   IdentifyConfig identify;
   AdaptConfig adapt;

@@ -8,6 +8,8 @@
 #include <chrono>
 #include <cstdint>
 
+#include "linetrack/drivers/clock.hpp"
+
 namespace linetrack::drivers::can {
 
 struct CanFrame {
@@ -19,18 +21,9 @@ struct CanFrame {
   std::chrono::nanoseconds stamp{0};
 };
 
-/// Time source of the CAN drivers (CLOCK_MONOTONIC in production, a manual clock in tests).
-class Clock {
- public:
-  virtual ~Clock() = default;
-  [[nodiscard]] virtual std::chrono::nanoseconds now() const noexcept = 0;
-};
-
-/// CLOCK_MONOTONIC.
-class MonotonicClock final : public Clock {
- public:
-  [[nodiscard]] std::chrono::nanoseconds now() const noexcept override;
-};
+/// The CAN drivers' time source (CLOCK_MONOTONIC in production, a manual clock in tests).
+using drivers::Clock;
+using drivers::MonotonicClock;
 
 class CanBus {
  public:

@@ -83,8 +83,7 @@ class DriveSimulator {
   std::uint64_t syncs_ = 0;
   std::uint64_t held_periods_ = 0;
   std::uint64_t violations_ = 0;
-  std::chrono::nanoseconds anchor_{0};  // first SYNC's stamp
-  std::uint64_t anchor_count_ = 0;
+  std::chrono::nanoseconds last_sync_{0};  // receive stamp of the last SYNC
 };
 
 }  // namespace linetrack::drivers::canopen

@@ -70,7 +70,6 @@ class SimCell {
 
   RobotInterface& robot() noexcept;
   Camera& camera() noexcept;
-  Trigger& trigger() noexcept;
 
   /// Image and encoder noise from another seed from the next restart on (setup time).
   void reseed(std::uint64_t seed);
@@ -79,7 +78,7 @@ class SimCell {
   /// Integrates one period with the setpoint of this cycle. RT-safe.
   void advance_rt() noexcept;
 
-  /// Stamps the cell reports (joint samples, trigger stamps and edges) are @p epoch plus the
+  /// Stamps the cell reports (joint samples, trigger stamps) are @p epoch plus the
   /// cell's own tick x period: on the wall clock, the executive's start on CLOCK_MONOTONIC.
   void set_epoch(std::chrono::nanoseconds epoch) noexcept { epoch_ = epoch; }
   /// An external robot (e.g. drives over CANopen) moves the arm: the cell integrates nothing and
@@ -108,7 +107,6 @@ class SimCell {
  private:
   class Robot;
   class CameraImpl;
-  class TriggerImpl;
   struct Sample {
     std::chrono::nanoseconds stamp{0};
     control::JointVector q = control::JointVector::Zero();
@@ -148,12 +146,10 @@ class SimCell {
   std::uint64_t frame_id_ = 0;
   std::int64_t frame_taken_tick_ = -1;
   std::int64_t last_frame_offered_ = -1;
-  std::int64_t trigger_polled_tick_ = -1;
 
   SimCellStats stats_;
   std::unique_ptr<Robot> robot_;
   std::unique_ptr<CameraImpl> camera_;
-  std::unique_ptr<TriggerImpl> trigger_;
 };
 
 }  // namespace linetrack::drivers::sim

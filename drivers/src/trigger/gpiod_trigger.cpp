@@ -1,0 +1,197 @@
+#include "linetrack/drivers/trigger/gpiod_trigger.hpp"
+
+#include <gpiod.h>
+#include <pthread.h>
+#include <sched.h>
+#include <time.h>
+
+#include <atomic>
+#include <cerrno>
+#include <cstring>
+#include <thread>
+
+#include "linetrack/drivers/clock.hpp"
+#include "linetrack/rt/spsc_ring.hpp"
+
+namespace linetrack::drivers {
+namespace {
+
+timespec to_timespec(std::chrono::nanoseconds t) noexcept {
+  return timespec{static_cast<time_t>(t.count() / 1'000'000'000),
+                  static_cast<long>(t.count() % 1'000'000'000)};
+}
+
+void sleep_until(std::chrono::nanoseconds t) noexcept {
+  const timespec ts = to_timespec(t);
+  while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
+  }
+}
+
+// Plain integers (ns on CLOCK_MONOTONIC): the ring needs nothrow default construction.
+struct Pulse {
+  std::int64_t tick = 0;
+  std::int64_t planned_ns = 0;
+  std::int64_t fired_ns = 0;
+  bool late = false;
+};
+
+}  // namespace
+
+struct GpiodTrigger::Impl {
+  GpiodTriggerConfig config;
+  gpiod_chip* chip = nullptr;
+  gpiod_line* out = nullptr;
+  gpiod_line* strobe = nullptr;
+  std::atomic<bool> stop{false};
+  std::thread pulser;
+  std::thread edges;
+  rt::SpscRing<Pulse, 64> pulse_ring;
+  rt::SpscRing<std::int64_t, 64> edge_ring;
+  std::atomic<std::uint64_t> ring_full{0};
+  EdgeAssociator associator;
+  MonotonicClock clock;
+
+  explicit Impl(const GpiodTriggerConfig& c)
+      : config(c),
+        associator(EdgeAssociator::Config{c.strobe_line >= 0, std::chrono::nanoseconds(0),
+                                          c.strobe_window, c.edge_delivery}) {}
+
+  void pulse_loop(std::chrono::nanoseconds epoch, std::chrono::nanoseconds period) {
+    if (config.priority > 0) {
+      sched_param sp{};
+      sp.sched_priority = config.priority;
+      (void)pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp);  // best effort, reported
+    }
+    std::int64_t k = 0;
+    while (!stop.load(std::memory_order_relaxed)) {
+      const std::chrono::nanoseconds planned = epoch + k * period + config.offset;
+      sleep_until(planned);
+      if (stop.load(std::memory_order_relaxed)) {
+        break;
+      }
+      (void)gpiod_line_set_value(out, 1);
+      const std::chrono::nanoseconds fired = clock.now();
+      const bool late = fired - planned > period;
+      if (!pulse_ring.try_push_rt(Pulse{k, planned.count(), fired.count(), late})) {
+        ring_full.fetch_add(1, std::memory_order_relaxed);
+      }
+      sleep_until(fired + config.pulse_width);
+      (void)gpiod_line_set_value(out, 0);
+      // After a stall: on to the next slot that has not begun (the grid stays epoch + k x T).
+      const std::int64_t next = (clock.now() - epoch - config.offset) / period + 1;
+      k = std::max(k + 1, next);
+    }
+  }
+
+  void edge_loop() {
+    while (!stop.load(std::memory_order_relaxed)) {
+      const timespec timeout{0, 100'000'000};  // to see stop within 0.1 s
+      const int r = gpiod_line_event_wait(strobe, &timeout);
+      if (r <= 0) {
+        continue;
+      }
+      gpiod_line_event ev{};
+      if (gpiod_line_event_read(strobe, &ev) == 0 && ev.event_type == GPIOD_LINE_EVENT_RISING_EDGE) {
+        // v1 uapi: the kernel stamps line events with ktime_get_ns(), CLOCK_MONOTONIC.
+        const std::chrono::nanoseconds t =
+            std::chrono::seconds(ev.ts.tv_sec) + std::chrono::nanoseconds(ev.ts.tv_nsec);
+        if (!edge_ring.try_push_rt(t.count())) {
+          ring_full.fetch_add(1, std::memory_order_relaxed);
+        }
+      }
+    }
+  }
+};
+
+GpiodTrigger::GpiodTrigger(const GpiodTriggerConfig& config)
+    : impl_(std::make_unique<Impl>(config)) {
+  Impl& m = *impl_;
+  const std::string where = "GPIO chip '" + config.chip + "'";
+  m.chip = gpiod_chip_open_lookup(config.chip.c_str());
+  if (m.chip == nullptr) {
+    throw TriggerError(where + ": cannot open (" + std::strerror(errno) + ")");
+  }
+  const auto request = [&](unsigned offset, bool output) -> gpiod_line* {
+    const std::string line = where + " line " + std::to_string(offset);
+    if (offset >= gpiod_chip_num_lines(m.chip)) {
+      throw TriggerError(line + ": the chip has " + std::to_string(gpiod_chip_num_lines(m.chip)) +
+                         " lines");
+    }
+    gpiod_line* l = gpiod_chip_get_line(m.chip, offset);
+    const int r = l == nullptr ? -1
+                  : output     ? gpiod_line_request_output(l, "linetrack-trigger", 0)
+                               : gpiod_line_request_rising_edge_events(l, "linetrack-strobe");
+    if (r != 0) {
+      throw TriggerError(line + ": cannot request it as " +
+                         (output ? "output" : "rising-edge input") + " (" + std::strerror(errno) +
+                         ")");
+    }
+    return l;
+  };
+  try {
+    m.out = request(config.output_line, true);
+    if (config.strobe_line >= 0) {
+      if (static_cast<unsigned>(config.strobe_line) == config.output_line) {
+        throw TriggerError(where + ": strobe line " + std::to_string(config.strobe_line) +
+                           " is the trigger output line");
+      }
+      m.strobe = request(static_cast<unsigned>(config.strobe_line), false);
+    }
+  } catch (...) {
+    gpiod_chip_close(m.chip);  // releases the lines requested so far
+    throw;
+  }
+}
+
+GpiodTrigger::~GpiodTrigger() {
+  stop();
+  gpiod_chip_close(impl_->chip);
+}
+
+void GpiodTrigger::start(std::chrono::nanoseconds epoch, std::chrono::nanoseconds period) {
+  stop();
+  Impl& m = *impl_;
+  m.stop = false;
+  m.associator.reset();
+  m.pulser = std::thread([&m, epoch, period] { m.pulse_loop(epoch, period); });
+  if (m.strobe != nullptr) {
+    m.edges = std::thread([&m] { m.edge_loop(); });
+  }
+}
+
+void GpiodTrigger::stop() {
+  Impl& m = *impl_;
+  m.stop = true;
+  if (m.pulser.joinable()) {
+    m.pulser.join();
+  }
+  if (m.edges.joinable()) {
+    m.edges.join();
+  }
+  (void)gpiod_line_set_value(m.out, 0);
+}
+
+DriverStatus GpiodTrigger::try_take_rt(TriggerEvent& event) noexcept {
+  Impl& m = *impl_;
+  Pulse p;
+  while (m.pulse_ring.try_pop(p)) {
+    if (p.late) {
+      m.associator.count_late_rt();
+    }
+    m.associator.add_pulse_rt(p.tick, std::chrono::nanoseconds(p.planned_ns),
+                              std::chrono::nanoseconds(p.fired_ns));
+  }
+  std::int64_t e = 0;
+  while (m.edge_ring.try_pop(e)) {
+    m.associator.add_edge_rt(std::chrono::nanoseconds(e));
+  }
+  return m.associator.try_take_rt(m.clock.now(), event) ? DriverStatus::kOk : DriverStatus::kNoData;
+}
+
+TriggerStats GpiodTrigger::stats() const noexcept {
+  TriggerStats s = impl_->associator.stats();
+  s.dropped += impl_->ring_full.load(std::memory_order_relaxed);
+  return s;
+}
+
+}  // namespace linetrack::drivers
