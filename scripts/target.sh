@@ -84,6 +84,9 @@ mount -t tmpfs tmp /tmp
 for m in can can-raw can-dev vcan virtio_ring virtio virtio_pci_modern_dev virtio_pci_legacy_dev \
   virtio_pci virtio_blk configfs irq_sim gpio-sim; do insmod /lib/modules/$m.ko; done
 mount -t configfs none /sys/kernel/config
+# Same addresses in every process: QEMU's translated code is then reused from one test process
+# to the next (TCG translates per address; a cold process is several times slower).
+echo 0 >/proc/sys/kernel/randomize_va_space
 ip link set lo up
 ip link add dev vcan0 type vcan && ip link set vcan0 up
 echo TARGET-BOOTED

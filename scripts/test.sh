@@ -7,10 +7,10 @@ scripts/setup.sh
 scripts/check-format.sh
 scripts/build.sh release
 scripts/check-tidy.sh
-# The emulated RT target (label target, scripts/target.sh) is not part of this run yet: under
-# QEMU TCG its closed-loop tracking still varies with host timing (see docs/target.md). Run it
-# alone with `ctest --preset release -L target`.
 ctest --preset release -j"$(nproc)" -LE target
+# The emulated PREEMPT_RT target (QEMU TCG, scripts/target.sh): CANopen over vcan0, the GPIO
+# trigger on gpio-sim. Alone, after the parallel tests: host load stalls the emulator.
+ctest --preset release -L target --output-on-failure
 if [[ "${LINETRACK_QUICK:-0}" != 1 ]]; then
   scripts/build.sh asan
   ctest --preset asan -j"$(nproc)" -LE target

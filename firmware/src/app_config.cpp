@@ -159,7 +159,8 @@ AppConfig read_schema(ConfigReader& r) {
     sm.strobe_jitter = ns(r.number("trigger.sim.strobe_jitter_s", {0.0, 0.1}, 0.0001));
     sm.missing_every =
         static_cast<std::uint64_t>(r.integer("trigger.sim.missing_every", 0, 1000000, 0));
-    sm.extra_every = static_cast<std::uint64_t>(r.integer("trigger.sim.extra_every", 0, 1000000, 0));
+    sm.extra_every =
+        static_cast<std::uint64_t>(r.integer("trigger.sim.extra_every", 0, 1000000, 0));
   }
   // Control
   c.cycle.feedforward_enabled = r.boolean("control.feedforward", true);
@@ -350,8 +351,9 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
     r.inconsistent("trigger.strobe_window_s", "must be shorter than loop.period_s");
   }
   if (c.trigger.sim.strobe_delay + c.trigger.sim.strobe_jitter >= c.trigger.gpiod.strobe_window) {
-    r.inconsistent("trigger.sim.strobe_delay_s", "plus the jitter must lie inside "
-                                                 "trigger.strobe_window_s");
+    r.inconsistent("trigger.sim.strobe_delay_s",
+                   "plus the jitter must lie inside "
+                   "trigger.strobe_window_s");
   }
   if (c.robot_interface == RobotInterfaceKind::kCanopen) {
     c.canopen.master.period = c.cycle.period;

@@ -123,8 +123,8 @@ int main(int argc, char** argv) {
               << (interface.empty() ? c.canopen.interface : interface) << "\n";
     // Replies later than half a period after the SYNC's arrival (its kernel stamp) are this
     // simulator's own lateness (e.g. an emulator stall), not the master's: counted and reported.
-    const auto late_after = std::chrono::nanoseconds(
-        static_cast<std::int64_t>(c.cycle.period.count() / 2));
+    const auto late_after =
+        std::chrono::nanoseconds(static_cast<std::int64_t>(c.cycle.period.count() / 2));
     std::uint64_t late_replies = 0;
     std::chrono::nanoseconds longest{0};
     while (!g_stop.load()) {
@@ -141,11 +141,13 @@ int main(int argc, char** argv) {
     }
     std::cerr << "linetrack-drivesim: " << sim.syncs() << " SYNCs, " << sim.held_periods()
               << " periods without SYNC, " << sim.setpoint_violations()
-              << " setpoint limit violations, " << late_replies
-              << " late replies (longest " << static_cast<double>(longest.count()) * 1e-6
-              << " ms after the SYNC);";
+              << " setpoint limit violations, " << late_replies << " late replies (longest "
+              << static_cast<double>(longest.count()) * 1e-6 << " ms after the SYNC);";
     for (std::size_t j = 0; j < 6; ++j) {
       std::cerr << " node " << int(dc.node_ids[j]) << " " << co::to_string(sim.state(j)) << ";";
+    }
+    for (const std::string& v : sim.violation_log()) {
+      std::cerr << " violation: " << v << ";";
     }
     std::cerr << "\n";
     return 0;

@@ -13,9 +13,9 @@
 #include "linetrack/firmware/experiment.hpp"
 #include "linetrack/firmware/recording.hpp"
 #include "linetrack/firmware/replay.hpp"
-#include "linetrack/firmware/trigger_test.hpp"
 #include "linetrack/firmware/sim_job.hpp"
 #include "linetrack/firmware/sim_session.hpp"
+#include "linetrack/firmware/trigger_test.hpp"
 
 namespace {
 constexpr int kExitConfig = 2;

@@ -23,7 +23,8 @@ LatencyStats stats_of(std::vector<double> us) {
   }
   std::sort(us.begin(), us.end());
   const auto at = [&](double q) {
-    return us[std::min(us.size() - 1, static_cast<std::size_t>(q * static_cast<double>(us.size())))];
+    return us[std::min(us.size() - 1,
+                       static_cast<std::size_t>(q * static_cast<double>(us.size())))];
   };
   s.p50_us = at(0.5);
   s.p99_us = at(0.99);
@@ -44,8 +45,8 @@ LatencyStats stats_of(std::vector<double> us) {
 double us_of(std::chrono::nanoseconds d) { return static_cast<double>(d.count()) * 1e-3; }
 
 nlohmann::json json_of(const LatencyStats& s) {
-  return {{"count", s.count},     {"p50_us", s.p50_us},   {"p99_us", s.p99_us},
-          {"max_us", s.max_us},   {"mean_us", s.mean_us}, {"stddev_us", s.stddev_us}};
+  return {{"count", s.count},   {"p50_us", s.p50_us},   {"p99_us", s.p99_us},
+          {"max_us", s.max_us}, {"mean_us", s.mean_us}, {"stddev_us", s.stddev_us}};
 }
 
 }  // namespace
@@ -99,8 +100,8 @@ TriggerTestReport run_trigger_test(const AppConfig& config, std::size_t count) {
 
 void print_trigger_test_text(std::ostream& os, const TriggerTestReport& r) {
   const auto line = [&](const char* name, const LatencyStats& s) {
-    os << "  " << name << ": p50 " << s.p50_us << " us, p99 " << s.p99_us << " us, max "
-       << s.max_us << " us, jitter (std) " << s.stddev_us << " us over " << s.count << "\n";
+    os << "  " << name << ": p50 " << s.p50_us << " us, p99 " << s.p99_us << " us, max " << s.max_us
+       << " us, jitter (std) " << s.stddev_us << " us over " << s.count << "\n";
   };
   os << "trigger-test: " << r.events.size() << " of " << r.requested << " pulses on " << r.driver
      << "\n";
@@ -132,22 +133,21 @@ void print_trigger_test_json(std::ostream& os, const TriggerTestReport& r) {
                       {"strobe_ns", e.has_strobe ? nlohmann::json(e.strobe.count()) : nullptr}});
   }
   const auto& s = r.stats;
-  nlohmann::json j = {
-      {"driver", r.driver},
-      {"requested", r.requested},
-      {"pulses", r.events.size()},
-      {"strobe_wired", r.strobe_wired},
-      {"pulse_lateness", json_of(r.pulse_lateness)},
-      {"trigger_to_strobe", json_of(r.trigger_to_strobe)},
-      {"offset_estimate_us", r.trigger_to_strobe.mean_us},
-      {"offset_spread_us", r.trigger_to_strobe.stddev_us},
-      {"edges", s.edges},
-      {"associated", s.associated},
-      {"missing_edges", s.missing_edges},
-      {"extra_edges", s.extra_edges},
-      {"late_pulses", s.late_pulses},
-      {"dropped", s.dropped},
-      {"events", events}};
+  nlohmann::json j = {{"driver", r.driver},
+                      {"requested", r.requested},
+                      {"pulses", r.events.size()},
+                      {"strobe_wired", r.strobe_wired},
+                      {"pulse_lateness", json_of(r.pulse_lateness)},
+                      {"trigger_to_strobe", json_of(r.trigger_to_strobe)},
+                      {"offset_estimate_us", r.trigger_to_strobe.mean_us},
+                      {"offset_spread_us", r.trigger_to_strobe.stddev_us},
+                      {"edges", s.edges},
+                      {"associated", s.associated},
+                      {"missing_edges", s.missing_edges},
+                      {"extra_edges", s.extra_edges},
+                      {"late_pulses", s.late_pulses},
+                      {"dropped", s.dropped},
+                      {"events", events}};
   os << j.dump() << "\n";
 }
 

@@ -79,6 +79,8 @@ struct Rig {
       dc.gear_ratio[j] = 1.0;
       dc.dynamics[j] = sim::JointDynamicsConfig{2, 5.0, 0.8};
       dc.initial_rad[j] = 0.1 * static_cast<double>(j) - 0.2;
+      dc.velocity_max[j] = 2.0;
+      dc.acceleration_max[j] = 12.0;
     }
     sim = std::make_unique<DriveSimulator>(bus.sim_end, dc);
     bus.sim = sim.get();
@@ -214,11 +216,15 @@ TEST(Cia402Master, OneMissedTpdoIsSurvivedThreeInARowStopTheRobotOnItsRamp) {
   }
   EXPECT_FALSE(r.master->faulted());
   EXPECT_EQ(r.master->stats().node[2].tpdo_missed, 1U);
-  // Moving at speed, then node 3 goes silent for good.
+  EXPECT_EQ(r.sim->setpoint_violations(), 0U);  // start-up and the survived TPDO included
+  // Moving at speed (reached at 10 rad/s^2), then node 3 goes silent for good.
+  double speed = 0.0;
   for (int k = 0; k < 200; ++k) {
-    q[1] += 0.004 * 0.5;  // 0.5 rad/s on joint 2
+    speed = std::min(0.5, speed + 10.0 * 0.004);
+    q[1] += 0.004 * speed;  // 0.5 rad/s on joint 2
     ASSERT_EQ(r.cycle(q), DriverStatus::kOk);
   }
+  EXPECT_EQ(r.sim->setpoint_violations(), 0U);
   const double v_before = r.sim->velocity_rad_s(1);
   EXPECT_GT(v_before, 0.4);
   r.sim->faults(2).drop_tpdo_from_sync = r.sim->syncs();
@@ -250,6 +256,8 @@ TEST(Cia402Master, OneMissedTpdoIsSurvivedThreeInARowStopTheRobotOnItsRamp) {
   // Braked, no jump: the velocity changes by at most the quick-stop ramp (8 rad/s^2) plus the
   // drive's own dynamics per cycle.
   EXPECT_LT(max_dv, 8.0 * 0.004 * 3.0);
+  // What the drives followed stayed inside the limits (the quick-stop ramp is 8 < 12 rad/s^2).
+  EXPECT_EQ(r.sim->setpoint_violations(), 0U);
 }
 
 TEST(Cia402Master, AnEmergencyIsAFaultReportedByName) {

@@ -1,13 +1,14 @@
 // The trigger's pulse/strobe pairing (shared by the GPIO and the simulated trigger) and the
 // simulated trigger's injected faults. The libgpiod driver itself runs in the emulated target
 // against gpio-sim (tests/target), the host kernel having no GPIO.
+#include "linetrack/drivers/trigger/trigger.hpp"
+
 #include <gtest/gtest.h>
 
 #include <chrono>
 #include <vector>
 
 #include "linetrack/drivers/trigger/sim_trigger.hpp"
-#include "linetrack/drivers/trigger/trigger.hpp"
 
 namespace linetrack::drivers {
 namespace {

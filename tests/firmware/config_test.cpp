@@ -240,7 +240,8 @@ TEST_F(ConfigTest, TriggerKeysAndRefusals) {
   const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
   EXPECT_THAT(error_of(p, {"trigger.driver=gpio"}), HasSubstr("'gpio' is not one of: sim, gpiod"));
   EXPECT_THAT(error_of(p, {"trigger.pulse_width_s=0.02"}), HasSubstr("trigger.pulse_width_s"));
-  EXPECT_THAT(error_of(p, {"trigger.strobe_window_s=0.001"}), HasSubstr("trigger.sim.strobe_delay_s"));
+  EXPECT_THAT(error_of(p, {"trigger.strobe_window_s=0.001"}),
+              HasSubstr("trigger.sim.strobe_delay_s"));
   EXPECT_THAT(error_of(p, {"trigger.strobe_line=-2"}), HasSubstr("trigger.strobe_line"));
   const AppConfig c = load_app_config(p, {"trigger.driver=gpiod", "trigger.chip=gpio-sim.0-node0",
                                           "trigger.strobe_line=3", "trigger.pulse_width_s=0.002"});
@@ -250,11 +251,10 @@ TEST_F(ConfigTest, TriggerKeysAndRefusals) {
   EXPECT_EQ(c.trigger.gpiod.pulse_width, std::chrono::milliseconds(2));
   // No GPIO chip here (the host kernel has no GPIO): refused by name with exit 2.
   const std::string err = (dir_ / "err.txt").string();
-  const int status =
-      std::system((std::string(LINETRACK_BINARY) + " trigger-test -c " + p +
-                   " --set trigger.driver=gpiod --set trigger.chip=nochip7 --count 3 >/dev/null 2>" +
-                   err)
-                      .c_str());
+  const int status = std::system(
+      (std::string(LINETRACK_BINARY) + " trigger-test -c " + p +
+       " --set trigger.driver=gpiod --set trigger.chip=nochip7 --count 3 >/dev/null 2>" + err)
+          .c_str());
   EXPECT_EQ(WIFEXITED(status) ? WEXITSTATUS(status) : -1, 2);
   EXPECT_THAT(read_file(err), HasSubstr("GPIO chip 'nochip7': cannot open"));
 }

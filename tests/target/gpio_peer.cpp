@@ -42,7 +42,8 @@ bool write_file(const std::string& path, const char* text) {
 
 int main(int argc, char** argv) {
   if (argc < 6) {
-    std::fprintf(stderr, "usage: %s SIMDIR OUT_LINE IN_LINE DELAY_US SECONDS [SKIP,...]\n", argv[0]);
+    std::fprintf(stderr, "usage: %s SIMDIR OUT_LINE IN_LINE DELAY_US SECONDS [SKIP,...]\n",
+                 argv[0]);
     return 2;
   }
   const std::string dir = argv[1];

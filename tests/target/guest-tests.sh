@@ -35,9 +35,10 @@ while :; do
   linetrack-drivesim --priority 90 -c $cfg 2>/tmp/drivesim.err &
   sim=$!
   sleep 1
-  # TCG is slow and jittery: the TPDOs get 80 % of the 20 ms period.
+  # TCG is slow and jittery: the TPDOs get 70 % of the 20 ms period (a missing one makes the
+  # cycle wait that long, and the rest of the cycle must still fit: 6 ms under TCG).
   linetrack run --realtime --require-rt -c $cfg --set robot.interface=canopen \
-    --set robot.canopen.tpdo_deadline_fraction=0.8 --duration 41 \
+    --set robot.canopen.tpdo_deadline_fraction=0.7 --duration 41 \
     --json >/tmp/canopen.json 2>/tmp/canopen.err
   rc=$?
   sleep 0.2
@@ -70,8 +71,12 @@ fault_run() {  # name, drivesim options, [command run meanwhile]
     ds=$!
     sleep 1
     [ -n "$3" ] && sh -c "$3" &
+    # A missed TPDO makes the cycle wait for the deadline, and the rest of the cycle must still
+    # fit before the next SYNC: under TCG that rest (the simulated camera renders in the loop
+    # thread) takes up to ~12 ms while the arm moves, so the TPDOs get 30 % here (the drive
+    # simulator answers within ~1.5 ms).
     linetrack run --realtime --require-rt -c $cfg --set robot.interface=canopen \
-      --set robot.canopen.tpdo_deadline_fraction=0.8 --duration 4 --json >/tmp/f-$1.json \
+      --set robot.canopen.tpdo_deadline_fraction=0.3 --duration 4 --json >/tmp/f-$1.json \
       2>/tmp/f-$1.err
     code=$?
     kill $ds 2>/dev/null

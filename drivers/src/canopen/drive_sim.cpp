@@ -202,8 +202,8 @@ void DriveSimulator::on_sync() {
       continue;
     }
     const DriveFaults& f = faults_[n.joint];
-    const bool was_enabled = n.drive == DriveState::kOperationEnabled ||
-                             n.drive == DriveState::kQuickStopActive;
+    const bool was_enabled =
+        n.drive == DriveState::kOperationEnabled || n.drive == DriveState::kQuickStopActive;
     if (syncs_ == f.emcy_at_sync) {
       (void)bus_.send_rt(emcy_frame(n.id, f.emcy_code, 0x03));
       n.drive = DriveState::kFault;
@@ -262,11 +262,20 @@ void DriveSimulator::follow(std::size_t joint, double setpoint) {
     const double amax = config_.acceleration_max[joint];
     const bool bad_v = vmax > 0.0 && std::abs(v) > vmax * (1.0 + 1e-6);
     const bool bad_a = amax > 0.0 && std::abs(v - n.last_velocity) / t > amax * (1.0 + 1e-6);
-    violations_ += (bad_v || bad_a) ? 1 : 0;
+    if (bad_v || bad_a) {
+      ++violations_;
+      if (violation_log_.size() < 4) {
+        violation_log_.push_back(
+            "node " + std::to_string(n.id) + " SYNC " + std::to_string(syncs_) + " (" +
+            std::to_string(held_periods_) + " held) v " + std::to_string(v) + " rad/s, a " +
+            std::to_string((v - n.last_velocity) / t) + " rad/s^2, state " + to_string(n.drive));
+      }
+    }
   }
+  // The first period after power-up starts from rest (the setpoint before it is unknown).
+  n.last_velocity = n.checked ? v : 0.0;
   n.checked = true;
   n.last_setpoint = setpoint;
-  n.last_velocity = v;
   n.dynamics.command(setpoint);
   n.dynamics.begin_cycle();
   for (std::size_t s = 0; s < config_.substeps; ++s) {

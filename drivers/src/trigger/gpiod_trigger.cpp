@@ -91,7 +91,8 @@ struct GpiodTrigger::Impl {
         continue;
       }
       gpiod_line_event ev{};
-      if (gpiod_line_event_read(strobe, &ev) == 0 && ev.event_type == GPIOD_LINE_EVENT_RISING_EDGE) {
+      if (gpiod_line_event_read(strobe, &ev) == 0 &&
+          ev.event_type == GPIOD_LINE_EVENT_RISING_EDGE) {
         // v1 uapi: the kernel stamps line events with ktime_get_ns(), CLOCK_MONOTONIC.
         const std::chrono::nanoseconds t =
             std::chrono::seconds(ev.ts.tv_sec) + std::chrono::nanoseconds(ev.ts.tv_nsec);

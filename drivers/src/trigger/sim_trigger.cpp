@@ -25,8 +25,8 @@ DriverStatus SimTrigger::try_take_rt(TriggerEvent& event) noexcept {
     const std::chrono::nanoseconds planned = epoch_ + k * period_ + config_.offset;
     associator_.add_pulse_rt(k, planned, planned);
     const auto n = static_cast<std::uint64_t>(k);
-    const bool missing = config_.missing_every > 0 && n % config_.missing_every ==
-                                                          config_.missing_every - 1;
+    const bool missing =
+        config_.missing_every > 0 && n % config_.missing_every == config_.missing_every - 1;
     if (config_.strobe_wired && !missing) {
       const auto j = config_.strobe_jitter.count();
       const std::int64_t jitter =

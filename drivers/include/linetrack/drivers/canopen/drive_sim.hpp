@@ -14,6 +14,7 @@
 #include <cstdint>
 #include <map>
 #include <memory>
+#include <string>
 #include <vector>
 
 #include "linetrack/drivers/can/can_bus.hpp"
@@ -68,6 +69,10 @@ class DriveSimulator {
   /// joint's velocity or acceleration limit, over all drives: what the drives saw, not the
   /// master's intent (a held period while moving counts).
   [[nodiscard]] std::uint64_t setpoint_violations() const noexcept { return violations_; }
+  /// The first few violations, described (node, SYNC, velocity, acceleration), for the report.
+  [[nodiscard]] const std::vector<std::string>& violation_log() const noexcept {
+    return violation_log_;
+  }
   /// SDO requests served, in order (index << 8 | sub), per node: the configuration sequence.
   [[nodiscard]] const std::vector<std::uint32_t>& sdo_log(std::size_t joint) const;
 
@@ -83,6 +88,7 @@ class DriveSimulator {
   std::uint64_t syncs_ = 0;
   std::uint64_t held_periods_ = 0;
   std::uint64_t violations_ = 0;
+  std::vector<std::string> violation_log_;
   std::chrono::nanoseconds last_sync_{0};  // receive stamp of the last SYNC
 };
 

@@ -17,11 +17,11 @@ namespace linetrack::drivers {
 
 /// One fired pulse and what came back for it.
 struct TriggerEvent {
-  std::int64_t tick = -1;                 ///< the slot it was fired for (0 = the first)
-  std::chrono::nanoseconds planned{0};    ///< epoch + tick x period + offset
-  std::chrono::nanoseconds fired{0};      ///< when the output line went high
-  bool has_strobe = false;                ///< a strobe edge was associated
-  std::chrono::nanoseconds strobe{0};     ///< its stamp (kernel, CLOCK_MONOTONIC)
+  std::int64_t tick = -1;               ///< the slot it was fired for (0 = the first)
+  std::chrono::nanoseconds planned{0};  ///< epoch + tick x period + offset
+  std::chrono::nanoseconds fired{0};    ///< when the output line went high
+  bool has_strobe = false;              ///< a strobe edge was associated
+  std::chrono::nanoseconds strobe{0};   ///< its stamp (kernel, CLOCK_MONOTONIC)
   /// The exposure instant the loop uses: the strobe edge if any, else the pulse.
   [[nodiscard]] std::chrono::nanoseconds exposure() const noexcept {
     return has_strobe ? strobe : fired;
