@@ -5,7 +5,7 @@ add_library(linetrack_drivers
   src/mcap/mcap_writer.cpp src/mcap/mcap_reader.cpp src/tap.cpp src/replay.cpp
   src/can/socketcan_bus.cpp src/canopen/canopen.cpp src/canopen/cia402_master.cpp
   src/canopen/drive_sim.cpp src/clock.cpp src/trigger/edge_associator.cpp
-  src/trigger/sim_trigger.cpp src/trigger/gpiod_trigger.cpp)
+  src/trigger/sim_trigger.cpp src/trigger/gpiod_trigger.cpp src/camera/aravis_camera.cpp)
 add_library(linetrack::drivers ALIAS linetrack_drivers)
 target_include_directories(linetrack_drivers PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 # The simulated arm reuses the controller's kinematics code (with the true mount and plane) and
@@ -25,3 +25,7 @@ pkg_check_modules(GPIOD REQUIRED libgpiod>=1.6)
 target_include_directories(linetrack_drivers PRIVATE ${GPIOD_INCLUDE_DIRS}
   ${CMAKE_SOURCE_DIR}/rt/include)
 target_link_libraries(linetrack_drivers PRIVATE -l:libgpiod.a Threads::Threads)
+
+# GigE Vision / USB3 Vision cameras: Aravis 0.8 (its .pc needs libusb-1.0's, installed by setup).
+pkg_check_modules(ARAVIS REQUIRED IMPORTED_TARGET GLOBAL aravis-0.8)
+target_link_libraries(linetrack_drivers PRIVATE PkgConfig::ARAVIS)

@@ -14,6 +14,7 @@ packages=(
   nodejs
   qemu-system-x86 busybox-static can-utils kmod cpio tshark
   libgpiod-dev gpiod linux-source-6.1 linux-headers-rt-amd64
+  libaravis-dev aravis-tools libusb-1.0-0-dev
 )
 
 missing=()

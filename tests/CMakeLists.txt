@@ -18,7 +18,8 @@ linetrack_test(drivers_tests drivers/sim_cell_test.cpp drivers/mcap_test.cpp dri
 linetrack_test(rt_cycle_allocation_test rt/cycle_allocation_test.cpp)
 linetrack_test(firmware_tests firmware/config_test.cpp firmware/run_test.cpp)
 add_dependencies(firmware_tests linetrack)
-linetrack_test(rt_primitives_tests rt/spsc_ring_test.cpp rt/double_buffer_test.cpp rt/slot_ring_test.cpp)
+linetrack_test(rt_primitives_tests rt/spsc_ring_test.cpp rt/double_buffer_test.cpp rt/slot_ring_test.cpp
+  rt/triple_buffer_test.cpp)
 linetrack_test(adapt_tests adapt/estimators_test.cpp adapt/adaptation_thread_test.cpp adapt/table1_test.cpp)
 linetrack_test(rt_executive_tests rt/executive_test.cpp)
 linetrack_test(firmware_realtime_tests firmware/realtime_test.cpp)
@@ -32,6 +33,19 @@ add_dependencies(firmware_recording_tests linetrack)
 # The emulated PREEMPT_RT target (QEMU): CANopen over vcan0 against the drive simulator, the
 # capture decoded by tshark. Label `target`; scripts/test.sh runs it alone (TCG timing suffers
 # from parallel load).
+# The Aravis camera against Aravis' GigE Vision fake camera on loopback, in a private network
+# namespace with loopback alone (discovery broadcasts on every interface); the binary refuses
+# to run anywhere else.
+add_executable(drivers_aravis_tests drivers/aravis_camera_test.cpp)
+target_link_libraries(drivers_aravis_tests PRIVATE linetrack_drivers GTest::gtest GTest::gmock
+  PkgConfig::ARAVIS linetrack_warnings)
+target_include_directories(drivers_aravis_tests PRIVATE ${PROJECT_SOURCE_DIR}/rt/include)
+add_test(NAME drivers.aravis_camera COMMAND unshare -n sh -c
+  "ip link set lo up && exec $<TARGET_FILE:drivers_aravis_tests>")
+# GLib and Aravis keep process-lifetime caches that LeakSanitizer would report as leaks.
+set_tests_properties(drivers.aravis_camera PROPERTIES TIMEOUT 120
+  ENVIRONMENT "ASAN_OPTIONS=detect_leaks=0")
+
 # The trigger test's peer on gpio-sim (sysfs only), run inside the target.
 add_executable(linetrack-gpio-peer target/gpio_peer.cpp)
 target_link_libraries(linetrack-gpio-peer PRIVATE linetrack_warnings)

@@ -145,18 +145,25 @@ AppConfig read_schema(ConfigReader& r) {
     auto& g = c.trigger.gpiod;
     g.chip = r.string("trigger.chip", std::string("gpiochip0"));
     g.output_line = static_cast<unsigned>(r.integer("trigger.output_line", 0, 511, 0));
-    g.pulse_width = ns(r.number("trigger.pulse_width_s", {1e-6, 0.5}, 0.001));
+    // Defaults that fit any loop period: a pulse of at most a quarter, a window of at most
+    // half of it.
+    g.pulse_width =
+        ns(r.number("trigger.pulse_width_s", {1e-6, 0.5}, std::min(0.001, period_s / 4)));
     g.offset = ns(r.number("trigger.offset_s", {0.0, 1.0}, 0.0));
     g.strobe_line = static_cast<int>(r.integer("trigger.strobe_line", -1, 511, -1));
-    g.strobe_window = ns(r.number("trigger.strobe_window_s", {1e-5, 1.0}, 0.010));
+    g.strobe_window =
+        ns(r.number("trigger.strobe_window_s", {1e-5, 1.0}, std::min(0.010, period_s / 2)));
     g.edge_delivery = ns(r.number("trigger.edge_delivery_s", {0.0, 1.0}, 0.005));
     g.priority = static_cast<int>(r.integer("trigger.priority", 0, 99, 85));
     auto& sm = c.trigger.sim;
     sm.offset = g.offset;
     sm.strobe_wired = r.boolean("trigger.sim.strobe_wired", true);
     sm.strobe_window = g.strobe_window;
-    sm.strobe_delay = ns(r.number("trigger.sim.strobe_delay_s", {0.0, 1.0}, 0.0015));
-    sm.strobe_jitter = ns(r.number("trigger.sim.strobe_jitter_s", {0.0, 0.1}, 0.0001));
+    const double window_s = static_cast<double>(g.strobe_window.count()) * 1e-9;
+    sm.strobe_delay =
+        ns(r.number("trigger.sim.strobe_delay_s", {0.0, 1.0}, std::min(0.0015, window_s / 2)));
+    sm.strobe_jitter =
+        ns(r.number("trigger.sim.strobe_jitter_s", {0.0, 0.1}, std::min(0.0001, window_s / 10)));
     sm.missing_every =
         static_cast<std::uint64_t>(r.integer("trigger.sim.missing_every", 0, 1000000, 0));
     sm.extra_every =

@@ -240,7 +240,7 @@ TEST_F(ConfigTest, TriggerKeysAndRefusals) {
   const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
   EXPECT_THAT(error_of(p, {"trigger.driver=gpio"}), HasSubstr("'gpio' is not one of: sim, gpiod"));
   EXPECT_THAT(error_of(p, {"trigger.pulse_width_s=0.02"}), HasSubstr("trigger.pulse_width_s"));
-  EXPECT_THAT(error_of(p, {"trigger.strobe_window_s=0.001"}),
+  EXPECT_THAT(error_of(p, {"trigger.strobe_window_s=0.001", "trigger.sim.strobe_delay_s=0.0015"}),
               HasSubstr("trigger.sim.strobe_delay_s"));
   EXPECT_THAT(error_of(p, {"trigger.strobe_line=-2"}), HasSubstr("trigger.strobe_line"));
   const AppConfig c = load_app_config(p, {"trigger.driver=gpiod", "trigger.chip=gpio-sim.0-node0",

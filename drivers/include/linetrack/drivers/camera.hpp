@@ -17,6 +17,23 @@ struct FrameInfo {
   std::chrono::nanoseconds trigger_stamp{0};
   int width = 0;
   int height = 0;
+  /// The camera's own timestamp (its clock, raw; 0 when the driver has none).
+  std::uint64_t device_stamp = 0;
+  /// Arrival of the frame at the host, on CLOCK_MONOTONIC (0 when the driver has none).
+  std::chrono::nanoseconds host_stamp{0};
+};
+
+/// What a camera driver counts (hardware drivers; the simulated camera is perfect).
+struct CameraStats {
+  std::uint64_t frames = 0;       ///< complete frames handed on
+  std::uint64_t incomplete = 0;   ///< damaged (missing packets, size mismatch, aborted)
+  std::uint64_t timeouts = 0;     ///< not complete in time
+  std::uint64_t dropped = 0;      ///< gaps in the frame ids (never arrived at all)
+  std::uint64_t repeated = 0;     ///< the same frame id again
+  std::uint64_t overwritten = 0;  ///< complete, but a newer one came before the loop took it
+  std::uint64_t missing_packets = 0;
+  std::uint64_t resent_packets = 0;
+  std::uint64_t late = 0;  ///< arrived more than a period after its trigger
 };
 
 class Camera {

@@ -1,0 +1,368 @@
+#include "linetrack/drivers/camera/aravis_camera.hpp"
+
+#include <arv.h>
+#include <time.h>
+
+#include <algorithm>
+#include <array>
+#include <atomic>
+#include <cerrno>
+#include <limits>
+#include <thread>
+#include <vector>
+
+#include "linetrack/drivers/clock.hpp"
+#include "linetrack/rt/spsc_ring.hpp"
+#include "linetrack/rt/triple_buffer.hpp"
+
+namespace linetrack::drivers {
+namespace {
+
+std::chrono::nanoseconds now_of(clockid_t id) noexcept {
+  timespec t{};
+  clock_gettime(id, &t);
+  return std::chrono::seconds(t.tv_sec) + std::chrono::nanoseconds(t.tv_nsec);
+}
+
+void sleep_until(std::chrono::nanoseconds t) noexcept {
+  const timespec ts{static_cast<time_t>(t.count() / 1'000'000'000),
+                    static_cast<long>(t.count() % 1'000'000'000)};
+  while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
+  }
+}
+
+/// Throws CameraError naming the camera and @p what if @p error is set.
+void check(GError* error, const std::string& camera, const std::string& what) {
+  if (error != nullptr) {
+    const std::string msg = error->message != nullptr ? error->message : "unknown error";
+    g_error_free(error);
+    throw CameraError("camera '" + camera + "': " + what + ": " + msg);
+  }
+}
+
+struct Frame {
+  std::vector<std::uint8_t> pixels;
+  FrameInfo info;
+};
+
+struct TriggerRecord {
+  std::int64_t tick = 0;
+  std::int64_t stamp_ns = 0;
+};
+
+}  // namespace
+
+struct AravisCamera::Impl {
+  AravisCameraConfig config;
+  ArvCamera* camera = nullptr;
+  ArvStream* stream = nullptr;
+  bool software = false;
+  bool free_run = false;
+  std::size_t payload = 0;
+  rt::TripleBuffer<Frame> frames;
+  rt::SpscRing<TriggerRecord, 64> triggers;
+  std::atomic<bool> stop{true};
+  std::thread acquisition;
+  std::thread trigger_thread;
+  std::chrono::nanoseconds period{std::chrono::milliseconds(20)};
+  // Acquisition thread's state.
+  bool have_id = false;
+  std::uint64_t last_id = 0;
+  TriggerRecord last_trigger{-1, 0};
+  std::array<TriggerRecord, 64> pending{};  // fired, not yet matched (acquisition thread's)
+  std::size_t pending_head = 0;
+  std::size_t pending_count = 0;
+  std::int64_t min_offset = std::numeric_limits<std::int64_t>::max();
+  std::int64_t max_offset = std::numeric_limits<std::int64_t>::min();
+  // Counters (written by the acquisition thread, read anywhere).
+  std::atomic<std::uint64_t> n_frames{0}, n_incomplete{0}, n_timeouts{0}, n_dropped{0},
+      n_repeated{0}, n_overwritten{0}, n_late{0};
+  std::atomic<std::int64_t> offset{0}, spread{0};
+
+  void trigger_loop(std::chrono::nanoseconds epoch) {
+    for (std::int64_t k = 0; !stop.load(std::memory_order_relaxed); ++k) {
+      const std::chrono::nanoseconds planned = epoch + k * period + config.trigger_offset;
+      sleep_until(planned);
+      if (stop.load(std::memory_order_relaxed)) {
+        break;
+      }
+      const std::chrono::nanoseconds t = now_of(CLOCK_MONOTONIC);
+      GError* error = nullptr;
+      arv_camera_software_trigger(camera, &error);
+      if (error != nullptr) {
+        g_error_free(error);  // counted as a frame that never comes (timeout / id gap)
+        continue;
+      }
+      (void)triggers.try_push_rt(TriggerRecord{k, t.count()});
+      const std::int64_t next = (now_of(CLOCK_MONOTONIC) - epoch) / period + 1;
+      k = std::max(k, next - 1);
+    }
+  }
+
+  void acquisition_loop() {
+    const auto timeout_us = static_cast<guint64>(config.frame_timeout.count() / 1000);
+    while (!stop.load(std::memory_order_relaxed)) {
+      ArvBuffer* b = arv_stream_timeout_pop_buffer(stream, timeout_us);
+      if (b == nullptr) {
+        continue;  // nothing in the time: with a trigger running, the missing ids tell
+      }
+      handle(b);
+      arv_stream_push_buffer(stream, b);
+    }
+  }
+
+  void handle(ArvBuffer* b) {
+    const ArvBufferStatus status = arv_buffer_get_status(b);
+    // GigE Vision block ids are 16 bit and skip 0 when they wrap.
+    const std::uint64_t id = arv_buffer_get_frame_id(b);
+    if (id == 0) {
+      // No leader packet arrived: the frame has no id (0 is never used). Only its status counts.
+      if (status == ARV_BUFFER_STATUS_TIMEOUT) {
+        ++n_timeouts;
+      } else {
+        ++n_incomplete;
+      }
+      return;
+    }
+    if (have_id) {
+      // Steps forward on the cycle 1..65535 (0 is skipped).
+      const std::uint64_t step = id >= last_id ? id - last_id : (0xFFFF - last_id) + id;
+      if (step == 0) {
+        ++n_repeated;
+      } else if (step > 0x7FFF) {
+        ++n_repeated;  // an older frame delivered late (reordered): not newer, never handed on
+        return;
+      } else {
+        n_dropped += step - 1;
+      }
+    }
+    have_id = true;
+    last_id = id;
+    if (status == ARV_BUFFER_STATUS_TIMEOUT) {
+      ++n_timeouts;
+      return;
+    }
+    if (status != ARV_BUFFER_STATUS_SUCCESS) {
+      ++n_incomplete;
+      return;
+    }
+    size_t size = 0;
+    const auto* data = static_cast<const std::uint8_t*>(arv_buffer_get_data(b, &size));
+    const int w = arv_buffer_get_image_width(b);
+    const int h = arv_buffer_get_image_height(b);
+    if (data == nullptr || w != config.width || h != config.height ||
+        size < static_cast<std::size_t>(w) * static_cast<std::size_t>(h) ||
+        arv_buffer_get_image_pixel_format(b) != ARV_PIXEL_FORMAT_MONO_8) {
+      ++n_incomplete;
+      return;
+    }
+    // Host arrival: CLOCK_REALTIME of the leader packet, mapped by the clocks' offset now.
+    const std::chrono::nanoseconds mono_now = now_of(CLOCK_MONOTONIC);
+    const std::chrono::nanoseconds real_now = now_of(CLOCK_REALTIME);
+    const auto host_real = static_cast<std::int64_t>(arv_buffer_get_system_timestamp(b));
+    const std::chrono::nanoseconds host =
+        std::min(mono_now, std::chrono::nanoseconds(host_real) - (real_now - mono_now));
+    const auto device = arv_buffer_get_timestamp(b);
+    const std::int64_t off = host.count() - static_cast<std::int64_t>(device);
+    min_offset = std::min(min_offset, off);
+    max_offset = std::max(max_offset, off);
+    offset.store(min_offset, std::memory_order_relaxed);
+    spread.store(max_offset - min_offset, std::memory_order_relaxed);
+    // The trigger it belongs to: the newest one fired before it arrived (frames arrive within a
+    // period of their trigger; a later trigger may already be queued).
+    TriggerRecord t;
+    while (triggers.try_pop(t)) {
+      if (pending_count == pending.size()) {
+        pending_head = (pending_head + 1) % pending.size();
+        --pending_count;
+      }
+      pending[(pending_head + pending_count) % pending.size()] = t;
+      ++pending_count;
+    }
+    while (pending_count > 0 && pending[pending_head].stamp_ns <= host.count()) {
+      last_trigger = pending[pending_head];
+      pending_head = (pending_head + 1) % pending.size();
+      --pending_count;
+    }
+    Frame& f = frames.back();
+    std::copy_n(data, f.pixels.size(), f.pixels.begin());
+    f.info.frame_id = id;
+    f.info.width = w;
+    f.info.height = h;
+    f.info.device_stamp = device;
+    f.info.host_stamp = host;
+    if (software && last_trigger.tick >= 0) {
+      f.info.trigger_stamp = std::chrono::nanoseconds(last_trigger.stamp_ns);
+      if (host.count() - last_trigger.stamp_ns > period.count()) {
+        ++n_late;
+      }
+    } else {
+      f.info.trigger_stamp =
+          std::chrono::nanoseconds(static_cast<std::int64_t>(device) + min_offset);
+    }
+    ++n_frames;
+    if (frames.publish()) {
+      ++n_overwritten;
+    }
+  }
+};
+
+AravisCamera::AravisCamera(const AravisCameraConfig& config) : impl_(std::make_unique<Impl>()) {
+  Impl& m = *impl_;
+  m.config = config;
+  const std::string& name = config.device;
+  GError* error = nullptr;
+  m.camera = arv_camera_new(name.empty() ? nullptr : name.c_str(), &error);
+  check(error, name, "cannot open");
+  try {
+    arv_camera_set_pixel_format(m.camera, ARV_PIXEL_FORMAT_MONO_8, &error);
+    check(error, name, "pixel format Mono8");
+    arv_camera_set_region(m.camera, config.offset_x, config.offset_y, config.width, config.height,
+                          &error);
+    check(error, name,
+          "region " + std::to_string(config.width) + "x" + std::to_string(config.height));
+    gint x = 0;
+    gint y = 0;
+    gint w = 0;
+    gint h = 0;
+    arv_camera_get_region(m.camera, &x, &y, &w, &h, &error);
+    check(error, name, "region");
+    if (w != config.width || h != config.height || x != config.offset_x || y != config.offset_y) {
+      throw CameraError("camera '" + name + "': region " + std::to_string(config.width) + "x" +
+                        std::to_string(config.height) + "+" + std::to_string(config.offset_x) +
+                        "+" + std::to_string(config.offset_y) + " not accepted (got " +
+                        std::to_string(w) + "x" + std::to_string(h) + "+" + std::to_string(x) +
+                        "+" + std::to_string(y) + ")");
+    }
+    arv_camera_set_exposure_time(m.camera, config.exposure_s * 1e6, &error);
+    check(error, name, "exposure time");
+    if (config.gain >= 0.0) {
+      arv_camera_set_gain(m.camera, config.gain, &error);
+      check(error, name, "gain");
+    }
+    if (config.trigger == "Off") {
+      arv_camera_clear_triggers(m.camera, &error);
+      m.free_run = true;
+    } else {
+      arv_camera_set_trigger(m.camera, config.trigger.c_str(), &error);
+      m.software = config.trigger == "Software";
+    }
+    check(error, name, "trigger '" + config.trigger + "'");
+    if (arv_camera_is_gv_device(m.camera)) {
+      if (config.packet_size > 0) {
+        arv_camera_gv_set_packet_size(m.camera, config.packet_size, &error);
+      } else {
+        (void)arv_camera_gv_auto_packet_size(m.camera, &error);
+      }
+      check(error, name, "packet size");
+    }
+    m.payload = arv_camera_get_payload(m.camera, &error);
+    check(error, name, "payload");
+    m.stream = arv_camera_create_stream(m.camera, nullptr, nullptr, &error);
+    check(error, name, "stream");
+    if (ARV_IS_GV_STREAM(m.stream)) {
+      g_object_set(m.stream, "packet-resend",
+                   config.packet_resend ? ARV_GV_STREAM_PACKET_RESEND_ALWAYS
+                                        : ARV_GV_STREAM_PACKET_RESEND_NEVER,
+                   nullptr);
+    }
+    for (std::size_t i = 0; i < std::max<std::size_t>(config.buffers, 2); ++i) {
+      arv_stream_push_buffer(m.stream, arv_buffer_new_allocate(m.payload));
+    }
+    for (Frame& f : m.frames.slots()) {
+      f.pixels.assign(
+          static_cast<std::size_t>(config.width) * static_cast<std::size_t>(config.height), 0);
+    }
+  } catch (...) {
+    if (m.stream != nullptr) {
+      g_object_unref(m.stream);
+    }
+    g_object_unref(m.camera);
+    throw;
+  }
+}
+
+AravisCamera::~AravisCamera() {
+  stop();
+  g_object_unref(impl_->stream);
+  g_object_unref(impl_->camera);
+}
+
+void AravisCamera::start(std::chrono::nanoseconds epoch, std::chrono::nanoseconds period) {
+  stop();
+  Impl& m = *impl_;
+  m.period = period;
+  m.stop = false;
+  GError* error = nullptr;
+  arv_camera_start_acquisition(m.camera, &error);
+  check(error, m.config.device, "start acquisition");
+  m.acquisition = std::thread([&m] { m.acquisition_loop(); });
+  if (m.software) {
+    m.trigger_thread = std::thread([&m, epoch] { m.trigger_loop(epoch); });
+  }
+}
+
+void AravisCamera::stop() {
+  Impl& m = *impl_;
+  if (m.stop.exchange(true)) {
+    return;
+  }
+  if (m.trigger_thread.joinable()) {
+    m.trigger_thread.join();
+  }
+  if (m.acquisition.joinable()) {
+    m.acquisition.join();
+  }
+  GError* error = nullptr;
+  arv_camera_stop_acquisition(m.camera, &error);
+  if (error != nullptr) {
+    g_error_free(error);  // stopping a camera that went away: nothing left to do
+  }
+}
+
+DriverStatus AravisCamera::try_take_frame_rt(FrameInfo& info) noexcept {
+  if (!impl_->frames.try_take_rt()) {
+    return DriverStatus::kNoData;
+  }
+  info = impl_->frames.front().info;
+  return DriverStatus::kOk;
+}
+
+std::span<const std::uint8_t> AravisCamera::row_rt(int row) noexcept {
+  const Frame& f = impl_->frames.front();
+  if (row < 0 || row >= f.info.height || f.info.width <= 0) {
+    return {};
+  }
+  const auto w = static_cast<std::size_t>(f.info.width);
+  return {f.pixels.data() + static_cast<std::size_t>(row) * w, w};
+}
+
+CameraStats AravisCamera::stats() const noexcept {
+  const Impl& m = *impl_;
+  CameraStats s;
+  s.frames = m.n_frames.load(std::memory_order_relaxed);
+  s.incomplete = m.n_incomplete.load(std::memory_order_relaxed);
+  s.timeouts = m.n_timeouts.load(std::memory_order_relaxed);
+  s.dropped = m.n_dropped.load(std::memory_order_relaxed);
+  s.repeated = m.n_repeated.load(std::memory_order_relaxed);
+  s.overwritten = m.n_overwritten.load(std::memory_order_relaxed);
+  s.late = m.n_late.load(std::memory_order_relaxed);
+  if (m.stream != nullptr && ARV_IS_GV_STREAM(m.stream)) {
+    guint64 resent = 0;
+    guint64 missing = 0;
+    arv_gv_stream_get_statistics(ARV_GV_STREAM(m.stream), &resent, &missing);
+    s.resent_packets = resent;
+    s.missing_packets = missing;
+  }
+  return s;
+}
+
+std::int64_t AravisCamera::device_offset_ns() const noexcept {
+  return impl_->offset.load(std::memory_order_relaxed);
+}
+
+std::int64_t AravisCamera::device_offset_spread_ns() const noexcept {
+  return impl_->spread.load(std::memory_order_relaxed);
+}
+
+}  // namespace linetrack::drivers
