@@ -28,7 +28,18 @@ double DesiredLateral::get_rt(std::int64_t step) const noexcept {
   if (newest_ < 0) {
     return initial_;
   }
-  // Beyond the newest measured step the lateral position is held (nothing seen yet).
+  if (step > newest_) {
+    // Beyond the newest measured step (frames lost, or rows outside the image): the line is
+    // continued along its last measured slope, not held flat; holding would bend the future
+    // path the feedforward already acts on, and the arm would have to catch up when frames
+    // come back.
+    const std::int64_t prev = newest_ - 1;
+    const auto a = static_cast<std::size_t>(newest_) % kCapacity;
+    const auto b = static_cast<std::size_t>(prev < 0 ? 0 : prev) % kCapacity;
+    if (prev >= 0 && step_[a] == newest_ && step_[b] == prev) {
+      return lateral_[a] + static_cast<double>(step - newest_) * (lateral_[a] - lateral_[b]);
+    }
+  }
   std::int64_t s = std::min(step, newest_);
   // Walk back to the nearest stored step (a row may have failed in the newest frames).
   for (std::size_t n = 0; n < kCapacity && s >= 0; ++n, --s) {

@@ -124,6 +124,14 @@ AppConfig read_schema(ConfigReader& r) {
   // Vision
   c.cycle.upper.lookahead_steps = static_cast<std::size_t>(
       r.integer("vision.lookahead_steps", 0, static_cast<std::int64_t>(control::kMaxLookahead)));
+  {
+    const auto n = static_cast<std::int64_t>(c.cycle.upper.lookahead_steps);
+    const auto latency = static_cast<std::int64_t>(c.sim.latency_steps);
+    // Default: as long as the last frame's look-ahead reaches (at most 5 steps).
+    c.cycle.max_missing_frames = static_cast<std::size_t>(
+        r.integer("vision.max_missing_frames", 1, std::max<std::int64_t>(n, 1),
+                  std::clamp<std::int64_t>(n - latency, 1, 5)));
+  }
   auto& ex = c.cycle.extractor;
   ex.search_halfwidth_px = static_cast<int>(r.integer("vision.search_halfwidth_px", 3, 2048, 30));
   ex.min_contrast = r.number("vision.min_contrast", {1.0, 255.0}, 40.0);
@@ -232,6 +240,12 @@ AppConfig read_schema(ConfigReader& r) {
   auto& s = c.sim;
   s.seed = static_cast<std::uint64_t>(
       r.integer("sim.seed", 0, std::numeric_limits<std::int64_t>::max(), 1));
+  {
+    const double from_s = r.number("sim.drop_frames_from_s", {-1.0, 1e6}, -1.0);
+    c.sim.drop_frames_from =
+        from_s < 0.0 ? -1 : static_cast<std::int64_t>(std::llround(from_s / period_s));
+    c.sim.drop_frames = r.integer("sim.drop_frames", 0, 1000000, 0);
+  }
   s.dh = dh;
   s.limits = lim;
   s.mount = c.cycle.mount;

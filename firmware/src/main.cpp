@@ -295,7 +295,7 @@ int main(int argc, char** argv) {
         } else {
           print_summary_text(std::cout, summary);
         }
-        return summary.fault ? 1 : 0;
+        return summary.fault || summary.vision_lost ? 1 : 0;
       }
       const RunSummary summary = run_sim(config, run_options);
       finish_recording();
@@ -304,7 +304,7 @@ int main(int argc, char** argv) {
       } else {
         print_summary_text(std::cout, summary);
       }
-      return 0;
+      return summary.vision_lost ? 1 : 0;
     }
     const IdentifyResult r = identify(config);
     const std::string target = out_file.empty() ? config.feedforward_file : out_file;

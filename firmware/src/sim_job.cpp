@@ -193,6 +193,11 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
   }
   os << "  speed             " << std::setprecision(1) << s.realtime_factor << "x real time ("
      << std::setprecision(3) << s.wall_s << " s wall)\n";
+  if (s.vision_lost) {
+    os << "  vision lost       at step " << s.vision_lost_step
+       << ": no frame showed the line for longer than vision.max_missing_frames; controlled "
+          "stop\n";
+  }
   if (s.canopen) {
     const auto& c = *s.canopen;
     os << "  CANopen           " << c.cycles << " cycles, bad frames " << c.bad_frames
@@ -262,6 +267,9 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
                          {"time_offset_s", s.rotation_time_offset_s},
                          {"se_time_offset_s", s.rotation_se_time_offset_s}};
   }
+  j["vision_lost"] = s.vision_lost;
+  j["vision_lost_step"] = s.vision_lost_step;
+  j["frames_dropped_injected"] = s.sim.frames_dropped;
   if (s.canopen) {
     nlohmann::json nodes = nlohmann::json::array();
     for (const auto& n : s.canopen->node) {

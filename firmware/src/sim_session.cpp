@@ -165,6 +165,18 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
     s.row_status[i] += rec.row_status[i];
   }
   s.setpoints_limited += rec.limits.any() ? 1 : 0;
+  if (rec.vision_lost && !s.vision_lost) {
+    // Nothing left to follow: a controlled stop where the last setpoint was (the limiter
+    // brakes within the limits); the callers run the cycle until the robot is at rest.
+    s.vision_lost = true;
+    s.vision_lost_step = rec.step;
+    cycle_.hold_rt(rec.q_command);
+    note_event_rt(LoopEventKind::kHold, rec.q_command);
+    st.stopping = true;
+    st.stop_deadline = k + std::chrono::seconds(3) / setup_.period;
+  }
+  st.still = (rec.q_command - st.last_command).cwiseAbs().maxCoeff() < 1e-7 ? st.still + 1 : 0;
+  st.last_command = rec.q_command;
   s.ik_failures += rec.ik_failed ? 1 : 0;
   // The reference is timed by the plan's steps (they pause while the robot is held).
   const std::chrono::nanoseconds t = rec.step * setup_.period;
@@ -241,6 +253,9 @@ RunSummary SimSession::run_pass(const RunOptions& options) {
   const auto t_start = std::chrono::steady_clock::now();
   for (std::int64_t k = 0; k < cycles; ++k) {
     const rt::CycleRecord rec = step_once(k, st);
+    if (st.stopping && (st.still >= 5 || k >= st.stop_deadline)) {
+      break;  // vision lost: the robot is at rest
+    }
     if (csv.is_open()) {
       const std::chrono::nanoseconds t = k * setup_.period;
       const control::CalibrationParams& p = st.params;
@@ -323,6 +338,12 @@ class RealtimeBody final : public rt::CycleBody {
     }
     if (hook_ != nullptr) {
       hook_(false);
+    }
+    if (st_.stopping && !stopping_) {
+      // The cycle lost the line (step_once started the controlled stop).
+      stopping_ = true;
+      stop_deadline_ = st_.stop_deadline;
+      (void)log_.try_push_rt(rt::LogRecord{tick, rt::LogEvent::kStopRequested, 0.0});
     }
     if (stopping_ && (still_ >= 5 || tick >= stop_deadline_)) {
       (void)log_.try_push_rt(rt::LogRecord{tick, rt::LogEvent::kStopped, 0.0});

@@ -54,6 +54,7 @@ void Cycle::start_rt(const control::JointVector& q, std::chrono::nanoseconds epo
   motion_ = Motion::kTrack;
   epoch_ = epoch;
   step_offset_ = 0;
+  vision_restart_ = true;
   ++run_id_;
   limiter_.reset_rt(q);
   history_.clear_rt();
@@ -183,6 +184,18 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
   if (drivers_.camera.try_take_frame_rt(info) == drivers::DriverStatus::kOk) {
     measure_frame_rt(info, params, record);
   }
+  if (vision_restart_) {
+    last_vision_step_ = step;
+    vision_restart_ = false;
+  }
+  if (record.frame && record.rows_ok > 0) {
+    last_vision_step_ = step;
+  }
+  // Without frames the upper level follows the look-ahead points of the last good one; once
+  // they run out the loop has nothing left to follow.
+  record.vision_lost =
+      motion_ == Motion::kTrack &&
+      step - last_vision_step_ > static_cast<std::int64_t>(setup_.max_missing_frames);
 
   // Desired joints for steps tick .. tick + H (IK of the desired flange poses, each seeded by
   // its predecessor so the branch stays continuous), and the past desired for the filter.

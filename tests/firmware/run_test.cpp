@@ -1,6 +1,9 @@
 // The closed loop in simulation against the must-show figures of the foundation issue.
 #include <gtest/gtest.h>
+#include <sys/wait.h>
 
+#include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 
@@ -89,6 +92,39 @@ TEST(Identify, ReproducesTheCommittedModelAndBeatsPlainCommands) {
              "config/sim-paper.yaml`";
     }
   }
+}
+
+TEST(SimRun, AFewLostFramesAreBridgedByTheLastLookAhead) {
+  const RunSummary base = run_sim(paper(), {});
+  // Frames of 1.0 s .. 1.06 s never arrive (the arm at full speed on the line).
+  const RunSummary s = run_sim(paper({"sim.drop_frames_from_s=1.0", "sim.drop_frames=3"}), {});
+  std::printf("3 frames lost: %.4f mm (none lost: %.4f mm)\n", s.mean_path_error_mm,
+              base.mean_path_error_mm);
+  EXPECT_EQ(s.sim.frames_dropped, 3U);
+  EXPECT_FALSE(s.vision_lost);
+  EXPECT_EQ(s.cycles, base.cycles);
+  // The look-ahead of the last frame before the gap covers it: the error stays of the same order.
+  EXPECT_LT(s.mean_path_error_mm, 2.0 * base.mean_path_error_mm + 0.02);
+}
+
+TEST(SimRun, LosingTheLineForLongerIsAControlledStopWithinTheLimits) {
+  const AppConfig c = paper({"sim.drop_frames_from_s=1.0", "sim.drop_frames=1000"});
+  const RunSummary s = run_sim(c, {});
+  ASSERT_TRUE(s.vision_lost);
+  // The frame of step 49 is the last (it arrives at step 50); step 50 + max_missing + 1 gives up.
+  EXPECT_EQ(c.cycle.max_missing_frames, 5U);
+  EXPECT_EQ(s.vision_lost_step, 56);
+  const RunSummary full = run_sim(paper(), {});
+  EXPECT_LT(s.cycles, full.cycles);  // stopped, at rest, before the end of the path
+  EXPECT_EQ(s.sim.position_limit_violations + s.sim.velocity_limit_violations +
+                s.sim.acceleration_limit_violations,
+            0U);
+  // The executable reports it and exits with 1.
+  const std::string cmd = std::string(LINETRACK_BINARY) + " run -c " + LINETRACK_SOURCE_DIR +
+                          "/config/sim-paper.yaml --set sim.drop_frames_from_s=1.0 --set "
+                          "sim.drop_frames=1000 >/dev/null 2>&1";
+  const int status = std::system(cmd.c_str());
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 1) << status;
 }
 
 }  // namespace

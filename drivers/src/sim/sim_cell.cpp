@@ -43,6 +43,12 @@ class SimCell::CameraImpl final : public Camera {
       return DriverStatus::kNoData;
     }
     cell_.last_frame_offered_ = newest;
+    const SimCellConfig& c = cell_.config_;
+    if (c.drop_frames_from >= 0 && newest >= c.drop_frames_from &&
+        newest < c.drop_frames_from + c.drop_frames) {
+      ++cell_.stats_.frames_dropped;
+      return DriverStatus::kNoData;  // lost on the way: the loop never sees it
+    }
     cell_.take_frame_rt(static_cast<std::uint64_t>(newest));
     info.frame_id = static_cast<std::uint64_t>(newest);
     info.trigger_stamp = cell_.epoch_ + newest * cell_.config_.period;

@@ -76,6 +76,10 @@ struct RunSummary {
   std::uint64_t skipped_slots = 0;
   std::uint64_t timing_samples_dropped = 0;
   bool stopped_by_signal = false;
+  /// No frame showed the line for longer than vision.max_missing_frames while tracking: the
+  /// loop stopped the robot (controlled stop) at this step.
+  bool vision_lost = false;
+  std::int64_t vision_lost_step = -1;
   bool fault = false;  ///< the overrun policy or a robot fault stopped the loop
   /// The CANopen robot interface (robot.interface: canopen).
   std::optional<drivers::canopen::MasterStats> canopen;

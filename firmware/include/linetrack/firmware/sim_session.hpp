@@ -98,6 +98,10 @@ class SimSession {
     std::uint64_t published_before = 0;
     std::uint64_t dropped_before = 0;
     std::chrono::nanoseconds skip{0};
+    bool stopping = false;  ///< a controlled stop is under way (vision lost)
+    std::int64_t stop_deadline = 0;
+    std::int64_t still = 0;
+    control::JointVector last_command = control::JointVector::Zero();
   };
   void begin_pass(PassState& st, Recorder* recorder);
   /// Notes what the session tells the cycle besides step_rt, for the recording. RT-safe.

@@ -40,6 +40,10 @@ struct CycleSetup {
   /// Fraction of the joint limits kept in reserve by the setpoint limiter (encoder noise and
   /// quantisation make the measured start differ slightly from the robot's own setpoint).
   double limit_margin = 0.02;
+  /// Steps of tracking without a frame that showed the line (at least one row measured) after
+  /// which the cycle reports the vision lost (CycleRecord::vision_lost): up to then the
+  /// look-ahead points of the last good frame carry the path, after it the caller stops.
+  std::size_t max_missing_frames = 5;
 };
 
 /// The limits the cycle commands within: @p limits shrunk by @p margin.
@@ -93,6 +97,8 @@ struct CycleRecord {
   double measured_pixel_error_px = 0.0;
   control::LimitReport limits;
   bool ik_failed = false;
+  /// Tracking and no frame showed the line for more than CycleSetup::max_missing_frames steps.
+  bool vision_lost = false;
   /// Version of the calibration parameter set used this cycle.
   std::uint64_t params_version = 0;
 };
@@ -115,7 +121,10 @@ class Cycle {
   /// Runs @p motion around the held pose from step @p start_tick on; @p motion must outlive it.
   void start_test_motion_rt(const control::TestMotion& motion, std::int64_t start_tick) noexcept;
   /// Back to following the line. RT-safe.
-  void track_rt() noexcept { motion_ = Motion::kTrack; }
+  void track_rt() noexcept {
+    motion_ = Motion::kTrack;
+    vision_restart_ = true;
+  }
   [[nodiscard]] Motion motion() const noexcept { return motion_; }
 
   /// Runs step @p tick. RT-safe: no allocation, no locks, no logging, no exceptions.
@@ -153,6 +162,9 @@ class Cycle {
   std::chrono::nanoseconds epoch_{0};
   /// Ticks minus plan steps: the slots the robot held in this run.
   std::int64_t step_offset_ = 0;
+  /// Step of the last frame that showed the line; restarted when tracking (re)starts.
+  std::int64_t last_vision_step_ = 0;
+  bool vision_restart_ = true;
   std::uint32_t run_id_ = 0;
   Motion motion_ = Motion::kTrack;
   control::Pose hold_flange_ = control::Pose::Identity();

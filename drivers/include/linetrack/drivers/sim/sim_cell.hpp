@@ -49,11 +49,16 @@ struct SimCellConfig {
   std::size_t motion_blur_samples = 1;
   std::size_t latency_steps = 1;
   SimTruth truth;
+  /// Fault injection: the frames triggered at ticks [drop_frames_from, + drop_frames) never
+  /// arrive (-1: none).
+  std::int64_t drop_frames_from = -1;
+  std::int64_t drop_frames = 0;
 };
 
 /// Counters of what the cell saw the controller do.
 struct SimCellStats {
   std::uint64_t cycles = 0;
+  std::uint64_t frames_dropped = 0;  ///< injected (SimCellConfig::drop_frames)
   std::uint64_t missing_setpoints = 0;
   std::uint64_t position_limit_violations = 0;
   std::uint64_t velocity_limit_violations = 0;
