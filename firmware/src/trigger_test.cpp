@@ -75,9 +75,7 @@ TriggerTestReport run_trigger_test(const AppConfig& config, std::size_t count) {
   const auto give_up = epoch + static_cast<std::int64_t>(count + 10) * period;
   for (std::int64_t k = 0; r.events.size() < count && clock.now() < give_up; ++k) {
     const std::chrono::nanoseconds wake = epoch + k * period + period / 2;
-    const timespec ts{static_cast<time_t>(wake.count() / 1'000'000'000),
-                      static_cast<long>(wake.count() % 1'000'000'000)};
-    clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr);
+    drivers::sleep_until_monotonic(wake);
     drivers::TriggerEvent e;
     while (r.events.size() < count && trigger->try_take_rt(e) == drivers::DriverStatus::kOk) {
       r.events.push_back(e);

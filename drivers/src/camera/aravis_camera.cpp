@@ -24,13 +24,6 @@ std::chrono::nanoseconds now_of(clockid_t id) noexcept {
   return std::chrono::seconds(t.tv_sec) + std::chrono::nanoseconds(t.tv_nsec);
 }
 
-void sleep_until(std::chrono::nanoseconds t) noexcept {
-  const timespec ts{static_cast<time_t>(t.count() / 1'000'000'000),
-                    static_cast<long>(t.count() % 1'000'000'000)};
-  while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
-  }
-}
-
 /// Throws CameraError naming the camera and @p what if @p error is set.
 void check(GError* error, const std::string& camera, const std::string& what) {
   if (error != nullptr) {
@@ -82,7 +75,7 @@ struct AravisCamera::Impl {
   void trigger_loop(std::chrono::nanoseconds epoch) {
     for (std::int64_t k = 0; !stop.load(std::memory_order_relaxed); ++k) {
       const std::chrono::nanoseconds planned = epoch + k * period + config.trigger_offset;
-      sleep_until(planned);
+      sleep_until_monotonic(planned);
       if (stop.load(std::memory_order_relaxed)) {
         break;
       }

@@ -16,17 +16,6 @@
 namespace linetrack::drivers {
 namespace {
 
-timespec to_timespec(std::chrono::nanoseconds t) noexcept {
-  return timespec{static_cast<time_t>(t.count() / 1'000'000'000),
-                  static_cast<long>(t.count() % 1'000'000'000)};
-}
-
-void sleep_until(std::chrono::nanoseconds t) noexcept {
-  const timespec ts = to_timespec(t);
-  while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
-  }
-}
-
 // Plain integers (ns on CLOCK_MONOTONIC): the ring needs nothrow default construction.
 struct Pulse {
   std::int64_t tick = 0;
@@ -65,7 +54,7 @@ struct GpiodTrigger::Impl {
     std::int64_t k = 0;
     while (!stop.load(std::memory_order_relaxed)) {
       const std::chrono::nanoseconds planned = epoch + k * period + config.offset;
-      sleep_until(planned);
+      sleep_until_monotonic(planned);
       if (stop.load(std::memory_order_relaxed)) {
         break;
       }
@@ -75,7 +64,7 @@ struct GpiodTrigger::Impl {
       if (!pulse_ring.try_push_rt(Pulse{k, planned.count(), fired.count(), late})) {
         ring_full.fetch_add(1, std::memory_order_relaxed);
       }
-      sleep_until(fired + config.pulse_width);
+      sleep_until_monotonic(fired + config.pulse_width);
       (void)gpiod_line_set_value(out, 0);
       // After a stall: on to the next slot that has not begun (the grid stays epoch + k x T).
       const std::int64_t next = (clock.now() - epoch - config.offset) / period + 1;

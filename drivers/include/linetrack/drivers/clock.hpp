@@ -20,4 +20,8 @@ class MonotonicClock final : public Clock {
   [[nodiscard]] std::chrono::nanoseconds now() const noexcept override;
 };
 
+/// Sleeps until @p deadline on CLOCK_MONOTONIC (absolute, resumed after signals): the drivers'
+/// own threads (trigger pulses, software triggers) fire on the loop's grid with it.
+void sleep_until_monotonic(std::chrono::nanoseconds deadline) noexcept;
+
 }  // namespace linetrack::drivers
