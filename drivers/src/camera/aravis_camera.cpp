@@ -69,7 +69,7 @@ struct AravisCamera::Impl {
   std::int64_t max_offset = std::numeric_limits<std::int64_t>::min();
   // Counters (written by the acquisition thread, read anywhere).
   std::atomic<std::uint64_t> n_frames{0}, n_incomplete{0}, n_timeouts{0}, n_dropped{0},
-      n_repeated{0}, n_overwritten{0}, n_late{0};
+      n_repeated{0}, n_overwritten{0}, n_late{0}, n_trigger_records_lost{0};
   std::atomic<std::int64_t> offset{0}, spread{0};
 
   void trigger_loop(std::chrono::nanoseconds epoch) {
@@ -79,14 +79,17 @@ struct AravisCamera::Impl {
       if (stop.load(std::memory_order_relaxed)) {
         break;
       }
+      // Recorded before the command: the frame it causes may be popped before the command
+      // returns. A failed command gives no frame (a timeout or an id gap counts it).
       const std::chrono::nanoseconds t = now_of(CLOCK_MONOTONIC);
+      if (!triggers.try_push_rt(TriggerRecord{k, t.count()})) {
+        ++n_trigger_records_lost;
+      }
       GError* error = nullptr;
       arv_camera_software_trigger(camera, &error);
       if (error != nullptr) {
-        g_error_free(error);  // counted as a frame that never comes (timeout / id gap)
-        continue;
+        g_error_free(error);
       }
-      (void)triggers.try_push_rt(TriggerRecord{k, t.count()});
       const std::int64_t next = (now_of(CLOCK_MONOTONIC) - epoch) / period + 1;
       k = std::max(k, next - 1);
     }
@@ -121,8 +124,10 @@ struct AravisCamera::Impl {
       // Steps forward on the cycle 1..65535 (0 is skipped).
       const std::uint64_t step = id >= last_id ? id - last_id : (0xFFFF - last_id) + id;
       if (step == 0) {
-        ++n_repeated;
-      } else if (step > 0x7FFF) {
+        ++n_repeated;  // the same frame again: never handed on twice
+        return;
+      }
+      if (step > 0x7FFF) {
         ++n_repeated;  // an older frame delivered late (reordered): not newer, never handed on
         return;
       } else {
@@ -286,6 +291,16 @@ void AravisCamera::start(std::chrono::nanoseconds epoch, std::chrono::nanosecond
   Impl& m = *impl_;
   m.period = period;
   m.stop = false;
+  // A new run: ids, trigger matching and the clock mapping start over (no thread runs here;
+  // a camera may restart its block ids).
+  m.have_id = false;
+  m.last_trigger = TriggerRecord{-1, 0};
+  m.pending_count = 0;
+  TriggerRecord t;
+  while (m.triggers.try_pop(t)) {
+  }
+  m.min_offset = std::numeric_limits<std::int64_t>::max();
+  m.max_offset = std::numeric_limits<std::int64_t>::min();
   GError* error = nullptr;
   arv_camera_start_acquisition(m.camera, &error);
   check(error, m.config.device, "start acquisition");
@@ -340,6 +355,7 @@ CameraStats AravisCamera::stats() const noexcept {
   s.repeated = m.n_repeated.load(std::memory_order_relaxed);
   s.overwritten = m.n_overwritten.load(std::memory_order_relaxed);
   s.late = m.n_late.load(std::memory_order_relaxed);
+  s.trigger_records_lost = m.n_trigger_records_lost.load(std::memory_order_relaxed);
   if (m.stream != nullptr && ARV_IS_GV_STREAM(m.stream)) {
     guint64 resent = 0;
     guint64 missing = 0;

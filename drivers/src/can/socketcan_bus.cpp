@@ -125,7 +125,12 @@ bool SocketCanBus::receive_rt(CanFrame& frame, std::chrono::nanoseconds timeout)
       std::memcpy(&rx, CMSG_DATA(c), sizeof(rx));
       timespec real{};
       clock_gettime(CLOCK_REALTIME, &real);
-      frame.stamp = std::min(frame.stamp, to_ns(rx) - (to_ns(real) - to_ns(mono)));
+      // A realtime clock step between reception and here could map it arbitrarily far back:
+      // a stamp older than 100 ms is not believed (the reading is then the arrival bound).
+      const std::chrono::nanoseconds mapped = to_ns(rx) - (to_ns(real) - to_ns(mono));
+      if (mapped > frame.stamp - std::chrono::milliseconds(100)) {
+        frame.stamp = std::min(frame.stamp, mapped);
+      }
     }
   }
   frame.error = (f.can_id & CAN_ERR_FLAG) != 0;

@@ -6,6 +6,10 @@
 #include <sstream>
 
 namespace linetrack::drivers::canopen {
+namespace {
+/// Frames read at most per drain of the receive queue.
+constexpr int kMaxDrainFrames = 64;
+}  // namespace
 
 using can::CanFrame;
 
@@ -281,8 +285,9 @@ DriverStatus Cia402Master::read_joints_rt(JointSample& sample) noexcept {
   }
   ++stats_.cycles;
   CanFrame f;
-  // What arrived since the last cycle: heartbeats, EMCY, late TPDOs.
-  while (bus_.receive_rt(f, std::chrono::nanoseconds(0))) {
+  // What arrived since the last cycle: heartbeats, EMCY, late TPDOs. Bounded: a node flooding
+  // the bus cannot keep the cycle reading (the rest waits for the next cycle).
+  for (int n = 0; n < kMaxDrainFrames && bus_.receive_rt(f, std::chrono::nanoseconds(0)); ++n) {
     handle_rt(f, false);
   }
   got_.fill(false);
@@ -299,12 +304,13 @@ DriverStatus Cia402Master::read_joints_rt(JointSample& sample) noexcept {
     if (left.count() <= 0 || !bus_.receive_rt(f, left)) {
       // Deadline passed. The loop itself may have been delayed past it (preempted): frames
       // already queued whose receive stamp is inside the window still count, later ones not.
-      while (bus_.receive_rt(f, std::chrono::nanoseconds(0))) {
+      for (int n = 0; n < kMaxDrainFrames && bus_.receive_rt(f, std::chrono::nanoseconds(0)); ++n) {
         handle_rt(f, f.stamp.count() != 0 && f.stamp >= sync_time && f.stamp <= deadline);
       }
       break;
     }
-    handle_rt(f, true);
+    // A TPDO stamped before this SYNC answers an earlier one (late): not this cycle's.
+    handle_rt(f, f.stamp.count() == 0 || f.stamp >= sync_time);
   }
   bool all = true;
   const auto now = clock_.now();

@@ -58,8 +58,9 @@ struct GpiodTrigger::Impl {
       if (stop.load(std::memory_order_relaxed)) {
         break;
       }
-      (void)gpiod_line_set_value(out, 1);
+      // Stamped before the line goes high: a strobe edge can never precede its pulse's stamp.
       const std::chrono::nanoseconds fired = clock.now();
+      (void)gpiod_line_set_value(out, 1);
       const bool late = fired - planned > period;
       if (!pulse_ring.try_push_rt(Pulse{k, planned.count(), fired.count(), late})) {
         ring_full.fetch_add(1, std::memory_order_relaxed);
@@ -76,15 +77,28 @@ struct GpiodTrigger::Impl {
     while (!stop.load(std::memory_order_relaxed)) {
       const timespec timeout{0, 100'000'000};  // to see stop within 0.1 s
       const int r = gpiod_line_event_wait(strobe, &timeout);
-      if (r <= 0) {
+      if (r < 0) {
+        // The chip went away (or the request broke): no busy loop; the missing edges count.
+        sleep_until_monotonic(clock.now() + std::chrono::milliseconds(10));
+        continue;
+      }
+      if (r == 0) {
         continue;
       }
       gpiod_line_event ev{};
       if (gpiod_line_event_read(strobe, &ev) == 0 &&
           ev.event_type == GPIOD_LINE_EVENT_RISING_EDGE) {
-        // v1 uapi: the kernel stamps line events with ktime_get_ns(), CLOCK_MONOTONIC.
-        const std::chrono::nanoseconds t =
+        // v1 uapi: since Linux 5.7 the kernel stamps line events with ktime_get_ns()
+        // (CLOCK_MONOTONIC), before that on CLOCK_REALTIME. A stamp far from our clock's now is
+        // the latter and is mapped by the clocks' offset.
+        std::chrono::nanoseconds t =
             std::chrono::seconds(ev.ts.tv_sec) + std::chrono::nanoseconds(ev.ts.tv_nsec);
+        const std::chrono::nanoseconds now = clock.now();
+        if (t - now > std::chrono::seconds(10) || now - t > std::chrono::seconds(10)) {
+          timespec real{};
+          clock_gettime(CLOCK_REALTIME, &real);
+          t -= std::chrono::seconds(real.tv_sec) + std::chrono::nanoseconds(real.tv_nsec) - now;
+        }
         if (!edge_ring.try_push_rt(t.count())) {
           ring_full.fetch_add(1, std::memory_order_relaxed);
         }
@@ -143,6 +157,13 @@ void GpiodTrigger::start(std::chrono::nanoseconds epoch, std::chrono::nanosecond
   Impl& m = *impl_;
   m.stop = false;
   m.associator.reset();
+  // Records of an earlier run must not pair with this one's (no thread runs here).
+  Pulse p;
+  while (m.pulse_ring.try_pop(p)) {
+  }
+  std::int64_t e = 0;
+  while (m.edge_ring.try_pop(e)) {
+  }
   m.pulser = std::thread([&m, epoch, period] { m.pulse_loop(epoch, period); });
   if (m.strobe != nullptr) {
     m.edges = std::thread([&m] { m.edge_loop(); });

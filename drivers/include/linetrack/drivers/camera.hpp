@@ -33,7 +33,8 @@ struct CameraStats {
   std::uint64_t overwritten = 0;  ///< complete, but a newer one came before the loop took it
   std::uint64_t missing_packets = 0;
   std::uint64_t resent_packets = 0;
-  std::uint64_t late = 0;  ///< arrived more than a period after its trigger
+  std::uint64_t late = 0;                  ///< arrived more than a period after its trigger
+  std::uint64_t trigger_records_lost = 0;  ///< software triggers whose stamp was not kept
 };
 
 class Camera {
