@@ -1,7 +1,5 @@
 #include "linetrack/firmware/trigger_test.hpp"
 
-#include <time.h>
-
 #include <algorithm>
 #include <cmath>
 #include <memory>

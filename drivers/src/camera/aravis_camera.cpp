@@ -6,7 +6,6 @@
 #include <algorithm>
 #include <array>
 #include <atomic>
-#include <cerrno>
 #include <limits>
 #include <thread>
 #include <vector>
@@ -50,7 +49,6 @@ struct AravisCamera::Impl {
   ArvCamera* camera = nullptr;
   ArvStream* stream = nullptr;
   bool software = false;
-  bool free_run = false;
   std::size_t payload = 0;
   rt::TripleBuffer<Frame> frames;
   rt::SpscRing<TriggerRecord, 64> triggers;
@@ -240,7 +238,6 @@ AravisCamera::AravisCamera(const AravisCameraConfig& config) : impl_(std::make_u
     }
     if (config.trigger == "Off") {
       arv_camera_clear_triggers(m.camera, &error);
-      m.free_run = true;
     } else {
       arv_camera_set_trigger(m.camera, config.trigger.c_str(), &error);
       m.software = config.trigger == "Software";

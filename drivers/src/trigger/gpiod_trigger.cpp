@@ -49,7 +49,8 @@ struct GpiodTrigger::Impl {
     if (config.priority > 0) {
       sched_param sp{};
       sp.sched_priority = config.priority;
-      (void)pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp);  // best effort, reported
+      (void)pthread_setschedparam(pthread_self(), SCHED_FIFO,
+                                  &sp);  // best effort: lateness shows in the report
     }
     std::int64_t k = 0;
     while (!stop.load(std::memory_order_relaxed)) {
