@@ -5,7 +5,8 @@ add_library(linetrack_drivers
   src/mcap/mcap_writer.cpp src/mcap/mcap_reader.cpp src/tap.cpp src/replay.cpp
   src/can/socketcan_bus.cpp src/canopen/canopen.cpp src/canopen/cia402_master.cpp
   src/canopen/drive_sim.cpp src/clock.cpp src/trigger/edge_associator.cpp
-  src/trigger/sim_trigger.cpp src/trigger/gpiod_trigger.cpp src/camera/aravis_camera.cpp)
+  src/trigger/sim_trigger.cpp src/trigger/gpiod_trigger.cpp src/camera/aravis_camera.cpp
+  src/sim/frame_renderer.cpp src/sim/gige_sim_camera.cpp)
 add_library(linetrack::drivers ALIAS linetrack_drivers)
 target_include_directories(linetrack_drivers PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 # The simulated arm reuses the controller's kinematics code (with the true mount and plane) and

@@ -46,6 +46,19 @@ add_test(NAME drivers.aravis_camera COMMAND unshare -n sh -c
 set_tests_properties(drivers.aravis_camera PROPERTIES TIMEOUT 120
   ENVIRONMENT "ASAN_OPTIONS=detect_leaks=0")
 
+# `linetrack run` closed over GigE Vision: the cell served as Aravis' fake camera (same namespace
+# rule as above).
+add_executable(firmware_aravis_loop_tests firmware/aravis_loop_test.cpp)
+target_link_libraries(firmware_aravis_loop_tests PRIVATE linetrack_app GTest::gtest
+  nlohmann_json::nlohmann_json linetrack_warnings)
+target_compile_definitions(firmware_aravis_loop_tests PRIVATE
+  LINETRACK_SOURCE_DIR="${PROJECT_SOURCE_DIR}" LINETRACK_BINARY="$<TARGET_FILE:linetrack>")
+add_dependencies(firmware_aravis_loop_tests linetrack)
+add_test(NAME firmware.aravis_loop COMMAND unshare -n sh -c
+  "ip link set lo up && exec $<TARGET_FILE:firmware_aravis_loop_tests>")
+set_tests_properties(firmware.aravis_loop PROPERTIES TIMEOUT 300
+  ENVIRONMENT "ASAN_OPTIONS=detect_leaks=0")
+
 # The trigger test's peer on gpio-sim (sysfs only), run inside the target.
 add_executable(linetrack-gpio-peer target/gpio_peer.cpp)
 target_link_libraries(linetrack-gpio-peer PRIVATE linetrack_warnings)

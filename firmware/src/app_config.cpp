@@ -108,6 +108,35 @@ AppConfig read_schema(ConfigReader& r) {
   in.cy_px = pp[1];
   c.sim.exposure_s = r.number("camera.exposure_s", {1e-6, 0.1}, 0.002);
   c.sim.latency_steps = static_cast<std::size_t>(r.integer("camera.latency_steps", 0, 16, 1));
+  {
+    const std::string kind = r.string("camera.driver", std::string("sim"));
+    if (kind == "aravis") {
+      c.camera.kind = CameraKind::kAravis;
+    } else if (kind != "sim" && r.strict()) {
+      r.out_of_range("camera.driver", "'" + kind + "' is not one of: sim, aravis");
+    }
+    auto& a = c.camera.aravis;
+    a.device = r.string("camera.aravis.device", std::string("127.0.0.1"));
+    a.width = in.width_px;
+    a.height = in.height_px;
+    const auto roi =
+        r.numbers("camera.aravis.offset_px", 2, {0.0, 65535.0}, std::vector<double>{0, 0});
+    a.offset_x = static_cast<int>(roi[0]);
+    a.offset_y = static_cast<int>(roi[1]);
+    a.exposure_s = c.sim.exposure_s;
+    a.gain = r.number("camera.aravis.gain", {-1.0, 1000.0}, -1.0);
+    a.trigger = r.string("camera.aravis.trigger", std::string("Software"));
+    a.packet_size = static_cast<int>(r.integer("camera.aravis.packet_size", 0, 16384, 0));
+    a.packet_resend = r.boolean("camera.aravis.packet_resend", true);
+    a.frame_timeout = std::chrono::nanoseconds(static_cast<std::int64_t>(
+        std::llround(r.number("camera.aravis.frame_timeout_s", {1e-3, 10.0}, 0.2) * 1e9)));
+    a.buffers = static_cast<std::size_t>(r.integer("camera.aravis.buffers", 2, 256, 8));
+    // A frame not complete within a period is of no use to the loop: give it up then, so that
+    // it does not hold back the next one (frames come in order).
+    a.frame_retention = to_ns(r.number("camera.aravis.frame_retention_s", {1e-3, 10.0}, period_s));
+    a.packet_timeout = to_ns(
+        r.number("camera.aravis.packet_timeout_s", {1e-4, 10.0}, std::min(0.02, period_s / 4)));
+  }
 
   // Cell: work frame and the programmed path
   auto& ref = c.cycle.reference;
@@ -132,6 +161,11 @@ AppConfig read_schema(ConfigReader& r) {
         r.integer("vision.max_missing_frames", 1, std::max<std::int64_t>(n, 1),
                   std::clamp<std::int64_t>(n - latency, 1, 5)));
   }
+  // Before the first frame: as long as the arm stands still at the start (and at least as long
+  // as later).
+  c.cycle.max_missing_first_frames =
+      std::max<std::size_t>(c.cycle.max_missing_frames,
+                            static_cast<std::size_t>(std::llround(ref.start_delay_s / period_s)));
   auto& ex = c.cycle.extractor;
   ex.search_halfwidth_px = static_cast<int>(r.integer("vision.search_halfwidth_px", 3, 2048, 30));
   ex.min_contrast = r.number("vision.min_contrast", {1.0, 255.0}, 40.0);
@@ -269,6 +303,9 @@ AppConfig read_schema(ConfigReader& r) {
   s.motion_blur_samples = static_cast<std::size_t>(
       r.integer("sim.camera.motion_blur_samples", 1,
                 static_cast<std::int64_t>(drivers::sim::kMaxMotionSamples), 1));
+  c.camera.serve_gige = r.boolean("sim.gige.serve", false);
+  c.camera.gige.serial = r.string("sim.gige.serial", std::string("LT-SIM"));
+  c.camera.gige.lost_ratio = r.number("sim.gige.lost_ratio", {0.0, 0.5}, 0.0);
   s.render.line_width_m = r.number("sim.line.width_m", {1e-4, 0.1}, 0.003);
   s.line_points = r.points("sim.line.points", 2);
   s.truth.time_offset_s = r.number("sim.truth.time_offset_s", {-0.5, 0.5}, 0.0);
@@ -375,6 +412,23 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
     r.inconsistent("trigger.sim.strobe_delay_s",
                    "plus the jitter must lie inside "
                    "trigger.strobe_window_s");
+  }
+  c.camera.aravis.trigger_offset = c.trigger.gpiod.offset;
+  c.camera.gige.trigger_offset = c.trigger.gpiod.offset;
+  if (c.camera.serve_gige && c.camera.kind != CameraKind::kAravis) {
+    r.inconsistent("sim.gige.serve", "serves a GigE Vision camera: needs camera.driver: aravis");
+  }
+  if (c.camera.kind == CameraKind::kAravis && c.robot_interface == RobotInterfaceKind::kSim &&
+      !c.camera.serve_gige) {
+    r.inconsistent("camera.driver",
+                   "a real camera does not see the simulated arm's cable: with robot.interface: "
+                   "sim, set sim.gige.serve: true (the cell served as a fake GigE Vision camera)");
+  }
+  if (c.camera.kind == CameraKind::kAravis && c.camera.aravis.trigger == "Software" &&
+      c.trigger.kind == TriggerKind::kGpiod) {
+    r.inconsistent("camera.aravis.trigger",
+                   "is Software while trigger.driver is gpiod: use the camera's trigger line "
+                   "(e.g. Line1) wired to trigger.output_line");
   }
   if (c.robot_interface == RobotInterfaceKind::kCanopen) {
     c.canopen.master.period = c.cycle.period;

@@ -243,6 +243,10 @@ int main(int argc, char** argv) {
       std::unique_ptr<linetrack::drivers::can::SocketCanBus> can_bus;
       linetrack::drivers::can::MonotonicClock can_clock;
       std::unique_ptr<linetrack::drivers::canopen::Cia402Master> master;
+      if (config.camera.kind != CameraKind::kSim && !realtime) {
+        throw ConfigError(config.file +
+                          ": camera.driver: aravis streams in real time: use run --realtime");
+      }
       if (config.robot_interface == RobotInterfaceKind::kCanopen) {
         if (!realtime) {
           throw ConfigError(config.file +
@@ -324,6 +328,9 @@ int main(int argc, char** argv) {
     std::cerr << "linetrack: error: " << e.what() << "\n";
     return kExitConfig;
   } catch (const linetrack::drivers::canopen::CanopenError& e) {
+    std::cerr << "linetrack: error: " << e.what() << "\n";
+    return 1;
+  } catch (const linetrack::drivers::CameraError& e) {
     std::cerr << "linetrack: error: " << e.what() << "\n";
     return 1;
   } catch (const TaskError& e) {

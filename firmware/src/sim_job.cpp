@@ -169,8 +169,10 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
      << " mm, max " << s.max_path_error_mm << " mm\n";
   os << "  pixel error       mean " << s.mean_pixel_error_px << " px, max " << s.max_pixel_error_px
      << " px (middle row)\n";
-  os << "  frames            " << s.frames << ", rows ok " << s.rows_ok << ", failed "
-     << s.rows_failed;
+  os << "  frames            " << s.frames
+     << " (taken 0/1/2/3+ steps after their trigger: " << s.frame_age_steps[0] << "/"
+     << s.frame_age_steps[1] << "/" << s.frame_age_steps[2] << "/" << s.frame_age_steps[3]
+     << "), rows ok " << s.rows_ok << ", failed " << s.rows_failed;
   for (std::size_t i = 1; i < vision::kRowStatusCount; ++i) {
     if (s.row_status[i] > 0) {
       os << " " << vision::to_string(static_cast<vision::RowStatus>(i)) << "=" << s.row_status[i];
@@ -210,6 +212,30 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
     }
     os << "  robot fault       " << (s.robot_fault.empty() ? "none" : s.robot_fault) << "\n";
   }
+  if (s.camera) {
+    const CameraSummary& c = *s.camera;
+    const drivers::CameraStats& k = c.stats;
+    os << "  camera            " << c.driver << " '" << c.device << "'"
+       << (c.served ? " (the simulated cell served as a fake GigE Vision camera on loopback)" : "")
+       << "\n    frames          " << k.frames << " complete, " << k.incomplete << " incomplete, "
+       << k.timeouts << " timed out, " << k.dropped << " dropped, " << k.repeated << " repeated, "
+       << k.overwritten << " overwritten, " << k.late << " late\n    packets         "
+       << k.missing_packets << " missing, " << k.resent_packets << " resent; trigger ties redone "
+       << k.trigger_resyncs << "\n";
+    if (c.served) {
+      os << "    served          " << c.served_frames << " frames rendered, " << c.served_blank
+         << " blank, " << k.triggers << " software triggers, injected GVSP loss "
+         << std::defaultfloat << c.lost_ratio_injected << std::fixed << "\n    exposure        "
+         << std::setprecision(0) << c.served_trigger_delay_mean_us << " us mean, "
+         << c.served_trigger_delay_max_us
+         << " us max after the slot's trigger instant (truth: the software trigger's way)"
+         << std::setprecision(3) << "\n    association     " << c.frames_misassociated
+         << " frames taken for another step than their trigger's, " << c.frames_untagged
+         << " without the served tag\n";
+    }
+    os << "    device clock    offset to CLOCK_MONOTONIC " << c.device_offset_ns << " ns (spread "
+       << c.device_offset_spread_ns / 1000 << " us)\n";
+  }
   if (s.realtime) {
     auto line = [&](const char* name, const TimingReport& t) {
       os << "  " << name << std::setprecision(1) << "p50 " << t.p50_us << " us, p99 " << t.p99_us
@@ -243,6 +269,7 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
       {"realtime_factor", s.realtime_factor},
       {"feedforward", s.feedforward},
       {"frames", s.frames},
+      {"frame_age_steps", s.frame_age_steps},
       {"rows_ok", s.rows_ok},
       {"rows_failed", s.rows_failed},
       {"row_status", rows},
@@ -287,6 +314,34 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
                     {"fault_joint", s.canopen->fault_joint},
                     {"fault_text", s.robot_fault},
                     {"nodes", nodes}};
+  }
+  if (s.camera) {
+    const CameraSummary& c = *s.camera;
+    const drivers::CameraStats& k = c.stats;
+    j["camera"] = {{"driver", c.driver},
+                   {"device", c.device},
+                   {"frames", k.frames},
+                   {"incomplete", k.incomplete},
+                   {"timeouts", k.timeouts},
+                   {"dropped", k.dropped},
+                   {"repeated", k.repeated},
+                   {"overwritten", k.overwritten},
+                   {"late", k.late},
+                   {"missing_packets", k.missing_packets},
+                   {"resent_packets", k.resent_packets},
+                   {"trigger_records_lost", k.trigger_records_lost},
+                   {"trigger_resyncs", k.trigger_resyncs},
+                   {"device_offset_ns", c.device_offset_ns},
+                   {"device_offset_spread_ns", c.device_offset_spread_ns},
+                   {"served", c.served},
+                   {"lost_ratio_injected", c.lost_ratio_injected},
+                   {"served_frames", c.served_frames},
+                   {"served_blank", c.served_blank},
+                   {"served_trigger_delay_mean_us", c.served_trigger_delay_mean_us},
+                   {"served_trigger_delay_max_us", c.served_trigger_delay_max_us},
+                   {"frames_misassociated", c.frames_misassociated},
+                   {"frames_untagged", c.frames_untagged},
+                   {"triggers", k.triggers}};
   }
   if (s.realtime) {
     auto t = [](const TimingReport& r) {

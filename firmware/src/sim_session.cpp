@@ -6,6 +6,9 @@
 #include <iomanip>
 #include <thread>
 
+#include "linetrack/drivers/camera/aravis_camera.hpp"
+#include "linetrack/drivers/sim/frame_renderer.hpp"
+#include "linetrack/drivers/sim/gige_sim_camera.hpp"
 #include "linetrack/rt/loop_clock.hpp"
 
 namespace linetrack::firmware {
@@ -21,14 +24,36 @@ rt::CycleSetup setup_of(const AppConfig& c) {
 
 }  // namespace
 
+/// The loop's camera when it is not the cell's own: a GigE Vision camera through Aravis, and
+/// (with sim.gige.serve) the cell itself served as Aravis' fake camera on loopback.
+struct SimSession::Cameras {
+  std::unique_ptr<drivers::sim::GigeSimCamera> server;
+  std::unique_ptr<drivers::AravisCamera> aravis;
+};
+
+std::unique_ptr<SimSession::Cameras> SimSession::make_cameras(const AppConfig& c,
+                                                              drivers::sim::SimCell& cell) {
+  if (c.camera.kind == CameraKind::kSim) {
+    return nullptr;
+  }
+  auto cams = std::make_unique<SimSession::Cameras>();
+  drivers::AravisCameraConfig ac = c.camera.aravis;
+  if (c.camera.serve_gige) {
+    cams->server = std::make_unique<drivers::sim::GigeSimCamera>(cell, c.camera.gige);
+  }
+  cams->aravis = std::make_unique<drivers::AravisCamera>(ac);
+  return cams;
+}
+
 SimSession::SimSession(const AppConfig& config, const control::CalibrationParams& initial,
                        bool online, bool lockstep, drivers::RobotInterface* external_robot)
     : config_(config),
       setup_(setup_of(config)),
       q0_(start_joints(config)),
       cell_(config.sim, q0_),
+      cameras_(make_cameras(config, cell_)),
       robot_tap_(external_robot != nullptr ? *external_robot : cell_.robot(), io_),
-      camera_tap_(cell_.camera(), io_),
+      camera_tap_(loop_camera(), io_),
       cycle_(setup_, rt::CycleDrivers{robot_tap_, camera_tap_}),
       external_robot_(external_robot),
       fixed_(initial),
@@ -46,6 +71,41 @@ SimSession::~SimSession() {
   if (thread_) {
     thread_->stop();
   }
+}
+
+drivers::Camera& SimSession::loop_camera() noexcept {
+  return cameras_ ? static_cast<drivers::Camera&>(*cameras_->aravis) : cell_.camera();
+}
+
+void SimSession::require_own_camera(const char* what) const {
+  if (cameras_) {
+    throw ConfigError(config_.file + ": camera.driver: aravis streams in real time: " + what +
+                      " needs the simulated camera (camera.driver: sim) or run --realtime");
+  }
+}
+
+void SimSession::camera_summary(RunSummary& summary, const PassState& st) const {
+  if (!cameras_) {
+    return;
+  }
+  CameraSummary c;
+  c.driver = "aravis";
+  c.device = config_.camera.aravis.device;
+  c.stats = cameras_->aravis->stats();
+  c.device_offset_ns = cameras_->aravis->device_offset_ns();
+  c.device_offset_spread_ns = cameras_->aravis->device_offset_spread_ns();
+  if (cameras_->server) {
+    c.served = true;
+    c.lost_ratio_injected = config_.camera.gige.lost_ratio;
+    const drivers::sim::GigeSimCameraStats g = cameras_->server->stats();
+    c.served_frames = g.frames;
+    c.served_blank = g.blank;
+    c.served_trigger_delay_mean_us = static_cast<double>(g.trigger_delay_mean.count()) * 1e-3;
+    c.served_trigger_delay_max_us = static_cast<double>(g.trigger_delay_max.count()) * 1e-3;
+    c.frames_misassociated = st.misassociated;
+    c.frames_untagged = st.untagged;
+  }
+  summary.camera = c;
 }
 
 control::CalibrationParams SimSession::params() {
@@ -159,6 +219,16 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
   push_record(rec);
   ++s.cycles;
   s.frames += rec.frame ? 1 : 0;
+  if (rec.frame && cameras_ && cameras_->server) {
+    // Truth: the served frame says which tick its trigger came in.
+    const std::int64_t tag = drivers::sim::read_frame_tag(loop_camera().row_rt(0));
+    st.untagged += tag < 0 ? 1 : 0;
+    st.misassociated += tag >= 0 && tag != rec.frame_step ? 1 : 0;
+  }
+  if (rec.frame) {
+    ++s.frame_age_steps[static_cast<std::size_t>(
+        std::clamp<std::int64_t>(rec.step - rec.frame_step, 0, 3))];
+  }
   s.rows_ok += rec.rows_ok;
   s.rows_failed += rec.rows_failed;
   for (std::size_t i = 0; i < vision::kRowStatusCount; ++i) {
@@ -232,6 +302,7 @@ std::int64_t SimSession::pass_cycles(const RunOptions& options) const {
 }
 
 RunSummary SimSession::run_pass(const RunOptions& options) {
+  require_own_camera("a run on the virtual clock");
   PassState st;
   begin_pass(st, options.recorder);
   const std::int64_t cycles = pass_cycles(options);
@@ -290,8 +361,8 @@ class RealtimeBody final : public rt::CycleBody {
     if (hook_ != nullptr) {
       hook_(true);
     }
-    if (!epoch_set_ && s_.external_robot_ != nullptr && executive_ != nullptr) {
-      // A real robot stamps on CLOCK_MONOTONIC: the cell's camera and the cycle's step grid
+    if (!epoch_set_ && (s_.external_robot_ != nullptr || s_.cameras_) && executive_ != nullptr) {
+      // A real robot or camera stamps on CLOCK_MONOTONIC: the cell and the cycle's step grid
       // start at the executive's slot 0 on the same clock.
       const std::chrono::nanoseconds epoch = executive_->start();
       s_.cell_.set_epoch(epoch);
@@ -384,6 +455,13 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
   telemetry.start();
   rt::ExecutiveConfig ec = rt_options.executive;
   ec.period = setup_.period;
+  if (cameras_) {
+    // The software trigger fires on the loop's grid: fix slot 0 beforehand (the executive stays
+    // on this grid even if its thread starts late) and start the camera on it.
+    drivers::MonotonicClock mono;
+    ec.start = mono.now() + std::chrono::milliseconds(300);
+    cameras_->aravis->start(ec.start, setup_.period);
+  }
   rt::MonotonicClock clock;
   rt::Executive executive(ec, clock);
   RealtimeBody body(*this, st, cycles, telemetry.log(), rt_options.cycle_hook);
@@ -403,6 +481,9 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
     result = executive.run(body, &telemetry.timing(), stop);
   });
   loop.join();
+  if (cameras_) {
+    cameras_->aravis->stop();
+  }
   recorder_ = nullptr;
   lockstep_ = lockstep;
   const double wall =
@@ -430,10 +511,12 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
   s.timing_samples_dropped = ts.samples_dropped;
   s.stopped_by_signal = st_stopped_by_signal_;
   s.fault = result == rt::ExecutiveResult::kFault || robot_faulted_;
+  camera_summary(s, st);
   return s;
 }
 
 CalibrationResult SimSession::calibrate() {
+  require_own_camera("calibrate");
   CalibrationResult result;
   result.truth = config_.sim.truth;
   cell_.restart(q0_);

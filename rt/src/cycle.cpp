@@ -187,15 +187,19 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
   if (vision_restart_) {
     last_vision_step_ = step;
     vision_restart_ = false;
+    vision_seen_ = false;
   }
   if (record.frame && record.rows_ok > 0) {
     last_vision_step_ = step;
+    vision_seen_ = true;
   }
   // Without frames the upper level follows the look-ahead points of the last good one; once
   // they run out the loop has nothing left to follow.
   record.vision_lost =
       motion_ == Motion::kTrack &&
-      step - last_vision_step_ > static_cast<std::int64_t>(setup_.max_missing_frames);
+      step - last_vision_step_ > static_cast<std::int64_t>(vision_seen_
+                                                               ? setup_.max_missing_frames
+                                                               : setup_.max_missing_first_frames);
 
   // Desired joints for steps tick .. tick + H (IK of the desired flange poses, each seeded by
   // its predecessor so the branch stays continuous), and the past desired for the filter.

@@ -85,8 +85,16 @@ RtSetup prepare_loop_thread(const ExecutiveConfig& config) {
 ExecutiveResult Executive::run(CycleBody& body, TimingRing* timing,
                                const std::atomic<bool>* stop) noexcept {
   const std::chrono::nanoseconds period = config_.period;
-  // Slot 0 starts one period from now; every later slot is start + n x period.
-  start_ = clock_.now_rt() + period;
+  // Slot 0 starts one period from now (or at the configured start); every later slot is
+  // start + n x period.
+  const std::chrono::nanoseconds now = clock_.now_rt();
+  start_ = now + period;
+  if (config_.start.count() != 0) {
+    start_ = config_.start;
+    if (start_ <= now) {
+      start_ += ((now - start_) / period + 1) * period;  // stays on the grid
+    }
+  }
   std::uint32_t consecutive = 0;
   std::int64_t n = 0;
   while (true) {

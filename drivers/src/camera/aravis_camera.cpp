@@ -40,6 +40,7 @@ struct Frame {
 struct TriggerRecord {
   std::int64_t tick = 0;
   std::int64_t stamp_ns = 0;
+  std::uint64_t seq = 0;  // software triggers fired before this one
 };
 
 }  // namespace
@@ -59,18 +60,23 @@ struct AravisCamera::Impl {
   // Acquisition thread's state.
   bool have_id = false;
   std::uint64_t last_id = 0;
-  TriggerRecord last_trigger{-1, 0};
-  std::array<TriggerRecord, 64> pending{};  // fired, not yet matched (acquisition thread's)
-  std::size_t pending_head = 0;
-  std::size_t pending_count = 0;
+  // The last kHistory software triggers by sequence number (acquisition thread's).
+  static constexpr std::size_t kHistory = 64;
+  std::array<TriggerRecord, kHistory> history{};
+  bool have_trigger = false;
+  std::uint64_t newest_seq = 0;
+  bool synced = false;         // frame ids are tied to trigger sequence numbers
+  std::uint64_t last_seq = 0;  // the trigger of the frame with last_id
   std::int64_t min_offset = std::numeric_limits<std::int64_t>::max();
   std::int64_t max_offset = std::numeric_limits<std::int64_t>::min();
   // Counters (written by the acquisition thread, read anywhere).
   std::atomic<std::uint64_t> n_frames{0}, n_incomplete{0}, n_timeouts{0}, n_dropped{0},
-      n_repeated{0}, n_overwritten{0}, n_late{0}, n_trigger_records_lost{0};
+      n_repeated{0}, n_overwritten{0}, n_late{0}, n_trigger_records_lost{0}, n_triggers{0},
+      n_resyncs{0};
   std::atomic<std::int64_t> offset{0}, spread{0};
 
   void trigger_loop(std::chrono::nanoseconds epoch) {
+    std::uint64_t seq = 0;
     for (std::int64_t k = 0; !stop.load(std::memory_order_relaxed); ++k) {
       const std::chrono::nanoseconds planned = epoch + k * period + config.trigger_offset;
       sleep_until_monotonic(planned);
@@ -80,11 +86,12 @@ struct AravisCamera::Impl {
       // Recorded before the command: the frame it causes may be popped before the command
       // returns. A failed command gives no frame (a timeout or an id gap counts it).
       const std::chrono::nanoseconds t = now_of(CLOCK_MONOTONIC);
-      if (!triggers.try_push_rt(TriggerRecord{k, t.count()})) {
+      if (!triggers.try_push_rt(TriggerRecord{k, t.count(), seq++})) {
         ++n_trigger_records_lost;
       }
       GError* error = nullptr;
       arv_camera_software_trigger(camera, &error);
+      ++n_triggers;
       if (error != nullptr) {
         g_error_free(error);
       }
@@ -105,7 +112,43 @@ struct AravisCamera::Impl {
     }
   }
 
+  /// The trigger a frame belongs to. Each software trigger yields one frame and block ids count
+  /// up by one per frame, so once one frame is tied to its trigger (the newest fired before its
+  /// leader arrived) the next ones follow by id. A tie the arrival contradicts (the trigger fired
+  /// after the leader came, or more than a period before it: a trigger without a frame) is redone
+  /// by arrival and counted. The leader's arrival, not the frame's completion, is what counts: a
+  /// complete frame held back behind a damaged one still belongs to its own trigger.
+  bool match_trigger(std::uint64_t seq, bool by_id, std::chrono::nanoseconds host,
+                     TriggerRecord& out) noexcept {
+    if (by_id) {
+      const TriggerRecord& h = history[seq % kHistory];
+      if (h.seq == seq && h.stamp_ns <= host.count() &&
+          host.count() - h.stamp_ns < period.count()) {
+        out = h;
+        return true;
+      }
+      ++n_resyncs;
+    }
+    if (!have_trigger) {
+      return false;
+    }
+    for (std::uint64_t i = 0; i < kHistory && i <= newest_seq; ++i) {
+      const TriggerRecord& h = history[(newest_seq - i) % kHistory];
+      if (h.seq == newest_seq - i && h.stamp_ns <= host.count()) {
+        out = h;
+        return true;
+      }
+    }
+    return false;
+  }
+
   void handle(ArvBuffer* b) {
+    TriggerRecord t;
+    while (triggers.try_pop(t)) {
+      history[t.seq % kHistory] = t;
+      newest_seq = t.seq;
+      have_trigger = true;
+    }
     const ArvBufferStatus status = arv_buffer_get_status(b);
     // GigE Vision block ids are 16 bit and skip 0 when they wrap.
     const std::uint64_t id = arv_buffer_get_frame_id(b);
@@ -118,9 +161,10 @@ struct AravisCamera::Impl {
       }
       return;
     }
+    std::uint64_t step = 0;
     if (have_id) {
       // Steps forward on the cycle 1..65535 (0 is skipped).
-      const std::uint64_t step = id >= last_id ? id - last_id : (0xFFFF - last_id) + id;
+      step = id >= last_id ? id - last_id : (0xFFFF - last_id) + id;
       if (step == 0) {
         ++n_repeated;  // the same frame again: never handed on twice
         return;
@@ -128,12 +172,14 @@ struct AravisCamera::Impl {
       if (step > 0x7FFF) {
         ++n_repeated;  // an older frame delivered late (reordered): not newer, never handed on
         return;
-      } else {
-        n_dropped += step - 1;
       }
+      n_dropped += step - 1;
     }
+    const bool by_id = have_id && synced;
+    const std::uint64_t seq = last_seq + step;
     have_id = true;
     last_id = id;
+    last_seq = seq;
     if (status == ARV_BUFFER_STATUS_TIMEOUT) {
       ++n_timeouts;
       return;
@@ -152,33 +198,26 @@ struct AravisCamera::Impl {
       ++n_incomplete;
       return;
     }
-    // Host arrival: CLOCK_REALTIME of the leader packet, mapped by the clocks' offset now.
+    // Host arrival: CLOCK_REALTIME of the leader packet, mapped by the clocks' offset now (no
+    // stamp: now).
     const std::chrono::nanoseconds mono_now = now_of(CLOCK_MONOTONIC);
     const std::chrono::nanoseconds real_now = now_of(CLOCK_REALTIME);
     const auto host_real = static_cast<std::int64_t>(arv_buffer_get_system_timestamp(b));
     const std::chrono::nanoseconds host =
-        std::min(mono_now, std::chrono::nanoseconds(host_real) - (real_now - mono_now));
+        host_real <= 0
+            ? mono_now
+            : std::min(mono_now, std::chrono::nanoseconds(host_real) - (real_now - mono_now));
     const auto device = arv_buffer_get_timestamp(b);
     const std::int64_t off = host.count() - static_cast<std::int64_t>(device);
     min_offset = std::min(min_offset, off);
     max_offset = std::max(max_offset, off);
     offset.store(min_offset, std::memory_order_relaxed);
     spread.store(max_offset - min_offset, std::memory_order_relaxed);
-    // The trigger it belongs to: the newest one fired before it arrived (frames arrive within a
-    // period of their trigger; a later trigger may already be queued).
-    TriggerRecord t;
-    while (triggers.try_pop(t)) {
-      if (pending_count == pending.size()) {
-        pending_head = (pending_head + 1) % pending.size();
-        --pending_count;
-      }
-      pending[(pending_head + pending_count) % pending.size()] = t;
-      ++pending_count;
-    }
-    while (pending_count > 0 && pending[pending_head].stamp_ns <= host.count()) {
-      last_trigger = pending[pending_head];
-      pending_head = (pending_head + 1) % pending.size();
-      --pending_count;
+    TriggerRecord trigger;
+    const bool matched = software && match_trigger(seq, by_id, host, trigger);
+    if (matched) {
+      last_seq = trigger.seq;
+      synced = true;
     }
     Frame& f = frames.back();
     std::copy_n(data, f.pixels.size(), f.pixels.begin());
@@ -187,14 +226,15 @@ struct AravisCamera::Impl {
     f.info.height = h;
     f.info.device_stamp = device;
     f.info.host_stamp = host;
-    if (software && last_trigger.tick >= 0) {
-      f.info.trigger_stamp = std::chrono::nanoseconds(last_trigger.stamp_ns);
-      if (host.count() - last_trigger.stamp_ns > period.count()) {
-        ++n_late;
-      }
+    if (matched) {
+      f.info.trigger_stamp = std::chrono::nanoseconds(trigger.stamp_ns);
     } else {
       f.info.trigger_stamp =
           std::chrono::nanoseconds(static_cast<std::int64_t>(device) + min_offset);
+    }
+    // Complete more than a period after its trigger: the loop takes it two or more steps late.
+    if (mono_now - f.info.trigger_stamp > period) {
+      ++n_late;
     }
     ++n_frames;
     if (frames.publish()) {
@@ -260,6 +300,19 @@ AravisCamera::AravisCamera(const AravisCameraConfig& config) : impl_(std::make_u
                    config.packet_resend ? ARV_GV_STREAM_PACKET_RESEND_ALWAYS
                                         : ARV_GV_STREAM_PACKET_RESEND_NEVER,
                    nullptr);
+      const auto set_us = [&](const char* property, std::chrono::nanoseconds value) {
+        if (value.count() <= 0) {
+          return;
+        }
+        if (g_object_class_find_property(G_OBJECT_GET_CLASS(m.stream), property) == nullptr) {
+          throw CameraError("camera '" + name + "': this Aravis has no stream property '" +
+                            property + "'");
+        }
+        g_object_set(m.stream, property,
+                     static_cast<guint>(std::max<std::int64_t>(1, value.count() / 1000)), nullptr);
+      };
+      set_us("frame-retention", config.frame_retention);
+      set_us("packet-timeout", config.packet_timeout);
     }
     for (std::size_t i = 0; i < std::max<std::size_t>(config.buffers, 2); ++i) {
       arv_stream_push_buffer(m.stream, arv_buffer_new_allocate(m.payload));
@@ -291,8 +344,12 @@ void AravisCamera::start(std::chrono::nanoseconds epoch, std::chrono::nanosecond
   // A new run: ids, trigger matching and the clock mapping start over (no thread runs here;
   // a camera may restart its block ids).
   m.have_id = false;
-  m.last_trigger = TriggerRecord{-1, 0};
-  m.pending_count = 0;
+  m.have_trigger = false;
+  m.synced = false;
+  m.last_seq = 0;
+  for (TriggerRecord& r : m.history) {
+    r.seq = ~std::uint64_t{0};
+  }
   TriggerRecord t;
   while (m.triggers.try_pop(t)) {
   }
@@ -353,6 +410,8 @@ CameraStats AravisCamera::stats() const noexcept {
   s.overwritten = m.n_overwritten.load(std::memory_order_relaxed);
   s.late = m.n_late.load(std::memory_order_relaxed);
   s.trigger_records_lost = m.n_trigger_records_lost.load(std::memory_order_relaxed);
+  s.triggers = m.n_triggers.load(std::memory_order_relaxed);
+  s.trigger_resyncs = m.n_resyncs.load(std::memory_order_relaxed);
   if (m.stream != nullptr && ARV_IS_GV_STREAM(m.stream)) {
     guint64 resent = 0;
     guint64 missing = 0;

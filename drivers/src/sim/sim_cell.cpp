@@ -3,6 +3,8 @@
 #include <cmath>
 #include <numbers>
 
+#include "linetrack/rt/triple_buffer.hpp"
+
 namespace linetrack::drivers::sim {
 namespace {
 double seconds(std::chrono::nanoseconds t) { return static_cast<double>(t.count()) * 1e-9; }
@@ -76,6 +78,37 @@ class SimCell::CameraImpl final : public Camera {
   SimCell& cell_;
 };
 
+/// Where the true camera was at the newest kWindow history samples (substeps, or the external
+/// robot's reports), handed to the camera thread newest-wins: the loop never waits, and a camera
+/// thread that falls behind finds its instant gone instead of reading a stale pose.
+struct SimCell::ExposureFeed {
+  static constexpr std::size_t kWindow = 96;
+  struct TimedPose {
+    std::chrono::nanoseconds stamp{-1};
+    control::Pose camera_in_work = control::Pose::Identity();
+  };
+  struct Window {
+    std::array<TimedPose, kWindow> pose{};  // ring, oldest at head
+    std::size_t head = 0;
+    std::size_t size = 0;
+  };
+  rt::TripleBuffer<Window> buffer;
+  Window window;  // producer's copy (loop thread)
+
+  void clear() noexcept {
+    window.head = 0;
+    window.size = 0;
+  }
+  void push(std::chrono::nanoseconds stamp, const control::Pose& p) noexcept {
+    window.pose[(window.head + window.size) % kWindow] = TimedPose{stamp, p};
+    if (window.size < kWindow) {
+      ++window.size;
+    } else {
+      window.head = (window.head + 1) % kWindow;
+    }
+  }
+};
+
 SimCell::SimCell(const SimCellConfig& config, const control::JointVector& initial_joints)
     : config_(config),
       kinematics_(config.dh),
@@ -139,6 +172,80 @@ void SimCell::restart(const control::JointVector& q) noexcept {
   frame_taken_tick_ = -1;
   last_frame_offered_ = -1;
   stats_ = SimCellStats{};
+  published_until_ = std::chrono::nanoseconds(-1);
+  if (feed_) {
+    feed_->clear();
+    publish_exposures_rt();
+  }
+}
+
+void SimCell::enable_exposure_feed() {
+  feed_ = std::make_unique<ExposureFeed>();
+  restart(true_joints());
+}
+
+DriverStatus SimCell::try_exposure(std::chrono::nanoseconds centre, ExposurePoses& out) noexcept {
+  if (!feed_) {
+    return DriverStatus::kFault;
+  }
+  (void)feed_->buffer.try_take_rt();
+  const ExposureFeed::Window& w = feed_->buffer.front();
+  if (w.size < 2) {
+    return DriverStatus::kNoData;
+  }
+  const auto at = [&](std::size_t i) -> const ExposureFeed::TimedPose& {
+    return w.pose[(w.head + i) % ExposureFeed::kWindow];
+  };
+  const std::chrono::nanoseconds half = from_seconds(0.5 * config_.exposure_s);
+  if (at(w.size - 1).stamp < centre + half) {
+    return DriverStatus::kNoData;  // the arm has not been there yet
+  }
+  if (at(0).stamp > centre - half) {
+    return DriverStatus::kFault;
+  }
+  out.count = exposure_.count;
+  const std::size_t m = out.count;
+  std::size_t i = 1;
+  for (std::size_t s = 0; s < m; ++s) {
+    const double frac =
+        m == 1 ? 0.0 : (static_cast<double>(s) + 0.5) / static_cast<double>(m) - 0.5;
+    const std::chrono::nanoseconds t = centre + from_seconds(frac * config_.exposure_s);
+    while (i + 1 < w.size && at(i).stamp < t) {
+      ++i;
+    }
+    const ExposureFeed::TimedPose& a = at(i - 1);
+    const ExposureFeed::TimedPose& b = at(i);
+    const double u = std::clamp(seconds(t - a.stamp) / seconds(b.stamp - a.stamp), 0.0, 1.0);
+    const Eigen::Quaterniond qa(a.camera_in_work.rotation());
+    const Eigen::Quaterniond qb(b.camera_in_work.rotation());
+    control::Pose p = control::Pose::Identity();
+    p.linear() = qa.slerp(u, qb).toRotationMatrix();
+    p.translation() =
+        (1.0 - u) * a.camera_in_work.translation() + u * b.camera_in_work.translation();
+    out.camera_in_work[s] = p;
+  }
+  return DriverStatus::kOk;
+}
+
+void SimCell::publish_exposures_rt() noexcept {
+  if (!feed_) {
+    return;
+  }
+  const std::size_t n = history_.size();
+  bool any = false;
+  for (std::size_t i = 0; i < history_size_; ++i) {
+    const Sample& h = history_[(history_head_ + n - history_size_ + i) % n];
+    if (h.stamp > published_until_) {
+      feed_->push(h.stamp,
+                  base_to_true_work_ * kinematics_.forward_rt(h.q) * flange_to_camera_true_);
+      published_until_ = h.stamp;
+      any = true;
+    }
+  }
+  if (any) {
+    feed_->buffer.back() = feed_->window;
+    (void)feed_->buffer.publish();
+  }
 }
 
 void SimCell::check_limits_rt(const control::JointVector& u) noexcept {
@@ -174,6 +281,7 @@ void SimCell::external_sample_rt(std::chrono::nanoseconds stamp,
   history_head_ = (history_head_ + 1) % history_.size();
   history_size_ = std::min(history_size_ + 1, history_.size());
   encoder_ = q;
+  publish_exposures_rt();
 }
 
 void SimCell::external_setpoint_rt(const control::JointVector& u) noexcept {
@@ -221,6 +329,7 @@ void SimCell::advance_rt() noexcept {
   }
   ++tick_;
   ++stats_.cycles;
+  publish_exposures_rt();
   // Encoder: quantised to whole counts plus a little noise.
   const double counts = config_.encoder_counts_per_rev / (2.0 * std::numbers::pi);
   const control::JointVector q = true_joints();
@@ -253,19 +362,23 @@ control::Pose SimCell::camera_in_work_at(std::chrono::nanoseconds t) const noexc
   return base_to_true_work_ * kinematics_.forward_rt(joints_at(t)) * flange_to_camera_true_;
 }
 
+void SimCell::exposure_at_rt(std::int64_t tick, ExposurePoses& out) const noexcept {
+  const std::chrono::nanoseconds centre =
+      tick * config_.period + from_seconds(config_.truth.time_offset_s);
+  out.count = exposure_.count;
+  const std::size_t m = out.count;
+  for (std::size_t i = 0; i < m; ++i) {
+    const double frac =
+        m == 1 ? 0.0 : (static_cast<double>(i) + 0.5) / static_cast<double>(m) - 0.5;
+    out.camera_in_work[i] = camera_in_work_at(centre + from_seconds(frac * config_.exposure_s));
+  }
+}
+
 void SimCell::take_frame_rt(std::uint64_t frame_id) noexcept {
   frame_id_ = frame_id;
   frame_taken_tick_ = tick_;
   std::fill(row_done_.begin(), row_done_.end(), 0U);
-  const std::chrono::nanoseconds centre = static_cast<std::int64_t>(frame_id) * config_.period +
-                                          from_seconds(config_.truth.time_offset_s);
-  const std::size_t m = exposure_.count;
-  for (std::size_t i = 0; i < m; ++i) {
-    const double frac =
-        m == 1 ? 0.0 : (static_cast<double>(i) + 0.5) / static_cast<double>(m) - 0.5;
-    exposure_.camera_in_work[i] =
-        camera_in_work_at(centre + from_seconds(frac * config_.exposure_s));
-  }
+  exposure_at_rt(static_cast<std::int64_t>(frame_id), exposure_);
 }
 
 control::JointVector SimCell::true_joints() const noexcept {

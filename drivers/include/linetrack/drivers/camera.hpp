@@ -33,8 +33,10 @@ struct CameraStats {
   std::uint64_t overwritten = 0;  ///< complete, but a newer one came before the loop took it
   std::uint64_t missing_packets = 0;
   std::uint64_t resent_packets = 0;
-  std::uint64_t late = 0;                  ///< arrived more than a period after its trigger
+  std::uint64_t late = 0;                  ///< complete more than a period after its trigger
   std::uint64_t trigger_records_lost = 0;  ///< software triggers whose stamp was not kept
+  std::uint64_t triggers = 0;              ///< software triggers fired (0 with a trigger line)
+  std::uint64_t trigger_resyncs = 0;       ///< frame-to-trigger ties by id redone by arrival
 };
 
 class Camera {

@@ -12,7 +12,9 @@
 #include "linetrack/adapt/time_scale_estimator.hpp"
 #include "linetrack/control/feedforward.hpp"
 #include "linetrack/control/test_motion.hpp"
+#include "linetrack/drivers/camera/aravis_camera.hpp"
 #include "linetrack/drivers/canopen/cia402_master.hpp"
+#include "linetrack/drivers/sim/gige_sim_camera.hpp"
 #include "linetrack/drivers/sim/sim_cell.hpp"
 #include "linetrack/drivers/trigger/gpiod_trigger.hpp"
 #include "linetrack/drivers/trigger/sim_trigger.hpp"
@@ -67,6 +69,17 @@ struct TriggerConfig {
   drivers::SimTriggerConfig sim;
 };
 
+/// Which camera the loop reads (`camera.driver`): the simulated cell's own, or a GigE Vision
+/// camera through Aravis (real, or the simulated cell served by `sim.gige`).
+enum class CameraKind : std::uint8_t { kSim, kAravis };
+struct CameraConfig {
+  CameraKind kind = CameraKind::kSim;
+  drivers::AravisCameraConfig aravis;
+  /// Serve the simulated cell's frames as a fake GigE Vision camera on loopback (`sim.gige.*`).
+  bool serve_gige = false;
+  drivers::sim::GigeSimCameraConfig gige;
+};
+
 struct AppConfig {
   std::string file;
   rt::ExecutiveConfig executive;  ///< the loop on the wall clock (`run --realtime`)
@@ -76,6 +89,7 @@ struct AppConfig {
   RobotInterfaceKind robot_interface = RobotInterfaceKind::kSim;
   CanopenConfig canopen;
   TriggerConfig trigger;
+  CameraConfig camera;
   drivers::sim::SimCellConfig sim;
   IdentifyConfig identify;
   AdaptConfig adapt;

@@ -35,6 +35,25 @@ struct TimingReport {
   double max_us = 0.0;
 };
 
+/// A camera outside the simulated cell (camera.driver other than sim): its driver's counters.
+struct CameraSummary {
+  std::string driver;  ///< "aravis"
+  std::string device;
+  drivers::CameraStats stats;
+  std::int64_t device_offset_ns = 0;
+  std::int64_t device_offset_spread_ns = 0;
+  bool served = false;                        ///< the cell was served as a fake GigE Vision camera
+  double lost_ratio_injected = 0.0;           ///< its share of GVSP packets not sent
+  std::uint64_t served_frames = 0;            ///< rendered and sent by the served camera
+  std::uint64_t served_blank = 0;             ///< sent without the cell's image
+  double served_trigger_delay_mean_us = 0.0;  ///< truth: slot's trigger instant to exposure
+  double served_trigger_delay_max_us = 0.0;
+  /// Evaluation of the served frames' tags: frames the loop took whose step (from the trigger
+  /// stamp) is not the tick the camera was triggered in, and frames without a tag.
+  std::uint64_t frames_misassociated = 0;
+  std::uint64_t frames_untagged = 0;
+};
+
 struct RunSummary {
   std::uint64_t cycles = 0;
   std::uint64_t cycles_evaluated = 0;
@@ -47,6 +66,8 @@ struct RunSummary {
   double mean_pixel_error_px = 0.0;
   double max_pixel_error_px = 0.0;
   std::uint64_t frames = 0;
+  /// Frames by their age when the loop took them, in steps (step - frame step): 0, 1, 2, >= 3.
+  std::array<std::uint64_t, 4> frame_age_steps{};
   std::uint64_t rows_ok = 0;
   std::uint64_t rows_failed = 0;
   std::array<std::uint64_t, vision::kRowStatusCount> row_status{};
@@ -84,6 +105,7 @@ struct RunSummary {
   /// The CANopen robot interface (robot.interface: canopen).
   std::optional<drivers::canopen::MasterStats> canopen;
   std::string robot_fault;  ///< the robot interface's fault, by name
+  std::optional<CameraSummary> camera;
 };
 
 /// Runs the closed loop in simulation (one pass). Throws ConfigError for a bad feedforward file.

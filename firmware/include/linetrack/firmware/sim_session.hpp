@@ -97,6 +97,8 @@ class SimSession {
     std::uint64_t n_pixel = 0;
     std::uint64_t published_before = 0;
     std::uint64_t dropped_before = 0;
+    std::uint64_t misassociated = 0;
+    std::uint64_t untagged = 0;
     std::chrono::nanoseconds skip{0};
     bool stopping = false;  ///< a controlled stop is under way (vision lost)
     std::int64_t stop_deadline = 0;
@@ -113,11 +115,19 @@ class SimSession {
   [[nodiscard]] std::int64_t pass_cycles(const RunOptions& options) const;
   void push_record(const rt::CycleRecord& record) noexcept;
   control::JointVector read_start();
+  /// The camera the loop reads: the cell's own, or the external one (camera.driver).
+  drivers::Camera& loop_camera() noexcept;
+  void require_own_camera(const char* what) const;
+  /// Fills summary.camera from the external camera's counters.
+  void camera_summary(RunSummary& summary, const PassState& st) const;
+  struct Cameras;
+  static std::unique_ptr<Cameras> make_cameras(const AppConfig& c, drivers::sim::SimCell& cell);
 
   AppConfig config_;
   rt::CycleSetup setup_;
   control::JointVector q0_;
   drivers::sim::SimCell cell_;
+  std::unique_ptr<Cameras> cameras_;  // camera.driver other than sim
   // The cycle talks to the cell through the recording taps (pass-through unless recording).
   drivers::CycleIo io_;
   drivers::RobotTap robot_tap_;

@@ -44,6 +44,9 @@ struct CycleSetup {
   /// which the cycle reports the vision lost (CycleRecord::vision_lost): up to then the
   /// look-ahead points of the last good frame carry the path, after it the caller stops.
   std::size_t max_missing_frames = 5;
+  /// The same before the first frame that showed the line since tracking (re)started: a camera
+  /// needs a few triggers to deliver, and the arm stands still for the reference's start delay.
+  std::size_t max_missing_first_frames = 10;
 };
 
 /// The limits the cycle commands within: @p limits shrunk by @p margin.
@@ -165,6 +168,7 @@ class Cycle {
   /// Step of the last frame that showed the line; restarted when tracking (re)starts.
   std::int64_t last_vision_step_ = 0;
   bool vision_restart_ = true;
+  bool vision_seen_ = false;  // a frame showed the line since tracking (re)started
   std::uint32_t run_id_ = 0;
   Motion motion_ = Motion::kTrack;
   control::Pose hold_flange_ = control::Pose::Identity();

@@ -27,6 +27,10 @@ struct ExecutiveConfig {
   std::size_t prefault_stack_bytes = std::size_t{256} * 1024;
   OverrunPolicy overrun_policy = OverrunPolicy::kContinue;
   std::uint32_t max_consecutive_overruns = 10;
+  /// Start of slot 0 on the clock, fixed beforehand so that the slots lie on a grid started
+  /// elsewhere (a camera's trigger grid); if that instant has passed when run() begins, the next
+  /// start + n x period after it. 0: one period after run() begins.
+  std::chrono::nanoseconds start{0};
 };
 
 /// What prepare_loop_thread() achieved; problems lists what failed (empty: fully RT).

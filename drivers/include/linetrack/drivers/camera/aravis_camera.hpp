@@ -42,6 +42,13 @@ struct AravisCameraConfig {
   int packet_size = 0;  ///< 0: negotiated (auto packet size)
   bool packet_resend = true;
   std::chrono::nanoseconds frame_timeout{std::chrono::milliseconds(200)};
+  /// GigE Vision stream: an incomplete frame is given up this long after its last packet
+  /// (Aravis' frame-retention; frames are delivered in order, so a damaged frame holds back the
+  /// next ones until then). 0: Aravis' default (100 ms).
+  std::chrono::nanoseconds frame_retention{0};
+  /// GigE Vision stream: a missing packet is asked for again after this (packet-timeout).
+  /// 0: Aravis' default (20 ms).
+  std::chrono::nanoseconds packet_timeout{0};
   std::size_t buffers = 8;
 };
 

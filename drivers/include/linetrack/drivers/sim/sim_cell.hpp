@@ -4,6 +4,7 @@
 /// manufacturer's delaying joint control, encoders, a triggered camera rendering the cable, and
 /// the truth (time offset, camera rotation, plane distance) that the controller never reads.
 
+#include <atomic>
 #include <chrono>
 #include <cstdint>
 #include <memory>
@@ -85,7 +86,10 @@ class SimCell {
 
   /// Stamps the cell reports (joint samples, trigger stamps) are @p epoch plus the
   /// cell's own tick x period: on the wall clock, the executive's start on CLOCK_MONOTONIC.
-  void set_epoch(std::chrono::nanoseconds epoch) noexcept { epoch_ = epoch; }
+  void set_epoch(std::chrono::nanoseconds epoch) noexcept {
+    epoch_ = epoch;
+    epoch_shared_.store(epoch.count(), std::memory_order_release);
+  }
   /// An external robot (e.g. drives over CANopen) moves the arm: the cell integrates nothing and
   /// renders its images from the joint positions the robot reported (external_sample_rt), and
   /// checks the setpoints sent to it against the limits (external_setpoint_rt). Setup time.
@@ -95,6 +99,20 @@ class SimCell {
   /// A setpoint sent to the external robot this cycle. RT-safe.
   void external_setpoint_rt(const control::JointVector& u) noexcept;
   [[nodiscard]] std::int64_t tick() const noexcept { return tick_; }
+
+  /// From now on the cell publishes where its true camera was over the last few periods, for a
+  /// camera that exposes outside the loop's thread (setup time). The loop's own camera() then
+  /// goes unused.
+  void enable_exposure_feed();
+  /// Camera thread (one consumer): the true camera poses over an exposure centred at @p centre
+  /// (the cell's time: stamp - epoch) once the arm has moved past its end. kNoData: not yet;
+  /// kFault: already older than the feed keeps. Wait-free.
+  DriverStatus try_exposure(std::chrono::nanoseconds centre, ExposurePoses& out) noexcept;
+  /// The stamp epoch (see set_epoch), readable from any thread.
+  [[nodiscard]] std::chrono::nanoseconds epoch_any_thread() const noexcept {
+    return std::chrono::nanoseconds(epoch_shared_.load(std::memory_order_acquire));
+  }
+  [[nodiscard]] const SimCellConfig& config() const noexcept { return config_; }
 
   // ---- Truth, for evaluation only ----
   [[nodiscard]] control::JointVector true_joints() const noexcept;
@@ -112,6 +130,7 @@ class SimCell {
  private:
   class Robot;
   class CameraImpl;
+  struct ExposureFeed;
   struct Sample {
     std::chrono::nanoseconds stamp{0};
     control::JointVector q = control::JointVector::Zero();
@@ -120,6 +139,9 @@ class SimCell {
   [[nodiscard]] control::Pose camera_in_work_at(std::chrono::nanoseconds t) const noexcept;
   void take_frame_rt(std::uint64_t frame_id) noexcept;
   void check_limits_rt(const control::JointVector& u) noexcept;
+  void exposure_at_rt(std::int64_t tick, ExposurePoses& out) const noexcept;
+  void publish_exposures_rt() noexcept;
+  std::chrono::nanoseconds published_until_{-1};
 
   SimCellConfig config_;
   control::ArmKinematics kinematics_;
@@ -155,6 +177,8 @@ class SimCell {
   SimCellStats stats_;
   std::unique_ptr<Robot> robot_;
   std::unique_ptr<CameraImpl> camera_;
+  std::unique_ptr<ExposureFeed> feed_;
+  std::atomic<std::int64_t> epoch_shared_{0};
 };
 
 }  // namespace linetrack::drivers::sim

@@ -1,0 +1,79 @@
+#include "linetrack/drivers/sim/frame_renderer.hpp"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+
+#include "linetrack/drivers/clock.hpp"
+
+namespace linetrack::drivers::sim {
+namespace {
+constexpr std::array<std::uint8_t, 4> kMagic{'L', 'T', 'F', 'T'};
+}  // namespace
+
+void write_frame_tag(std::span<std::uint8_t> row0, std::int64_t tick) noexcept {
+  if (row0.size() < kFrameTagPixels) {
+    return;
+  }
+  std::copy(kMagic.begin(), kMagic.end(), row0.begin());
+  auto v = static_cast<std::uint64_t>(tick);
+  for (std::size_t i = 0; i < 8; ++i) {
+    row0[4 + i] = static_cast<std::uint8_t>(v >> (8U * i));
+  }
+}
+
+std::int64_t read_frame_tag(std::span<const std::uint8_t> row0) noexcept {
+  if (row0.size() < kFrameTagPixels || !std::equal(kMagic.begin(), kMagic.end(), row0.begin())) {
+    return -1;
+  }
+  std::uint64_t v = 0;
+  for (std::size_t i = 0; i < 8; ++i) {
+    v |= static_cast<std::uint64_t>(row0[4 + i]) << (8U * i);
+  }
+  return static_cast<std::int64_t>(v);
+}
+
+FrameRenderer::FrameRenderer(SimCell& cell)
+    : cell_(cell),
+      curve_(cell.config().line_points),
+      renderer_(curve_, cell.config().intrinsics, cell.config().render),
+      width_(cell.config().intrinsics.width_px),
+      height_(cell.config().intrinsics.height_px) {}
+
+std::int64_t FrameRenderer::tick_at(std::chrono::nanoseconds now,
+                                    std::chrono::nanoseconds offset) const noexcept {
+  const std::chrono::nanoseconds t = now - cell_.epoch_any_thread() - offset;
+  const std::chrono::nanoseconds period = cell_.config().period;
+  return t.count() < 0 ? -1 : t / period;
+}
+
+bool FrameRenderer::render(std::chrono::nanoseconds triggered, std::uint64_t frame_id,
+                           std::span<std::uint8_t> image,
+                           std::chrono::nanoseconds deadline) noexcept {
+  const auto w = static_cast<std::size_t>(width_);
+  if (image.size() < w * static_cast<std::size_t>(height_)) {
+    return false;
+  }
+  const std::chrono::nanoseconds centre =
+      triggered - cell_.epoch_any_thread() +
+      std::chrono::nanoseconds(std::llround(cell_.config().truth.time_offset_s * 1e9));
+  MonotonicClock clock;
+  while (true) {
+    const DriverStatus s = cell_.try_exposure(centre, exposure_);
+    if (s == DriverStatus::kOk) {
+      break;
+    }
+    const std::chrono::nanoseconds now = clock.now();
+    if (s == DriverStatus::kFault || now >= deadline) {
+      return false;
+    }
+    sleep_until_monotonic(std::min(deadline, now + std::chrono::microseconds(200)));
+  }
+  for (int r = 0; r < height_; ++r) {
+    renderer_.render_row_rt(exposure_, frame_id, r,
+                            image.subspan(static_cast<std::size_t>(r) * w, w));
+  }
+  return true;
+}
+
+}  // namespace linetrack::drivers::sim

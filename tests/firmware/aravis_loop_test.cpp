@@ -1,0 +1,186 @@
+// `linetrack run` closed on frames that crossed real GVCP/GVSP: the simulated cell served as
+// Aravis' fake GigE Vision camera on 127.0.0.1, read by the Aravis driver, on the wall clock.
+// Runs only in a private network namespace with loopback alone (ctest starts it under
+// `unshare -n`); main() refuses otherwise. Heap allocations in the loop thread are counted by a
+// replaced operator new: the camera's side of the loop must not allocate either.
+#include <gtest/gtest.h>
+#include <ifaddrs.h>
+#include <sys/wait.h>
+
+#include <atomic>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <new>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "linetrack/firmware/sim_session.hpp"
+
+namespace {
+std::atomic<std::size_t> g_loop_allocations{0};
+thread_local bool t_loop_thread = false;
+
+void* counted_alloc(std::size_t n) {
+  if (t_loop_thread) {
+    g_loop_allocations.fetch_add(1, std::memory_order_relaxed);
+  }
+  if (void* p = std::malloc(n == 0 ? 1 : n)) {
+    return p;
+  }
+  throw std::bad_alloc();
+}
+void hook(bool begin) {
+  if (begin) {
+    t_loop_thread = true;
+  }
+}
+}  // namespace
+
+void* operator new(std::size_t n) { return counted_alloc(n); }
+void* operator new[](std::size_t n) { return counted_alloc(n); }
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+
+namespace linetrack::firmware {
+namespace {
+
+AppConfig gige_config(const std::vector<std::string>& extra = {}) {
+  std::vector<std::string> sets = {"camera.driver=aravis", "sim.gige.serve=true"};
+  sets.insert(sets.end(), extra.begin(), extra.end());
+  return load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-paper.yaml", sets);
+}
+
+RunSummary run(const AppConfig& c, void (*cycle_hook)(bool) = nullptr) {
+  SimSession session(c, control::CalibrationParams{}, /*online=*/false, /*lockstep=*/false);
+  RealtimeOptions ro;
+  ro.executive = c.executive;
+  ro.cycle_hook = cycle_hook;
+  return session.run_realtime(RunOptions{}, ro, nullptr);
+}
+
+void print(const char* name, const RunSummary& s) {
+  std::printf(
+      "%s: %llu cycles, %llu frames (age 1/2/3+: %llu/%llu/%llu), mean path error %.4f mm, "
+      "max %.3f mm\n",
+      name, static_cast<unsigned long long>(s.cycles), static_cast<unsigned long long>(s.frames),
+      static_cast<unsigned long long>(s.frame_age_steps[1]),
+      static_cast<unsigned long long>(s.frame_age_steps[2]),
+      static_cast<unsigned long long>(s.frame_age_steps[3]), s.mean_path_error_mm,
+      s.max_path_error_mm);
+  if (s.camera) {
+    const drivers::CameraStats& k = s.camera->stats;
+    std::printf(
+        "  camera: %llu complete, %llu incomplete, %llu timed out, %llu dropped, %llu late, "
+        "%llu missing packets; served %llu (%llu blank) of %llu triggers; trigger->exposure "
+        "%.0f us mean, %.0f us max; %llu misassociated, %llu untagged\n",
+        static_cast<unsigned long long>(k.frames), static_cast<unsigned long long>(k.incomplete),
+        static_cast<unsigned long long>(k.timeouts), static_cast<unsigned long long>(k.dropped),
+        static_cast<unsigned long long>(k.late), static_cast<unsigned long long>(k.missing_packets),
+        static_cast<unsigned long long>(s.camera->served_frames),
+        static_cast<unsigned long long>(s.camera->served_blank),
+        static_cast<unsigned long long>(k.triggers), s.camera->served_trigger_delay_mean_us,
+        s.camera->served_trigger_delay_max_us,
+        static_cast<unsigned long long>(s.camera->frames_misassociated),
+        static_cast<unsigned long long>(s.camera->frames_untagged));
+  }
+}
+
+TEST(AravisLoop, TracksTheLineOnFramesThatCrossedGigEVision) {
+  std::thread([] {
+    t_loop_thread = true;
+    ::operator delete(::operator new(16));  // the counter must see the loop thread's allocations
+  }).join();
+  ASSERT_EQ(g_loop_allocations.load(), 1U);
+  g_loop_allocations = 0;
+  const AppConfig direct =
+      load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-paper.yaml", {});
+  const RunSummary peer = run(direct);
+  const RunSummary s = run(gige_config(), hook);
+  print("cell's own camera", peer);
+  print("GigE Vision (fake camera on loopback)", s);
+  std::printf("path error GigE / own camera: %.2f; %zu allocations in the loop thread\n",
+              s.mean_path_error_mm / peer.mean_path_error_mm, g_loop_allocations.load());
+  ASSERT_TRUE(s.camera.has_value());
+  const CameraSummary& c = *s.camera;
+  EXPECT_FALSE(s.vision_lost);
+  EXPECT_GT(s.cycles_evaluated, 50U);
+  // Nearly every cycle took a new frame, each associated with the step of its own trigger (the
+  // served frames carry the tick they were triggered in).
+  EXPECT_GE(s.frames, s.cycles * 9 / 10);
+  EXPECT_EQ(c.frames_misassociated, 0U);
+  EXPECT_EQ(c.frames_untagged, 0U);
+  EXPECT_EQ(c.served_blank, 0U);
+  EXPECT_EQ(c.stats.incomplete, 0U);
+  EXPECT_LE(c.stats.frames, c.stats.triggers);
+  // The line is followed: a broken association or stamp costs millimetres (a frame one period
+  // off is 14 mm of path at 0.7 m/s); the cell's own camera gives ~0.02 mm.
+  EXPECT_LT(s.mean_path_error_mm, 0.5);
+  EXPECT_EQ(s.sim.velocity_limit_violations + s.sim.acceleration_limit_violations, 0U);
+  EXPECT_EQ(g_loop_allocations.load(), 0U);
+}
+
+TEST(AravisLoop, LostPacketsDamageFramesThatAreCountedAndSurvived) {
+  // 0.03 % of the GVSP packets never sent: about one frame in ten (~300 packets each) damaged.
+  const RunSummary s = run(gige_config({"sim.gige.lost_ratio=0.0003"}));
+  print("GigE Vision, 0.03 % packets lost", s);
+  ASSERT_TRUE(s.camera.has_value());
+  const drivers::CameraStats& k = s.camera->stats;
+  EXPECT_GT(k.missing_packets, 0U);
+  EXPECT_GT(k.incomplete + k.timeouts + k.dropped, 0U);  // detected, not handed on
+  EXPECT_LE(k.frames + k.incomplete + k.timeouts + k.dropped, k.triggers);
+  EXPECT_EQ(s.camera->frames_misassociated, 0U);
+  EXPECT_EQ(s.camera->frames_untagged, 0U);
+  // Survived: the previous frame's look-ahead carried the missing steps.
+  EXPECT_FALSE(s.vision_lost);
+  EXPECT_GT(s.cycles_evaluated, 50U);
+  EXPECT_LT(s.mean_path_error_mm, 2.0);
+  EXPECT_EQ(s.sim.velocity_limit_violations + s.sim.acceleration_limit_violations, 0U);
+}
+
+TEST(AravisLoop, TheCommandLineRunsTheCellOverGigEVisionAndReportsTheCamera) {
+  const std::string cmd = std::string(LINETRACK_BINARY) + " run -c " + LINETRACK_SOURCE_DIR +
+                          "/config/sim-paper.yaml --realtime --duration 1.5 --json --set "
+                          "camera.driver=aravis --set sim.gige.serve=true 2>/dev/null";
+  FILE* p = popen(cmd.c_str(), "r");
+  ASSERT_NE(p, nullptr);
+  std::string out;
+  char buf[4096];
+  while (std::fgets(buf, sizeof buf, p) != nullptr) {
+    out += buf;
+  }
+  const int status = pclose(p);
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 0) << out;
+  const nlohmann::json j = nlohmann::json::parse(out);
+  EXPECT_EQ(j["camera"]["driver"], "aravis");
+  EXPECT_TRUE(j["camera"]["served"].get<bool>());
+  EXPECT_GT(j["camera"]["frames"].get<int>(), 50);
+  EXPECT_EQ(j["camera"]["frames_misassociated"].get<int>(), 0);
+}
+
+}  // namespace
+}  // namespace linetrack::firmware
+
+int main(int argc, char** argv) {
+  // Refuse to run where discovery could reach a real network: loopback must be the only
+  // interface (a private network namespace, `unshare -n` + `ip link set lo up`).
+  ifaddrs* list = nullptr;
+  if (getifaddrs(&list) != 0) {
+    std::perror("getifaddrs");
+    return 1;
+  }
+  for (ifaddrs* i = list; i != nullptr; i = i->ifa_next) {
+    if (std::strcmp(i->ifa_name, "lo") != 0) {
+      std::fprintf(stderr, "aravis loop tests: interface %s present: run inside `unshare -n`\n",
+                   i->ifa_name);
+      freeifaddrs(list);
+      return 1;
+    }
+  }
+  freeifaddrs(list);
+  ::testing::InitGoogleTest(&argc, argv);
+  return RUN_ALL_TESTS();
+}
