@@ -6,7 +6,8 @@ add_library(linetrack_drivers
   src/can/socketcan_bus.cpp src/canopen/canopen.cpp src/canopen/cia402_master.cpp
   src/canopen/drive_sim.cpp src/clock.cpp src/trigger/edge_associator.cpp
   src/trigger/sim_trigger.cpp src/trigger/gpiod_trigger.cpp src/camera/aravis_camera.cpp
-  src/sim/frame_renderer.cpp src/sim/gige_sim_camera.cpp)
+  src/sim/frame_renderer.cpp src/sim/gige_sim_camera.cpp src/camera/frame_tag.cpp
+  src/camera/v4l2_camera.cpp src/camera/v4l2_util.cpp src/sim/v4l2_sim_output.cpp)
 add_library(linetrack::drivers ALIAS linetrack_drivers)
 target_include_directories(linetrack_drivers PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 # The simulated arm reuses the controller's kinematics code (with the true mount and plane) and

@@ -67,12 +67,19 @@ mkdir -p "$ird/lib64" && cp -L /lib64/ld-linux-x86-64.so.2 "$ird/lib64/"
 for m in net/can/can.ko net/can/can-raw.ko drivers/net/can/dev/can-dev.ko drivers/net/can/vcan.ko \
   drivers/virtio/virtio.ko drivers/virtio/virtio_ring.ko drivers/virtio/virtio_pci_modern_dev.ko \
   drivers/virtio/virtio_pci_legacy_dev.ko drivers/virtio/virtio_pci.ko drivers/block/virtio_blk.ko \
-  fs/configfs/configfs.ko; do
+  fs/configfs/configfs.ko \
+  drivers/media/mc/mc.ko drivers/media/v4l2-core/videodev.ko \
+  drivers/media/common/videobuf2/videobuf2-common.ko drivers/media/common/videobuf2/videobuf2-v4l2.ko \
+  drivers/media/common/videobuf2/videobuf2-memops.ko drivers/media/common/videobuf2/videobuf2-vmalloc.ko \
+  drivers/media/common/videobuf2/videobuf2-dma-contig.ko drivers/media/v4l2-core/v4l2-dv-timings.ko \
+  drivers/media/common/v4l2-tpg/v4l2-tpg.ko drivers/media/rc/rc-core.ko drivers/media/cec/core/cec.ko \
+  drivers/media/test-drivers/vivid/vivid.ko; do
   cp "$mods/$m" "$ird/lib/modules/"
 done
 cp "$gsim/irq_sim.ko" "$gsim/gpio-sim.ko" "$ird/lib/modules/"
 cp -r config/sim-paper.yaml config/sim-fast.yaml config/feedforward "$ird/cfg/"
-cp tests/target/guest-tests.sh "$ird/tests/"
+# LINETRACK_TARGET_GUEST: another guest script (development: run one test quickly).
+cp "${LINETRACK_TARGET_GUEST:-tests/target/guest-tests.sh}" "$ird/tests/guest-tests.sh"
 cat >"$ird/init" <<'INIT'
 #!/bin/busybox sh
 /bin/busybox --install -s /bin
@@ -82,7 +89,14 @@ mount -t sysfs sys /sys
 mount -t devtmpfs dev /dev
 mount -t tmpfs tmp /tmp
 for m in can can-raw can-dev vcan virtio_ring virtio virtio_pci_modern_dev virtio_pci_legacy_dev \
-  virtio_pci virtio_blk configfs irq_sim gpio-sim; do insmod /lib/modules/$m.ko; done
+  virtio_pci virtio_blk configfs irq_sim gpio-sim mc videodev videobuf2-common videobuf2-v4l2 \
+  videobuf2-memops videobuf2-vmalloc videobuf2-dma-contig v4l2-dv-timings v4l2-tpg rc-core cec; do
+  insmod /lib/modules/$m.ko
+done
+# vivid: one capture node (/dev/video0, HDMI input) and one output node (/dev/video1, HDMI
+# output) whose frames loop back to the capture node.
+insmod /lib/modules/vivid.ko n_devs=1 node_types=0x101 num_inputs=1 input_types=0x3 \
+  num_outputs=1 output_types=0x1
 mount -t configfs none /sys/kernel/config
 # Same addresses in every process: QEMU's translated code is then reused from one test process
 # to the next (TCG translates per address; a cold process is several times slower).

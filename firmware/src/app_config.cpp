@@ -112,8 +112,10 @@ AppConfig read_schema(ConfigReader& r) {
     const std::string kind = r.string("camera.driver", std::string("sim"));
     if (kind == "aravis") {
       c.camera.kind = CameraKind::kAravis;
+    } else if (kind == "v4l2") {
+      c.camera.kind = CameraKind::kV4l2;
     } else if (kind != "sim" && r.strict()) {
-      r.out_of_range("camera.driver", "'" + kind + "' is not one of: sim, aravis");
+      r.out_of_range("camera.driver", "'" + kind + "' is not one of: sim, aravis, v4l2");
     }
     auto& a = c.camera.aravis;
     a.device = r.string("camera.aravis.device", std::string("127.0.0.1"));
@@ -133,6 +135,50 @@ AppConfig read_schema(ConfigReader& r) {
     a.buffers = static_cast<std::size_t>(r.integer("camera.aravis.buffers", 2, 256, 8));
     // A frame not complete within a period is of no use to the loop: give it up then, so that
     // it does not hold back the next one (frames come in order).
+    auto& v = c.camera.v4l2;
+    v.device = r.string("camera.v4l2.device", std::string("/dev/video0"));
+    v.width = in.width_px;
+    v.height = in.height_px;
+    v.pixel_format = r.string("camera.v4l2.pixel_format", std::string("GREY"));
+    if (v.pixel_format != "GREY" && v.pixel_format != "YUYV" && r.strict()) {
+      r.out_of_range("camera.v4l2.pixel_format",
+                     "'" + v.pixel_format + "' is not one of: GREY, YUYV");
+    }
+    v.buffers = static_cast<std::size_t>(r.integer("camera.v4l2.buffers", 2, 64, 4));
+    v.frame_rate_hz = 1.0 / period_s;
+    v.exposure_s = c.sim.exposure_s;
+    v.set_exposure = r.boolean("camera.v4l2.set_exposure", true);
+    v.gain = r.number("camera.v4l2.gain", {-1.0, 1e6}, -1.0);
+    v.embedded_counter = r.boolean("camera.v4l2.embedded_counter", false);
+    v.readout = to_ns(r.number("camera.v4l2.readout_s", {0.0, 1.0}, 0.0));
+    {
+      // "id:value,id:value" (ids decimal or 0x hex), e.g. a device's own controls.
+      const std::string list = r.string("camera.v4l2.controls", std::string());
+      std::size_t pos = 0;
+      while (r.strict() && pos < list.size()) {
+        const std::size_t end = std::min(list.find(',', pos), list.size());
+        const std::string item = list.substr(pos, end - pos);
+        const std::size_t colon = item.find(':');
+        try {
+          if (colon == std::string::npos) {
+            throw std::invalid_argument("no ':'");
+          }
+          std::size_t used = 0;
+          const unsigned long id = std::stoul(item.substr(0, colon), &used, 0);
+          const std::string value_text = item.substr(colon + 1);
+          std::size_t used_v = 0;
+          const long value = std::stol(value_text, &used_v, 0);
+          if (used != colon || used_v != value_text.size() || id > 0xFFFFFFFFUL) {
+            throw std::invalid_argument("trailing characters");
+          }
+          v.controls.emplace_back(static_cast<std::uint32_t>(id), static_cast<std::int32_t>(value));
+        } catch (const std::exception&) {
+          r.out_of_range("camera.v4l2.controls",
+                         "'" + item + "' is not 'id:value' (e.g. 0x00f0f001:2)");
+        }
+        pos = end + 1;
+      }
+    }
     a.frame_retention = to_ns(r.number("camera.aravis.frame_retention_s", {1e-3, 10.0}, period_s));
     a.packet_timeout = to_ns(
         r.number("camera.aravis.packet_timeout_s", {1e-4, 10.0}, std::min(0.02, period_s / 4)));
@@ -306,6 +352,10 @@ AppConfig read_schema(ConfigReader& r) {
   c.camera.serve_gige = r.boolean("sim.gige.serve", false);
   c.camera.gige.serial = r.string("sim.gige.serial", std::string("LT-SIM"));
   c.camera.gige.lost_ratio = r.number("sim.gige.lost_ratio", {0.0, 0.5}, 0.0);
+  c.camera.serve_v4l2 = r.boolean("sim.v4l2.serve", false);
+  c.camera.v4l2_output.device = r.string("sim.v4l2.device", std::string("/dev/video1"));
+  c.camera.v4l2_output.buffers = static_cast<std::size_t>(r.integer("sim.v4l2.buffers", 2, 64, 4));
+  c.camera.v4l2_output.frame_rate_hz = 1.0 / period_s;
   s.render.line_width_m = r.number("sim.line.width_m", {1e-4, 0.1}, 0.003);
   s.line_points = r.points("sim.line.points", 2);
   s.truth.time_offset_s = r.number("sim.truth.time_offset_s", {-0.5, 0.5}, 0.0);
@@ -415,6 +465,17 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
   }
   c.camera.aravis.trigger_offset = c.trigger.gpiod.offset;
   c.camera.gige.trigger_offset = c.trigger.gpiod.offset;
+  c.camera.v4l2.trigger_offset = c.trigger.gpiod.offset;
+  c.camera.v4l2_output.trigger_offset = c.trigger.gpiod.offset;
+  if (c.camera.serve_v4l2 && c.camera.kind != CameraKind::kV4l2) {
+    r.inconsistent("sim.v4l2.serve", "writes into a V4L2 output: needs camera.driver: v4l2");
+  }
+  if (c.camera.kind == CameraKind::kV4l2 && c.robot_interface == RobotInterfaceKind::kSim &&
+      !c.camera.serve_v4l2) {
+    r.inconsistent("camera.driver",
+                   "a real camera does not see the simulated arm's cable: with robot.interface: "
+                   "sim, set sim.v4l2.serve: true (the cell written into a V4L2 output)");
+  }
   if (c.camera.serve_gige && c.camera.kind != CameraKind::kAravis) {
     r.inconsistent("sim.gige.serve", "serves a GigE Vision camera: needs camera.driver: aravis");
   }
@@ -546,6 +607,9 @@ control::JointVector start_joints(const AppConfig& config) {
 }
 
 control::FeedforwardModel load_feedforward(const AppConfig& config) {
+  if (!config.cycle.feedforward_enabled) {
+    return {};  // not used: a model identified for another period need not be replaced
+  }
   const std::string& file = config.feedforward_file;
   std::map<std::string, std::string> none;
   const YAML::Node root = load_yaml_with_overrides(file, {}, none);

@@ -244,8 +244,9 @@ int main(int argc, char** argv) {
       linetrack::drivers::can::MonotonicClock can_clock;
       std::unique_ptr<linetrack::drivers::canopen::Cia402Master> master;
       if (config.camera.kind != CameraKind::kSim && !realtime) {
-        throw ConfigError(config.file +
-                          ": camera.driver: aravis streams in real time: use run --realtime");
+        throw ConfigError(config.file + ": camera.driver: " +
+                          (config.camera.kind == CameraKind::kAravis ? "aravis" : "v4l2") +
+                          " streams in real time: use run --realtime");
       }
       if (config.robot_interface == RobotInterfaceKind::kCanopen) {
         if (!realtime) {

@@ -216,25 +216,37 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
     const CameraSummary& c = *s.camera;
     const drivers::CameraStats& k = c.stats;
     os << "  camera            " << c.driver << " '" << c.device << "'"
-       << (c.served ? " (the simulated cell served as a fake GigE Vision camera on loopback)" : "")
+       << (c.served == "gige"   ? " (the simulated cell served as a fake GigE Vision camera)"
+           : c.served == "v4l2" ? " (the simulated cell written into a V4L2 output, looped back)"
+                                : std::string())
+       << (c.description.empty() ? "" : "\n    negotiated      " + c.description)
        << "\n    frames          " << k.frames << " complete, " << k.incomplete << " incomplete, "
        << k.timeouts << " timed out, " << k.dropped << " dropped, " << k.repeated << " repeated, "
-       << k.overwritten << " overwritten, " << k.late << " late\n    packets         "
+       << k.overwritten << " overwritten, " << k.late << " late, " << k.skipped
+       << " skipped by the frame counter, " << k.unstamped << " unstamped\n    packets         "
        << k.missing_packets << " missing, " << k.resent_packets << " resent; trigger ties redone "
        << k.trigger_resyncs << "\n";
-    if (c.served) {
+    if (c.served == "gige") {
       os << "    served          " << c.served_frames << " frames rendered, " << c.served_blank
          << " blank, " << k.triggers << " software triggers, injected GVSP loss "
          << std::defaultfloat << c.lost_ratio_injected << std::fixed << "\n    exposure        "
          << std::setprecision(0) << c.served_trigger_delay_mean_us << " us mean, "
          << c.served_trigger_delay_max_us
          << " us max after the slot's trigger instant (truth: the software trigger's way)"
-         << std::setprecision(3) << "\n    association     " << c.frames_misassociated
+         << std::setprecision(3) << "\n";
+    } else if (c.served == "v4l2") {
+      os << "    served          " << c.served_frames << " frames written, " << c.served_blank
+         << " blank, " << c.served_late << " slots missed by the writer\n";
+    }
+    if (!c.served.empty()) {
+      os << "    association     " << c.frames_misassociated
          << " frames taken for another step than their trigger's, " << c.frames_untagged
          << " without the served tag\n";
     }
-    os << "    device clock    offset to CLOCK_MONOTONIC " << c.device_offset_ns << " ns (spread "
-       << c.device_offset_spread_ns / 1000 << " us)\n";
+    if (c.driver == "aravis") {
+      os << "    device clock    offset to CLOCK_MONOTONIC " << c.device_offset_ns << " ns (spread "
+         << c.device_offset_spread_ns / 1000 << " us)\n";
+    }
   }
   if (s.realtime) {
     auto line = [&](const char* name, const TimingReport& t) {
@@ -320,6 +332,10 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
     const drivers::CameraStats& k = c.stats;
     j["camera"] = {{"driver", c.driver},
                    {"device", c.device},
+                   {"description", c.description},
+                   {"skipped", k.skipped},
+                   {"unstamped", k.unstamped},
+                   {"served_late", c.served_late},
                    {"frames", k.frames},
                    {"incomplete", k.incomplete},
                    {"timeouts", k.timeouts},

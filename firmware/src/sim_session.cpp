@@ -29,6 +29,32 @@ rt::CycleSetup setup_of(const AppConfig& c) {
 struct SimSession::Cameras {
   std::unique_ptr<drivers::sim::GigeSimCamera> server;
   std::unique_ptr<drivers::AravisCamera> aravis;
+  std::unique_ptr<drivers::sim::V4l2SimOutput> v4l2_output;
+  std::unique_ptr<drivers::V4l2Camera> v4l2;
+  drivers::Camera* loop = nullptr;
+
+  void start(std::chrono::nanoseconds epoch, std::chrono::nanoseconds period) {
+    if (v4l2_output) {
+      v4l2_output->start();
+    }
+    if (aravis) {
+      aravis->start(epoch, period);
+    }
+    if (v4l2) {
+      v4l2->start(epoch, period);
+    }
+  }
+  void stop() {
+    if (aravis) {
+      aravis->stop();
+    }
+    if (v4l2) {
+      v4l2->stop();
+    }
+    if (v4l2_output) {
+      v4l2_output->stop();
+    }
+  }
 };
 
 std::unique_ptr<SimSession::Cameras> SimSession::make_cameras(const AppConfig& c,
@@ -37,11 +63,20 @@ std::unique_ptr<SimSession::Cameras> SimSession::make_cameras(const AppConfig& c
     return nullptr;
   }
   auto cams = std::make_unique<SimSession::Cameras>();
-  drivers::AravisCameraConfig ac = c.camera.aravis;
-  if (c.camera.serve_gige) {
-    cams->server = std::make_unique<drivers::sim::GigeSimCamera>(cell, c.camera.gige);
+  if (c.camera.kind == CameraKind::kAravis) {
+    if (c.camera.serve_gige) {
+      cams->server = std::make_unique<drivers::sim::GigeSimCamera>(cell, c.camera.gige);
+    }
+    cams->aravis = std::make_unique<drivers::AravisCamera>(c.camera.aravis);
+    cams->loop = cams->aravis.get();
+  } else {
+    // The capture side first: what the loop's camera cannot do is the error that matters.
+    cams->v4l2 = std::make_unique<drivers::V4l2Camera>(c.camera.v4l2);
+    cams->loop = cams->v4l2.get();
+    if (c.camera.serve_v4l2) {
+      cams->v4l2_output = std::make_unique<drivers::sim::V4l2SimOutput>(cell, c.camera.v4l2_output);
+    }
   }
-  cams->aravis = std::make_unique<drivers::AravisCamera>(ac);
   return cams;
 }
 
@@ -74,12 +109,14 @@ SimSession::~SimSession() {
 }
 
 drivers::Camera& SimSession::loop_camera() noexcept {
-  return cameras_ ? static_cast<drivers::Camera&>(*cameras_->aravis) : cell_.camera();
+  return cameras_ ? *cameras_->loop : cell_.camera();
 }
 
 void SimSession::require_own_camera(const char* what) const {
   if (cameras_) {
-    throw ConfigError(config_.file + ": camera.driver: aravis streams in real time: " + what +
+    throw ConfigError(config_.file + ": camera.driver: " +
+                      (config_.camera.kind == CameraKind::kAravis ? "aravis" : "v4l2") +
+                      " streams in real time: " + what +
                       " needs the simulated camera (camera.driver: sim) or run --realtime");
   }
 }
@@ -89,19 +126,35 @@ void SimSession::camera_summary(RunSummary& summary, const PassState& st) const 
     return;
   }
   CameraSummary c;
-  c.driver = "aravis";
-  c.device = config_.camera.aravis.device;
-  c.stats = cameras_->aravis->stats();
-  c.device_offset_ns = cameras_->aravis->device_offset_ns();
-  c.device_offset_spread_ns = cameras_->aravis->device_offset_spread_ns();
+  if (cameras_->aravis) {
+    c.driver = "aravis";
+    c.device = config_.camera.aravis.device;
+    c.stats = cameras_->aravis->stats();
+    c.device_offset_ns = cameras_->aravis->device_offset_ns();
+    c.device_offset_spread_ns = cameras_->aravis->device_offset_spread_ns();
+  } else {
+    c.driver = "v4l2";
+    c.device = config_.camera.v4l2.device;
+    c.stats = cameras_->v4l2->stats();
+    c.description = cameras_->v4l2->description();
+  }
   if (cameras_->server) {
-    c.served = true;
+    c.served = "gige";
     c.lost_ratio_injected = config_.camera.gige.lost_ratio;
     const drivers::sim::GigeSimCameraStats g = cameras_->server->stats();
     c.served_frames = g.frames;
     c.served_blank = g.blank;
     c.served_trigger_delay_mean_us = static_cast<double>(g.trigger_delay_mean.count()) * 1e-3;
     c.served_trigger_delay_max_us = static_cast<double>(g.trigger_delay_max.count()) * 1e-3;
+  }
+  if (cameras_->v4l2_output) {
+    c.served = "v4l2";
+    const drivers::sim::V4l2SimOutputStats o = cameras_->v4l2_output->stats();
+    c.served_frames = o.frames;
+    c.served_blank = o.blank;
+    c.served_late = o.late + o.no_buffer;
+  }
+  if (!c.served.empty()) {
     c.frames_misassociated = st.misassociated;
     c.frames_untagged = st.untagged;
   }
@@ -219,9 +272,9 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
   push_record(rec);
   ++s.cycles;
   s.frames += rec.frame ? 1 : 0;
-  if (rec.frame && cameras_ && cameras_->server) {
+  if (rec.frame && cameras_ && (cameras_->server || cameras_->v4l2_output)) {
     // Truth: the served frame says which tick its trigger came in.
-    const std::int64_t tag = drivers::sim::read_frame_tag(loop_camera().row_rt(0));
+    const std::int64_t tag = drivers::read_frame_tag(loop_camera().row_rt(0));
     st.untagged += tag < 0 ? 1 : 0;
     st.misassociated += tag >= 0 && tag != rec.frame_step ? 1 : 0;
   }
@@ -460,7 +513,7 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
     // on this grid even if its thread starts late) and start the camera on it.
     drivers::MonotonicClock mono;
     ec.start = mono.now() + std::chrono::milliseconds(300);
-    cameras_->aravis->start(ec.start, setup_.period);
+    cameras_->start(ec.start, setup_.period);
   }
   rt::MonotonicClock clock;
   rt::Executive executive(ec, clock);
@@ -482,7 +535,7 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
   });
   loop.join();
   if (cameras_) {
-    cameras_->aravis->stop();
+    cameras_->stop();
   }
   recorder_ = nullptr;
   lockstep_ = lockstep;

@@ -156,7 +156,7 @@ TEST(AravisLoop, TheCommandLineRunsTheCellOverGigEVisionAndReportsTheCamera) {
   EXPECT_EQ(WEXITSTATUS(status), 0) << out;
   const nlohmann::json j = nlohmann::json::parse(out);
   EXPECT_EQ(j["camera"]["driver"], "aravis");
-  EXPECT_TRUE(j["camera"]["served"].get<bool>());
+  EXPECT_EQ(j["camera"]["served"], "gige");
   EXPECT_GT(j["camera"]["frames"].get<int>(), 50);
   EXPECT_EQ(j["camera"]["frames_misassociated"].get<int>(), 0);
 }

@@ -221,6 +221,38 @@ if trig:
           f"p99 {trig['trigger_to_strobe']['p99_us']:.0f} us, offset estimate "
           f"{trig['offset_estimate_us']:.0f} +- {trig['offset_spread_us']:.0f} us; pulse lateness "
           f"p50 {trig['pulse_lateness']['p50_us']:.0f} us")
+# 5. V4L2 through vivid's loopback: the loop tracked the line from captured frames; repeated and
+#    skipped frames seen by the embedded counter; refusals by name.
+try:
+    v4 = json.loads(files.get("v4l2.json", "") or "{}")
+except json.JSONDecodeError:
+    v4 = {}
+cam = v4.get("camera", {})
+check(bool(cam) and cam.get("driver") == "v4l2", "v4l2: summary with a V4L2 camera section")
+if cam:
+    served, frames = cam["served_frames"], cam["frames"]
+    check(v4["cycles"] >= 90 and not v4["vision_lost"],
+          f"v4l2: {v4['cycles']} cycles at 5 Hz, vision kept (lost: {v4['vision_lost']})")
+    check(cam["frames_misassociated"] == 0 and cam["frames_untagged"] == 0,
+          f"v4l2: every frame taken for the step of its own trigger ({cam['frames_misassociated']} "
+          f"misassociated, {cam['frames_untagged']} without the counter)")
+    check(served - 2 <= frames <= served,
+          f"v4l2: {frames} distinct frames captured of the {served} written (the writer missed "
+          f"{cam['served_late']} slots under TCG; the capture saw {cam['skipped']} counter gaps)")
+    check(cam["repeated"] > 0,
+          f"v4l2: {cam['repeated']} repeated captures (vivid at 60 fps, frames written at 5 Hz) "
+          f"seen by the counter, none handed on twice; {cam['dropped']} sequence gaps")
+    check(v4["mean_path_error_mm"] < 1.0,
+          f"v4l2: tracking from V4L2 frames: mean path error {v4['mean_path_error_mm']:.3f} mm, "
+          f"max {v4['max_path_error_mm']:.3f} mm over {v4['cycles_evaluated']} cycles")
+    print(f"        negotiated: {cam['description']}")
+for key, names in (("v4l2-bad-size", ["/dev/video0", "700x480"]),
+                   ("v4l2-bad-device", ["/dev/video9", "cannot open"]),
+                   ("v4l2-bad-exposure", ["/dev/video0", "exposure"])):
+    text = files.get(key, "")
+    check(text.startswith("1 ") and all(n in text for n in names),
+          f"v4l2: refused by name ({key}): {text[:150]}")
+
 bad = files.get("trigger-bad", "")
 check(bad.startswith("2 ") and "line 9" in bad and "8 lines" in bad,
       f"trigger: a line the chip lacks is refused by name: {bad[:160]}")

@@ -120,6 +120,39 @@ else
   result trigger FAIL "cannot create the gpio-sim chip"
 fi
 
+# 5. V4L2 through vivid's video loopback: the simulated cell's frames (tagged with their trigger
+#    count) written into the output node /dev/video1 come back on the capture node /dev/video0;
+#    `linetrack run` tracks the line from the captured frames. 640x480 (a DV timing vivid
+#    offers; the focal length scaled so the look-ahead rows stay in the image). OSD text off and
+#    video loopback on are the capture node's controls. The loop runs at 5 Hz (0.07 m/s: the
+#    same 14 mm of path per step, feedforward off): under TCG a full frame takes ~100 ms to
+#    render (3 ms on the host), which a 20 ms period cannot carry.
+v4l2set="--set camera.driver=v4l2 --set sim.v4l2.serve=true --set camera.v4l2.device=/dev/video0
+  --set sim.v4l2.device=/dev/video1 --set camera.v4l2.embedded_counter=true
+  --set camera.v4l2.set_exposure=false --set camera.v4l2.controls=0x00f0f001:2,0x00f0f025:1
+  --set camera.width_px=640 --set camera.height_px=480 --set camera.focal_length_px=[800,800]
+  --set camera.principal_point_px=[319.5,239.5] --set loop.period_s=0.2 --set sim.speed_mps=0.07
+  --set control.feedforward=false --set identify.max_frequency_hz=1"
+if [ -e /dev/video0 ] && [ -e /dev/video1 ]; then
+  linetrack run --realtime --require-rt -c $cfg $v4l2set --json >/tmp/v4l2.json 2>/tmp/v4l2.err
+  rc=$?
+  echo "TARGET-FILE v4l2.json $(cat /tmp/v4l2.json)"
+  echo "TARGET-FILE v4l2.err $(tr '\n' ' ' </tmp/v4l2.err | cut -c1-600)"
+  result v4l2_loop "$([ $rc = 0 ] && echo PASS || echo FAIL)" "exit=$rc"
+  # What the device cannot do is refused by name before anything streams.
+  linetrack run --realtime -c $cfg $v4l2set --set camera.width_px=700 --duration 1 \
+    >/dev/null 2>/tmp/v4l2-bad.err
+  echo "TARGET-FILE v4l2-bad-size $? $(cat /tmp/v4l2-bad.err)"
+  linetrack run --realtime -c $cfg $v4l2set --set camera.v4l2.device=/dev/video9 --duration 1 \
+    >/dev/null 2>/tmp/v4l2-bad.err
+  echo "TARGET-FILE v4l2-bad-device $? $(cat /tmp/v4l2-bad.err)"
+  linetrack run --realtime -c $cfg $v4l2set --set camera.v4l2.set_exposure=true --duration 1 \
+    >/dev/null 2>/tmp/v4l2-bad.err
+  echo "TARGET-FILE v4l2-bad-exposure $? $(cat /tmp/v4l2-bad.err)"
+else
+  result v4l2_loop FAIL "vivid gave no /dev/video0 and /dev/video1: $(ls /dev/video* 2>&1)"
+fi
+
 log=$(ls /tmp/candump.log 2>/dev/null | head -1)
 if [ -n "$log" ]; then
   # Too large for the serial console: a tar on the virtio disk the host reads back.

@@ -7,32 +7,6 @@
 #include "linetrack/drivers/clock.hpp"
 
 namespace linetrack::drivers::sim {
-namespace {
-constexpr std::array<std::uint8_t, 4> kMagic{'L', 'T', 'F', 'T'};
-}  // namespace
-
-void write_frame_tag(std::span<std::uint8_t> row0, std::int64_t tick) noexcept {
-  if (row0.size() < kFrameTagPixels) {
-    return;
-  }
-  std::copy(kMagic.begin(), kMagic.end(), row0.begin());
-  auto v = static_cast<std::uint64_t>(tick);
-  for (std::size_t i = 0; i < 8; ++i) {
-    row0[4 + i] = static_cast<std::uint8_t>(v >> (8U * i));
-  }
-}
-
-std::int64_t read_frame_tag(std::span<const std::uint8_t> row0) noexcept {
-  if (row0.size() < kFrameTagPixels || !std::equal(kMagic.begin(), kMagic.end(), row0.begin())) {
-    return -1;
-  }
-  std::uint64_t v = 0;
-  for (std::size_t i = 0; i < 8; ++i) {
-    v |= static_cast<std::uint64_t>(row0[4 + i]) << (8U * i);
-  }
-  return static_cast<std::int64_t>(v);
-}
-
 FrameRenderer::FrameRenderer(SimCell& cell)
     : cell_(cell),
       curve_(cell.config().line_points),

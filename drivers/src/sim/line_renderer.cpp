@@ -105,7 +105,14 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
     }
   }
   const double contrast = config_.background - config_.line_grey;
+  const bool noise_free = config_.noise_sigma == 0.0;
+  const auto background =
+      static_cast<std::uint8_t>(std::clamp(config_.background + 0.5, 0.0, 255.0));
   for (int p = 0; p < n_px; ++p) {
+    if (noise_free && !touched[static_cast<std::size_t>(p)]) {
+      out[static_cast<std::size_t>(p)] = background;  // no floating point: cheap under emulation
+      continue;
+    }
     double cov = 0.0;
     if (touched[static_cast<std::size_t>(p)]) {
       double sum = 0.0;
@@ -118,8 +125,10 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
       }
       cov = sum / static_cast<double>(poses.count);
     }
-    const double noise = noise_[noise_index(config_.seed, frame_id, static_cast<std::uint64_t>(row),
-                                            static_cast<std::uint64_t>(p))];
+    const double noise =
+        noise_free ? 0.0
+                   : noise_[noise_index(config_.seed, frame_id, static_cast<std::uint64_t>(row),
+                                        static_cast<std::uint64_t>(p))];
     const double v = config_.background - contrast * cov + config_.noise_sigma * noise;
     out[static_cast<std::size_t>(p)] = static_cast<std::uint8_t>(std::clamp(v + 0.5, 0.0, 255.0));
   }

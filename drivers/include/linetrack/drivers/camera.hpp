@@ -28,7 +28,7 @@ struct CameraStats {
   std::uint64_t frames = 0;       ///< complete frames handed on
   std::uint64_t incomplete = 0;   ///< damaged (missing packets, size mismatch, aborted)
   std::uint64_t timeouts = 0;     ///< not complete in time
-  std::uint64_t dropped = 0;      ///< gaps in the frame ids (never arrived at all)
+  std::uint64_t dropped = 0;      ///< gaps in the frame ids / sequence (never arrived at all)
   std::uint64_t repeated = 0;     ///< the same frame id again
   std::uint64_t overwritten = 0;  ///< complete, but a newer one came before the loop took it
   std::uint64_t missing_packets = 0;
@@ -37,6 +37,8 @@ struct CameraStats {
   std::uint64_t trigger_records_lost = 0;  ///< software triggers whose stamp was not kept
   std::uint64_t triggers = 0;              ///< software triggers fired (0 with a trigger line)
   std::uint64_t trigger_resyncs = 0;       ///< frame-to-trigger ties by id redone by arrival
+  std::uint64_t skipped = 0;    ///< gaps in the embedded frame counter (exposed, never captured)
+  std::uint64_t unstamped = 0;  ///< frames without a CLOCK_MONOTONIC stamp (host time used)
 };
 
 class Camera {

@@ -13,9 +13,11 @@
 #include "linetrack/control/feedforward.hpp"
 #include "linetrack/control/test_motion.hpp"
 #include "linetrack/drivers/camera/aravis_camera.hpp"
+#include "linetrack/drivers/camera/v4l2_camera.hpp"
 #include "linetrack/drivers/canopen/cia402_master.hpp"
 #include "linetrack/drivers/sim/gige_sim_camera.hpp"
 #include "linetrack/drivers/sim/sim_cell.hpp"
+#include "linetrack/drivers/sim/v4l2_sim_output.hpp"
 #include "linetrack/drivers/trigger/gpiod_trigger.hpp"
 #include "linetrack/drivers/trigger/sim_trigger.hpp"
 #include "linetrack/firmware/config_reader.hpp"
@@ -69,15 +71,20 @@ struct TriggerConfig {
   drivers::SimTriggerConfig sim;
 };
 
-/// Which camera the loop reads (`camera.driver`): the simulated cell's own, or a GigE Vision
-/// camera through Aravis (real, or the simulated cell served by `sim.gige`).
-enum class CameraKind : std::uint8_t { kSim, kAravis };
+/// Which camera the loop reads (`camera.driver`): the simulated cell's own, a GigE Vision
+/// camera through Aravis (real, or the simulated cell served by `sim.gige`), or a V4L2 capture
+/// device (real, or the simulated cell written into a V4L2 output by `sim.v4l2`).
+enum class CameraKind : std::uint8_t { kSim, kAravis, kV4l2 };
 struct CameraConfig {
   CameraKind kind = CameraKind::kSim;
   drivers::AravisCameraConfig aravis;
+  drivers::V4l2CameraConfig v4l2;
   /// Serve the simulated cell's frames as a fake GigE Vision camera on loopback (`sim.gige.*`).
   bool serve_gige = false;
   drivers::sim::GigeSimCameraConfig gige;
+  /// Write the simulated cell's frames into a V4L2 output device (`sim.v4l2.*`).
+  bool serve_v4l2 = false;
+  drivers::sim::V4l2SimOutputConfig v4l2_output;
 };
 
 struct AppConfig {

@@ -37,13 +37,17 @@ struct TimingReport {
 
 /// A camera outside the simulated cell (camera.driver other than sim): its driver's counters.
 struct CameraSummary {
-  std::string driver;  ///< "aravis"
+  std::string driver;  ///< "aravis", "v4l2"
   std::string device;
+  std::string description;  ///< what was negotiated (V4L2)
   drivers::CameraStats stats;
   std::int64_t device_offset_ns = 0;
   std::int64_t device_offset_spread_ns = 0;
-  bool served = false;                        ///< the cell was served as a fake GigE Vision camera
-  double lost_ratio_injected = 0.0;           ///< its share of GVSP packets not sent
+  /// How the simulated cell was served: "gige" (Aravis' fake camera on loopback), "v4l2" (into a
+  /// V4L2 output looped back to the capture device), "" (a real camera).
+  std::string served;
+  double lost_ratio_injected = 0.0;           ///< GigE: its share of GVSP packets not sent
+  std::uint64_t served_late = 0;              ///< V4L2 output: slots the writer missed
   std::uint64_t served_frames = 0;            ///< rendered and sent by the served camera
   std::uint64_t served_blank = 0;             ///< sent without the cell's image
   double served_trigger_delay_mean_us = 0.0;  ///< truth: slot's trigger instant to exposure

@@ -12,21 +12,12 @@
 #include <cstdint>
 #include <span>
 
+#include "linetrack/drivers/camera/frame_tag.hpp"
 #include "linetrack/drivers/sim/line_curve.hpp"
 #include "linetrack/drivers/sim/line_renderer.hpp"
 #include "linetrack/drivers/sim/sim_cell.hpp"
 
 namespace linetrack::drivers::sim {
-
-/// The tick a served frame was triggered in, written into the first kFrameTagPixels pixels of
-/// row 0 (a magic, then the tick, little-endian), so that the evaluation can check which
-/// frame the loop associated with which step, and the V4L2 loopback test can see repeated and
-/// skipped frames. The loop's vision never reads there (edge margin, and the line runs through
-/// the middle of the image).
-inline constexpr std::size_t kFrameTagPixels = 12;
-void write_frame_tag(std::span<std::uint8_t> row0, std::int64_t tick) noexcept;
-/// The tick of a tagged row 0; -1 when it carries no tag. RT-safe.
-std::int64_t read_frame_tag(std::span<const std::uint8_t> row0) noexcept;
 
 class FrameRenderer {
  public:
