@@ -56,7 +56,9 @@ target_compile_definitions(firmware_aravis_loop_tests PRIVATE
 add_dependencies(firmware_aravis_loop_tests linetrack)
 add_test(NAME firmware.aravis_loop COMMAND unshare -n sh -c
   "ip link set lo up && exec $<TARGET_FILE:firmware_aravis_loop_tests>")
-set_tests_properties(firmware.aravis_loop PROPERTIES TIMEOUT 300
+# On the wall clock with an emulated camera whose thread competes for the CPU: run alone, or a
+# loaded machine delays the camera's exposures beyond a slot (the world, not the driver).
+set_tests_properties(firmware.aravis_loop PROPERTIES TIMEOUT 300 RUN_SERIAL ON
   ENVIRONMENT "ASAN_OPTIONS=detect_leaks=0")
 
 # The trigger test's peer on gpio-sim (sysfs only), run inside the target.

@@ -464,6 +464,7 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
                    "trigger.strobe_window_s");
   }
   c.camera.aravis.trigger_offset = c.trigger.gpiod.offset;
+  c.camera.aravis.trigger_priority = c.trigger.gpiod.priority;
   c.camera.gige.trigger_offset = c.trigger.gpiod.offset;
   c.camera.v4l2.trigger_offset = c.trigger.gpiod.offset;
   c.camera.v4l2_output.trigger_offset = c.trigger.gpiod.offset;

@@ -228,10 +228,10 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
        << k.trigger_resyncs << "\n";
     if (c.served == "gige") {
       os << "    served          " << c.served_frames << " frames rendered, " << c.served_blank
-         << " blank, " << k.triggers << " software triggers, injected GVSP loss "
-         << std::defaultfloat << c.lost_ratio_injected << std::fixed << "\n    exposure        "
-         << std::setprecision(0) << c.served_trigger_delay_mean_us << " us mean, "
-         << c.served_trigger_delay_max_us
+         << " blank, " << k.triggers << " software triggers (" << k.triggers_skipped
+         << " skipped: fired too late), injected GVSP loss " << std::defaultfloat
+         << c.lost_ratio_injected << std::fixed << "\n    exposure        " << std::setprecision(0)
+         << c.served_trigger_delay_mean_us << " us mean, " << c.served_trigger_delay_max_us
          << " us max after the slot's trigger instant (truth: the software trigger's way)"
          << std::setprecision(3) << "\n";
     } else if (c.served == "v4l2") {
@@ -240,7 +240,7 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
     }
     if (!c.served.empty()) {
       os << "    association     " << c.frames_misassociated
-         << " frames taken for another step than their trigger's, " << c.frames_untagged
+         << " frames exposed in another slot than the loop took them for, " << c.frames_untagged
          << " without the served tag\n";
     }
     if (c.driver == "aravis") {
@@ -347,6 +347,7 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
                    {"resent_packets", k.resent_packets},
                    {"trigger_records_lost", k.trigger_records_lost},
                    {"trigger_resyncs", k.trigger_resyncs},
+                   {"triggers_skipped", k.triggers_skipped},
                    {"device_offset_ns", c.device_offset_ns},
                    {"device_offset_spread_ns", c.device_offset_spread_ns},
                    {"served", c.served},

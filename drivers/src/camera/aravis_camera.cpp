@@ -1,6 +1,8 @@
 #include "linetrack/drivers/camera/aravis_camera.hpp"
 
 #include <arv.h>
+#include <pthread.h>
+#include <sched.h>
 #include <time.h>
 
 #include <algorithm>
@@ -72,10 +74,15 @@ struct AravisCamera::Impl {
   // Counters (written by the acquisition thread, read anywhere).
   std::atomic<std::uint64_t> n_frames{0}, n_incomplete{0}, n_timeouts{0}, n_dropped{0},
       n_repeated{0}, n_overwritten{0}, n_late{0}, n_trigger_records_lost{0}, n_triggers{0},
-      n_resyncs{0};
+      n_resyncs{0}, n_triggers_skipped{0};
   std::atomic<std::int64_t> offset{0}, spread{0};
 
   void trigger_loop(std::chrono::nanoseconds epoch) {
+    if (config.trigger_priority > 0) {
+      sched_param sp{};
+      sp.sched_priority = config.trigger_priority;
+      (void)pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp);  // best effort: skips tell
+    }
     std::uint64_t seq = 0;
     for (std::int64_t k = 0; !stop.load(std::memory_order_relaxed); ++k) {
       const std::chrono::nanoseconds planned = epoch + k * period + config.trigger_offset;
@@ -86,6 +93,11 @@ struct AravisCamera::Impl {
       // Recorded before the command: the frame it causes may be popped before the command
       // returns. A failed command gives no frame (a timeout or an id gap counts it).
       const std::chrono::nanoseconds t = now_of(CLOCK_MONOTONIC);
+      if (t - planned > period / 2) {
+        ++n_triggers_skipped;  // its frame would belong to the next step: leave the slot out
+        k = std::max(k, (t - epoch - config.trigger_offset) / period);
+        continue;
+      }
       if (!triggers.try_push_rt(TriggerRecord{k, t.count(), seq++})) {
         ++n_trigger_records_lost;
       }
@@ -412,6 +424,7 @@ CameraStats AravisCamera::stats() const noexcept {
   s.trigger_records_lost = m.n_trigger_records_lost.load(std::memory_order_relaxed);
   s.triggers = m.n_triggers.load(std::memory_order_relaxed);
   s.trigger_resyncs = m.n_resyncs.load(std::memory_order_relaxed);
+  s.triggers_skipped = m.n_triggers_skipped.load(std::memory_order_relaxed);
   if (m.stream != nullptr && ARV_IS_GV_STREAM(m.stream)) {
     guint64 resent = 0;
     guint64 missing = 0;

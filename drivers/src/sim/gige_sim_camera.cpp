@@ -49,6 +49,7 @@ namespace {
 void fill(ArvBuffer* buffer, void* data, guint32 /*exposure_us*/, guint32 /*gain*/,
           ArvPixelFormat format) {
   auto* impl = static_cast<GigeSimCamera::Impl*>(data);
+
   size_t received = 0;  // set only after the fill: the image size is what counts
   auto* p = static_cast<std::uint8_t*>(const_cast<void*>(arv_buffer_get_data(buffer, &received)));
   const int w = arv_buffer_get_image_width(buffer);

@@ -36,7 +36,10 @@ struct CameraStats {
   std::uint64_t late = 0;                  ///< complete more than a period after its trigger
   std::uint64_t trigger_records_lost = 0;  ///< software triggers whose stamp was not kept
   std::uint64_t triggers = 0;              ///< software triggers fired (0 with a trigger line)
-  std::uint64_t trigger_resyncs = 0;       ///< frame-to-trigger ties by id redone by arrival
+  /// Software triggers not fired: the thread woke more than half a period after the slot (the
+  /// frame would have been taken for the next step).
+  std::uint64_t triggers_skipped = 0;
+  std::uint64_t trigger_resyncs = 0;  ///< frame-to-trigger ties by id redone by arrival
   std::uint64_t skipped = 0;    ///< gaps in the embedded frame counter (exposed, never captured)
   std::uint64_t unstamped = 0;  ///< frames without a CLOCK_MONOTONIC stamp (host time used)
 };

@@ -39,6 +39,8 @@ struct AravisCameraConfig {
   double gain = -1.0;                ///< < 0: leave as is
   std::string trigger = "Software";  ///< "Software", a line ("Line1", ...), or "Off" (free run)
   std::chrono::nanoseconds trigger_offset{0};
+  /// SCHED_FIFO priority of the software-trigger thread (0: leave it; best effort).
+  int trigger_priority = 0;
   int packet_size = 0;  ///< 0: negotiated (auto packet size)
   bool packet_resend = true;
   std::chrono::nanoseconds frame_timeout{std::chrono::milliseconds(200)};
