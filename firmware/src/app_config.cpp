@@ -356,6 +356,28 @@ AppConfig read_schema(ConfigReader& r) {
   c.camera.v4l2_output.device = r.string("sim.v4l2.device", std::string("/dev/video1"));
   c.camera.v4l2_output.buffers = static_cast<std::size_t>(r.integer("sim.v4l2.buffers", 2, 64, 4));
   c.camera.v4l2_output.frame_rate_hz = 1.0 / period_s;
+  {
+    // "7,33": ticks whose frames the output leaves out (fault injection).
+    const std::string list = r.string("sim.v4l2.skip_ticks", std::string());
+    std::size_t pos = 0;
+    while (r.strict() && pos < list.size()) {
+      const std::size_t end = std::min(list.find(',', pos), list.size());
+      const std::string item = list.substr(pos, end - pos);
+      std::size_t used = 0;
+      long long t = -1;
+      try {
+        t = std::stoll(item, &used);
+      } catch (const std::exception&) {
+        used = 0;
+      }
+      if (used != item.size() || t < 0) {
+        r.out_of_range("sim.v4l2.skip_ticks", "'" + item + "' is not a tick (0, 1, ...)");
+      }
+      c.camera.v4l2_output.skip_ticks.push_back(t);
+      pos = end + 1;
+    }
+    std::sort(c.camera.v4l2_output.skip_ticks.begin(), c.camera.v4l2_output.skip_ticks.end());
+  }
   s.render.line_width_m = r.number("sim.line.width_m", {1e-4, 0.1}, 0.003);
   s.line_points = r.points("sim.line.points", 2);
   s.truth.time_offset_s = r.number("sim.truth.time_offset_s", {-0.5, 0.5}, 0.0);

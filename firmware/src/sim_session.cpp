@@ -6,6 +6,7 @@
 #include <iomanip>
 #include <thread>
 
+#include "camera_rig.hpp"
 #include "linetrack/drivers/camera/aravis_camera.hpp"
 #include "linetrack/drivers/sim/frame_renderer.hpp"
 #include "linetrack/drivers/sim/gige_sim_camera.hpp"
@@ -24,69 +25,13 @@ rt::CycleSetup setup_of(const AppConfig& c) {
 
 }  // namespace
 
-/// The loop's camera when it is not the cell's own: a GigE Vision camera through Aravis, and
-/// (with sim.gige.serve) the cell itself served as Aravis' fake camera on loopback.
-struct SimSession::Cameras {
-  std::unique_ptr<drivers::sim::GigeSimCamera> server;
-  std::unique_ptr<drivers::AravisCamera> aravis;
-  std::unique_ptr<drivers::sim::V4l2SimOutput> v4l2_output;
-  std::unique_ptr<drivers::V4l2Camera> v4l2;
-  drivers::Camera* loop = nullptr;
-
-  void start(std::chrono::nanoseconds epoch, std::chrono::nanoseconds period) {
-    if (v4l2_output) {
-      v4l2_output->start();
-    }
-    if (aravis) {
-      aravis->start(epoch, period);
-    }
-    if (v4l2) {
-      v4l2->start(epoch, period);
-    }
-  }
-  void stop() {
-    if (aravis) {
-      aravis->stop();
-    }
-    if (v4l2) {
-      v4l2->stop();
-    }
-    if (v4l2_output) {
-      v4l2_output->stop();
-    }
-  }
-};
-
-std::unique_ptr<SimSession::Cameras> SimSession::make_cameras(const AppConfig& c,
-                                                              drivers::sim::SimCell& cell) {
-  if (c.camera.kind == CameraKind::kSim) {
-    return nullptr;
-  }
-  auto cams = std::make_unique<SimSession::Cameras>();
-  if (c.camera.kind == CameraKind::kAravis) {
-    if (c.camera.serve_gige) {
-      cams->server = std::make_unique<drivers::sim::GigeSimCamera>(cell, c.camera.gige);
-    }
-    cams->aravis = std::make_unique<drivers::AravisCamera>(c.camera.aravis);
-    cams->loop = cams->aravis.get();
-  } else {
-    // The capture side first: what the loop's camera cannot do is the error that matters.
-    cams->v4l2 = std::make_unique<drivers::V4l2Camera>(c.camera.v4l2);
-    cams->loop = cams->v4l2.get();
-    if (c.camera.serve_v4l2) {
-      cams->v4l2_output = std::make_unique<drivers::sim::V4l2SimOutput>(cell, c.camera.v4l2_output);
-    }
-  }
-  return cams;
-}
-
 SimSession::SimSession(const AppConfig& config, const control::CalibrationParams& initial,
                        bool online, bool lockstep, drivers::RobotInterface* external_robot)
     : config_(config),
       setup_(setup_of(config)),
       q0_(start_joints(config)),
       cell_(config.sim, q0_),
-      cameras_(make_cameras(config, cell_)),
+      cameras_(make_camera_rig(config, cell_)),
       robot_tap_(external_robot != nullptr ? *external_robot : cell_.robot(), io_),
       camera_tap_(loop_camera(), io_),
       cycle_(setup_, rt::CycleDrivers{robot_tap_, camera_tap_}),

@@ -6,7 +6,10 @@
 #include <nlohmann/json.hpp>
 #include <ostream>
 
+#include "camera_rig.hpp"
+#include "linetrack/drivers/camera/frame_tag.hpp"
 #include "linetrack/drivers/clock.hpp"
+#include "linetrack/drivers/sim/sim_cell.hpp"
 #include "linetrack/drivers/trigger/gpiod_trigger.hpp"
 #include "linetrack/drivers/trigger/sim_trigger.hpp"
 
@@ -65,21 +68,69 @@ TriggerTestReport run_trigger_test(const AppConfig& config, std::size_t count) {
     r.strobe_wired = config.trigger.sim.strobe_wired;
   }
   const std::chrono::nanoseconds period = config.cycle.period;
-  const std::chrono::nanoseconds epoch = clock.now() + period;
+  // A camera: the simulated cell stands at the start pose (served through the real stack when
+  // configured); the camera starts on the same grid as the trigger.
+  std::unique_ptr<drivers::sim::SimCell> cell;
+  std::unique_ptr<CameraRig> rig;
+  if (config.camera.kind != CameraKind::kSim) {
+    cell = std::make_unique<drivers::sim::SimCell>(config.sim, start_joints(config));
+    rig = make_camera_rig(config, *cell);
+    r.camera = TriggerTestCamera{};
+    r.camera->driver = (config.camera.kind == CameraKind::kAravis ? "aravis " : "v4l2 ") +
+                       (config.camera.kind == CameraKind::kAravis ? config.camera.aravis.device
+                                                                  : config.camera.v4l2.device);
+  }
+  const std::chrono::nanoseconds epoch =
+      clock.now() + (rig ? std::chrono::nanoseconds(std::chrono::milliseconds(300)) : period);
+  if (cell) {
+    cell->set_epoch(epoch);
+  }
   trigger->start(epoch, period);
+  if (rig) {
+    rig->start(epoch, period);
+  }
   r.events.reserve(count);
-  // Poll once per period, half a period after each slot (as the loop's cycle would), until all
-  // N pulses are complete or well past their time.
+  if (r.camera) {
+    r.camera->frames.reserve(count + 16);
+  }
+  const std::chrono::nanoseconds offset = config.trigger.gpiod.offset;
+  // Poll once per period, at each slot's start (as the loop's cycle does), until all N pulses are
+  // complete or well past their time; a frame comes within a few periods.
   const auto give_up = epoch + static_cast<std::int64_t>(count + 10) * period;
-  for (std::int64_t k = 0; r.events.size() < count && clock.now() < give_up; ++k) {
-    const std::chrono::nanoseconds wake = epoch + k * period + period / 2;
-    drivers::sleep_until_monotonic(wake);
+  const std::int64_t last_slot = static_cast<std::int64_t>(count) + 4;
+  for (std::int64_t k = 1;
+       (r.events.size() < count || (rig && k <= last_slot)) && clock.now() < give_up; ++k) {
+    drivers::sleep_until_monotonic(epoch + k * period);
+    const std::chrono::nanoseconds now = clock.now();
+    if (cell) {
+      while (cell->tick() <= k) {
+        cell->advance_rt();  // the arm holds its pose; the cell's time runs on
+      }
+    }
     drivers::TriggerEvent e;
     while (r.events.size() < count && trigger->try_take_rt(e) == drivers::DriverStatus::kOk) {
       r.events.push_back(e);
     }
+    drivers::FrameInfo info;
+    if (rig && rig->loop->try_take_frame_rt(info) == drivers::DriverStatus::kOk) {
+      TriggerTestFrame f;
+      f.info = info;
+      f.taken = now;
+      const std::chrono::nanoseconds t = info.trigger_stamp - epoch - offset;
+      f.tick = (t + period / 2) / period;
+      if (rig->server || rig->v4l2_output) {
+        f.tag = drivers::read_frame_tag(rig->loop->row_rt(0));
+      }
+      // Frames of slots after the N pulses (a software trigger fires on) are not the test's.
+      if (f.tick < static_cast<std::int64_t>(count)) {
+        r.camera->frames.push_back(f);
+      }
+    }
   }
   trigger->stop();
+  if (rig) {
+    rig->stop();
+  }
   r.stats = trigger->stats();
   std::vector<double> late;
   std::vector<double> strobe;
@@ -91,6 +142,71 @@ TriggerTestReport run_trigger_test(const AppConfig& config, std::size_t count) {
   }
   r.pulse_lateness = stats_of(late);
   r.trigger_to_strobe = stats_of(strobe);
+  if (r.strobe_wired && !strobe.empty()) {
+    r.offset_source = "strobe";
+    r.offset_estimate_us = r.trigger_to_strobe.mean_us;
+    r.offset_spread_us = r.trigger_to_strobe.stddev_us;
+  }
+  if (r.camera) {
+    TriggerTestCamera& c = *r.camera;
+    c.stats = rig->stats();
+    if (rig->server) {
+      const auto g = rig->server->stats();
+      c.served_frames = g.frames;
+      c.served_missed = g.blank;
+    }
+    if (rig->v4l2_output) {
+      const auto o = rig->v4l2_output->stats();
+      c.served_frames = o.frames;
+      c.served_missed = o.late + o.no_buffer + o.blank;
+      c.served_skipped = o.skipped;
+    }
+    // The trigger of a frame: the pulse of its tick when one was fired, else the driver's own
+    // trigger stamp (software trigger).
+    std::vector<const drivers::TriggerEvent*> pulse(count, nullptr);
+    for (const auto& e : r.events) {
+      if (e.tick >= 0 && static_cast<std::size_t>(e.tick) < count) {
+        pulse[static_cast<std::size_t>(e.tick)] = &e;
+      }
+    }
+    std::vector<int> seen(count, 0);
+    std::vector<double> to_cam;
+    std::vector<double> to_arrival;
+    std::vector<double> to_loop;
+    for (const TriggerTestFrame& f : c.frames) {
+      const bool in_run = f.tick >= 0;
+      if (!in_run || seen[static_cast<std::size_t>(f.tick)]++ > 0) {
+        ++c.extra;
+      }
+      if (f.tag >= 0 && f.tag != f.tick) {
+        ++c.association_errors;
+      }
+      const drivers::TriggerEvent* p = in_run ? pulse[static_cast<std::size_t>(f.tick)] : nullptr;
+      const std::chrono::nanoseconds trig = p != nullptr ? p->fired : f.info.trigger_stamp;
+      if (f.info.device_mono.count() != 0) {
+        to_cam.push_back(us_of(f.info.device_mono - trig));
+        if (f.info.host_stamp.count() != 0) {
+          to_arrival.push_back(us_of(f.info.host_stamp - f.info.device_mono));
+        }
+      }
+      if (f.info.host_stamp.count() != 0) {
+        to_loop.push_back(us_of(f.taken - f.info.host_stamp));
+      }
+    }
+    for (std::size_t k = 0; k < count; ++k) {
+      if (seen[k] == 0) {
+        c.lost_ticks.push_back(static_cast<std::int64_t>(k));
+      }
+    }
+    c.trigger_to_camera = stats_of(to_cam);
+    c.camera_to_arrival = stats_of(to_arrival);
+    c.arrival_to_loop = stats_of(to_loop);
+    if (r.offset_source.empty() && !to_cam.empty()) {
+      r.offset_source = "camera";
+      r.offset_estimate_us = c.trigger_to_camera.mean_us;
+      r.offset_spread_us = c.trigger_to_camera.stddev_us;
+    }
+  }
   return r;
 }
 
@@ -104,10 +220,36 @@ void print_trigger_test_text(std::ostream& os, const TriggerTestReport& r) {
   line("pulse lateness (fired - planned)", r.pulse_lateness);
   if (r.strobe_wired) {
     line("trigger -> strobe", r.trigger_to_strobe);
-    os << "  estimated constant trigger -> exposure offset: " << r.trigger_to_strobe.mean_us
-       << " us +- " << r.trigger_to_strobe.stddev_us << " us\n";
   } else {
-    os << "  strobe not wired: the pulse is the exposure instant\n";
+    os << "  strobe not wired\n";
+  }
+  if (r.camera) {
+    const TriggerTestCamera& c = *r.camera;
+    os << "  camera " << c.driver << ": " << c.frames.size() << " frames taken, "
+       << c.lost_ticks.size() << " lost, " << c.extra << " extra; " << c.association_errors
+       << " tied to another pulse than the one they carry\n";
+    line("trigger -> camera stamp", c.trigger_to_camera);
+    line("camera stamp -> arrival", c.camera_to_arrival);
+    line("arrival -> loop", c.arrival_to_loop);
+    const auto& k = c.stats;
+    os << "  camera counters: complete " << k.frames << ", incomplete " << k.incomplete
+       << ", timed out " << k.timeouts << ", dropped " << k.dropped << ", repeated " << k.repeated
+       << ", skipped " << k.skipped << ", late " << k.late << "\n";
+    if (c.served_frames > 0) {
+      os << "  served cell: " << c.served_frames << " frames, " << c.served_missed << " missed, "
+         << c.served_skipped << " left out on purpose\n";
+    }
+    if (!c.lost_ticks.empty()) {
+      os << "  lost frames at ticks";
+      for (const std::int64_t t : c.lost_ticks) {
+        os << " " << t;
+      }
+      os << "\n";
+    }
+  }
+  if (!r.offset_source.empty()) {
+    os << "  estimated constant trigger -> exposure offset (" << r.offset_source
+       << "): " << r.offset_estimate_us << " us +- " << r.offset_spread_us << " us\n";
   }
   const auto& s = r.stats;
   os << "  edges " << s.edges << ", associated " << s.associated << ", missing " << s.missing_edges
@@ -135,8 +277,9 @@ void print_trigger_test_json(std::ostream& os, const TriggerTestReport& r) {
                       {"strobe_wired", r.strobe_wired},
                       {"pulse_lateness", json_of(r.pulse_lateness)},
                       {"trigger_to_strobe", json_of(r.trigger_to_strobe)},
-                      {"offset_estimate_us", r.trigger_to_strobe.mean_us},
-                      {"offset_spread_us", r.trigger_to_strobe.stddev_us},
+                      {"offset_estimate_us", r.offset_estimate_us},
+                      {"offset_spread_us", r.offset_spread_us},
+                      {"offset_source", r.offset_source},
                       {"edges", s.edges},
                       {"associated", s.associated},
                       {"missing_edges", s.missing_edges},
@@ -144,6 +287,39 @@ void print_trigger_test_json(std::ostream& os, const TriggerTestReport& r) {
                       {"late_pulses", s.late_pulses},
                       {"dropped", s.dropped},
                       {"events", events}};
+  if (r.camera) {
+    const TriggerTestCamera& c = *r.camera;
+    nlohmann::json frames = nlohmann::json::array();
+    for (const TriggerTestFrame& f : c.frames) {
+      frames.push_back({{"tick", f.tick},
+                        {"tag", f.tag},
+                        {"frame_id", f.info.frame_id},
+                        {"trigger_ns", f.info.trigger_stamp.count()},
+                        {"camera_ns", f.info.device_mono.count()},
+                        {"arrival_ns", f.info.host_stamp.count()},
+                        {"taken_ns", f.taken.count()}});
+    }
+    const auto& k = c.stats;
+    j["camera"] = {{"driver", c.driver},
+                   {"frames", c.frames.size()},
+                   {"lost_ticks", c.lost_ticks},
+                   {"extra", c.extra},
+                   {"association_errors", c.association_errors},
+                   {"trigger_to_camera", json_of(c.trigger_to_camera)},
+                   {"camera_to_arrival", json_of(c.camera_to_arrival)},
+                   {"arrival_to_loop", json_of(c.arrival_to_loop)},
+                   {"complete", k.frames},
+                   {"incomplete", k.incomplete},
+                   {"timeouts", k.timeouts},
+                   {"dropped", k.dropped},
+                   {"repeated", k.repeated},
+                   {"skipped", k.skipped},
+                   {"late", k.late},
+                   {"served_frames", c.served_frames},
+                   {"served_missed", c.served_missed},
+                   {"served_skipped", c.served_skipped},
+                   {"frame_list", frames}};
+  }
   os << j.dump() << "\n";
 }
 

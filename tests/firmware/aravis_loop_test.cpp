@@ -163,6 +163,46 @@ TEST(AravisLoop, TheCommandLineRunsTheCellOverGigEVisionAndReportsTheCamera) {
   EXPECT_LE(j["camera"]["frames_misassociated"].get<int>(), j["frames"].get<int>() / 50);
 }
 
+TEST(AravisLoop, TriggerTestTakesTheServedFramesAndTiesEachToItsPulse) {
+  const std::string cmd = std::string(LINETRACK_BINARY) + " trigger-test -c " +
+                          LINETRACK_SOURCE_DIR +
+                          "/config/sim-paper.yaml --count 60 --json --set camera.driver=aravis "
+                          "--set sim.gige.serve=true 2>/dev/null";
+  FILE* p = popen(cmd.c_str(), "r");
+  ASSERT_NE(p, nullptr);
+  std::string out;
+  char buf[65536];
+  while (std::fgets(buf, sizeof buf, p) != nullptr) {
+    out += buf;
+  }
+  const int status = pclose(p);
+  ASSERT_TRUE(WIFEXITED(status));
+  ASSERT_EQ(WEXITSTATUS(status), 0) << out.substr(0, 2000);
+  const nlohmann::json j = nlohmann::json::parse(out);
+  const nlohmann::json& c = j["camera"];
+  std::printf(
+      "trigger-test over GigE: %d frames, lost %zu, extra %d, %d association errors; "
+      "trigger -> camera stamp p50 %.0f us, camera stamp -> arrival p50 %.0f us, "
+      "arrival -> loop p50 %.0f us\n",
+      c["frames"].get<int>(), c["lost_ticks"].size(), c["extra"].get<int>(),
+      c["association_errors"].get<int>(), c["trigger_to_camera"]["p50_us"].get<double>(),
+      c["camera_to_arrival"]["p50_us"].get<double>(), c["arrival_to_loop"]["p50_us"].get<double>());
+  // Every pulse's frame is taken once, tied to the pulse whose tick it carries; the fake camera
+  // needs its first few triggers to arm after the acquisition starts (measured: 2-5).
+  EXPECT_GE(c["frames"].get<int>(), 52);
+  EXPECT_LE(c["lost_ticks"].size(), 8U);
+  for (const auto& t : c["lost_ticks"]) {
+    EXPECT_LT(t.get<int>(), 8) << "a frame lost after the start";
+  }
+  EXPECT_LE(c["association_errors"].get<int>(), 1);
+  EXPECT_LE(c["extra"].get<int>(), 1);
+  // The three latencies are measured for every frame and add up to trigger -> taken.
+  for (const auto& f : c["frame_list"]) {
+    EXPECT_LE(f["trigger_ns"].get<std::int64_t>(), f["arrival_ns"].get<std::int64_t>());
+    EXPECT_LE(f["arrival_ns"].get<std::int64_t>(), f["taken_ns"].get<std::int64_t>());
+  }
+}
+
 }  // namespace
 }  // namespace linetrack::firmware
 

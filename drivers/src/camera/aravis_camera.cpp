@@ -238,6 +238,7 @@ struct AravisCamera::Impl {
     f.info.height = h;
     f.info.device_stamp = device;
     f.info.host_stamp = host;
+    f.info.device_mono = std::chrono::nanoseconds(static_cast<std::int64_t>(device) + min_offset);
     if (matched) {
       f.info.trigger_stamp = std::chrono::nanoseconds(trigger.stamp_ns);
     } else {

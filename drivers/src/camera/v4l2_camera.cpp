@@ -169,6 +169,7 @@ struct V4l2Camera::Impl {
     f.info.height = config.height;
     f.info.device_stamp = static_cast<std::uint64_t>(stamp.count());
     f.info.host_stamp = now;
+    f.info.device_mono = monotonic ? stamp : std::chrono::nanoseconds(0);
     f.info.trigger_stamp = tag >= 0 ? epoch + tag * period + config.trigger_offset : exposure;
     if (now - f.info.trigger_stamp > period) {
       ++n_late;

@@ -31,7 +31,7 @@ struct V4l2SimOutput::Impl {
   std::atomic<bool> stop{true};
   bool streaming = false;
   std::thread writer;
-  std::atomic<std::uint64_t> frames{0}, late{0}, no_buffer{0}, blank{0};
+  std::atomic<std::uint64_t> frames{0}, late{0}, no_buffer{0}, blank{0}, skipped{0};
 
   [[nodiscard]] std::string where() const { return "V4L2 output '" + config.device + "'"; }
 
@@ -70,7 +70,9 @@ struct V4l2SimOutput::Impl {
       while (xioctl(fd, VIDIOC_DQBUF, &b) == 0) {
         free.push_back(b.index);
       }
-      if (free.empty()) {
+      if (std::binary_search(config.skip_ticks.begin(), config.skip_ticks.end(), k)) {
+        ++skipped;
+      } else if (free.empty()) {
         ++no_buffer;
       } else if (renderer.render(now, static_cast<std::uint64_t>(k), image, now + period)) {
         write_frame_tag(image, k);
@@ -181,7 +183,8 @@ void V4l2SimOutput::stop() {
 V4l2SimOutputStats V4l2SimOutput::stats() const noexcept {
   const Impl& m = *impl_;
   return {m.frames.load(std::memory_order_relaxed), m.late.load(std::memory_order_relaxed),
-          m.no_buffer.load(std::memory_order_relaxed), m.blank.load(std::memory_order_relaxed)};
+          m.no_buffer.load(std::memory_order_relaxed), m.blank.load(std::memory_order_relaxed),
+          m.skipped.load(std::memory_order_relaxed)};
 }
 
 }  // namespace linetrack::drivers::sim

@@ -21,6 +21,9 @@ struct FrameInfo {
   std::uint64_t device_stamp = 0;
   /// Arrival of the frame at the host, on CLOCK_MONOTONIC (0 when the driver has none).
   std::chrono::nanoseconds host_stamp{0};
+  /// The device's stamp mapped into CLOCK_MONOTONIC (0 when the driver has none): a GigE
+  /// camera's clock by its estimated offset, a V4L2 buffer's monotonic stamp as it is.
+  std::chrono::nanoseconds device_mono{0};
 };
 
 /// What a camera driver counts (hardware drivers; the simulated camera is perfect).

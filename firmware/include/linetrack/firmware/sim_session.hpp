@@ -24,6 +24,8 @@
 
 namespace linetrack::firmware {
 
+struct CameraRig;
+
 /// `--require-rt` and the loop thread could not get real-time scheduling (exit code 3).
 class RtUnavailableError : public std::runtime_error {
  public:
@@ -120,14 +122,12 @@ class SimSession {
   void require_own_camera(const char* what) const;
   /// Fills summary.camera from the external camera's counters.
   void camera_summary(RunSummary& summary, const PassState& st) const;
-  struct Cameras;
-  static std::unique_ptr<Cameras> make_cameras(const AppConfig& c, drivers::sim::SimCell& cell);
 
   AppConfig config_;
   rt::CycleSetup setup_;
   control::JointVector q0_;
   drivers::sim::SimCell cell_;
-  std::unique_ptr<Cameras> cameras_;  // camera.driver other than sim
+  std::unique_ptr<CameraRig> cameras_;  // camera.driver other than sim
   // The cycle talks to the cell through the recording taps (pass-through unless recording).
   drivers::CycleIo io_;
   drivers::RobotTap robot_tap_;

@@ -11,6 +11,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "linetrack/drivers/sim/sim_cell.hpp"
 
@@ -21,6 +22,8 @@ struct V4l2SimOutputConfig {
   double frame_rate_hz = 50.0;  ///< picks the DV timings (the loop's 1/T)
   std::size_t buffers = 4;
   std::chrono::nanoseconds trigger_offset{0};
+  /// Fault injection: the frames of these ticks are never written (sorted).
+  std::vector<std::int64_t> skip_ticks;
 };
 
 struct V4l2SimOutputStats {
@@ -28,6 +31,7 @@ struct V4l2SimOutputStats {
   std::uint64_t late = 0;       ///< slots skipped because the writer was late
   std::uint64_t no_buffer = 0;  ///< slots skipped because every output buffer was queued
   std::uint64_t blank = 0;      ///< the cell's poses did not come in time
+  std::uint64_t skipped = 0;    ///< left out on purpose (skip_ticks)
 };
 
 class V4l2SimOutput {
