@@ -253,6 +253,37 @@ for key, names in (("v4l2-bad-size", ["/dev/video0", "700x480"]),
     check(text.startswith("1 ") and all(n in text for n in names),
           f"v4l2: refused by name ({key}): {text[:150]}")
 
+# 6. trigger-test with the GPIO trigger and the V4L2 camera, against the injection schedule.
+try:
+    tc = json.load(open(f"{out}/results/trigger-cam.json"))
+except (OSError, json.JSONDecodeError):
+    tc = {}
+cam = tc.get("camera", {})
+check(bool(cam), "trigger+camera: a report with a camera section")
+if cam:
+    check(tc["pulses"] == 60 and tc["associated"] == 57 and tc["missing_edges"] == 3,
+          f"trigger+camera: {tc['pulses']} pulses, {tc['associated']} strobe edges associated, "
+          f"{tc['missing_edges']} missing (the peer left out 3)")
+    lost = set(cam["lost_ticks"])
+    injected = {7, 33}
+    other = sorted(lost - injected)
+    warmup = [t for t in other if t < 3]
+    unexplained = [t for t in other if t >= 3]
+    check(injected <= lost,
+          f"trigger+camera: the frames left out at ticks 7 and 33 reported lost (lost: {sorted(lost)})")
+    check(len(unexplained) <= cam["served_missed"],
+          f"trigger+camera: other lost frames {unexplained} explained by the {cam['served_missed']} "
+          f"slots the emulated camera missed under TCG (warm-up {warmup})")
+    check(cam["association_errors"] == 0 and cam["extra"] == 0,
+          f"trigger+camera: {cam['frames']} frames, each tied to the pulse whose tick it carries "
+          f"({cam['association_errors']} errors, {cam['extra']} extra)")
+    check(cam["repeated"] > 0, f"trigger+camera: {cam['repeated']} repeated captures seen by the counter")
+    print(f"        trigger -> strobe p50 {tc['trigger_to_strobe']['p50_us']:.0f} us; "
+          f"trigger -> camera stamp (V4L2 end of frame) p50 {cam['trigger_to_camera']['p50_us']:.0f} us, "
+          f"camera stamp -> arrival p50 {cam['camera_to_arrival']['p50_us']:.0f} us, "
+          f"arrival -> loop p50 {cam['arrival_to_loop']['p50_us']:.0f} us; offset estimate "
+          f"({tc['offset_source']}) {tc['offset_estimate_us']:.0f} +- {tc['offset_spread_us']:.0f} us")
+
 bad = files.get("trigger-bad", "")
 check(bad.startswith("2 ") and "line 9" in bad and "8 lines" in bad,
       f"trigger: a line the chip lacks is refused by name: {bad[:160]}")

@@ -153,10 +153,34 @@ else
   result v4l2_loop FAIL "vivid gave no /dev/video0 and /dev/video1: $(ls /dev/video* 2>&1)"
 fi
 
+# 6. trigger-test with the camera: the GPIO trigger on gpio-sim (the peer answers each pulse
+#    with a strobe edge 2 ms later, except pulses 10, 25 and 40) and the V4L2 camera (vivid's
+#    loopback, the simulated cell's output leaving out the frames of ticks 7 and 33). The host
+#    checks the association and the lost frames against that schedule. Noise-free images here:
+#    the emulated camera renders in the test's process, beside the trigger's threads (TCG); the
+#    pulses are 100 ms wide so that the peer, polling sysfs beside it, sees each one.
+if [ -n "$chip" ] && [ -e /dev/video0 ]; then
+  linetrack-gpio-peer $simdir 0 1 2000 25 10,25,40 >/tmp/peer-cam.txt 2>/tmp/peer-cam.err &
+  peer=$!
+  sleep 0.5
+  linetrack trigger-test -c $cfg $v4l2set --set trigger.driver=gpiod --set trigger.chip=$chip \
+    --set trigger.output_line=0 --set trigger.strobe_line=1 --set trigger.pulse_width_s=0.1 \
+    --set trigger.strobe_window_s=0.15 --set sim.v4l2.skip_ticks=7,33 \
+    --set sim.camera.noise_sigma=0 --count 60 --json \
+    >/tmp/trigger-cam.json 2>/tmp/trigger-cam.err
+  rc=$?
+  wait $peer
+  echo "TARGET-FILE trigger-cam.err $(tr '\n' ' ' </tmp/trigger-cam.err | cut -c1-400)"
+  result trigger_camera "$([ $rc = 0 ] && echo PASS || echo FAIL)" "trigger-test exit=$rc"
+else
+  result trigger_camera FAIL "no gpio-sim chip or no V4L2 device"
+fi
+
 log=$(ls /tmp/candump.log 2>/dev/null | head -1)
 if [ -n "$log" ]; then
   # Too large for the serial console: a tar on the virtio disk the host reads back.
-  if tar -cf /dev/vda -C /tmp candump.log canopen.json sim.json trigger.json peer.txt && sync; then
+  if tar -cf /dev/vda -C /tmp candump.log canopen.json sim.json trigger.json peer.txt \
+    trigger-cam.json peer-cam.txt && sync; then
     result capture PASS "$(wc -l </tmp/candump.log) frames"
   else
     result capture FAIL "cannot write the results disk /dev/vda"
