@@ -37,8 +37,8 @@ std::string set_dv_timings(int fd, const std::string& where, bool output, int wi
       }
     }
   }
-  const std::uint32_t dv_cap = output ? V4L2_OUT_CAP_DV_TIMINGS : V4L2_IN_CAP_DV_TIMINGS;
-  if ((caps & dv_cap) == 0U) {
+  static_assert(V4L2_OUT_CAP_DV_TIMINGS == V4L2_IN_CAP_DV_TIMINGS, "one bit for both");
+  if ((caps & V4L2_IN_CAP_DV_TIMINGS) == 0U) {
     return "";
   }
   v4l2_dv_timings best{};
