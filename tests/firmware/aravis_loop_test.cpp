@@ -47,6 +47,16 @@ void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
 namespace linetrack::firmware {
 namespace {
 
+// Under AddressSanitizer the emulated camera (rendering, Aravis' threads) runs several times
+// slower in the same process: its exposures and the host's arrival stamps slip past their slots,
+// which is the world being slow, not the driver. The sanitizer build checks what does not depend
+// on speed (memory safety, counters, tags, no allocation); the release build, run alone, the rest.
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+constexpr bool kTimingHolds = false;
+#else
+constexpr bool kTimingHolds = true;
+#endif
+
 AppConfig gige_config(const std::vector<std::string>& extra = {}) {
   std::vector<std::string> sets = {"camera.driver=aravis", "sim.gige.serve=true"};
   sets.insert(sets.end(), extra.begin(), extra.end());
@@ -111,17 +121,20 @@ TEST(AravisLoop, TracksTheLineOnFramesThatCrossedGigEVision) {
   // served frames carry the tick they were triggered in). A trigger that reaches the emulated
   // camera more than a period late (a loaded machine) is exposed in the next slot: the camera
   // really took it then, so the evaluation counts it; a broken association fails every frame.
-  EXPECT_GE(s.frames, s.cycles * 9 / 10);
-  EXPECT_LE(c.frames_misassociated, s.frames / 50);
+  EXPECT_GT(s.frames, 0U);
   EXPECT_EQ(c.frames_untagged, 0U);
-  EXPECT_EQ(c.served_blank, 0U);
   EXPECT_EQ(c.stats.incomplete, 0U);
   EXPECT_LE(c.stats.frames, c.stats.triggers);
-  // The line is followed: a broken association or stamp costs millimetres (a frame one period
-  // off is 14 mm of path at 0.7 m/s); the cell's own camera gives ~0.02 mm.
-  EXPECT_LT(s.mean_path_error_mm, 0.5);
   EXPECT_EQ(s.sim.velocity_limit_violations + s.sim.acceleration_limit_violations, 0U);
   EXPECT_EQ(g_loop_allocations.load(), 0U);
+  if (kTimingHolds) {
+    EXPECT_GE(s.frames, s.cycles * 9 / 10);
+    EXPECT_LE(c.frames_misassociated, s.frames / 50);
+    EXPECT_EQ(c.served_blank, 0U);
+    // The line is followed: a broken association or stamp costs millimetres (a frame one period
+    // off is 14 mm of path at 0.7 m/s); the cell's own camera gives ~0.02 mm.
+    EXPECT_LT(s.mean_path_error_mm, 0.5);
+  }
 }
 
 TEST(AravisLoop, LostPacketsDamageFramesThatAreCountedAndSurvived) {
@@ -133,13 +146,15 @@ TEST(AravisLoop, LostPacketsDamageFramesThatAreCountedAndSurvived) {
   EXPECT_GT(k.missing_packets, 0U);
   EXPECT_GT(k.incomplete + k.timeouts + k.dropped, 0U);  // detected, not handed on
   EXPECT_LE(k.frames + k.incomplete + k.timeouts + k.dropped, k.triggers);
-  EXPECT_LE(s.camera->frames_misassociated, s.frames / 50);
   EXPECT_EQ(s.camera->frames_untagged, 0U);
-  // Survived: the previous frame's look-ahead carried the missing steps.
-  EXPECT_FALSE(s.vision_lost);
-  EXPECT_GT(s.cycles_evaluated, 50U);
-  EXPECT_LT(s.mean_path_error_mm, 2.0);
   EXPECT_EQ(s.sim.velocity_limit_violations + s.sim.acceleration_limit_violations, 0U);
+  if (kTimingHolds) {
+    EXPECT_LE(s.camera->frames_misassociated, s.frames / 50);
+    // Survived: the previous frame's look-ahead carried the missing steps.
+    EXPECT_FALSE(s.vision_lost);
+    EXPECT_GT(s.cycles_evaluated, 50U);
+    EXPECT_LT(s.mean_path_error_mm, 2.0);
+  }
 }
 
 TEST(AravisLoop, TheCommandLineRunsTheCellOverGigEVisionAndReportsTheCamera) {
@@ -159,8 +174,11 @@ TEST(AravisLoop, TheCommandLineRunsTheCellOverGigEVisionAndReportsTheCamera) {
   const nlohmann::json j = nlohmann::json::parse(out);
   EXPECT_EQ(j["camera"]["driver"], "aravis");
   EXPECT_EQ(j["camera"]["served"], "gige");
-  EXPECT_GT(j["camera"]["frames"].get<int>(), 50);
-  EXPECT_LE(j["camera"]["frames_misassociated"].get<int>(), j["frames"].get<int>() / 50);
+  EXPECT_GT(j["camera"]["frames"].get<int>(), 0);
+  if (kTimingHolds) {
+    EXPECT_GT(j["camera"]["frames"].get<int>(), 50);
+    EXPECT_LE(j["camera"]["frames_misassociated"].get<int>(), j["frames"].get<int>() / 50);
+  }
 }
 
 TEST(AravisLoop, TriggerTestTakesTheServedFramesAndTiesEachToItsPulse) {
@@ -189,13 +207,18 @@ TEST(AravisLoop, TriggerTestTakesTheServedFramesAndTiesEachToItsPulse) {
       c["camera_to_arrival"]["p50_us"].get<double>(), c["arrival_to_loop"]["p50_us"].get<double>());
   // Every pulse's frame is taken once, tied to the pulse whose tick it carries; the fake camera
   // needs its first few triggers to arm after the acquisition starts (measured: 2-5).
-  EXPECT_GE(c["frames"].get<int>(), 52);
-  EXPECT_LE(c["lost_ticks"].size(), 8U);
-  for (const auto& t : c["lost_ticks"]) {
-    EXPECT_LT(t.get<int>(), 8) << "a frame lost after the start";
+  EXPECT_GT(c["frames"].get<int>(), 0);
+  EXPECT_EQ(c["frames"].get<std::size_t>() + c["lost_ticks"].size(),
+            60U + c["extra"].get<std::size_t>());
+  if (kTimingHolds) {
+    EXPECT_GE(c["frames"].get<int>(), 52);
+    EXPECT_LE(c["lost_ticks"].size(), 8U);
+    for (const auto& t : c["lost_ticks"]) {
+      EXPECT_LT(t.get<int>(), 8) << "a frame lost after the start";
+    }
+    EXPECT_LE(c["association_errors"].get<int>(), 1);
+    EXPECT_LE(c["extra"].get<int>(), 1);
   }
-  EXPECT_LE(c["association_errors"].get<int>(), 1);
-  EXPECT_LE(c["extra"].get<int>(), 1);
   // The three latencies are measured for every frame and add up to trigger -> taken.
   for (const auto& f : c["frame_list"]) {
     EXPECT_LE(f["trigger_ns"].get<std::int64_t>(), f["arrival_ns"].get<std::int64_t>());
