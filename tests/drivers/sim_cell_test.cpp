@@ -4,6 +4,9 @@
 
 #include <vector>
 
+#include "linetrack/drivers/camera/frame_tag.hpp"
+#include "linetrack/drivers/sim/frame_renderer.hpp"
+#include "linetrack/drivers/sim/gige_sim_camera.hpp"
 #include "linetrack/firmware/app_config.hpp"
 
 namespace linetrack::drivers::sim {
@@ -79,6 +82,67 @@ TEST(SimCell, LazyRowsEqualTheFullFrame) {
   EXPECT_TRUE(b.camera().row_rt(fa.height).empty());
   // The frame is not offered twice.
   EXPECT_EQ(a.camera().try_take_frame_rt(fa), DriverStatus::kNoData);
+}
+
+// The frame a served camera renders when its trigger comes exactly at a slot's instant is the
+// frame the cell's own camera gives for that slot (same poses, renderer and noise); before the
+// arm has moved past the exposure there is nothing to render, and an exposure older than the
+// feed keeps is refused.
+TEST(SimCell, TheServedFrameOfASlotIsTheCellsOwnFrame) {
+  const firmware::AppConfig c = paper_config({"sim.camera.motion_blur_samples=4"});
+  const control::JointVector q0 = firmware::start_joints(c);
+  SimCell own(c.sim, q0);
+  SimCell served(c.sim, q0);
+  served.enable_exposure_feed();
+  const std::chrono::nanoseconds epoch = std::chrono::seconds(1000);
+  own.set_epoch(epoch);
+  served.set_epoch(epoch);
+  FrameRenderer renderer(served);
+  const auto w = static_cast<std::size_t>(c.sim.intrinsics.width_px);
+  const auto h = static_cast<std::size_t>(c.sim.intrinsics.height_px);
+  std::vector<std::uint8_t> image(w * h, 0);
+  const std::chrono::nanoseconds slot2 = epoch + 2 * c.sim.period;
+  // Nothing published past slot 2's exposure yet: the render gives up at its deadline.
+  EXPECT_FALSE(renderer.render(slot2, 2, image, std::chrono::nanoseconds(0)));
+  for (int k = 0; k < 3; ++k) {
+    own.advance_rt();
+    served.advance_rt();
+  }
+  EXPECT_EQ(renderer.tick_at(slot2 + std::chrono::milliseconds(3), std::chrono::nanoseconds(0)), 2);
+  ASSERT_TRUE(renderer.render(slot2, 2, image, std::chrono::nanoseconds(0)));
+  FrameInfo f;
+  ASSERT_EQ(own.camera().try_take_frame_rt(f), DriverStatus::kOk);  // slot 2's frame
+  ASSERT_EQ(f.frame_id, 2U);
+  for (int r : {0, 13, 287, 288, 575}) {
+    const auto px = own.camera().row_rt(r);
+    ASSERT_EQ(std::vector<std::uint8_t>(px.begin(), px.end()),
+              std::vector<std::uint8_t>(image.begin() + static_cast<std::ptrdiff_t>(r * w),
+                                        image.begin() + static_cast<std::ptrdiff_t>((r + 1) * w)))
+        << "row " << r;
+  }
+  write_frame_tag(image, 2);
+  EXPECT_EQ(read_frame_tag(std::span<const std::uint8_t>(image.data(), w)), 2);
+  EXPECT_EQ(read_frame_tag(own.camera().row_rt(0)), -1);  // the cell's own frames carry none
+  for (int k = 0; k < 10; ++k) {
+    served.advance_rt();
+  }
+  EXPECT_FALSE(renderer.render(slot2, 2, image, std::chrono::nanoseconds(0)));  // gone
+}
+
+// Aravis' fake camera is started only in a private network namespace with loopback alone.
+TEST(GigeSimCamera, RefusesToStartWhereARealNetworkIsUp) {
+  const std::string up = non_loopback_interfaces_up();
+  if (up.empty()) {
+    GTEST_SKIP() << "only loopback here: nothing to refuse";
+  }
+  const firmware::AppConfig c = paper_config();
+  SimCell cell(c.sim, firmware::start_joints(c));
+  try {
+    GigeSimCamera cam(cell, GigeSimCameraConfig{});
+    FAIL() << "started with " << up << " up";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("unshare -n"), std::string::npos) << e.what();
+  }
 }
 
 TEST(SimCell, EncodersAreQuantisedAndTheTruthStaysHidden) {

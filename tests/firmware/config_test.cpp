@@ -259,5 +259,54 @@ TEST_F(ConfigTest, TriggerKeysAndRefusals) {
   EXPECT_THAT(read_file(err), HasSubstr("GPIO chip 'nochip7': cannot open"));
 }
 
+// The camera keys: validated like the rest; a real camera with the simulated arm, a served cell
+// without its driver, and the cameras on the virtual clock are refused by name. Nothing here
+// touches Aravis (no network namespace needed): every refusal comes before a camera is opened.
+TEST_F(ConfigTest, CameraKeysAndRefusals) {
+  const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
+  EXPECT_THAT(error_of(p, {"camera.driver=usb"}),
+              HasSubstr("'usb' is not one of: sim, aravis, v4l2"));
+  EXPECT_THAT(
+      error_of(p, {"sim.gige.serve=true"}),
+      HasSubstr("'sim.gige.serve': serves a GigE Vision camera: needs camera.driver: aravis"));
+  EXPECT_THAT(error_of(p, {"sim.v4l2.serve=true"}), HasSubstr("'sim.v4l2.serve'"));
+  EXPECT_THAT(error_of(p, {"camera.driver=aravis"}),
+              HasSubstr("a real camera does not see the simulated arm's cable"));
+  EXPECT_THAT(error_of(p, {"camera.driver=v4l2"}), HasSubstr("sim.v4l2.serve: true"));
+  EXPECT_THAT(error_of(p, {"camera.driver=v4l2", "sim.v4l2.serve=true",
+                           "camera.v4l2.controls=0x00f0f001=2"}),
+              HasSubstr("'0x00f0f001=2' is not 'id:value'"));
+  EXPECT_THAT(
+      error_of(p, {"camera.driver=v4l2", "sim.v4l2.serve=true", "camera.v4l2.pixel_format=RGB3"}),
+      HasSubstr("'RGB3' is not one of: GREY, YUYV"));
+  EXPECT_THAT(error_of(p, {"camera.driver=v4l2", "sim.v4l2.serve=true", "sim.v4l2.skip_ticks=7,x"}),
+              HasSubstr("'x' is not a tick"));
+  EXPECT_THAT(error_of(p, {"camera.driver=aravis", "sim.gige.serve=true", "trigger.driver=gpiod"}),
+              HasSubstr("camera.aravis.trigger"));
+  const AppConfig c =
+      load_app_config(p, {"camera.driver=v4l2", "sim.v4l2.serve=true",
+                          "camera.v4l2.controls=0x00f0f001:2,37:-1", "sim.v4l2.skip_ticks=33,7"});
+  ASSERT_EQ(c.camera.v4l2.controls.size(), 2U);
+  EXPECT_EQ(c.camera.v4l2.controls[0].first, 0x00f0f001U);
+  EXPECT_EQ(c.camera.v4l2.controls[1].second, -1);
+  EXPECT_EQ(c.camera.v4l2_output.skip_ticks, (std::vector<std::int64_t>{7, 33}));
+  EXPECT_EQ(c.camera.aravis.frame_retention, c.cycle.period);
+  const std::string err = (dir_ / "err.txt").string();
+  const int status =
+      std::system((std::string(LINETRACK_BINARY) + " run -c " + p +
+                   " --set camera.driver=v4l2 --set sim.v4l2.serve=true >/dev/null 2>" + err)
+                      .c_str());
+  EXPECT_EQ(WIFEXITED(status) ? WEXITSTATUS(status) : -1, 2);
+  EXPECT_THAT(read_file(err), HasSubstr("camera.driver: v4l2 streams in real time"));
+  // No V4L2 in this host's kernel: the device is refused by name, exit 1, nothing started.
+  const int s2 = std::system((std::string(LINETRACK_BINARY) + " run -c " + p +
+                              " --realtime --set camera.driver=v4l2 --set sim.v4l2.serve=true "
+                              "--set camera.v4l2.device=/dev/video77 >/dev/null 2>" +
+                              err)
+                                 .c_str());
+  EXPECT_EQ(WIFEXITED(s2) ? WEXITSTATUS(s2) : -1, 1);
+  EXPECT_THAT(read_file(err), HasSubstr("V4L2 device '/dev/video77': cannot open"));
+}
+
 }  // namespace
 }  // namespace linetrack::firmware
