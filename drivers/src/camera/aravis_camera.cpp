@@ -130,17 +130,21 @@ struct AravisCamera::Impl {
   /// after the leader came, or more than a period before it: a trigger without a frame) is redone
   /// by arrival and counted. The leader's arrival, not the frame's completion, is what counts: a
   /// complete frame held back behind a damaged one still belongs to its own trigger.
+  /// @p proven: the tie follows by id from one the arrival confirmed. A tie made by arrival
+  /// alone is not: a late leader makes the newest trigger before it the wrong one.
   bool match_trigger(std::uint64_t seq, bool by_id, std::chrono::nanoseconds host,
-                     TriggerRecord& out) noexcept {
+                     TriggerRecord& out, bool& proven) noexcept {
+    proven = false;
     if (by_id) {
       const TriggerRecord& h = history[seq % kHistory];
       if (h.seq == seq && h.stamp_ns <= host.count() &&
           host.count() - h.stamp_ns < period.count()) {
         out = h;
+        proven = true;
         return true;
       }
-      ++n_resyncs;
     }
+    ++n_resyncs;
     if (!have_trigger) {
       return false;
     }
@@ -226,10 +230,16 @@ struct AravisCamera::Impl {
     offset.store(min_offset, std::memory_order_relaxed);
     spread.store(max_offset - min_offset, std::memory_order_relaxed);
     TriggerRecord trigger;
-    const bool matched = software && match_trigger(seq, by_id, host, trigger);
+    bool proven = false;
+    const bool matched = software && match_trigger(seq, by_id, host, trigger, proven);
     if (matched) {
       last_seq = trigger.seq;
       synced = true;
+    }
+    if (software && !proven) {
+      // Tied by arrival only (the first frame, or after a contradiction): not handed on; the
+      // next frame's tie by id checks this one.
+      return;
     }
     Frame& f = frames.back();
     std::copy_n(data, f.pixels.size(), f.pixels.begin());

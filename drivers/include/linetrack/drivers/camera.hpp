@@ -42,7 +42,9 @@ struct CameraStats {
   /// Software triggers not fired: the thread woke more than half a period after the slot (the
   /// frame would have been taken for the next step).
   std::uint64_t triggers_skipped = 0;
-  std::uint64_t trigger_resyncs = 0;  ///< frame-to-trigger ties by id redone by arrival
+  /// Frames tied to their trigger by arrival alone (the first, or after a tie by id failed its
+  /// check): not handed on.
+  std::uint64_t trigger_resyncs = 0;
   std::uint64_t skipped = 0;    ///< gaps in the embedded frame counter (exposed, never captured)
   std::uint64_t unstamped = 0;  ///< frames without a CLOCK_MONOTONIC stamp (host time used)
 };
