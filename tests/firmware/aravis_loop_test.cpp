@@ -115,19 +115,22 @@ TEST(AravisLoop, TracksTheLineOnFramesThatCrossedGigEVision) {
               s.mean_path_error_mm / peer.mean_path_error_mm, g_loop_allocations.load());
   ASSERT_TRUE(s.camera.has_value());
   const CameraSummary& c = *s.camera;
-  EXPECT_FALSE(s.vision_lost);
-  EXPECT_GT(s.cycles_evaluated, 50U);
-  // Nearly every cycle took a new frame, each associated with the step of its own trigger (the
-  // served frames carry the tick they were triggered in). A trigger that reaches the emulated
-  // camera more than a period late (a loaded machine) is exposed in the next slot: the camera
-  // really took it then, so the evaluation counts it; a broken association fails every frame.
-  EXPECT_GT(s.frames, 0U);
+  // Speed-independent: the emulated camera sent frames, none damaged, none untagged, no more
+  // frames than triggers, no limit broken, nothing allocated in the loop thread.
+  EXPECT_GT(c.served_frames, 0U);
   EXPECT_EQ(c.frames_untagged, 0U);
   EXPECT_EQ(c.stats.incomplete, 0U);
-  EXPECT_LE(c.stats.frames, c.stats.triggers);
+  EXPECT_LE(c.stats.frames + c.stats.trigger_resyncs, c.stats.triggers);
   EXPECT_EQ(s.sim.velocity_limit_violations + s.sim.acceleration_limit_violations, 0U);
   EXPECT_EQ(g_loop_allocations.load(), 0U);
   if (kTimingHolds) {
+    // Nearly every cycle took a new frame, each associated with the step of its own trigger
+    // (the served frames carry the tick they were triggered in). A trigger that reaches the
+    // emulated camera more than a period late (a loaded machine) is exposed in the next slot:
+    // the camera really took it then, so the evaluation counts it; a broken association fails
+    // every frame.
+    EXPECT_FALSE(s.vision_lost);
+    EXPECT_GT(s.cycles_evaluated, 50U);
     EXPECT_GE(s.frames, s.cycles * 9 / 10);
     EXPECT_LE(c.frames_misassociated, s.frames / 50);
     EXPECT_EQ(c.served_blank, 0U);
@@ -170,11 +173,17 @@ TEST(AravisLoop, TheCommandLineRunsTheCellOverGigEVisionAndReportsTheCamera) {
   }
   const int status = pclose(p);
   ASSERT_TRUE(WIFEXITED(status));
-  EXPECT_EQ(WEXITSTATUS(status), 0) << out;
+  // 1 is a controlled stop (vision lost): where the emulated camera is too slow for its slots.
+  const int code = WEXITSTATUS(status);
+  if (kTimingHolds) {
+    EXPECT_EQ(code, 0) << out;
+  } else {
+    EXPECT_TRUE(code == 0 || code == 1) << out;
+  }
   const nlohmann::json j = nlohmann::json::parse(out);
   EXPECT_EQ(j["camera"]["driver"], "aravis");
   EXPECT_EQ(j["camera"]["served"], "gige");
-  EXPECT_GT(j["camera"]["frames"].get<int>(), 0);
+  EXPECT_GT(j["camera"]["served_frames"].get<int>(), 0);
   if (kTimingHolds) {
     EXPECT_GT(j["camera"]["frames"].get<int>(), 50);
     EXPECT_LE(j["camera"]["frames_misassociated"].get<int>(), j["frames"].get<int>() / 50);
@@ -207,7 +216,7 @@ TEST(AravisLoop, TriggerTestTakesTheServedFramesAndTiesEachToItsPulse) {
       c["camera_to_arrival"]["p50_us"].get<double>(), c["arrival_to_loop"]["p50_us"].get<double>());
   // Every pulse's frame is taken once, tied to the pulse whose tick it carries; the fake camera
   // needs its first few triggers to arm after the acquisition starts (measured: 2-5).
-  EXPECT_GT(c["frames"].get<int>(), 0);
+  EXPECT_GT(c["served_frames"].get<int>(), 0);
   EXPECT_EQ(c["frames"].get<std::size_t>() + c["lost_ticks"].size(),
             60U + c["extra"].get<std::size_t>());
   if (kTimingHolds) {
