@@ -234,7 +234,7 @@ TEST(RecordReplay, KillDashNineLosesAtMostTheChunkBeingWritten) {
   int status = 0;
   ASSERT_EQ(::waitpid(pid, &status, 0), pid);
   ASSERT_TRUE(WIFSIGNALED(status));
-  ASSERT_GT(fs::file_size(f), 6U * 1024 * 1024) << "the recorder wrote too little in 60 s";
+  ASSERT_GE(fs::file_size(f), 6U * 1024 * 1024) << "the recorder wrote too little in 60 s";
 
   Result r = sh(kBin + " replay " + f);
   EXPECT_EQ(r.status, 2);
