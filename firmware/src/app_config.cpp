@@ -182,6 +182,36 @@ AppConfig read_schema(ConfigReader& r) {
     a.frame_retention = to_ns(r.number("camera.aravis.frame_retention_s", {1e-3, 10.0}, period_s));
     a.packet_timeout = to_ns(
         r.number("camera.aravis.packet_timeout_s", {1e-4, 10.0}, std::min(0.02, period_s / 4)));
+    {
+      const std::string clock = r.string("camera.aravis.clock", std::string("host"));
+      if (clock == "free") {
+        a.clock = drivers::DeviceClock::kFree;
+      } else if (clock != "host" && r.strict()) {
+        r.out_of_range("camera.aravis.clock", "'" + clock + "' is not one of: host, free");
+      }
+    }
+    a.max_stamp_error =
+        to_ns(r.number("camera.max_stamp_error_s", {1e-6, 1.0}, std::min(0.002, period_s / 4)));
+    a.stamp_delay = to_ns(r.number("camera.stamp_delay_s", {0.0, 1.0}, 0.0));
+    if (a.max_stamp_error * 4 > c.cycle.period) {
+      r.inconsistent("camera.max_stamp_error_s",
+                     "must be at most a quarter of loop.period_s (a wider window could hold "
+                     "two triggers, or a frame exposed in the next slot)");
+    }
+    a.trigger_priority = static_cast<int>(
+        r.integer("camera.aravis.trigger_priority", 0, 98, std::max(0, c.executive.priority - 1)));
+    a.stream_priority = static_cast<int>(
+        r.integer("camera.aravis.stream_priority", 0, 98, std::max(0, c.executive.priority - 5)));
+    if (a.stream_priority >= c.executive.priority && c.executive.priority > 0) {
+      r.inconsistent("camera.aravis.stream_priority",
+                     "must be below loop.priority: Aravis' stream thread does GLib and network "
+                     "work, which must never delay the loop");
+    }
+    if (a.trigger_priority >= c.executive.priority && c.executive.priority > 0) {
+      r.inconsistent("camera.aravis.trigger_priority",
+                     "must be below loop.priority: the software trigger does GLib and GVCP "
+                     "work, which must never delay the loop");
+    }
   }
 
   // Cell: work frame and the programmed path
@@ -352,6 +382,8 @@ AppConfig read_schema(ConfigReader& r) {
   c.camera.serve_gige = r.boolean("sim.gige.serve", false);
   c.camera.gige.serial = r.string("sim.gige.serial", std::string("LT-SIM"));
   c.camera.gige.lost_ratio = r.number("sim.gige.lost_ratio", {0.0, 0.5}, 0.0);
+  c.camera.gige.priority = static_cast<int>(
+      r.integer("sim.gige.priority", 0, 98, std::max(0, c.executive.priority - 10)));
   c.camera.serve_v4l2 = r.boolean("sim.v4l2.serve", false);
   c.camera.v4l2_output.device = r.string("sim.v4l2.device", std::string("/dev/video1"));
   c.camera.v4l2_output.buffers = static_cast<std::size_t>(r.integer("sim.v4l2.buffers", 2, 64, 4));
@@ -486,7 +518,6 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
                    "trigger.strobe_window_s");
   }
   c.camera.aravis.trigger_offset = c.trigger.gpiod.offset;
-  c.camera.aravis.trigger_priority = c.trigger.gpiod.priority;
   c.camera.gige.trigger_offset = c.trigger.gpiod.offset;
   c.camera.v4l2.trigger_offset = c.trigger.gpiod.offset;
   c.camera.v4l2_output.trigger_offset = c.trigger.gpiod.offset;

@@ -172,7 +172,8 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
   os << "  frames            " << s.frames
      << " (taken 0/1/2/3+ steps after their trigger: " << s.frame_age_steps[0] << "/"
      << s.frame_age_steps[1] << "/" << s.frame_age_steps[2] << "/" << s.frame_age_steps[3]
-     << "), rows ok " << s.rows_ok << ", failed " << s.rows_failed;
+     << "), longest gap " << s.max_frame_gap_cycles << " cycles, rows ok " << s.rows_ok
+     << ", failed " << s.rows_failed;
   for (std::size_t i = 1; i < vision::kRowStatusCount; ++i) {
     if (s.row_status[i] > 0) {
       os << " " << vision::to_string(static_cast<vision::RowStatus>(i)) << "=" << s.row_status[i];
@@ -225,7 +226,11 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
        << k.overwritten << " overwritten, " << k.late << " late, " << k.skipped
        << " skipped by the frame counter, " << k.unstamped << " unstamped\n    packets         "
        << k.missing_packets << " missing, " << k.resent_packets << " resent; trigger ties redone "
-       << k.trigger_resyncs << "\n";
+       << k.trigger_resyncs << "\n    stamps          " << k.stamp_rejected
+       << " frames not used (camera stamp further than camera.max_stamp_error_s from a trigger), "
+          "largest error of a used frame "
+       << std::setprecision(0) << static_cast<double>(k.max_stamp_error_ns) * 1e-3 << " us"
+       << std::setprecision(3) << "\n";
     if (c.served == "gige") {
       os << "    served          " << c.served_frames << " frames rendered, " << c.served_blank
          << " blank, " << k.triggers << " software triggers (" << k.triggers_skipped
@@ -282,6 +287,7 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
       {"feedforward", s.feedforward},
       {"frames", s.frames},
       {"frame_age_steps", s.frame_age_steps},
+      {"max_frame_gap_cycles", s.max_frame_gap_cycles},
       {"rows_ok", s.rows_ok},
       {"rows_failed", s.rows_failed},
       {"row_status", rows},
@@ -348,6 +354,8 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
                    {"trigger_records_lost", k.trigger_records_lost},
                    {"trigger_resyncs", k.trigger_resyncs},
                    {"triggers_skipped", k.triggers_skipped},
+                   {"stamp_rejected", k.stamp_rejected},
+                   {"max_stamp_error_ns", k.max_stamp_error_ns},
                    {"device_offset_ns", c.device_offset_ns},
                    {"device_offset_spread_ns", c.device_offset_spread_ns},
                    {"served", c.served},

@@ -221,7 +221,18 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
     // Truth: the served frame says which tick its trigger came in.
     const std::int64_t tag = drivers::read_frame_tag(loop_camera().row_rt(0));
     st.untagged += tag < 0 ? 1 : 0;
-    st.misassociated += tag >= 0 && tag != rec.frame_step ? 1 : 0;
+    // The frame's step is on the plan's clock, the tag on the ticks': they differ by the slots
+    // the robot held (rec.tick - rec.step), whose epoch shift the frame's step includes.
+    st.misassociated += tag >= 0 && tag != rec.frame_step + (rec.tick - rec.step) ? 1 : 0;
+  }
+  if (rec.motion == rt::Motion::kTrack && !st.stopping) {
+    if (st.last_frame_cycle >= 0) {
+      s.max_frame_gap_cycles = std::max<std::uint64_t>(
+          s.max_frame_gap_cycles, static_cast<std::uint64_t>(k - st.last_frame_cycle - 1));
+    }
+    if (rec.frame) {
+      st.last_frame_cycle = k;
+    }
   }
   if (rec.frame) {
     ++s.frame_age_steps[static_cast<std::size_t>(

@@ -1,6 +1,7 @@
 #include "linetrack/drivers/camera/aravis_camera.hpp"
 
 #include <arv.h>
+#include <dirent.h>
 #include <pthread.h>
 #include <sched.h>
 #include <time.h>
@@ -8,6 +9,8 @@
 #include <algorithm>
 #include <array>
 #include <atomic>
+#include <cstdlib>
+#include <fstream>
 #include <limits>
 #include <thread>
 #include <vector>
@@ -31,6 +34,44 @@ void check(GError* error, const std::string& camera, const std::string& what) {
     const std::string msg = error->message != nullptr ? error->message : "unknown error";
     g_error_free(error);
     throw CameraError("camera '" + camera + "': " + what + ": " + msg);
+  }
+}
+
+/// Thread ids of this process whose name (comm) is @p name.
+std::vector<pid_t> threads_named(const std::string& name) {
+  std::vector<pid_t> out;
+  DIR* dir = opendir("/proc/self/task");
+  if (dir == nullptr) {
+    return out;
+  }
+  while (const dirent* e = readdir(dir)) {
+    if (e->d_name[0] == '.') {
+      continue;
+    }
+    std::ifstream comm(std::string("/proc/self/task/") + e->d_name + "/comm");
+    std::string n;
+    if (std::getline(comm, n) && n == name) {
+      out.push_back(static_cast<pid_t>(std::stoi(e->d_name)));
+    }
+  }
+  closedir(dir);
+  return out;
+}
+
+/// Aravis' GigE Vision stream thread receives every packet of a frame: at SCHED_OTHER a loaded
+/// host delays it by many milliseconds and frames arrive late in bursts. Found by its name among
+/// the threads that were not there before the stream was made, renamed for `top -H`.
+void set_up_stream_thread(const std::vector<pid_t>& before, int priority) {
+  for (const pid_t tid : threads_named("arv_gv_stream")) {
+    if (std::find(before.begin(), before.end(), tid) != before.end()) {
+      continue;
+    }
+    std::ofstream(std::string("/proc/self/task/") + std::to_string(tid) + "/comm") << "lt-gvstream";
+    if (priority > 0) {
+      sched_param sp{};
+      sp.sched_priority = priority;
+      (void)sched_setscheduler(tid, SCHED_FIFO, &sp);  // best effort, like the other threads
+    }
   }
 }
 
@@ -71,13 +112,19 @@ struct AravisCamera::Impl {
   std::uint64_t last_seq = 0;  // the trigger of the frame with last_id
   std::int64_t min_offset = std::numeric_limits<std::int64_t>::max();
   std::int64_t max_offset = std::numeric_limits<std::int64_t>::min();
+  bool have_ref = false;  // free clock: ref_x holds the smallest stamp - trigger of a used tie
+  std::int64_t ref_x = 0;
+  std::int64_t max_stamp_error_seen = 0;
+  static constexpr std::uint64_t kNoSeq = ~std::uint64_t{0};
+  static constexpr std::chrono::nanoseconds kClockTolerance{2000};
   // Counters (written by the acquisition thread, read anywhere).
   std::atomic<std::uint64_t> n_frames{0}, n_incomplete{0}, n_timeouts{0}, n_dropped{0},
       n_repeated{0}, n_overwritten{0}, n_late{0}, n_trigger_records_lost{0}, n_triggers{0},
-      n_resyncs{0}, n_triggers_skipped{0};
-  std::atomic<std::int64_t> offset{0}, spread{0};
+      n_resyncs{0}, n_triggers_skipped{0}, n_stamp_rejected{0};
+  std::atomic<std::int64_t> offset{0}, spread{0}, max_stamp_error_ns{0};
 
   void trigger_loop(std::chrono::nanoseconds epoch) {
+    (void)pthread_setname_np(pthread_self(), "lt-trigger");
     if (config.trigger_priority > 0) {
       sched_param sp{};
       sp.sched_priority = config.trigger_priority;
@@ -92,7 +139,13 @@ struct AravisCamera::Impl {
       }
       // Recorded before the command: the frame it causes may be popped before the command
       // returns. A failed command gives no frame (a timeout or an id gap counts it).
-      const std::chrono::nanoseconds t = now_of(CLOCK_MONOTONIC);
+      std::chrono::nanoseconds t = now_of(CLOCK_MONOTONIC);
+      // Stamped at least twice the clock tolerance after the slot's instant: a frame exposed
+      // before it (a late frame of the previous trigger) then never fits this trigger's
+      // window while lying in the previous slot.
+      while (t < planned + 2 * kClockTolerance) {
+        t = now_of(CLOCK_MONOTONIC);
+      }
       if (t - planned > period / 2) {
         ++n_triggers_skipped;  // its frame would belong to the next step: leave the slot out
         k = std::max(k, (t - epoch - config.trigger_offset) / period);
@@ -113,6 +166,12 @@ struct AravisCamera::Impl {
   }
 
   void acquisition_loop() {
+    (void)pthread_setname_np(pthread_self(), "lt-cam");
+    if (config.stream_priority > 0) {
+      sched_param sp{};
+      sp.sched_priority = config.stream_priority;
+      (void)pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp);  // best effort
+    }
     const auto timeout_us = static_cast<guint64>(config.frame_timeout.count() / 1000);
     while (!stop.load(std::memory_order_relaxed)) {
       ArvBuffer* b = arv_stream_timeout_pop_buffer(stream, timeout_us);
@@ -124,12 +183,13 @@ struct AravisCamera::Impl {
     }
   }
 
-  /// The trigger a frame belongs to. Each software trigger yields one frame and block ids count
-  /// up by one per frame, so once one frame is tied to its trigger (the newest fired before its
-  /// leader arrived) the next ones follow by id. A tie the arrival contradicts (the trigger fired
-  /// after the leader came, or more than a period before it: a trigger without a frame) is redone
-  /// by arrival and counted. The leader's arrival, not the frame's completion, is what counts: a
-  /// complete frame held back behind a damaged one still belongs to its own trigger.
+  /// Free device clock: the trigger a frame belongs to. Each software trigger yields one frame
+  /// and block ids count up by one per frame, so once one frame is tied to its trigger (the
+  /// newest fired before its leader arrived) the next ones follow by id. A tie the arrival
+  /// contradicts (the trigger fired after the leader came, or more than a period before it: a
+  /// trigger without a frame) is redone by arrival and counted. The leader's arrival, not the
+  /// frame's completion, is what counts: a complete frame held back behind a damaged one still
+  /// belongs to its own trigger.
   /// @p proven: the tie follows by id from one the arrival confirmed. A tie made by arrival
   /// alone is not: a late leader makes the newest trigger before it the wrong one.
   bool match_trigger(std::uint64_t seq, bool by_id, std::chrono::nanoseconds host,
@@ -156,6 +216,49 @@ struct AravisCamera::Impl {
       }
     }
     return false;
+  }
+
+  /// Host device clock: the one trigger at most max_stamp_error before the exposure the camera
+  /// stamped (@p expected: its stamp on CLOCK_MONOTONIC minus the stamp delay). None, or more
+  /// than one (cannot happen: triggers are half a period apart, the window a quarter period
+  /// wide): false.
+  bool trigger_at(std::chrono::nanoseconds expected, TriggerRecord& out,
+                  std::int64_t& error_ns) const noexcept {
+    int found = 0;
+    for (const TriggerRecord& h : history) {
+      if (h.seq == kNoSeq) {
+        continue;
+      }
+      // One-sided: a camera exposes after its trigger reached it; kClockTolerance covers the
+      // stamp's resolution (1 us for Aravis' fake camera) and the clock mapping.
+      const std::int64_t e = expected.count() - h.stamp_ns;
+      if (e >= -kClockTolerance.count() && e <= config.max_stamp_error.count()) {
+        out = h;
+        error_ns = e;
+        ++found;
+      }
+    }
+    return found == 1;
+  }
+
+  /// Free device clock: the tie by id checked by the camera's stamp. @p x is the stamp (mapped
+  /// by the least transfer delay) minus the trigger: constant for right ties up to the jitter of
+  /// the trigger's way, a period off for a tie one trigger off. Relative to the smallest x of
+  /// the ties used so far.
+  bool stamp_consistent(std::int64_t x, std::int64_t& error_ns) noexcept {
+    if (!have_ref) {
+      ref_x = x;
+      have_ref = true;
+    }
+    error_ns = x - ref_x;
+    if (std::abs(error_ns) > config.max_stamp_error.count()) {
+      if (std::abs(error_ns) > period.count() / 2) {
+        synced = false;  // the id chain is off by a trigger: tie again by arrival
+      }
+      return false;
+    }
+    ref_x = std::min(ref_x, x);
+    return true;
   }
 
   void handle(ArvBuffer* b) {
@@ -214,32 +317,55 @@ struct AravisCamera::Impl {
       ++n_incomplete;
       return;
     }
-    // Host arrival: CLOCK_REALTIME of the leader packet, mapped by the clocks' offset now (no
-    // stamp: now).
-    const std::chrono::nanoseconds mono_now = now_of(CLOCK_MONOTONIC);
+    // The realtime - monotonic offset now, read between two monotonic readings.
+    const std::chrono::nanoseconds mono_before = now_of(CLOCK_MONOTONIC);
     const std::chrono::nanoseconds real_now = now_of(CLOCK_REALTIME);
+    const std::chrono::nanoseconds mono_now = now_of(CLOCK_MONOTONIC);
+    const std::chrono::nanoseconds real_minus_mono =
+        real_now - (mono_before + (mono_now - mono_before) / 2);
+    // Host arrival: CLOCK_REALTIME of the leader packet, mapped (no stamp: now).
     const auto host_real = static_cast<std::int64_t>(arv_buffer_get_system_timestamp(b));
     const std::chrono::nanoseconds host =
-        host_real <= 0
-            ? mono_now
-            : std::min(mono_now, std::chrono::nanoseconds(host_real) - (real_now - mono_now));
+        host_real <= 0 ? mono_now
+                       : std::min(mono_now, std::chrono::nanoseconds(host_real) - real_minus_mono);
     const auto device = arv_buffer_get_timestamp(b);
     const std::int64_t off = host.count() - static_cast<std::int64_t>(device);
     min_offset = std::min(min_offset, off);
     max_offset = std::max(max_offset, off);
-    offset.store(min_offset, std::memory_order_relaxed);
     spread.store(max_offset - min_offset, std::memory_order_relaxed);
-    TriggerRecord trigger;
-    bool proven = false;
-    const bool matched = software && match_trigger(seq, by_id, host, trigger, proven);
-    if (matched) {
-      last_seq = trigger.seq;
-      synced = true;
+    std::chrono::nanoseconds device_mono{0};
+    if (config.clock == DeviceClock::kHost) {
+      device_mono = std::chrono::nanoseconds(static_cast<std::int64_t>(device)) - real_minus_mono;
+      offset.store(-real_minus_mono.count(), std::memory_order_relaxed);
+    } else {
+      device_mono = std::chrono::nanoseconds(static_cast<std::int64_t>(device) + min_offset);
+      offset.store(min_offset, std::memory_order_relaxed);
     }
-    if (software && !proven) {
-      // Tied by arrival only (the first frame, or after a contradiction): not handed on; the
-      // next frame's tie by id checks this one.
-      return;
+    TriggerRecord trigger;
+    std::int64_t stamp_error = 0;
+    if (software) {
+      if (config.clock == DeviceClock::kHost) {
+        if (!trigger_at(device_mono - config.stamp_delay, trigger, stamp_error)) {
+          ++n_stamp_rejected;  // delayed on its way to the camera, or its trigger not kept
+          return;
+        }
+      } else {
+        bool proven = false;
+        if (match_trigger(seq, by_id, host, trigger, proven)) {
+          last_seq = trigger.seq;
+          synced = true;
+        }
+        if (!proven) {
+          // Tied by arrival only (the first frame, or after a contradiction): not handed on;
+          // the next frame's tie by id checks this one.
+          return;
+        }
+        const std::int64_t x = (device_mono - config.stamp_delay).count() - trigger.stamp_ns;
+        if (!stamp_consistent(x, stamp_error)) {
+          ++n_stamp_rejected;
+          return;
+        }
+      }
     }
     Frame& f = frames.back();
     std::copy_n(data, f.pixels.size(), f.pixels.begin());
@@ -248,13 +374,10 @@ struct AravisCamera::Impl {
     f.info.height = h;
     f.info.device_stamp = device;
     f.info.host_stamp = host;
-    f.info.device_mono = std::chrono::nanoseconds(static_cast<std::int64_t>(device) + min_offset);
-    if (matched) {
-      f.info.trigger_stamp = std::chrono::nanoseconds(trigger.stamp_ns);
-    } else {
-      f.info.trigger_stamp =
-          std::chrono::nanoseconds(static_cast<std::int64_t>(device) + min_offset);
-    }
+    f.info.device_mono = device_mono;
+    f.info.trigger_stamp = software ? std::chrono::nanoseconds(trigger.stamp_ns) : device_mono;
+    max_stamp_error_seen = std::max(max_stamp_error_seen, std::abs(stamp_error));
+    max_stamp_error_ns.store(max_stamp_error_seen, std::memory_order_relaxed);
     // Complete more than a period after its trigger: the loop takes it two or more steps late.
     if (mono_now - f.info.trigger_stamp > period) {
       ++n_late;
@@ -316,8 +439,10 @@ AravisCamera::AravisCamera(const AravisCameraConfig& config) : impl_(std::make_u
     }
     m.payload = arv_camera_get_payload(m.camera, &error);
     check(error, name, "payload");
+    const std::vector<pid_t> before = threads_named("arv_gv_stream");
     m.stream = arv_camera_create_stream(m.camera, nullptr, nullptr, &error);
     check(error, name, "stream");
+    set_up_stream_thread(before, config.stream_priority);
     if (ARV_IS_GV_STREAM(m.stream)) {
       g_object_set(m.stream, "packet-resend",
                    config.packet_resend ? ARV_GV_STREAM_PACKET_RESEND_ALWAYS
@@ -370,8 +495,11 @@ void AravisCamera::start(std::chrono::nanoseconds epoch, std::chrono::nanosecond
   m.have_trigger = false;
   m.synced = false;
   m.last_seq = 0;
+  m.have_ref = false;
+  m.max_stamp_error_seen = 0;
+  m.max_stamp_error_ns = 0;
   for (TriggerRecord& r : m.history) {
-    r.seq = ~std::uint64_t{0};
+    r.seq = Impl::kNoSeq;
   }
   TriggerRecord t;
   while (m.triggers.try_pop(t)) {
@@ -436,6 +564,8 @@ CameraStats AravisCamera::stats() const noexcept {
   s.triggers = m.n_triggers.load(std::memory_order_relaxed);
   s.trigger_resyncs = m.n_resyncs.load(std::memory_order_relaxed);
   s.triggers_skipped = m.n_triggers_skipped.load(std::memory_order_relaxed);
+  s.stamp_rejected = m.n_stamp_rejected.load(std::memory_order_relaxed);
+  s.max_stamp_error_ns = m.max_stamp_error_ns.load(std::memory_order_relaxed);
   if (m.stream != nullptr && ARV_IS_GV_STREAM(m.stream)) {
     guint64 resent = 0;
     guint64 missing = 0;

@@ -3,6 +3,8 @@
 #include <arv.h>
 #include <ifaddrs.h>
 #include <net/if.h>
+#include <pthread.h>
+#include <sched.h>
 
 #include <algorithm>
 #include <cstring>
@@ -39,6 +41,7 @@ struct GigeSimCamera::Impl {
   std::atomic<std::int64_t> delay_sum_ns{0};
   std::atomic<std::int64_t> delay_max_ns{0};
   MonotonicClock clock;
+  bool thread_set_up = false;  // the fake camera's thread: named and prioritised once
 };
 
 namespace {
@@ -49,6 +52,15 @@ namespace {
 void fill(ArvBuffer* buffer, void* data, guint32 /*exposure_us*/, guint32 /*gain*/,
           ArvPixelFormat format) {
   auto* impl = static_cast<GigeSimCamera::Impl*>(data);
+  if (!impl->thread_set_up) {
+    impl->thread_set_up = true;
+    (void)pthread_setname_np(pthread_self(), "lt-simcam");
+    if (impl->config.priority > 0) {
+      sched_param sp{};
+      sp.sched_priority = impl->config.priority;
+      (void)pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp);  // best effort (no root)
+    }
+  }
 
   size_t received = 0;  // set only after the fill: the image size is what counts
   auto* p = static_cast<std::uint8_t*>(const_cast<void*>(arv_buffer_get_data(buffer, &received)));

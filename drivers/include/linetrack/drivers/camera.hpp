@@ -45,6 +45,12 @@ struct CameraStats {
   /// Frames tied to their trigger by arrival alone (the first, or after a tie by id failed its
   /// check): not handed on.
   std::uint64_t trigger_resyncs = 0;
+  /// Complete frames not handed on because their tie to a trigger is not certain: the camera's
+  /// stamp lies further than camera.max_stamp_error_s from every trigger (or from the one the
+  /// block id names). Depends on load (a trigger delayed on its way to the camera).
+  std::uint64_t stamp_rejected = 0;
+  /// The largest |camera stamp - stamp delay - trigger| of a frame handed on (ns).
+  std::int64_t max_stamp_error_ns = 0;
   std::uint64_t skipped = 0;    ///< gaps in the embedded frame counter (exposed, never captured)
   std::uint64_t unstamped = 0;  ///< frames without a CLOCK_MONOTONIC stamp (host time used)
 };

@@ -72,6 +72,9 @@ struct RunSummary {
   std::uint64_t frames = 0;
   /// Frames by their age when the loop took them, in steps (step - frame step): 0, 1, 2, >= 3.
   std::array<std::uint64_t, 4> frame_age_steps{};
+  /// The longest run of cycles without a new frame while following the line (from the first
+  /// frame on): how far the look-ahead of one frame had to carry the path.
+  std::uint64_t max_frame_gap_cycles = 0;
   std::uint64_t rows_ok = 0;
   std::uint64_t rows_failed = 0;
   std::array<std::uint64_t, vision::kRowStatusCount> row_status{};

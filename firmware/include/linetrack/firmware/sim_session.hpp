@@ -101,6 +101,7 @@ class SimSession {
     std::uint64_t dropped_before = 0;
     std::uint64_t misassociated = 0;
     std::uint64_t untagged = 0;
+    std::int64_t last_frame_cycle = -1;  ///< cycle of the last frame taken while tracking
     std::chrono::nanoseconds skip{0};
     bool stopping = false;  ///< a controlled stop is under way (vision lost)
     std::int64_t stop_deadline = 0;

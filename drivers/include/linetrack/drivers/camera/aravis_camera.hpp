@@ -6,14 +6,25 @@
 /// the buffers, checks them (status, frame ids with their 16-bit wrap, sequence) and copies the
 /// newest complete frame into a triple buffer the loop takes from without ever waiting.
 ///
-/// Time: the device's timestamp is the camera's clock (for the fake camera CLOCK_REALTIME at µs
-/// resolution; neither monotonic nor ours). The host stamp (`arv_buffer_get_system_timestamp`,
-/// CLOCK_REALTIME at the leader packet's arrival) is mapped into CLOCK_MONOTONIC by the two
-/// clocks' offset read at the pop. The device clock is mapped by the smallest (host − device)
-/// seen so far: the offset plus the least transfer delay; the frame's exposure instant on our
-/// clock is device + that offset. With a software trigger the trigger instant (our clock, just
-/// before the command) is the frame's trigger stamp; with a hardware line it is the mapped
-/// device stamp unless a GPIO trigger provides the edge.
+/// Time: the device's timestamp is the camera's clock. The host stamp
+/// (`arv_buffer_get_system_timestamp`, CLOCK_REALTIME at the leader packet's arrival) is mapped
+/// into CLOCK_MONOTONIC by the two clocks' offset read at the pop. The device clock is mapped
+/// by `clock`: kHost, the camera's clock is the host's CLOCK_REALTIME (a camera synchronised by
+/// IEEE 1588 PTP with the host's clock disciplined by phc2sys, or Aravis' fake camera, which
+/// stamps with the host's realtime clock), mapped exactly by the realtime - monotonic offset;
+/// kFree, the camera's own unsynchronised clock, mapped by the smallest (host - device) seen so
+/// far (the offset plus the least transfer delay).
+///
+/// The tie of a frame to the software trigger that exposed it: with kHost by the camera's stamp
+/// alone. A frame is used only if exactly one trigger was fired at most `max_stamp_error`
+/// before its stamp minus `stamp_delay` (and not after it, up to the clocks' tolerance of 2 us);
+/// otherwise it is dropped and counted (`stamp_rejected`). A trigger is fired between 4 us and
+/// half a period after its slot's instant and the window is at most a quarter period wide, so a
+/// used frame was exposed in the slot of the trigger it is tied to: never in another. With kFree
+/// the tie follows the block ids from one confirmed by arrival, and the camera's stamp checks it
+/// relative to the best tie seen (a tie one trigger off moves the stamp by a period): a constant
+/// error of the anchor cannot be seen there (use kHost, or a trigger line with a strobe). With a
+/// hardware line the frame's trigger stamp is the mapped device stamp.
 ///
 /// Every Aravis process must run in a private network namespace with loopback alone
 /// (`unshare -n`): GigE Vision discovery broadcasts on every interface.
@@ -29,6 +40,12 @@
 
 namespace linetrack::drivers {
 
+/// What the camera's timestamps count in (see the file comment).
+enum class DeviceClock : std::uint8_t {
+  kHost,  ///< the host's CLOCK_REALTIME (PTP-synchronised camera; Aravis' fake camera)
+  kFree,  ///< the camera's own clock, offset unknown
+};
+
 struct AravisCameraConfig {
   std::string device;  ///< name, serial or address (as arv_camera_new takes it)
   int width = 640;
@@ -39,8 +56,19 @@ struct AravisCameraConfig {
   double gain = -1.0;                ///< < 0: leave as is
   std::string trigger = "Software";  ///< "Software", a line ("Line1", ...), or "Off" (free run)
   std::chrono::nanoseconds trigger_offset{0};
-  /// SCHED_FIFO priority of the software-trigger thread (0: leave it; best effort).
+  /// SCHED_FIFO priority of the software-trigger thread (0: leave it; best effort). It does
+  /// GLib and GVCP work: keep it below the loop's.
   int trigger_priority = 0;
+  /// SCHED_FIFO priority of Aravis' stream receive thread and of the acquisition thread that
+  /// hands frames to the loop (0: leave them); below the loop's.
+  int stream_priority = 0;
+  DeviceClock clock = DeviceClock::kHost;
+  /// A frame whose camera stamp minus stamp_delay lies more than this after its trigger (or
+  /// before it) is not used (counted). At most a quarter of the period (set-up refuses more).
+  std::chrono::nanoseconds max_stamp_error{std::chrono::milliseconds(2)};
+  /// The camera's stamp minus the trigger instant for a trigger that is not delayed (the
+  /// trigger's way to the camera plus where in the exposure the camera stamps).
+  std::chrono::nanoseconds stamp_delay{0};
   int packet_size = 0;  ///< 0: negotiated (auto packet size)
   bool packet_resend = true;
   std::chrono::nanoseconds frame_timeout{std::chrono::milliseconds(200)};

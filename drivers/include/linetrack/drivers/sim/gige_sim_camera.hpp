@@ -23,6 +23,10 @@ struct GigeSimCameraConfig {
   double lost_ratio = 0.0;  ///< share of GVSP packets the camera never sends
   /// The trigger's offset from the loop's slot start (the software trigger's grid).
   std::chrono::nanoseconds trigger_offset{0};
+  /// SCHED_FIFO priority of the fake camera's thread (0: leave it). A real camera has its own
+  /// processor; the emulated one shares the host's, so it gets a priority (below the loop's)
+  /// that keeps ordinary load from delaying its exposures.
+  int priority = 0;
 };
 
 struct GigeSimCameraStats {
