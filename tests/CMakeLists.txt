@@ -10,12 +10,42 @@ function(linetrack_test name)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 endfunction()
 
+# The allocation probe (alloc_probe/alloc_probe.hpp): linked into tests as objects (its
+# malloc & co. then interpose glibc's in that executable), and as a library to LD_PRELOAD into
+# the real binaries (the realtime runs here, the CANopen and V4L2 runs in the target).
+add_library(linetrack_alloc_probe OBJECT alloc_probe/alloc_probe.cpp)
+target_include_directories(linetrack_alloc_probe PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/alloc_probe)
+target_link_libraries(linetrack_alloc_probe PUBLIC ${CMAKE_DL_LIBS} PRIVATE linetrack_warnings)
+add_library(linetrack_alloc_probe_preload SHARED alloc_probe/alloc_probe.cpp)
+target_link_libraries(linetrack_alloc_probe_preload PRIVATE ${CMAKE_DL_LIBS} linetrack_warnings)
+
+add_executable(linetrack_allocating_loop alloc_probe/allocating_loop.cpp)
+target_link_libraries(linetrack_allocating_loop PRIVATE Threads::Threads)
+set(probe_check "${CMAKE_CURRENT_SOURCE_DIR}/alloc_probe/check_loop_allocations.sh \
+$<TARGET_FILE:linetrack_alloc_probe_preload>")
+if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
+  # Preloading needs the process's own malloc: not under a sanitizer.
+  add_test(NAME alloc_probe.negative_control COMMAND sh -c "${probe_check} \
+--expect-allocations $<TARGET_FILE:linetrack_allocating_loop>")
+  # The real binary: the simulated cell with recording and online adaptation, on the wall clock.
+  add_test(NAME alloc_probe.run_sim COMMAND sh -c "${probe_check} $<TARGET_FILE:linetrack> run \
+--realtime -c ${PROJECT_SOURCE_DIR}/config/sim-paper.yaml --adapt --duration 2 \
+--record ${CMAKE_CURRENT_BINARY_DIR}/alloc_probe_run.mcap")
+  # The same over GigE Vision: the Aravis driver in the loop (namespace rule as below).
+  add_test(NAME alloc_probe.run_aravis COMMAND unshare -n sh -c "ip link set lo up && exec \
+    ${probe_check} $<TARGET_FILE:linetrack> run --realtime -c \
+    ${PROJECT_SOURCE_DIR}/config/sim-paper.yaml --duration 2 --set camera.driver=aravis \
+    --set sim.gige.serve=true")
+  set_tests_properties(alloc_probe.run_aravis PROPERTIES RUN_SERIAL ON)
+endif()
+
 linetrack_test(control_tests control/kinematics_test.cpp control/setpoint_limiter_test.cpp
   control/feedforward_test.cpp control/camera_module_test.cpp)
 linetrack_test(vision_tests vision/line_extractor_test.cpp)
 linetrack_test(drivers_tests drivers/sim_cell_test.cpp drivers/mcap_test.cpp drivers/canopen_test.cpp
   drivers/trigger_test.cpp)
-linetrack_test(rt_cycle_allocation_test rt/cycle_allocation_test.cpp)
+linetrack_test(rt_cycle_allocation_test rt/cycle_allocation_test.cpp rt/alloc_probe_test.cpp)
+target_link_libraries(rt_cycle_allocation_test PRIVATE linetrack_alloc_probe)
 linetrack_test(firmware_tests firmware/config_test.cpp firmware/run_test.cpp)
 add_dependencies(firmware_tests linetrack)
 linetrack_test(rt_primitives_tests rt/spsc_ring_test.cpp rt/double_buffer_test.cpp rt/slot_ring_test.cpp
@@ -50,7 +80,7 @@ set_tests_properties(drivers.aravis_camera PROPERTIES TIMEOUT 120
 # rule as above).
 add_executable(firmware_aravis_loop_tests firmware/aravis_loop_test.cpp)
 target_link_libraries(firmware_aravis_loop_tests PRIVATE linetrack_app GTest::gtest
-  nlohmann_json::nlohmann_json linetrack_warnings)
+  nlohmann_json::nlohmann_json linetrack_alloc_probe linetrack_warnings)
 target_compile_definitions(firmware_aravis_loop_tests PRIVATE
   LINETRACK_SOURCE_DIR="${PROJECT_SOURCE_DIR}" LINETRACK_BINARY="$<TARGET_FILE:linetrack>")
 add_dependencies(firmware_aravis_loop_tests linetrack)

@@ -1,5 +1,6 @@
 #include "linetrack/adapt/adaptation_thread.hpp"
 
+#include <pthread.h>
 #include <sys/resource.h>
 #include <sys/syscall.h>
 #include <unistd.h>
@@ -24,7 +25,10 @@ void AdaptationThread::start() {
   }
   started_ = true;
   running_.store(true, std::memory_order_release);
-  thread_ = std::thread([this] { run(); });
+  thread_ = std::thread([this] {
+    (void)pthread_setname_np(pthread_self(), "lt-adapt");
+    run();
+  });
 }
 
 void AdaptationThread::stop() {

@@ -1,5 +1,7 @@
 #include "linetrack/firmware/recording.hpp"
 
+#include <pthread.h>
+
 #include <algorithm>
 #include <bit>
 #include <chrono>
@@ -218,7 +220,10 @@ Recorder::Recorder(const RecordingOptions& options, const AppConfig& config)
   a.name = "feedforward.yaml";
   a.data = bytes_of(read_text(config.feedforward_file));
   writer_->write_attachment(a);
-  thread_ = std::thread([this] { run(); });
+  thread_ = std::thread([this] {
+    (void)pthread_setname_np(pthread_self(), "lt-rec");
+    run();
+  });
 }
 
 Recorder::~Recorder() {

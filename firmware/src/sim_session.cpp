@@ -1,5 +1,7 @@
 #include "linetrack/firmware/sim_session.hpp"
 
+#include <pthread.h>
+
 #include <chrono>
 #include <cmath>
 #include <fstream>
@@ -486,8 +488,12 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
       refused = true;  // nothing started: the robot was never commanded
       return;
     }
+    // The name operators see in `top -H` and perf; the allocation probe counts what the thread
+    // does under it: from here (set-up done) until the executive returns.
+    (void)pthread_setname_np(pthread_self(), "lt-loop");
     (void)telemetry.log().try_push_rt(rt::LogRecord{0, rt::LogEvent::kStarted, 0.0});
     result = executive.run(body, &telemetry.timing(), stop);
+    (void)pthread_setname_np(pthread_self(), "lt-loop-done");
   });
   loop.join();
   if (cameras_) {

@@ -1,5 +1,6 @@
 #include "linetrack/rt/telemetry.hpp"
 
+#include <pthread.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
@@ -49,7 +50,10 @@ void Telemetry::start() {
   if (running_.exchange(true)) {
     return;
   }
-  thread_ = std::thread([this] { run(); });
+  thread_ = std::thread([this] {
+    (void)pthread_setname_np(pthread_self(), "lt-telemetry");
+    run();
+  });
 }
 
 void Telemetry::stop() {

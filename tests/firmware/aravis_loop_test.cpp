@@ -15,34 +15,8 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
+#include "alloc_probe.hpp"
 #include "linetrack/firmware/sim_session.hpp"
-
-namespace {
-std::atomic<std::size_t> g_loop_allocations{0};
-thread_local bool t_loop_thread = false;
-
-void* counted_alloc(std::size_t n) {
-  if (t_loop_thread) {
-    g_loop_allocations.fetch_add(1, std::memory_order_relaxed);
-  }
-  if (void* p = std::malloc(n == 0 ? 1 : n)) {
-    return p;
-  }
-  throw std::bad_alloc();
-}
-void hook(bool begin) {
-  if (begin) {
-    t_loop_thread = true;
-  }
-}
-}  // namespace
-
-void* operator new(std::size_t n) { return counted_alloc(n); }
-void* operator new[](std::size_t n) { return counted_alloc(n); }
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
 
 namespace linetrack::firmware {
 namespace {
@@ -59,11 +33,10 @@ AppConfig gige_config(const std::vector<std::string>& extra = {}) {
   return load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-paper.yaml", sets);
 }
 
-RunSummary run(const AppConfig& c, void (*cycle_hook)(bool) = nullptr) {
+RunSummary run(const AppConfig& c) {
   SimSession session(c, control::CalibrationParams{}, /*online=*/false, /*lockstep=*/false);
   RealtimeOptions ro;
   ro.executive = c.executive;
-  ro.cycle_hook = cycle_hook;
   return session.run_realtime(RunOptions{}, ro, nullptr);
 }
 
@@ -95,21 +68,36 @@ void print(const char* name, const RunSummary& s) {
   }
 }
 
+// Tracking is judged where the camera delivered as the loop is designed for: no burst of
+// dropped frames (a loaded machine drops them in bursts, and several in a row on a bend cost
+// millimetres: the look-ahead of the last frame is continued along its slope) and nearly every
+// frame within its period (a frame two periods old shortens the look-ahead the feedforward
+// needs). Elsewhere the run is judged by what does not depend on the machine's speed.
+bool delivered_as_a_camera_should(const RunSummary& s) {
+  const std::uint64_t old = s.frame_age_steps[2] + s.frame_age_steps[3];
+  if (s.max_frame_gap_cycles <= 2 && old * 10 <= s.frames) {
+    return true;
+  }
+  std::printf("tracking not judged: longest gap %llu cycles, %llu of %llu frames 2+ steps old\n",
+              static_cast<unsigned long long>(s.max_frame_gap_cycles),
+              static_cast<unsigned long long>(old), static_cast<unsigned long long>(s.frames));
+  return false;
+}
+
 TEST(AravisLoop, TracksTheLineOnFramesThatCrossedGigEVision) {
-  std::thread([] {
-    t_loop_thread = true;
-    ::operator delete(::operator new(16));  // the counter must see the loop thread's allocations
-  }).join();
-  ASSERT_EQ(g_loop_allocations.load(), 1U);
-  g_loop_allocations = 0;
   const AppConfig direct =
       load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-paper.yaml", {});
   const RunSummary peer = run(direct);
-  const RunSummary s = run(gige_config(), hook);
+  // The probe counts the loop thread (named lt-loop while its executive runs) of this run.
+  linetrack_alloc_probe_reset();
+  const RunSummary s = run(gige_config());
+  const LinetrackAllocCounts counts = linetrack_alloc_probe_counts();
   print("cell's own camera", peer);
   print("GigE Vision (fake camera on loopback)", s);
-  std::printf("path error GigE / own camera: %.2f; %zu allocations in the loop thread\n",
-              s.mean_path_error_mm / peer.mean_path_error_mm, g_loop_allocations.load());
+  std::printf("path error GigE / own camera: %.2f; loop thread: %llu allocator calls, %llu frees\n",
+              s.mean_path_error_mm / peer.mean_path_error_mm,
+              static_cast<unsigned long long>(allocations(counts)),
+              static_cast<unsigned long long>(counts.free_calls));
   ASSERT_TRUE(s.camera.has_value());
   const CameraSummary& c = *s.camera;
   // The emulated camera sent frames, none damaged or untagged; the loop received frames, each
@@ -123,20 +111,16 @@ TEST(AravisLoop, TracksTheLineOnFramesThatCrossedGigEVision) {
   EXPECT_LE(c.stats.frames + c.stats.stamp_rejected, c.stats.triggers);
   EXPECT_LE(c.stats.max_stamp_error_ns, 2'000'000);  // camera.max_stamp_error_s of sim-paper
   EXPECT_EQ(s.sim.velocity_limit_violations + s.sim.acceleration_limit_violations, 0U);
-  EXPECT_EQ(g_loop_allocations.load(), 0U);
+  EXPECT_EQ(allocations(counts), 0U);
+  EXPECT_EQ(counts.free_calls, 0U);
   if (s.vision_lost) {
     // Only frames the driver would not vouch for can have taken the line away.
     EXPECT_GT(c.stats.stamp_rejected + c.stats.timeouts + c.stats.dropped + c.stats.late, 0U);
-  } else if (s.max_frame_gap_cycles <= 2) {
+  } else if (delivered_as_a_camera_should(s)) {
     // The line is followed: a broken association or stamp costs millimetres (a frame one period
-    // off is 14 mm of path at 0.7 m/s); the cell's own camera gives ~0.02 mm. (A loaded
-    // machine drops frames in bursts, and a burst of several on a bend costs millimetres too:
-    // the look-ahead of the last frame is continued along its slope. Judged without bursts.)
+    // off is 14 mm of path at 0.7 m/s); the cell's own camera gives ~0.02 mm.
     EXPECT_GT(s.cycles_evaluated, 50U);
     EXPECT_LT(s.mean_path_error_mm, 0.5);
-  } else {
-    std::printf("tracking not judged: frames dropped in a burst of %llu cycles\n",
-                static_cast<unsigned long long>(s.max_frame_gap_cycles));
   }
 }
 
@@ -163,7 +147,7 @@ TEST(AravisLoop, LostPacketsDamageFramesThatAreCountedAndSurvived) {
   EXPECT_EQ(s.camera->frames_misassociated, 0U);
   EXPECT_GT(s.frames, 0U);
   EXPECT_EQ(s.sim.velocity_limit_violations + s.sim.acceleration_limit_violations, 0U);
-  if (!s.vision_lost && s.max_frame_gap_cycles <= 2) {
+  if (!s.vision_lost && delivered_as_a_camera_should(s)) {
     // Survived: the previous frame's look-ahead carried the missing steps.
     EXPECT_GT(s.cycles_evaluated, 50U);
     EXPECT_LT(s.mean_path_error_mm, 2.0);

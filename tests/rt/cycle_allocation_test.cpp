@@ -1,45 +1,17 @@
 // Counts heap allocations made by the loop thread inside Cycle::step_rt (and the simulated
-// drivers it calls) over 10^4 cycles. The global operator new is replaced in this test binary.
+// drivers it calls) over 10^4 cycles: every allocator the probe interposes (alloc_probe.hpp).
 #include <gtest/gtest.h>
 
 #include <atomic>
 #include <cstdlib>
 #include <new>
 
+#include "alloc_probe.hpp"
 #include "linetrack/drivers/sim/sim_cell.hpp"
 #include "linetrack/drivers/tap.hpp"
 #include "linetrack/firmware/app_config.hpp"
 #include "linetrack/firmware/recording.hpp"
 #include "linetrack/rt/cycle.hpp"
-
-namespace {
-std::atomic<std::size_t> g_allocations{0};
-thread_local bool g_counting = false;
-
-void* counted_alloc(std::size_t n) {
-  if (g_counting) {
-    g_allocations.fetch_add(1, std::memory_order_relaxed);
-  }
-  if (void* p = std::malloc(n == 0 ? 1 : n)) {
-    return p;
-  }
-  throw std::bad_alloc();
-}
-}  // namespace
-
-void* operator new(std::size_t n) { return counted_alloc(n); }
-void* operator new[](std::size_t n) { return counted_alloc(n); }
-void* operator new(std::size_t n, const std::nothrow_t&) noexcept {
-  try {
-    return counted_alloc(n);
-  } catch (...) {
-    return nullptr;
-  }
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
 
 namespace linetrack::rt {
 namespace {
@@ -55,13 +27,13 @@ TEST(CycleAllocation, NoHeapAllocationOver10000Cycles) {
   const control::CalibrationParams params;
 
   // The counter must see allocations at all, or a zero below would prove nothing.
-  g_counting = true;
+  linetrack_alloc_probe_count_this_thread(true);
   // An explicit call of the replaceable operator (a new-expression may be elided).
   void* probe = ::operator new(16);
-  g_counting = false;
+  linetrack_alloc_probe_count_this_thread(false);
   ::operator delete(probe);
-  ASSERT_EQ(g_allocations.load(), 1U);
-  g_allocations = 0;
+  ASSERT_EQ(linetrack_alloc_probe_counts().new_calls, 1U);
+  linetrack_alloc_probe_reset();
 
   const auto per_run = static_cast<std::int64_t>(
       (cycle.reference().duration() + std::chrono::milliseconds(200)) / setup.period);
@@ -77,14 +49,14 @@ TEST(CycleAllocation, NoHeapAllocationOver10000Cycles) {
     }
     cycle.start_rt(q);
     for (std::int64_t k = 0; k < per_run && cycles < 10000; ++k, ++cycles) {
-      g_counting = true;
+      linetrack_alloc_probe_count_this_thread(true);
       const CycleRecord rec = cycle.step_rt(k, params);
-      g_counting = false;
+      linetrack_alloc_probe_count_this_thread(false);
       frames += rec.frame ? 1 : 0;
       cell.advance_rt();
     }
   }
-  EXPECT_EQ(g_allocations.load(), 0U)
+  EXPECT_EQ(allocations(linetrack_alloc_probe_counts()), 0U)
       << "heap allocations inside step_rt over " << cycles << " cycles";
   EXPECT_GT(frames, 9000U) << "the cycles must really have processed frames";
 }
@@ -110,13 +82,13 @@ TEST(CycleAllocation, RecordingAddsNoHeapAllocationOnTheLoopThread) {
   auto recorder = std::make_unique<firmware::Recorder>(ro, c);
   auto pending = std::make_unique<firmware::RecordedCycle>();
   const control::CalibrationParams params;
-  g_allocations = 0;
+  linetrack_alloc_probe_reset();
   drivers::JointSample s;
   ASSERT_EQ(cell.robot().read_joints_rt(s), drivers::DriverStatus::kOk);
   cycle.start_rt(q0);
   std::size_t pushed_frames = 0;
   for (std::int64_t k = 0; k < 140; ++k) {
-    g_counting = true;
+    linetrack_alloc_probe_count_this_thread(true);
     io = drivers::CycleIo{};
     camera.set_frame_buffer_rt(recorder->claim_frame_rt(), false);
     const CycleRecord rec = cycle.step_rt(k, params);
@@ -126,10 +98,11 @@ TEST(CycleAllocation, RecordingAddsNoHeapAllocationOnTheLoopThread) {
     pending->pixels = io.frame.status == drivers::DriverStatus::kOk && camera.frame_buffered();
     pushed_frames += pending->pixels ? 1 : 0;
     recorder->push_rt(*pending);
-    g_counting = false;
+    linetrack_alloc_probe_count_this_thread(false);
     cell.advance_rt();
   }
-  EXPECT_EQ(g_allocations.load(), 0U) << "heap allocations on the loop side of the recording";
+  EXPECT_EQ(allocations(linetrack_alloc_probe_counts()), 0U)
+      << "heap allocations on the loop side of the recording";
   // Frames went through (the rest was refused by the full ring and counted, never waited for).
   EXPECT_GT(pushed_frames, 10U);
   recorder->finish();

@@ -2,6 +2,7 @@
 
 #include <fcntl.h>
 #include <poll.h>
+#include <pthread.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -86,6 +87,7 @@ struct V4l2Camera::Impl {
   }
 
   void capture_loop() {
+    (void)pthread_setname_np(pthread_self(), "lt-cam");
     pollfd p{fd, POLLIN, 0};
     while (!stop.load(std::memory_order_relaxed)) {
       const int r = poll(&p, 1, 100);

@@ -1,6 +1,7 @@
 #include "linetrack/drivers/sim/v4l2_sim_output.hpp"
 
 #include <fcntl.h>
+#include <pthread.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -54,6 +55,7 @@ struct V4l2SimOutput::Impl {
   }
 
   void write_loop() {
+    (void)pthread_setname_np(pthread_self(), "lt-v4l2out");
     MonotonicClock clock;
     while (!stop.load(std::memory_order_relaxed) && cell.epoch_any_thread().count() == 0) {
       sleep_until_monotonic(clock.now() + std::chrono::milliseconds(1));

@@ -46,6 +46,7 @@ struct GpiodTrigger::Impl {
                                           c.strobe_window, c.edge_delivery}) {}
 
   void pulse_loop(std::chrono::nanoseconds epoch, std::chrono::nanoseconds period) {
+    (void)pthread_setname_np(pthread_self(), "lt-trigger");
     if (config.priority > 0) {
       sched_param sp{};
       sp.sched_priority = config.priority;
@@ -75,6 +76,7 @@ struct GpiodTrigger::Impl {
   }
 
   void edge_loop() {
+    (void)pthread_setname_np(pthread_self(), "lt-strobe");
     while (!stop.load(std::memory_order_relaxed)) {
       const timespec timeout{0, 100'000'000};  // to see stop within 0.1 s
       const int r = gpiod_line_event_wait(strobe, &timeout);
