@@ -172,6 +172,9 @@ ReplaySummary replay(const std::string& file, const ReplayOptions& options) {
   std::uint64_t n_change = 0;
   const auto t0 = std::chrono::steady_clock::now();
   for (const Recording::Cycle& c : recording.cycles) {
+    if (options.cycle_hook != nullptr) {
+      options.cycle_hook(true);
+    }
     for (std::size_t i = 0; i < c.rec.events; ++i) {
       const LoopEvent& e = c.rec.event[i];
       switch (e.kind) {
@@ -193,6 +196,9 @@ ReplaySummary replay(const std::string& file, const ReplayOptions& options) {
     robot.set_next_rt(c.rec.io);
     camera.set_next_rt(c.rec.io.frame, c.pixels, recording.full_frames);
     const rt::CycleRecord out = cycle.step_rt(c.rec.tick, c.rec.params);
+    if (options.cycle_hook != nullptr) {
+      options.cycle_hook(false);
+    }
     ++s.cycles;
     s.frames += out.frame ? 1 : 0;
     s.rows_ok += out.rows_ok;

@@ -1,8 +1,8 @@
 // `linetrack run` closed on frames that crossed real GVCP/GVSP: the simulated cell served as
 // Aravis' fake GigE Vision camera on 127.0.0.1, read by the Aravis driver, on the wall clock.
 // Runs only in a private network namespace with loopback alone (ctest starts it under
-// `unshare -n`); main() refuses otherwise. Heap allocations in the loop thread are counted by a
-// replaced operator new: the camera's side of the loop must not allocate either.
+// `unshare -n`); main() refuses otherwise. Every allocator call of the loop thread is counted
+// by the allocation probe (alloc_probe.hpp): the camera's side of the loop must not allocate.
 #include <gtest/gtest.h>
 #include <ifaddrs.h>
 #include <sys/wait.h>

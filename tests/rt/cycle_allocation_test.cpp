@@ -11,6 +11,7 @@
 #include "linetrack/drivers/tap.hpp"
 #include "linetrack/firmware/app_config.hpp"
 #include "linetrack/firmware/recording.hpp"
+#include "linetrack/firmware/replay.hpp"
 #include "linetrack/rt/cycle.hpp"
 
 namespace linetrack::rt {
@@ -107,6 +108,22 @@ TEST(CycleAllocation, RecordingAddsNoHeapAllocationOnTheLoopThread) {
   EXPECT_GT(pushed_frames, 10U);
   recorder->finish();
   EXPECT_GT(recorder->cycles_written(), 0U);
+}
+
+// Replay: the replay drivers fed from the decoded recording and the same cycle, every
+// allocator counted in the replaying thread for each cycle's work (decoding the file before is
+// set-up: it is not the loop).
+TEST(CycleAllocation, ReplayDriversAndTheCycleDoNotAllocate) {
+  linetrack_alloc_probe_reset();
+  firmware::ReplayOptions o;
+  o.check = true;
+  o.cycle_hook = [](bool begin) { linetrack_alloc_probe_count_this_thread(begin); };
+  const firmware::ReplaySummary s =
+      firmware::replay(std::string(LINETRACK_SOURCE_DIR) + "/tests/data/sim-paper.mcap", o);
+  EXPECT_GT(s.cycles, 100U);
+  EXPECT_GT(s.frames, 100U);
+  EXPECT_EQ(allocations(linetrack_alloc_probe_counts()), 0U) << "in " << s.cycles << " cycles";
+  EXPECT_EQ(linetrack_alloc_probe_counts().free_calls, 0U);
 }
 
 }  // namespace

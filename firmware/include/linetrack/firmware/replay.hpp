@@ -25,6 +25,9 @@ namespace linetrack::firmware {
 struct ReplayOptions {
   std::vector<std::string> overrides;  ///< --set, applied after the recorded ones
   bool check = false;
+  /// Called with true before a cycle's work (the recorded events, the replay drivers fed, the
+  /// step) and with false after it, in the replaying thread (tests count allocations there).
+  void (*cycle_hook)(bool) = nullptr;
 };
 
 struct ReplayDifference {
