@@ -51,7 +51,7 @@ add_dependencies(firmware_tests linetrack)
 linetrack_test(rt_primitives_tests rt/spsc_ring_test.cpp rt/double_buffer_test.cpp rt/slot_ring_test.cpp
   rt/triple_buffer_test.cpp)
 linetrack_test(adapt_tests adapt/estimators_test.cpp adapt/adaptation_thread_test.cpp adapt/table1_test.cpp)
-linetrack_test(rt_executive_tests rt/executive_test.cpp)
+linetrack_test(rt_executive_tests rt/executive_test.cpp rt/telemetry_test.cpp)
 linetrack_test(firmware_realtime_tests firmware/realtime_test.cpp)
 target_link_libraries(firmware_realtime_tests PRIVATE nlohmann_json::nlohmann_json)
 add_dependencies(firmware_realtime_tests linetrack)

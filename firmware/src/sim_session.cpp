@@ -364,7 +364,9 @@ class RealtimeBody final : public rt::CycleBody {
  public:
   RealtimeBody(SimSession& session, SimSession::PassState& st, std::int64_t cycles,
                rt::LogRing& log, void (*hook)(bool))
-      : s_(session), st_(st), cycles_(cycles), log_(log), hook_(hook) {}
+      : s_(session), st_(st), cycles_(cycles), log_(log), hook_(hook) {
+    dropped_seen_ = s_.dropped_;
+  }
 
   void set_executive(const rt::Executive* e) noexcept { executive_ = e; }
 
@@ -418,6 +420,16 @@ class RealtimeBody final : public rt::CycleBody {
     if (rec.ik_failed) {
       (void)log_.try_push_rt(rt::LogRecord{tick, rt::LogEvent::kIkFailure, 0.0});
     }
+    // Logged by the telemetry thread, rate-limited: they come every cycle when they come.
+    if (rec.frame && rec.rows_failed > 0) {
+      (void)log_.try_push_rt(rt::LogRecord{tick, rt::LogEvent::kRowsFailed,
+                                           static_cast<double>(rec.rows_failed)});
+    }
+    if (s_.dropped_ != dropped_seen_) {
+      dropped_seen_ = s_.dropped_;
+      (void)log_.try_push_rt(
+          rt::LogRecord{tick, rt::LogEvent::kRecordsDropped, static_cast<double>(dropped_seen_)});
+    }
     if (hook_ != nullptr) {
       hook_(false);
     }
@@ -444,6 +456,7 @@ class RealtimeBody final : public rt::CycleBody {
   bool started_ = false;
   bool epoch_set_ = false;
   std::int64_t robot_fault_cycles_ = 0;
+  std::uint64_t dropped_seen_ = 0;  // adaptation records dropped, as last logged
   const rt::Executive* executive_ = nullptr;
   int still_ = 0;
   std::int64_t stop_deadline_ = 0;

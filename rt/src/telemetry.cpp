@@ -18,11 +18,11 @@ const char* name(LogEvent e) {
     case LogEvent::kStopped:
       return "robot at rest, loop stopped";
     case LogEvent::kRowsFailed:
-      return "image rows failed";
+      return "image rows failed in this frame:";
     case LogEvent::kIkFailure:
       return "inverse kinematics failed, setpoint held";
     case LogEvent::kRecordsDropped:
-      return "adaptation ring full, records dropped";
+      return "adaptation ring full, records dropped so far:";
   }
   return "event";
 }
@@ -38,8 +38,9 @@ std::shared_ptr<spdlog::logger> logger() {
 
 }  // namespace
 
-Telemetry::Telemetry(std::chrono::milliseconds log_interval)
+Telemetry::Telemetry(std::chrono::milliseconds log_interval, std::chrono::milliseconds rate_limit)
     : log_interval_(log_interval),
+      rate_limit_(rate_limit),
       timing_(std::make_unique<TimingRing>()),
       log_(std::make_unique<LogRing>()),
       summary_(std::make_unique<TimingSummary>()) {}
@@ -63,8 +64,43 @@ void Telemetry::stop() {
   if (thread_.joinable()) {
     thread_.join();
   }
+  flush_suppressed();
   summary_->samples_dropped = timing_->dropped();
   summary_->logs_dropped = log_->dropped();
+}
+
+void Telemetry::log_event(const LogRecord& r) {
+  const auto i = static_cast<std::size_t>(r.event);
+  const auto now = std::chrono::steady_clock::now();
+  // Start, stop and stop requests are once per run: always logged.
+  const bool limited = r.event == LogEvent::kOverrun || r.event == LogEvent::kRowsFailed ||
+                       r.event == LogEvent::kIkFailure || r.event == LogEvent::kRecordsDropped;
+  if (limited && summary_->events_logged[i] > 0 && now - last_logged_[i] < rate_limit_) {
+    ++summary_->events_suppressed[i];
+    ++pending_suppressed_[i];
+    return;
+  }
+  if (pending_suppressed_[i] > 0) {
+    logger()->warn("[loop tick {}] {} {} ({} more since the last line)", r.tick, name(r.event),
+                   r.value, pending_suppressed_[i]);
+  } else if (limited) {
+    logger()->warn("[loop tick {}] {} {}", r.tick, name(r.event), r.value);
+  } else {
+    logger()->info("[loop tick {}] {} {}", r.tick, name(r.event), r.value);
+  }
+  pending_suppressed_[i] = 0;
+  last_logged_[i] = now;
+  ++summary_->events_logged[i];
+}
+
+void Telemetry::flush_suppressed() {
+  for (std::size_t i = 0; i < kLogEventCount; ++i) {
+    if (pending_suppressed_[i] > 0) {
+      logger()->warn("{}: {} more not logged (rate limit)", name(static_cast<LogEvent>(i)),
+                     pending_suppressed_[i]);
+      pending_suppressed_[i] = 0;
+    }
+  }
 }
 
 bool Telemetry::drain() {
@@ -74,11 +110,15 @@ bool Telemetry::drain() {
     summary_->wakeup_latency.record(t.wakeup_latency);
     summary_->compute.record(t.compute);
     summary_->overruns += t.overrun ? 1 : 0;
+    if (t.overrun) {
+      log_event(LogRecord{t.tick, LogEvent::kOverrun,
+                          static_cast<double>(t.compute.count()) * 1e-3});
+    }
     any = true;
   }
   LogRecord r;
   while (log_->try_pop(r)) {
-    logger()->info("[loop tick {}] {} {}", r.tick, name(r.event), r.value);
+    log_event(r);
     any = true;
   }
   return any;

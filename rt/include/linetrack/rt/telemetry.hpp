@@ -4,6 +4,7 @@
 /// timing histograms and logs with spdlog. Nothing here runs on the RT path; the loop only
 /// pushes into the rings (try_push_rt, dropped and counted when full).
 
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <cstdint>
@@ -26,6 +27,7 @@ enum class LogEvent : std::uint8_t {
   kIkFailure,
   kRecordsDropped,
 };
+inline constexpr std::size_t kLogEventCount = 7;
 struct LogRecord {
   std::int64_t tick = 0;
   LogEvent event = LogEvent::kStarted;
@@ -39,12 +41,19 @@ struct TimingSummary {
   std::uint64_t overruns = 0;
   std::uint64_t samples_dropped = 0;
   std::uint64_t logs_dropped = 0;
+  /// Per LogEvent: written to the log, and left out by the rate limit (at most one line per
+  /// event kind per rate-limit interval; the next line says how many were left out).
+  std::array<std::uint64_t, kLogEventCount> events_logged{};
+  std::array<std::uint64_t, kLogEventCount> events_suppressed{};
 };
 
 class Telemetry {
  public:
-  /// @p log_interval: how often the timing so far is logged.
-  explicit Telemetry(std::chrono::milliseconds log_interval = std::chrono::milliseconds(1000));
+  /// @p log_interval: how often the timing so far is logged; @p rate_limit: the least time
+  /// between two log lines of the same event kind (overruns, failed rows, dropped records come
+  /// every cycle when they come at all).
+  explicit Telemetry(std::chrono::milliseconds log_interval = std::chrono::milliseconds(1000),
+                     std::chrono::milliseconds rate_limit = std::chrono::milliseconds(1000));
   ~Telemetry();
   Telemetry(const Telemetry&) = delete;
   Telemetry& operator=(const Telemetry&) = delete;
@@ -61,8 +70,13 @@ class Telemetry {
  private:
   void run();
   bool drain();
+  void log_event(const LogRecord& r);
+  void flush_suppressed();
 
   std::chrono::milliseconds log_interval_;
+  std::chrono::milliseconds rate_limit_;
+  std::array<std::chrono::steady_clock::time_point, kLogEventCount> last_logged_{};
+  std::array<std::uint64_t, kLogEventCount> pending_suppressed_{};
   std::unique_ptr<TimingRing> timing_;
   std::unique_ptr<LogRing> log_;
   std::unique_ptr<TimingSummary> summary_;
