@@ -524,20 +524,8 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
   if (c.camera.serve_v4l2 && c.camera.kind != CameraKind::kV4l2) {
     r.inconsistent("sim.v4l2.serve", "writes into a V4L2 output: needs camera.driver: v4l2");
   }
-  if (c.camera.kind == CameraKind::kV4l2 && c.robot_interface == RobotInterfaceKind::kSim &&
-      !c.camera.serve_v4l2) {
-    r.inconsistent("camera.driver",
-                   "a real camera does not see the simulated arm's cable: with robot.interface: "
-                   "sim, set sim.v4l2.serve: true (the cell written into a V4L2 output)");
-  }
   if (c.camera.serve_gige && c.camera.kind != CameraKind::kAravis) {
     r.inconsistent("sim.gige.serve", "serves a GigE Vision camera: needs camera.driver: aravis");
-  }
-  if (c.camera.kind == CameraKind::kAravis && c.robot_interface == RobotInterfaceKind::kSim &&
-      !c.camera.serve_gige) {
-    r.inconsistent("camera.driver",
-                   "a real camera does not see the simulated arm's cable: with robot.interface: "
-                   "sim, set sim.gige.serve: true (the cell served as a fake GigE Vision camera)");
   }
   if (c.camera.kind == CameraKind::kAravis && c.camera.aravis.trigger == "Software" &&
       c.trigger.kind == TriggerKind::kGpiod) {

@@ -165,10 +165,18 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
   os << "  cycles            " << s.cycles << " (" << s.simulated_s << " s simulated, "
      << s.cycles_evaluated << " evaluated at cruise speed)\n";
   os << "  feedforward       " << (s.feedforward ? "on" : "off") << "\n";
-  os << "  path error        mean " << s.mean_path_error_mm << " mm, rms " << s.rms_path_error_mm
-     << " mm, max " << s.max_path_error_mm << " mm\n";
-  os << "  pixel error       mean " << s.mean_pixel_error_px << " px, max " << s.max_pixel_error_px
-     << " px (middle row)\n";
+  if (s.path_error_measured) {
+    os << "  path error        mean " << s.mean_path_error_mm << " mm, rms " << s.rms_path_error_mm
+       << " mm, max " << s.max_path_error_mm << " mm\n";
+  } else {
+    os << "  path error        not measured (no truth for this camera)\n";
+  }
+  if (s.pixel_error_measured) {
+    os << "  pixel error       mean " << s.mean_pixel_error_px << " px, max "
+       << s.max_pixel_error_px << " px (middle row)\n";
+  } else {
+    os << "  pixel error       not measured\n";
+  }
   os << "  frames            " << s.frames
      << " (taken 0/1/2/3+ steps after their trigger: " << s.frame_age_steps[0] << "/"
      << s.frame_age_steps[1] << "/" << s.frame_age_steps[2] << "/" << s.frame_age_steps[3]
@@ -273,12 +281,14 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
   for (std::size_t i = 0; i < vision::kRowStatusCount; ++i) {
     rows[std::string(vision::to_string(static_cast<vision::RowStatus>(i)))] = s.row_status[i];
   }
+  // A figure that was not measured is null, never 0.
+  const auto measured = [](bool m, double v) { return m ? nlohmann::json(v) : nlohmann::json(); };
   nlohmann::json j = {
-      {"mean_path_error_mm", s.mean_path_error_mm},
-      {"max_path_error_mm", s.max_path_error_mm},
-      {"rms_path_error_mm", s.rms_path_error_mm},
-      {"mean_pixel_error_px", s.mean_pixel_error_px},
-      {"max_pixel_error_px", s.max_pixel_error_px},
+      {"mean_path_error_mm", measured(s.path_error_measured, s.mean_path_error_mm)},
+      {"max_path_error_mm", measured(s.path_error_measured, s.max_path_error_mm)},
+      {"rms_path_error_mm", measured(s.path_error_measured, s.rms_path_error_mm)},
+      {"mean_pixel_error_px", measured(s.pixel_error_measured, s.mean_pixel_error_px)},
+      {"max_pixel_error_px", measured(s.pixel_error_measured, s.max_pixel_error_px)},
       {"cycles", s.cycles},
       {"cycles_evaluated", s.cycles_evaluated},
       {"simulated_s", s.simulated_s},

@@ -19,6 +19,25 @@ namespace {
 
 double seconds(std::chrono::nanoseconds t) { return static_cast<double>(t.count()) * 1e-9; }
 
+/// The loop's camera for a command that moves the arm by it. A real camera (not the cell
+/// served through a real stack) does not see the simulated arm's cable: refused by name before
+/// any camera is opened. (trigger-test moves nothing and needs no robot: it is not refused.)
+std::unique_ptr<CameraRig> rig_for_motion(const AppConfig& c, drivers::sim::SimCell& cell,
+                                          bool external_robot) {
+  const bool real = (c.camera.kind == CameraKind::kAravis && !c.camera.serve_gige) ||
+                    (c.camera.kind == CameraKind::kV4l2 && !c.camera.serve_v4l2);
+  if (real && !external_robot) {
+    throw ConfigError(
+        c.file + ": camera.driver: a real camera does not see the simulated arm's cable: " +
+        (c.camera.kind == CameraKind::kAravis
+             ? "with robot.interface: sim, set sim.gige.serve: true (the cell served as a fake "
+               "GigE Vision camera)"
+             : "with robot.interface: sim, set sim.v4l2.serve: true (the cell written into a "
+               "V4L2 output)"));
+  }
+  return make_camera_rig(c, cell);
+}
+
 rt::CycleSetup setup_of(const AppConfig& c) {
   rt::CycleSetup s = c.cycle;
   s.feedforward = load_feedforward(c);
@@ -33,7 +52,7 @@ SimSession::SimSession(const AppConfig& config, const control::CalibrationParams
       setup_(setup_of(config)),
       q0_(start_joints(config)),
       cell_(config.sim, q0_),
-      cameras_(make_camera_rig(config, cell_)),
+      cameras_(rig_for_motion(config, cell_, external_robot != nullptr)),
       robot_tap_(external_robot != nullptr ? *external_robot : cell_.robot(), io_),
       camera_tap_(loop_camera(), io_),
       cycle_(setup_, rt::CycleDrivers{robot_tap_, camera_tap_}),
@@ -282,6 +301,10 @@ void SimSession::finish_pass(PassState& st, double wall_s) {
   s.simulated_s = static_cast<double>(cell_.tick()) * seconds(setup_.period);
   s.wall_s = wall_s;
   s.realtime_factor = s.wall_s > 0.0 ? s.simulated_s / s.wall_s : 0.0;
+  // The cell's truth is the camera's only where the camera sees the cell.
+  const bool truth = !cameras_ || cameras_->server || cameras_->v4l2_output;
+  s.path_error_measured = truth && s.cycles_evaluated > 0;
+  s.pixel_error_measured = truth && st.n_pixel > 0;
   if (s.cycles_evaluated > 0) {
     s.mean_path_error_mm = st.sum_path / static_cast<double>(s.cycles_evaluated);
     s.rms_path_error_mm = std::sqrt(st.sum_path2 / static_cast<double>(s.cycles_evaluated));
@@ -422,8 +445,8 @@ class RealtimeBody final : public rt::CycleBody {
     }
     // Logged by the telemetry thread, rate-limited: they come every cycle when they come.
     if (rec.frame && rec.rows_failed > 0) {
-      (void)log_.try_push_rt(rt::LogRecord{tick, rt::LogEvent::kRowsFailed,
-                                           static_cast<double>(rec.rows_failed)});
+      (void)log_.try_push_rt(
+          rt::LogRecord{tick, rt::LogEvent::kRowsFailed, static_cast<double>(rec.rows_failed)});
     }
     if (s_.dropped_ != dropped_seen_) {
       dropped_seen_ = s_.dropped_;

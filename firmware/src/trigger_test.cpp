@@ -234,7 +234,8 @@ void print_trigger_test_text(std::ostream& os, const TriggerTestReport& r) {
     const auto& k = c.stats;
     os << "  camera counters: complete " << k.frames << ", incomplete " << k.incomplete
        << ", timed out " << k.timeouts << ", dropped " << k.dropped << ", repeated " << k.repeated
-       << ", skipped " << k.skipped << ", late " << k.late << "\n";
+       << ", skipped " << k.skipped << ", late " << k.late << ", not tied (camera stamp outside "
+       << "camera.max_stamp_error_s of every trigger) " << k.stamp_rejected << "\n";
     if (c.served_frames > 0) {
       os << "  served cell: " << c.served_frames << " frames, " << c.served_missed << " missed, "
          << c.served_skipped << " left out on purpose\n";
@@ -315,6 +316,8 @@ void print_trigger_test_json(std::ostream& os, const TriggerTestReport& r) {
                    {"repeated", k.repeated},
                    {"skipped", k.skipped},
                    {"late", k.late},
+                   {"stamp_rejected", k.stamp_rejected},
+                   {"max_stamp_error_ns", k.max_stamp_error_ns},
                    {"served_frames", c.served_frames},
                    {"served_missed", c.served_missed},
                    {"served_skipped", c.served_skipped},

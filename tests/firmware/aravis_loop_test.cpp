@@ -6,14 +6,17 @@
 #include <gtest/gtest.h>
 #include <ifaddrs.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <atomic>
+#include <csignal>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <new>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <thread>
 
 #include "alloc_probe.hpp"
 #include "linetrack/firmware/sim_session.hpp"
@@ -222,6 +225,49 @@ TEST(AravisLoop, TriggerTestTakesTheServedFramesAndTiesEachToItsPulse) {
     EXPECT_LE(f["trigger_ns"].get<std::int64_t>(), f["arrival_ns"].get<std::int64_t>());
     EXPECT_LE(f["arrival_ns"].get<std::int64_t>(), f["taken_ns"].get<std::int64_t>());
   }
+}
+
+// A real camera (here Aravis' own fake camera program, not the simulated cell) with no robot:
+// trigger-test needs none, so robot.interface: sim is no reason to refuse. The camera's frames
+// carry no tags: there is no truth, and none is claimed.
+TEST(AravisLoop, TriggerTestTakesARealCameraWithoutARobot) {
+  const pid_t camera = fork();
+  ASSERT_GE(camera, 0);
+  if (camera == 0) {
+    execlp("arv-fake-gv-camera-0.8", "arv-fake-gv-camera-0.8", "-i", "127.0.0.1", "-s", "LT-REAL",
+           static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));  // the camera's sockets up
+  const std::string cmd = std::string(LINETRACK_BINARY) + " trigger-test -c " +
+                          LINETRACK_SOURCE_DIR +
+                          "/config/sim-paper.yaml --count 30 --json --set camera.driver=aravis "
+                          "--set camera.width_px=512 "
+                          "--set camera.height_px=512 --set camera.principal_point_px=[256,256] "
+                          "2>&1";
+  FILE* p = popen(cmd.c_str(), "r");
+  ASSERT_NE(p, nullptr);
+  std::string out;
+  char buf[65536];
+  while (std::fgets(buf, sizeof buf, p) != nullptr) {
+    out += buf;
+  }
+  const int status = pclose(p);
+  kill(camera, SIGTERM);
+  waitpid(camera, nullptr, 0);
+  ASSERT_TRUE(WIFEXITED(status));
+  ASSERT_EQ(WEXITSTATUS(status), 0) << out.substr(0, 2000);
+  const nlohmann::json j = nlohmann::json::parse(out.substr(out.find('{')));
+  const nlohmann::json& c = j["camera"];
+  std::printf("trigger-test, real camera without a robot: %d frames, %zu lost, %d not tied\n",
+              c["frames"].get<int>(), c["lost_ticks"].size(), c["stamp_rejected"].get<int>());
+  // That program polls for a software trigger at its own pace (Aravis' default, far slower than
+  // the period): most of its frames are exposed too long after their trigger and are not tied,
+  // and say so.
+  EXPECT_GT(c["complete"].get<int>() + c["stamp_rejected"].get<int>(), 0);
+  EXPECT_EQ(c["frames"].get<std::size_t>() + c["lost_ticks"].size(),
+            30U + c["extra"].get<std::size_t>());
+  EXPECT_EQ(c["served_frames"].get<int>(), 0);
 }
 
 }  // namespace

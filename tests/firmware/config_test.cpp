@@ -270,9 +270,19 @@ TEST_F(ConfigTest, CameraKeysAndRefusals) {
       error_of(p, {"sim.gige.serve=true"}),
       HasSubstr("'sim.gige.serve': serves a GigE Vision camera: needs camera.driver: aravis"));
   EXPECT_THAT(error_of(p, {"sim.v4l2.serve=true"}), HasSubstr("'sim.v4l2.serve'"));
-  EXPECT_THAT(error_of(p, {"camera.driver=aravis"}),
-              HasSubstr("a real camera does not see the simulated arm's cable"));
-  EXPECT_THAT(error_of(p, {"camera.driver=v4l2"}), HasSubstr("sim.v4l2.serve: true"));
+  // A real camera with the simulated arm: refused by the commands that move the arm, before a
+  // camera is opened (trigger-test needs no robot and takes it).
+  for (const std::string driver : {"aravis", "v4l2"}) {
+    const std::string err = ::testing::TempDir() + "/real_camera.err";
+    const int status =
+        std::system((std::string(LINETRACK_BINARY) + " run -c " + p +
+                     " --realtime --set camera.driver=" + driver + " >/dev/null 2>" + err)
+                        .c_str());
+    EXPECT_EQ(WIFEXITED(status) ? WEXITSTATUS(status) : -1, 2) << driver;
+    EXPECT_THAT(read_file(err), HasSubstr("a real camera does not see the simulated arm's cable"));
+    EXPECT_THAT(read_file(err),
+                HasSubstr(driver == "aravis" ? "sim.gige.serve: true" : "sim.v4l2.serve: true"));
+  }
   EXPECT_THAT(error_of(p, {"camera.driver=v4l2", "sim.v4l2.serve=true",
                            "camera.v4l2.controls=0x00f0f001=2"}),
               HasSubstr("'0x00f0f001=2' is not 'id:value'"));

@@ -69,6 +69,11 @@ struct RunSummary {
   double rms_path_error_mm = 0.0;
   double mean_pixel_error_px = 0.0;
   double max_pixel_error_px = 0.0;
+  /// Whether the figures above were measured: the truth exists only where the camera sees the
+  /// simulated cell (its own camera, or the cell served through a real stack). A real camera's
+  /// true errors are unknown: null in JSON, "not measured" in text.
+  bool path_error_measured = false;
+  bool pixel_error_measured = false;
   std::uint64_t frames = 0;
   /// Frames by their age when the loop took them, in steps (step - frame step): 0, 1, 2, >= 3.
   std::array<std::uint64_t, 4> frame_age_steps{};
