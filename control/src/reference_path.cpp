@@ -42,20 +42,6 @@ double ReferencePath::along_rt(std::chrono::nanoseconds t_ns) const noexcept {
   return config_.start_m + s;
 }
 
-double ReferencePath::speed_rt(std::chrono::nanoseconds t_ns) const noexcept {
-  const double t = std::max(0.0, seconds(t_ns) - config_.start_delay_s);
-  const double ta = accel_time_s_;
-  if (t < ta) {
-    const double u = t / ta;
-    return peak_speed_ * (3.0 * u * u - 2.0 * u * u * u);
-  }
-  if (t < ta + cruise_time_s_) {
-    return peak_speed_;
-  }
-  const double u = std::min(1.0, (t - ta - cruise_time_s_) / ta);
-  return peak_speed_ * (1.0 - 3.0 * u * u + 2.0 * u * u * u);
-}
-
 bool ReferencePath::cruising_rt(std::chrono::nanoseconds t_ns) const noexcept {
   const double t = seconds(t_ns) - config_.start_delay_s;
   return cruise_time_s_ > 0.0 && t >= accel_time_s_ && t < accel_time_s_ + cruise_time_s_;

@@ -113,13 +113,4 @@ double LineCurve::signed_distance_rt(double x, double y) const noexcept {
   return (-d1 * dx + dy) >= 0.0 ? dist : -dist;
 }
 
-double LineCurve::min_radius() const {
-  double max_k = 0.0;
-  const double step = 1e-3;
-  for (double x = x_.front(); x <= x_.back(); x += step) {
-    max_k = std::max(max_k, std::abs(curvature_rt(x)));
-  }
-  return max_k > 0.0 ? 1.0 / max_k : std::numeric_limits<double>::infinity();
-}
-
 }  // namespace linetrack::drivers::sim

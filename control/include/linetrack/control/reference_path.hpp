@@ -29,8 +29,6 @@ class ReferencePath {
 
   /// Along-track position s(t) in the work frame (m). RT-safe.
   [[nodiscard]] double along_rt(std::chrono::nanoseconds t) const noexcept;
-  /// Along-track speed (m/s). RT-safe.
-  [[nodiscard]] double speed_rt(std::chrono::nanoseconds t) const noexcept;
   /// True while the profile is at its constant cruise speed.
   [[nodiscard]] bool cruising_rt(std::chrono::nanoseconds t) const noexcept;
   /// TCP position in the base frame for along-track s and lateral offset. RT-safe.

@@ -21,8 +21,6 @@ class LineCurve {
   /// Signed distance of (x, y) from the curve (positive on the +y side), exact (Newton on the
   /// closest point). RT-safe.
   [[nodiscard]] double signed_distance_rt(double x, double y) const noexcept;
-  /// Smallest radius of curvature over the spline (setup time; for validation).
-  [[nodiscard]] double min_radius() const;
   [[nodiscard]] double x_min() const noexcept { return x_.front(); }
   [[nodiscard]] double x_max() const noexcept { return x_.back(); }
 
