@@ -355,7 +355,9 @@ class RealtimeBody final : public rt::CycleBody {
 
   void set_executive(const rt::Executive* e) noexcept { executive_ = e; }
 
-  rt::CycleAction cycle_rt(std::int64_t tick, bool stop_requested) noexcept override {
+  rt::CycleAction cycle_rt(std::int64_t tick, rt::StopRequest stop) noexcept override {
+    // A signal or an overrun fault: both a controlled stop (the executive reports the fault).
+    const bool stop_requested = stop != rt::StopRequest::kNone;
     if (hook_ != nullptr) {
       hook_(true);
     }

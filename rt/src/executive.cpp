@@ -5,6 +5,7 @@
 #include <sys/mman.h>
 #include <time.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cstring>
 #include <fstream>
@@ -97,12 +98,21 @@ ExecutiveResult Executive::run(CycleBody& body, TimingRing* timing,
   }
   std::uint32_t consecutive = 0;
   std::int64_t n = 0;
+  // Once the overrun policy faulted: the last slot in which the body still gets a stop cycle.
+  // Returning at the fault would leave the robot with the last (moving) setpoint; the body
+  // brakes it instead, within a bound so that a body that never stops cannot hold the loop.
+  std::int64_t fault_deadline = -1;
   while (true) {
     const std::chrono::nanoseconds target = start_ + n * period;
     clock_.sleep_until_rt(target);
     const std::chrono::nanoseconds wake = clock_.now_rt();
-    const bool stop_requested = stop != nullptr && stop->load(std::memory_order_relaxed);
-    const CycleAction action = body.cycle_rt(n, stop_requested);
+    StopRequest request = StopRequest::kNone;
+    if (fault_deadline >= 0) {
+      request = StopRequest::kOverrunFault;  // the stronger reason: a signal does not mask it
+    } else if (stop != nullptr && stop->load(std::memory_order_relaxed)) {
+      request = StopRequest::kSignal;
+    }
+    const CycleAction action = body.cycle_rt(n, request);
     const std::chrono::nanoseconds end = clock_.now_rt();
     ++stats_.cycles;
     stats_.last_tick = n;
@@ -110,23 +120,32 @@ ExecutiveResult Executive::run(CycleBody& body, TimingRing* timing,
     if (timing != nullptr) {
       (void)timing->try_push_rt(TimingSample{n, wake - target, end - wake, overrun});
     }
+    if (fault_deadline >= 0) {
+      ++stats_.fault_stop_cycles;
+    }
     if (action == CycleAction::kStop) {
-      return ExecutiveResult::kStopped;
+      stats_.fault_stop_completed = fault_deadline >= 0;
+      return fault_deadline >= 0 ? ExecutiveResult::kFault : ExecutiveResult::kStopped;
     }
     std::int64_t next = n + 1;
     if (overrun) {
       ++stats_.overruns;
       ++consecutive;
       stats_.max_consecutive_overruns = std::max(stats_.max_consecutive_overruns, consecutive);
-      if (config_.overrun_policy == OverrunPolicy::kFault &&
+      if (config_.overrun_policy == OverrunPolicy::kFault && fault_deadline < 0 &&
           consecutive >= config_.max_consecutive_overruns) {
-        return ExecutiveResult::kFault;
+        stats_.fault_tick = n;
+        fault_deadline = n + std::max<std::int64_t>(1, config_.fault_stop_time / period);
       }
-      // Continue on the next slot that has not begun yet: the grid stays start + n x period.
+      // Continue on the next slot that has not begun yet: the grid stays start + n x period
+      // (also while stopping after a fault: overruns there are counted, not faulted again).
       next = (end - start_) / period + 1;
       stats_.skipped_slots += static_cast<std::uint64_t>(next - n - 1);
     } else {
       consecutive = 0;
+    }
+    if (fault_deadline >= 0 && next > fault_deadline) {
+      return ExecutiveResult::kFault;  // the bound passed: the body had its chance
     }
     n = next;
   }

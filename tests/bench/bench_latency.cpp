@@ -16,7 +16,7 @@ namespace {
 class Empty final : public rt::CycleBody {
  public:
   explicit Empty(std::int64_t n) : n_(n) {}
-  rt::CycleAction cycle_rt(std::int64_t tick, bool) noexcept override {
+  rt::CycleAction cycle_rt(std::int64_t tick, rt::StopRequest /*stop*/) noexcept override {
     return tick + 1 >= n_ ? rt::CycleAction::kStop : rt::CycleAction::kContinue;
   }
 

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <random>
 #include <vector>
 
@@ -14,21 +15,29 @@ namespace {
 using std::chrono::microseconds;
 using std::chrono::nanoseconds;
 
-/// A body on a virtual clock: records its wake-ups, spends a scripted compute time per tick.
+/// A body on a virtual clock: records its wake-ups and stop requests, spends a scripted compute
+/// time per tick; once asked to stop it returns kStop after `stop_cycles` cycles (< 0: never).
 class ScriptedBody final : public CycleBody {
  public:
   ScriptedBody(VirtualClock& clock, std::int64_t stop_after)
       : clock_(clock), stop_after_(stop_after) {}
-  CycleAction cycle_rt(std::int64_t tick, bool /*stop*/) noexcept override {
+  CycleAction cycle_rt(std::int64_t tick, StopRequest stop) noexcept override {
     ticks.push_back(tick);
     wakes.push_back(clock_.now_rt());
+    requests.push_back(stop);
     clock_.advance(compute(tick));
+    if (stop != StopRequest::kNone && stop_cycles >= 0 && ++stopping > stop_cycles) {
+      return CycleAction::kStop;
+    }
     return static_cast<std::int64_t>(ticks.size()) >= stop_after_ ? CycleAction::kStop
                                                                   : CycleAction::kContinue;
   }
   std::function<nanoseconds(std::int64_t)> compute = [](std::int64_t) { return nanoseconds(0); };
   std::vector<std::int64_t> ticks;
   std::vector<nanoseconds> wakes;
+  std::vector<StopRequest> requests;
+  std::int64_t stop_cycles = 0;
+  std::int64_t stopping = 0;
 
  private:
   VirtualClock& clock_;
@@ -99,6 +108,7 @@ TEST(Executive, FaultPolicyStopsAfterConsecutiveOverruns) {
   cfg.max_consecutive_overruns = 3;
   Executive ex(cfg, clock);
   ScriptedBody body(clock, 1000);
+  body.stop_cycles = 0;  // at rest at once: returns kStop in its first stop cycle
   // Two isolated overruns are tolerated; from tick 100 on every cycle is too slow.
   body.compute = [](std::int64_t t) {
     return (t == 10 || t == 20 || t >= 100) ? microseconds(1200) : microseconds(200);
@@ -106,7 +116,81 @@ TEST(Executive, FaultPolicyStopsAfterConsecutiveOverruns) {
   EXPECT_EQ(ex.run(body, nullptr, nullptr), ExecutiveResult::kFault);
   EXPECT_EQ(ex.stats().overruns, 5U);
   EXPECT_EQ(ex.stats().max_consecutive_overruns, 3U);
+  EXPECT_EQ(ex.stats().fault_stop_cycles, 1U);
+  EXPECT_TRUE(ex.stats().fault_stop_completed);
   EXPECT_LT(body.ticks.back(), 110);
+  EXPECT_GE(ex.stats().fault_tick, 100);
+  EXPECT_LT(ex.stats().fault_tick, 110);
+}
+
+TEST(Executive, OverrunFaultGivesTheBodyStopCyclesBeforeItReportsTheFault) {
+  // The policy faults at the third overrun in a row; the body must then get cycles with the
+  // reason kOverrunFault (to brake the robot) until it says it is at rest, and only then does
+  // run() report the fault. Returning at once left the robot with a moving setpoint.
+  VirtualClock clock;
+  ExecutiveConfig cfg;
+  cfg.period = microseconds(1000);
+  cfg.overrun_policy = OverrunPolicy::kFault;
+  cfg.max_consecutive_overruns = 3;
+  Executive ex(cfg, clock);
+  ScriptedBody body(clock, 100000);
+  body.stop_cycles = 20;  // braking takes 20 cycles, then kStop
+  // Ticks 50, 52, 54 are slow (1.5 periods each: a slot is skipped after each), the third
+  // faults; the stop cycles are fast again.
+  body.compute = [](std::int64_t t) {
+    return t >= 50 && t <= 54 ? microseconds(1500) : microseconds(200);
+  };
+  EXPECT_EQ(ex.run(body, nullptr, nullptr), ExecutiveResult::kFault);
+  const ExecutiveStats& st = ex.stats();
+  EXPECT_EQ(st.fault_tick, 54);
+  EXPECT_TRUE(st.fault_stop_completed);
+  EXPECT_EQ(st.fault_stop_cycles, 21U);
+  // Every cycle after the faulting one had the reason, none before.
+  const auto fault_at = std::find(body.ticks.begin(), body.ticks.end(), st.fault_tick);
+  ASSERT_NE(fault_at, body.ticks.end());
+  const auto i = static_cast<std::size_t>(fault_at - body.ticks.begin());
+  for (std::size_t c = 0; c < body.requests.size(); ++c) {
+    EXPECT_EQ(body.requests[c], c > i ? StopRequest::kOverrunFault : StopRequest::kNone)
+        << "cycle " << c << " tick " << body.ticks[c];
+  }
+  EXPECT_EQ(body.requests.size(), i + 1 + 21);
+  // The stop cycles stay on the grid.
+  for (std::size_t c = 0; c < body.ticks.size(); ++c) {
+    EXPECT_EQ(body.wakes[c], ex.start() + body.ticks[c] * cfg.period);
+  }
+}
+
+TEST(Executive, OverrunFaultStopIsBoundedForABodyThatNeverStops) {
+  VirtualClock clock;
+  ExecutiveConfig cfg;
+  cfg.period = microseconds(1000);
+  cfg.overrun_policy = OverrunPolicy::kFault;
+  cfg.max_consecutive_overruns = 1;
+  cfg.fault_stop_time = std::chrono::milliseconds(50);
+  Executive ex(cfg, clock);
+  ScriptedBody body(clock, 100000);
+  body.stop_cycles = -1;  // ignores the stop request
+  body.compute = [](std::int64_t t) { return t == 30 ? microseconds(1500) : microseconds(200); };
+  EXPECT_EQ(ex.run(body, nullptr, nullptr), ExecutiveResult::kFault);
+  EXPECT_EQ(ex.stats().fault_tick, 30);
+  EXPECT_FALSE(ex.stats().fault_stop_completed);
+  // Slot 31 had begun when tick 30 ended: the stop cycles are slots 32 .. 30 + 50.
+  EXPECT_EQ(body.ticks.back(), 80);
+  EXPECT_EQ(ex.stats().fault_stop_cycles, 49U);
+}
+
+TEST(Executive, ContinuePolicyNeverAsksForAStop) {
+  VirtualClock clock;
+  ExecutiveConfig cfg;
+  cfg.period = microseconds(1000);
+  cfg.overrun_policy = OverrunPolicy::kContinue;
+  cfg.max_consecutive_overruns = 1;
+  Executive ex(cfg, clock);
+  ScriptedBody body(clock, 200);
+  body.compute = [](std::int64_t t) { return t >= 50 ? microseconds(1500) : microseconds(200); };
+  EXPECT_EQ(ex.run(body, nullptr, nullptr), ExecutiveResult::kStopped);
+  EXPECT_EQ(std::count(body.requests.begin(), body.requests.end(), StopRequest::kNone), 200);
+  EXPECT_EQ(ex.stats().fault_tick, -1);
 }
 
 TEST(Executive, StopFlagReachesTheBody) {
@@ -119,11 +203,14 @@ TEST(Executive, StopFlagReachesTheBody) {
     std::atomic<bool>* stop;
     int seen = 0;
     std::int64_t stopped_at = -1;
-    CycleAction cycle_rt(std::int64_t tick, bool stop_requested) noexcept override {
+    CycleAction cycle_rt(std::int64_t tick, StopRequest request) noexcept override {
       if (tick == 10) {
         stop->store(true);
       }
-      if (stop_requested && ++seen == 3) {  // a controlled stop takes a few cycles
+      if (request != StopRequest::kNone) {
+        EXPECT_EQ(request, StopRequest::kSignal);
+      }
+      if (request != StopRequest::kNone && ++seen == 3) {  // a controlled stop takes a few cycles
         stopped_at = tick;
         return CycleAction::kStop;
       }

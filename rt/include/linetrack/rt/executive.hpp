@@ -27,6 +27,11 @@ struct ExecutiveConfig {
   std::size_t prefault_stack_bytes = std::size_t{256} * 1024;
   OverrunPolicy overrun_policy = OverrunPolicy::kContinue;
   std::uint32_t max_consecutive_overruns = 10;
+  /// After the overrun policy faulted, the body gets cycles with StopRequest::kOverrunFault to
+  /// bring the robot to rest, for at most this long (slots of the grid, skipped ones included);
+  /// then run() reports kFault even if the body did not stop. A bound for a body that never
+  /// stops: the body's own controlled stop should end well before it.
+  std::chrono::nanoseconds fault_stop_time{std::chrono::seconds(5)};
   /// Start of slot 0 on the clock, fixed beforehand so that the slots lie on a grid started
   /// elsewhere (a camera's trigger grid); if that instant has passed when run() begins, the next
   /// start + n x period after it. 0: one period after run() begins.
@@ -49,13 +54,21 @@ RtSetup prepare_loop_thread(const ExecutiveConfig& config);
 
 enum class CycleAction : std::uint8_t { kContinue, kStop };
 
+/// Why the executive asks the body to stop; the body decides how (the executive knows nothing
+/// of robots) and returns kStop once it is safe to end the loop.
+enum class StopRequest : std::uint8_t {
+  kNone,
+  kSignal,        ///< the stop flag was set (SIGINT/SIGTERM)
+  kOverrunFault,  ///< the overrun policy faulted; run() will report kFault after the stop
+};
+
 class CycleBody {
  public:
   virtual ~CycleBody() = default;
-  /// One step in slot @p tick (its start is start + tick x period). @p stop_requested: a stop
-  /// was asked for (signal); the body brings the robot to a controlled stop and returns kStop
-  /// when it is at rest. RT-safe.
-  virtual CycleAction cycle_rt(std::int64_t tick, bool stop_requested) noexcept = 0;
+  /// One step in slot @p tick (its start is start + tick x period). @p stop: a stop was asked
+  /// for (and is asked again every cycle until the body returns kStop); the body brings the
+  /// robot to a controlled stop and returns kStop when it is at rest. RT-safe.
+  virtual CycleAction cycle_rt(std::int64_t tick, StopRequest stop) noexcept = 0;
 };
 
 /// Per-cycle timing, handed to the telemetry thread through a ring.
@@ -75,15 +88,21 @@ struct ExecutiveStats {
   std::uint64_t skipped_slots = 0;
   std::uint32_t max_consecutive_overruns = 0;
   std::int64_t last_tick = -1;
+  /// The slot whose overrun made the policy fault (-1: none), the stop cycles the body got
+  /// after it, and whether the body ended them itself (kStop) rather than the time bound.
+  std::int64_t fault_tick = -1;
+  std::uint64_t fault_stop_cycles = 0;
+  bool fault_stop_completed = false;
 };
 
 class Executive {
  public:
   Executive(const ExecutiveConfig& config, LoopClock& clock) : config_(config), clock_(clock) {}
 
-  /// Runs until the body returns kStop or the overrun policy faults. @p timing (optional)
-  /// receives one sample per cycle (dropped when full); @p stop (optional) is polled once per
-  /// cycle. RT-safe after prepare_loop_thread().
+  /// Runs until the body returns kStop (kStopped), or, once the overrun policy faulted, until
+  /// the body returns kStop after its stop cycles or ExecutiveConfig::fault_stop_time passed
+  /// (kFault). @p timing (optional) receives one sample per cycle (dropped when full); @p stop
+  /// (optional) is polled once per cycle. RT-safe after prepare_loop_thread().
   ExecutiveResult run(CycleBody& body, TimingRing* timing, const std::atomic<bool>* stop) noexcept;
 
   [[nodiscard]] const ExecutiveStats& stats() const noexcept { return stats_; }
