@@ -325,6 +325,9 @@ AppConfig read_schema(ConfigReader& r) {
     c.sim.drop_frames_from =
         from_s < 0.0 ? -1 : static_cast<std::int64_t>(std::llround(from_s / period_s));
     c.sim.drop_frames = r.integer("sim.drop_frames", 0, 1000000, 0);
+    const double fault_s = r.number("sim.camera_fault_from_s", {-1.0, 1e6}, -1.0);
+    c.sim.camera_fault_from =
+        fault_s < 0.0 ? -1 : static_cast<std::int64_t>(std::llround(fault_s / period_s));
   }
   s.dh = dh;
   s.limits = lim;

@@ -39,6 +39,9 @@ class SimCell::CameraImpl final : public Camera {
  public:
   explicit CameraImpl(SimCell& cell) : cell_(cell) {}
   DriverStatus try_take_frame_rt(FrameInfo& info) noexcept override {
+    if (cell_.config_.camera_fault_from >= 0 && cell_.tick_ >= cell_.config_.camera_fault_from) {
+      return DriverStatus::kFault;  // injected: the driver gave up
+    }
     const auto latency = static_cast<std::int64_t>(cell_.config_.latency_steps);
     const std::int64_t newest = cell_.tick_ - latency;  // frame triggered `latency` cycles ago
     if (newest < 0 || newest <= cell_.last_frame_offered_) {

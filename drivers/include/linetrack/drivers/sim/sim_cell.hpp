@@ -54,6 +54,9 @@ struct SimCellConfig {
   /// arrive (-1: none).
   std::int64_t drop_frames_from = -1;
   std::int64_t drop_frames = 0;
+  /// Fault injection: from tick camera_fault_from on every take fails with a fatal driver error
+  /// (DriverStatus::kFault), as a camera driver that gave up would report it (-1: never).
+  std::int64_t camera_fault_from = -1;
 };
 
 /// Counters of what the cell saw the controller do.
