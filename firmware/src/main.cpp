@@ -309,7 +309,8 @@ int main(int argc, char** argv) {
       } else {
         print_summary_text(std::cout, summary);
       }
-      return summary.vision_lost ? 1 : 0;
+      // A driver's fault (the simulated camera's, injected) ends a virtual run, too.
+      return summary.fault || summary.vision_lost ? 1 : 0;
     }
     const IdentifyResult r = identify(config);
     const std::string target = out_file.empty() ? config.feedforward_file : out_file;

@@ -154,6 +154,26 @@ IdentifyResult identify(const AppConfig& c) {
   return result;
 }
 
+const char* to_string(RunEnd end) noexcept {
+  switch (end) {
+    case RunEnd::kCompleted:
+      return "completed";
+    case RunEnd::kDuration:
+      return "duration";
+    case RunEnd::kSignal:
+      return "signal";
+    case RunEnd::kVisionLost:
+      return "vision_lost";
+    case RunEnd::kRobotFault:
+      return "robot_fault";
+    case RunEnd::kOverrunFault:
+      return "overrun_fault";
+    case RunEnd::kDriverFault:
+      return "driver_fault";
+  }
+  return "unknown";
+}
+
 RunSummary run_sim(const AppConfig& c, const RunOptions& options) {
   SimSession session(c, options.initial, options.adapt_online);
   return session.run_pass(options);
@@ -200,6 +220,14 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
        << ": no frame showed the line for longer than vision.max_missing_frames; controlled "
           "stop\n";
   }
+  os << "  end               " << to_string(s.end);
+  if (s.end_tick >= 0) {
+    os << " at tick " << s.end_tick << ", then " << s.stop_cycles << " cycles of "
+       << (s.end == RunEnd::kRobotFault ? "the drives' quick stop (the command braking too)"
+                                        : "controlled stop");
+  }
+  os << "; last commanded joint speed " << std::setprecision(6) << s.last_command_speed_rad_s
+     << std::setprecision(3) << " rad/s" << (s.end_at_rest ? ", at rest" : ", NOT at rest") << "\n";
   if (s.canopen) {
     const auto& c = *s.canopen;
     os << "  CANopen           " << c.cycles << " cycles, bad frames " << c.bad_frames
@@ -258,7 +286,7 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
     line("wake-up latency   ", s.wakeup_latency);
     line("compute           ", s.compute);
     os << "  overruns          " << s.overruns << " (" << s.skipped_slots << " slots skipped)"
-       << (s.fault ? ", FAULT by the overrun policy" : "")
+       << (s.end == RunEnd::kOverrunFault ? ", FAULT by the overrun policy" : "")
        << (s.stopped_by_signal ? ", stopped by signal (controlled stop)" : "") << "\n";
   }
 }
@@ -306,6 +334,12 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
                          {"time_offset_s", s.rotation_time_offset_s},
                          {"se_time_offset_s", s.rotation_se_time_offset_s}};
   }
+  j["end"] = {{"reason", to_string(s.end)},
+              {"last_command_speed_rad_s", s.last_command_speed_rad_s},
+              {"tick", s.end_tick},
+              {"stop_cycles", s.stop_cycles},
+              {"at_rest", s.end_at_rest}};
+  j["fault"] = s.fault;
   j["vision_lost"] = s.vision_lost;
   j["vision_lost_step"] = s.vision_lost_step;
   j["frames_dropped_injected"] = s.sim.frames_dropped;
@@ -373,7 +407,6 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
                    {"preempt_rt", s.preempt_rt},
                    {"problems", s.rt_problems}};
     j["stopped_by_signal"] = s.stopped_by_signal;
-    j["fault"] = s.fault;
   }
   os << j.dump() << "\n";
 }

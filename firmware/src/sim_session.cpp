@@ -17,6 +17,21 @@ namespace {
 
 double seconds(std::chrono::nanoseconds t) { return static_cast<double>(t.count()) * 1e-9; }
 
+// The end of a run: the command counts as at rest after this many cycles in a row in which no
+// joint's command moved by more than kStillRad (5 micro-rad/s at 20 ms); a controlled stop that
+// does not get there ends at kStopTimeout anyway (braking from full speed takes a fraction of a
+// second within the acceleration limits).
+constexpr std::int64_t kStillCycles = 5;
+constexpr double kStillRad = 1e-7;
+constexpr std::chrono::nanoseconds kStopTimeout = std::chrono::seconds(3);
+// A robot interface in fault stops the drives by their own ramp (CANopen: quick stop); the loop
+// runs on this long so that it does not shut the interface down in the middle of the ramp.
+constexpr std::chrono::nanoseconds kDriveStopRamp = std::chrono::seconds(1);
+// "completed": the path had ended and the arm stood by itself: every commanded joint speed below
+// this (standing at the path's end, vision still corrects by a few mrad/s from frame to frame;
+// the hold that ends the run freezes that).
+constexpr double kRestSpeedRadS = 0.02;
+
 rt::CycleSetup setup_of(const AppConfig& c) {
   rt::CycleSetup s = c.cycle;
   s.feedforward = load_feedforward(c);
@@ -168,12 +183,15 @@ void SimSession::begin_pass(PassState& st, Recorder* recorder) {
   st.skip = std::chrono::nanoseconds(static_cast<std::int64_t>(config_.evaluation.skip_s * 1e9));
   const control::JointVector q = read_start();
   start_q_ = q;
+  // A stop before the first cycle holds where the arm stands (and the first speed is from rest).
+  st.last_command = q;
   cycle_.start_rt(q);
   note_event_rt(LoopEventKind::kStart, q);
 }
 
 rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
   RunSummary& s = st.summary;
+  s.stop_cycles += st.stopping ? 1 : 0;
   st.params = thread_ ? thread_->parameters().read_rt() : fixed_;
   std::chrono::steady_clock::time_point t0;
   if (recorder_ != nullptr) {
@@ -233,18 +251,33 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
     s.row_status[i] += rec.row_status[i];
   }
   s.setpoints_limited += rec.limits.any() ? 1 : 0;
+  // The speed commanded in this cycle (the summary reports the last one) and whether the
+  // command stands still: every end of a run waits for that.
+  const double step_rad = (rec.q_command - st.last_command).cwiseAbs().maxCoeff();
+  st.last_speed_rad_s = step_rad / seconds(setup_.period);
+  st.still = step_rad < kStillRad ? st.still + 1 : 0;
+  st.last_command = rec.q_command;
+  st.step = rec.step;
   if (rec.vision_lost && !s.vision_lost) {
-    // Nothing left to follow: a controlled stop where the last setpoint was (the limiter
-    // brakes within the limits); the callers run the cycle until the robot is at rest.
+    // Nothing left to follow: a controlled stop; the callers run the cycle until it is at rest.
     s.vision_lost = true;
     s.vision_lost_step = rec.step;
-    cycle_.hold_rt(rec.q_command);
-    note_event_rt(LoopEventKind::kHold, rec.q_command);
-    st.stopping = true;
-    st.stop_deadline = k + std::chrono::seconds(3) / setup_.period;
+    begin_stop_rt(st, k, RunEnd::kVisionLost);
   }
-  st.still = (rec.q_command - st.last_command).cwiseAbs().maxCoeff() < 1e-7 ? st.still + 1 : 0;
-  st.last_command = rec.q_command;
+  // The taps hold this cycle's driver answers (every cycle reads, takes and sends once).
+  // A fault stays: only its first cycle begins (or joins) the end.
+  if (!st.robot_fault && (rec.robot_status == drivers::DriverStatus::kFault ||
+                          io_.setpoint_status == drivers::DriverStatus::kFault)) {
+    // The interface stops the drives itself (CANopen: quick stop, target held); the command
+    // brakes as well, so that nothing the loop still sends could ask for a jump.
+    st.robot_fault = true;
+    begin_stop_rt(st, k, RunEnd::kRobotFault);
+  }
+  if (!st.driver_fault && io_.frame.status == drivers::DriverStatus::kFault) {
+    // The camera's driver gave up: no frame will come; stop now rather than on the look-ahead.
+    st.driver_fault = true;
+    begin_stop_rt(st, k, RunEnd::kDriverFault);
+  }
   s.ik_failures += rec.ik_failed ? 1 : 0;
   // The reference is timed by the plan's steps (they pause while the robot is held).
   const std::chrono::nanoseconds t = rec.step * setup_.period;
@@ -264,8 +297,46 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
   return rec;
 }
 
+void SimSession::begin_stop_rt(PassState& st, std::int64_t k, RunEnd why) noexcept {
+  RunSummary& s = st.summary;
+  const std::int64_t ramp = why == RunEnd::kRobotFault ? kDriveStopRamp / setup_.period : 0;
+  if (st.stopping) {
+    // The brake is on already; a fault during the stop is what the run ended by.
+    if (is_fault(why) && !is_fault(s.end)) {
+      s.end = why;
+    }
+    st.stop_earliest = std::max(st.stop_earliest, k + ramp);
+    st.stop_deadline = std::max(st.stop_deadline, st.stop_earliest);
+    return;
+  }
+  st.stopping = true;
+  s.end = why;
+  s.end_tick = k;
+  // Controlled stop: hold where the last setpoint was; the limiter brakes within the limits.
+  cycle_.hold_rt(st.last_command);
+  note_event_rt(LoopEventKind::kHold, st.last_command);
+  st.stop_earliest = k + ramp;
+  st.stop_deadline = std::max(k + kStopTimeout / setup_.period, st.stop_earliest);
+}
+
+void SimSession::end_of_cycles_rt(PassState& st, std::int64_t k) noexcept {
+  // The reference is timed by the plan's steps (they pause while the robot is held).
+  const bool path_ended = st.step * setup_.period >= cycle_.reference().duration();
+  begin_stop_rt(
+      st, k,
+      path_ended && st.last_speed_rad_s < kRestSpeedRadS ? RunEnd::kCompleted : RunEnd::kDuration);
+}
+
+bool SimSession::stop_done_rt(const PassState& st, std::int64_t k) noexcept {
+  return st.stopping && k >= st.stop_earliest &&
+         (st.still >= kStillCycles || k >= st.stop_deadline);
+}
+
 void SimSession::finish_pass(PassState& st, double wall_s) {
   RunSummary& s = st.summary;
+  s.last_command_speed_rad_s = st.last_speed_rad_s;
+  s.end_at_rest = st.still >= kStillCycles;
+  s.fault = is_fault(s.end);
   s.simulated_s = static_cast<double>(cell_.tick()) * seconds(setup_.period);
   s.wall_s = wall_s;
   s.realtime_factor = s.wall_s > 0.0 ? s.simulated_s / s.wall_s : 0.0;
@@ -320,11 +391,8 @@ RunSummary SimSession::run_pass(const RunOptions& options) {
     csv << "\n" << std::setprecision(9);
   }
   const auto t_start = std::chrono::steady_clock::now();
-  for (std::int64_t k = 0; k < cycles; ++k) {
+  for (std::int64_t k = 0;; ++k) {
     const rt::CycleRecord rec = step_once(k, st);
-    if (st.stopping && (st.still >= 5 || k >= st.stop_deadline)) {
-      break;  // vision lost: the robot is at rest
-    }
     if (csv.is_open()) {
       const std::chrono::nanoseconds t = k * setup_.period;
       const control::CalibrationParams& p = st.params;
@@ -338,6 +406,12 @@ RunSummary SimSession::run_pass(const RunOptions& options) {
         }
       }
       csv << "\n";
+    }
+    if (!st.stopping && k + 1 >= cycles) {
+      end_of_cycles_rt(st, k);  // the last cycle of the run: brake instead of just ending
+    }
+    if (stop_done_rt(st, k)) {
+      break;  // at rest (or the stop's deadline)
     }
   }
   finish_pass(st,
@@ -356,8 +430,6 @@ class RealtimeBody final : public rt::CycleBody {
   void set_executive(const rt::Executive* e) noexcept { executive_ = e; }
 
   rt::CycleAction cycle_rt(std::int64_t tick, rt::StopRequest stop) noexcept override {
-    // A signal or an overrun fault: both a controlled stop (the executive reports the fault).
-    const bool stop_requested = stop != rt::StopRequest::kNone;
     if (hook_ != nullptr) {
       hook_(true);
     }
@@ -380,47 +452,34 @@ class RealtimeBody final : public rt::CycleBody {
       s_.note_event_rt(LoopEventKind::kRobotHeld, control::JointVector::Zero(),
                        skipped * s_.setup_.period);
     }
-    if (stop_requested && !stopping_) {
-      stopping_ = true;
-      s_.st_stopped_by_signal_ = true;
-      // Controlled stop: hold where the last setpoint was; the limiter brakes within the limits.
-      s_.cycle_.hold_rt(last_command_);
-      s_.note_event_rt(LoopEventKind::kHold, last_command_);
-      stop_deadline_ = tick + std::chrono::seconds(3) / s_.setup_.period;
-      (void)log_.try_push_rt(rt::LogRecord{tick, rt::LogEvent::kStopRequested, 0.0});
+    if (stop != rt::StopRequest::kNone) {
+      // Asked again every cycle until kStop: the first request begins the controlled stop
+      // (before this cycle, so it already brakes); an overrun fault during another stop is
+      // what the run ended by.
+      s_.begin_stop_rt(
+          st_, tick,
+          stop == rt::StopRequest::kOverrunFault ? RunEnd::kOverrunFault : RunEnd::kSignal);
     }
     const rt::CycleRecord rec = s_.step_once(tick, st_);
-    if (rec.robot_status == drivers::DriverStatus::kFault) {
-      // The robot interface faulted and stops the robot itself (quick stop): wait out its ramp.
-      if (robot_fault_cycles_++ == 0) {
-        (void)log_.try_push_rt(rt::LogRecord{tick, rt::LogEvent::kStopRequested, 0.0});
-      }
-      if (robot_fault_cycles_ * s_.setup_.period >= std::chrono::seconds(1)) {
-        s_.robot_faulted_ = true;
-        return rt::CycleAction::kStop;
-      }
-    }
-    const bool at_rest = started_ && (rec.q_command - last_command_).cwiseAbs().maxCoeff() < 1e-7;
-    still_ = at_rest ? still_ + 1 : 0;
-    last_command_ = rec.q_command;
-    started_ = true;
     if (rec.ik_failed) {
       (void)log_.try_push_rt(rt::LogRecord{tick, rt::LogEvent::kIkFailure, 0.0});
     }
     if (hook_ != nullptr) {
       hook_(false);
     }
-    if (st_.stopping && !stopping_) {
-      // The cycle lost the line (step_once started the controlled stop).
-      stopping_ = true;
-      stop_deadline_ = st_.stop_deadline;
-      (void)log_.try_push_rt(rt::LogRecord{tick, rt::LogEvent::kStopRequested, 0.0});
+    if (!st_.stopping && tick + 1 >= cycles_) {
+      s_.end_of_cycles_rt(st_, tick);  // the last cycle of the run: brake instead of just ending
     }
-    if (stopping_ && (still_ >= 5 || tick >= stop_deadline_)) {
-      (void)log_.try_push_rt(rt::LogRecord{tick, rt::LogEvent::kStopped, 0.0});
+    if (st_.stopping && !stop_logged_) {
+      stop_logged_ = true;
+      (void)log_.try_push_rt(
+          rt::LogRecord{tick, rt::LogEvent::kStopRequested, st_.last_speed_rad_s});
+    }
+    if (SimSession::stop_done_rt(st_, tick)) {
+      (void)log_.try_push_rt(rt::LogRecord{tick, rt::LogEvent::kStopped, st_.last_speed_rad_s});
       return rt::CycleAction::kStop;
     }
-    return !stopping_ && tick + 1 >= cycles_ ? rt::CycleAction::kStop : rt::CycleAction::kContinue;
+    return rt::CycleAction::kContinue;
   }
 
  private:
@@ -429,14 +488,9 @@ class RealtimeBody final : public rt::CycleBody {
   std::int64_t cycles_;
   rt::LogRing& log_;
   void (*hook_)(bool);
-  bool stopping_ = false;
-  bool started_ = false;
+  bool stop_logged_ = false;
   bool epoch_set_ = false;
-  std::int64_t robot_fault_cycles_ = 0;
   const rt::Executive* executive_ = nullptr;
-  int still_ = 0;
-  std::int64_t stop_deadline_ = 0;
-  control::JointVector last_command_ = control::JointVector::Zero();
 };
 
 RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOptions& rt_options,
@@ -449,7 +503,6 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
   lockstep_ = false;
   PassState st;
   begin_pass(st, options.recorder);
-  st_stopped_by_signal_ = false;
   const std::int64_t cycles = pass_cycles(options);
   rt::Telemetry telemetry;
   telemetry.start();
@@ -466,7 +519,6 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
   rt::Executive executive(ec, clock);
   RealtimeBody body(*this, st, cycles, telemetry.log(), rt_options.cycle_hook);
   body.set_executive(&executive);
-  robot_faulted_ = false;
   rt::RtSetup setup;
   rt::ExecutiveResult result = rt::ExecutiveResult::kStopped;
   bool refused = false;
@@ -509,8 +561,12 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
   s.overruns = executive.stats().overruns;
   s.skipped_slots = executive.stats().skipped_slots;
   s.timing_samples_dropped = ts.samples_dropped;
-  s.stopped_by_signal = st_stopped_by_signal_;
-  s.fault = result == rt::ExecutiveResult::kFault || robot_faulted_;
+  if (result == rt::ExecutiveResult::kFault && !s.fault) {
+    // The executive's bound ended the loop before the body saw the stop request.
+    s.end = RunEnd::kOverrunFault;
+    s.fault = true;
+  }
+  s.stopped_by_signal = s.end == RunEnd::kSignal;
   camera_summary(s, st);
   return s;
 }

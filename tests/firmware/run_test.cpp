@@ -73,7 +73,10 @@ TEST(SimRun, CsvHasOneRowPerCycle) {
   while (std::getline(in, line)) {
     ++lines;
   }
-  EXPECT_EQ(s.cycles, 50U);
+  // The 50 cycles of the second, then the controlled stop (the arm was at full speed).
+  EXPECT_EQ(s.end_tick, 49);
+  EXPECT_GT(s.stop_cycles, 5U);
+  EXPECT_EQ(s.cycles, 50U + s.stop_cycles);
   EXPECT_EQ(lines, s.cycles + 1);
   std::filesystem::remove(csv);
 }

@@ -58,6 +58,26 @@ struct CameraSummary {
   std::uint64_t frames_untagged = 0;
 };
 
+/// How a run ended; set by whoever ended it. Every end brings the arm to rest within its limits
+/// (a controlled stop: the loop holds at its last command and the setpoint limiter brakes), or,
+/// for a robot fault, the robot interface stops the drives itself (CANopen: quick stop) while the
+/// loop's command brakes as well.
+enum class RunEnd : std::uint8_t {
+  kCompleted,     ///< the reference path ended and the arm came to rest by itself
+  kDuration,      ///< the run's duration (cycle count) ran out before: controlled stop
+  kSignal,        ///< SIGINT/SIGTERM (the stop flag): controlled stop
+  kVisionLost,    ///< no frame showed the line for too long: controlled stop
+  kRobotFault,    ///< the robot interface reported kFault: the drives' quick stop
+  kOverrunFault,  ///< the overrun policy (loop.overrun_policy: fault) faulted: controlled stop
+  kDriverFault,   ///< another driver (the camera) reported a fatal error: controlled stop
+};
+/// The name in the summary (`end.reason`): "completed", "duration", ...
+const char* to_string(RunEnd end) noexcept;
+/// The ends that are faults (exit code 1, `fault` in the summary).
+[[nodiscard]] constexpr bool is_fault(RunEnd end) noexcept {
+  return end == RunEnd::kRobotFault || end == RunEnd::kOverrunFault || end == RunEnd::kDriverFault;
+}
+
 struct RunSummary {
   std::uint64_t cycles = 0;
   std::uint64_t cycles_evaluated = 0;
@@ -105,7 +125,16 @@ struct RunSummary {
   /// loop stopped the robot (controlled stop) at this step.
   bool vision_lost = false;
   std::int64_t vision_lost_step = -1;
-  bool fault = false;  ///< the overrun policy or a robot fault stopped the loop
+  bool fault = false;  ///< the overrun policy or a robot or driver fault stopped the loop
+  /// How the run ended (`end.reason`), the largest joint speed commanded in the last cycle,
+  /// |q_cmd[k] - q_cmd[k-1]| / T (`end.last_command_speed_rad_s`), the tick of the cycle that
+  /// began the end (-1: none), the cycles run after it until the loop ended (the controlled
+  /// stop), and whether the command was at rest (unchanged for a few cycles) at the end.
+  RunEnd end = RunEnd::kCompleted;
+  double last_command_speed_rad_s = 0.0;
+  std::int64_t end_tick = -1;
+  std::uint64_t stop_cycles = 0;
+  bool end_at_rest = false;
   /// The CANopen robot interface (robot.interface: canopen).
   std::optional<drivers::canopen::MasterStats> canopen;
   std::string robot_fault;  ///< the robot interface's fault, by name

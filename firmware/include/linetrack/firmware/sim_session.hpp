@@ -102,9 +102,14 @@ class SimSession {
     std::uint64_t misassociated = 0;
     std::uint64_t untagged = 0;
     std::chrono::nanoseconds skip{0};
-    bool stopping = false;  ///< a controlled stop is under way (vision lost)
+    bool stopping = false;  ///< the end of the run is under way (summary.end says why)
     std::int64_t stop_deadline = 0;
-    std::int64_t still = 0;
+    std::int64_t stop_earliest = 0;  ///< the stop does not end before this tick
+    std::int64_t still = 0;          ///< cycles in a row the command did not change
+    std::int64_t step = 0;           ///< of the last cycle
+    double last_speed_rad_s = 0.0;   ///< largest joint speed commanded in the last cycle
+    bool robot_fault = false;        ///< the robot interface reported kFault
+    bool driver_fault = false;       ///< the camera driver reported kFault
     control::JointVector last_command = control::JointVector::Zero();
   };
   void begin_pass(PassState& st, Recorder* recorder);
@@ -113,6 +118,14 @@ class SimSession {
                      std::chrono::nanoseconds epoch = std::chrono::nanoseconds(0)) noexcept;
   /// One cycle of the loop on the simulated cell, with evaluation. RT-safe (allocation-free).
   rt::CycleRecord step_once(std::int64_t k, PassState& st) noexcept;
+  /// Begins the end of the run for @p why after (or, from the executive's stop request,
+  /// before) the cycle of tick @p k: a controlled stop where the last command was. RT-safe.
+  void begin_stop_rt(PassState& st, std::int64_t k, RunEnd why) noexcept;
+  /// The run's cycles ran out with the cycle of tick @p k: the end is "completed" when the
+  /// path had ended and the arm stood still by itself, else "duration". RT-safe.
+  void end_of_cycles_rt(PassState& st, std::int64_t k) noexcept;
+  /// The end under way is over: the command at rest, or the stop's deadline. RT-safe.
+  [[nodiscard]] static bool stop_done_rt(const PassState& st, std::int64_t k) noexcept;
   void finish_pass(PassState& st, double wall_s);
   [[nodiscard]] std::int64_t pass_cycles(const RunOptions& options) const;
   void push_record(const rt::CycleRecord& record) noexcept;
@@ -143,8 +156,6 @@ class SimSession {
   std::unique_ptr<adapt::AdaptationThread> thread_;
   std::uint64_t pushed_ = 0;
   std::uint64_t dropped_ = 0;
-  bool st_stopped_by_signal_ = false;
-  bool robot_faulted_ = false;
 };
 
 }  // namespace linetrack::firmware
