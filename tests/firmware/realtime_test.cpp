@@ -17,6 +17,7 @@
 #include <sstream>
 #include <thread>
 
+#include "faulting_robot.hpp"
 #include "linetrack/firmware/sim_session.hpp"
 
 namespace {
@@ -48,6 +49,24 @@ std::atomic<int> g_stall_cycle{0};
 void stall_hook(bool begin) {
   if (begin && g_stall_cycle.fetch_add(1) == 60) {
     std::this_thread::sleep_for(std::chrono::milliseconds(150));
+  }
+}
+// The end-of-run tests: from cycle 60 of a run (1.2 s in, the arm at full speed) the hook
+// either sets the stop flag (as SIGTERM would) or stalls three cycles in a row for 30 ms each
+// (1.5 periods: three overruns in a row).
+std::atomic<int> g_end_cycle{0};
+std::atomic<bool> g_end_stop{false};
+void signal_hook(bool begin) {
+  if (begin && g_end_cycle.fetch_add(1) == 60) {
+    g_end_stop.store(true);
+  }
+}
+void overrun_hook(bool begin) {
+  if (begin) {
+    const int n = g_end_cycle.fetch_add(1);
+    if (n >= 60 && n < 63) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(30));
+    }
   }
 }
 }  // namespace
@@ -132,6 +151,135 @@ TEST(Realtime, AStalledLoopResumesThePlanWhereTheRobotWasHeld) {
   EXPECT_LT(s.mean_path_error_mm, 0.3);
   EXPECT_EQ(s.sim.velocity_limit_violations, 0U);
   EXPECT_EQ(s.sim.position_limit_violations, 0U);
+  // The whole path: both runs complete, at rest.
+  for (const RunSummary* r : {&base, &s}) {
+    EXPECT_EQ(r->end, RunEnd::kCompleted);
+    EXPECT_TRUE(r->end_at_rest);
+    EXPECT_LT(r->last_command_speed_rad_s, 1e-3);
+  }
+  std::printf("completed (wall clock): last commanded speed %.3g rad/s\n",
+              base.last_command_speed_rad_s);
+}
+
+std::uint64_t limit_violations(const RunSummary& s) {
+  return s.sim.position_limit_violations + s.sim.velocity_limit_violations +
+         s.sim.acceleration_limit_violations;
+}
+
+void print_end(const char* what, const RunSummary& s) {
+  std::printf("%s: end.reason %s at tick %lld, %llu stop cycles, last commanded speed %.3g rad/s\n",
+              what, to_string(s.end), static_cast<long long>(s.end_tick),
+              static_cast<unsigned long long>(s.stop_cycles), s.last_command_speed_rad_s);
+}
+
+TEST(RealtimeEnd, TheStopFlagIsAControlledStop) {
+  const AppConfig c =
+      load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-paper.yaml", {});
+  SimSession session(c, control::CalibrationParams{}, /*online=*/false, /*lockstep=*/false);
+  RealtimeOptions ro;
+  ro.executive = c.executive;
+  ro.cycle_hook = signal_hook;
+  g_end_cycle = 0;
+  g_end_stop = false;
+  const RunSummary s = session.run_realtime({}, ro, &g_end_stop);
+  print_end("stop flag", s);
+  EXPECT_EQ(s.end, RunEnd::kSignal);
+  EXPECT_TRUE(s.stopped_by_signal);
+  EXPECT_FALSE(s.fault);
+  EXPECT_GE(s.end_tick, 61);
+  EXPECT_GT(s.stop_cycles, 5U);  // it was moving: braking took cycles
+  EXPECT_TRUE(s.end_at_rest);
+  EXPECT_LT(s.last_command_speed_rad_s, 1e-3);
+  EXPECT_EQ(limit_violations(s), 0U);
+}
+
+TEST(RealtimeEnd, AnOverrunFaultBrakesTheArmBeforeTheLoopEnds) {
+  // loop.overrun_policy: fault after 3 overruns in a row. The executive used to return at the
+  // third: the robot kept the setpoint of a cycle at full speed. Now the body gets stop cycles.
+  const AppConfig c =
+      load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-paper.yaml",
+                      {"loop.overrun_policy=fault", "loop.max_consecutive_overruns=3"});
+  SimSession session(c, control::CalibrationParams{}, /*online=*/false, /*lockstep=*/false);
+  RealtimeOptions ro;
+  ro.executive = c.executive;
+  ro.cycle_hook = overrun_hook;
+  g_end_cycle = 0;
+  const RunSummary s = session.run_realtime({}, ro, nullptr);
+  print_end("overrun fault", s);
+  EXPECT_EQ(s.end, RunEnd::kOverrunFault);
+  EXPECT_STREQ(to_string(s.end), "overrun_fault");
+  EXPECT_TRUE(s.fault);
+  EXPECT_GE(s.overruns, 3U);
+  EXPECT_GE(s.end_tick, 60);
+  // The body got its stop cycles (the executive used to return at the fault: none); the stalls
+  // held the robot already (after skipped slots the limiter restarts from rest), so braking
+  // is short here.
+  EXPECT_GE(s.stop_cycles, 5U);
+  EXPECT_TRUE(s.end_at_rest);
+  EXPECT_LT(s.last_command_speed_rad_s, 1e-3);
+  // As in the stalled-loop test: the simulated arm holds its setpoint through a skipped slot
+  // (a stop within one period, which its acceleration check counts); the loop's own setpoints
+  // keep the limits.
+  EXPECT_EQ(s.sim.velocity_limit_violations, 0U);
+  EXPECT_EQ(s.sim.position_limit_violations, 0U);
+  EXPECT_LE(s.sim.acceleration_limit_violations, s.skipped_slots);
+}
+
+TEST(RealtimeEnd, LosingTheLineIsAControlledStop) {
+  const AppConfig c = load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-paper.yaml",
+                                      {"sim.drop_frames_from_s=1.0", "sim.drop_frames=1000"});
+  SimSession session(c, control::CalibrationParams{}, /*online=*/false, /*lockstep=*/false);
+  RealtimeOptions ro;
+  ro.executive = c.executive;
+  const RunSummary s = session.run_realtime({}, ro, nullptr);
+  print_end("vision lost", s);
+  EXPECT_EQ(s.end, RunEnd::kVisionLost);
+  EXPECT_TRUE(s.vision_lost);
+  EXPECT_GT(s.stop_cycles, 5U);
+  EXPECT_TRUE(s.end_at_rest);
+  EXPECT_LT(s.last_command_speed_rad_s, 1e-3);
+  EXPECT_EQ(limit_violations(s), 0U);
+}
+
+TEST(RealtimeEnd, ARobotFaultBrakesTheCommandWhileTheDrivesQuickStop) {
+  const AppConfig c =
+      load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-paper.yaml", {});
+  test::FaultingRobot robot(start_joints(c), c.cycle.limits, c.cycle.period, 60, true);
+  SimSession session(c, control::CalibrationParams{}, /*online=*/false, /*lockstep=*/false, &robot);
+  RealtimeOptions ro;
+  ro.executive = c.executive;
+  const RunSummary s = session.run_realtime({}, ro, nullptr);
+  print_end("robot fault", s);
+  std::printf(
+      "robot fault: %.3g rad/s at the fault, %lld setpoints after it, velocity %.2f, "
+      "acceleration %.2f of the limits\n",
+      robot.speed_at_fault, static_cast<long long>(robot.setpoints_after_fault),
+      robot.max_velocity_ratio, robot.max_acceleration_ratio);
+  EXPECT_EQ(s.end, RunEnd::kRobotFault);
+  EXPECT_TRUE(s.fault);
+  EXPECT_GT(robot.speed_at_fault, 0.1);
+  EXPECT_GE(robot.setpoints_after_fault, 50);  // the drives' ramp was waited out
+  EXPECT_LT(robot.last_speed_after_fault, 1e-3);
+  EXPECT_LT(s.last_command_speed_rad_s, 1e-3);
+  EXPECT_TRUE(s.end_at_rest);
+  EXPECT_LE(robot.max_velocity_ratio, 1.0);
+  EXPECT_LE(robot.max_acceleration_ratio, 1.0);
+}
+
+TEST(RealtimeEnd, ACameraDriverFaultIsAControlledStop) {
+  const AppConfig c = load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-paper.yaml",
+                                      {"sim.camera_fault_from_s=1.2"});
+  SimSession session(c, control::CalibrationParams{}, /*online=*/false, /*lockstep=*/false);
+  RealtimeOptions ro;
+  ro.executive = c.executive;
+  const RunSummary s = session.run_realtime({}, ro, nullptr);
+  print_end("camera driver fault", s);
+  EXPECT_EQ(s.end, RunEnd::kDriverFault);
+  EXPECT_TRUE(s.fault);
+  EXPECT_GT(s.stop_cycles, 5U);
+  EXPECT_TRUE(s.end_at_rest);
+  EXPECT_LT(s.last_command_speed_rad_s, 1e-3);
+  EXPECT_EQ(limit_violations(s), 0U);
 }
 
 struct Child {
@@ -204,6 +352,35 @@ TEST(Realtime, SigtermBringsTheRobotToAControlledStop) {
   EXPECT_EQ(j["robot"]["position_limit_violations"].get<int>(), 0);
   EXPECT_THAT(c.err, HasSubstr("controlled stop"));
   EXPECT_THAT(c.err, HasSubstr("robot at rest"));
+  EXPECT_EQ(j["end"]["reason"], "signal");
+  EXPECT_TRUE(j["end"]["at_rest"].get<bool>());
+  EXPECT_LT(j["end"]["last_command_speed_rad_s"].get<double>(), 1e-3);
+  std::printf("SIGTERM: last commanded speed %.3g rad/s after %d stop cycles\n",
+              j["end"]["last_command_speed_rad_s"].get<double>(),
+              j["end"]["stop_cycles"].get<int>());
+}
+
+TEST(Realtime, ADurationEndIsAControlledStop) {
+  // The case of issue 13: `run --realtime --duration 1.2` ended with commanded joint speeds up
+  // to 0.7 rad/s in the last cycle; now the loop brakes to rest before it ends.
+  const std::string cfg = std::string(LINETRACK_SOURCE_DIR) + "/config/sim-paper.yaml";
+  const Child c = run_linetrack({"run", "--realtime", "--duration", "1.2", "-c", cfg, "--json"},
+                                std::chrono::milliseconds(0));
+  ASSERT_TRUE(WIFEXITED(c.status)) << c.err;
+  EXPECT_EQ(WEXITSTATUS(c.status), 0) << c.err;
+  const auto j = nlohmann::json::parse(c.out);
+  std::printf("--duration 1.2: last commanded speed %.3g rad/s after %d stop cycles\n",
+              j["end"]["last_command_speed_rad_s"].get<double>(),
+              j["end"]["stop_cycles"].get<int>());
+  EXPECT_EQ(j["end"]["reason"], "duration");
+  EXPECT_EQ(j["end"]["tick"].get<int>(), 59);
+  EXPECT_GT(j["end"]["stop_cycles"].get<int>(), 5);
+  EXPECT_TRUE(j["end"]["at_rest"].get<bool>());
+  EXPECT_LT(j["end"]["last_command_speed_rad_s"].get<double>(), 1e-3);
+  EXPECT_FALSE(j["fault"].get<bool>());
+  EXPECT_EQ(j["robot"]["velocity_limit_violations"].get<int>(), 0);
+  EXPECT_EQ(j["robot"]["acceleration_limit_violations"].get<int>(), 0);
+  EXPECT_EQ(j["robot"]["position_limit_violations"].get<int>(), 0);
 }
 
 TEST(Realtime, RequireRtFailsWithExitCode3WithoutRealtimeScheduling) {

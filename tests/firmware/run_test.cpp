@@ -6,8 +6,11 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 
+#include "faulting_robot.hpp"
 #include "linetrack/firmware/sim_job.hpp"
+#include "linetrack/firmware/sim_session.hpp"
 
 namespace linetrack::firmware {
 namespace {
@@ -122,11 +125,110 @@ TEST(SimRun, LosingTheLineForLongerIsAControlledStopWithinTheLimits) {
   EXPECT_EQ(s.sim.position_limit_violations + s.sim.velocity_limit_violations +
                 s.sim.acceleration_limit_violations,
             0U);
+  EXPECT_EQ(s.end, RunEnd::kVisionLost);
+  EXPECT_TRUE(s.end_at_rest);
+  EXPECT_LT(s.last_command_speed_rad_s, 1e-3);
+  std::printf("vision lost: last commanded speed %.3g rad/s after %llu stop cycles\n",
+              s.last_command_speed_rad_s, static_cast<unsigned long long>(s.stop_cycles));
   // The executable reports it and exits with 1.
   const std::string cmd = std::string(LINETRACK_BINARY) + " run -c " + LINETRACK_SOURCE_DIR +
                           "/config/sim-paper.yaml --set sim.drop_frames_from_s=1.0 --set "
                           "sim.drop_frames=1000 >/dev/null 2>&1";
   const int status = std::system(cmd.c_str());
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 1) << status;
+}
+
+std::uint64_t limit_violations(const RunSummary& s) {
+  return s.sim.position_limit_violations + s.sim.velocity_limit_violations +
+         s.sim.acceleration_limit_violations;
+}
+
+TEST(RunEnd, TheWholePathIsCompletedAndEndsAtRest) {
+  const RunSummary s = run_sim(paper(), {});
+  std::printf("completed: last commanded speed %.3g rad/s, %llu stop cycles\n",
+              s.last_command_speed_rad_s, static_cast<unsigned long long>(s.stop_cycles));
+  EXPECT_EQ(s.end, RunEnd::kCompleted);
+  EXPECT_STREQ(to_string(s.end), "completed");
+  EXPECT_FALSE(s.fault);
+  EXPECT_TRUE(s.end_at_rest);
+  EXPECT_LT(s.last_command_speed_rad_s, 1e-3);
+  EXPECT_EQ(limit_violations(s), 0U);
+}
+
+TEST(RunEnd, ADurationThatEndsMidPathIsAControlledStop) {
+  // 1.2 s: the arm at full speed on the line (about 0.7 rad/s on the fastest joint). Ending the
+  // loop there left the robot with a moving setpoint; now the limiter brakes it to rest.
+  RunOptions o;
+  o.duration_s = 1.2;
+  const RunSummary s = run_sim(paper(), o);
+  std::printf("duration 1.2 s: last commanded speed %.3g rad/s after %llu stop cycles\n",
+              s.last_command_speed_rad_s, static_cast<unsigned long long>(s.stop_cycles));
+  EXPECT_EQ(s.end, RunEnd::kDuration);
+  EXPECT_STREQ(to_string(s.end), "duration");
+  EXPECT_FALSE(s.fault);
+  EXPECT_EQ(s.end_tick, 59);
+  EXPECT_GT(s.stop_cycles, 5U);  // braking took time: it was moving
+  EXPECT_TRUE(s.end_at_rest);
+  EXPECT_LT(s.last_command_speed_rad_s, 1e-3);
+  EXPECT_EQ(limit_violations(s), 0U);
+  EXPECT_EQ(s.sim.missing_setpoints, 0U);
+}
+
+TEST(RunEnd, ARobotFaultBrakesTheCommandWhileTheDrivesQuickStop) {
+  // The interface faults at setpoint 60 (1.2 s, full speed). Its drives stop on their own
+  // (quick stop); the loop holds and brakes its command as well, waits out the drives' ramp,
+  // and reports the fault. Nothing it sends breaks a limit, before the fault or after.
+  const AppConfig c = paper();
+  test::FaultingRobot robot(start_joints(c), c.cycle.limits, c.cycle.period, 60, false);
+  SimSession session(c, control::CalibrationParams{}, false, true, &robot);
+  const RunSummary s = session.run_pass({});
+  std::printf(
+      "robot fault: %.3g rad/s at the fault, last commanded %.3g rad/s (%lld setpoints "
+      "after it), velocity %.2f, acceleration %.2f of the limits\n",
+      robot.speed_at_fault, s.last_command_speed_rad_s,
+      static_cast<long long>(robot.setpoints_after_fault), robot.max_velocity_ratio,
+      robot.max_acceleration_ratio);
+  EXPECT_EQ(s.end, RunEnd::kRobotFault);
+  EXPECT_STREQ(to_string(s.end), "robot_fault");
+  EXPECT_TRUE(s.fault);
+  EXPECT_EQ(s.end_tick, 60);
+  EXPECT_GT(robot.speed_at_fault, 0.1);  // it was moving
+  EXPECT_LT(s.last_command_speed_rad_s, 1e-3);
+  EXPECT_LT(robot.last_speed_after_fault, 1e-3);
+  EXPECT_TRUE(s.end_at_rest);
+  // The loop ran on for the drives' ramp (1 s) before it ended.
+  EXPECT_GE(robot.setpoints_after_fault, 50);
+  EXPECT_LE(robot.max_velocity_ratio, 1.0);
+  EXPECT_LE(robot.max_acceleration_ratio, 1.0);
+}
+
+TEST(RunEnd, ACameraDriverFaultIsAControlledStop) {
+  // From 1.2 s on every take of the simulated camera fails with a fatal driver error.
+  const AppConfig c = paper({"sim.camera_fault_from_s=1.2"});
+  const RunSummary s = run_sim(c, {});
+  std::printf("camera driver fault: last commanded speed %.3g rad/s after %llu stop cycles\n",
+              s.last_command_speed_rad_s, static_cast<unsigned long long>(s.stop_cycles));
+  EXPECT_EQ(s.end, RunEnd::kDriverFault);
+  EXPECT_STREQ(to_string(s.end), "driver_fault");
+  EXPECT_TRUE(s.fault);
+  EXPECT_FALSE(s.vision_lost);  // stopped at the fault, not after the look-ahead ran out
+  EXPECT_EQ(s.end_tick, 60);
+  EXPECT_GT(s.stop_cycles, 5U);
+  EXPECT_TRUE(s.end_at_rest);
+  EXPECT_LT(s.last_command_speed_rad_s, 1e-3);
+  EXPECT_EQ(limit_violations(s), 0U);
+  // The executable reports it by name and exits with 1.
+  const std::string out = (std::filesystem::temp_directory_path() /
+                           ("linetrack-end-" + std::to_string(::getpid()) + ".json"))
+                              .string();
+  const std::string cmd = std::string(LINETRACK_BINARY) + " run -c " + LINETRACK_SOURCE_DIR +
+                          "/config/sim-paper.yaml --json --set sim.camera_fault_from_s=1.2 >" +
+                          out + " 2>/dev/null";
+  const int status = std::system(cmd.c_str());
+  std::stringstream json;
+  json << std::ifstream(out).rdbuf();
+  std::filesystem::remove(out);
+  EXPECT_NE(json.str().find(R"("reason":"driver_fault")"), std::string::npos) << json.str();
   EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 1) << status;
 }
 
