@@ -38,6 +38,14 @@ class FaultingRobot final : public drivers::RobotInterface {
   drivers::DriverStatus send_setpoint_rt(const drivers::JointSetpoint& setpoint) noexcept override {
     const bool fault = faulted();
     const double t = static_cast<double>(period_.count()) * 1e-9;
+    // On the wall clock a slot can be skipped (an overrun): the arm held its setpoint meanwhile
+    // and starts the next one from rest, as the loop's limiter assumes.
+    const std::chrono::nanoseconds now = stamp();
+    if (wall_clock_ && setpoints > 0 && now - last_send_ > period_ + period_ / 2) {
+      v_.fill(0.0);
+      ++held;
+    }
+    last_send_ = now;
     double speed = 0.0;
     for (std::size_t j = 0; j < drivers::kJoints; ++j) {
       const auto i = static_cast<Eigen::Index>(j);
@@ -61,6 +69,7 @@ class FaultingRobot final : public drivers::RobotInterface {
   }
 
   std::int64_t setpoints = 0;
+  std::int64_t held = 0;  ///< setpoints after a skipped slot (wall clock)
   std::int64_t setpoints_after_fault = 0;
   double speed_at_fault = 0.0;          ///< of the last setpoint before the fault
   double last_speed_after_fault = 0.0;  ///< of the last setpoint the loop sent
@@ -84,6 +93,7 @@ class FaultingRobot final : public drivers::RobotInterface {
   bool wall_clock_;
   drivers::JointArray q_{};
   drivers::JointArray v_{};
+  std::chrono::nanoseconds last_send_{0};
 };
 
 }  // namespace linetrack::firmware::test
