@@ -19,6 +19,12 @@ void SetpointLimiter::robot_held_rt() noexcept {
   previous_target_ = last_;
 }
 
+void SetpointLimiter::resume_rt(const JointVector& q, const JointVector& v) noexcept {
+  last_ = q;
+  previous_target_ = q;
+  velocity_ = v;
+}
+
 JointVector SetpointLimiter::apply_rt(const JointVector& target_in, LimitReport& report) noexcept {
   const double t = period_s_;
   // A non-finite target (NaN from upstream) must never reach the robot: hold the last target.

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <random>
 
 #include "../property_count.hpp"
@@ -57,6 +58,54 @@ TEST(SetpointLimiter, RandomTargetsNeverBreakLimits) {
         ASSERT_LE(out[j], l.position_max[j] + 1e-12);
         ASSERT_LE(std::abs(v[j]), l.velocity_max[j] + 1e-9);
         ASSERT_LE(std::abs(v[j] - v_prev[j]) / t, l.acceleration_max[j] * (1 + 1e-9));
+      }
+      prev = out;
+      v_prev = v;
+    }
+  }
+}
+
+// Property: after the robot moved on by itself (e.g. drives extrapolating a missing setpoint),
+// resume_rt from its reported state makes every later output a motion within the limits from
+// that state, whatever the targets (a plan left behind, jumps).
+TEST(SetpointLimiter, ResumingFromTheRobotsOwnStateNeverBreaksLimits) {
+  const double t = 0.004;
+  const JointLimits l = limits();
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const std::size_t runs = tests::property_count(50);
+  for (std::size_t run = 0; run < runs; ++run) {
+    SetpointLimiter lim(l, t);
+    lim.reset_rt(JointVector::Zero());
+    JointVector prev = JointVector::Zero();
+    JointVector v_prev = JointVector::Zero();
+    for (int k = 0; k < 2000; ++k) {
+      if (k % 150 == 75) {
+        // A state the robot can brake from inside the range: |v| <= vmax, stop distance inside.
+        JointVector q;
+        JointVector v;
+        for (int j = 0; j < 6; ++j) {
+          v[j] = 0.9 * l.velocity_max[j] * u(rng);
+          const double stop = v[j] * std::abs(v[j]) / (2.0 * l.acceleration_max[j]);
+          q[j] = std::clamp(0.8 * u(rng), -0.95 - std::min(stop, 0.0), 0.95 - std::max(stop, 0.0));
+        }
+        lim.resume_rt(q, v);
+        prev = q;
+        v_prev = v;
+      }
+      JointVector target;
+      for (int j = 0; j < 6; ++j) {
+        target[j] = 0.9 * std::sin(k * 0.01 * (j + 1));
+      }
+      LimitReport r;
+      const JointVector out = lim.apply_rt(target, r);
+      const JointVector v = (out - prev) / t;
+      for (int j = 0; j < 6; ++j) {
+        ASSERT_GE(out[j], l.position_min[j] - 1e-12) << run << " " << k;
+        ASSERT_LE(out[j], l.position_max[j] + 1e-12) << run << " " << k;
+        ASSERT_LE(std::abs(v[j]), l.velocity_max[j] + 1e-9) << run << " " << k;
+        ASSERT_LE(std::abs(v[j] - v_prev[j]) / t, l.acceleration_max[j] * (1 + 1e-9))
+            << run << " " << k;
       }
       prev = out;
       v_prev = v;

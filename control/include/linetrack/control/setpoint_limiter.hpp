@@ -31,6 +31,11 @@ class SetpointLimiter {
   /// position with zero commanded velocity now. RT-safe.
   void robot_held_rt() noexcept;
 
+  /// The robot's own setpoint generator moved on without us (e.g. CiA 402 drives extrapolating
+  /// a missing setpoint): continue from its position @p q and velocity @p v, so the next output
+  /// is within the limits from where the robot actually is. RT-safe.
+  void resume_rt(const JointVector& q, const JointVector& v) noexcept;
+
   /// Limits @p target and returns the setpoint actually allowed. RT-safe.
   JointVector apply_rt(const JointVector& target, LimitReport& report) noexcept;
 
