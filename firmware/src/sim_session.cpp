@@ -17,6 +17,14 @@ namespace {
 
 double seconds(std::chrono::nanoseconds t) { return static_cast<double>(t.count()) * 1e-9; }
 
+control::JointVector to_joint_vector(const drivers::JointArray& a) noexcept {
+  control::JointVector q;
+  for (std::size_t j = 0; j < control::kJoints; ++j) {
+    q[static_cast<Eigen::Index>(j)] = a[j];
+  }
+  return q;
+}
+
 rt::CycleSetup setup_of(const AppConfig& c) {
   rt::CycleSetup s = c.cycle;
   s.feedforward = load_feedforward(c);
@@ -184,6 +192,11 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
   const rt::CycleRecord rec = cycle_.step_rt(k, st.params);
   if (external_robot_ != nullptr) {
     // The arm is real (here: the drives): the cell's camera sees it where the drives say.
+    if (io_.joints_read && io_.joints.drives_moved_on) {
+      // The drives moved on by their missing-setpoint reaction: setpoints are judged from there.
+      cell_.external_resume_rt(to_joint_vector(io_.joints.demand_position),
+                               to_joint_vector(io_.joints.demand_velocity));
+    }
     if (io_.joints_read && io_.joints_status == drivers::DriverStatus::kOk) {
       control::JointVector q;
       for (std::size_t j = 0; j < control::kJoints; ++j) {

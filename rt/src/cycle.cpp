@@ -179,6 +179,11 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
   } else {
     record.q_measured = limiter_.last();
   }
+  if (sample.drives_moved_on && record.robot_status != drivers::DriverStatus::kFault) {
+    // The drives ran periods without our setpoint (their own missing-setpoint reaction): the
+    // limiter continues from their state, so this setpoint is no jump for them.
+    limiter_.resume_rt(to_vector(sample.demand_position), to_vector(sample.demand_velocity));
+  }
 
   drivers::FrameInfo info;
   if (drivers_.camera.try_take_frame_rt(info) == drivers::DriverStatus::kOk) {

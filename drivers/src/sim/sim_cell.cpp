@@ -289,6 +289,12 @@ void SimCell::external_setpoint_rt(const control::JointVector& u) noexcept {
   setpoint_this_cycle_ = true;
 }
 
+void SimCell::external_resume_rt(const control::JointVector& q,
+                                 const control::JointVector& v) noexcept {
+  last_cmd_ = q;
+  last_cmd_velocity_ = v;
+}
+
 void SimCell::advance_rt() noexcept {
   if (external_) {
     // The drives follow the setpoints; when none was sent (a skipped slot, or the stop after a

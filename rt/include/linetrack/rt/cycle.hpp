@@ -116,7 +116,9 @@ class Cycle {
                 std::chrono::nanoseconds epoch = std::chrono::nanoseconds(0)) noexcept;
   /// The robot held its last setpoint for @p skipped_slots missed slots (overrun): the limiter
   /// restarts from rest there, and the plan resumes where it stopped instead of jumping ahead
-  /// by the missed steps (its epoch moves by the held time). RT-safe.
+  /// by the missed steps (its epoch moves by the held time). A robot that moved on by itself
+  /// meanwhile (JointSample::drives_moved_on) overrides the "rest" at the next step: the limiter
+  /// continues from the state it reports. RT-safe.
   void robot_held_rt(std::int64_t skipped_slots) noexcept;
 
   /// Stand still at the flange pose of joints @p q (e.g. before the test motion). RT-safe.
