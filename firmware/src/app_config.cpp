@@ -291,6 +291,14 @@ AppConfig read_schema(ConfigReader& r) {
         std::chrono::milliseconds(r.integer("robot.canopen.sdo_timeout_ms", 1, 60000, 200));
     m.boot_timeout =
         std::chrono::milliseconds(r.integer("robot.canopen.boot_timeout_ms", 1, 600000, 3000));
+    m.quick_stop_decel_rad_s2 =
+        r.number("robot.canopen.quick_stop_decel_rad_s2", {0.0, 1e4, true}, 8.0);
+    m.extrapolation_periods = static_cast<std::uint8_t>(
+        r.integer("robot.canopen.setpoint_loss.extrapolation_periods", 0, 255, 2));
+    m.inject_jump_at_cycle =
+        r.integer("robot.canopen.fault_injection.setpoint_jump_cycle", -1, 1000000000, -1);
+    m.inject_jump_rad =
+        r.number("robot.canopen.fault_injection.setpoint_jump_rad", {-1.0, 1.0}, 0.01);
   }
   const std::string fusion = r.string("control.fusion", std::string("newest"));
   if (fusion == "mean") {
@@ -523,6 +531,21 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
     if (c.canopen.master.heartbeat_timeout_ms <= c.canopen.master.heartbeat_ms) {
       r.inconsistent("robot.canopen.heartbeat_timeout_ms",
                      "must exceed robot.canopen.heartbeat_ms");
+    }
+    for (std::size_t j = 0; j < 6; ++j) {
+      const auto i = static_cast<Eigen::Index>(j);
+      // The drives' ramps (quick stop, fault, a lost setpoint) must be a motion the joint can
+      // make: above its acceleration limit the ramp itself would be the violation.
+      if (c.canopen.master.quick_stop_decel_rad_s2 > c.cycle.limits.acceleration_max[i]) {
+        r.inconsistent("robot.canopen.quick_stop_decel_rad_s2",
+                       "exceeds joint " + std::to_string(j + 1) +
+                           "'s acceleration limit robot.limits.acceleration_rad_s2[" +
+                           std::to_string(j) + "]");
+      }
+      // The defence in depth checks against the robot's own limits.
+      c.canopen.master.position_min[j] = c.cycle.limits.position_min[i];
+      c.canopen.master.position_max[j] = c.cycle.limits.position_max[i];
+      c.canopen.master.velocity_max[j] = c.cycle.limits.velocity_max[i];
     }
   }
   if (c.adapt.adaptation.rotation.min_equations > c.adapt.adaptation.rotation.window) {

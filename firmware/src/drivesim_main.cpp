@@ -63,6 +63,8 @@ int main(int argc, char** argv) {
       dc.initial_rad[j] = q0[static_cast<Eigen::Index>(j)];
     }
     dc.substeps = c.sim.substeps;
+    // The master configures 0x6085 at start-up; this is the drives' value until then.
+    dc.quick_stop_decel_rad_s2 = c.canopen.master.quick_stop_decel_rad_s2;
     for (std::size_t j = 0; j < 6; ++j) {
       dc.velocity_max[j] = c.sim.limits.velocity_max[static_cast<Eigen::Index>(j)];
       dc.acceleration_max[j] = c.sim.limits.acceleration_max[static_cast<Eigen::Index>(j)];
@@ -139,9 +141,13 @@ int main(int argc, char** argv) {
       }
       sim.poll(clock.now());
     }
+    // One line for the target checker (tests/target/check_target.py parses it).
     std::cerr << "linetrack-drivesim: " << sim.syncs() << " SYNCs, " << sim.held_periods()
-              << " periods without SYNC, " << sim.setpoint_violations()
-              << " setpoint limit violations, " << late_replies << " late replies (longest "
+              << " periods without SYNC, " << sim.missing_setpoints()
+              << " drive periods without a setpoint (" << sim.extrapolated() << " extrapolated, "
+              << sim.braked() << " braking), " << sim.setpoint_violations()
+              << " setpoint limit violations, " << sim.reaction_violations()
+              << " reaction limit violations, " << late_replies << " late replies (longest "
               << static_cast<double>(longest.count()) * 1e-6 << " ms after the SYNC);";
     for (std::size_t j = 0; j < 6; ++j) {
       std::cerr << " node " << int(dc.node_ids[j]) << " " << co::to_string(sim.state(j)) << ";";

@@ -256,8 +256,8 @@ int main(int argc, char** argv) {
         namespace co = linetrack::drivers::canopen;
         std::vector<linetrack::drivers::can::CanFilter> filters;
         for (const std::uint8_t n : config.canopen.master.node_ids) {
-          for (const std::uint32_t base :
-               {co::kTpdo1Base, co::kEmcyBase, co::kHeartbeatBase, co::kSdoTxBase}) {
+          for (const std::uint32_t base : {co::kTpdo1Base, co::kTpdo2Base, co::kEmcyBase,
+                                           co::kHeartbeatBase, co::kSdoTxBase}) {
             filters.push_back({base + n, 0x7FF});
           }
         }

@@ -210,6 +210,9 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
          << n.tpdo_missed << ", late " << n.tpdo_late << ", EMCY " << n.emcy << ", heartbeats "
          << n.heartbeats << "\n";
     }
+    os << "  drives moved on   " << c.drives_moved_on
+       << " cycles (after missed periods, continued from their state); setpoints late "
+       << c.setpoints_late << ", rejected " << c.setpoints_rejected << "\n";
     os << "  robot fault       " << (s.robot_fault.empty() ? "none" : s.robot_fault) << "\n";
   }
   if (s.camera) {
@@ -325,6 +328,9 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
                     {"fault", drivers::canopen::to_string(s.canopen->fault)},
                     {"fault_joint", s.canopen->fault_joint},
                     {"fault_text", s.robot_fault},
+                    {"drives_moved_on", s.canopen->drives_moved_on},
+                    {"setpoints_late", s.canopen->setpoints_late},
+                    {"setpoints_rejected", s.canopen->setpoints_rejected},
                     {"nodes", nodes}};
   }
   if (s.camera) {

@@ -145,7 +145,13 @@ void SimSession::push_record(const rt::CycleRecord& record) noexcept {
 control::JointVector SimSession::read_start() {
   drivers::JointSample s;
   drivers::RobotInterface& robot = external_robot_ != nullptr ? *external_robot_ : cell_.robot();
-  if (robot.read_joints_rt(s) != drivers::DriverStatus::kOk) {
+  // A few tries: one late reply (a drive, the bus, a stalled emulator) is no reason to give up
+  // before anything moved; a robot that never answers still is.
+  drivers::DriverStatus status = robot.read_joints_rt(s);
+  for (int attempt = 1; attempt < 5 && status == drivers::DriverStatus::kNoData; ++attempt) {
+    status = robot.read_joints_rt(s);
+  }
+  if (status != drivers::DriverStatus::kOk) {
     throw TaskError("robot interface gave no joint sample at start-up");
   }
   control::JointVector q;
@@ -192,8 +198,9 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
   const rt::CycleRecord rec = cycle_.step_rt(k, st.params);
   if (external_robot_ != nullptr) {
     // The arm is real (here: the drives): the cell's camera sees it where the drives say.
-    if (io_.joints_read && io_.joints.drives_moved_on) {
-      // The drives moved on by their missing-setpoint reaction: setpoints are judged from there.
+    if (io_.joints_read && (io_.joints.has_demand || io_.joints.drives_moved_on)) {
+      // The setpoint is judged from the drives' own setpoint state (after a missed slot: where
+      // their missing-setpoint reaction took them, or the last setpoint taken late).
       cell_.external_resume_rt(to_joint_vector(io_.joints.demand_position),
                                to_joint_vector(io_.joints.demand_velocity));
     }

@@ -40,6 +40,7 @@ Cycle::Cycle(const CycleSetup& setup, CycleDrivers drivers)
 
 void Cycle::robot_held_rt(std::int64_t skipped_slots) noexcept {
   limiter_.robot_held_rt();
+  robot_held_ = true;
   if (skipped_slots > 0) {
     step_offset_ += skipped_slots;
     epoch_ += skipped_slots * setup_.period;
@@ -179,11 +180,15 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
   } else {
     record.q_measured = limiter_.last();
   }
-  if (sample.drives_moved_on && record.robot_status != drivers::DriverStatus::kFault) {
-    // The drives ran periods without our setpoint (their own missing-setpoint reaction): the
-    // limiter continues from their state, so this setpoint is no jump for them.
+  if (record.robot_status != drivers::DriverStatus::kFault &&
+      (sample.drives_moved_on || (robot_held_ && sample.has_demand))) {
+    // The drives ran periods without our setpoint (their own missing-setpoint reaction), or we
+    // skipped slots and assumed they held (robot_held_rt) where they may have taken the last
+    // setpoint late instead: the limiter continues from the state they report, so this
+    // setpoint is no jump for them.
     limiter_.resume_rt(to_vector(sample.demand_position), to_vector(sample.demand_velocity));
   }
+  robot_held_ = false;
 
   drivers::FrameInfo info;
   if (drivers_.camera.try_take_frame_rt(info) == drivers::DriverStatus::kOk) {

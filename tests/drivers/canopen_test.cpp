@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <deque>
+#include <limits>
 #include <numbers>
 
 #include "linetrack/drivers/canopen/cia402_master.hpp"
@@ -24,13 +25,17 @@ class ManualClock final : public can::Clock {
 
 // Two endpoints on one bus: what the master sends reaches the simulator at once (its replies
 // queue up for the master); every frame is logged in bus order, like a capture.
+// The master's frames carry the receive stamp a kernel would give them (the test clock), so
+// the simulator's own period timer runs.
 struct Bus {
   struct Master final : can::CanBus {
     Bus* bus = nullptr;
-    bool send_rt(const CanFrame& f) noexcept override {
+    bool send_rt(const CanFrame& f_in) noexcept override {
       if (bus->down) {
         return false;
       }
+      CanFrame f = f_in;
+      f.stamp = bus->clock != nullptr ? bus->clock->t : std::chrono::nanoseconds(0);
       bus->log.push_back(f);
       if (bus->sim != nullptr) {
         bus->sim->handle(f);
@@ -64,6 +69,7 @@ struct Bus {
   Master master;
   Sim sim_end;
   DriveSimulator* sim = nullptr;
+  const ManualClock* clock = nullptr;
   std::deque<CanFrame> to_master;
   std::vector<CanFrame> log;
   bool down = false;
@@ -84,12 +90,18 @@ struct Rig {
     }
     sim = std::make_unique<DriveSimulator>(bus.sim_end, dc);
     bus.sim = sim.get();
+    bus.clock = &clock;
     mc.period = std::chrono::milliseconds(4);
     for (std::size_t j = 0; j < kJoints; ++j) {
       mc.counts_per_rev[j] = kCounts;
       mc.gear_ratio[j] = 1.0;
     }
     mc.missed_tpdo_limit = 3;
+    for (std::size_t j = 0; j < kJoints; ++j) {
+      mc.position_min[j] = -3.0;
+      mc.position_max[j] = 3.0;
+      mc.velocity_max[j] = 2.0;
+    }
     master = std::make_unique<Cia402Master>(bus.master, clock, mc);
   }
   // One cycle as the loop runs it: heartbeats due, read, then a setpoint.
@@ -99,6 +111,21 @@ struct Rig {
     const DriverStatus st = master->read_joints_rt(s);
     JointSetpoint sp;
     sp.position = q;
+    (void)master->send_setpoint_rt(sp);
+    clock.t += mc.period;
+    if (out != nullptr) {
+      *out = s;
+    }
+    return st;
+  }
+  // One cycle whose setpoint is computed from this cycle's sample, as the loop does.
+  template <typename F>
+  DriverStatus cycle_with(F&& setpoint_of, JointSample* out = nullptr) {
+    sim->poll(clock.t);
+    JointSample s;
+    const DriverStatus st = master->read_joints_rt(s);
+    JointSetpoint sp;
+    sp.position = setpoint_of(s);
     (void)master->send_setpoint_rt(sp);
     clock.t += mc.period;
     if (out != nullptr) {
@@ -131,9 +158,11 @@ TEST(Cia402Master, StartUpConfiguresEveryNodeAndEnablesAtTheActualPosition) {
       key(0x1017, 0), key(0x6060, 0), key(0x60C2, 1), key(0x60C2, 2), key(0x1400, 1),
       key(0x1600, 0), key(0x1600, 1), key(0x1600, 2), key(0x1600, 0), key(0x1400, 2),
       key(0x1400, 1), key(0x1800, 1), key(0x1A00, 0), key(0x1A00, 1), key(0x1A00, 2),
-      key(0x1A00, 0), key(0x1800, 2), key(0x1800, 1), key(0x6041, 0), key(0x6064, 0),
-      key(0x607A, 0), key(0x6040, 0), key(0x6041, 0), key(0x6040, 0), key(0x6041, 0),
-      key(0x6040, 0), key(0x6041, 0)};
+      key(0x1A00, 0), key(0x1800, 2), key(0x1800, 1), key(0x1801, 1), key(0x1A01, 0),
+      key(0x1A01, 1), key(0x1A01, 2), key(0x1A01, 0), key(0x1801, 2), key(0x1801, 1),
+      key(0x605A, 0), key(0x605E, 0), key(0x6085, 0), key(0x2070, 0), key(0x6041, 0),
+      key(0x6064, 0), key(0x607A, 0), key(0x6040, 0), key(0x6041, 0), key(0x6040, 0),
+      key(0x6041, 0), key(0x6040, 0), key(0x6041, 0)};
   for (std::size_t j = 0; j < kJoints; ++j) {
     EXPECT_EQ(r.sim->state(j), DriveState::kOperationEnabled) << "joint " << j;
     EXPECT_EQ(r.sim->nmt(j), NmtState::kOperational);
@@ -149,9 +178,9 @@ TEST(Cia402Master, StartUpConfiguresEveryNodeAndEnablesAtTheActualPosition) {
   }
 }
 
-// Per cycle on the bus: one SYNC, then the six TPDOs, then the six RPDOs, before the next SYNC;
-// and the drives follow the commanded trajectory.
-TEST(Cia402Master, EachCycleIsSyncSixTpdosSixRpdosAndTheDrivesFollow) {
+// Per cycle on the bus: one SYNC, then each node's two TPDOs, then the six RPDOs, before the
+// next SYNC; and the drives follow the commanded trajectory.
+TEST(Cia402Master, EachCycleIsSyncTwelveTpdosSixRpdosAndTheDrivesFollow) {
   Rig r;
   r.master->start();
   const std::size_t first = r.bus.log.size();
@@ -186,16 +215,20 @@ TEST(Cia402Master, EachCycleIsSyncSixTpdosSixRpdosAndTheDrivesFollow) {
       }
       ids.push_back(id);
     }
-    ASSERT_EQ(ids.size(), 13U) << "cycle " << cycles;
+    ASSERT_EQ(ids.size(), 19U) << "cycle " << cycles;
     EXPECT_EQ(ids[0], kSync);
     for (std::size_t n = 0; n < 6; ++n) {
-      EXPECT_EQ(ids[1 + n], kTpdo1Base + 1 + n);
-      EXPECT_EQ(ids[7 + n], kRpdo1Base + 1 + n);
+      EXPECT_EQ(ids[1 + 2 * n], kTpdo1Base + 1 + n);
+      EXPECT_EQ(ids[2 + 2 * n], kTpdo2Base + 1 + n);
+      EXPECT_EQ(ids[13 + n], kRpdo1Base + 1 + n);
     }
     ++cycles;
   }
   EXPECT_EQ(cycles, 500);
+  EXPECT_EQ(r.sim->setpoint_violations(), 0U);
+  EXPECT_EQ(r.sim->missing_setpoints(), 0U);
   const MasterStats st = r.master->stats();
+  EXPECT_EQ(st.drives_moved_on, 0U);
   for (const NodeStats& n : st.node) {
     EXPECT_EQ(n.tpdo_missed, 0U);
     EXPECT_EQ(n.tpdo_received, 500U);
@@ -354,6 +387,238 @@ TEST(Cia402Master, StartUpErrorsNameTheNodeObjectAndAbortCode) {
       EXPECT_THAT(e.what(), HasSubstr("9"));
     }
   }
+}
+
+// The last target RPDO sent to node @p node: controlword and target counts.
+std::pair<std::uint16_t, std::int32_t> last_rpdo(const Bus& bus, std::uint8_t node) {
+  for (auto it = bus.log.rbegin(); it != bus.log.rend(); ++it) {
+    if (it->id == kRpdo1Base + node) {
+      return {get_u16(*it, 0), static_cast<std::int32_t>(get_u32(*it, 2))};
+    }
+  }
+  return {0, 0};
+}
+
+// Defence in depth: what the loop should never produce is never turned into a position.
+TEST(Cia402Master, ANonFiniteOutOfRangeOrTooFastSetpointIsRefusedTheLastTargetHeld) {
+  struct Case {
+    const char* name;
+    double value;
+    SetpointRejection why;
+  };
+  for (const Case& c :
+       {Case{"NaN", std::nan(""), SetpointRejection::kNotFinite},
+        Case{"inf", std::numeric_limits<double>::infinity(), SetpointRejection::kNotFinite},
+        Case{"out of range", 3.5, SetpointRejection::kOutOfRange},
+        Case{"huge jump", 0.5, SetpointRejection::kTooFast}}) {
+    SCOPED_TRACE(c.name);
+    Rig r;
+    r.master->start();
+    // Moving at 0.5 rad/s on joint 3 (reached at 10 rad/s^2) when the bad setpoint comes.
+    JointArray q = r.start_position();
+    double speed = 0.0;
+    for (int k = 0; k < 100; ++k) {
+      speed = std::min(0.5, speed + 10.0 * 0.004);
+      q[2] += 0.004 * speed;
+      ASSERT_EQ(r.cycle(q), DriverStatus::kOk);
+    }
+    const auto [cw_before, held] = last_rpdo(r.bus, 3);
+    ASSERT_EQ(cw_before, kCwEnableOperation);
+    JointSample s;
+    ASSERT_EQ(r.master->read_joints_rt(s), DriverStatus::kOk);
+    JointSetpoint bad;
+    bad.position = q;
+    bad.position[2] = c.value;
+    EXPECT_EQ(r.master->send_setpoint_rt(bad), DriverStatus::kFault);
+    r.clock.t += r.mc.period;
+    const auto [cw, target] = last_rpdo(r.bus, 3);
+    EXPECT_EQ(target, held) << "the last target, not a position made of " << c.value;
+    EXPECT_EQ(cw, kCwQuickStop);
+    const MasterStats st = r.master->stats();
+    EXPECT_EQ(st.fault, MasterFault::kSetpointRejected);
+    EXPECT_EQ(st.setpoints_rejected, 1U);
+    EXPECT_EQ(st.rejection, c.why);
+    EXPECT_EQ(st.rejected_joint, 2);
+    EXPECT_THAT(r.master->fault_text(), HasSubstr("node 3 (joint 3)"));
+    EXPECT_THAT(r.master->fault_text(), HasSubstr(to_string(c.why)));
+    // The drives brake on their ramp from their own setpoint: nothing jumps.
+    for (int k = 0; k < 100; ++k) {
+      (void)r.cycle(q);
+    }
+    EXPECT_EQ(r.sim->state(2), DriveState::kQuickStopActive);
+    EXPECT_NEAR(r.sim->velocity_rad_s(2), 0.0, 1e-3);
+    EXPECT_EQ(r.sim->setpoint_violations(), 0U);
+    EXPECT_EQ(r.sim->reaction_violations(), 0U);
+  }
+}
+
+// A loop that resumes the way the real one does (rt::Cycle): from the drives' state when they
+// moved on, else from its own last setpoint, with a constant commanded velocity @p v.
+struct Follower {
+  JointArray q{};
+  JointArray v{};
+  bool ignore = false;  // the bug: the plan goes on from its own last setpoint
+  JointArray next(const JointSample& s, double period_s) {
+    if (s.drives_moved_on && !ignore) {
+      q = s.demand_position;
+      v = s.demand_velocity;
+    }
+    for (std::size_t j = 0; j < kJoints; ++j) {
+      q[j] += v[j] * period_s;
+    }
+    return q;
+  }
+  auto step(double period_s) {
+    return [this, period_s](const JointSample& s) { return next(s, period_s); };
+  }
+};
+
+// Missed slots (the loop stalled): the drives extrapolate 0x2070 periods, then brake on 0x6085,
+// never hold a moving target; the master reports where they went and a loop that continues
+// from there breaks no limit.
+struct StallRun {
+  Rig r;
+  Follower loop;
+  JointSample s;
+  explicit StallRun(bool ignore) {
+    r.mc.extrapolation_periods = 2;
+    r.mc.quick_stop_decel_rad_s2 = 8.0;
+    r.master = std::make_unique<Cia402Master>(r.bus.master, r.clock, r.mc);
+    r.master->start();
+    loop.q = r.start_position();
+    loop.ignore = ignore;
+    for (int k = 0; k < 60; ++k) {  // accelerate joint 2 to 0.4 rad/s at 10 rad/s^2
+      loop.v[1] = std::min(0.4, loop.v[1] + 10.0 * 0.004);
+      EXPECT_EQ(r.cycle_with(loop.step(0.004), &s), DriverStatus::kOk);
+    }
+    EXPECT_EQ(r.sim->missing_setpoints(), 0U);
+  }
+  void stall(int slots, int cycles_after) {
+    r.clock.t += slots * r.mc.period;
+    for (int k = 0; k < cycles_after; ++k) {
+      (void)r.cycle_with(loop.step(0.004), &s);
+      if (k == 0) {
+        first = s;
+      }
+    }
+  }
+  JointSample first;
+};
+
+TEST(Cia402Master, MissedPeriodsAreExtrapolatedThenBrakedAndTheLoopContinuesFromThere) {
+  StallRun run(false);
+  const double before = run.r.sim->position_rad(1);
+  run.stall(6, 1);
+  EXPECT_TRUE(run.first.drives_moved_on);
+  // 6 periods on the drive's own timer and the SYNC's period: the first takes the last
+  // setpoint, the other 6 have none (2 extrapolated, 4 braking joint 2 from 0.4 rad/s).
+  EXPECT_EQ(run.r.sim->held_periods(), 6U);
+  EXPECT_EQ(run.r.sim->missing_setpoints(), 6U * kJoints);
+  EXPECT_EQ(run.r.sim->extrapolated(), 2U * kJoints);
+  EXPECT_EQ(run.r.sim->braked(), 4U);
+  EXPECT_NEAR(run.first.demand_velocity[1], 0.4 - 4 * 8.0 * 0.004, 1e-4);
+  EXPECT_GT(run.r.sim->position_rad(1), before + 0.004);  // moved on, no stop
+  run.stall(0, 60);
+  EXPECT_EQ(run.r.master->stats().drives_moved_on, 1U);
+  EXPECT_FALSE(run.s.drives_moved_on);  // the drives follow the loop again
+  EXPECT_EQ(run.r.sim->setpoint_violations(), 0U);
+  EXPECT_EQ(run.r.sim->reaction_violations(), 0U);
+  EXPECT_FALSE(run.r.master->faulted());
+}
+
+// A loop that ignored where the drives went and went on from its own last setpoint would make
+// them jump: the drives' check finds a small one, the master's defence refuses a large one.
+TEST(Cia402Master, ALoopThatIgnoresWhereTheDrivesWentIsFound) {
+  {
+    StallRun run(true);
+    run.stall(1, 20);  // one extrapolated period: the plan's setpoint is a period behind
+    EXPECT_GT(run.r.sim->setpoint_violations(), 0U) << "a jump the drives' check must find";
+    EXPECT_EQ(run.r.sim->reaction_violations(), 0U);
+    EXPECT_FALSE(run.r.master->faulted());
+  }
+  {
+    StallRun run(true);
+    run.stall(15, 20);  // ~0.012 rad behind: faster than 2 rad/s back
+    EXPECT_EQ(run.r.master->stats().fault, MasterFault::kSetpointRejected);
+    EXPECT_EQ(run.r.master->stats().rejection, SetpointRejection::kTooFast);
+    EXPECT_EQ(run.r.sim->setpoint_violations(), 0U);
+    EXPECT_EQ(run.r.sim->reaction_violations(), 0U);
+  }
+}
+
+// The old behaviour, holding a moving target for a missed period, is what the drives' check
+// finds: without extrapolation and with a ramp steeper than the joint can follow, a missed
+// period is a violation of the reaction itself (the reaction is judged too).
+TEST(Cia402Master, AReactionOutsideTheLimitsIsCountedAsTheDrivesOwn) {
+  Rig r;
+  r.mc.extrapolation_periods = 0;
+  r.mc.quick_stop_decel_rad_s2 = 1000.0;  // a hold, practically
+  r.master = std::make_unique<Cia402Master>(r.bus.master, r.clock, r.mc);
+  r.master->start();
+  Follower loop;
+  loop.q = r.start_position();
+  JointSample s;
+  for (int k = 0; k < 60; ++k) {
+    loop.v[1] = std::min(0.4, loop.v[1] + 10.0 * 0.004);
+    ASSERT_EQ(r.cycle_with(loop.step(0.004), &s), DriverStatus::kOk);
+  }
+  r.clock.t += 2 * r.mc.period;
+  for (int k = 0; k < 20; ++k) {
+    ASSERT_EQ(r.cycle_with(loop.step(0.004), &s), DriverStatus::kOk);
+  }
+  EXPECT_GT(r.sim->reaction_violations(), 0U);
+  EXPECT_EQ(r.sim->setpoint_violations(), 0U)  // the loop continued from where they stopped
+      << ::testing::PrintToString(r.sim->violation_log());
+}
+
+// A setpoint the cycle could only send after the next period began would be applied a period
+// late (a jump): it is not sent, the drives' reaction covers the period, and the next cycle
+// continues from where it took them.
+TEST(Cia402Master, ASetpointTooLateForItsPeriodIsNotSent) {
+  Rig r;
+  r.master->start();
+  Follower loop;
+  loop.q = r.start_position();
+  JointSample s;
+  for (int k = 0; k < 20; ++k) {  // joint 4 to 0.3 rad/s at 10 rad/s^2
+    loop.v[3] = std::min(0.3, loop.v[3] + 10.0 * 0.004);
+    ASSERT_EQ(r.cycle_with(loop.step(0.004), &s), DriverStatus::kOk);
+  }
+  // This cycle overran: the setpoint is ready only after the next slot.
+  ASSERT_EQ(r.master->read_joints_rt(s), DriverStatus::kOk);
+  r.clock.t += r.mc.period + std::chrono::microseconds(100);
+  (void)loop.next(s, 0.004);
+  JointSetpoint sp;
+  sp.position = loop.q;
+  const std::size_t frames = r.bus.log.size();
+  EXPECT_EQ(r.master->send_setpoint_rt(sp), DriverStatus::kNoData);
+  EXPECT_EQ(r.bus.log.size(), frames) << "no RPDO went out";
+  EXPECT_EQ(r.master->stats().setpoints_late, 1U);
+  r.clock.t = r.clock.t - std::chrono::microseconds(100) + r.mc.period;  // the next free slot
+  for (int k = 0; k < 30; ++k) {
+    ASSERT_EQ(r.cycle_with(loop.step(0.004), &s), DriverStatus::kOk);
+    if (k == 0) {
+      EXPECT_TRUE(s.drives_moved_on);
+    }
+  }
+  EXPECT_EQ(r.sim->setpoint_violations(), 0U) << ::testing::PrintToString(r.sim->violation_log());
+  EXPECT_EQ(r.sim->reaction_violations(), 0U);
+  EXPECT_FALSE(r.master->faulted());
+}
+
+// Fault injection for the target stage's own test: one target goes out off by the set amount,
+// past every check, and the drives' check finds it.
+TEST(Cia402Master, TheInjectedSetpointJumpReachesTheDrivesAndTheirCheckFindsIt) {
+  Rig r;
+  r.mc.inject_jump_at_cycle = 20;
+  r.mc.inject_jump_rad = 0.005;  // 1.25 rad/s in one period: below the velocity limit
+  r.master = std::make_unique<Cia402Master>(r.bus.master, r.clock, r.mc);
+  r.master->start();
+  for (int k = 0; k < 40; ++k) {
+    ASSERT_EQ(r.cycle(r.start_position()), DriverStatus::kOk);
+  }
+  EXPECT_GT(r.sim->setpoint_violations(), 0U);
+  EXPECT_EQ(r.sim->reaction_violations(), 0U);
 }
 
 }  // namespace

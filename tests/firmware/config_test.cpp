@@ -218,11 +218,23 @@ TEST_F(ConfigTest, CanopenRobotInterfaceKeysAndRefusals) {
               HasSubstr("robot.canopen.node_ids"));
   EXPECT_THAT(error_of(p, {"robot.interface=canopen", "robot.canopen.heartbeat_timeout_ms=40"}),
               HasSubstr("must exceed robot.canopen.heartbeat_ms"));
+  // A drive ramp steeper than a joint can follow would itself break the limits.
+  EXPECT_THAT(error_of(p, {"robot.interface=canopen", "robot.canopen.quick_stop_decel_rad_s2=30"}),
+              HasSubstr("robot.canopen.quick_stop_decel_rad_s2"));
+  EXPECT_THAT(error_of(p, {"robot.interface=canopen",
+                           "robot.canopen.setpoint_loss.extrapolation_periods=300"}),
+              HasSubstr("robot.canopen.setpoint_loss.extrapolation_periods"));
   const AppConfig c = load_app_config(
       p, {"robot.interface=canopen", "robot.canopen.gear_ratio=[100, 100, 80, 50, 50, 50]"});
   EXPECT_EQ(c.robot_interface, RobotInterfaceKind::kCanopen);
   EXPECT_EQ(c.canopen.master.gear_ratio[2], 80.0);
   EXPECT_EQ(c.canopen.master.period, c.cycle.period);
+  EXPECT_EQ(c.canopen.master.extrapolation_periods, 2);
+  EXPECT_EQ(c.canopen.master.quick_stop_decel_rad_s2, 8.0);
+  EXPECT_EQ(c.canopen.master.inject_jump_at_cycle, -1);  // fault injection off by default
+  // The defence in depth checks against the robot's own limits.
+  EXPECT_EQ(c.canopen.master.velocity_max[5], c.cycle.limits.velocity_max[5]);
+  EXPECT_EQ(c.canopen.master.position_min[0], c.cycle.limits.position_min[0]);
   const std::string err = (dir_ / "err.txt").string();
   auto run = [&](const std::string& args) {
     const int status = std::system(

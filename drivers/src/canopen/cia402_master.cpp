@@ -31,6 +31,22 @@ const char* to_string(MasterFault f) noexcept {
       return "send failed";
     case MasterFault::kDriveLeftOperation:
       return "drive left operation enabled";
+    case MasterFault::kSetpointRejected:
+      return "setpoint rejected";
+  }
+  return "?";
+}
+
+const char* to_string(SetpointRejection r) noexcept {
+  switch (r) {
+    case SetpointRejection::kNone:
+      return "none";
+    case SetpointRejection::kNotFinite:
+      return "not finite";
+    case SetpointRejection::kOutOfRange:
+      return "outside the joint's position limits";
+    case SetpointRejection::kTooFast:
+      return "a step faster than the joint's velocity limit";
   }
   return "?";
 }
@@ -55,9 +71,7 @@ double Cia402Master::to_rad(std::size_t j, std::int32_t counts) const noexcept {
 std::int32_t Cia402Master::to_counts(std::size_t j, double rad) const noexcept {
   const double c =
       rad / (2.0 * std::numbers::pi) * config_.counts_per_rev[j] * config_.gear_ratio[j];
-  if (!std::isfinite(c)) {
-    return 0;
-  }
+  // Callers check first (send_setpoint_rt's defence); never a position from a non-number.
   return static_cast<std::int32_t>(std::llround(std::clamp(c, -2147483648.0, 2147483647.0)));
 }
 
@@ -174,6 +188,28 @@ void Cia402Master::start() {
     sdo(n, true, 0x1A00, 0, 2, 1);
     sdo(n, true, 0x1800, 2, 1, 1);
     sdo(n, true, 0x1800, 1, kTpdo1Base + n, 4);
+    // TPDO2: position demand + velocity demand, on every SYNC: where the drive's own setpoint
+    // generator is (it differs from the last target after the drive ran its missing-setpoint
+    // reaction).
+    sdo(n, true, 0x1801, 1, 0x80000000U | (kTpdo2Base + n), 4);
+    sdo(n, true, 0x1A01, 0, 0, 1);
+    sdo(n, true, 0x1A01, 1, 0x60620020, 4);
+    sdo(n, true, 0x1A01, 2, 0x606B0020, 4);
+    sdo(n, true, 0x1A01, 0, 2, 1);
+    sdo(n, true, 0x1801, 2, 1, 1);
+    sdo(n, true, 0x1801, 1, kTpdo2Base + n, 4);
+    // The reactions: quick stop brakes on the quick-stop ramp and stays there, a fault brakes
+    // on the same ramp; a missing setpoint is extrapolated, then braked on that ramp.
+    const double counts_per_rad =
+        config_.counts_per_rev[j] * config_.gear_ratio[j] / (2.0 * std::numbers::pi);
+    sdo(n, true, kQuickStopOption, 0, static_cast<std::uint16_t>(kQuickStopRampStay), 2);
+    sdo(n, true, kFaultReactionOption, 0, static_cast<std::uint16_t>(kFaultReactionQuickStopRamp),
+        2);
+    sdo(n, true, kQuickStopDecel, 0,
+        static_cast<std::uint32_t>(
+            std::llround(std::min(config_.quick_stop_decel_rad_s2 * counts_per_rad, 4294967295.0))),
+        4);
+    sdo(n, true, kSetpointLossExtrapolation, 0, config_.extrapolation_periods, 1);
   }
   if (!bus_.send_rt(nmt_frame(NmtCommand::kStart, 0))) {
     throw CanopenError("CANopen: cannot send NMT start (interface down?)");
@@ -189,6 +225,9 @@ void Cia402Master::start() {
     // The actual position becomes the target before the drive is enabled: nothing jumps.
     position_[j] = static_cast<std::int32_t>(sdo(n, false, kPositionActual, 0, 0, 0));
     target_[j] = position_[j];
+    demand_[j] = target_[j];
+    demand_vel_[j] = 0;
+    expected_vel_[j] = 0.0;
     sdo(n, true, kTargetPosition, 0, static_cast<std::uint32_t>(target_[j]), 4);
     for (const auto& [cw, want] : {std::pair{kCwShutdown, DriveState::kReadyToSwitchOn},
                                    std::pair{kCwSwitchOn, DriveState::kSwitchedOn},
@@ -253,6 +292,20 @@ void Cia402Master::handle_rt(const CanFrame& f, bool in_window) noexcept {
     ++n.tpdo_received;
     return;
   }
+  if (int j = joint_of(f.id, kTpdo2Base); j >= 0) {
+    if (f.dlc != 8) {
+      ++stats_.bad_frames;
+      return;
+    }
+    if (!in_window) {
+      ++stats_.node[static_cast<std::size_t>(j)].tpdo_late;
+      return;
+    }
+    demand_[static_cast<std::size_t>(j)] = static_cast<std::int32_t>(get_u32(f, 0));
+    demand_vel_[static_cast<std::size_t>(j)] = static_cast<std::int32_t>(get_u32(f, 4));
+    got_demand_[static_cast<std::size_t>(j)] = true;
+    return;
+  }
   if (int j = joint_of(f.id, kHeartbeatBase); j >= 0) {
     if (f.dlc != 1) {
       ++stats_.bad_frames;
@@ -291,7 +344,9 @@ DriverStatus Cia402Master::read_joints_rt(JointSample& sample) noexcept {
     handle_rt(f, false);
   }
   got_.fill(false);
+  got_demand_.fill(false);
   const auto sync_time = clock_.now();
+  sync_time_ = sync_time;
   if (!bus_.send_rt(sync_frame())) {
     raise_rt(bus_.link_down() ? MasterFault::kBusOff : MasterFault::kSendFailed, -1);
   }
@@ -299,7 +354,11 @@ DriverStatus Cia402Master::read_joints_rt(JointSample& sample) noexcept {
       sync_time +
       std::chrono::nanoseconds(static_cast<std::int64_t>(
           config_.tpdo_deadline_fraction * static_cast<double>(config_.period.count())));
-  while (!std::all_of(got_.begin(), got_.end(), [](bool b) { return b; })) {
+  auto all_in = [this] {
+    return std::all_of(got_.begin(), got_.end(), [](bool b) { return b; }) &&
+           std::all_of(got_demand_.begin(), got_demand_.end(), [](bool b) { return b; });
+  };
+  while (!all_in()) {
     const auto left = deadline - clock_.now();
     if (left.count() <= 0 || !bus_.receive_rt(f, left)) {
       // Deadline passed. The loop itself may have been delayed past it (preempted): frames
@@ -316,7 +375,7 @@ DriverStatus Cia402Master::read_joints_rt(JointSample& sample) noexcept {
   const auto now = clock_.now();
   for (std::size_t j = 0; j < kJoints; ++j) {
     auto& n = stats_.node[j];
-    if (got_[j]) {
+    if (got_[j] && got_demand_[j]) {
       n.missed_in_a_row = 0;
       const DriveState s = drive_state(n.statusword);
       if (s != DriveState::kOperationEnabled && !quick_stop_sent_) {
@@ -340,6 +399,28 @@ DriverStatus Cia402Master::read_joints_rt(JointSample& sample) noexcept {
   for (std::size_t j = 0; j < kJoints; ++j) {
     sample.position[j] = to_rad(j, position_[j]);
   }
+  // A drive whose setpoint generator is not at the last target we sent, or not at the velocity
+  // that target implied, ran periods without our setpoint (its missing-setpoint reaction): the
+  // loop continues from where it is. The position is exact in counts (a drive that took our
+  // target reports it unchanged), the velocity within one count per period (the drive's demand
+  // before our target was reported rounded to counts). After a fault the drives brake on their
+  // own and our targets are held: nothing to continue.
+  sample.drives_moved_on = false;
+  if (!faulted() && !quick_stop_sent_) {
+    const double tolerance = 1e9 / static_cast<double>(config_.period.count()) + 2.0;
+    for (std::size_t j = 0; j < kJoints; ++j) {
+      const bool moved = demand_[j] != target_[j] || std::abs(static_cast<double>(demand_vel_[j]) -
+                                                              expected_vel_[j]) > tolerance;
+      sample.drives_moved_on = sample.drives_moved_on || (got_demand_[j] && moved);
+    }
+  }
+  if (sample.drives_moved_on) {
+    ++stats_.drives_moved_on;
+    for (std::size_t j = 0; j < kJoints; ++j) {
+      sample.demand_position[j] = to_rad(j, got_demand_[j] ? demand_[j] : target_[j]);
+      sample.demand_velocity[j] = got_demand_[j] ? to_rad(j, demand_vel_[j]) : 0.0;
+    }
+  }
   if (faulted()) {
     return DriverStatus::kFault;
   }
@@ -351,11 +432,34 @@ DriverStatus Cia402Master::send_setpoint_rt(const JointSetpoint& setpoint) noexc
   if (!started_) {
     return DriverStatus::kNoData;
   }
-  const bool fault = faulted();
-  for (std::size_t j = 0; j < kJoints; ++j) {
-    if (!fault) {
-      target_[j] = to_counts(j, setpoint.position[j]);
+  if (!faulted()) {
+    if (clock_.now() - sync_time_ >= config_.period) {
+      // The next period has begun: the drives would apply this setpoint a period late (a
+      // jump). Their missing-setpoint reaction covers this period; the next cycle continues
+      // from where it takes them (TPDO2).
+      ++stats_.setpoints_late;
+      return DriverStatus::kNoData;
     }
+    check_setpoint_rt(setpoint);
+  }
+  const bool fault = faulted();
+  std::array<std::int32_t, kJoints> next = target_;
+  if (!fault) {
+    for (std::size_t j = 0; j < kJoints; ++j) {
+      next[j] = to_counts(j, setpoint.position[j]);
+    }
+    if (static_cast<std::int64_t>(stats_.cycles) == config_.inject_jump_at_cycle) {
+      next[0] += to_counts(0, config_.inject_jump_rad);  // fault injection: past every check
+    }
+    const double period_s = static_cast<double>(config_.period.count()) * 1e-9;
+    for (std::size_t j = 0; j < kJoints; ++j) {
+      // The velocity demand the drive will report once it took this target.
+      const std::int32_t from = got_demand_[j] ? demand_[j] : target_[j];
+      expected_vel_[j] = static_cast<double>(next[j] - from) / period_s;
+    }
+    target_ = next;
+  }
+  for (std::size_t j = 0; j < kJoints; ++j) {
     CanFrame f;
     f.id = kRpdo1Base + config_.node_ids[j];
     f.dlc = 6;
@@ -371,6 +475,37 @@ DriverStatus Cia402Master::send_setpoint_rt(const JointSetpoint& setpoint) noexc
   }
   quick_stop_sent_ = quick_stop_sent_ || fault;
   return faulted() ? DriverStatus::kFault : DriverStatus::kOk;
+}
+
+void Cia402Master::check_setpoint_rt(const JointSetpoint& setpoint) noexcept {
+  const double period_s = static_cast<double>(config_.period.count()) * 1e-9;
+  for (std::size_t j = 0; j < kJoints; ++j) {
+    const double q = setpoint.position[j];
+    SetpointRejection why = SetpointRejection::kNone;
+    if (!std::isfinite(q)) {
+      why = SetpointRejection::kNotFinite;
+    } else if (q < config_.position_min[j] || q > config_.position_max[j]) {
+      why = SetpointRejection::kOutOfRange;
+    } else {
+      // From where the drive's setpoint generator is this period (the last target, or where
+      // its missing-setpoint reaction took it); one count of rounding each side.
+      const double from = to_rad(j, got_demand_[j] ? demand_[j] : target_[j]);
+      const double count = to_rad(j, 1);
+      if (std::abs(q - from) > config_.velocity_max[j] * period_s * (1.0 + 1e-6) + 2.0 * count) {
+        why = SetpointRejection::kTooFast;
+      }
+    }
+    if (why != SetpointRejection::kNone) {
+      if (stats_.setpoints_rejected++ == 0) {
+        stats_.rejection = why;
+        stats_.rejected_joint = static_cast<int>(j);
+        stats_.rejected_value = q;
+      }
+      // The last target stays (never a position made of this); quick stop goes out with it.
+      raise_rt(MasterFault::kSetpointRejected, static_cast<int>(j));
+      return;
+    }
+  }
 }
 
 std::string Cia402Master::fault_text() const {
@@ -390,6 +525,9 @@ std::string Cia402Master::fault_text() const {
       os << ": " << stats_.fault_missed_in_a_row << " cycles in a row";
     } else if (stats_.fault == MasterFault::kDriveLeftOperation) {
       os << ": state '" << to_string(drive_state(n.statusword)) << "'";
+    } else if (stats_.fault == MasterFault::kSetpointRejected) {
+      os << ": " << to_string(stats_.rejection) << " (" << stats_.rejected_value
+         << " rad), the last target held";
     }
   }
   os << "; quick stop sent to all drives";

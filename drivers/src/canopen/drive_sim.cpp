@@ -27,12 +27,17 @@ struct DriveSimulator::Node {
   DriveState drive = DriveState::kSwitchOnDisabled;
   std::map<std::uint32_t, Entry> od;
   sim::JointDynamics dynamics;
-  std::int32_t latched_target = 0;  ///< from the last RPDO, taken at the next SYNC
+  std::int32_t latched_target = 0;  ///< from the last RPDO, taken at the next period
   bool have_rpdo = false;
+  /// A setpoint came (RPDO, or the target at enable) that no period has taken yet.
+  bool fresh = false;
+  std::chrono::nanoseconds rpdo_stamp{0};  ///< its kernel receive stamp (0: unknown)
+  std::uint32_t missing = 0;               ///< periods in a row without a fresh setpoint
+  bool following = false;                  ///< this period follows the master (statusword bit 12)
   double hold_rad = 0.0;
   double qs_velocity = 0.0;
-  double last_setpoint = 0.0;  ///< the setpoint of the previous period, for the limit check
-  double last_velocity = 0.0;
+  double last_setpoint = 0.0;  ///< the setpoint generator: this period's position demand
+  double last_velocity = 0.0;  ///< and its velocity demand
   bool checked = false;
   bool fault_ramp = false;  ///< in fault after operation: ramping down, then holding
   std::chrono::nanoseconds next_heartbeat{0};
@@ -79,6 +84,20 @@ struct DriveSimulator::Node {
     od[key(0x1A00, 0)] = {0, 1, false};
     od[key(0x1A00, 1)] = {0, 4, false};
     od[key(0x1A00, 2)] = {0, 4, false};
+    od[key(0x1801, 1)] = {0x80000000U | (kTpdo2Base + id), 4, false};
+    od[key(0x1801, 2)] = {0xFF, 1, false};
+    od[key(0x1A01, 0)] = {0, 1, false};
+    od[key(0x1A01, 1)] = {0, 4, false};
+    od[key(0x1A01, 2)] = {0, 4, false};
+    // Reactions, at the defaults of a drive out of the box: quick stop to "switch on disabled"
+    // (the master sets 6: this simulator implements only that), no extrapolation.
+    od[key(kQuickStopOption, 0)] = {2, 2, false};
+    od[key(kFaultReactionOption, 0)] = {2, 2, false};
+    od[key(kQuickStopDecel, 0)] = {
+        static_cast<std::uint32_t>(std::llround(default_decel_rad_s2 * counts_per_rad)), 4, false};
+    od[key(kSetpointLossExtrapolation, 0)] = {0, 1, false};
+    od[key(kPositionDemand, 0)] = {0, 4, true};
+    od[key(kVelocityDemand, 0)] = {0, 4, true};
     od[key(kControlword, 0)] = {0, 2, false};
     od[key(kStatusword, 0)] = {0, 2, true};
     od[key(kPositionActual, 0)] = {0, 4, true};
@@ -87,6 +106,16 @@ struct DriveSimulator::Node {
   [[nodiscard]] std::int32_t actual_counts() const {
     return static_cast<std::int32_t>(std::llround(dynamics.position() * counts_per_rad));
   }
+  [[nodiscard]] double decel_rad_s2() const {
+    return static_cast<double>(od.at(key(kQuickStopDecel, 0)).value) / counts_per_rad;
+  }
+  [[nodiscard]] std::uint32_t extrapolation_periods() const {
+    return od.at(key(kSetpointLossExtrapolation, 0)).value;
+  }
+  [[nodiscard]] bool tpdo_on(std::uint16_t comm, std::uint16_t map, std::uint32_t entries) const {
+    return (od.at(key(comm, 1)).value & 0x80000000U) == 0 && od.at(key(map, 0)).value == entries;
+  }
+  double default_decel_rad_s2 = 8.0;
   void controlword(std::uint16_t cw) {
     od[key(kControlword, 0)].value = cw;
     if (drive == DriveState::kFault) {
@@ -130,6 +159,9 @@ struct DriveSimulator::Node {
       if (drive != DriveState::kOperationEnabled) {
         latched_target = static_cast<std::int32_t>(od[key(kTargetPosition, 0)].value);
         have_rpdo = true;
+        fresh = true;
+        rpdo_stamp = std::chrono::nanoseconds(0);
+        missing = 0;
       }
       drive = DriveState::kOperationEnabled;
     }
@@ -147,6 +179,7 @@ DriveSimulator::DriveSimulator(can::CanBus& bus, const DriveSimConfig& config)
     n->joint = j;
     n->counts_per_rad =
         config_.counts_per_rev[j] * config_.gear_ratio[j] / (2.0 * std::numbers::pi);
+    n->default_decel_rad_s2 = config_.quick_stop_decel_rad_s2;
     n->dynamics.reset(config_.initial_rad[j]);
     n->hold_rad = config_.initial_rad[j];
     n->reset_od();
@@ -182,20 +215,62 @@ void DriveSimulator::poll(std::chrono::nanoseconds now) {
   }
 }
 
-void DriveSimulator::advance_held() {
+double DriveSimulator::period_setpoint(Node& n, std::chrono::nanoseconds start) {
+  const double t = n.dyn_period;
+  n.following = false;
+  if (n.drive == DriveState::kOperationEnabled && n.have_rpdo) {
+    // A setpoint that came before this period began is this period's (CiA 301: a synchronous
+    // RPDO is actuated at the next SYNC; without SYNC at the drive's own period start).
+    if (n.fresh && (start.count() == 0 || n.rpdo_stamp.count() == 0 || n.rpdo_stamp < start)) {
+      n.fresh = false;
+      n.missing = 0;
+      n.following = true;
+      n.hold_rad = n.dynamics.position();
+      return static_cast<double>(n.latched_target) / n.counts_per_rad;
+    }
+    // The missing-setpoint reaction (docs/target.md): extrapolate with the last velocity for
+    // 0x2070 periods, then brake on the quick-stop deceleration 0x6085 to rest. Never a hold
+    // of a moving target.
+    ++n.missing;
+    ++missing_setpoints_;
+    if (n.missing <= n.extrapolation_periods()) {
+      ++extrapolated_;
+      return n.last_setpoint + n.last_velocity * t;
+    }
+    const double dv = n.decel_rad_s2() * t;
+    const double v = std::abs(n.last_velocity) <= dv
+                         ? 0.0
+                         : n.last_velocity - std::copysign(dv, n.last_velocity);
+    braked_ += n.last_velocity != 0.0 ? 1 : 0;
+    return n.last_setpoint + v * t;
+  }
+  if (n.drive == DriveState::kQuickStopActive || (n.drive == DriveState::kFault && n.fault_ramp)) {
+    const double dv = n.decel_rad_s2() * t;
+    n.qs_velocity =
+        std::abs(n.qs_velocity) <= dv ? 0.0 : n.qs_velocity - std::copysign(dv, n.qs_velocity);
+    n.hold_rad += n.qs_velocity * t;
+    return n.hold_rad;
+  }
+  if (n.drive != DriveState::kOperationEnabled) {
+    n.hold_rad = n.dynamics.position();
+    n.checked = false;  // not powered: the motor follows nothing, nothing to check
+  }
+  return n.hold_rad;
+}
+
+void DriveSimulator::advance_held(std::chrono::nanoseconds start) {
   for (auto& np : nodes_) {
     Node& n = *np;
     if (n.nmt != NmtState::kOperational) {
       continue;
     }
-    follow(n.joint, n.drive == DriveState::kOperationEnabled && n.have_rpdo
-                        ? static_cast<double>(n.latched_target) / n.counts_per_rad
-                        : n.hold_rad);
+    const double setpoint = period_setpoint(n, start);
+    follow(n.joint, setpoint, n.following);
   }
   ++held_periods_;
 }
 
-void DriveSimulator::on_sync() {
+void DriveSimulator::on_sync(std::chrono::nanoseconds stamp) {
   for (auto& np : nodes_) {
     Node& n = *np;
     if (n.nmt != NmtState::kOperational) {
@@ -217,43 +292,39 @@ void DriveSimulator::on_sync() {
       n.hold_rad = n.last_setpoint;
       n.fault_ramp = true;
     }
-    const bool tpdo_on =
-        (n.od[key(0x1800, 1)].value & 0x80000000U) == 0 && n.od[key(0x1A00, 0)].value == 2;
+    // This period's setpoint (the latched target, the missing-setpoint reaction, the
+    // quick-stop ramp, or hold), then the TPDOs: the actual position sampled at SYNC, and the
+    // setpoint generator's state for this period.
+    const std::int32_t actual = n.actual_counts();
+    const double setpoint = period_setpoint(n, stamp);
+    const double velocity = n.checked ? (setpoint - n.last_setpoint) / n.dyn_period : 0.0;
     const bool dropped =
         syncs_ >= f.drop_tpdo_from_sync && syncs_ < f.drop_tpdo_from_sync + f.drop_tpdo_count;
-    n.od[key(kStatusword, 0)].value = statusword_of(n.drive);
-    if (tpdo_on && !dropped) {
+    const std::uint16_t sw =
+        static_cast<std::uint16_t>(statusword_of(n.drive) | (n.following ? kSwFollowsCommand : 0));
+    n.od[key(kStatusword, 0)].value = sw;
+    if (n.tpdo_on(0x1800, 0x1A00, 2) && !dropped) {
       CanFrame t;
       t.id = n.od[key(0x1800, 1)].value & 0x7FF;
       t.dlc = 6;
-      put_u16(t, 0, statusword_of(n.drive));
-      put_u32(t, 2, static_cast<std::uint32_t>(n.actual_counts()));
+      put_u16(t, 0, sw);
+      put_u32(t, 2, static_cast<std::uint32_t>(actual));
       (void)bus_.send_rt(t);
     }
-    // The next period: the latched target (operation enabled), the quick-stop ramp, or hold.
-    const double period_s = n.dyn_period;
-    double setpoint = n.hold_rad;
-    if (n.drive == DriveState::kOperationEnabled && n.have_rpdo) {
-      setpoint = static_cast<double>(n.latched_target) / n.counts_per_rad;
-      n.hold_rad = n.dynamics.position();
-    } else if (n.drive == DriveState::kQuickStopActive ||
-               (n.drive == DriveState::kFault && n.fault_ramp)) {
-      const double dv = config_.quick_stop_decel_rad_s2 * period_s;
-      n.qs_velocity =
-          std::abs(n.qs_velocity) <= dv ? 0.0 : n.qs_velocity - std::copysign(dv, n.qs_velocity);
-      n.hold_rad += n.qs_velocity * period_s;
-      setpoint = n.hold_rad;
-    } else if (n.drive != DriveState::kOperationEnabled) {
-      n.hold_rad = n.dynamics.position();
-      setpoint = n.hold_rad;
-      n.checked = false;  // not powered: the motor follows nothing, nothing to check
+    if (n.tpdo_on(0x1801, 0x1A01, 2) && !dropped) {
+      CanFrame t;
+      t.id = n.od[key(0x1801, 1)].value & 0x7FF;
+      t.dlc = 8;
+      put_u32(t, 0, static_cast<std::uint32_t>(std::llround(setpoint * n.counts_per_rad)));
+      put_u32(t, 4, static_cast<std::uint32_t>(std::llround(velocity * n.counts_per_rad)));
+      (void)bus_.send_rt(t);
     }
-    follow(n.joint, setpoint);
+    follow(n.joint, setpoint, n.following);
   }
   ++syncs_;
 }
 
-void DriveSimulator::follow(std::size_t joint, double setpoint) {
+void DriveSimulator::follow(std::size_t joint, double setpoint, bool from_master) {
   Node& n = *nodes_.at(joint);
   const double t = n.dyn_period;
   const double v = (setpoint - n.last_setpoint) / t;
@@ -263,12 +334,16 @@ void DriveSimulator::follow(std::size_t joint, double setpoint) {
     const bool bad_v = vmax > 0.0 && std::abs(v) > vmax * (1.0 + 1e-6);
     const bool bad_a = amax > 0.0 && std::abs(v - n.last_velocity) / t > amax * (1.0 + 1e-6);
     if (bad_v || bad_a) {
-      ++violations_;
+      // The master's setpoints and the drive's own reactions are counted apart: the first is a
+      // product fault, the second a reaction that breaks the limits it was defined within.
+      ++(from_master ? violations_ : reaction_violations_);
       if (violation_log_.size() < 4) {
         violation_log_.push_back(
             "node " + std::to_string(n.id) + " SYNC " + std::to_string(syncs_) + " (" +
-            std::to_string(held_periods_) + " held) v " + std::to_string(v) + " rad/s, a " +
-            std::to_string((v - n.last_velocity) / t) + " rad/s^2, state " + to_string(n.drive));
+            std::to_string(held_periods_) + " periods without SYNC so far) " +
+            (from_master ? "master's setpoint" : "own reaction") + " v " + std::to_string(v) +
+            " rad/s, a " + std::to_string((v - n.last_velocity) / t) + " rad/s^2, state " +
+            to_string(n.drive));
       }
     }
   }
@@ -276,6 +351,10 @@ void DriveSimulator::follow(std::size_t joint, double setpoint) {
   n.last_velocity = n.checked ? v : 0.0;
   n.checked = true;
   n.last_setpoint = setpoint;
+  n.od[key(kPositionDemand, 0)].value =
+      static_cast<std::uint32_t>(std::llround(setpoint * n.counts_per_rad));
+  n.od[key(kVelocityDemand, 0)].value =
+      static_cast<std::uint32_t>(std::llround(n.last_velocity * n.counts_per_rad));
   n.dynamics.command(setpoint);
   n.dynamics.begin_cycle();
   for (std::size_t s = 0; s < config_.substeps; ++s) {
@@ -310,6 +389,8 @@ void DriveSimulator::handle(const CanFrame& f) {
           n->reset_od();
           n->drive = d == DriveState::kFault ? DriveState::kFault : DriveState::kSwitchOnDisabled;
           n->have_rpdo = false;
+          n->fresh = false;
+          n->missing = 0;
           n->hold_rad = q;
           n->sdo_log.clear();
           (void)bus_.send_rt(heartbeat_frame(n->id, NmtState::kBootUp));
@@ -330,13 +411,16 @@ void DriveSimulator::handle(const CanFrame& f) {
       if (last_sync_.count() > 0) {
         const double gap = static_cast<double>((f.stamp - last_sync_).count()) / period_ns;
         auto missing = static_cast<std::int64_t>(std::floor(gap - 0.95));
-        for (missing = std::min<std::int64_t>(missing, 50); missing > 0; --missing) {
-          advance_held();
+        missing = std::min<std::int64_t>(missing, 50);
+        for (std::int64_t i = 1; i <= missing; ++i) {
+          // The i-th period on the drive's own timer began when it gave up waiting for SYNC.
+          advance_held(last_sync_ + std::chrono::nanoseconds(static_cast<std::int64_t>(
+                                        (static_cast<double>(i) + 0.95) * period_ns)));
         }
       }
       last_sync_ = f.stamp;
     }
-    on_sync();
+    on_sync(f.stamp);
     return;
   }
   for (auto& np : nodes_) {
@@ -350,6 +434,8 @@ void DriveSimulator::handle(const CanFrame& f) {
       n.latched_target = static_cast<std::int32_t>(get_u32(f, 2));
       n.od[key(kTargetPosition, 0)].value = static_cast<std::uint32_t>(n.latched_target);
       n.have_rpdo = true;
+      n.fresh = true;
+      n.rpdo_stamp = f.stamp;
       return;
     }
     if (f.id != kSdoRxBase + n.id || f.dlc != 8 || n.nmt == NmtState::kStopped) {
@@ -397,6 +483,14 @@ void DriveSimulator::handle(const CanFrame& f) {
       }
       if (index == kModesOfOperation &&
           (static_cast<std::int8_t>(v) != kModeCsp || faults_[n.joint].reject_mode)) {
+        abort(0x06090030);
+        return;
+      }
+      // The reactions this simulator implements; anything else is refused, not ignored.
+      if ((index == kQuickStopOption && static_cast<std::int16_t>(v) != kQuickStopRampStay) ||
+          (index == kFaultReactionOption &&
+           static_cast<std::int16_t>(v) != kFaultReactionQuickStopRamp) ||
+          (index == kQuickStopDecel && v == 0)) {
         abort(0x06090030);
         return;
       }

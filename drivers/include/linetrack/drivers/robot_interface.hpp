@@ -20,13 +20,15 @@ enum class DriverStatus : std::uint8_t { kOk, kNoData, kFault };
 struct JointSample {
   std::chrono::nanoseconds stamp{0};
   JointArray position{};
+  /// The drives reported their setpoint generator's state (demand_*) this sample: where the
+  /// setpoint they follow is now. Drivers whose robot reports no such state leave it false.
+  bool has_demand = false;
   /// The drives ran periods without the loop's setpoint (a missed slot: their missing-setpoint
   /// reaction moved them on, extrapolating or braking): the next setpoint must continue from
-  /// their setpoint generator's state below, not from the last setpoint sent. Drivers whose
-  /// robot reports no such state leave it false.
+  /// demand_*, not from the last setpoint sent.
   bool drives_moved_on = false;
-  JointArray demand_position{};  ///< rad, valid with drives_moved_on
-  JointArray demand_velocity{};  ///< rad/s, valid with drives_moved_on
+  JointArray demand_position{};  ///< rad, valid with has_demand or drives_moved_on
+  JointArray demand_velocity{};  ///< rad/s, valid with has_demand or drives_moved_on
 };
 
 /// Commanded joint positions (rad) for the cycle that starts at @p stamp.

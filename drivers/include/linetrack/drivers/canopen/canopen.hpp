@@ -18,6 +18,7 @@ inline constexpr std::uint32_t kNmt = 0x000;
 inline constexpr std::uint32_t kSync = 0x080;
 inline constexpr std::uint32_t kEmcyBase = 0x080;
 inline constexpr std::uint32_t kTpdo1Base = 0x180;
+inline constexpr std::uint32_t kTpdo2Base = 0x280;
 inline constexpr std::uint32_t kRpdo1Base = 0x200;
 inline constexpr std::uint32_t kSdoTxBase = 0x580;  ///< server -> client (replies)
 inline constexpr std::uint32_t kSdoRxBase = 0x600;  ///< client -> server (requests)
@@ -43,11 +44,28 @@ enum class NmtState : std::uint8_t {
 inline constexpr std::uint16_t kControlword = 0x6040;
 inline constexpr std::uint16_t kStatusword = 0x6041;
 inline constexpr std::uint16_t kModesOfOperation = 0x6060;
+inline constexpr std::uint16_t kPositionDemand = 0x6062;  ///< position demand value (counts)
 inline constexpr std::uint16_t kPositionActual = 0x6064;
+inline constexpr std::uint16_t kVelocityDemand = 0x606B;  ///< velocity demand value (counts/s)
 inline constexpr std::uint16_t kTargetPosition = 0x607A;
+inline constexpr std::uint16_t kQuickStopOption = 0x605A;      ///< quick stop option code
+inline constexpr std::uint16_t kFaultReactionOption = 0x605E;  ///< fault reaction option code
+inline constexpr std::uint16_t kQuickStopDecel = 0x6085;       ///< counts/s^2
 inline constexpr std::uint16_t kInterpolationPeriod = 0x60C2;
 inline constexpr std::uint16_t kHeartbeatProducer = 0x1017;
+/// Manufacturer-specific (like the setpoint-loss objects of real CSP drives): periods a drive
+/// in CSP extrapolates the last setpoint with its last velocity when no new setpoint came for a
+/// period (SYNC or RPDO missing); after them it brakes on the quick-stop deceleration (0x6085)
+/// to rest and stays in "operation enabled", following new setpoints again when they come.
+inline constexpr std::uint16_t kSetpointLossExtrapolation = 0x2070;
 inline constexpr std::int8_t kModeCsp = 8;  ///< cyclic synchronous position
+/// 0x605A: slow down on the quick-stop ramp and stay in "quick stop active".
+inline constexpr std::int16_t kQuickStopRampStay = 6;
+/// 0x605E: slow down on the quick-stop ramp (then fault).
+inline constexpr std::int16_t kFaultReactionQuickStopRamp = 2;
+/// Statusword bit 12 in CSP: the drive follows the command value (0: it runs its own reaction,
+/// e.g. a missing setpoint extrapolated or braked).
+inline constexpr std::uint16_t kSwFollowsCommand = 0x1000;
 
 // Controlwords (CiA 402 device control commands).
 inline constexpr std::uint16_t kCwShutdown = 0x0006;

@@ -6,14 +6,29 @@
 /// Start-up (start(), not RT): NMT reset communication, boot-up of every node, expedited SDOs to
 /// configure each node (heartbeat producer 0x1017, mode 0x6060 = 8, interpolation period 0x60C2
 /// from the loop period, RPDO1 = controlword 0x6040 + target 0x607A, TPDO1 on SYNC = statusword
-/// 0x6041 + position actual 0x6064), NMT start, then the CiA 402 state machine to "operation
-/// enabled" (fault reset first if needed) with the actual position as the first target, so
-/// nothing moves. SDO timeouts and aborts are errors naming the node, object and abort code.
+/// 0x6041 + position actual 0x6064, TPDO2 on SYNC = position demand 0x6062 + velocity demand
+/// 0x606B, the reactions: quick stop option 0x605A = 6, fault reaction 0x605E = 2, quick-stop
+/// deceleration 0x6085, setpoint-loss extrapolation periods 0x2070), NMT start, then the CiA 402
+/// state machine to "operation enabled" (fault reset first if needed) with the actual position as
+/// the first target, so nothing moves. SDO timeouts and aborts are errors naming the node, object
+/// and abort code.
 ///
-/// Cycle (RT): read_joints_rt() sends SYNC and collects the six TPDOs until the deadline (a
+/// Cycle (RT): read_joints_rt() sends SYNC and collects the twelve TPDOs until the deadline (a
 /// fraction of the period); send_setpoint_rt() sends the six RPDOs. Positions are drive counts
 /// converted with counts per revolution and gear ratio from config. The joint sample's stamp is
 /// the SYNC instant (the drives sample on SYNC), on CLOCK_MONOTONIC.
+///
+/// A missing setpoint: a drive that gets no new setpoint for a period (the loop skipped a slot)
+/// extrapolates for 0x2070 periods, then brakes on 0x6085 to rest (docs/target.md). Its TPDO2
+/// tells where its setpoint generator went; when that is not the last target sent, the sample
+/// says so (JointSample::drives_moved_on) and the loop's next setpoint continues from there. A
+/// setpoint the master could only send after the next period began is not sent (it would be
+/// applied a period late: a jump): the drives' reaction covers that period.
+///
+/// Defence in depth: a setpoint that is not finite, outside a joint's position limits, or a
+/// step from the drive's current setpoint faster than the joint's velocity limit is never turned
+/// into counts: the last target is held, the drives get quick stop (they brake on their ramp
+/// from their own setpoint), and it is a fault naming the joint (kSetpointRejected).
 ///
 /// Supervision: heartbeat consumer per node; EMCY decoded (code and register, named); missed
 /// TPDOs counted per node, the configured number in a row is a fault; CAN error frames, bus-off
@@ -26,6 +41,7 @@
 #include <atomic>
 #include <chrono>
 #include <cstdint>
+#include <limits>
 #include <stdexcept>
 #include <string>
 
@@ -41,6 +57,8 @@ class CanopenError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+inline constexpr double kNoLimit = std::numeric_limits<double>::infinity();
+
 struct MasterConfig {
   std::array<std::uint8_t, kJoints> node_ids{1, 2, 3, 4, 5, 6};
   std::array<double, kJoints> counts_per_rev{};  ///< encoder counts per motor revolution
@@ -52,6 +70,22 @@ struct MasterConfig {
   std::uint16_t heartbeat_timeout_ms = 150;
   std::chrono::milliseconds sdo_timeout{200};
   std::chrono::milliseconds boot_timeout{3000};
+  /// The drives' quick-stop deceleration (0x6085), also their ramp after a lost setpoint; at
+  /// most every joint's acceleration limit.
+  double quick_stop_decel_rad_s2 = 8.0;
+  /// Periods a drive extrapolates a missing setpoint before it brakes (0x2070).
+  std::uint8_t extrapolation_periods = 2;
+  /// Joint limits of the defence in depth (the robot's, not the loop's narrower ones).
+  std::array<double, kJoints> position_min{-kNoLimit, -kNoLimit, -kNoLimit,
+                                           -kNoLimit, -kNoLimit, -kNoLimit};
+  std::array<double, kJoints> position_max{kNoLimit, kNoLimit, kNoLimit,
+                                           kNoLimit, kNoLimit, kNoLimit};
+  std::array<double, kJoints> velocity_max{kNoLimit, kNoLimit, kNoLimit,
+                                           kNoLimit, kNoLimit, kNoLimit};
+  /// Fault injection (tests of the tests): at this cycle joint 1's target goes out
+  /// inject_jump_rad off, past every check, as a conversion bug would; -1: never.
+  std::int64_t inject_jump_at_cycle = -1;
+  double inject_jump_rad = 0.01;
 };
 
 enum class MasterFault : std::uint8_t {
@@ -63,7 +97,12 @@ enum class MasterFault : std::uint8_t {
   kCanError,
   kSendFailed,
   kDriveLeftOperation,
+  kSetpointRejected,
 };
+
+/// Why the defence in depth refused a setpoint.
+enum class SetpointRejection : std::uint8_t { kNone, kNotFinite, kOutOfRange, kTooFast };
+const char* to_string(SetpointRejection r) noexcept;
 const char* to_string(MasterFault f) noexcept;
 
 struct NodeStats {
@@ -87,6 +126,16 @@ struct MasterStats {
   int fault_joint = -1;  ///< 0-based, -1: the bus
   std::uint32_t fault_missed_in_a_row = 0;
   std::int64_t fault_cycle = -1;
+  /// Cycles in which the drives were found to have moved on without our setpoint (their
+  /// missing-setpoint reaction) and the loop continued from their state.
+  std::uint64_t drives_moved_on = 0;
+  /// Setpoints not sent because the next period had begun (the drives' reaction covered it).
+  std::uint64_t setpoints_late = 0;
+  /// Setpoints refused by the defence in depth (never converted to counts).
+  std::uint64_t setpoints_rejected = 0;
+  SetpointRejection rejection = SetpointRejection::kNone;  ///< the first one
+  int rejected_joint = -1;
+  double rejected_value = 0.0;
 };
 
 class Cia402Master final : public RobotInterface {
@@ -111,6 +160,8 @@ class Cia402Master final : public RobotInterface {
  private:
   void handle_rt(const can::CanFrame& f, bool in_window) noexcept;
   void raise_rt(MasterFault fault, int joint) noexcept;
+  /// The defence in depth: raises kSetpointRejected for the first bad joint.
+  void check_setpoint_rt(const JointSetpoint& setpoint) noexcept;
   [[nodiscard]] int joint_of(std::uint32_t id, std::uint32_t base) const noexcept;
   std::uint32_t sdo(std::uint8_t node, bool write, std::uint16_t index, std::uint8_t sub,
                     std::uint32_t value, std::uint8_t size);
@@ -123,7 +174,12 @@ class Cia402Master final : public RobotInterface {
   MasterStats stats_;
   std::array<std::int32_t, kJoints> position_{};
   std::array<std::int32_t, kJoints> target_{};
+  std::array<std::int32_t, kJoints> demand_{};      ///< TPDO2: position demand (counts)
+  std::array<std::int32_t, kJoints> demand_vel_{};  ///< TPDO2: velocity demand (counts/s)
   std::array<bool, kJoints> got_{};
+  std::array<double, kJoints> expected_vel_{};  ///< counts/s the last target implies
+  std::array<bool, kJoints> got_demand_{};
+  std::chrono::nanoseconds sync_time_{0};
   std::array<std::chrono::nanoseconds, kJoints> last_heartbeat_{};
   bool started_ = false;
   bool quick_stop_sent_ = false;

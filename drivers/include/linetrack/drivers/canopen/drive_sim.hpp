@@ -5,9 +5,14 @@
 /// boot-up, heartbeat producer, the CiA 402 state machine, TPDO1 on SYNC (statusword + position
 /// actual), RPDO1 (controlword + target) latched at the next SYNC as CiA 301 prescribes for
 /// synchronous PDOs, and per joint the simulated cell's joint dynamics (the drive's own dead time
-/// is one cycle less than the cell's: the SYNC latching is the other). Quick stop brakes on a
-/// ramp (0x6085). Fault injection per node: drop TPDOs, send an EMCY, go to fault, stop the
-/// heartbeat. Not RT (a simulator).
+/// is one cycle less than the cell's: the SYNC latching is the other). TPDO2 on SYNC: position
+/// and velocity demand (0x6062, 0x606B) of the period. Quick stop brakes on a ramp (0x6085,
+/// 0x605A = 6), a fault too (0x605E = 2). A period without a fresh setpoint (no SYNC: the
+/// drive's own timer; or no RPDO since the last period) runs the missing-setpoint reaction:
+/// extrapolation with the last velocity for 0x2070 periods, then braking on 0x6085 to rest, the
+/// drive staying in "operation enabled" (statusword bit 12 clear while it does not follow).
+/// Fault injection per node: drop TPDOs, send an EMCY, go to fault, stop the heartbeat. Not RT
+/// (a simulator).
 
 #include <array>
 #include <chrono>
@@ -31,7 +36,7 @@ struct DriveSimConfig {
   std::array<sim::JointDynamicsConfig, kJoints> dynamics{};  ///< the cell's (dead time incl.)
   std::size_t substeps = 8;
   std::array<double, kJoints> initial_rad{};
-  double quick_stop_decel_rad_s2 = 8.0;
+  double quick_stop_decel_rad_s2 = 8.0;  ///< 0x6085 until the master writes it
   /// Joint limits the drive checks the setpoint of every period against (0: not checked).
   std::array<double, kJoints> velocity_max{};
   std::array<double, kJoints> acceleration_max{};
@@ -63,12 +68,20 @@ class DriveSimulator {
   [[nodiscard]] double position_rad(std::size_t joint) const;
   [[nodiscard]] double velocity_rad_s(std::size_t joint) const;
   [[nodiscard]] std::uint64_t syncs() const noexcept { return syncs_; }
-  /// Periods that passed without a SYNC (late SYNCs), the drives holding their targets.
+  /// Periods that passed without a SYNC (late SYNCs): the drives ran them on their own timer.
   [[nodiscard]] std::uint64_t held_periods() const noexcept { return held_periods_; }
-  /// Periods in which the setpoint a drive followed (target, hold or quick-stop ramp) broke the
-  /// joint's velocity or acceleration limit, over all drives: what the drives saw, not the
-  /// master's intent (a held period while moving counts).
+  /// Drive periods (over all drives) without a fresh setpoint: the missing-setpoint reaction,
+  /// of which extrapolated, and braking (not yet at rest).
+  [[nodiscard]] std::uint64_t missing_setpoints() const noexcept { return missing_setpoints_; }
+  [[nodiscard]] std::uint64_t extrapolated() const noexcept { return extrapolated_; }
+  [[nodiscard]] std::uint64_t braked() const noexcept { return braked_; }
+  /// Periods in which a setpoint from the master, as the drive followed it, broke the joint's
+  /// velocity or acceleration limit from the drive's own setpoint state, over all drives: what
+  /// the drives saw (a jump after a reaction counts), not the master's intent.
   [[nodiscard]] std::uint64_t setpoint_violations() const noexcept { return violations_; }
+  /// The same for the drives' own reactions (missing setpoint, quick stop, fault): zero unless
+  /// a reaction is defined outside the limits (e.g. 0x6085 above a joint's acceleration).
+  [[nodiscard]] std::uint64_t reaction_violations() const noexcept { return reaction_violations_; }
   /// The first few violations, described (node, SYNC, velocity, acceleration), for the report.
   [[nodiscard]] const std::vector<std::string>& violation_log() const noexcept {
     return violation_log_;
@@ -78,9 +91,10 @@ class DriveSimulator {
 
  private:
   struct Node;
-  void on_sync();
-  void advance_held();
-  void follow(std::size_t joint, double setpoint);
+  void on_sync(std::chrono::nanoseconds stamp);
+  void advance_held(std::chrono::nanoseconds start);
+  double period_setpoint(Node& n, std::chrono::nanoseconds start);
+  void follow(std::size_t joint, double setpoint, bool from_master);
   can::CanBus& bus_;
   DriveSimConfig config_;
   std::vector<std::unique_ptr<Node>> nodes_;
@@ -88,6 +102,10 @@ class DriveSimulator {
   std::uint64_t syncs_ = 0;
   std::uint64_t held_periods_ = 0;
   std::uint64_t violations_ = 0;
+  std::uint64_t reaction_violations_ = 0;
+  std::uint64_t missing_setpoints_ = 0;
+  std::uint64_t extrapolated_ = 0;
+  std::uint64_t braked_ = 0;
   std::vector<std::string> violation_log_;
   std::chrono::nanoseconds last_sync_{0};  // receive stamp of the last SYNC
 };

@@ -98,8 +98,9 @@ class SimCell {
   void external_sample_rt(std::chrono::nanoseconds stamp, const control::JointVector& q) noexcept;
   /// A setpoint sent to the external robot this cycle. RT-safe.
   void external_setpoint_rt(const control::JointVector& u) noexcept;
-  /// The external robot's own setpoint generator moved on without the loop (a missing-setpoint
-  /// reaction) to @p q at velocity @p v: the next setpoint is checked from there. RT-safe.
+  /// The external robot's own setpoint generator is at @p q, velocity @p v (e.g. after a
+  /// missing-setpoint reaction moved it on without the loop): the next setpoint is checked
+  /// from there. RT-safe.
   void external_resume_rt(const control::JointVector& q, const control::JointVector& v) noexcept;
   [[nodiscard]] std::int64_t tick() const noexcept { return tick_; }
 
