@@ -414,8 +414,10 @@ DriverStatus Cia402Master::read_joints_rt(JointSample& sample) noexcept {
       sample.drives_moved_on = sample.drives_moved_on || (got_demand_[j] && moved);
     }
   }
-  if (sample.drives_moved_on) {
-    ++stats_.drives_moved_on;
+  sample.has_demand = !faulted() && !quick_stop_sent_ &&
+                      std::all_of(got_demand_.begin(), got_demand_.end(), [](bool b) { return b; });
+  stats_.drives_moved_on += sample.drives_moved_on ? 1 : 0;
+  if (sample.has_demand || sample.drives_moved_on) {
     for (std::size_t j = 0; j < kJoints; ++j) {
       sample.demand_position[j] = to_rad(j, got_demand_[j] ? demand_[j] : target_[j]);
       sample.demand_velocity[j] = got_demand_[j] ? to_rad(j, demand_vel_[j]) : 0.0;
