@@ -212,7 +212,8 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
     }
     os << "  drives moved on   " << c.drives_moved_on
        << " cycles (after missed periods, continued from their state); setpoints late "
-       << c.setpoints_late << ", rejected " << c.setpoints_rejected << "\n";
+       << c.setpoints_late << ", withheld " << c.setpoints_withheld << ", rejected "
+       << c.setpoints_rejected << "\n";
     os << "  robot fault       " << (s.robot_fault.empty() ? "none" : s.robot_fault) << "\n";
   }
   if (s.camera) {
@@ -330,6 +331,7 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
                     {"fault_text", s.robot_fault},
                     {"drives_moved_on", s.canopen->drives_moved_on},
                     {"setpoints_late", s.canopen->setpoints_late},
+                    {"setpoints_withheld", s.canopen->setpoints_withheld},
                     {"setpoints_rejected", s.canopen->setpoints_rejected},
                     {"nodes", nodes}};
   }

@@ -249,6 +249,9 @@ TEST(Cia402Master, OneMissedTpdoIsSurvivedThreeInARowStopTheRobotOnItsRamp) {
   }
   EXPECT_FALSE(r.master->faulted());
   EXPECT_EQ(r.master->stats().node[2].tpdo_missed, 1U);
+  // Without node 3's setpoint state that cycle's setpoint is withheld (the drives' reaction
+  // covers the period), the next continues from where they are.
+  EXPECT_EQ(r.master->stats().setpoints_withheld, 1U);
   EXPECT_EQ(r.sim->setpoint_violations(), 0U);  // start-up and the survived TPDO included
   // Moving at speed (reached at 10 rad/s^2), then node 3 goes silent for good.
   double speed = 0.0;

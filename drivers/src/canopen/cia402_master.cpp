@@ -228,6 +228,7 @@ void Cia402Master::start() {
     demand_[j] = target_[j];
     demand_vel_[j] = 0;
     expected_vel_[j] = 0.0;
+    unsent_ = false;
     sdo(n, true, kTargetPosition, 0, static_cast<std::uint32_t>(target_[j]), 4);
     for (const auto& [cw, want] : {std::pair{kCwShutdown, DriveState::kReadyToSwitchOn},
                                    std::pair{kCwSwitchOn, DriveState::kSwitchedOn},
@@ -416,6 +417,8 @@ DriverStatus Cia402Master::read_joints_rt(JointSample& sample) noexcept {
   }
   sample.has_demand = !faulted() && !quick_stop_sent_ &&
                       std::all_of(got_demand_.begin(), got_demand_.end(), [](bool b) { return b; });
+  // After a setpoint we did not send, the loop's state is ahead of the drives' in any case.
+  sample.drives_moved_on = sample.drives_moved_on || (sample.has_demand && unsent_);
   stats_.drives_moved_on += sample.drives_moved_on ? 1 : 0;
   if (sample.has_demand || sample.drives_moved_on) {
     for (std::size_t j = 0; j < kJoints; ++j) {
@@ -440,6 +443,16 @@ DriverStatus Cia402Master::send_setpoint_rt(const JointSetpoint& setpoint) noexc
       // jump). Their missing-setpoint reaction covers this period; the next cycle continues
       // from where it takes them (TPDO2).
       ++stats_.setpoints_late;
+      unsent_ = true;
+      return DriverStatus::kNoData;
+    }
+    if (!std::all_of(got_demand_.begin(), got_demand_.end(), [](bool b) { return b; })) {
+      // A drive's setpoint state is unknown this cycle (its TPDO2 missed the deadline): after
+      // a stall it may have moved on, and this setpoint could be a jump for it. Not sent: the
+      // drives' missing-setpoint reaction covers the period, the next complete cycle continues
+      // from where it took them.
+      ++stats_.setpoints_withheld;
+      unsent_ = true;
       return DriverStatus::kNoData;
     }
     check_setpoint_rt(setpoint);
@@ -460,6 +473,7 @@ DriverStatus Cia402Master::send_setpoint_rt(const JointSetpoint& setpoint) noexc
       expected_vel_[j] = static_cast<double>(next[j] - from) / period_s;
     }
     target_ = next;
+    unsent_ = false;
   }
   for (std::size_t j = 0; j < kJoints; ++j) {
     CanFrame f;

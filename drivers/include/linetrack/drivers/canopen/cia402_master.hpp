@@ -23,7 +23,8 @@
 /// tells where its setpoint generator went; when that is not the last target sent, the sample
 /// says so (JointSample::drives_moved_on) and the loop's next setpoint continues from there. A
 /// setpoint the master could only send after the next period began is not sent (it would be
-/// applied a period late: a jump): the drives' reaction covers that period.
+/// applied a period late: a jump), nor one in a cycle without every drive's TPDO2 (a drive's
+/// state unknown): the drives' reaction covers that period.
 ///
 /// Defence in depth: a setpoint that is not finite, outside a joint's position limits, or a
 /// step from the drive's current setpoint faster than the joint's velocity limit is never turned
@@ -131,6 +132,8 @@ struct MasterStats {
   std::uint64_t drives_moved_on = 0;
   /// Setpoints not sent because the next period had begun (the drives' reaction covered it).
   std::uint64_t setpoints_late = 0;
+  /// Setpoints not sent because a drive's setpoint state (TPDO2) was missing that cycle.
+  std::uint64_t setpoints_withheld = 0;
   /// Setpoints refused by the defence in depth (never converted to counts).
   std::uint64_t setpoints_rejected = 0;
   SetpointRejection rejection = SetpointRejection::kNone;  ///< the first one
@@ -180,6 +183,7 @@ class Cia402Master final : public RobotInterface {
   std::array<double, kJoints> expected_vel_{};  ///< counts/s the last target implies
   std::array<bool, kJoints> got_demand_{};
   std::chrono::nanoseconds sync_time_{0};
+  bool unsent_ = false;  ///< the last setpoint the loop gave was not sent (late or withheld)
   std::array<std::chrono::nanoseconds, kJoints> last_heartbeat_{};
   bool started_ = false;
   bool quick_stop_sent_ = false;
