@@ -1,5 +1,6 @@
 #include "linetrack/rt/cycle.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -39,12 +40,9 @@ Cycle::Cycle(const CycleSetup& setup, CycleDrivers drivers)
       period_s_(static_cast<double>(setup_.period.count()) * 1e-9) {}
 
 void Cycle::robot_held_rt(std::int64_t skipped_slots) noexcept {
-  limiter_.robot_held_rt();
+  // Applied at the next step, once the robot said whether it held (step_rt).
   robot_held_ = true;
-  if (skipped_slots > 0) {
-    step_offset_ += skipped_slots;
-    epoch_ += skipped_slots * setup_.period;
-  }
+  held_slots_ += std::max<std::int64_t>(skipped_slots, 0);
 }
 
 std::size_t Cycle::horizon() const noexcept {
@@ -162,6 +160,29 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
 
 CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& params) noexcept {
   CycleRecord record;
+  drivers::JointSample sample;
+  record.robot_status = drivers_.robot.read_joints_rt(sample);
+  const bool reported = record.robot_status != drivers::DriverStatus::kFault &&
+                        (sample.drives_moved_on || (robot_held_ && sample.has_demand));
+  if (robot_held_) {
+    // Skipped slots: a robot that held its last setpoint pauses the plan by the held time
+    // (its epoch moves), the limiter restarts from rest. A robot that reports its own setpoint
+    // state (CiA 402 drives running their missing-setpoint reaction) moved on meanwhile: the
+    // plan pauses only by the slots it did not advance along its path.
+    const std::int64_t advanced =
+        reported ? std::clamp<std::int64_t>(std::llround(sample.moved_periods), 0, held_slots_) : 0;
+    const std::int64_t held = held_slots_ - advanced;
+    step_offset_ += held;
+    epoch_ += held * setup_.period;
+    limiter_.robot_held_rt();
+    robot_held_ = false;
+    held_slots_ = 0;
+  }
+  if (reported) {
+    // The limiter continues from the state the drives report, so this setpoint is no jump for
+    // them.
+    limiter_.resume_rt(to_vector(sample.demand_position), to_vector(sample.demand_velocity));
+  }
   const std::int64_t step = tick - step_offset_;
   record.tick = tick;
   record.step = step;
@@ -171,8 +192,6 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
   record.motion = motion_;
   record.measured_pixel_error_px = std::numeric_limits<double>::quiet_NaN();
 
-  drivers::JointSample sample;
-  record.robot_status = drivers_.robot.read_joints_rt(sample);
   if (record.robot_status == drivers::DriverStatus::kOk) {
     record.q_measured = to_vector(sample.position);
     record.stamp = sample.stamp;  // the driver's stamp on CLOCK_MONOTONIC
@@ -180,15 +199,6 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
   } else {
     record.q_measured = limiter_.last();
   }
-  if (record.robot_status != drivers::DriverStatus::kFault &&
-      (sample.drives_moved_on || (robot_held_ && sample.has_demand))) {
-    // The drives ran periods without our setpoint (their own missing-setpoint reaction), or we
-    // skipped slots and assumed they held (robot_held_rt) where they may have taken the last
-    // setpoint late instead: the limiter continues from the state they report, so this
-    // setpoint is no jump for them.
-    limiter_.resume_rt(to_vector(sample.demand_position), to_vector(sample.demand_velocity));
-  }
-  robot_held_ = false;
 
   drivers::FrameInfo info;
   if (drivers_.camera.try_take_frame_rt(info) == drivers::DriverStatus::kOk) {

@@ -420,6 +420,18 @@ DriverStatus Cia402Master::read_joints_rt(JointSample& sample) noexcept {
   // After a setpoint we did not send, the loop's state is ahead of the drives' in any case.
   sample.drives_moved_on = sample.drives_moved_on || (sample.has_demand && unsent_);
   stats_.drives_moved_on += sample.drives_moved_on ? 1 : 0;
+  sample.moved_periods = 0.0;
+  if (sample.drives_moved_on) {
+    // Along the fastest joint (the others' ratios are the same on a path, noisier when slow).
+    double fastest = 0.0;
+    for (std::size_t j = 0; j < kJoints; ++j) {
+      const double v = expected_vel_[j] * static_cast<double>(config_.period.count()) * 1e-9;
+      if (got_demand_[j] && std::abs(v) > std::max(fastest, 1.0)) {
+        fastest = std::abs(v);
+        sample.moved_periods = std::max(0.0, static_cast<double>(demand_[j] - target_[j]) / v);
+      }
+    }
+  }
   if (sample.has_demand || sample.drives_moved_on) {
     for (std::size_t j = 0; j < kJoints; ++j) {
       sample.demand_position[j] = to_rad(j, got_demand_[j] ? demand_[j] : target_[j]);

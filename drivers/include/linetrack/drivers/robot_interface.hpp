@@ -29,6 +29,9 @@ struct JointSample {
   bool drives_moved_on = false;
   JointArray demand_position{};  ///< rad, valid with has_demand or drives_moved_on
   JointArray demand_velocity{};  ///< rad/s, valid with has_demand or drives_moved_on
+  /// How far the drives moved on beyond the last setpoint sent, in periods of its velocity
+  /// (extrapolated periods count 1, braking less): the plan time they advanced on their own.
+  double moved_periods = 0.0;
 };
 
 /// Commanded joint positions (rad) for the cycle that starts at @p stamp.

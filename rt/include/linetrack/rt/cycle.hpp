@@ -116,9 +116,10 @@ class Cycle {
                 std::chrono::nanoseconds epoch = std::chrono::nanoseconds(0)) noexcept;
   /// The robot held its last setpoint for @p skipped_slots missed slots (overrun): the limiter
   /// restarts from rest there, and the plan resumes where it stopped instead of jumping ahead
-  /// by the missed steps (its epoch moves by the held time). A robot that reports its own
-  /// setpoint state (JointSample::has_demand) overrides the "rest" at the next step: the
-  /// limiter continues from the state it reports. RT-safe.
+  /// by the missed steps (its epoch moves by the held time). Applied at the next step: a robot
+  /// that reports its own setpoint state (JointSample::has_demand) is continued from that
+  /// state instead of rest, and the plan moves only by the slots it did not advance along its
+  /// path (JointSample::moved_periods). RT-safe.
   void robot_held_rt(std::int64_t skipped_slots) noexcept;
 
   /// Stand still at the flange pose of joints @p q (e.g. before the test motion). RT-safe.
@@ -170,8 +171,9 @@ class Cycle {
   /// Step of the last frame that showed the line; restarted when tracking (re)starts.
   std::int64_t last_vision_step_ = 0;
   bool vision_restart_ = true;
-  bool vision_seen_ = false;  // a frame showed the line since tracking (re)started
-  bool robot_held_ = false;   // robot_held_rt since the last step
+  bool vision_seen_ = false;     // a frame showed the line since tracking (re)started
+  bool robot_held_ = false;      // robot_held_rt since the last step
+  std::int64_t held_slots_ = 0;  // the slots it reported
   std::uint32_t run_id_ = 0;
   Motion motion_ = Motion::kTrack;
   control::Pose hold_flange_ = control::Pose::Identity();
