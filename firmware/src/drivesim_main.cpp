@@ -47,6 +47,11 @@ int main(int argc, char** argv) {
   app.add_option("--emcy", emcy, "NODE,SYNC[,CODE]: send an EMCY and enter fault");
   app.add_option("--fault", fault, "NODE,SYNC: enter fault silently");
   app.add_option("--heartbeat-off", heartbeat_off, "NODE,SYNC: stop the heartbeat");
+  double late_fraction = 0.5;
+  app.add_option("--late-after", late_fraction,
+                 "a reply later than this part of the period after its SYNC counts as late "
+                 "(the master's TPDO deadline)")
+      ->check(CLI::Range(0.01, 1.0));
   int priority = 0;
   app.add_option("--priority", priority, "SCHED_FIFO priority (0: normal scheduling)")
       ->check(CLI::Range(0, 99));
@@ -123,10 +128,11 @@ int main(int argc, char** argv) {
     const linetrack::drivers::can::MonotonicClock clock;
     std::cerr << "linetrack-drivesim: six drives on "
               << (interface.empty() ? c.canopen.interface : interface) << "\n";
-    // Replies later than half a period after the SYNC's arrival (its kernel stamp) are this
-    // simulator's own lateness (e.g. an emulator stall), not the master's: counted and reported.
-    const auto late_after =
-        std::chrono::nanoseconds(static_cast<std::int64_t>(c.cycle.period.count() / 2));
+    // Replies later than --late-after (the master's TPDO deadline) after the SYNC's arrival (its
+    // kernel stamp) are this simulator's own lateness (e.g. an emulator stall), not the master's:
+    // counted and reported.
+    const auto late_after = std::chrono::nanoseconds(
+        static_cast<std::int64_t>(late_fraction * static_cast<double>(c.cycle.period.count())));
     std::uint64_t late_replies = 0;
     std::chrono::nanoseconds longest{0};
     while (!g_stop.load()) {

@@ -202,7 +202,8 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
       // The setpoint is judged from the drives' own setpoint state (after a missed slot: where
       // their missing-setpoint reaction took them, or the last setpoint taken late).
       cell_.external_resume_rt(to_joint_vector(io_.joints.demand_position),
-                               to_joint_vector(io_.joints.demand_velocity));
+                               to_joint_vector(io_.joints.demand_velocity),
+                               io_.joints.drives_moved_on);
     }
     if (io_.joints_read && io_.joints_status == drivers::DriverStatus::kOk) {
       control::JointVector q;

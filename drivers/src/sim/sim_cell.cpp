@@ -289,10 +289,12 @@ void SimCell::external_setpoint_rt(const control::JointVector& u) noexcept {
   setpoint_this_cycle_ = true;
 }
 
-void SimCell::external_resume_rt(const control::JointVector& q,
-                                 const control::JointVector& v) noexcept {
-  last_cmd_ = q;
-  last_cmd_velocity_ = v;
+void SimCell::external_resume_rt(const control::JointVector& q, const control::JointVector& v,
+                                 bool moved_on) noexcept {
+  if (moved_on || missed_since_check_) {
+    last_cmd_ = q;
+    last_cmd_velocity_ = v;
+  }
 }
 
 void SimCell::advance_rt() noexcept {
@@ -302,8 +304,10 @@ void SimCell::advance_rt() noexcept {
     if (!setpoint_this_cycle_) {
       ++stats_.missing_setpoints;
       last_cmd_velocity_.setZero();  // they held: the next setpoint starts from rest
+      missed_since_check_ = true;
     } else {
       check_limits_rt(setpoint_);
+      missed_since_check_ = false;
     }
     setpoint_this_cycle_ = false;
     ++tick_;

@@ -98,10 +98,12 @@ class SimCell {
   void external_sample_rt(std::chrono::nanoseconds stamp, const control::JointVector& q) noexcept;
   /// A setpoint sent to the external robot this cycle. RT-safe.
   void external_setpoint_rt(const control::JointVector& u) noexcept;
-  /// The external robot's own setpoint generator is at @p q, velocity @p v (e.g. after a
-  /// missing-setpoint reaction moved it on without the loop): the next setpoint is checked
-  /// from there. RT-safe.
-  void external_resume_rt(const control::JointVector& q, const control::JointVector& v) noexcept;
+  /// The external robot's own setpoint generator is at @p q, velocity @p v: the next setpoint
+  /// is checked from there when it @p moved_on without the loop (a missing-setpoint reaction)
+  /// or a cycle went without a setpoint (it may have taken the last one late instead of
+  /// holding). Otherwise the check stays on the loop's own setpoints. RT-safe.
+  void external_resume_rt(const control::JointVector& q, const control::JointVector& v,
+                          bool moved_on) noexcept;
   [[nodiscard]] std::int64_t tick() const noexcept { return tick_; }
 
   /// From now on the cell publishes where its true camera was over the last few periods, for a
@@ -169,6 +171,7 @@ class SimCell {
   control::JointVector last_cmd_ = control::JointVector::Zero();
   control::JointVector last_cmd_velocity_ = control::JointVector::Zero();
   bool setpoint_this_cycle_ = false;
+  bool missed_since_check_ = false;  // a cycle without a setpoint since the last one checked
 
   // Camera state: the current frame's exposure poses and lazily rendered rows.
   std::vector<std::uint8_t> image_;
