@@ -78,6 +78,12 @@ for m in net/can/can.ko net/can/can-raw.ko drivers/net/can/dev/can-dev.ko driver
 done
 cp "$gsim/irq_sim.ko" "$gsim/gpio-sim.ko" "$ird/lib/modules/"
 cp -r config/sim-paper.yaml config/sim-fast.yaml config/feedforward "$ird/cfg/"
+# LINETRACK_TARGET_INJECT_JUMP=N: a product fault on purpose in the closed loop (the master
+# sends one setpoint jump at cycle N, past its own checks): the stage must fail on it.
+if [[ -n "${LINETRACK_TARGET_INJECT_JUMP:-}" ]]; then
+  echo "--set robot.canopen.fault_injection.setpoint_jump_cycle=$LINETRACK_TARGET_INJECT_JUMP" \
+    >"$ird/cfg/closed-loop-extra"
+fi
 # LINETRACK_TARGET_GUEST: another guest script (development: run one test quickly).
 cp "${LINETRACK_TARGET_GUEST:-tests/target/guest-tests.sh}" "$ird/tests/guest-tests.sh"
 cat >"$ird/init" <<'INIT'

@@ -27,13 +27,33 @@ for line in console:
         print("  note  " + line[len("TARGET-ATTEMPT "):])
 
 
-def drive_report(text):
-    """The drive simulator's closing line: setpoint violations, its own late replies, held periods."""
-    v = re.search(r"(\d+) setpoint limit violations", text or "")
-    st = re.search(r"(\d+) late replies", text or "")
-    held = re.search(r"(\d+) periods without SYNC", text or "")
-    return (int(v.group(1)) if v else -1, int(st.group(1)) if st else -1,
-            int(held.group(1)) if held else -1)
+class DriveReport:
+    """The drive simulator's closing line: limit violations in what its drives followed (the
+    master's setpoints; their own reactions), its late replies, the periods without SYNC and
+    without a setpoint (extrapolated, braking). -1: not reported."""
+
+    def __init__(self, text):
+        def num(pattern):
+            m = re.search(pattern, text or "")
+            return int(m.group(1)) if m else -1
+        self.violations = num(r"(\d+) setpoint limit violations")
+        self.reaction = num(r"(\d+) reaction limit violations")
+        self.late = num(r"(\d+) late replies")
+        self.held = num(r"(\d+) periods without SYNC")
+        self.missing = num(r"(\d+) drive periods without a setpoint")
+        self.extrapolated = num(r"(\d+) extrapolated")
+        self.braking = num(r"(\d+) braking")
+        self.log = re.findall(r"violation: ([^;]*);", text or "")
+
+    def clean(self):
+        return self.violations == 0 and self.reaction == 0
+
+    def __str__(self):
+        return (f"{self.violations} at the master's setpoints and {self.reaction} in their own "
+                f"reactions; {self.held} periods without SYNC, {self.missing} drive periods "
+                f"without a setpoint ({self.extrapolated} extrapolated, {self.braking} braking), "
+                f"{self.late} late simulator replies" +
+                (f"; first: {self.log[0]}" if self.log else ""))
 
 
 def check(cond, what):
@@ -55,20 +75,34 @@ co = run.get("canopen", {})
 check(bool(co), "closed loop: summary with a CANopen section")
 if co:
     missed = [n["tpdo_missed"] for n in co["nodes"]]
-    check(co["cycles"] >= 2000, f"closed loop: {co['cycles']} CANopen cycles (>= 2000)")
-    check(sum(missed) == 0, f"closed loop: missed TPDOs per node {missed}")
+    dr = DriveReport(files.get("drivesim.err", ""))
+    skipped = run.get("timing", {}).get("skipped_slots", -1)
+    # Slots the loop skipped (emulator stalls) count: the drives ran them by their reaction.
+    check(co["cycles"] + max(skipped, 0) >= 2000 and co["cycles"] >= 1800,
+          f"closed loop: {co['cycles']} CANopen cycles + {skipped} skipped slots (>= 2000)")
+    # A TPDO the simulator sent more than half a period after its SYNC (the emulator stalled
+    # it) may miss the 70 % deadline: survived by the product, explained by the stall. Any
+    # other missed TPDO is a failure.
+    check(max(missed) <= max(dr.late, 0),
+          f"closed loop: missed TPDOs per node {missed}, each explained by one of the "
+          f"{dr.late} late replies of the drive simulator (emulator stalls)")
     check(co["fault"] == "none", f"closed loop: robot fault '{co['fault']}' {co.get('fault_text', '')}")
     check(co["bad_frames"] == 0 and co["error_frames"] == 0,
           f"closed loop: bad frames {co['bad_frames']}, error frames {co['error_frames']}")
     viol = sum(run["robot"][k] for k in ("position_limit_violations", "velocity_limit_violations",
                                          "acceleration_limit_violations"))
     check(viol == 0, f"closed loop: limit violations seen at the setpoints: {viol}")
-    dv, dst, held = drive_report(files.get("drivesim.err", ""))
-    check(dv == 0, f"closed loop: setpoints the drives followed that broke a limit: {dv} "
-          f"({held} periods without SYNC)")
+    check(dr.clean(), f"closed loop: limit violations in what the drives followed: {dr}")
+    # Earlier attempts (repeated for the tracking comparison only) count too.
+    for name in sorted(k for k in drivesim if k.startswith("closed_loop_")):
+        d = DriveReport(drivesim[name])
+        check(d.clean(), f"closed loop, attempt {name[len('closed_loop_'):]}: what the drives "
+              f"followed: {d}")
     skipped = run.get("timing", {}).get("skipped_slots", -1)
-    print(f"        attempt {files.get('closed_loop.attempts')}: loop skipped slots {skipped}, "
-          f"drive simulator late replies {dst} (emulator disturbances)")
+    print(f"        emulator disturbances: loop skipped slots {skipped}, setpoints too late to "
+          f"send {co.get('setpoints_late')}, withheld {co.get('setpoints_withheld')}, drives moved "
+          f"on by their reaction (attempt {files.get('closed_loop.attempts')}) "
+          f"{co.get('drives_moved_on')} times; injected: '{files.get('closed_loop.extra', '')}'")
     try:
         sim = json.loads(files.get("sim.json", "") or "{}")
     except json.JSONDecodeError:
@@ -94,25 +128,45 @@ for line in console:
 expect = {"tpdo_once": ("exit=0", "none", None), "tpdo_lost": ("exit=1", "TPDO missing", 2),
           "emcy": ("exit=1", "emergency (EMCY)", 4), "heartbeat": ("exit=1", "heartbeat lost", 5),
           "busoff": ("exit=1", "bus-off / link down", -1)}
+
+
+def loop_violations(j):
+    return sum(j.get("robot", {}).get(k, 0) for k in
+               ("position_limit_violations", "velocity_limit_violations",
+                "acceleration_limit_violations")) if j else -1
+
+
 for name, (code, fault, joint) in expect.items():
     got_code, j = faults.get(name, ("missing", {}))
     c = j.get("canopen", {})
-    viol = sum(j.get("robot", {}).get(k, 0) for k in
-               ("position_limit_violations", "velocity_limit_violations",
-                "acceleration_limit_violations")) if j else -1
-    dv, dst, held = drive_report(drivesim.get(name))
-    ok = got_code == code and c.get("fault") == fault and viol == 0 and dv == 0 and \
+    viol = loop_violations(j)
+    dr = DriveReport(drivesim.get(name))
+    ok = got_code == code and c.get("fault") == fault and viol == 0 and dr.clean() and \
         (joint is None or c.get("fault_joint") == joint)
     check(ok, f"fault {name}: {got_code}, '{c.get('fault')}' joint {c.get('fault_joint')}, "
-          f"{viol} limit violations at the master's setpoints, {dv} in what the drives followed "
-          f"({held} periods without SYNC, {dst} late simulator replies); {c.get('fault_text', '')}")
+          f"{viol} limit violations at the loop's setpoints; in what the drives followed: {dr}; "
+          f"{c.get('fault_text', '')}")
     if name == "tpdo_once" and c:
-        check(c["nodes"][2]["tpdo_missed"] == 1, f"fault tpdo_once: node 3 missed "
-              f"{c['nodes'][2]['tpdo_missed']} TPDO, survived")
+        # The one dropped TPDO on top of any that a stall of the simulator (its late replies)
+        # made every node miss.
+        others = max(n["tpdo_missed"] for i, n in enumerate(c["nodes"]) if i != 2)
+        check(c["nodes"][2]["tpdo_missed"] == 1 + others and others <= max(dr.late, 0),
+              f"fault tpdo_once: node 3 missed {c['nodes'][2]['tpdo_missed']} TPDO, the others "
+              f"{others} ({dr.late} late simulator replies), survived")
+# The check of the checks: a setpoint jump injected into the master's RPDOs at cycle 60 (past
+# its own checks) is found by the drives' check, at that SYNC, while the loop's own setpoints
+# are clean: a product fault fails the stage. (The drives' own reactions stay clean.)
+got_code, j = faults.get("inject_jump", ("missing", {}))
+dr = DriveReport(drivesim.get("inject_jump"))
+at = [int(m) for m in re.findall(r"node 1 SYNC (\d+) .*?master's setpoint", " ".join(dr.log))]
+check(got_code == "exit=0" and loop_violations(j) == 0 and dr.violations >= 1 and
+      dr.reaction == 0 and at and 59 <= at[0] <= 62,
+      f"injected fault: a setpoint jump of joint 1 at cycle 60 found in what the drives followed "
+      f"(exit {got_code}, {loop_violations(j)} at the loop's setpoints; drives: {dr})")
 
 # 2. The capture, decoded by tshark -d can.subdissector,canopen.
 rows = list(csv.reader(open(f"{out}/vcan0.fields.csv")))
-SYNC, TPDO1, RPDO1, SDO_RX, NMT_EC = 0x1, 0x3, 0x4, 0xC, 0xE
+SYNC, TPDO1, RPDO1, TPDO2, SDO_RX, NMT_EC = 0x1, 0x3, 0x4, 0x5, 0xC, 0xE
 
 
 def num(s):
@@ -121,31 +175,38 @@ def num(s):
 
 frames = [(num(r[1]), num(r[2]), num(r[3]), num(r[4])) for r in rows if len(r) >= 5]
 check(len(frames) > 2000 * 13, f"capture: {len(frames)} frames decoded by tshark")
-# Per cycle: one SYNC, the six TPDOs after it, the six RPDOs before the next SYNC (heartbeats
-# and SDO traffic at start-up and shutdown aside). The first SYNC is the start-up read of the
-# joints (no setpoint follows it).
+# Per cycle: one SYNC, the twelve TPDOs after it (TPDO1 and TPDO2 of each node), the six RPDOs
+# before the next SYNC (heartbeats and SDO traffic at start-up and shutdown aside). The first
+# SYNC is the start-up read of the joints (no setpoint follows it). A cycle whose setpoint was
+# ready only after the next slot sends none (the master counts it: setpoints_late).
 syncs = [i for i, f in enumerate(frames) if f[0] == SYNC]
-good = bad = 0
+good = bad = no_rpdo = 0
 first_bad = None
+want = sorted([(TPDO1, n) for n in range(1, 7)] + [(TPDO2, n) for n in range(1, 7)])
 for k in range(1, len(syncs)):
     end = syncs[k + 1] if k + 1 < len(syncs) else len(frames)
-    seq = [f for f in frames[syncs[k] + 1:end] if f[0] in (TPDO1, RPDO1)]
-    want = [(TPDO1, n) for n in range(1, 7)]
-    got_t = sorted((f[0], f[1]) for f in seq[:6])
-    got_r = sorted((f[0], f[1]) for f in seq[6:])
+    seq = [f for f in frames[syncs[k] + 1:end] if f[0] in (TPDO1, TPDO2, RPDO1)]
+    got_t = sorted((f[0], f[1]) for f in seq[:12])
+    got_r = sorted((f[0], f[1]) for f in seq[12:])
     if got_t == want and got_r == [(RPDO1, n) for n in range(1, 7)]:
         good += 1
+    elif got_t == want and not got_r and k + 1 < len(syncs):
+        no_rpdo += 1
     else:
         bad += 1
         first_bad = first_bad or (k, seq)
-check(bad == 0 and good >= 2000,
-      f"capture: {good} cycles of SYNC, 6 TPDOs, 6 RPDOs; {bad} other" +
-      (f" (first: cycle {first_bad[0]}: {first_bad[1][:14]})" if first_bad else ""))
+late = co.get("setpoints_late", 0) + co.get("setpoints_withheld", 0) if co else 0
+check(bad == 0 and good >= 2000 and no_rpdo == late,
+      f"capture: {good} cycles of SYNC, 12 TPDOs, 6 RPDOs; {no_rpdo} without RPDOs (the master "
+      f"reports {late} setpoints too late to send or withheld); {bad} other" +
+      (f" (first: cycle {first_bad[0]}: {first_bad[1][:20]})" if first_bad else ""))
 expected = [(0x1017, 0), (0x6060, 0), (0x60C2, 1), (0x60C2, 2), (0x1400, 1), (0x1600, 0),
             (0x1600, 1), (0x1600, 2), (0x1600, 0), (0x1400, 2), (0x1400, 1), (0x1800, 1),
             (0x1A00, 0), (0x1A00, 1), (0x1A00, 2), (0x1A00, 0), (0x1800, 2), (0x1800, 1),
-            (0x6041, 0), (0x6064, 0), (0x607A, 0), (0x6040, 0), (0x6041, 0), (0x6040, 0),
-            (0x6041, 0), (0x6040, 0), (0x6041, 0)]
+            (0x1801, 1), (0x1A01, 0), (0x1A01, 1), (0x1A01, 2), (0x1A01, 0), (0x1801, 2),
+            (0x1801, 1), (0x605A, 0), (0x605E, 0), (0x6085, 0), (0x2070, 0), (0x6041, 0),
+            (0x6064, 0), (0x607A, 0), (0x6040, 0), (0x6041, 0), (0x6040, 0), (0x6041, 0),
+            (0x6040, 0), (0x6041, 0)]
 first_sync = syncs[0] if syncs else len(frames)
 for node in range(1, 7):
     seq = [(f[2], f[3]) for f in frames[:first_sync] if f[0] == SDO_RX and f[1] == node]

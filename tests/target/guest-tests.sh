@@ -8,84 +8,97 @@ kernel_rt=$(cat /sys/kernel/realtime 2>/dev/null || echo 0)
 result kernel "$([ "$kernel_rt" = 1 ] && echo PASS || echo FAIL)" "realtime=$kernel_rt $(uname -r)"
 
 # TCG is no real-time machine: a guest stall (host load, translation) can skip a slot of the
-# loop or delay the drive simulator. An attempt that shows such a disturbance (the loop's own
-# overrun count, the simulator's late replies) *and* a symptom it can cause (limit violations in
-# what the drives followed, for the closed loop also missed TPDOs) is repeated, at most 3 times;
-# every criterion is judged on the last attempt.
-disturbed() {  # loop json, drivesim stderr
-  grep -q '"skipped_slots":0,' "$1" && grep -q ' 0 late replies' "$2" && return 1
-  return 0
-}
-retry() {  # loop json, drivesim stderr, [also on missed TPDOs]
-  disturbed "$1" "$2" || return 1
-  grep -q ' 0 setpoint limit violations' "$2" || return 0
-  [ -n "$3" ] && grep -q '"tpdo_missed":[1-9]' "$1" && return 0
-  return 1
-}
+# loop or delay the drive simulator. Every test runs once and is judged as it ran: the drives'
+# missing-setpoint reaction (extrapolate, then brake on the quick-stop ramp) makes a skipped slot
+# a motion within the limits, the master continues from where it took the drives, and the drive
+# simulator judges what its drives followed (the master's setpoints and its own reactions) apart.
+# Fault injection for the checks themselves: /cfg/closed-loop-extra (scripts/target.sh writes it
+# from LINETRACK_TARGET_INJECT_JUMP) adds options to the closed loop's run.
+extra=$(cat /cfg/closed-loop-extra 2>/dev/null)
 
 # 1. Closed loop over vcan0: the CANopen master in `linetrack run` against the drive simulator
 #    in another process, the simulated camera; >= 2000 cycles of 20 ms.
 cd /tmp
+# The same run with the simulated arm first, for the tracking comparison.
+linetrack run --realtime -c $cfg --duration 41 --json >/tmp/sim.json 2>/dev/null
+echo "TARGET-FILE sim.json $(cat /tmp/sim.json)"
+num() { grep -o "\"$2\":[0-9.e+-]*" "$1" | head -1 | cut -d: -f2; }
+# Only the tracking comparison is repeated (at most 3 attempts), and only after a run whose loop
+# skipped slots: the simulated camera renders from the positions the drives report, and during a
+# stall they report none while they move on by their reaction, so the images of those slots show
+# the arm where it was (a rig artifact, not the product's). Every attempt's limit violations and
+# faults count (the host checks each attempt's drive simulator report).
 attempt=0
 while :; do
   attempt=$((attempt + 1))
   rm -f /tmp/candump-*.log
   candump -l vcan0 >/dev/null 2>&1 &
   dump=$!
-  linetrack-drivesim --priority 90 -c $cfg 2>/tmp/drivesim.err &
+  linetrack-drivesim --priority 90 --late-after 0.7 -c $cfg 2>/tmp/drivesim.err &
   sim=$!
   sleep 1
   # TCG is slow and jittery: the TPDOs get 70 % of the 20 ms period (a missing one makes the
   # cycle wait that long, and the rest of the cycle must still fit: 6 ms under TCG).
+  # shellcheck disable=SC2086
   linetrack run --realtime --require-rt -c $cfg --set robot.interface=canopen \
-    --set robot.canopen.tpdo_deadline_fraction=0.7 --duration 41 \
+    --set robot.canopen.tpdo_deadline_fraction=0.7 --duration 41 $extra \
     --json >/tmp/canopen.json 2>/tmp/canopen.err
   rc=$?
   sleep 0.2
   kill $sim $dump 2>/dev/null
   wait $sim 2>/dev/null
   wait $dump 2>/dev/null
-  retry /tmp/canopen.json /tmp/drivesim.err tpdo || break
-  echo "TARGET-ATTEMPT closed_loop $attempt disturbed: $(tail -1 /tmp/drivesim.err)"
-  [ $attempt -ge 3 ] && break
+  echo "TARGET-DRIVESIM closed_loop_$attempt $(tail -1 /tmp/drivesim.err)"
+  a=$(num /tmp/canopen.json mean_path_error_mm)
+  b=$(num /tmp/sim.json mean_path_error_mm)
+  skipped=$(num /tmp/canopen.json skipped_slots)
+  awk "BEGIN { exit !(\"$a\" != \"\" && $a <= 3 * $b + 0.05) }" 2>/dev/null && break
+  [ "${skipped:-0}" -gt 0 ] && [ $attempt -lt 3 ] || break
+  echo "TARGET-ATTEMPT closed_loop $attempt: mean path error $a mm vs $b mm all-sim after $skipped skipped slots"
 done
 echo "TARGET-FILE canopen.json $(cat /tmp/canopen.json)"
 echo "TARGET-FILE canopen.err $(tr '\n' ' ' </tmp/canopen.err)"
 echo "TARGET-FILE drivesim.err $(tr '\n' ' ' </tmp/drivesim.err)"
-echo "TARGET-FILE closed_loop.attempts $attempt"
+echo "TARGET-FILE closed_loop.extra $extra"
 result closed_loop "$([ $rc = 0 ] && echo PASS || echo FAIL)" "exit=$rc"
+echo "TARGET-FILE closed_loop.attempts $attempt"
 mv /tmp/candump-*.log /tmp/candump.log 2>/dev/null
-# The same run with the simulated arm, for the tracking comparison.
-linetrack run --realtime -c $cfg --duration 41 --json >/tmp/sim.json 2>/dev/null
-echo "TARGET-FILE sim.json $(cat /tmp/sim.json)"
 
 # 3. Faults over vcan0: each a short run against a drive simulator told to misbehave at SYNC 60
 #    (1.2 s in, the arm at full speed on the line); the loop must end in a controlled stop
 #    reported by name (exit 1), one lost TPDO must be survived (exit 0). The drive simulator
 #    checks every setpoint its drives followed (targets, holds, the quick-stop ramp).
-fault_run() {  # name, drivesim options, [command run meanwhile]
-  a=0
-  while :; do
-    a=$((a + 1))
-    linetrack-drivesim --priority 90 -c $cfg $2 2>/tmp/ds-$1.err &
-    ds=$!
-    sleep 1
-    [ -n "$3" ] && sh -c "$3" &
-    # A missed TPDO makes the cycle wait for the deadline, and the rest of the cycle must still
-    # fit before the next SYNC: under TCG that rest (the simulated camera renders in the loop
-    # thread) takes up to ~12 ms while the arm moves, so the TPDOs get 30 % here (the drive
-    # simulator answers within ~1.5 ms).
-    linetrack run --realtime --require-rt -c $cfg --set robot.interface=canopen \
-      --set robot.canopen.tpdo_deadline_fraction=0.3 --duration 4 --json >/tmp/f-$1.json \
-      2>/tmp/f-$1.err
-    code=$?
-    kill $ds 2>/dev/null
-    wait $ds 2>/dev/null
-    ip link set vcan0 up
-    retry /tmp/f-$1.json /tmp/ds-$1.err || break
-    echo "TARGET-ATTEMPT $1 $a disturbed: $(tail -1 /tmp/ds-$1.err)"
-    [ $a -ge 3 ] && break
-  done
+fault_run() {  # name, drivesim options, [command run meanwhile], [linetrack options]
+  # shellcheck disable=SC2086
+  linetrack-drivesim --priority 90 --late-after 0.3 -c $cfg $2 2>/tmp/ds-$1.err &
+  ds=$!
+  sleep 1
+  mw=
+  if [ -n "$3" ]; then
+    # Its last step must not outlive this run (it would take the next run's link down): the
+    # subshell is ended first, then what it waits for (its pid in /tmp/mw.pid).
+    rm -f /tmp/mw.pid
+    sh -c "$3" &
+    mw=$!
+  fi
+  # A missed TPDO makes the cycle wait for the deadline, and the rest of the cycle must still
+  # fit before the next SYNC: under TCG that rest (the simulated camera renders in the loop
+  # thread) takes up to ~12 ms while the arm moves, so the TPDOs get 30 % here (the drive
+  # simulator answers within ~1.5 ms).
+  # shellcheck disable=SC2086
+  linetrack run --realtime --require-rt -c $cfg --set robot.interface=canopen \
+    --set robot.canopen.tpdo_deadline_fraction=0.3 --duration 4 $4 --json >/tmp/f-$1.json \
+    2>/tmp/f-$1.err
+  code=$?
+  kill $ds 2>/dev/null
+  wait $ds 2>/dev/null
+  if [ -n "$mw" ]; then
+    kill $mw 2>/dev/null
+    wait $mw 2>/dev/null
+    [ -f /tmp/mw.pid ] && kill "$(cat /tmp/mw.pid)" 2>/dev/null
+  fi
+  ip link set vcan0 up
+  echo "TARGET-FILE f-$1.err $(tr '\n' ' ' </tmp/f-$1.err | cut -c1-600)"
   echo "TARGET-DRIVESIM $1 $(tail -1 /tmp/ds-$1.err)"
   echo "TARGET-FAULT $1 exit=$code $(cat /tmp/f-$1.json)"
 }
@@ -94,7 +107,12 @@ fault_run tpdo_lost "--drop-tpdo 3,60,100000"
 fault_run emcy "--emcy 5,60,0x2310"
 fault_run heartbeat "--heartbeat-off 6,60"
 # The link goes down after the 60th SYNC on the bus.
-fault_run busoff "" "candump -n 60 vcan0,080:7FF >/dev/null; ip link set vcan0 down"
+fault_run busoff "" \
+  "candump -n 60 vcan0,080:7FF >/dev/null & echo \$! >/tmp/mw.pid; wait \$!; ip link set vcan0 down"
+# The check of the checks: a product fault injected on purpose (the master sends joint 1's
+# target 0.01 rad off at cycle 60, past its own checks, as a conversion bug would) must be
+# found in what the drives followed, while the loop's own setpoints stay clean.
+fault_run inject_jump "" "" "--set robot.canopen.fault_injection.setpoint_jump_cycle=60"
 # 4. The trigger on gpio-sim: `linetrack trigger-test` with the libgpiod driver fires 200 pulses
 #    on line 0 and reads strobe edges on line 1; the peer (sysfs only) watches line 0 and answers
 #    each pulse with an edge 2 ms later, except pulses 10, 25 and 40. The host compares.
