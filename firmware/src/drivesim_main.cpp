@@ -47,6 +47,11 @@ int main(int argc, char** argv) {
   app.add_option("--emcy", emcy, "NODE,SYNC[,CODE]: send an EMCY and enter fault");
   app.add_option("--fault", fault, "NODE,SYNC: enter fault silently");
   app.add_option("--heartbeat-off", heartbeat_off, "NODE,SYNC: stop the heartbeat");
+  double late_fraction = 0.5;
+  app.add_option("--late-after", late_fraction,
+                 "a reply later than this part of the period after its SYNC counts as late "
+                 "(the master's TPDO deadline)")
+      ->check(CLI::Range(0.01, 1.0));
   int priority = 0;
   app.add_option("--priority", priority, "SCHED_FIFO priority (0: normal scheduling)")
       ->check(CLI::Range(0, 99));
@@ -63,6 +68,8 @@ int main(int argc, char** argv) {
       dc.initial_rad[j] = q0[static_cast<Eigen::Index>(j)];
     }
     dc.substeps = c.sim.substeps;
+    // The master configures 0x6085 at start-up; this is the drives' value until then.
+    dc.quick_stop_decel_rad_s2 = c.canopen.master.quick_stop_decel_rad_s2;
     for (std::size_t j = 0; j < 6; ++j) {
       dc.velocity_max[j] = c.sim.limits.velocity_max[static_cast<Eigen::Index>(j)];
       dc.acceleration_max[j] = c.sim.limits.acceleration_max[static_cast<Eigen::Index>(j)];
@@ -121,10 +128,11 @@ int main(int argc, char** argv) {
     const linetrack::drivers::can::MonotonicClock clock;
     std::cerr << "linetrack-drivesim: six drives on "
               << (interface.empty() ? c.canopen.interface : interface) << "\n";
-    // Replies later than half a period after the SYNC's arrival (its kernel stamp) are this
-    // simulator's own lateness (e.g. an emulator stall), not the master's: counted and reported.
-    const auto late_after =
-        std::chrono::nanoseconds(static_cast<std::int64_t>(c.cycle.period.count() / 2));
+    // Replies later than --late-after (the master's TPDO deadline) after the SYNC's arrival (its
+    // kernel stamp) are this simulator's own lateness (e.g. an emulator stall), not the master's:
+    // counted and reported.
+    const auto late_after = std::chrono::nanoseconds(
+        static_cast<std::int64_t>(late_fraction * static_cast<double>(c.cycle.period.count())));
     std::uint64_t late_replies = 0;
     std::chrono::nanoseconds longest{0};
     while (!g_stop.load()) {
@@ -139,9 +147,13 @@ int main(int argc, char** argv) {
       }
       sim.poll(clock.now());
     }
+    // One line for the target checker (tests/target/check_target.py parses it).
     std::cerr << "linetrack-drivesim: " << sim.syncs() << " SYNCs, " << sim.held_periods()
-              << " periods without SYNC, " << sim.setpoint_violations()
-              << " setpoint limit violations, " << late_replies << " late replies (longest "
+              << " periods without SYNC, " << sim.missing_setpoints()
+              << " drive periods without a setpoint (" << sim.extrapolated() << " extrapolated, "
+              << sim.braked() << " braking), " << sim.setpoint_violations()
+              << " setpoint limit violations, " << sim.reaction_violations()
+              << " reaction limit violations, " << late_replies << " late replies (longest "
               << static_cast<double>(longest.count()) * 1e-6 << " ms after the SYNC);";
     for (std::size_t j = 0; j < 6; ++j) {
       std::cerr << " node " << int(dc.node_ids[j]) << " " << co::to_string(sim.state(j)) << ";";
