@@ -381,6 +381,8 @@ AppConfig read_schema(ConfigReader& r) {
     s.joints[j].damping = damping[j];
   }
   s.substeps = static_cast<std::size_t>(r.integer("sim.robot.substeps", 1, 1000, 20));
+  s.setpoint_loss_extrapolation = static_cast<std::size_t>(
+      r.integer("sim.robot.setpoint_loss_extrapolation_cycles", 0, 255, 2));
   s.encoder_counts_per_rev = r.number("sim.robot.encoder_counts_per_rev", {16.0, 1e12}, 1048576.0);
   s.encoder_noise_rad = r.number("sim.robot.encoder_noise_rad", {0.0, 0.01}, 1e-6);
   s.render.noise_sigma = r.number("sim.camera.noise_sigma", {0.0, 100.0}, 2.0);

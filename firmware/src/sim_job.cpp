@@ -337,6 +337,8 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
       {"ik_failures", s.ik_failures},
       {"robot",
        {{"missing_setpoints", s.sim.missing_setpoints},
+        {"reaction_extrapolated", s.sim.extrapolated_setpoints},
+        {"reaction_braked", s.sim.braked_setpoints},
         {"position_limit_violations", s.sim.position_limit_violations},
         {"velocity_limit_violations", s.sim.velocity_limit_violations},
         {"acceleration_limit_violations", s.sim.acceleration_limit_violations}}},
@@ -363,6 +365,7 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
   j["vision_lost"] = s.vision_lost;
   j["vision_lost_step"] = s.vision_lost_step;
   j["frames_dropped_injected"] = s.sim.frames_dropped;
+  j["frames_unknown_pose"] = s.sim.frames_unknown_pose;
   if (s.canopen) {
     nlohmann::json nodes = nlohmann::json::array();
     for (const auto& n : s.canopen->node) {

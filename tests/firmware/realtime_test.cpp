@@ -123,9 +123,11 @@ TEST(Realtime, NoHeapAllocationInTheLoopThreadOver10000Cycles) {
   std::filesystem::remove_all(dir);
 }
 
-TEST(Realtime, AStalledLoopResumesThePlanWhereTheRobotWasHeld) {
-  // An overrun skips slots; the robot holds its last setpoint meanwhile. The plan must resume
-  // from there (not jump ahead by the missed steps and chase the line at the limits).
+TEST(Realtime, AStalledLoopIsBridgedByTheRobotsReactionAndResumedWithinTheLimits) {
+  // An overrun skips slots. The simulated joint controller does what a real one must (never
+  // hold a moving target): it continues the last setpoint for 2 cycles, then brakes to rest
+  // path-synchronously, and reports where that took it. The loop continues from there, and its
+  // plan pauses only by the slots the robot did not advance along its path.
   const std::string src = LINETRACK_SOURCE_DIR;
   const AppConfig c = load_app_config(src + "/config/sim-paper.yaml", {});
   RunOptions o;  // the whole path
@@ -137,20 +139,27 @@ TEST(Realtime, AStalledLoopResumesThePlanWhereTheRobotWasHeld) {
   ro.cycle_hook = stall_hook;
   g_stall_cycle = 0;
   const RunSummary s = stalled.run_realtime(o, ro, nullptr);
-  std::printf("calm: %.4f mm (%llu skipped slots); stalled: %.4f mm, max %.3f mm, %llu skipped\n",
-              base.mean_path_error_mm, static_cast<unsigned long long>(base.skipped_slots),
-              s.mean_path_error_mm, s.max_path_error_mm,
-              static_cast<unsigned long long>(s.skipped_slots));
+  std::printf(
+      "calm: %.4f mm (%llu skipped slots); stalled: %.4f mm, max %.3f mm, %llu skipped, the "
+      "robot's reaction %llu continued + %llu braking cycles\n",
+      base.mean_path_error_mm, static_cast<unsigned long long>(base.skipped_slots),
+      s.mean_path_error_mm, s.max_path_error_mm, static_cast<unsigned long long>(s.skipped_slots),
+      static_cast<unsigned long long>(s.sim.extrapolated_setpoints),
+      static_cast<unsigned long long>(s.sim.braked_setpoints));
   ASSERT_GE(s.skipped_slots, 6U);  // the stall happened
+  EXPECT_EQ(s.sim.extrapolated_setpoints, 2U);
+  EXPECT_GE(s.sim.braked_setpoints, 1U);
   EXPECT_GT(s.cycles_evaluated, 50U);
-  // One lost 150 ms costs a transient, not the run: the robot restarts from rest (the limiter
-  // brings it back to speed within the acceleration limits) on the plan it left. Jumping ahead
-  // by the 7 missed steps instead (10 mm of path at 0.7 m/s) gave 0.66 mm mean, 6.2 mm max;
-  // resuming gives 0.15 / 1.9 mm (the per-joint limits bend the path while it speeds up).
-  EXPECT_LT(s.max_path_error_mm, 3.0);
-  EXPECT_LT(s.mean_path_error_mm, 0.3);
+  // Every setpoint of the loop, judged from where the reaction took the joints: within every
+  // limit (a hold, as before, was a stop within one period from full speed).
   EXPECT_EQ(s.sim.velocity_limit_violations, 0U);
+  EXPECT_EQ(s.sim.acceleration_limit_violations, 0U);
   EXPECT_EQ(s.sim.position_limit_violations, 0U);
+  // One lost 150 ms costs a transient, not the run (measured 0.38 mm mean, 3.8 mm max: the arm
+  // brakes and speeds up again within the limits; jumping ahead by the missed steps gave 0.66 /
+  // 6.2 mm).
+  EXPECT_LT(s.max_path_error_mm, 6.0);
+  EXPECT_LT(s.mean_path_error_mm, 0.6);
   // The whole path: both runs complete, at rest.
   for (const RunSummary* r : {&base, &s}) {
     EXPECT_EQ(r->end, RunEnd::kCompleted);

@@ -1,5 +1,6 @@
 #include "linetrack/drivers/sim/sim_cell.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 
@@ -20,6 +21,20 @@ class SimCell::Robot final : public RobotInterface {
     sample.stamp = cell_.epoch_ + cell_.tick_ * cell_.config_.period;
     for (std::size_t j = 0; j < kJoints; ++j) {
       sample.position[j] = cell_.encoder_[static_cast<Eigen::Index>(j)];
+    }
+    if (!cell_.external_) {
+      // The joint controller reports the setpoint it follows (as a vendor controller reports
+      // its commanded axis positions): after cycles without the loop's setpoint, where its own
+      // reaction took it.
+      sample.has_demand = true;
+      sample.drives_moved_on = cell_.moved_on_;
+      sample.moved_periods = cell_.moved_periods_;
+      for (std::size_t j = 0; j < kJoints; ++j) {
+        sample.demand_position[j] = cell_.last_cmd_[static_cast<Eigen::Index>(j)];
+        sample.demand_velocity[j] = cell_.last_cmd_velocity_[static_cast<Eigen::Index>(j)];
+      }
+      cell_.moved_on_ = false;
+      cell_.moved_periods_ = 0.0;
     }
     return DriverStatus::kOk;
   }
@@ -53,6 +68,19 @@ class SimCell::CameraImpl final : public Camera {
         newest < c.drop_frames_from + c.drop_frames) {
       ++cell_.stats_.frames_dropped;
       return DriverStatus::kNoData;  // lost on the way: the loop never sees it
+    }
+    if (cell_.external_) {
+      // The arm is the drives': the cell knows where it was only from their samples. After the
+      // loop skipped slots the newest sample is older than this frame's exposure by a period or
+      // more (the drives moved on meanwhile, by their own reaction): the cell cannot render
+      // what the camera saw, and the frame is not delivered (counted), never rendered at a
+      // stale pose.
+      const std::size_t n = cell_.history_.size();
+      const Sample& last = cell_.history_[(cell_.history_head_ + n - 1) % n];
+      if (cell_.history_size_ == 0 || last.stamp < newest * c.period - c.period / 2) {
+        ++cell_.stats_.frames_unknown_pose;
+        return DriverStatus::kNoData;
+      }
     }
     cell_.take_frame_rt(static_cast<std::uint64_t>(newest));
     info.frame_id = static_cast<std::uint64_t>(newest);
@@ -172,6 +200,9 @@ void SimCell::restart(const control::JointVector& q) noexcept {
   last_cmd_ = q;
   last_cmd_velocity_.setZero();
   setpoint_this_cycle_ = false;
+  missing_in_row_ = 0;
+  moved_on_ = false;
+  moved_periods_ = 0.0;
   frame_taken_tick_ = -1;
   last_frame_offered_ = -1;
   stats_ = SimCellStats{};
@@ -300,6 +331,42 @@ void SimCell::external_resume_rt(const control::JointVector& q, const control::J
   }
 }
 
+void SimCell::setpoint_reaction_rt() noexcept {
+  // No setpoint this cycle: continue the last one with its velocity for a few cycles, then brake
+  // to rest path-synchronously (every joint at the same fraction of the speed the loss began
+  // with, the fraction falling as fast as the most limited joint allows): the arm stays on the
+  // line its joints were moving along. Within the limits by construction: not judged as the
+  // loop's setpoints.
+  ++stats_.missing_setpoints;
+  ++missing_in_row_;
+  const double t = seconds(config_.period);
+  if (missing_in_row_ == 1) {
+    loss_velocity_ = last_cmd_velocity_;
+    speed_fraction_ = 1.0;
+  }
+  const bool extrapolate = missing_in_row_ <= config_.setpoint_loss_extrapolation;
+  if (!extrapolate) {
+    double step = 1.0;  // the largest fall of the fraction in one cycle no joint objects to
+    for (Eigen::Index j = 0; j < static_cast<Eigen::Index>(control::kJoints); ++j) {
+      if (loss_velocity_[j] != 0.0) {
+        step = std::min(step, config_.limits.acceleration_max[j] * t / std::abs(loss_velocity_[j]));
+      }
+    }
+    speed_fraction_ = std::max(0.0, speed_fraction_ - step);
+  }
+  for (Eigen::Index j = 0; j < static_cast<Eigen::Index>(control::kJoints); ++j) {
+    // Never beyond the position limits: stop there.
+    const double q = std::clamp(last_cmd_[j] + speed_fraction_ * loss_velocity_[j] * t,
+                                config_.limits.position_min[j], config_.limits.position_max[j]);
+    last_cmd_velocity_[j] = (q - last_cmd_[j]) / t;
+    setpoint_[j] = q;
+    last_cmd_[j] = q;
+  }
+  ++(extrapolate ? stats_.extrapolated_setpoints : stats_.braked_setpoints);
+  moved_on_ = true;
+  moved_periods_ += speed_fraction_;
+}
+
 void SimCell::advance_rt() noexcept {
   if (external_) {
     // The drives follow the setpoints; when none was sent (a skipped slot, or the stop after a
@@ -317,10 +384,12 @@ void SimCell::advance_rt() noexcept {
     ++stats_.cycles;
     return;
   }
-  if (!setpoint_this_cycle_) {
-    ++stats_.missing_setpoints;  // the joint controller holds the last setpoint
+  if (setpoint_this_cycle_) {
+    check_limits_rt(setpoint_);  // the loop's setpoint, judged from where the joints' went
+    missing_in_row_ = 0;
+  } else {
+    setpoint_reaction_rt();
   }
-  check_limits_rt(setpoint_);
   setpoint_this_cycle_ = false;
   for (std::size_t j = 0; j < control::kJoints; ++j) {
     joints_[j].command(setpoint_[static_cast<Eigen::Index>(j)]);

@@ -57,13 +57,27 @@ struct SimCellConfig {
   /// Fault injection: from tick camera_fault_from on every take fails with a fatal driver error
   /// (DriverStatus::kFault), as a camera driver that gave up would report it (-1: never).
   std::int64_t camera_fault_from = -1;
+  /// The joint controller's reaction to a cycle without a setpoint (the loop missed its slot):
+  /// it continues the last setpoint with the last setpoint velocity for this many cycles in a
+  /// row, then brakes to rest path-synchronously within the joints' acceleration limits. Never a
+  /// hold of a moving target (an impossible stop). Like the CiA 402 drives' reaction
+  /// (docs/target.md).
+  std::size_t setpoint_loss_extrapolation = 2;
 };
 
 /// Counters of what the cell saw the controller do.
 struct SimCellStats {
   std::uint64_t cycles = 0;
   std::uint64_t frames_dropped = 0;  ///< injected (SimCellConfig::drop_frames)
+  /// With an external robot: frames not delivered because the drives' newest sample was older
+  /// than the exposure by a period or more (the loop skipped slots): the cell cannot know the
+  /// pose the camera saw.
+  std::uint64_t frames_unknown_pose = 0;
   std::uint64_t missing_setpoints = 0;
+  /// Cycles of the joint controller's own missing-setpoint reaction (continued, braked): not
+  /// judged as the loop's setpoints; the loop's next setpoint is judged from where they went.
+  std::uint64_t extrapolated_setpoints = 0;
+  std::uint64_t braked_setpoints = 0;
   std::uint64_t position_limit_violations = 0;
   std::uint64_t velocity_limit_violations = 0;
   std::uint64_t acceleration_limit_violations = 0;
@@ -148,6 +162,8 @@ class SimCell {
   [[nodiscard]] control::Pose camera_in_work_at(std::chrono::nanoseconds t) const noexcept;
   void take_frame_rt(std::uint64_t frame_id) noexcept;
   void check_limits_rt(const control::JointVector& u) noexcept;
+  /// The joint controller's reaction to a cycle without a setpoint (SimCellConfig).
+  void setpoint_reaction_rt() noexcept;
   void exposure_at_rt(std::int64_t tick, ExposurePoses& out) const noexcept;
   void publish_exposures_rt() noexcept;
   std::chrono::nanoseconds published_until_{-1};
@@ -175,6 +191,12 @@ class SimCell {
   control::JointVector last_cmd_velocity_ = control::JointVector::Zero();
   bool setpoint_this_cycle_ = false;
   bool missed_since_check_ = false;  // a cycle without a setpoint since the last one checked
+  // The own joint controller's missing-setpoint reaction since the loop's last setpoint.
+  std::size_t missing_in_row_ = 0;
+  bool moved_on_ = false;       // reported to the loop at its next read, then cleared
+  double moved_periods_ = 0.0;  // path advanced by the reaction, in periods of the last speed
+  control::JointVector loss_velocity_ = control::JointVector::Zero();  // when the loss began
+  double speed_fraction_ = 1.0;  // of loss_velocity_, while braking
 
   // Camera state: the current frame's exposure poses and lazily rendered rows.
   std::vector<std::uint8_t> image_;
