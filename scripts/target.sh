@@ -11,7 +11,8 @@ out="${1:-build/target-out}"
 cache=build/target-cache
 mkdir -p "$cache" "$out"
 scripts/build.sh release >/dev/null
-cmake --build build/release --target linetrack linetrack-drivesim linetrack-gpio-peer >/dev/null
+cmake --build build/release --target linetrack linetrack-drivesim linetrack-gpio-peer \
+  linetrack_alloc_probe_preload >/dev/null
 
 # Kernel: the current PREEMPT_RT image of the release (cached).
 kpkg=$(apt-cache depends linux-image-rt-amd64 2>/dev/null | awk '/Depends: linux-image-[0-9]/ {print $2; exit}')
@@ -86,6 +87,8 @@ if [[ -n "${LINETRACK_TARGET_INJECT_JUMP:-}" ]]; then
 fi
 # LINETRACK_TARGET_GUEST: another guest script (development: run one test quickly).
 cp "${LINETRACK_TARGET_GUEST:-tests/target/guest-tests.sh}" "$ird/tests/guest-tests.sh"
+# The allocation probe, preloaded into the loop runs of the guest (tests/alloc_probe).
+cp build/release/tests/liblinetrack_alloc_probe_preload.so "$ird/lib/"
 cat >"$ird/init" <<'INIT'
 #!/bin/busybox sh
 /bin/busybox --install -s /bin

@@ -346,6 +346,16 @@ if cam:
           f"arrival -> loop p50 {cam['arrival_to_loop']['p50_us']:.0f} us; offset estimate "
           f"({tc['offset_source']}) {tc['offset_estimate_us']:.0f} +- {tc['offset_spread_us']:.0f} us")
 
+# The allocation probe in the loop runs (tests/alloc_probe): one thread named lt-loop, and no
+# allocator call on it while its executive ran.
+for name, what in (("alloc-canopen", "CANopen master over vcan0"), ("alloc-v4l2", "V4L2 over vivid")):
+    line = files.get(name, "")
+    counts = dict(kv.split("=", 1) for kv in line.split() if "=" in kv)
+    allocs = sum(int(counts.get(k, "-1")) for k in ("malloc", "calloc", "realloc", "memalign", "new"))
+    check(line.startswith("alloc-probe") and counts.get("threads") == "1" and allocs == 0 and
+          counts.get("free") == "0",
+          f"allocation probe, {what}: {line or 'no report (probe not loaded)'}")
+
 bad = files.get("trigger-bad", "")
 check(bad.startswith("2 ") and "line 9" in bad and "8 lines" in bad,
       f"trigger: a line the chip lacks is refused by name: {bad[:160]}")

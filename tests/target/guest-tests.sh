@@ -3,6 +3,7 @@
 # "TARGET-RESULT <name> PASS|FAIL <detail>" line per test; the host (scripts/target.sh) decides.
 # The vcan0 capture goes to the second serial port for the host's tshark check.
 cfg=/cfg/sim-paper.yaml
+probe=/lib/liblinetrack_alloc_probe_preload.so
 result() { echo "TARGET-RESULT $1 $2 $3"; }
 kernel_rt=$(cat /sys/kernel/realtime 2>/dev/null || echo 0)
 result kernel "$([ "$kernel_rt" = 1 ] && echo PASS || echo FAIL)" "realtime=$kernel_rt $(uname -r)"
@@ -40,7 +41,10 @@ while :; do
   # TCG is slow and jittery: the TPDOs get 70 % of the 20 ms period (a missing one makes the
   # cycle wait that long, and the rest of the cycle must still fit: 6 ms under TCG).
   # shellcheck disable=SC2086
-  linetrack run --realtime --require-rt -c $cfg --set robot.interface=canopen \
+  # With the allocation probe: every allocator call of the loop thread counted (0 expected).
+  rm -f /tmp/alloc-canopen.txt
+  LD_PRELOAD=$probe LINETRACK_ALLOC_REPORT=/tmp/alloc-canopen.txt \
+    linetrack run --realtime --require-rt -c $cfg --set robot.interface=canopen \
     --set robot.canopen.tpdo_deadline_fraction=0.7 --duration 41 $extra \
     --json >/tmp/canopen.json 2>/tmp/canopen.err
   rc=$?
@@ -57,6 +61,7 @@ while :; do
   echo "TARGET-ATTEMPT closed_loop $attempt: mean path error $a mm vs $b mm all-sim after $skipped skipped slots"
 done
 echo "TARGET-FILE canopen.json $(cat /tmp/canopen.json)"
+echo "TARGET-FILE alloc-canopen $(cat /tmp/alloc-canopen.txt 2>/dev/null)"
 echo "TARGET-FILE canopen.err $(tr '\n' ' ' </tmp/canopen.err)"
 echo "TARGET-FILE drivesim.err $(tr '\n' ' ' </tmp/drivesim.err)"
 echo "TARGET-FILE closed_loop.extra $extra"
@@ -152,8 +157,10 @@ v4l2set="--set camera.driver=v4l2 --set sim.v4l2.serve=true --set camera.v4l2.de
   --set camera.principal_point_px=[319.5,239.5] --set loop.period_s=0.2 --set sim.speed_mps=0.07
   --set control.feedforward=false --set identify.max_frequency_hz=1"
 if [ -e /dev/video0 ] && [ -e /dev/video1 ]; then
-  linetrack run --realtime --require-rt -c $cfg $v4l2set --json >/tmp/v4l2.json 2>/tmp/v4l2.err
+  LD_PRELOAD=$probe LINETRACK_ALLOC_REPORT=/tmp/alloc-v4l2.txt \
+    linetrack run --realtime --require-rt -c $cfg $v4l2set --json >/tmp/v4l2.json 2>/tmp/v4l2.err
   rc=$?
+  echo "TARGET-FILE alloc-v4l2 $(cat /tmp/alloc-v4l2.txt 2>/dev/null)"
   echo "TARGET-FILE v4l2.json $(cat /tmp/v4l2.json)"
   echo "TARGET-FILE v4l2.err $(tr '\n' ' ' </tmp/v4l2.err | cut -c1-600)"
   result v4l2_loop "$([ $rc = 0 ] && echo PASS || echo FAIL)" "exit=$rc"
