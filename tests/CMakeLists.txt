@@ -55,7 +55,8 @@ linetrack_test(rt_primitives_tests rt/spsc_ring_test.cpp rt/double_buffer_test.c
 linetrack_test(adapt_tests adapt/estimators_test.cpp adapt/adaptation_thread_test.cpp adapt/table1_test.cpp)
 linetrack_test(rt_executive_tests rt/executive_test.cpp rt/telemetry_test.cpp)
 linetrack_test(firmware_realtime_tests firmware/realtime_test.cpp)
-target_link_libraries(firmware_realtime_tests PRIVATE nlohmann_json::nlohmann_json)
+target_link_libraries(firmware_realtime_tests PRIVATE nlohmann_json::nlohmann_json
+  linetrack_alloc_probe)
 add_dependencies(firmware_realtime_tests linetrack)
 linetrack_test(firmware_recording_tests firmware/recording_test.cpp)
 linetrack_test(firmware_recorder_tests firmware/recorder_thread_test.cpp)

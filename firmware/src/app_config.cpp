@@ -145,6 +145,12 @@ AppConfig read_schema(ConfigReader& r) {
                      "'" + v.pixel_format + "' is not one of: GREY, YUYV");
     }
     v.buffers = static_cast<std::size_t>(r.integer("camera.v4l2.buffers", 2, 64, 4));
+    v.priority = static_cast<int>(
+        r.integer("camera.v4l2.capture_priority", 0, 98, std::max(0, c.executive.priority - 5)));
+    if (v.priority >= c.executive.priority && c.executive.priority > 0) {
+      r.inconsistent("camera.v4l2.capture_priority",
+                     "must be below loop.priority: the capture thread must never delay the loop");
+    }
     v.frame_rate_hz = 1.0 / period_s;
     v.exposure_s = c.sim.exposure_s;
     v.set_exposure = r.boolean("camera.v4l2.set_exposure", true);
@@ -400,6 +406,7 @@ AppConfig read_schema(ConfigReader& r) {
   c.camera.serve_v4l2 = r.boolean("sim.v4l2.serve", false);
   c.camera.v4l2_output.device = r.string("sim.v4l2.device", std::string("/dev/video1"));
   c.camera.v4l2_output.buffers = static_cast<std::size_t>(r.integer("sim.v4l2.buffers", 2, 64, 4));
+  c.camera.v4l2_output.priority = static_cast<int>(r.integer("sim.v4l2.priority", 0, 98, 0));
   c.camera.v4l2_output.frame_rate_hz = 1.0 / period_s;
   {
     // "7,33": ticks whose frames the output leaves out (fault injection).

@@ -12,6 +12,7 @@
 #include "linetrack/drivers/sim/sim_cell.hpp"
 #include "linetrack/drivers/trigger/gpiod_trigger.hpp"
 #include "linetrack/drivers/trigger/sim_trigger.hpp"
+#include "linetrack/rt/executive.hpp"
 
 namespace linetrack::firmware {
 namespace {
@@ -94,6 +95,9 @@ TriggerTestReport run_trigger_test(const AppConfig& config, std::size_t count) {
     r.camera->frames.reserve(count + 16);
   }
   const std::chrono::nanoseconds offset = config.trigger.gpiod.offset;
+  // The taking thread is scheduled as the loop would be (loop.priority, mlockall; best effort):
+  // a frame it takes a slot late is measured as the loop's latency, not the test's.
+  (void)rt::prepare_loop_thread(config.executive);
   // Poll once per period, at each slot's start (as the loop's cycle does), until all N pulses are
   // complete or well past their time; a frame comes within a few periods.
   const auto give_up = epoch + static_cast<std::int64_t>(count + 10) * period;
@@ -234,7 +238,8 @@ void print_trigger_test_text(std::ostream& os, const TriggerTestReport& r) {
     const auto& k = c.stats;
     os << "  camera counters: complete " << k.frames << ", incomplete " << k.incomplete
        << ", timed out " << k.timeouts << ", dropped " << k.dropped << ", repeated " << k.repeated
-       << ", skipped " << k.skipped << ", late " << k.late << ", not tied (camera stamp outside "
+       << ", skipped " << k.skipped << ", late " << k.late << ", overwritten by a newer one before "
+       << "the slot's take " << k.overwritten << ", not tied (camera stamp outside "
        << "camera.max_stamp_error_s of every trigger) " << k.stamp_rejected << "\n";
     if (c.served_frames > 0) {
       os << "  served cell: " << c.served_frames << " frames, " << c.served_missed << " missed, "
@@ -317,6 +322,7 @@ void print_trigger_test_json(std::ostream& os, const TriggerTestReport& r) {
                    {"skipped", k.skipped},
                    {"late", k.late},
                    {"stamp_rejected", k.stamp_rejected},
+                   {"overwritten", k.overwritten},
                    {"max_stamp_error_ns", k.max_stamp_error_ns},
                    {"served_frames", c.served_frames},
                    {"served_missed", c.served_missed},

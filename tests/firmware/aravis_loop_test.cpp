@@ -30,6 +30,22 @@ namespace {
 // in a controlled stop (vision lost), never the count of frames used for another slot, which
 // must be 0 by construction. How well the line is followed is checked when the vision held.
 
+/// The standard output of @p cmd (run by the shell) and its wait status.
+std::string output_of(const std::string& cmd, int& status) {
+  FILE* p = popen(cmd.c_str(), "r");
+  if (p == nullptr) {
+    status = -1;
+    return {};
+  }
+  std::string out;
+  char buf[65536];
+  while (std::fgets(buf, sizeof buf, p) != nullptr) {
+    out += buf;
+  }
+  status = pclose(p);
+  return out;
+}
+
 AppConfig gige_config(const std::vector<std::string>& extra = {}) {
   std::vector<std::string> sets = {"camera.driver=aravis", "sim.gige.serve=true"};
   sets.insert(sets.end(), extra.begin(), extra.end());
@@ -161,14 +177,8 @@ TEST(AravisLoop, TheCommandLineRunsTheCellOverGigEVisionAndReportsTheCamera) {
   const std::string cmd = std::string(LINETRACK_BINARY) + " run -c " + LINETRACK_SOURCE_DIR +
                           "/config/sim-paper.yaml --realtime --duration 1.5 --json --set "
                           "camera.driver=aravis --set sim.gige.serve=true 2>/dev/null";
-  FILE* p = popen(cmd.c_str(), "r");
-  ASSERT_NE(p, nullptr);
-  std::string out;
-  char buf[4096];
-  while (std::fgets(buf, sizeof buf, p) != nullptr) {
-    out += buf;
-  }
-  const int status = pclose(p);
+  int status = -1;
+  const std::string out = output_of(cmd, status);
   ASSERT_TRUE(WIFEXITED(status));
   // 1 is a controlled stop (vision lost): only where frames were dropped (a loaded machine).
   const int code = WEXITSTATUS(status);
@@ -194,14 +204,8 @@ TEST(AravisLoop, TriggerTestTakesTheServedFramesAndTiesEachToItsPulse) {
                           LINETRACK_SOURCE_DIR +
                           "/config/sim-paper.yaml --count 60 --json --set camera.driver=aravis "
                           "--set sim.gige.serve=true 2>/dev/null";
-  FILE* p = popen(cmd.c_str(), "r");
-  ASSERT_NE(p, nullptr);
-  std::string out;
-  char buf[65536];
-  while (std::fgets(buf, sizeof buf, p) != nullptr) {
-    out += buf;
-  }
-  const int status = pclose(p);
+  int status = -1;
+  const std::string out = output_of(cmd, status);
   ASSERT_TRUE(WIFEXITED(status));
   ASSERT_EQ(WEXITSTATUS(status), 0) << out.substr(0, 2000);
   const nlohmann::json j = nlohmann::json::parse(out);
@@ -245,14 +249,8 @@ TEST(AravisLoop, TriggerTestTakesARealCameraWithoutARobot) {
                           "--set camera.width_px=512 "
                           "--set camera.height_px=512 --set camera.principal_point_px=[256,256] "
                           "2>&1";
-  FILE* p = popen(cmd.c_str(), "r");
-  ASSERT_NE(p, nullptr);
-  std::string out;
-  char buf[65536];
-  while (std::fgets(buf, sizeof buf, p) != nullptr) {
-    out += buf;
-  }
-  const int status = pclose(p);
+  int status = -1;
+  const std::string out = output_of(cmd, status);
   kill(camera, SIGTERM);
   waitpid(camera, nullptr, 0);
   ASSERT_TRUE(WIFEXITED(status));

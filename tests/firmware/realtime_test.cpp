@@ -2,6 +2,7 @@
 // in the loop thread are counted by a replaced operator new; SIGTERM gives a controlled stop.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+#include <pthread.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -17,29 +18,17 @@
 #include <sstream>
 #include <thread>
 
+#include "alloc_probe.hpp"
 #include "faulting_robot.hpp"
 #include "linetrack/firmware/sim_session.hpp"
 
 namespace {
-std::atomic<std::size_t> g_loop_allocations{0};
 std::atomic<std::size_t> g_loop_cycles{0};
-thread_local bool t_loop_thread = false;
 
-void* counted_alloc(std::size_t n) {
-  if (t_loop_thread) {
-    g_loop_allocations.fetch_add(1, std::memory_order_relaxed);
-  }
-  if (void* p = std::malloc(n == 0 ? 1 : n)) {
-    return p;
-  }
-  throw std::bad_alloc();
-}
-
-// From the loop's first cycle on, everything the loop thread does counts (the executive's own
-// code between cycles included), until the thread ends.
+// Counts the cycles; the probe counts the loop thread's allocator calls by its name (lt-loop,
+// from the end of its set-up until the executive returns).
 void hook(bool begin) {
   if (begin) {
-    t_loop_thread = true;
     g_loop_cycles.fetch_add(1, std::memory_order_relaxed);
   }
 }
@@ -71,26 +60,21 @@ void overrun_hook(bool begin) {
 }
 }  // namespace
 
-void* operator new(std::size_t n) { return counted_alloc(n); }
-void* operator new[](std::size_t n) { return counted_alloc(n); }
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
-
 namespace linetrack::firmware {
 namespace {
 
 using ::testing::HasSubstr;
 
 TEST(Realtime, NoHeapAllocationInTheLoopThreadOver10000Cycles) {
-  // The counter must see allocations of a thread marked as the loop, or zero proves nothing.
+  // The probe must see allocations of a thread named as the loop, or zero proves nothing.
+  linetrack_alloc_probe_reset();
   std::thread([] {
-    t_loop_thread = true;
+    (void)pthread_setname_np(pthread_self(), "lt-loop");
     ::operator delete(::operator new(16));  // explicit: a new-expression may be elided
+    (void)pthread_setname_np(pthread_self(), "lt-loop-done");
   }).join();
-  ASSERT_EQ(g_loop_allocations.load(), 1U);
-  g_loop_allocations = 0;
+  ASSERT_EQ(allocations(linetrack_alloc_probe_counts()), 1U);
+  // Set-up (the identification, the session) allocates freely on threads not named lt-loop.
   // A 1 ms loop so that 10^4 cycles take seconds, with a feedforward identified for it.
   const std::string src = LINETRACK_SOURCE_DIR;
   const auto dir =
@@ -107,6 +91,7 @@ TEST(Realtime, NoHeapAllocationInTheLoopThreadOver10000Cycles) {
   ro.cycle_hook = hook;
   std::uint64_t cycles = 0;
   std::uint64_t overruns = 0;
+  linetrack_alloc_probe_reset();
   while (g_loop_cycles.load() < 10000) {
     RunOptions o;
     o.adapt_online = true;
@@ -115,11 +100,14 @@ TEST(Realtime, NoHeapAllocationInTheLoopThreadOver10000Cycles) {
     cycles += s.cycles;
     overruns += s.overruns;
   }
-  std::printf("%zu loop cycles, %llu overruns, %zu allocations in the loop thread\n",
+  const LinetrackAllocCounts counts = linetrack_alloc_probe_counts();
+  std::printf("%zu loop cycles, %llu overruns, loop thread: %llu allocator calls, %llu frees\n",
               g_loop_cycles.load(), static_cast<unsigned long long>(overruns),
-              g_loop_allocations.load());
+              static_cast<unsigned long long>(allocations(counts)),
+              static_cast<unsigned long long>(counts.free_calls));
   EXPECT_GE(cycles, 10000U);
-  EXPECT_EQ(g_loop_allocations.load(), 0U);
+  EXPECT_EQ(allocations(counts), 0U);
+  EXPECT_EQ(counts.free_calls, 0U);
   std::filesystem::remove_all(dir);
 }
 

@@ -333,9 +333,14 @@ if cam:
     unexplained = [t for t in other if t >= 3]
     check(injected <= lost,
           f"trigger+camera: the frames left out at ticks 7 and 33 reported lost (lost: {sorted(lost)})")
-    check(len(unexplained) <= cam["served_missed"],
+    # A lost frame is one the emulated camera never wrote in time (its missed slots), or one a
+    # newer frame replaced before the slot's take (the writer wrote it late and the next one
+    # came in the same slot: the loop takes the newest; counted by the driver as overwritten).
+    explained = cam["served_missed"] + cam.get("overwritten", 0)
+    check(len(unexplained) <= explained,
           f"trigger+camera: other lost frames {unexplained} explained by the {cam['served_missed']} "
-          f"slots the emulated camera missed under TCG (warm-up {warmup})")
+          f"slots the emulated camera missed under TCG and the {cam.get('overwritten', 0)} frames "
+          f"a newer one replaced before the take (warm-up {warmup})")
     check(cam["association_errors"] == 0 and cam["extra"] == 0,
           f"trigger+camera: {cam['frames']} frames, each tied to the pulse whose tick it carries "
           f"({cam['association_errors']} errors, {cam['extra']} extra)")

@@ -88,6 +88,11 @@ struct V4l2Camera::Impl {
 
   void capture_loop() {
     (void)pthread_setname_np(pthread_self(), "lt-cam");
+    if (config.priority > 0) {
+      sched_param sp{};
+      sp.sched_priority = config.priority;
+      (void)pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp);  // best effort
+    }
     pollfd p{fd, POLLIN, 0};
     while (!stop.load(std::memory_order_relaxed)) {
       const int r = poll(&p, 1, 100);

@@ -56,6 +56,11 @@ struct V4l2SimOutput::Impl {
 
   void write_loop() {
     (void)pthread_setname_np(pthread_self(), "lt-v4l2out");
+    if (config.priority > 0) {
+      sched_param sp{};
+      sp.sched_priority = config.priority;
+      (void)pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp);  // best effort
+    }
     MonotonicClock clock;
     while (!stop.load(std::memory_order_relaxed) && cell.epoch_any_thread().count() == 0) {
       sleep_until_monotonic(clock.now() + std::chrono::milliseconds(1));

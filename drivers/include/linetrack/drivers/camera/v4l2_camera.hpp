@@ -32,6 +32,8 @@ struct V4l2CameraConfig {
   int height = 480;
   std::string pixel_format = "GREY";  ///< "GREY" (Mono8) or "YUYV" (Y taken)
   std::size_t buffers = 4;
+  /// SCHED_FIFO priority of the capture thread (0: leave it); below the loop's.
+  int priority = 0;
   double frame_rate_hz = 50.0;  ///< picks the DV timings of a DV input (the loop's 1/T)
   double exposure_s = 0.001;
   bool set_exposure = true;  ///< V4L2_CID_EXPOSURE_ABSOLUTE; an error if the device lacks it

@@ -21,6 +21,9 @@ struct V4l2SimOutputConfig {
   std::string device = "/dev/video1";
   double frame_rate_hz = 50.0;  ///< picks the DV timings (the loop's 1/T)
   std::size_t buffers = 4;
+  /// SCHED_FIFO priority of the writer thread (0: leave it): the emulated camera shares the
+  /// host's processor, a real one has its own.
+  int priority = 0;
   std::chrono::nanoseconds trigger_offset{0};
   /// Fault injection: the frames of these ticks are never written (sorted).
   std::vector<std::int64_t> skip_ticks;
