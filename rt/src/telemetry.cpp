@@ -111,8 +111,8 @@ bool Telemetry::drain() {
     summary_->compute.record(t.compute);
     summary_->overruns += t.overrun ? 1 : 0;
     if (t.overrun) {
-      log_event(LogRecord{t.tick, LogEvent::kOverrun,
-                          static_cast<double>(t.compute.count()) * 1e-3});
+      log_event(
+          LogRecord{t.tick, LogEvent::kOverrun, static_cast<double>(t.compute.count()) * 1e-3});
     }
     any = true;
   }

@@ -1,11 +1,11 @@
 // The telemetry thread logs the loop's events rate-limited: an event that comes every cycle
 // gives one line per interval, and every one is either logged or counted as left out.
+#include "linetrack/rt/telemetry.hpp"
+
 #include <gtest/gtest.h>
 
 #include <chrono>
 #include <thread>
-
-#include "linetrack/rt/telemetry.hpp"
 
 namespace linetrack::rt {
 namespace {
@@ -16,8 +16,8 @@ TEST(Telemetry, EventsOfEveryCycleAreLoggedRateLimitedAndCounted) {
   t.start();
   for (std::int64_t k = 0; k < 200; ++k) {
     ASSERT_TRUE(t.log().try_push_rt(LogRecord{k, LogEvent::kRowsFailed, 3.0}));
-    ASSERT_TRUE(t.timing().try_push_rt(TimingSample{k, std::chrono::microseconds(10),
-                                                    std::chrono::microseconds(50), k % 2 == 0}));
+    ASSERT_TRUE(t.timing().try_push_rt(
+        TimingSample{k, std::chrono::microseconds(10), std::chrono::microseconds(50), k % 2 == 0}));
     if (k % 20 == 19) {
       std::this_thread::sleep_for(std::chrono::milliseconds(5));  // let the thread drain
     }
