@@ -45,7 +45,9 @@ struct Stream {
 // One channel per stream; the schema texts are the exact field order of the encoders below.
 constexpr std::array<Stream, 9> kStreams = {{
     {"/robot/joints", "linetrack_msgs/msg/JointSample",
-     "int64 tick\nbool read\nuint8 status\nint64 stamp_ns\nfloat64[6] position\n"},
+     "int64 tick\nbool read\nuint8 status\nint64 stamp_ns\nfloat64[6] position\n"
+     "bool has_demand\nbool drives_moved_on\nfloat64[6] demand_position\n"
+     "float64[6] demand_velocity\nfloat64 moved_periods\n"},
     {"/camera/frame", "linetrack_msgs/msg/FrameTake",
      "int64 tick\nbool taken\nuint8 status\nuint64 frame_id\nint64 trigger_stamp_ns\n"
      "int32 width\nint32 height\nint16[] rows_read\nuint16 rows_not_noted\nbool pixels\n"},
@@ -327,6 +329,12 @@ void Recorder::write(const RecordedCycle& c) {
     w.put<std::uint8_t>(static_cast<std::uint8_t>(c.io.joints_status));
     w.put<std::int64_t>(c.io.joints.stamp.count());
     put_joints(w, c.io.joints.position);
+    // The robot's own setpoint state: after skipped slots the cycle continues from it, so a
+    // replay needs it to take the same decisions.
+    w.boolean(c.io.joints.has_demand).boolean(c.io.joints.drives_moved_on);
+    put_joints(w, c.io.joints.demand_position);
+    put_joints(w, c.io.joints.demand_velocity);
+    w.put<double>(c.io.joints.moved_periods);
     emit("/robot/joints", w);
   }
   bool pixels = false;
@@ -444,6 +452,11 @@ Recording load_recording(drivers::mcap::Reader& reader, const std::string& file)
       c.rec.io.joints_status = status_of(r);
       c.rec.io.joints.stamp = std::chrono::nanoseconds(r.get<std::int64_t>());
       r.array(c.rec.io.joints.position);
+      c.rec.io.joints.has_demand = r.boolean();
+      c.rec.io.joints.drives_moved_on = r.boolean();
+      r.array(c.rec.io.joints.demand_position);
+      r.array(c.rec.io.joints.demand_velocity);
+      c.rec.io.joints.moved_periods = r.get<double>();
     } else if (t == "/camera/frame") {
       Recording::Cycle& c = cycle_at(r.get<std::int64_t>());
       drivers::FrameTake& f = c.rec.io.frame;
