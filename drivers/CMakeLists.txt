@@ -14,11 +14,11 @@ target_include_directories(linetrack_drivers PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/
 # the pinhole intrinsics type; the interfaces themselves depend on nothing.
 target_link_libraries(linetrack_drivers PUBLIC linetrack_control linetrack_vision PRIVATE linetrack_warnings)
 
-# MCAP recordings: zstd chunks (libzstd), CRC-32 from zlib.
+# MCAP recordings: zstd chunks (libzstd), CRC-32 from libdeflate.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
-find_package(ZLIB REQUIRED)
-target_link_libraries(linetrack_drivers PRIVATE PkgConfig::ZSTD ZLIB::ZLIB)
+pkg_check_modules(DEFLATE REQUIRED IMPORTED_TARGET libdeflate)
+target_link_libraries(linetrack_drivers PRIVATE PkgConfig::ZSTD PkgConfig::DEFLATE)
 
 # GPIO trigger: libgpiod 1.6 (the v1 API), linked statically so the target's initramfs needs no
 # extra library. The trigger's threads hand records to the loop through the RT primitives'

@@ -9,7 +9,7 @@ packages=(
   libeigen3-dev libspdlog-dev libfmt-dev libyaml-cpp-dev libcli11-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   python3 python3-matplotlib
-  libzstd-dev zlib1g-dev
+  libzstd-dev libdeflate-dev
   clang-14 libfuzzer-14-dev libclang-rt-14-dev
   nodejs
   qemu-system-x86 busybox-static can-utils kmod cpio tshark

@@ -9,8 +9,29 @@ scripts/build.sh release
 scripts/check-tidy.sh
 ctest --preset release -j"$(nproc)" -LE target
 # The emulated PREEMPT_RT target (QEMU TCG, scripts/target.sh): CANopen over vcan0, the GPIO
-# trigger on gpio-sim. Alone, after the parallel tests: host load stalls the emulator.
-ctest --preset release -L target --output-on-failure
+# trigger on gpio-sim. Alone, after the parallel tests: host load stalls the emulator. On a
+# terminal a progress line counts the guest's results as they come (nothing when piped).
+console=build/release/target-out/console.log
+rm -f "$console"
+if [[ -t 2 ]]; then
+  log=$(mktemp)
+  ctest --preset release -L target --output-on-failure >"$log" 2>&1 &
+  pid=$!
+  t0=$(date +%s)
+  while kill -0 "$pid" 2>/dev/null; do
+    n=$(grep -c TARGET-RESULT "$console" 2>/dev/null || true)
+    printf '\r\033[Ktarget stage: %d s, %s guest results so far' "$(($(date +%s) - t0))" "${n:-0}" >&2
+    sleep 1
+  done
+  printf '\r\033[K' >&2
+  rc=0
+  wait "$pid" || rc=$?
+  cat "$log"
+  rm -f "$log"
+  ((rc == 0))
+else
+  ctest --preset release -L target --output-on-failure
+fi
 if [[ "${LINETRACK_QUICK:-0}" != 1 ]]; then
   scripts/build.sh asan
   ctest --preset asan -j"$(nproc)" -LE target

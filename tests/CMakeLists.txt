@@ -47,7 +47,7 @@ linetrack_test(drivers_tests drivers/sim_cell_test.cpp drivers/mcap_test.cpp dri
 linetrack_test(rt_cycle_allocation_test rt/cycle_allocation_test.cpp rt/alloc_probe_test.cpp)
 target_link_libraries(rt_cycle_allocation_test PRIVATE linetrack_alloc_probe)
 linetrack_test(firmware_tests firmware/config_test.cpp firmware/run_test.cpp
-  firmware/summary_test.cpp)
+  firmware/summary_test.cpp firmware/progress_test.cpp)
 target_link_libraries(firmware_tests PRIVATE nlohmann_json::nlohmann_json)
 add_dependencies(firmware_tests linetrack)
 linetrack_test(rt_primitives_tests rt/spsc_ring_test.cpp rt/double_buffer_test.cpp rt/slot_ring_test.cpp

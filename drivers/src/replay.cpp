@@ -19,27 +19,33 @@ DriverStatus ReplayRobot::send_setpoint_rt(const JointSetpoint& setpoint) noexce
   return io_.setpoint_sent ? io_.setpoint_status : DriverStatus::kOk;
 }
 
-ReplayCamera::ReplayCamera(int max_width, int max_height)
-    : pixels_(static_cast<std::size_t>(std::max(max_width, 1)) *
-              static_cast<std::size_t>(std::max(max_height, 1))),
-      have_row_(static_cast<std::size_t>(std::max(max_height, 1))) {}
+ReplayCamera::ReplayCamera() : have_row_(static_cast<std::size_t>(kMaxHeight)) {}
 
 void ReplayCamera::set_next_rt(const FrameTake& take, std::span<const std::uint8_t> pixels,
                                bool full_frame) noexcept {
+  // Only the rows the last take set are cleared: no pass over the whole table per cycle.
+  for (std::size_t i = 0; i < take_.rows_read; ++i) {
+    const int r = take_.rows[i];
+    if (r >= 0 && r < kMaxHeight) {
+      have_row_[static_cast<std::size_t>(r)] = 0;
+    }
+  }
   take_ = take;
   taken_ = false;
   full_frame_ = full_frame;
-  std::fill(have_row_.begin(), have_row_.end(), 0);
+  pixels_ = {};
   if (take.status != DriverStatus::kOk) {
+    take_.rows_read = 0;
     return;
   }
   const auto w = static_cast<std::size_t>(std::max(take.info.width, 0));
   const auto h = static_cast<std::size_t>(std::max(take.info.height, 0));
-  if (w * h > pixels_.size() || h > have_row_.size() || pixels.size() < w * h) {
-    take_.info.height = 0;  // cannot hold it: every row read comes back empty
+  if (h > static_cast<std::size_t>(kMaxHeight) || pixels.size() < w * h) {
+    take_.info.height = 0;  // no pixels (not recorded): every row read comes back empty
+    take_.rows_read = 0;
     return;
   }
-  std::memcpy(pixels_.data(), pixels.data(), w * h);
+  pixels_ = pixels.first(w * h);
   for (std::size_t i = 0; i < take.rows_read; ++i) {
     const int r = take.rows[i];
     if (r >= 0 && static_cast<std::size_t>(r) < h) {
@@ -66,7 +72,7 @@ std::span<const std::uint8_t> ReplayCamera::row_rt(int row) noexcept {
     return {};
   }
   const auto w = static_cast<std::size_t>(take_.info.width);
-  return {pixels_.data() + static_cast<std::size_t>(row) * w, w};
+  return pixels_.subspan(static_cast<std::size_t>(row) * w, w);
 }
 
 }  // namespace linetrack::drivers

@@ -8,6 +8,8 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
+#include "linetrack/firmware/progress.hpp"
+
 namespace linetrack::firmware {
 namespace {
 
@@ -174,7 +176,16 @@ Table1 run_table1(const AppConfig& config, const std::string& out_dir) {
        1,
        true},
   };
+  Progress progress("experiment table1");
+  std::size_t row_index = 0;
   for (Table1Row& row : t.rows) {
+    ++row_index;
+    auto show = [&](const std::string& what) {
+      progress.update(static_cast<double>(row_index - 1), static_cast<double>(t.rows.size()),
+                      "row " + std::to_string(row_index) + " of " + std::to_string(t.rows.size()) +
+                          " (" + row.key + "): " + what);
+    };
+    show("starting");
     control::CalibrationParams init;
     if (row.key == "perfect") {
       init.time_offset_s = t.truth.time_offset_s;
@@ -195,6 +206,7 @@ Table1 run_table1(const AppConfig& config, const std::string& out_dir) {
       double previous = init.optical_axis_rotation_rad;
       std::size_t p = 0;
       while (p < config.adapt.max_passes) {
+        show("adaptation pass " + std::to_string(p + 1));
         (void)session.run_pass({});
         ++p;
         const auto est = session.rotation();
@@ -210,6 +222,7 @@ Table1 run_table1(const AppConfig& config, const std::string& out_dir) {
     // The evaluation pass sees noise the adaptation never saw (a held-out seed): the converged
     // parameters are judged out of sample.
     session.reseed(config.sim.seed + 1000003);
+    show("evaluation pass");
     row.summary = session.run_pass(eval);
     row.estimated = row.summary.params;
   }

@@ -12,6 +12,7 @@
 #include "linetrack/firmware/app_config.hpp"
 #include "linetrack/firmware/experiment.hpp"
 #include "linetrack/firmware/recording.hpp"
+#include "linetrack/firmware/recording_reader.hpp"
 #include "linetrack/firmware/replay.hpp"
 #include "linetrack/firmware/sim_job.hpp"
 #include "linetrack/firmware/sim_session.hpp"

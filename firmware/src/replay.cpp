@@ -1,5 +1,6 @@
 #include "linetrack/firmware/replay.hpp"
 
+#include <sys/resource.h>
 #include <unistd.h>
 
 #include <bit>
@@ -14,7 +15,8 @@
 #include "linetrack/drivers/replay.hpp"
 #include "linetrack/firmware/app_config.hpp"
 #include "linetrack/firmware/config_reader.hpp"
-#include "linetrack/firmware/recording.hpp"
+#include "linetrack/firmware/progress.hpp"
+#include "linetrack/firmware/recording_reader.hpp"
 
 namespace linetrack::firmware {
 namespace {
@@ -136,42 +138,47 @@ std::optional<ReplayDifference> compare(const rt::CycleRecord& a, const rt::Cycl
 
 }  // namespace
 
+std::uint64_t peak_rss_bytes() noexcept {
+  rusage u{};
+  if (::getrusage(RUSAGE_SELF, &u) != 0) {
+    return 0;
+  }
+  return static_cast<std::uint64_t>(u.ru_maxrss) * 1024U;  // Linux: kilobytes
+}
+
 ReplaySummary replay(const std::string& file, const ReplayOptions& options) {
-  const Recording recording = load_recording(file);
+  // Every figure counts the whole command from here: opening, reading and decoding included.
+  const auto t0 = std::chrono::steady_clock::now();
+  RecordingReader recording(file);
+  const RecordingInfo& info = recording.info();
   ReplaySummary s;
   s.file = file;
-  s.recorded_build = recording.build_version;
-  s.same_build = recording.build_version == build_version();
-  s.recorded_cycles_dropped = recording.cycles_dropped;
-  s.recorded_frames_dropped = recording.frames_dropped;
+  s.recorded_build = info.build_version;
+  s.same_build = info.build_version == build_version();
   s.checked = options.check;
   AppConfig config;
   {
     TempDir dir;
-    write_file(dir.path() / "config.yaml", recording.config_yaml);
-    write_file(dir.path() / "feedforward.yaml", recording.feedforward_yaml);
-    std::vector<std::string> overrides = recording.overrides;
+    write_file(dir.path() / "config.yaml", info.config_yaml);
+    write_file(dir.path() / "feedforward.yaml", info.feedforward_yaml);
+    std::vector<std::string> overrides = info.overrides;
     overrides.emplace_back("control.feedforward_file=feedforward.yaml");
     overrides.insert(overrides.end(), options.overrides.begin(), options.overrides.end());
     config = load_app_config((dir.path() / "config.yaml").string(), overrides);
     config.cycle.feedforward = load_feedforward(config);
     config.file = file + " (recorded config.yaml)";
   }
-  int max_w = config.cycle.intrinsics.width_px;
-  int max_h = config.cycle.intrinsics.height_px;
-  for (const Recording::Cycle& c : recording.cycles) {
-    max_w = std::max(max_w, c.rec.io.frame.info.width);
-    max_h = std::max(max_h, c.rec.io.frame.info.height);
-  }
   drivers::ReplayRobot robot;
-  drivers::ReplayCamera camera(max_w, max_h);
+  drivers::ReplayCamera camera;
   rt::Cycle cycle(config.cycle, rt::CycleDrivers{robot, camera});
   double sum_pixel = 0.0;
   std::uint64_t n_pixel = 0;
   double sum_change = 0.0;
   std::uint64_t n_change = 0;
-  const auto t0 = std::chrono::steady_clock::now();
-  for (const Recording::Cycle& c : recording.cycles) {
+  Progress progress("replay " + file, options.progress && ::isatty(STDERR_FILENO) == 1);
+  const double mb = 1.0 / (1024.0 * 1024.0);
+  ReadCycle c;
+  while (recording.next(c)) {
     if (options.cycle_hook != nullptr) {
       options.cycle_hook(true);
     }
@@ -194,7 +201,10 @@ ReplaySummary replay(const std::string& file, const ReplayOptions& options) {
       }
     }
     robot.set_next_rt(c.rec.io);
-    camera.set_next_rt(c.rec.io.frame, c.pixels, recording.full_frames);
+    camera.set_next_rt(
+        c.rec.io.frame,
+        c.image ? std::span<const std::uint8_t>(c.pixels) : std::span<const std::uint8_t>(),
+        info.full_frames);
     const rt::CycleRecord out = cycle.step_rt(c.rec.tick, c.rec.params);
     if (options.cycle_hook != nullptr) {
       options.cycle_hook(false);
@@ -231,7 +241,19 @@ ReplaySummary replay(const std::string& file, const ReplayOptions& options) {
         }
       }
     }
+    if ((s.cycles & 255U) == 0 && progress.enabled()) {
+      const auto& m = recording.mcap();
+      std::ostringstream detail;
+      detail << std::fixed << std::setprecision(0) << static_cast<double>(m.position()) * mb
+             << " of " << static_cast<double>(m.size()) * mb << " MB, " << s.cycles << " cycles";
+      progress.update(static_cast<double>(m.position()), static_cast<double>(m.size()),
+                      detail.str());
+    }
   }
+  s.recorded_cycles_dropped = recording.cycles_dropped();
+  s.recorded_frames_dropped = recording.frames_dropped();
+  s.reader_high_water_bytes = recording.mcap().buffered_high_water();
+  s.file_bytes = recording.mcap().size();
   s.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   s.rows_missing = camera.rows_missing();
   s.mean_measured_pixel_error_px = n_pixel > 0 ? sum_pixel / static_cast<double>(n_pixel) : 0.0;
@@ -239,6 +261,7 @@ ReplaySummary replay(const std::string& file, const ReplayOptions& options) {
   s.simulated_s =
       static_cast<double>(s.cycles) * static_cast<double>(config.cycle.period.count()) * 1e-9;
   s.realtime_factor = s.wall_s > 0.0 ? s.simulated_s / s.wall_s : 0.0;
+  s.peak_rss_bytes = peak_rss_bytes();
   return s;
 }
 
@@ -268,7 +291,13 @@ void print_replay_text(std::ostream& os, const ReplaySummary& s) {
     }
   }
   os << "  speed             " << std::setprecision(1) << std::fixed << s.realtime_factor
-     << "x real time (" << std::setprecision(3) << s.wall_s << " s wall)\n";
+     << "x real time (" << std::setprecision(3) << s.wall_s
+     << " s wall, the whole replay: reading, decoding, the cycles, the check)\n";
+  os << "  memory            peak " << std::setprecision(1)
+     << static_cast<double>(s.peak_rss_bytes) / (1024.0 * 1024.0) << " MB resident (process), "
+     << static_cast<double>(s.reader_high_water_bytes) / (1024.0 * 1024.0)
+     << " MB buffered by the reader at most, file "
+     << static_cast<double>(s.file_bytes) / (1024.0 * 1024.0) << " MB\n";
 }
 
 void print_replay_json(std::ostream& os, const ReplaySummary& s) {
@@ -289,6 +318,9 @@ void print_replay_json(std::ostream& os, const ReplaySummary& s) {
                       {"recorded_cycles_dropped", s.recorded_cycles_dropped},
                       {"recorded_frames_dropped", s.recorded_frames_dropped},
                       {"wall_s", s.wall_s},
+                      {"peak_rss_bytes", s.peak_rss_bytes},
+                      {"reader_high_water_bytes", s.reader_high_water_bytes},
+                      {"file_bytes", s.file_bytes},
                       {"realtime_factor", s.realtime_factor}};
   if (s.checked) {
     j["check"] = {{"identical", !s.first_difference.has_value()},

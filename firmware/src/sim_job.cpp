@@ -9,6 +9,7 @@
 #include <random>
 
 #include "linetrack/drivers/sim/sim_cell.hpp"
+#include "linetrack/firmware/progress.hpp"
 #include "linetrack/firmware/sim_session.hpp"
 #include "linetrack/rt/cycle.hpp"
 
@@ -90,12 +91,16 @@ Excitation make_excitation(const AppConfig& c, std::uint64_t seed) {
 }
 
 /// Sends @p commanded through the robot interface of a fresh cell; returns the measured joints.
-std::vector<control::JointVector> drive(const AppConfig& c, const control::JointVector& q0,
+std::vector<control::JointVector> drive(Progress& progress, const std::string& what,
+                                        const AppConfig& c, const control::JointVector& q0,
                                         const std::vector<control::JointVector>& commanded) {
   drivers::sim::SimCell cell(c.sim, q0);
   std::vector<control::JointVector> measured;
   measured.reserve(commanded.size());
   for (std::size_t k = 0; k < commanded.size(); ++k) {
+    if ((k & 1023U) == 0) {
+      progress.update(static_cast<double>(k), static_cast<double>(commanded.size()), what);
+    }
     measured.push_back(read_joints(cell.robot()));
     drivers::JointSetpoint sp;
     sp.stamp = static_cast<std::int64_t>(k) * c.cycle.period;
@@ -117,7 +122,8 @@ IdentifyResult identify(const AppConfig& c) {
   for (std::size_t k = 0; k < n; ++k) {
     u[k] = ex.at(q0, static_cast<double>(k) * period_s);
   }
-  const std::vector<control::JointVector> y = drive(c, q0, u);
+  Progress progress("identify");
+  const std::vector<control::JointVector> y = drive(progress, "excitation run", c, q0, u);
   IdentifyResult result;
   result.model = control::identify_feedforward(u, y, c.cycle.period, c.identify.future_taps,
                                                c.identify.past_taps, c.identify.ridge);
@@ -139,8 +145,8 @@ IdentifyResult identify(const AppConfig& c) {
     }
     uff[k] = control::apply_feedforward_rt(result.model, w);
   }
-  const auto y_plain = drive(c, q0, qd);
-  const auto y_ff = drive(c, q0, uff);
+  const auto y_plain = drive(progress, "validation, plain", c, q0, qd);
+  const auto y_ff = drive(progress, "validation, with the model", c, q0, uff);
   double e_plain = 0.0;
   double e_ff = 0.0;
   const std::size_t skip = n / 10;

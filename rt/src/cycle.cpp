@@ -103,7 +103,11 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
   const std::int64_t j = (info.trigger_stamp - epoch_ + setup_.period / 2) / setup_.period;
   record.frame_step = j;
   control::Pose camera;
-  if (!camera_module_.camera_pose_at_rt(history_, info.trigger_stamp, params, camera)) {
+  mark(Stage::kJoints);
+  const bool have_pose =
+      camera_module_.camera_pose_at_rt(history_, info.trigger_stamp, params, camera);
+  mark(Stage::kCameraModule);
+  if (!have_pose) {
     record.rows_failed = setup_.upper.lookahead_steps + 1;
     return;
   }
@@ -118,6 +122,7 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
     rows_.xi[0] = last_column_[0] >= 0.0 ? in.xi_of(last_column_[0]) : 0.0;
     rows_.valid[0] = true;
   }
+  mark(Stage::kUpperLevel);
   for (std::size_t i = 0; i < rows_.count; ++i) {
     const double row = in.row_of(rows_.eta[i]);
     // Range-check before the cast: eta can be huge (or NaN) for a point far outside the view.
@@ -153,12 +158,18 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
   record.measured_pixel_error_px =
       rows_.valid[0] ? last_column_[0] - in.cx_px : std::numeric_limits<double>::quiet_NaN();
   record.rows = rows_;
+  mark(Stage::kVision);
   if (motion_ == Motion::kTrack) {
     upper_.update_rt(j, camera, rows_, params);
   }
+  mark(Stage::kUpperLevel);
 }
 
 CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& params) noexcept {
+  if (stage_times_ != nullptr) {
+    stage_times_->ns.fill(0);
+    stage_mark_ = std::chrono::steady_clock::now();
+  }
   CycleRecord record;
   drivers::JointSample sample;
   record.robot_status = drivers_.robot.read_joints_rt(sample);
@@ -204,6 +215,7 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
   if (drivers_.camera.try_take_frame_rt(info) == drivers::DriverStatus::kOk) {
     measure_frame_rt(info, params, record);
   }
+  mark(Stage::kJoints);
   if (vision_restart_) {
     last_vision_step_ = step;
     vision_restart_ = false;
@@ -228,6 +240,7 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
   for (std::size_t i = 0; i <= h; ++i) {
     control::JointVector q;
     const control::Pose flange = desired_flange_rt(step + static_cast<std::int64_t>(i));
+    mark(Stage::kUpperLevel);
     // The nearest solution may be another branch (e.g. a wrist flip) when the current one left
     // the limits: a step no joint could make in two periods is treated as a failure too.
     const bool ok =
@@ -240,6 +253,7 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
     }
     window_.at(static_cast<std::ptrdiff_t>(i)) = q;
     seed = q;
+    mark(Stage::kKinematics);
   }
   for (std::size_t m = 1; m <= setup_.feedforward.past_taps; ++m) {
     window_.at(-static_cast<std::ptrdiff_t>(m)) = past_desired_[m - 1];
@@ -249,6 +263,7 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
   const control::JointVector target =
       setup_.feedforward_enabled ? control::apply_feedforward_rt(setup_.feedforward, window_)
                                  : window_.at(0);
+  mark(Stage::kFeedforward);
   record.q_command = limiter_.apply_rt(target, record.limits);
 
   drivers::JointSetpoint setpoint;
@@ -262,6 +277,7 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
     past_desired_[m] = past_desired_[m - 1];
   }
   past_desired_[0] = record.q_desired;
+  mark(Stage::kLimiter);
   return record;
 }
 

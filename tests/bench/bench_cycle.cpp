@@ -3,6 +3,7 @@
 // samples, full frames); the same cycle is then fed the recordings from memory and timed.
 // Prints median, p99, p99.9 and max, and the ratio to a 4 ms period. Not a test: no assertions.
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cstdio>
 #include <string>
@@ -96,8 +97,24 @@ class Recorder final : public drivers::RobotInterface, public drivers::Camera {
   std::vector<Recorded>& out_;
 };
 
+struct StageRow {
+  std::string label;
+  std::array<std::vector<double>, rt::kStageCount> us;
+};
+
+constexpr std::array<const char*, rt::kStageCount> kStageNames = {
+    "joints, history",    "camera module", "upper level",  "vision",
+    "inverse kinematics", "feedforward",   "limiter, send"};
+
+double pct(std::vector<double>& v, double p) {
+  std::sort(v.begin(), v.end());
+  return v.empty() ? 0.0
+                   : v[std::min(v.size() - 1,
+                                static_cast<std::size_t>(p * static_cast<double>(v.size())))];
+}
+
 void bench(const std::string& label, const std::string& config,
-           const std::vector<std::string>& sets, int repeats) {
+           const std::vector<std::string>& sets, int repeats, std::vector<StageRow>& stages) {
   firmware::AppConfig c = firmware::load_app_config(config, sets);
   rt::CycleSetup setup = c.cycle;
   setup.feedforward = firmware::load_feedforward(c);
@@ -143,16 +160,33 @@ void bench(const std::string& label, const std::string& config,
       us.push_back(std::chrono::duration<double, std::micro>(t1 - t0).count());
     }
   }
-  std::sort(us.begin(), us.end());
-  auto pct = [&](double p) {
-    return us[std::min(us.size() - 1,
-                       static_cast<std::size_t>(p * static_cast<double>(us.size())))];
-  };
   std::printf("| %s | %d x %d | %zu | %zu | %.1f | %.1f | %.1f | %.1f | %.2f %% |\n", label.c_str(),
               c.cycle.intrinsics.width_px, c.cycle.intrinsics.height_px,
-              c.cycle.upper.lookahead_steps + 1, us.size(), pct(0.5), pct(0.99), pct(0.999),
-              us.back(), 100.0 * pct(0.999) / 4000.0);
+              c.cycle.upper.lookahead_steps + 1, us.size(), pct(us, 0.5), pct(us, 0.99),
+              pct(us, 0.999), us.back(), 100.0 * pct(us, 0.999) / 4000.0);
   (void)frames;
+  // The same passes again with the stages timed (a clock read at every stage boundary, so the
+  // stages add up to a little more than the whole above).
+  StageRow row;
+  row.label = label;
+  rt::StageTimes times;
+  cycle.time_stages(&times);
+  for (int r = 0; r < repeats; ++r) {
+    drivers::JointSample s = rec[0].sample;
+    control::JointVector q;
+    for (int j = 0; j < 6; ++j) {
+      q[j] = s.position[static_cast<std::size_t>(j)];
+    }
+    cycle.start_rt(q);
+    for (std::size_t k = 0; k < rec.size(); ++k) {
+      play.at(k);
+      (void)cycle.step_rt(static_cast<std::int64_t>(k), {});
+      for (std::size_t i = 0; i < rt::kStageCount; ++i) {
+        row.us[i].push_back(static_cast<double>(times.ns[i]) * 1e-3);
+      }
+    }
+  }
+  stages.push_back(std::move(row));
 }
 
 }  // namespace
@@ -163,11 +197,30 @@ int main(int argc, char** argv) {
   std::printf(
       "| config | image | rows/frame (steps) | cycles timed | median us | p99 us | p99.9 us | max "
       "us | p99.9 / 4 ms |\n|---|---|---|---|---|---|---|---|---|\n");
-  bench("sim-paper", src + "/config/sim-paper.yaml", {}, repeats);
+  std::vector<StageRow> stages;
+  bench("sim-paper", src + "/config/sim-paper.yaml", {}, repeats, stages);
   bench(
       "sim-paper at 1280x1024", src + "/config/sim-paper.yaml",
       {"camera.width_px=1280", "camera.height_px=1024", "camera.principal_point_px=[639.5, 511.5]"},
-      repeats);
-  bench("sim-fast", src + "/config/sim-fast.yaml", {}, repeats / 4 + 1);
+      repeats, stages);
+  bench("sim-fast", src + "/config/sim-fast.yaml", {}, repeats / 4 + 1, stages);
+  std::printf("\nPer stage (us, median / p99 / p99.9), the same passes with each stage timed:\n\n");
+  std::printf("| stage |");
+  for (const StageRow& r : stages) {
+    std::printf(" %s |", r.label.c_str());
+  }
+  std::printf("\n|---|");
+  for (std::size_t i = 0; i < stages.size(); ++i) {
+    std::printf("---|");
+  }
+  std::printf("\n");
+  for (std::size_t st = 0; st < rt::kStageCount; ++st) {
+    std::printf("| %s |", kStageNames[st]);
+    for (StageRow& r : stages) {
+      std::printf(" %.1f / %.1f / %.1f |", pct(r.us[st], 0.5), pct(r.us[st], 0.99),
+                  pct(r.us[st], 0.999));
+    }
+    std::printf("\n");
+  }
   return 0;
 }

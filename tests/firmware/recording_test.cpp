@@ -19,6 +19,7 @@
 #include <thread>
 
 #include "linetrack/drivers/mcap/mcap.hpp"
+#include "linetrack/firmware/recording_reader.hpp"
 
 extern char** environ;
 

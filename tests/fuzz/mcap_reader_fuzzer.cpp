@@ -8,6 +8,7 @@
 #include "linetrack/drivers/mcap/mcap.hpp"
 #include "linetrack/firmware/config_reader.hpp"
 #include "linetrack/firmware/recording.hpp"
+#include "linetrack/firmware/recording_reader.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   using linetrack::drivers::mcap::FormatError;

@@ -121,7 +121,7 @@ struct AravisCamera::Impl {
   std::atomic<std::uint64_t> n_frames{0}, n_incomplete{0}, n_timeouts{0}, n_dropped{0},
       n_repeated{0}, n_overwritten{0}, n_late{0}, n_trigger_records_lost{0}, n_triggers{0},
       n_resyncs{0}, n_triggers_skipped{0}, n_stamp_rejected{0};
-  std::atomic<std::int64_t> offset{0}, spread{0}, max_stamp_error_ns{0};
+  std::atomic<std::int64_t> offset{0}, spread{0}, max_stamp_error_ns{0}, sum_stamp_error_ns{0};
 
   void trigger_loop(std::chrono::nanoseconds epoch) {
     (void)pthread_setname_np(pthread_self(), "lt-trigger");
@@ -378,6 +378,7 @@ struct AravisCamera::Impl {
     f.info.trigger_stamp = software ? std::chrono::nanoseconds(trigger.stamp_ns) : device_mono;
     max_stamp_error_seen = std::max(max_stamp_error_seen, std::abs(stamp_error));
     max_stamp_error_ns.store(max_stamp_error_seen, std::memory_order_relaxed);
+    sum_stamp_error_ns.fetch_add(std::abs(stamp_error), std::memory_order_relaxed);
     // Complete more than a period after its trigger: the loop takes it two or more steps late.
     if (mono_now - f.info.trigger_stamp > period) {
       ++n_late;
@@ -498,6 +499,7 @@ void AravisCamera::start(std::chrono::nanoseconds epoch, std::chrono::nanosecond
   m.have_ref = false;
   m.max_stamp_error_seen = 0;
   m.max_stamp_error_ns = 0;
+  m.sum_stamp_error_ns = 0;
   for (TriggerRecord& r : m.history) {
     r.seq = Impl::kNoSeq;
   }
@@ -566,6 +568,7 @@ CameraStats AravisCamera::stats() const noexcept {
   s.triggers_skipped = m.n_triggers_skipped.load(std::memory_order_relaxed);
   s.stamp_rejected = m.n_stamp_rejected.load(std::memory_order_relaxed);
   s.max_stamp_error_ns = m.max_stamp_error_ns.load(std::memory_order_relaxed);
+  s.sum_stamp_error_ns = m.sum_stamp_error_ns.load(std::memory_order_relaxed);
   if (m.stream != nullptr && ARV_IS_GV_STREAM(m.stream)) {
     guint64 resent = 0;
     guint64 missing = 0;

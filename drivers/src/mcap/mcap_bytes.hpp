@@ -1,13 +1,14 @@
 #pragma once
 // Little-endian encoding of MCAP's primitive fields, and a bounds-checked cursor to read them.
 
-#include <zlib.h>
+#include <libdeflate.h>
 
 #include <array>
 #include <cstdint>
 #include <cstring>
 #include <span>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "linetrack/drivers/mcap/mcap.hpp"
@@ -35,14 +36,10 @@ enum Opcode : std::uint8_t {
 inline constexpr std::array<std::uint8_t, 8> kMagic = {0x89, 'M', 'C', 'A', 'P', '0', '\r', '\n'};
 
 inline std::uint32_t crc32_update(std::uint32_t crc, std::span<const std::uint8_t> bytes) {
-  // zlib's crc32 is the CRC-32 (ISO-HDLC) MCAP specifies; it takes uInt lengths.
-  std::size_t done = 0;
-  while (done < bytes.size()) {
-    const std::size_t n = std::min<std::size_t>(bytes.size() - done, 1U << 30);
-    crc = static_cast<std::uint32_t>(::crc32(crc, bytes.data() + done, static_cast<uInt>(n)));
-    done += n;
-  }
-  return crc;
+  // libdeflate's crc32 is zlib's CRC-32 (ISO-HDLC, the one MCAP specifies), carry-less
+  // multiplied where the CPU can: a recording's chunks are checked at memory speed, not at
+  // zlib's ~1 GB/s (which took a third of a replay).
+  return libdeflate_crc32(crc, bytes.data(), bytes.size());
 }
 
 /// Appends fields to a byte buffer.
@@ -90,12 +87,14 @@ class Out {
   std::vector<std::uint8_t>& buf_;
 };
 
-/// Reads fields from a span; any read past the end throws FormatError naming @p what and the
-/// absolute offset.
+/// Reads fields from a span; any read past the end throws FormatError naming @p where, the
+/// record (@p record, e.g. "Chunk") and its absolute offset. The names are views: the caller
+/// keeps them alive, so a cursor costs no allocation (one per record on the replay's path).
 class In {
  public:
-  In(std::span<const std::uint8_t> b, std::uint64_t base, std::string what)
-      : b_(b), base_(base), what_(std::move(what)) {}
+  In(std::span<const std::uint8_t> b, std::uint64_t base, std::string_view where,
+     const char* record = nullptr)
+      : b_(b), base_(base), where_(where), record_(record) {}
   template <class T>
   T get() {
     need(sizeof(T));
@@ -125,7 +124,7 @@ class In {
   std::span<const std::uint8_t> rest() { return bytes(b_.size() - pos_); }
   KeyValueMap map() {
     const std::span<const std::uint8_t> inner = bytes32();
-    In in(inner, base_ + pos_ - inner.size(), what_);
+    In in(inner, base_ + pos_ - inner.size(), where_, record_);
     KeyValueMap m;
     while (!in.at_end()) {
       std::string k = in.str();
@@ -135,11 +134,21 @@ class In {
   }
   [[nodiscard]] bool at_end() const { return pos_ == b_.size(); }
   [[nodiscard]] std::size_t pos() const { return pos_; }
+  /// "<where>: <record> record" (or "<where>"): for messages of the caller's own checks.
+  [[nodiscard]] std::string what() const {
+    std::string w(where_);
+    if (record_ != nullptr) {
+      w += ": ";
+      w += record_;
+      w += " record";
+    }
+    return w;
+  }
 
  private:
   void need(std::uint64_t n) const {
     if (n > b_.size() - pos_) {
-      throw FormatError(what_ + " at offset " + std::to_string(base_) + ": field at +" +
+      throw FormatError(what() + " at offset " + std::to_string(base_) + ": field at +" +
                             std::to_string(pos_) + " needs " + std::to_string(n) +
                             " bytes, record has " + std::to_string(b_.size() - pos_) + " left",
                         base_ + pos_);
@@ -148,7 +157,8 @@ class In {
   std::span<const std::uint8_t> b_;
   std::size_t pos_ = 0;
   std::uint64_t base_;
-  std::string what_;
+  std::string_view where_;
+  const char* record_;
 };
 
 }  // namespace linetrack::drivers::mcap::detail

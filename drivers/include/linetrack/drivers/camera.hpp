@@ -51,6 +51,9 @@ struct CameraStats {
   std::uint64_t stamp_rejected = 0;
   /// The largest |camera stamp - stamp delay - trigger| of a frame handed on (ns).
   std::int64_t max_stamp_error_ns = 0;
+  /// The sum of those over the frames handed on (with `frames`: the mean; how late exposures
+  /// came after their triggers, which displaces what a frame shows by speed x error).
+  std::int64_t sum_stamp_error_ns = 0;
   std::uint64_t skipped = 0;    ///< gaps in the embedded frame counter (exposed, never captured)
   std::uint64_t unstamped = 0;  ///< frames without a CLOCK_MONOTONIC stamp (host time used)
 };

@@ -35,10 +35,12 @@ class ReplayRobot final : public RobotInterface {
 
 class ReplayCamera final : public Camera {
  public:
-  /// Setup: frames up to @p max_width x @p max_height.
-  ReplayCamera(int max_width, int max_height);
-  /// The recorded take of the next cycle, with its pixels (rows not recorded are missing unless
-  /// @p full_frame). RT-safe.
+  /// Frames up to kMaxHeight rows (the recording reader refuses larger ones).
+  static constexpr int kMaxHeight = 16384;
+  ReplayCamera();
+  /// The recorded take of the next cycle, with its pixels (width x height; rows not recorded
+  /// are missing unless @p full_frame). The pixels are not copied: @p pixels must stay valid
+  /// until the next call. RT-safe.
   void set_next_rt(const FrameTake& take, std::span<const std::uint8_t> pixels,
                    bool full_frame) noexcept;
   DriverStatus try_take_frame_rt(FrameInfo& info) noexcept override;
@@ -50,8 +52,8 @@ class ReplayCamera final : public Camera {
   FrameTake take_;
   bool taken_ = false;
   bool full_frame_ = false;
-  std::vector<std::uint8_t> pixels_;
-  std::vector<std::uint8_t> have_row_;
+  std::span<const std::uint8_t> pixels_;
+  std::vector<std::uint8_t> have_row_;  // kMaxHeight; only the rows of take_ are set
   std::uint64_t rows_missing_ = 0;
 };
 

@@ -131,34 +131,4 @@ class Recorder {
   std::thread thread_;
 };
 
-/// A recording read back: the config files, and per cycle what the loop read and produced.
-struct Recording {
-  std::string file;
-  std::string format_version;
-  std::string build_version;
-  std::string config_yaml;
-  std::string feedforward_yaml;
-  std::vector<std::string> overrides;
-  bool full_frames = false;
-  struct Cycle {
-    RecordedCycle rec;
-    bool have_out = false;
-    std::vector<std::uint8_t> pixels;  ///< width x height, rows not recorded zero
-  };
-  std::vector<Cycle> cycles;
-  std::uint64_t cycles_dropped = 0;  ///< by the recorder while recording
-  std::uint64_t frames_dropped = 0;
-  bool incomplete_tail = false;  ///< the last cycle was cut off (not replayed)
-};
-
-/// Reads @p file. Throws drivers::mcap::FormatError (bad file: names the record and offset, or
-/// the channel and message), ConfigError for an incompatible version.
-Recording load_recording(const std::string& file);
-/// The same from an open reader (tests, the fuzzer); @p file names it in messages.
-Recording load_recording(drivers::mcap::Reader& reader, const std::string& file);
-
-/// `linetrack record-fix`: copies everything before the first damage of @p in into a complete
-/// file @p out. Returns the read report of @p in.
-drivers::mcap::ReadReport fix_recording(const std::string& in, const std::string& out);
-
 }  // namespace linetrack::firmware

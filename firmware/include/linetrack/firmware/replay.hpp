@@ -28,6 +28,8 @@ struct ReplayOptions {
   /// Called with true before a cycle's work (the recorded events, the replay drivers fed, the
   /// step) and with false after it, in the replaying thread (tests count allocations there).
   void (*cycle_hook)(bool) = nullptr;
+  /// A progress line on stderr while replaying, when stderr is a terminal.
+  bool progress = true;
 };
 
 struct ReplayDifference {
@@ -57,13 +59,20 @@ struct ReplaySummary {
   bool checked = false;
   std::uint64_t differing_cycles = 0;
   std::optional<ReplayDifference> first_difference;
+  /// The whole replay (opening, reading, decoding, the cycles, the check), steady clock.
   double wall_s = 0.0;
+  std::uint64_t peak_rss_bytes = 0;           ///< the process's peak resident memory so far
+  std::uint64_t reader_high_water_bytes = 0;  ///< the most the recording reader buffered at once
+  std::uint64_t file_bytes = 0;
   double simulated_s = 0.0;
   double realtime_factor = 0.0;
 };
 
-/// Throws drivers::mcap::FormatError or ConfigError on bad input (exit code 2).
+/// Streams the file (memory bounded by its largest chunk). Throws drivers::mcap::FormatError or
+/// ConfigError on bad input (exit code 2).
 ReplaySummary replay(const std::string& file, const ReplayOptions& options);
+/// The process's peak resident memory (getrusage), bytes.
+std::uint64_t peak_rss_bytes() noexcept;
 void print_replay_text(std::ostream& os, const ReplaySummary& s);
 void print_replay_json(std::ostream& os, const ReplaySummary& s);
 

@@ -106,9 +106,29 @@ struct CycleRecord {
   std::uint64_t params_version = 0;
 };
 
+/// The stages of step_rt, for a benchmark to see where the compute time goes.
+enum class Stage : std::uint8_t {
+  kJoints,        ///< read the joints, the pose history, the step bookkeeping
+  kCameraModule,  ///< the camera pose at the frame's trigger stamp (eq. 3, from the history)
+  kUpperLevel,    ///< the rows to read (eq. 8), the line points' update, the desired poses
+  kVision,        ///< row-wise line extraction
+  kKinematics,    ///< inverse kinematics of the desired poses over the horizon
+  kFeedforward,   ///< the feedforward filter (eq. 11)
+  kLimiter,       ///< the setpoint limiter and the send
+};
+inline constexpr std::size_t kStageCount = 7;
+/// Nanoseconds per stage of the last step_rt (steady clock).
+struct StageTimes {
+  std::array<std::int64_t, kStageCount> ns{};
+};
+
 class Cycle {
  public:
   Cycle(const CycleSetup& setup, CycleDrivers drivers);
+
+  /// Benchmarks: times the stages of every step_rt into @p times (nullptr, the default: off;
+  /// on, it reads the steady clock at every stage boundary, about 40 times a step).
+  void time_stages(StageTimes* times) noexcept { stage_times_ = times; }
 
   /// Prepares a run from rest at the measured joints @p q; @p epoch is the stamp of step 0 on
   /// the drivers' clock (frames are assigned to steps relative to it). No allocation.
@@ -149,6 +169,14 @@ class Cycle {
                         CycleRecord& record) noexcept;
   [[nodiscard]] std::size_t horizon() const noexcept;
   [[nodiscard]] control::Pose desired_flange_rt(std::int64_t step) const noexcept;
+  /// The time since the last mark goes to @p stage (when timing stages).
+  void mark(Stage stage) noexcept {
+    if (stage_times_ != nullptr) {
+      const auto now = std::chrono::steady_clock::now();
+      stage_times_->ns[static_cast<std::size_t>(stage)] += (now - stage_mark_).count();
+      stage_mark_ = now;
+    }
+  }
 
   CycleSetup setup_;
   CycleDrivers drivers_;
@@ -179,6 +207,8 @@ class Cycle {
   control::Pose hold_flange_ = control::Pose::Identity();
   const control::TestMotion* test_motion_ = nullptr;
   std::int64_t test_motion_start_ = 0;
+  StageTimes* stage_times_ = nullptr;
+  std::chrono::steady_clock::time_point stage_mark_{};
 };
 
 }  // namespace linetrack::rt

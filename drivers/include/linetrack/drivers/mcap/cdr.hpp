@@ -78,12 +78,17 @@ class CdrWriter {
 /// @p what (the channel and message) and the field's byte position.
 class CdrReader {
  public:
+  /// Names the message on failure: describe(context), called only then (a reader per message
+  /// on the replay's path costs no string).
+  using Describe = std::string (*)(const void* context);
+
   CdrReader(std::span<const std::uint8_t> data, std::string what)
       : d_(data), what_(std::move(what)) {
-    if (d_.size() < 4 || d_[0] != 0x00 || d_[1] != 0x01) {
-      fail("not little-endian CDR (encapsulation header)");
-    }
-    pos_ = 4;
+    check_header();
+  }
+  CdrReader(std::span<const std::uint8_t> data, Describe describe, const void* context)
+      : d_(data), describe_(describe), context_(context) {
+    check_header();
   }
   template <class T>
   T get() {
@@ -128,6 +133,19 @@ class CdrReader {
     }
     return v;
   }
+  /// A sequence of at most @p out.size() elements into @p out (no allocation); its length.
+  template <class T>
+  std::size_t sequence_into(std::span<T> out) {
+    const auto n = get<std::uint32_t>();
+    if (n > out.size()) {
+      fail("sequence of " + std::to_string(n) + " elements, at most " + std::to_string(out.size()) +
+           " expected");
+    }
+    for (std::size_t i = 0; i < n; ++i) {
+      out[i] = get<T>();
+    }
+    return n;
+  }
   /// A byte sequence as a view into the message.
   std::span<const std::uint8_t> byte_sequence() {
     const auto n = get<std::uint32_t>();
@@ -137,10 +155,18 @@ class CdrReader {
     return s;
   }
   [[noreturn]] void fail(const std::string& why) const {
-    throw FormatError(what_ + ": " + why + " at byte " + std::to_string(pos_), pos_);
+    throw FormatError((describe_ != nullptr ? describe_(context_) : what_) + ": " + why +
+                          " at byte " + std::to_string(pos_),
+                      pos_);
   }
 
  private:
+  void check_header() {
+    if (d_.size() < 4 || d_[0] != 0x00 || d_[1] != 0x01) {
+      fail("not little-endian CDR (encapsulation header)");
+    }
+    pos_ = 4;
+  }
   void need(std::size_t n) const {
     if (n > d_.size() - pos_) {
       fail("message too short (" + std::to_string(d_.size()) + " bytes)");
@@ -148,6 +174,8 @@ class CdrReader {
   }
   std::span<const std::uint8_t> d_;
   std::string what_;
+  Describe describe_ = nullptr;
+  const void* context_ = nullptr;
   std::size_t pos_ = 0;
 };
 

@@ -4,7 +4,9 @@
 /// of `linetrack run --record` and the input of `linetrack replay`. Chunked, zstd-compressed,
 /// indexed (message indexes, chunk indexes, statistics, summary offsets), CRC-checked.
 ///
-/// Not RT: both allocate and do file I/O. They run in the recorder thread and in replay.
+/// Not RT: both allocate and do file I/O. They run in the recorder thread and in replay. The
+/// reader streams (memory bounded by the largest chunk); the writer holds one chunk and the
+/// summary's index entries (a few hundred bytes per chunk).
 ///
 /// @par Damage
 /// The writer completes every chunk with one write() and flushes it, so a crash or kill -9 while
@@ -21,6 +23,7 @@
 #include <span>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace linetrack::drivers::mcap {
@@ -165,17 +168,44 @@ struct ReadReport {
   std::string problem;  ///< empty when complete; else what stopped the read, with its offset
 };
 
+/// Reads a recording as a stream: one top-level record at a time, a chunk decompressed into a
+/// buffer reused for the next one, so the memory held is bounded by the largest record and
+/// chunk, whatever the file's length (buffered_high_water() says how much it held at most).
+/// Messages come either pulled one by one (next()) or pushed (read()).
 class Reader {
  public:
-  /// Reads @p path into memory. Throws FormatError when it is not an MCAP file at all.
+  /// Opens @p path and checks the leading magic; reads nothing more. Throws FormatError when it
+  /// cannot be opened or is not an MCAP file at all.
   explicit Reader(const std::string& path);
   /// From bytes (tests, the fuzzer); @p name is used in messages.
   Reader(std::vector<std::uint8_t> bytes, std::string name);
+  ~Reader();
+  Reader(const Reader&) = delete;
+  Reader& operator=(const Reader&) = delete;
 
-  /// Visits the data section in file order; messages of a chunk after its CRC was checked.
+  /// The next message of the data section, in file order; a chunk's messages only once the
+  /// whole chunk has been checked (size, zstd, CRC, every record). @p m.data is valid until the
+  /// next call. False once the data section has ended and the summary and footer were checked.
+  /// Throws FormatError at the first problem, naming the record and its offset; report() then
+  /// says where the intact part ends.
+  bool next(MessageView& m);
+
+  /// Visits the data section in file order over next(). kRecover: stops at the first problem
+  /// and reports it (ReadReport::problem, good_end) instead of throwing.
   ReadReport read(const std::function<void(const MessageView&)>& on_message,
                   ReadMode mode = ReadMode::kStrict);
 
+  /// What has been read so far (complete once next() returned false).
+  [[nodiscard]] const ReadReport& report() const noexcept { return report_; }
+  [[nodiscard]] const std::string& name() const noexcept { return name_; }
+  /// The file's size and the offset read up to: progress.
+  [[nodiscard]] std::uint64_t size() const noexcept { return size_; }
+  [[nodiscard]] std::uint64_t position() const noexcept { return pos_; }
+  /// The most bytes the reader held at once in its buffers (a record as read, a chunk
+  /// decompressed, the table of a chunk's messages): bounded by the largest chunk, not the file.
+  [[nodiscard]] std::uint64_t buffered_high_water() const noexcept { return high_water_; }
+
+  /// Schemas, channels, metadata and attachments seen so far (all of them at the end).
   [[nodiscard]] const std::map<std::uint16_t, Schema>& schemas() const noexcept { return schemas_; }
   [[nodiscard]] const std::map<std::uint16_t, Channel>& channels() const noexcept {
     return channels_;
@@ -186,13 +216,31 @@ class Reader {
   [[nodiscard]] const std::string& profile() const noexcept { return profile_; }
 
  private:
-  void read_records(std::span<const std::uint8_t> records, std::uint64_t base, bool in_chunk,
-                    std::uint64_t chunk_offset,
-                    const std::function<void(const MessageView&)>& on_message, ReadReport& report);
-  void check_summary(std::uint64_t data_end, ReadReport& report);
+  std::span<const std::uint8_t> fetch(std::uint64_t n, std::vector<std::uint8_t>& buf);
+  void read_header();
+  void read_top_level();
+  void parse_records(std::span<const std::uint8_t> records, std::uint64_t base, bool in_chunk,
+                     std::uint64_t chunk_offset);
+  void handle_record(std::uint8_t op, std::span<const std::uint8_t> rec, std::uint64_t at,
+                     std::string_view where, bool in_chunk, std::uint64_t chunk_offset);
+  void read_chunk(std::span<const std::uint8_t> body, std::uint64_t at);
+  void check_summary(std::uint64_t data_end);
+  void note_buffers() noexcept;
 
   std::string name_;
-  std::vector<std::uint8_t> bytes_;
+  std::FILE* file_ = nullptr;
+  std::vector<std::uint8_t> bytes_;  // the whole file, when read from memory
+  std::uint64_t size_ = 0;
+  std::uint64_t pos_ = 0;       // offset of the next byte of the data section to read
+  std::uint32_t data_crc_ = 0;  // CRC-32 of every byte before pos_
+  bool started_ = false;
+  bool done_ = false;
+  std::vector<std::uint8_t> record_;  // the top-level record being read
+  std::vector<std::uint8_t> plain_;   // its chunk, decompressed
+  std::vector<MessageView> pending_;  // the checked chunk's messages, handed out in order
+  std::size_t next_pending_ = 0;
+  std::uint64_t high_water_ = 0;
+  ReadReport report_;
   std::string profile_;
   std::string library_;
   std::map<std::uint16_t, Schema> schemas_;
