@@ -85,28 +85,39 @@ std::size_t ArmKinematics::inverse_all_rt(
       const double th3 = gamma - beta;
       const double th2 =
           std::atan2(v, u) - std::atan2(link3 * std::sin(gamma), a2 + link3 * std::cos(gamma));
-      const Mat3 r03 =
-          (dh_transform(th1, d1, a1, dh_.alpha[0]) * dh_transform(th2, 0.0, a2, dh_.alpha[1]) *
-           dh_transform(th3, 0.0, a3, dh_.alpha[2]))
-              .linear();
+      // R03 in closed form for alpha = (-pi/2, 0, -pi/2) (check_structure): Rz(th1) Rx(-pi/2)
+      // Rz(th2 + th3) Rx(-pi/2), no 4x4 products and no sines of the constant alphas.
+      const double c1 = std::cos(th1);
+      const double s1 = std::sin(th1);
+      const double c23 = std::cos(th2 + th3);
+      const double s23 = std::sin(th2 + th3);
+      Mat3 r03;
+      r03 << c1 * c23, s1, -c1 * s23,  //
+          s1 * c23, -c1, -s1 * s23,    //
+          -s23, 0.0, -c23;
       const Mat3 r36 = r03.transpose() * flange.linear();
       // With alpha4 = pi/2, alpha5 = -pi/2: z-column = (-c4 s5, -s4 s5, c5),
       // bottom row = (s5 c6, -s5 s6, c5).
       const double s5_abs = std::hypot(r36(0, 2), r36(1, 2));
+      // The first wrist solution; the flipped one is (th4 + pi, -th5, th6 + pi).
+      const double th5 = std::atan2(s5_abs, r36(2, 2));
+      double th4 = 0.0;
+      double th6 = 0.0;
+      const bool singular = s5_abs <= 1e-12;
+      if (!singular) {
+        th4 = std::atan2(-r36(1, 2), -r36(0, 2));
+        th6 = std::atan2(-r36(2, 1), r36(2, 0));
+      } else {
+        // Wrist singular: only theta4 + theta6 is defined; put it all on theta6.
+        th6 = std::atan2(r36(1, 0), r36(0, 0));
+      }
       for (int wrist_flip = 0; wrist_flip < 2; ++wrist_flip) {
-        const double s5 = wrist_flip == 0 ? s5_abs : -s5_abs;
-        const double th5 = std::atan2(s5, r36(2, 2));
-        double th4 = 0.0;
-        double th6 = 0.0;
-        if (s5_abs > 1e-12) {
-          th4 = std::atan2(-r36(1, 2) / s5, -r36(0, 2) / s5);
-          th6 = std::atan2(-r36(2, 1) / s5, r36(2, 0) / s5);
-        } else {
-          // Wrist singular: only theta4 + theta6 is defined; put it all on theta6.
-          th6 = std::atan2(r36(1, 0), r36(0, 0));
-        }
+        const bool flip = wrist_flip == 1 && !singular;
+        const double f4 = flip ? th4 + std::numbers::pi : th4;
+        const double f5 = wrist_flip == 1 ? -th5 : th5;
+        const double f6 = flip ? th6 + std::numbers::pi : th6;
         JointVector q;
-        q << th1, th2, th3, th4, th5, th6;
+        q << th1, th2, th3, f4, f5, f6;
         for (std::size_t i = 0; i < kJoints; ++i) {
           const auto idx = static_cast<Eigen::Index>(i);
           q[idx] = wrap_near(q[idx] - dh_.theta_offset[i], 0.0);

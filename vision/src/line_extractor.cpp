@@ -37,19 +37,23 @@ RowMeasurement LineExtractor::measure_rt(std::span<const std::uint8_t> row,
     return m;
   }
   auto px = [&](int u) { return static_cast<double>(row[static_cast<std::size_t>(u)]); };
+  const std::uint8_t* p = row.data();
 
-  // Darkest point of a 3-tap smoothed profile, brightest as background reference.
+  // Darkest point of a 3-tap smoothed profile, brightest as background reference. In integers
+  // (4x the profile: exact, and the same first minimum as in doubles).
   int u_min = lo + 1;
-  double v_min = 1e9;
-  double v_max = -1e9;
+  int s_min = 1 << 30;
+  int s_max = -1;
   for (int u = lo + 1; u < hi; ++u) {
-    const double v = (px(u - 1) + 2.0 * px(u) + px(u + 1)) * 0.25;
-    if (v < v_min) {
-      v_min = v;
+    const int sum = p[u - 1] + 2 * p[u] + p[u + 1];
+    if (sum < s_min) {
+      s_min = sum;
       u_min = u;
     }
-    v_max = std::max(v_max, v);
+    s_max = std::max(s_max, sum);
   }
+  const double v_min = s_min * 0.25;
+  const double v_max = s_max * 0.25;
   // Background: first the brightest (smoothed) level, then the mean of the pixels outside the
   // dark run found with it, so that a wide run cannot pull the estimate down.
   double background = v_max;
@@ -85,18 +89,25 @@ RowMeasurement LineExtractor::measure_rt(std::span<const std::uint8_t> row,
       break;
     }
     const double keep_out = config_.edge_margin_px + 2.0;
-    double sum = 0.0;
-    int n = 0;
-    for (int u = lo; u <= hi; ++u) {
-      if (u < xl - keep_out || u > xr + keep_out) {
-        sum += px(u);
-        ++n;
-      }
+    // For an integer u: u < t exactly when u < ceil(t), u > t when u > floor(t). The pixels
+    // left of the run plus margin, then those right of it (integers: the same sum).
+    const double left = xl - keep_out;
+    const double right = xr + keep_out;
+    const int left_end = left > hi ? hi + 1 : std::max(lo, static_cast<int>(std::ceil(left)));
+    const int right_begin =
+        right < lo ? lo : std::min(hi + 1, static_cast<int>(std::floor(right)) + 1);
+    int sum = 0;
+    for (int u = lo; u < left_end; ++u) {
+      sum += p[u];
     }
+    for (int u = std::max(right_begin, left_end); u <= hi; ++u) {
+      sum += p[u];
+    }
+    const int n = (left_end - lo) + (hi + 1 - std::max(right_begin, left_end));
     if (n < 4) {
       break;
     }
-    background = sum / n;
+    background = static_cast<double>(sum) / n;
   }
   m.width_px = xr - xl;
   if (!(m.width_px >= config_.min_width_px && m.width_px <= config_.max_width_px)) {

@@ -112,8 +112,12 @@ struct V4l2Camera::Impl {
 
   void handle(const v4l2_buffer& b) {
     const std::chrono::nanoseconds now = mono_now();
-    if (have_sequence && b.sequence != last_sequence + 1U) {
-      n_dropped += b.sequence - last_sequence - 1U;  // the driver had no buffer for them
+    // Signed: a sequence that repeats or restarts (seen on vivid under TCG) is no gap, and
+    // must not wrap to four billion dropped frames.
+    const std::int64_t gap =
+        static_cast<std::int64_t>(b.sequence) - static_cast<std::int64_t>(last_sequence) - 1;
+    if (have_sequence && gap > 0) {
+      n_dropped += static_cast<std::uint64_t>(gap);  // the driver had no buffer for them
     }
     have_sequence = true;
     last_sequence = b.sequence;

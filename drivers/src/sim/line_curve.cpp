@@ -39,75 +39,100 @@ LineCurve::LineCurve(std::span<const std::array<double, 2>> points) {
       m_[i] = d[i] - c[i] * m_[i + 1];
     }
   }
-}
-
-std::size_t LineCurve::segment(double x) const noexcept {
-  const auto it = std::upper_bound(x_.begin(), x_.end(), x);
-  const auto i = static_cast<std::size_t>(std::distance(x_.begin(), it));
-  return std::clamp<std::size_t>(i, 1, x_.size() - 1) - 1;
-}
-
-double LineCurve::y_rt(double x) const noexcept {
-  if (x < x_.front()) {
-    return y_.front() + slope_rt(x_.front()) * (x - x_.front());
+  poly_.resize(n - 1);
+  for (std::size_t i = 0; i + 1 < n; ++i) {
+    const double h = x_[i + 1] - x_[i];
+    poly_[i] = {y_[i], (y_[i + 1] - y_[i]) / h - h * (2.0 * m_[i] + m_[i + 1]) / 6.0, 0.5 * m_[i],
+                (m_[i + 1] - m_[i]) / (6.0 * h)};
   }
-  if (x > x_.back()) {
-    return y_.back() + slope_rt(x_.back()) * (x - x_.back());
+  bucket_scale_ = static_cast<double>(kBuckets) / (x_.back() - x_.front());
+  bucket_.resize(kBuckets);
+  std::size_t i = 0;
+  for (std::size_t b = 0; b < kBuckets; ++b) {
+    const double start = x_.front() + static_cast<double>(b) / bucket_scale_;
+    while (i + 2 < n && x_[i + 1] <= start) {
+      ++i;
+    }
+    bucket_[b] = static_cast<std::uint32_t>(i);
+  }
+}
+
+// The index i of the knot interval [x_i, x_i+1) holding x, clamped to the first and last
+// interval: (the number of knots <= x) - 1, as std::upper_bound would give it.
+std::size_t LineCurve::segment(double x) const noexcept {
+  const std::size_t last = x_.size() - 2;
+  if (!(x >= x_.front())) {
+    return std::isnan(x) ? last : 0;  // upper_bound puts NaN past the end
+  }
+  const double f = (x - x_.front()) * bucket_scale_;
+  std::size_t i = f < static_cast<double>(kBuckets) ? bucket_[static_cast<std::size_t>(f)] : last;
+  while (i > 0 && x_[i] > x) {
+    --i;
+  }
+  while (i < last && x_[i + 1] <= x) {
+    ++i;
+  }
+  return i;
+}
+
+LineCurve::Point LineCurve::eval_rt(double x) const noexcept {
+  // Beyond the ends: the straight extension along the end slope (no curvature).
+  if (x < x_.front() || x > x_.back()) {
+    const bool front = x < x_.front();
+    const std::size_t i = front ? 0 : x_.size() - 2;
+    const std::array<double, 4>& c = poly_[i];
+    const double h = front ? 0.0 : x_[i + 1] - x_[i];
+    const double slope = c[1] + h * (2.0 * c[2] + 3.0 * c[3] * h);
+    const double x0 = front ? x_.front() : x_.back();
+    const double y0 = front ? y_.front() : y_.back();
+    return {y0 + slope * (x - x0), slope, 0.0};
   }
   const std::size_t i = segment(x);
-  const double h = x_[i + 1] - x_[i];
-  const double a = (x_[i + 1] - x) / h;
-  const double b = (x - x_[i]) / h;
-  return a * y_[i] + b * y_[i + 1] +
-         ((a * a * a - a) * m_[i] + (b * b * b - b) * m_[i + 1]) * h * h / 6.0;
+  const std::array<double, 4>& c = poly_[i];
+  const double t = x - x_[i];
+  return {c[0] + t * (c[1] + t * (c[2] + t * c[3])), c[1] + t * (2.0 * c[2] + 3.0 * c[3] * t),
+          2.0 * c[2] + 6.0 * c[3] * t};
 }
+
+double LineCurve::y_rt(double x) const noexcept { return eval_rt(x).y; }
 
 double LineCurve::slope_rt(double x) const noexcept {
-  const double xc = std::clamp(x, x_.front(), x_.back());
-  const std::size_t i = segment(xc);
-  const double h = x_[i + 1] - x_[i];
-  const double a = (x_[i + 1] - xc) / h;
-  const double b = (xc - x_[i]) / h;
-  return (y_[i + 1] - y_[i]) / h - (3.0 * a * a - 1.0) * h * m_[i] / 6.0 +
-         (3.0 * b * b - 1.0) * h * m_[i + 1] / 6.0;
+  return eval_rt(std::clamp(x, x_.front(), x_.back())).slope;
 }
 
-double LineCurve::second_derivative_rt(double x) const noexcept {
-  if (x < x_.front() || x > x_.back()) {
-    return 0.0;
-  }
-  const std::size_t i = segment(x);
-  const double h = x_[i + 1] - x_[i];
-  return ((x_[i + 1] - x) * m_[i] + (x - x_[i]) * m_[i + 1]) / h;
-}
+double LineCurve::second_derivative_rt(double x) const noexcept { return eval_rt(x).second; }
 
 double LineCurve::curvature_rt(double x) const noexcept {
   const double yp = slope_rt(x);
   return second_derivative_rt(x) / std::pow(1.0 + yp * yp, 1.5);
 }
 
-double LineCurve::signed_distance_rt(double x, double y) const noexcept {
+double LineCurve::signed_distance_rt(double x, double y, double& t) const noexcept {
   // Closest point parameter t minimises (t - x)^2 + (y(t) - y)^2 (Newton; converges in 2-3
   // steps because the start value is within a few millimetres of the answer).
-  double t = x;
-  double yt = y_rt(t);
-  double d1 = slope_rt(t);
+  if (!std::isfinite(t)) {
+    t = x;
+  }
+  Point p = eval_rt(t);
+  double yt = p.y;
+  double d1 = p.slope;
   for (int it = 0; it < 6; ++it) {
     const double g = (t - x) + (yt - y) * d1;
-    const double gp = 1.0 + d1 * d1 + (yt - y) * second_derivative_rt(t);
+    const double gp = 1.0 + d1 * d1 + (yt - y) * p.second;
     if (gp <= 1e-12) {
       break;
     }
     const double step = g / gp;
     t -= step;
-    yt = y_rt(t);
-    d1 = slope_rt(t);
+    p = eval_rt(t);
+    yt = p.y;
+    d1 = p.slope;
     if (std::abs(step) < 1e-11) {
       break;
     }
   }
   const double dx = x - t;
-  const double dy = y - yt;
+  const double dy = y - yt;  // t stays the closest point found, for the caller's next start
   const double dist = std::sqrt(dx * dx + dy * dy);
   // Sign: side of the tangent normal (-slope, 1).
   return (-d1 * dx + dy) >= 0.0 ? dist : -dist;

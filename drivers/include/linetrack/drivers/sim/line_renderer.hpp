@@ -2,9 +2,10 @@
 /// @file
 /// Renders rows of the simulated camera image: a dark cable on a bright work plane seen through
 /// a pinhole camera, with anti-aliased edges, Gaussian optical blur, optional motion blur and
-/// Gaussian pixel noise. The noise of a pixel is a table of 2^16 standard normal samples indexed
-/// by a hash of (seed, frame, row, column): independent of the order in which rows are rendered,
-/// so rendering only the requested rows gives exactly the pixels of a full-frame render.
+/// Gaussian pixel noise. The noise of a pixel is an entry of a table of 2^16 standard normal
+/// samples, walked along each row from a start and with an odd stride hashed from (seed, frame,
+/// row): independent of the order in which rows are rendered, so rendering only the requested
+/// rows gives exactly the pixels of a full-frame render.
 
 #include <array>
 #include <cstdint>
@@ -57,6 +58,7 @@ class LineRenderer {
   vision::Intrinsics intrinsics_;
   RenderConfig config_;
   std::vector<double> noise_;
+  std::vector<std::uint8_t> plain_;  // background + noise, per table entry
 };
 
 }  // namespace linetrack::drivers::sim
