@@ -4,7 +4,8 @@
 #   1. whole-cycle compute time (vision + both control levels, sim drivers excluded)
 #   2. line extraction against a full-frame OpenCV pipeline on the same rendered frames
 #   3. loop wake-up latency against cyclictest, same period and priority, same stress-ng load
-#   4. simulation speed as a multiple of real time
+#   4. simulation speed as a multiple of real time (the whole command)
+#   5. recording and replay speed (the whole command), peak memory, on short and >10 min files
 set -euo pipefail
 cd "$(dirname "$0")/.."
 report="${1:-bench-report.md}"
@@ -78,35 +79,64 @@ PREEMPT_RT: $(cat /sys/kernel/realtime 2>/dev/null || echo no). Shared, virtuali
   echo
   echo "## 4. Simulation speed"
   echo
-  echo "| config | realtime factor (virtual clock, whole closed loop incl. rendering) |"
-  echo "|---|---|"
+  echo "Whole command (\`linetrack run -c CONFIG --json\`, virtual clock: the closed loop with the cell's"
+  echo "rendering, encoders and dynamics), timed by GNU time from start to exit: simulated seconds /"
+  echo "wall seconds of the process. Peer: the run's own figure (the loop alone, without start-up)."
+  echo "Target: >= 50x on both."
+  echo
+  echo "| config | simulated s | process wall s | realtime factor (process) | in-run factor (peer) | peak memory MB | target 50x |"
+  echo "|---|---|---|---|---|---|---|"
   declare -A simrf
+  tmp=$(mktemp -d)
   for c in sim-paper sim-fast; do
-    rf=$(build/release/firmware/linetrack run -c config/$c.yaml --json | sed -n 's/.*"realtime_factor":\([0-9.]*\).*/\1/p')
+    /usr/bin/time -f "%e %M" -o "$tmp/time" build/release/firmware/linetrack run -c config/$c.yaml --json >"$tmp/run.json"
+    read -r wall kb <"$tmp/time"
+    sim_s=$(sed -n 's/.*"simulated_s":\([0-9.e+-]*\).*/\1/p' "$tmp/run.json")
+    inrun=$(sed -n 's/.*"realtime_factor":\([0-9.e+-]*\).*/\1/p' "$tmp/run.json")
+    rf=$(awk -v s="$sim_s" -v w="$wall" 'BEGIN { printf "%.1f", s / (w > 0 ? w : 0.01) }')
     simrf[$c]=$rf
-    echo "| $c | ${rf} x |"
+    met=$(awk -v r="$rf" 'BEGIN { print (r >= 50 ? "met" : "NOT met") }')
+    echo "| $c | $sim_s | $wall | ${rf}x | $(printf '%.1f' "$inrun")x | $(awk -v k="$kb" 'BEGIN { printf "%.1f", k / 1024 }') | $met |"
   done
+  echo
+  echo "(GNU time reports the wall time to 10 ms: a run of 0.02 s is timed to +-50 %.)"
   echo
   echo "## 5. Recording and replay speed"
   echo
   echo "Each config recorded (\`run --record\`, the rows read and, separately, whole frames), then"
-  echo "\`replay --check\` (virtual clock, bit-for-bit comparison of every output). Peer: the"
-  echo "simulated run of section 4 (same process tree, same machine state)."
+  echo "\`replay --check --json\` (virtual clock, bit-for-bit comparison of every output), timed as a whole"
+  echo "command by GNU time: opening, reading, decoding, the cycles and the check. The long recordings"
+  echo "are the same configs at 2 mm/s (the path takes over 11 minutes). Peer: the simulation of section 4."
+  echo "Target: >= 200x, bit-identical, memory bounded whatever the length (<= 64 MB)."
   echo
-  echo "| config | frames | file MB | cycles | replay realtime factor | replay / simulation | check |"
-  echo "|---|---|---|---|---|---|---|"
-  tmp=$(mktemp -d)
+  echo "| config | frames | simulated s | file MB | cycles | process wall s | replay realtime factor | replay / simulation | peak memory MB | reader buffers MB | check | target 200x |"
+  echo "|---|---|---|---|---|---|---|---|---|---|---|---|"
   for c in sim-paper sim-fast; do
-    for mode in rows full; do
-      build/release/firmware/linetrack run -c config/$c.yaml --record "$tmp/$c-$mode.mcap" \
-        --record-frames "$mode" >/dev/null 2>&1
-      j=$(build/release/firmware/linetrack replay "$tmp/$c-$mode.mcap" --check --json || true)
-      rrf=$(sed -n 's/.*"realtime_factor":\([0-9.]*\).*/\1/p' <<<"$j")
+    for mode in rows full long; do
+      f="$tmp/$c-$mode.mcap"
+      if [[ $mode == long ]]; then
+        build/release/firmware/linetrack run -c config/$c.yaml --set sim.speed_mps=0.002 \
+          --record "$f" --record-frames rows >/dev/null 2>&1
+      else
+        build/release/firmware/linetrack run -c config/$c.yaml --record "$f" \
+          --record-frames "$mode" >/dev/null 2>&1
+      fi
+      /usr/bin/time -f "%e %M" -o "$tmp/time" build/release/firmware/linetrack replay "$f" --check --json >"$tmp/replay.json" || true
+      read -r wall kb <"$tmp/time"
+      j=$(cat "$tmp/replay.json")
       cyc=$(sed -n 's/.*"cycles":\([0-9]*\).*/\1/p' <<<"$j")
+      hw=$(sed -n 's/.*"reader_high_water_bytes":\([0-9]*\).*/\1/p' <<<"$j")
       ok=$(grep -q '"identical":true' <<<"$j" && echo bit-identical || echo DIFFERS)
-      mb=$(awk -v b="$(stat -c %s "$tmp/$c-$mode.mcap")" 'BEGIN { printf "%.1f", b / 1048576 }')
+      period=$(awk '/period_s:/ { print $2; exit }' config/$c.yaml)
+      sim_s=$(awk -v n="$cyc" -v p="$period" 'BEGIN { printf "%.1f", n * p }')
+      mb=$(awk -v b="$(stat -c %s "$f")" 'BEGIN { printf "%.1f", b / 1048576 }')
+      rrf=$(awk -v s="$sim_s" -v w="$wall" 'BEGIN { printf "%.1f", s / (w > 0 ? w : 0.01) }')
       ratio=$(awk -v a="$rrf" -v b="${simrf[$c]}" 'BEGIN { printf "%.1f", a / (b > 0 ? b : 1) }')
-      echo "| $c | $mode | $mb | $cyc | ${rrf} x | ${ratio} | $ok |"
+      met=$(awk -v r="$rrf" -v k="$kb" 'BEGIN { print (r >= 200 && k <= 65536 ? "met" : "NOT met") }')
+      label=$mode
+      [[ $mode == long ]] && label="rows, $(awk -v s="$sim_s" 'BEGIN { printf "%.1f", s / 60 }') min"
+      echo "| $c | $label | $sim_s | $mb | $cyc | $wall | ${rrf}x | ${ratio} | $(awk -v k="$kb" 'BEGIN { printf "%.1f", k / 1024 }') | $(awk -v b="$hw" 'BEGIN { printf "%.1f", b / 1048576 }') | $ok | $met |"
+      rm -f "$f"
     done
   done
   rm -rf "$tmp"

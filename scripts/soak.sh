@@ -25,6 +25,8 @@ if ((stress > 0)); then
   trap 'kill $stress_pid 2>/dev/null || true' EXIT
 fi
 fails=0
+keep=build/soak-logs  # the whole output of every failed run, for the post-mortem
+mkdir -p "$keep"
 for ((i = 1; i <= gige; i++)); do
   log=$(mktemp)
   t0=$(date +%s.%N)
@@ -37,8 +39,14 @@ for ((i = 1; i <= gige; i++)); do
   t1=$(date +%s.%N)
   # The loop test prints one "camera:" line per run: frames used, rejected by stamp, misassociated.
   drops=$(grep -o '[0-9]* stamp-rejected; [0-9]* misassociated' "$log" | tr '\n' ',' | sed 's/,$//')
-  printf 'gige %2d: %s in %5.1f s; per run: %s\n' "$i" "$r" "$(awk -v a="$t0" -v b="$t1" 'BEGIN {print b - a}')" "$drops"
-  [[ $r == pass ]] || grep -E 'Failure|Expected|actual' "$log" | head -10
+  # Runs whose tracking was not judged (the emulated camera or the loop disturbed by load).
+  unjudged=$(grep -c 'tracking not judged' "$log" || true)
+  printf 'gige %2d: %s in %5.1f s; per run: %s; tracking not judged in %s runs\n' "$i" "$r" \
+    "$(awk -v a="$t0" -v b="$t1" 'BEGIN {print b - a}')" "$drops" "$unjudged"
+  if [[ $r != pass ]]; then
+    grep -E 'Failure|Expected|actual' "$log" | head -10
+    cp "$log" "$keep/gige-$i.log" && echo "  whole output: $keep/gige-$i.log"
+  fi
   rm -f "$log"
 done
 for ((i = 1; i <= target; i++)); do
@@ -50,7 +58,10 @@ for ((i = 1; i <= target; i++)); do
   fi
   t1=$(date +%s.%N)
   printf 'target %d: %s in %5.1f s\n' "$i" "$r" "$(awk -v a="$t0" -v b="$t1" 'BEGIN {print b - a}')"
-  [[ $r == pass ]] || grep -E 'FAIL' "$log" | head -20
+  if [[ $r != pass ]]; then
+    grep -E 'FAIL' "$log" | head -20
+    cp "$log" "$keep/target-$i.log" && echo "  whole output: $keep/target-$i.log"
+  fi
   rm -f "$log"
 done
 echo "soak.sh: $fails failed"

@@ -84,14 +84,14 @@ RunSummary run(const AppConfig& c) {
 
 void print(const char* name, const RunSummary& s) {
   std::printf(
-      "%s: %llu cycles, %llu frames (age 1/2/3+: %llu/%llu/%llu, longest gap %llu), mean path "
-      "error %.4f mm, max %.3f mm\n",
+      "%s: %llu cycles, %llu frames (age 1/2/3+: %llu/%llu/%llu, longest gap %llu), %llu skipped "
+      "slots, mean path error %.4f mm, max %.3f mm\n",
       name, static_cast<unsigned long long>(s.cycles), static_cast<unsigned long long>(s.frames),
       static_cast<unsigned long long>(s.frame_age_steps[1]),
       static_cast<unsigned long long>(s.frame_age_steps[2]),
       static_cast<unsigned long long>(s.frame_age_steps[3]),
-      static_cast<unsigned long long>(s.max_frame_gap_cycles), s.mean_path_error_mm,
-      s.max_path_error_mm);
+      static_cast<unsigned long long>(s.max_frame_gap_cycles),
+      static_cast<unsigned long long>(s.skipped_slots), s.mean_path_error_mm, s.max_path_error_mm);
   if (s.camera) {
     const drivers::CameraStats& k = s.camera->stats;
     std::printf(
@@ -115,14 +115,19 @@ void print(const char* name, const RunSummary& s) {
 // millimetres: the look-ahead of the last frame is continued along its slope) and nearly every
 // frame within its period (a frame two periods old shortens the look-ahead the feedforward
 // needs). Elsewhere the run is judged by what does not depend on the machine's speed.
+// The loop must also have kept its slots: an overrun skips slots, which the simulated robot
+// bridges by its missing-setpoint reaction (continue, then brake), a transient of millimetres
+// judged on its own by Realtime.AStalledLoopIsBridgedByTheRobotsReactionAndResumedWithinTheLimits.
 bool delivered_as_a_camera_should(const RunSummary& s) {
   const std::uint64_t old = s.frame_age_steps[2] + s.frame_age_steps[3];
-  if (s.max_frame_gap_cycles <= 2 && old * 10 <= s.frames) {
+  if (s.max_frame_gap_cycles <= 2 && old * 10 <= s.frames && s.skipped_slots == 0) {
     return true;
   }
-  std::printf("tracking not judged: longest gap %llu cycles, %llu of %llu frames 2+ steps old\n",
-              static_cast<unsigned long long>(s.max_frame_gap_cycles),
-              static_cast<unsigned long long>(old), static_cast<unsigned long long>(s.frames));
+  std::printf(
+      "tracking not judged: longest gap %llu cycles, %llu of %llu frames 2+ steps old, %llu "
+      "skipped slots\n",
+      static_cast<unsigned long long>(s.max_frame_gap_cycles), static_cast<unsigned long long>(old),
+      static_cast<unsigned long long>(s.frames), static_cast<unsigned long long>(s.skipped_slots));
   return false;
 }
 

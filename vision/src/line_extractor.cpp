@@ -1,7 +1,9 @@
 #include "linetrack/vision/line_extractor.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
+#include <cstdint>
 
 namespace linetrack::vision {
 
@@ -40,17 +42,27 @@ RowMeasurement LineExtractor::measure_rt(std::span<const std::uint8_t> row,
   const std::uint8_t* p = row.data();
 
   // Darkest point of a 3-tap smoothed profile, brightest as background reference. In integers
-  // (4x the profile: exact, and the same first minimum as in doubles).
-  int u_min = lo + 1;
+  // (4x the profile: exact, and the same first minimum as in doubles), the profile first and
+  // then its extremes: three loops a compiler vectorises instead of one it cannot.
+  constexpr int kMaxProfile = 4096;
+  std::array<std::int32_t, kMaxProfile> profile;  // NOLINT(cppcoreguidelines-pro-type-member-init)
+  const int n_prof = std::min(hi - lo - 1, kMaxProfile);
+  for (int i = 0; i < n_prof; ++i) {
+    const int u = lo + 1 + i;
+    profile[static_cast<std::size_t>(i)] = p[u - 1] + 2 * p[u] + p[u + 1];
+  }
   int s_min = 1 << 30;
   int s_max = -1;
-  for (int u = lo + 1; u < hi; ++u) {
-    const int sum = p[u - 1] + 2 * p[u] + p[u + 1];
-    if (sum < s_min) {
-      s_min = sum;
-      u_min = u;
+  for (int i = 0; i < n_prof; ++i) {
+    s_min = std::min(s_min, profile[static_cast<std::size_t>(i)]);
+    s_max = std::max(s_max, profile[static_cast<std::size_t>(i)]);
+  }
+  int u_min = lo + 1;
+  for (int i = 0; i < n_prof; ++i) {
+    if (profile[static_cast<std::size_t>(i)] == s_min) {
+      u_min = lo + 1 + i;
+      break;
     }
-    s_max = std::max(s_max, sum);
   }
   const double v_min = s_min * 0.25;
   const double v_max = s_max * 0.25;
@@ -127,7 +139,12 @@ RowMeasurement LineExtractor::measure_rt(std::span<const std::uint8_t> row,
   double sw = 0.0;
   double swu = 0.0;
   for (int u = c_lo; u <= c_hi; ++u) {
-    const double cover = std::clamp(std::min(u + 0.5, b) - std::max(u - 0.5, a), 0.0, 1.0);
+    const double lo_edge = u - 0.5;
+    const double hi_edge = u + 0.5;
+    // Inside the window a pixel's cover is exactly 1 (the same sum as the general formula).
+    const double cover = lo_edge >= a && hi_edge <= b
+                             ? 1.0
+                             : std::clamp(std::min(hi_edge, b) - std::max(lo_edge, a), 0.0, 1.0);
     const double w = (background - px(u)) * cover;
     sw += w;
     swu += w * u;

@@ -50,6 +50,8 @@ class LineExtractor {
 
   /// Finds the line in @p row (one image row of Mono8 pixels) within
   /// [predicted - halfwidth, predicted + halfwidth]; a negative prediction searches the row.
+  /// Windows up to 4098 pixels (camera.width_px allows 4096) are searched whole; in a longer one
+  /// the darkest point is looked for in its first 4096 only.
   [[nodiscard]] RowMeasurement measure_rt(std::span<const std::uint8_t> row,
                                           double predicted_column) const noexcept;
 
