@@ -190,15 +190,21 @@ void Recorder::write(const RecordedCycle& c) {
       pixels = true;
       const auto w = static_cast<std::size_t>(slot->header.width);
       const auto h = static_cast<std::size_t>(slot->header.height);
-      image_.assign(w * h, 0);
       if (options_.full_frames) {
-        std::memcpy(image_.data(), slot->bytes.data(), w * h);
+        image_.assign(slot->bytes.begin(),
+                      slot->bytes.begin() + static_cast<std::ptrdiff_t>(w * h));
+        image_rows_ = static_cast<std::uint32_t>(h);
       } else {
+        // The rows read, in call order, stacked: image row i is frame row rows[i] (a row
+        // outside the frame stays zero). Nothing else: a zero-filled frame cost a replay most of
+        // its time in decompressing and checking the zeros.
+        image_rows_ = c.io.frame.rows_read;
+        image_.assign(w * image_rows_, 0);
         for (std::size_t i = 0; i < c.io.frame.rows_read; ++i) {
           const int r = c.io.frame.rows[i];
           if (r >= 0 && static_cast<std::size_t>(r) < h) {
-            std::memcpy(image_.data() + static_cast<std::size_t>(r) * w,
-                        slot->bytes.data() + static_cast<std::size_t>(r) * w, w);
+            std::memcpy(image_.data() + i * w, slot->bytes.data() + static_cast<std::size_t>(r) * w,
+                        w);
           }
         }
       }
@@ -226,7 +232,7 @@ void Recorder::write(const RecordedCycle& c) {
     w.put<std::int32_t>(static_cast<std::int32_t>(ns / 1'000'000'000));
     w.put<std::uint32_t>(static_cast<std::uint32_t>(ns % 1'000'000'000));
     w.string("camera");
-    w.put<std::uint32_t>(static_cast<std::uint32_t>(info.height));
+    w.put<std::uint32_t>(image_rows_);
     w.put<std::uint32_t>(static_cast<std::uint32_t>(info.width));
     w.string("mono8").put<std::uint8_t>(0).put<std::uint32_t>(
         static_cast<std::uint32_t>(info.width));

@@ -238,20 +238,24 @@ void RecordingReader::decode(int stream, const MessageView& m) {
         r.fail("image before its frame");
       }
       const drivers::FrameTake& f = c.rec.io.frame;
+      const bool full = info_.full_frames;
       if (static_cast<std::uint32_t>(f.info.width) != w ||
-          static_cast<std::uint32_t>(f.info.height) != h) {
-        r.fail("image size differs from its frame");
+          (full ? static_cast<std::uint32_t>(f.info.height) != h : f.rows_read != h)) {
+        r.fail(full ? "image size differs from its frame"
+                    : "image is not the frame's width x the rows it read");
       }
       c.image = true;
-      if (info_.full_frames) {
+      if (full) {
         c.pixels.assign(data.begin(), data.end());
         c.pixel_rows.clear();
         break;
       }
-      // Rows mode: the recorder wrote the rows read and zeros elsewhere. Only those rows are
-      // copied; a reused buffer of the same size has the rows of its last cycle zeroed.
-      if (c.pixels.size() != data.size()) {
-        c.pixels.assign(data.size(), 0);
+      // Rows mode: image row i is frame row rows[i]. Put back where the frame had them; a
+      // reused buffer of the same size has the rows of its last cycle zeroed.
+      const std::size_t frame_bytes =
+          static_cast<std::size_t>(w) * static_cast<std::size_t>(f.info.height);
+      if (c.pixels.size() != frame_bytes) {
+        c.pixels.assign(frame_bytes, 0);
       } else {
         for (const std::int16_t row : c.pixel_rows) {
           std::memset(c.pixels.data() + static_cast<std::size_t>(row) * w, 0, w);
@@ -260,9 +264,8 @@ void RecordingReader::decode(int stream, const MessageView& m) {
       c.pixel_rows.clear();
       for (std::size_t i = 0; i < f.rows_read; ++i) {
         const int row = f.rows[i];
-        if (row >= 0 && static_cast<std::uint32_t>(row) < h) {
-          const std::size_t at = static_cast<std::size_t>(row) * w;
-          std::memcpy(c.pixels.data() + at, data.data() + at, w);
+        if (row >= 0 && row < f.info.height) {
+          std::memcpy(c.pixels.data() + static_cast<std::size_t>(row) * w, data.data() + i * w, w);
           c.pixel_rows.push_back(static_cast<std::int16_t>(row));
         }
       }

@@ -117,11 +117,12 @@ TEST(RecorderThread, EverythingHandedOverIsWrittenInOrder) {
 }
 
 // Streamed, a recording costs the memory of its largest chunk, whatever its length: the
-// reader's own high-water mark of buffered bytes is the same for a short and a 50 times longer
-// file (no clock involved), and every cycle of the long one comes back exactly.
+// reader's own high-water mark of buffered bytes is the same for a short file of a few chunks
+// and a 20 times longer one (no clock involved), and every cycle of the long one comes back
+// exactly.
 TEST(RecordingStream, MemoryIsBoundedByTheLargestChunkNotTheLength) {
-  const std::int64_t n_short = 60;
-  const std::int64_t n_long = 3000;
+  const std::int64_t n_short = 1500;
+  const std::int64_t n_long = 20 * n_short;
   const Written s = write_cycles("stream_short.mcap", n_short);
   const Written l = write_cycles("stream_long.mcap", n_long);
   auto stream = [](const Written& f, std::int64_t n) {
@@ -137,7 +138,8 @@ TEST(RecordingStream, MemoryIsBoundedByTheLargestChunkNotTheLength) {
     }
     EXPECT_EQ(k, n);
     EXPECT_TRUE(in.mcap().report().complete);
-    EXPECT_GT(in.mcap().report().chunks, static_cast<std::uint64_t>(n) / 10);
+    // About 400 cycles fill a 1 MiB chunk: several chunks even in the short file.
+    EXPECT_GE(in.mcap().report().chunks, static_cast<std::uint64_t>(n) / 600);
     return in.mcap().buffered_high_water();
   };
   const std::uint64_t short_hw = stream(s, n_short);
@@ -154,8 +156,16 @@ TEST(RecordingStream, MemoryIsBoundedByTheLargestChunkNotTheLength) {
   // compressed form: a few MB, not the file.
   EXPECT_LE(long_hw, short_hw + frame);
   EXPECT_LE(long_hw, 4U * 1024U * 1024U);
-  // Every decompressed byte of the file together would be ~1.3 GB: the bound means something.
-  EXPECT_GT(static_cast<std::uint64_t>(n_long) * 2 / 3 * frame, 100 * long_hw);
+  // The long file decompresses to some 80 MB: held whole it would be 30 times the bound.
+  std::uint64_t plain = 0;
+  {
+    drivers::mcap::Reader r(l.file);
+    drivers::mcap::MessageView m;
+    while (r.next(m)) {
+      plain += m.data.size();
+    }
+  }
+  EXPECT_GT(plain, 20 * long_hw);
   std::filesystem::remove(s.file);
   std::filesystem::remove(l.file);
 }

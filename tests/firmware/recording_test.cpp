@@ -11,6 +11,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <filesystem>
 #include <fstream>
@@ -278,14 +279,20 @@ TEST(RecordReplay, AnIndependentReaderReadsOurFiles) {
     EXPECT_EQ(j["statistics_topics"][t].get<int>(), n) << t;
   }
   EXPECT_EQ(j["schemas"]["/camera/image"], "sensor_msgs/msg/Image");
-  EXPECT_EQ(j["first_image"]["width"].get<int>(), 768);
-  EXPECT_EQ(j["first_image"]["height"].get<int>(), 576);
-  EXPECT_EQ(j["first_image"]["encoding"], "mono8");
-  EXPECT_EQ(j["first_image"]["bytes"].get<int>(), 768 * 576);
-  EXPECT_EQ(j["attachments"].size(), 2U);
-  EXPECT_EQ(j["metadata"]["linetrack"]["format_version"], kRecordingFormatVersion);
   const Recording rec = load_recording(paper_recording());
   ASSERT_FALSE(rec.cycles.empty());
+  // Frames "rows": the image is the rows read, stacked (as many as the frame's take lists).
+  const auto first = std::find_if(rec.cycles.begin(), rec.cycles.end(),
+                                  [](const Recording::Cycle& c) { return c.image; });
+  ASSERT_NE(first, rec.cycles.end());
+  const int rows = first->rec.io.frame.rows_read;
+  EXPECT_GT(rows, 0);
+  EXPECT_EQ(j["first_image"]["width"].get<int>(), 768);
+  EXPECT_EQ(j["first_image"]["height"].get<int>(), rows);
+  EXPECT_EQ(j["first_image"]["encoding"], "mono8");
+  EXPECT_EQ(j["first_image"]["bytes"].get<int>(), 768 * rows);
+  EXPECT_EQ(j["attachments"].size(), 2U);
+  EXPECT_EQ(j["metadata"]["linetrack"]["format_version"], kRecordingFormatVersion);
   const auto& p = j["first_joints"]["position"];
   for (std::size_t k = 0; k < 6; ++k) {
     EXPECT_EQ(p[k].get<double>(), rec.cycles.front().rec.io.joints.position[k]);

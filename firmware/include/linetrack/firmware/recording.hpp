@@ -5,7 +5,8 @@
 /// What is recorded, one MCAP channel per stream (ros2msg schemas, CDR encoding, so standard
 /// viewers decode every channel; the images are sensor_msgs/msg/Image, mono8):
 /// - inputs, what the loop read: `/robot/joints`, `/camera/frame` (the take and the rows read),
-///   `/camera/image` (the rows read, or the whole frame, with `record.frames: full`),
+///   `/camera/image` (the rows read, stacked in call order, or the whole frame, with
+///   `record.frames: full`),
 ///   `/loop/params` (the parameter set each cycle used), `/loop/events`
 ///   (start, hold, robot-held: what the session told the cycle besides step_rt);
 /// - outputs, what it produced: `/robot/setpoint`, `/loop/cycle` (desired and commanded joints,
@@ -36,7 +37,8 @@
 namespace linetrack::firmware {
 
 /// Recordings of another format version are refused by replay.
-inline constexpr const char* kRecordingFormatVersion = "1";
+/// Version 2: with frames "rows" the image holds the rows read, stacked in call order.
+inline constexpr const char* kRecordingFormatVersion = "2";
 /// The build's version, recorded and compared by replay.
 const char* build_version() noexcept;
 
@@ -120,6 +122,7 @@ class Recorder {
   std::map<std::string, std::uint16_t> channel_;
   std::map<std::string, std::uint32_t> sequence_;
   std::vector<std::uint8_t> image_;
+  std::uint32_t image_rows_ = 0;
   std::atomic<bool> stop_{false};
   std::atomic<std::uint64_t> written_{0};
   std::uint64_t stats_cycles_dropped_ = 0;
