@@ -31,7 +31,11 @@ PREEMPT_RT: $(cat /sys/kernel/realtime 2>/dev/null || echo no). Shared, virtuali
   echo "is recorded (joint samples and full frames), then the same cycle is fed the recordings from"
   echo "memory and each \`Cycle::step_rt\` is timed (steady_clock), 20 passes."
   echo
-  "${fifo[@]}" "$bin/bench_cycle" . 20
+  cycle_out=$("${fifo[@]}" "$bin/bench_cycle" . 20)
+  echo "$cycle_out"
+  declare -A cycle_median
+  cycle_median[sim-paper]=$(awk -F'|' '$2 ~ /^ sim-paper $/ { gsub(/ /, "", $6); print $6 }' <<<"$cycle_out")
+  cycle_median[sim-fast]=$(awk -F'|' '$2 ~ /^ sim-fast $/ { gsub(/ /, "", $6); print $6 }' <<<"$cycle_out")
   echo
   echo "## 2. Line extraction vs a full-frame OpenCV pipeline"
   echo
@@ -86,7 +90,7 @@ PREEMPT_RT: $(cat /sys/kernel/realtime 2>/dev/null || echo no). Shared, virtuali
   echo
   echo "| config | simulated s | process wall s | realtime factor (process) | in-run factor (peer) | peak memory MB | target 50x |"
   echo "|---|---|---|---|---|---|---|"
-  declare -A simrf
+  declare -A simrf simwall simcycles
   tmp=$(mktemp -d)
   for c in sim-paper sim-fast; do
     /usr/bin/time -f "%e %M" -o "$tmp/time" build/release/firmware/linetrack run -c config/$c.yaml --json >"$tmp/run.json"
@@ -95,6 +99,8 @@ PREEMPT_RT: $(cat /sys/kernel/realtime 2>/dev/null || echo no). Shared, virtuali
     inrun=$(sed -n 's/.*"realtime_factor":\([0-9.e+-]*\).*/\1/p' "$tmp/run.json")
     rf=$(awk -v s="$sim_s" -v w="$wall" 'BEGIN { printf "%.1f", s / (w > 0 ? w : 0.01) }')
     simrf[$c]=$rf
+    simwall[$c]=$wall
+    simcycles[$c]=$(sed -n 's/.*"cycles":\([0-9]*\).*/\1/p' "$tmp/run.json" | head -1)
     met=$(awk -v r="$rf" 'BEGIN { print (r >= 50 ? "met" : "NOT met") }')
     echo "| $c | $sim_s | $wall | ${rf}x | $(printf '%.1f' "$inrun")x | $(awk -v k="$kb" 'BEGIN { printf "%.1f", k / 1024 }') | $met |"
   done
@@ -109,6 +115,7 @@ PREEMPT_RT: $(cat /sys/kernel/realtime 2>/dev/null || echo no). Shared, virtuali
   echo "are the same configs at 2 mm/s (the path takes over 11 minutes). Peer: the simulation of section 4."
   echo "Target: >= 200x, bit-identical, memory bounded whatever the length (<= 64 MB)."
   echo
+  declare -A longwall longcycles
   echo "| config | frames | simulated s | file MB | cycles | process wall s | replay realtime factor | replay / simulation | peak memory MB | reader buffers MB | check | target 200x |"
   echo "|---|---|---|---|---|---|---|---|---|---|---|---|"
   for c in sim-paper sim-fast; do
@@ -134,11 +141,38 @@ PREEMPT_RT: $(cat /sys/kernel/realtime 2>/dev/null || echo no). Shared, virtuali
       ratio=$(awk -v a="$rrf" -v b="${simrf[$c]}" 'BEGIN { printf "%.1f", a / (b > 0 ? b : 1) }')
       met=$(awk -v r="$rrf" -v k="$kb" 'BEGIN { print (r >= 200 && k <= 65536 ? "met" : "NOT met") }')
       label=$mode
+      [[ $mode == long ]] && { longwall[$c]=$wall; longcycles[$c]=$cyc; }
       [[ $mode == long ]] && label="rows, $(awk -v s="$sim_s" 'BEGIN { printf "%.1f", s / 60 }') min"
       echo "| $c | $label | $sim_s | $mb | $cyc | $wall | ${rrf}x | ${ratio} | $(awk -v k="$kb" 'BEGIN { printf "%.1f", k / 1024 }') | $(awk -v b="$hw" 'BEGIN { printf "%.1f", b / 1048576 }') | $ok | $met |"
       rm -f "$f"
     done
   done
+  echo
+  echo "## 6. Where the time goes"
+  echo
+  /usr/bin/time -f "%e" -o "$tmp/time" build/release/firmware/linetrack --help >/dev/null
+  startup=$(cat "$tmp/time")
+  echo "Figures of this run: the process start-up (\`linetrack --help\`, GNU time) ${startup} s; per"
+  echo "cycle, the median compute of section 1, the whole simulation of section 4 and the replay of"
+  echo "the long recording of section 5 divided by their cycles, and the period they must beat for"
+  echo "50x (simulation) and 200x (replay)."
+  echo
+  echo "| config | period us | cycle compute (median) us | simulation per cycle us | for 50x us | long replay per cycle us | for 200x us |"
+  echo "|---|---|---|---|---|---|---|"
+  for c in sim-paper sim-fast; do
+    period=$(awk '/period_s:/ { print $2; exit }' config/$c.yaml)
+    awk -v c="$c" -v p="$period" -v m="${cycle_median[$c]}" -v sw="${simwall[$c]}" -v sc="${simcycles[$c]}" \
+      -v lw="${longwall[$c]}" -v lc="${longcycles[$c]}" 'BEGIN {
+        printf "| %s | %.0f | %s | %.1f | %.1f | %.1f | %.1f |\n", c, p * 1e6, m,
+               sw * 1e6 / (sc > 0 ? sc : 1), p * 1e6 / 50, lw * 1e6 / (lc > 0 ? lc : 1), p * 1e6 / 200 }'
+  done
+  echo
+  echo "Reading the table: a short run is bounded by the start-up (a 3 s recording replayed at 200x"
+  echo "leaves 15 ms for the whole command); a long one by its cycles. A simulated cycle is the"
+  echo "cycle's compute (per stage in section 1: vision and inverse kinematics lead) plus the cell:"
+  echo "the rendering of the rows the cycle reads (about two per look-ahead row, each pixel near the"
+  echo "cable with its exact blurred coverage), the encoders and the dynamics. A replayed cycle is the"
+  echo "compute plus reading and zstd-decoding its recorded rows: the columns' differences."
   rm -rf "$tmp"
 } >"$report"
 echo "wrote $report"

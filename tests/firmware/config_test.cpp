@@ -11,6 +11,7 @@
 namespace linetrack::firmware {
 namespace {
 
+using ::testing::AllOf;
 using ::testing::HasSubstr;
 
 std::string read_file(const std::string& path) {
@@ -274,6 +275,37 @@ TEST_F(ConfigTest, TriggerKeysAndRefusals) {
 // The camera keys: validated like the rest; a real camera with the simulated arm, a served cell
 // without its driver, and the cameras on the virtual clock are refused by name. Nothing here
 // touches Aravis (no network namespace needed): every refusal comes before a camera is opened.
+// No helper thread that does library or network work may run at or above the loop
+// (docs/threads.md): each priority key is refused by name when it would, and its default lies
+// below loop.priority.
+TEST_F(ConfigTest, HelperThreadPrioritiesStayBelowTheLoop) {
+  const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
+  const std::vector<std::string> gige = {"camera.driver=aravis", "sim.gige.serve=true",
+                                         "loop.priority=80"};
+  const std::vector<std::string> v4l2 = {"camera.driver=v4l2", "sim.v4l2.serve=true",
+                                         "loop.priority=80"};
+  auto with = [](std::vector<std::string> sets, const std::string& extra) {
+    sets.push_back(extra);
+    return sets;
+  };
+  for (const char* key : {"camera.aravis.trigger_priority", "camera.aravis.stream_priority"}) {
+    for (const char* value : {"=80", "=90"}) {
+      EXPECT_THAT(error_of(p, with(gige, std::string(key) + value)),
+                  AllOf(HasSubstr(key), HasSubstr("must be below loop.priority")))
+          << key << value;
+    }
+    EXPECT_NO_THROW((void)load_app_config(p, with(gige, std::string(key) + "=79"))) << key;
+  }
+  EXPECT_THAT(
+      error_of(p, with(v4l2, "camera.v4l2.capture_priority=80")),
+      AllOf(HasSubstr("camera.v4l2.capture_priority"), HasSubstr("must be below loop.priority")));
+  const AppConfig a = load_app_config(p, gige);
+  EXPECT_LT(a.camera.aravis.trigger_priority, a.executive.priority);
+  EXPECT_LT(a.camera.aravis.stream_priority, a.executive.priority);
+  const AppConfig v = load_app_config(p, v4l2);
+  EXPECT_LT(v.camera.v4l2.priority, v.executive.priority);
+}
+
 TEST_F(ConfigTest, CameraKeysAndRefusals) {
   const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
   EXPECT_THAT(error_of(p, {"camera.driver=usb"}),
