@@ -38,6 +38,13 @@ struct CameraRig {
       v4l2->start(epoch, period);
     }
   }
+  /// The loop's actual slot 0 (its first cycle): the V4L2 counter's grid follows it (the
+  /// cell's writer counts from the cell's epoch, which the first cycle sets). RT-safe.
+  void set_epoch_rt(std::chrono::nanoseconds epoch) noexcept {
+    if (v4l2) {
+      v4l2->set_epoch_rt(epoch);
+    }
+  }
   void stop() {
     if (aravis) {
       aravis->stop();

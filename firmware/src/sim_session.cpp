@@ -497,6 +497,11 @@ class RealtimeBody final : public rt::CycleBody {
       // start at the executive's slot 0 on the same clock.
       const std::chrono::nanoseconds epoch = executive_->start();
       s_.cell_.set_epoch(epoch);
+      if (s_.cameras_) {
+        // A loop thread that started late began on a later slot than the cameras were started
+        // for: seen under load in the target, every V4L2 frame then tied n slots off.
+        s_.cameras_->set_epoch_rt(epoch);
+      }
       s_.cycle_.start_rt(s_.start_q_, epoch);
       s_.note_event_rt(LoopEventKind::kStart, s_.start_q_, epoch);
     }

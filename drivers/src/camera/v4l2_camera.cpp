@@ -51,7 +51,9 @@ struct V4l2Camera::Impl {
   std::atomic<bool> stop{true};
   bool streaming = false;
   std::thread capture;
-  std::chrono::nanoseconds epoch{0};
+  // Slot 0 of the trigger grid the embedded counter counts from: set at start, re-based by
+  // the loop's first cycle when its executive started on a later slot (set_epoch_rt).
+  std::atomic<std::int64_t> epoch_ns{0};
   std::chrono::nanoseconds period{std::chrono::milliseconds(20)};
   // Capture thread's state.
   bool have_sequence = false;
@@ -181,6 +183,7 @@ struct V4l2Camera::Impl {
     f.info.device_stamp = static_cast<std::uint64_t>(stamp.count());
     f.info.host_stamp = now;
     f.info.device_mono = monotonic ? stamp : std::chrono::nanoseconds(0);
+    const std::chrono::nanoseconds epoch(epoch_ns.load(std::memory_order_acquire));
     f.info.trigger_stamp = tag >= 0 ? epoch + tag * period + config.trigger_offset : exposure;
     if (now - f.info.trigger_stamp > period) {
       ++n_late;
@@ -275,10 +278,14 @@ V4l2Camera::~V4l2Camera() {
   close(impl_->fd);
 }
 
+void V4l2Camera::set_epoch_rt(std::chrono::nanoseconds epoch) noexcept {
+  impl_->epoch_ns.store(epoch.count(), std::memory_order_release);
+}
+
 void V4l2Camera::start(std::chrono::nanoseconds epoch, std::chrono::nanoseconds period) {
   stop();
   Impl& m = *impl_;
-  m.epoch = epoch;
+  m.epoch_ns.store(epoch.count(), std::memory_order_release);
   m.period = period;
   m.have_sequence = false;
   m.last_tag = -1;

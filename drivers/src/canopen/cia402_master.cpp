@@ -346,11 +346,15 @@ DriverStatus Cia402Master::read_joints_rt(JointSample& sample) noexcept {
   }
   got_.fill(false);
   got_demand_.fill(false);
-  const auto sync_time = clock_.now();
-  sync_time_ = sync_time;
+  // The SYNC goes out between these two stamps. Replies count from the first (none can come
+  // earlier), the deadline from the second: a loop preempted before the send (an emulator
+  // stall, seen in the target under load) must not shorten the drives' window.
+  const auto before_sync = clock_.now();
   if (!bus_.send_rt(sync_frame())) {
     raise_rt(bus_.link_down() ? MasterFault::kBusOff : MasterFault::kSendFailed, -1);
   }
+  const auto sync_time = clock_.now();
+  sync_time_ = sync_time;
   const auto deadline =
       sync_time +
       std::chrono::nanoseconds(static_cast<std::int64_t>(
@@ -365,12 +369,12 @@ DriverStatus Cia402Master::read_joints_rt(JointSample& sample) noexcept {
       // Deadline passed. The loop itself may have been delayed past it (preempted): frames
       // already queued whose receive stamp is inside the window still count, later ones not.
       for (int n = 0; n < kMaxDrainFrames && bus_.receive_rt(f, std::chrono::nanoseconds(0)); ++n) {
-        handle_rt(f, f.stamp.count() != 0 && f.stamp >= sync_time && f.stamp <= deadline);
+        handle_rt(f, f.stamp.count() != 0 && f.stamp >= before_sync && f.stamp <= deadline);
       }
       break;
     }
     // A TPDO stamped before this SYNC answers an earlier one (late): not this cycle's.
-    handle_rt(f, f.stamp.count() == 0 || f.stamp >= sync_time);
+    handle_rt(f, f.stamp.count() == 0 || f.stamp >= before_sync);
   }
   bool all = true;
   const auto now = clock_.now();

@@ -57,6 +57,10 @@ class V4l2Camera final : public Camera {
   /// Starts streaming; frames with an embedded counter n belong to the trigger at
   /// @p epoch + n x @p period + offset.
   void start(std::chrono::nanoseconds epoch, std::chrono::nanoseconds period);
+  /// Re-bases the counter's grid on slot 0 at @p epoch: the loop's executive started on a later
+  /// slot of the grid than planned (a late thread start), and the writer's counter counts from
+  /// there. An atomic store: RT-safe.
+  void set_epoch_rt(std::chrono::nanoseconds epoch) noexcept;
   void stop();
 
   DriverStatus try_take_frame_rt(FrameInfo& info) noexcept override;
