@@ -34,6 +34,9 @@ struct Bus {
       if (bus->down) {
         return false;
       }
+      if (f_in.id == kSync && bus->clock != nullptr) {
+        bus->clock->t += bus->preempt_before_sync;  // the loop preempted just before its send
+      }
       CanFrame f = f_in;
       f.stamp = bus->clock != nullptr ? bus->clock->t : std::chrono::nanoseconds(0);
       bus->log.push_back(f);
@@ -69,7 +72,8 @@ struct Bus {
   Master master;
   Sim sim_end;
   DriveSimulator* sim = nullptr;
-  const ManualClock* clock = nullptr;
+  ManualClock* clock = nullptr;
+  std::chrono::nanoseconds preempt_before_sync{0};
   std::deque<CanFrame> to_master;
   std::vector<CanFrame> log;
   bool down = false;
@@ -233,6 +237,27 @@ TEST(Cia402Master, EachCycleIsSyncTwelveTpdosSixRpdosAndTheDrivesFollow) {
     EXPECT_EQ(n.tpdo_missed, 0U);
     EXPECT_EQ(n.tpdo_received, 500U);
     EXPECT_GT(n.heartbeats, 30U);
+  }
+  EXPECT_FALSE(r.master->faulted());
+}
+
+// A loop preempted between taking the time and sending its SYNC (an emulator stall, seen in the
+// target under stress-ng) must not shorten the drives' window: their TPDOs answer the SYNC when
+// it was sent, and the deadline counts from then.
+TEST(Cia402Master, ALoopPreemptedBeforeItsSyncStillGivesTheDrivesTheirWindow) {
+  Rig r;
+  r.master->start();
+  const JointArray q = r.start_position();
+  for (int k = 0; k < 10; ++k) {
+    ASSERT_EQ(r.cycle(q), DriverStatus::kOk) << k;
+  }
+  // Preempted for 60 % of the period (the deadline is 50 %) before each SYNC goes out.
+  r.bus.preempt_before_sync = r.mc.period * 6 / 10;
+  for (int k = 0; k < 20; ++k) {
+    EXPECT_EQ(r.cycle(q), DriverStatus::kOk) << k;
+  }
+  for (std::size_t j = 0; j < kJoints; ++j) {
+    EXPECT_EQ(r.master->stats().node[j].tpdo_missed, 0U) << "node " << j + 1;
   }
   EXPECT_FALSE(r.master->faulted());
 }
