@@ -140,23 +140,24 @@ void bench(const std::string& label, const std::string& config,
   }
   Playback play(rec);
   rt::Cycle cycle(setup, rt::CycleDrivers{play, play});
-  std::vector<double> us;
-  us.reserve(rec.size() * static_cast<std::size_t>(repeats));
-  std::size_t frames = 0;
-  for (int r = 0; r < repeats; ++r) {
+  // Each pass starts the cycle from rest at the recording's first joint sample.
+  auto restart = [&] {
     play.at(0);
-    drivers::JointSample s = rec[0].sample;
     control::JointVector q;
     for (int j = 0; j < 6; ++j) {
-      q[j] = s.position[static_cast<std::size_t>(j)];
+      q[j] = rec[0].sample.position[static_cast<std::size_t>(j)];
     }
     cycle.start_rt(q);
+  };
+  std::vector<double> us;
+  us.reserve(rec.size() * static_cast<std::size_t>(repeats));
+  for (int r = 0; r < repeats; ++r) {
+    restart();
     for (std::size_t k = 0; k < rec.size(); ++k) {
       play.at(k);
       const auto t0 = std::chrono::steady_clock::now();
-      const rt::CycleRecord out = cycle.step_rt(static_cast<std::int64_t>(k), {});
+      (void)cycle.step_rt(static_cast<std::int64_t>(k), {});
       const auto t1 = std::chrono::steady_clock::now();
-      frames += out.frame ? 1 : 0;
       us.push_back(std::chrono::duration<double, std::micro>(t1 - t0).count());
     }
   }
@@ -164,7 +165,6 @@ void bench(const std::string& label, const std::string& config,
               c.cycle.intrinsics.width_px, c.cycle.intrinsics.height_px,
               c.cycle.upper.lookahead_steps + 1, us.size(), pct(us, 0.5), pct(us, 0.99),
               pct(us, 0.999), us.back(), 100.0 * pct(us, 0.999) / 4000.0);
-  (void)frames;
   // The same passes again with the stages timed (a clock read at every stage boundary, so the
   // stages add up to a little more than the whole above).
   StageRow row;
@@ -172,12 +172,7 @@ void bench(const std::string& label, const std::string& config,
   rt::StageTimes times;
   cycle.time_stages(&times);
   for (int r = 0; r < repeats; ++r) {
-    drivers::JointSample s = rec[0].sample;
-    control::JointVector q;
-    for (int j = 0; j < 6; ++j) {
-      q[j] = s.position[static_cast<std::size_t>(j)];
-    }
-    cycle.start_rt(q);
+    restart();
     for (std::size_t k = 0; k < rec.size(); ++k) {
       play.at(k);
       (void)cycle.step_rt(static_cast<std::int64_t>(k), {});
