@@ -33,6 +33,7 @@ void ReplayCamera::set_next_rt(const FrameTake& take, std::span<const std::uint8
   take_ = take;
   taken_ = false;
   full_frame_ = full_frame;
+  no_pixels_ = false;
   pixels_ = {};
   if (take.status != DriverStatus::kOk) {
     take_.rows_read = 0;
@@ -41,8 +42,10 @@ void ReplayCamera::set_next_rt(const FrameTake& take, std::span<const std::uint8
   const auto w = static_cast<std::size_t>(std::max(take.info.width, 0));
   const auto h = static_cast<std::size_t>(std::max(take.info.height, 0));
   if (h > static_cast<std::size_t>(kMaxHeight) || pixels.size() < w * h) {
-    take_.info.height = 0;  // no pixels (not recorded): every row read comes back empty
+    // No pixels (not recorded): the take is as recorded, every row read comes back empty and
+    // is counted missing.
     take_.rows_read = 0;
+    no_pixels_ = true;
     return;
   }
   pixels_ = pixels.first(w * h);
@@ -64,6 +67,10 @@ DriverStatus ReplayCamera::try_take_frame_rt(FrameInfo& info) noexcept {
 }
 
 std::span<const std::uint8_t> ReplayCamera::row_rt(int row) noexcept {
+  if (taken_ && no_pixels_) {
+    ++rows_missing_;
+    return {};
+  }
   if (!taken_ || row < 0 || row >= take_.info.height) {
     return {};
   }

@@ -21,6 +21,7 @@
 namespace {
 constexpr int kExitConfig = 2;
 constexpr int kExitNoRealtime = 3;
+constexpr int kExitCheckIncomplete = 4;  // replay --check: identical as far as the inputs go
 std::atomic<bool> g_stop{false};
 extern "C" void on_signal(int /*signal*/) { g_stop.store(true); }
 }  // namespace
@@ -144,7 +145,12 @@ int main(int argc, char** argv) {
       } else {
         print_replay_text(std::cout, s);
       }
-      return s.first_difference ? 1 : 0;
+      // --check: 1 a checked cycle differs; 3 none differs but the recording's inputs end
+      // early (recorder drops), so the rest could not be checked.
+      if (s.first_difference) {
+        return 1;
+      }
+      return s.checked && s.unchecked_cycles > 0 ? kExitCheckIncomplete : 0;
     } catch (const linetrack::drivers::mcap::FormatError& e) {
       std::cerr << "linetrack: error: " << e.what() << "\n";
       return kExitConfig;

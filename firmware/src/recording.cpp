@@ -91,7 +91,7 @@ std::span<std::uint8_t> Recorder::claim_frame_rt() noexcept {
   return claimed_ != nullptr ? claimed_->bytes : std::span<std::uint8_t>();
 }
 
-void Recorder::push_rt(const RecordedCycle& c) noexcept {
+void Recorder::push_rt(RecordedCycle& c) noexcept {
   if (c.pixels && claimed_ != nullptr) {
     claimed_->header = FrameHeader{c.tick, c.io.frame.info.width, c.io.frame.info.height};
     frames_.publish_rt();
@@ -102,6 +102,8 @@ void Recorder::push_rt(const RecordedCycle& c) noexcept {
       std::this_thread::yield();
     }
   }
+  c.cycles_dropped_before = ring_->dropped();
+  c.frames_dropped_before = frames_.dropped();
   (void)ring_->try_push_rt(c);
 }
 
@@ -121,14 +123,6 @@ void Recorder::run() {
       }
       written_.fetch_add(1);
     }
-    if (error_.empty() &&
-        (ring_->dropped() != stats_cycles_dropped_ || frames_.dropped() != stats_frames_dropped_)) {
-      try {
-        write_stats(last_tick_);
-      } catch (const std::exception& e) {
-        error_ = e.what();
-      }
-    }
     if (stopping && !any) {
       return;
     }
@@ -138,9 +132,10 @@ void Recorder::run() {
   }
 }
 
-void Recorder::write_stats(std::int64_t tick) {
-  stats_cycles_dropped_ = ring_->dropped();
-  stats_frames_dropped_ = frames_.dropped();
+void Recorder::write_stats(std::int64_t tick, std::uint64_t cycles_dropped,
+                           std::uint64_t frames_dropped) {
+  stats_cycles_dropped_ = cycles_dropped;
+  stats_frames_dropped_ = frames_dropped;
   CdrWriter w;
   w.put<std::int64_t>(tick).put<std::uint64_t>(stats_cycles_dropped_);
   w.put<std::uint64_t>(stats_frames_dropped_).put<std::uint64_t>(frames_missing_);
@@ -151,6 +146,12 @@ void Recorder::write_stats(std::int64_t tick) {
 
 void Recorder::write(const RecordedCycle& c) {
   last_tick_ = c.tick;
+  if (c.cycles_dropped_before != stats_cycles_dropped_ ||
+      c.frames_dropped_before != stats_frames_dropped_) {
+    // Before this cycle's messages: a reader knows the inputs are incomplete from here on,
+    // even in a file cut off by a crash (the counts at the end would be lost with it).
+    write_stats(c.tick, c.cycles_dropped_before, c.frames_dropped_before);
+  }
   const auto t = static_cast<std::uint64_t>(std::max<std::int64_t>(0, c.out.stamp.count()));
   auto emit = [&](const char* topic, const CdrWriter& w) {
     writer_->write_message(channel_[topic], sequence_[topic]++, t, t, w.bytes());
@@ -184,15 +185,24 @@ void Recorder::write(const RecordedCycle& c) {
     emit("/robot/joints", w);
   }
   bool pixels = false;
+  bool pop_slot = false;
+  std::span<const std::uint8_t> image;
   if (c.pixels) {
     const auto* slot = frames_.try_front();
+    // A slot older than this cycle is the frame of a cycle the full cycle ring dropped: its
+    // record never comes, so it is given back (else every later frame would wait behind it).
+    while (slot != nullptr && slot->header.tick < c.tick) {
+      frames_.pop();
+      slot = frames_.try_front();
+    }
     if (slot != nullptr && slot->header.tick == c.tick) {
       pixels = true;
+      pop_slot = true;
       const auto w = static_cast<std::size_t>(slot->header.width);
       const auto h = static_cast<std::size_t>(slot->header.height);
       if (options_.full_frames) {
-        image_.assign(slot->bytes.begin(),
-                      slot->bytes.begin() + static_cast<std::ptrdiff_t>(w * h));
+        // Written from the slot where it is (one copy, into the chunk); given back after.
+        image = std::span<const std::uint8_t>(slot->bytes).first(w * h);
         image_rows_ = static_cast<std::uint32_t>(h);
       } else {
         // The rows read, in call order, stacked: image row i is frame row rows[i] (a row
@@ -207,8 +217,10 @@ void Recorder::write(const RecordedCycle& c) {
                         w);
           }
         }
+        image = image_;
+        frames_.pop();
+        pop_slot = false;
       }
-      frames_.pop();
     }
   }
   if (c.io.frame.status == drivers::DriverStatus::kOk && !pixels) {
@@ -236,8 +248,12 @@ void Recorder::write(const RecordedCycle& c) {
     w.put<std::uint32_t>(static_cast<std::uint32_t>(info.width));
     w.string("mono8").put<std::uint8_t>(0).put<std::uint32_t>(
         static_cast<std::uint32_t>(info.width));
-    w.sequence<std::uint8_t>(std::span<const std::uint8_t>(image_));
-    emit("/camera/image", w);
+    w.put<std::uint32_t>(static_cast<std::uint32_t>(image.size()));  // sequence<uint8> length
+    const std::string topic = "/camera/image";
+    writer_->write_message(channel_[topic], sequence_[topic]++, t, t, w.bytes(), image);
+    if (pop_slot) {
+      frames_.pop();
+    }
   }
   {
     CdrWriter w;
@@ -269,7 +285,7 @@ void Recorder::finish() {
     thread_.join();
   }
   if (error_.empty()) {
-    write_stats(last_tick_);
+    write_stats(last_tick_, ring_->dropped(), frames_.dropped());
     writer_->close();
   }
   if (!error_.empty()) {

@@ -137,6 +137,9 @@ void RecordingReader::start_cycle(std::int64_t tick) {
   cur_.rec.tick = tick;
   cur_.have_out = false;
   cur_.image = false;  // the pixels buffer is kept for reuse (no allocation per cycle)
+  // The recorder writes its counts before the first cycle after a drop.
+  cur_.cycles_dropped_before = cycles_dropped_;
+  cur_.frames_dropped_before = frames_dropped_;
   have_cur_ = true;
 }
 

@@ -178,7 +178,24 @@ ReplaySummary replay(const std::string& file, const ReplayOptions& options) {
   Progress progress("replay " + file, options.progress && ::isatty(STDERR_FILENO) == 1);
   const double mb = 1.0 / (1024.0 * 1024.0);
   ReadCycle c;
+  std::uint64_t cycles_dropped_seen = 0;
   while (recording.next(c)) {
+    if (c.frame_pixels_missing()) {
+      ++s.frames_without_pixels;
+    }
+    if (!s.inputs_incomplete_from_tick) {
+      if (c.cycles_dropped_before > cycles_dropped_seen) {
+        s.inputs_incomplete_from_tick = c.rec.tick;
+        s.inputs_incomplete_reason = std::to_string(c.cycles_dropped_before - cycles_dropped_seen) +
+                                     " cycle(s) before it dropped by the recorder";
+      } else if (c.frame_pixels_missing()) {
+        s.inputs_incomplete_from_tick = c.rec.tick;
+        s.inputs_incomplete_reason = "its frame's pixels not recorded (frame " +
+                                     std::to_string(c.rec.io.frame.info.frame_id) +
+                                     ", the recorder's frame ring was full)";
+      }
+    }
+    cycles_dropped_seen = std::max(cycles_dropped_seen, c.cycles_dropped_before);
     if (options.cycle_hook != nullptr) {
       options.cycle_hook(true);
     }
@@ -227,7 +244,10 @@ ReplaySummary replay(const std::string& file, const ReplayOptions& options) {
       sum_change += change;
       ++n_change;
     }
-    if (options.check) {
+    if (options.check && s.inputs_incomplete_from_tick) {
+      ++s.unchecked_cycles;
+    } else if (options.check) {
+      ++s.checked_cycles;
       std::optional<ReplayDifference> d;
       if (!c.have_out) {
         d = ReplayDifference{c.rec.tick, "/loop/cycle", "missing", "present"};
@@ -278,13 +298,22 @@ void print_replay_text(std::ostream& os, const ReplaySummary& s) {
   os << "  command change    max " << s.max_command_change_rad << " rad, mean "
      << s.mean_command_change_rad << " rad (replayed - recorded)\n";
   os << "  recorder drops    " << s.recorded_cycles_dropped << " cycles, "
-     << s.recorded_frames_dropped << " frames while recording\n";
+     << s.recorded_frames_dropped << " frames while recording; " << s.frames_without_pixels
+     << " frames replayed without their pixels\n";
+  if (s.inputs_incomplete_from_tick) {
+    os << "  inputs            INCOMPLETE from tick " << *s.inputs_incomplete_from_tick << ": "
+       << s.inputs_incomplete_reason << "\n";
+  }
   if (s.checked) {
     if (s.first_difference) {
       const ReplayDifference& d = *s.first_difference;
-      os << "  check             FAILED: " << s.differing_cycles << " cycles differ; first at tick "
-         << d.tick << ", " << d.field << ": recorded " << d.recorded << ", replayed " << d.replayed
-         << "\n";
+      os << "  check             FAILED: " << s.differing_cycles << " of " << s.checked_cycles
+         << " checked cycles differ; first at tick " << d.tick << ", " << d.field << ": recorded "
+         << d.recorded << ", replayed " << d.replayed << "\n";
+    } else if (s.unchecked_cycles > 0) {
+      os << "  check             PARTIAL: every output of the first " << s.checked_cycles
+         << " cycles equals the recording; the last " << s.unchecked_cycles
+         << " not checked (their inputs are incomplete, see above)\n";
     } else {
       os << "  check             bit-identical: every output of all " << s.cycles
          << " cycles equals the recording\n";
@@ -317,13 +346,22 @@ void print_replay_json(std::ostream& os, const ReplaySummary& s) {
                       {"mean_command_change_rad", s.mean_command_change_rad},
                       {"recorded_cycles_dropped", s.recorded_cycles_dropped},
                       {"recorded_frames_dropped", s.recorded_frames_dropped},
+                      {"frames_without_pixels", s.frames_without_pixels},
                       {"wall_s", s.wall_s},
                       {"peak_rss_bytes", s.peak_rss_bytes},
                       {"reader_high_water_bytes", s.reader_high_water_bytes},
                       {"file_bytes", s.file_bytes},
                       {"realtime_factor", s.realtime_factor}};
+  if (s.inputs_incomplete_from_tick) {
+    j["inputs_incomplete"] = {{"from_tick", *s.inputs_incomplete_from_tick},
+                              {"reason", s.inputs_incomplete_reason}};
+  }
   if (s.checked) {
+    // identical: no checked cycle differs; complete: every cycle was checked.
     j["check"] = {{"identical", !s.first_difference.has_value()},
+                  {"complete", s.unchecked_cycles == 0},
+                  {"checked_cycles", s.checked_cycles},
+                  {"unchecked_cycles", s.unchecked_cycles},
                   {"differing_cycles", s.differing_cycles}};
     if (s.first_difference) {
       j["check"]["first_difference"] = {{"tick", s.first_difference->tick},

@@ -13,12 +13,15 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <iterator>
 #include <nlohmann/json.hpp>
 #include <thread>
 
+#include "linetrack/drivers/mcap/cdr.hpp"
 #include "linetrack/drivers/mcap/mcap.hpp"
 #include "linetrack/firmware/recording_reader.hpp"
 
@@ -204,6 +207,107 @@ TEST(RecordReplay, DamagedOrForeignFilesGiveExitCode2WithTheOffset) {
   fs::remove(f);
 }
 
+// A copy of the committed recording with the messages of one tick changed: @p keep decides per
+// (topic, tick) whether a message stays; before the first message of tick @p stats_tick a
+// /recorder/stats message saying @p cycles_dropped cycles were dropped is put in, as the
+// recorder writes it after a full ring.
+void copy_without(const std::string& out_file,
+                  const std::function<bool(const std::string&, std::int64_t)>& keep,
+                  std::int64_t stats_tick = -1, std::uint64_t cycles_dropped = 0) {
+  rewrite(paper_recording(), out_file, [&](drivers::mcap::Reader& in, drivers::mcap::Writer& out) {
+    std::vector<std::pair<std::vector<std::uint8_t>, drivers::mcap::MessageView>> msgs;
+    (void)in.read([&](const drivers::mcap::MessageView& m) {
+      msgs.emplace_back(std::vector<std::uint8_t>(m.data.begin(), m.data.end()), m);
+    });
+    std::map<std::uint16_t, std::uint16_t> sid;
+    for (const auto& [id, sc] : in.schemas()) {
+      sid[id] = out.add_schema(sc.name, sc.encoding, sc.data);
+    }
+    std::map<std::uint16_t, std::uint16_t> cid;
+    std::map<std::uint16_t, std::string> topic;
+    std::uint16_t stats_channel = 0;
+    for (const auto& [id, c] : in.channels()) {
+      cid[id] = out.add_channel(c.topic, sid[c.schema_id], c.message_encoding);
+      topic[id] = c.topic;
+      if (c.topic == "/recorder/stats") {
+        stats_channel = cid[id];
+      }
+    }
+    for (const auto& m : in.metadata()) {
+      out.write_metadata(m);
+    }
+    for (const auto& a : in.attachments()) {
+      out.write_attachment(a);
+    }
+    std::int64_t tick = 0;
+    bool stats_written = false;
+    for (const auto& [d, m] : msgs) {
+      const std::string& t = topic[m.channel_id];
+      if (t != "/camera/image" && t != "/recorder/stats") {
+        std::memcpy(&tick, d.data() + 4, sizeof tick);  // after the CDR header
+      }
+      if (!stats_written && stats_tick >= 0 && tick == stats_tick) {
+        drivers::mcap::CdrWriter w;
+        w.put<std::int64_t>(stats_tick).put<std::uint64_t>(cycles_dropped);
+        w.put<std::uint64_t>(0).put<std::uint64_t>(0);
+        out.write_message(stats_channel, 0, m.log_time, m.log_time, w.bytes());
+        stats_written = true;
+      }
+      if (keep(t, tick)) {
+        out.write_message(cid[m.channel_id], m.sequence, m.log_time, m.publish_time, d);
+      }
+    }
+  });
+}
+
+// A wall-clock recording whose recorder fell behind lacks inputs the cycle had. Replay cannot
+// reproduce the cycles from there on: it compares those before, names the tick and the
+// reason, and exits 4 (not 0: the check is partial; not 1: nothing checked differs).
+TEST(RecordReplay, TheCheckEndsWhereTheRecordedInputsEnd) {
+  const std::string f = temp("incomplete.mcap");
+  constexpr std::int64_t kTick = 100;
+  // 1. A frame's pixels not recorded (the frame ring was full): its take says a frame came.
+  copy_without(f, [](const std::string& t, std::int64_t k) {
+    return !(t == "/camera/image" && k == kTick);
+  });
+  Result r = sh(kBin + " replay " + f + " --check --json");
+  ASSERT_EQ(r.status, 4) << r.out << r.err;
+  auto j = nlohmann::json::parse(r.out);
+  EXPECT_TRUE(j["check"]["identical"].get<bool>());
+  EXPECT_FALSE(j["check"]["complete"].get<bool>());
+  EXPECT_EQ(j["check"]["checked_cycles"].get<std::int64_t>(), kTick);  // ticks 0..99
+  EXPECT_EQ(j["check"]["checked_cycles"].get<std::int64_t>() +
+                j["check"]["unchecked_cycles"].get<std::int64_t>(),
+            j["cycles"].get<std::int64_t>());
+  EXPECT_EQ(j["inputs_incomplete"]["from_tick"].get<std::int64_t>(), kTick);
+  EXPECT_THAT(j["inputs_incomplete"]["reason"].get<std::string>(), HasSubstr("pixels"));
+  EXPECT_EQ(j["frames_without_pixels"].get<int>(), 1);
+  EXPECT_GT(j["rows_missing"].get<int>(), 0);  // the cycle's rows are reported missing
+  r = sh(kBin + " replay " + f + " --check");
+  EXPECT_THAT(r.out, HasSubstr("INCOMPLETE from tick 100"));
+  EXPECT_THAT(r.out, HasSubstr("PARTIAL"));
+
+  // 2. A whole cycle dropped (the cycle ring was full): the recorder's stats before the next
+  // recorded cycle say so.
+  copy_without(
+      f, [](const std::string& t, std::int64_t k) { return k != kTick || t == "/recorder/stats"; },
+      kTick + 1, 1);
+  r = sh(kBin + " replay " + f + " --check --json");
+  ASSERT_EQ(r.status, 4) << r.out << r.err;
+  j = nlohmann::json::parse(r.out);
+  EXPECT_TRUE(j["check"]["identical"].get<bool>());
+  EXPECT_EQ(j["check"]["checked_cycles"].get<std::int64_t>(), kTick);
+  EXPECT_EQ(j["inputs_incomplete"]["from_tick"].get<std::int64_t>(), kTick + 1);
+  EXPECT_THAT(j["inputs_incomplete"]["reason"].get<std::string>(), HasSubstr("dropped"));
+
+  // 3. The same copy without the stats: the cycles after the gap are compared, and differ (a
+  // cycle is missing from the cycle's history); so the marker, not luck, makes case 2 pass.
+  copy_without(f, [](const std::string& /*t*/, std::int64_t k) { return k != kTick; });
+  r = sh(kBin + " replay " + f + " --check --json");
+  EXPECT_EQ(r.status, 1) << r.out << r.err;
+  fs::remove(f);
+}
+
 // kill -9 while recording on the wall clock: the file is cut off in the middle of a chunk;
 // replay says so (exit 2), record-fix recovers every complete chunk, and the recovered part
 // replays bit-identically.
@@ -246,12 +350,23 @@ TEST(RecordReplay, KillDashNineLosesAtMostTheChunkBeingWritten) {
   ASSERT_EQ(r.status, 0) << r.err;
   EXPECT_THAT(r.out, HasSubstr("recovered"));
   r = sh(kBin + " replay " + fixed + " --check --json");
-  ASSERT_EQ(r.status, 0) << r.out << r.err;
+  // On the wall clock the loop never waits for the recorder: on a loaded machine it may fall
+  // behind and drop (full frames are 0.4 MB each), and the check then covers the cycles up to
+  // the first missing input (exit 4, TheCheckEndsWhereTheRecordedInputsEnd).
+  ASSERT_TRUE(r.status == 0 || r.status == 4) << r.out << r.err;
   const auto j = nlohmann::json::parse(r.out);
   EXPECT_TRUE(j["check"]["identical"].get<bool>());
-  // A chunk holds at most ~2 full frames: nearly everything before the kill came back.
+  EXPECT_EQ(j["check"]["complete"].get<bool>(), r.status == 0);
+  EXPECT_GT(j["check"]["checked_cycles"].get<int>(), 0);
+  if (r.status == 4) {
+    EXPECT_TRUE(j.contains("inputs_incomplete")) << r.out;
+  }
+  // A chunk holds at most ~2 full frames: nearly everything before the kill came back (the
+  // frames the recorder dropped were never on disk).
   const double frames_on_disk = static_cast<double>(fs::file_size(f)) / (768.0 * 576.0);
-  EXPECT_GT(j["cycles"].get<double>(), 0.5 * frames_on_disk);
+  EXPECT_GT(j["cycles"].get<double>() - j["frames_without_pixels"].get<double>(),
+            0.5 * frames_on_disk);
+  RecordProperty("unchecked_cycles", std::to_string(j["check"]["unchecked_cycles"].get<int>()));
   RecordProperty("recovered_cycles", std::to_string(j["cycles"].get<int>()));
   fs::remove(f);
   fs::remove(fixed);

@@ -65,6 +65,7 @@ Writer::~Writer() {
     close();
   } catch (...) {  // NOLINT(bugprone-empty-catch): a destructor must not throw; close() reports
   }
+  ZSTD_freeCCtx(cctx_);  // accepts nullptr
 }
 
 void Writer::write_raw(std::span<const std::uint8_t> bytes) {
@@ -103,6 +104,12 @@ std::uint16_t Writer::add_channel(const std::string& topic, std::uint16_t schema
 
 void Writer::write_message(std::uint16_t channel_id, std::uint32_t sequence, std::uint64_t log_time,
                            std::uint64_t publish_time, std::span<const std::uint8_t> data) {
+  write_message(channel_id, sequence, log_time, publish_time, data, {});
+}
+
+void Writer::write_message(std::uint16_t channel_id, std::uint32_t sequence, std::uint64_t log_time,
+                           std::uint64_t publish_time, std::span<const std::uint8_t> head,
+                           std::span<const std::uint8_t> tail) {
   if (channel_id >= channels_.size()) {
     throw std::logic_error("mcap::Writer: message on an unknown channel");
   }
@@ -115,12 +122,13 @@ void Writer::write_message(std::uint16_t channel_id, std::uint32_t sequence, std
   chunk_index_[channel_id].emplace_back(log_time, chunk_.size());
   Out o(chunk_);
   o.u8(detail::kMessage);
-  o.u64(2 + 4 + 8 + 8 + data.size());
+  o.u64(2 + 4 + 8 + 8 + head.size() + tail.size());
   o.u16(channel_id);
   o.u32(sequence);
   o.u64(log_time);
   o.u64(publish_time);
-  o.raw(data);
+  o.raw(head);
+  o.raw(tail);
   if (message_count_ == 0) {
     start_time_ = log_time;
     end_time_ = log_time;
@@ -138,22 +146,35 @@ void Writer::flush_chunk() {
   if (chunk_.empty()) {
     return;
   }
-  std::vector<std::uint8_t> compressed;
+  // The compression context and the buffers live as long as the writer: a fresh context and
+  // fresh megabyte buffers per chunk cost more in page faults and zeroing than zstd itself
+  // (perf, full-frame recording).
   std::string compression;
   std::span<const std::uint8_t> payload = chunk_;
   if (options_.compression == Compression::kZstd) {
-    compressed.resize(ZSTD_compressBound(chunk_.size()));
-    const std::size_t n = ZSTD_compress(compressed.data(), compressed.size(), chunk_.data(),
-                                        chunk_.size(), options_.zstd_level);
+    if (cctx_ == nullptr) {
+      cctx_ = ZSTD_createCCtx();
+      if (cctx_ == nullptr) {
+        throw std::runtime_error(path_ + ": zstd: cannot create a compression context");
+      }
+    }
+    const std::size_t bound = ZSTD_compressBound(chunk_.size());
+    if (compressed_.size() < bound) {
+      compressed_.resize(bound);
+    }
+    const std::size_t n = ZSTD_compressCCtx(cctx_, compressed_.data(), compressed_.size(),
+                                            chunk_.data(), chunk_.size(), options_.zstd_level);
     if (ZSTD_isError(n) != 0U) {
       throw std::runtime_error(path_ + ": zstd: " + ZSTD_getErrorName(n));
     }
-    compressed.resize(n);
-    payload = compressed;
+    payload = std::span<const std::uint8_t>(compressed_).first(n);
     compression = "zstd";
   }
-  std::vector<std::uint8_t> body;
-  Out o(body);
+  // One buffer, one write: the chunk and its message indexes reach the file together.
+  out_.clear();
+  Out o(out_);
+  o.u8(detail::kChunk);
+  o.u64(8 + 8 + 8 + 4 + 4 + compression.size() + 8 + payload.size());
   o.u64(chunk_start_time_);
   o.u64(chunk_end_time_);
   o.u64(chunk_.size());
@@ -161,35 +182,35 @@ void Writer::flush_chunk() {
   o.str(compression);
   o.u64(payload.size());
   o.raw(payload);
-  // One buffer, one write: the chunk and its message indexes reach the file together.
-  std::vector<std::uint8_t> out = record(detail::kChunk, body);
   ChunkIndexEntry ci;
   ci.start_time = chunk_start_time_;
   ci.end_time = chunk_end_time_;
   ci.offset = offset_;
-  ci.length = out.size();
+  ci.length = out_.size();
   ci.compressed_size = payload.size();
   ci.uncompressed_size = chunk_.size();
-  for (const auto& [channel, entries] : chunk_index_) {
-    std::vector<std::uint8_t> mi;
-    Out m(mi);
-    m.u16(channel);
-    m.u32(static_cast<std::uint32_t>(entries.size() * 16));
-    for (const auto& [t, off] : entries) {
-      m.u64(t);
-      m.u64(off);
+  for (auto& [channel, entries] : chunk_index_) {
+    if (entries.empty()) {
+      continue;  // a channel of an earlier chunk (the map keeps its vectors for reuse)
     }
-    ci.index_offsets[channel] = offset_ + out.size();
-    Out(out).raw(record(detail::kMessageIndex, mi));
+    ci.index_offsets[channel] = offset_ + out_.size();
+    o.u8(detail::kMessageIndex);
+    o.u64(2 + 4 + entries.size() * 16);
+    o.u16(channel);
+    o.u32(static_cast<std::uint32_t>(entries.size() * 16));
+    for (const auto& [t, off] : entries) {
+      o.u64(t);
+      o.u64(off);
+    }
+    entries.clear();
   }
-  ci.index_length = offset_ + out.size() - ci.offset - ci.length;
-  write_raw(out);
+  ci.index_length = offset_ + out_.size() - ci.offset - ci.length;
+  write_raw(out_);
   if (std::fflush(file_) != 0) {
     throw std::runtime_error(path_ + ": flush failed");
   }
   chunk_indexes_.push_back(std::move(ci));
   chunk_.clear();
-  chunk_index_.clear();
 }
 
 void Writer::write_metadata(const Metadata& metadata) {

@@ -45,13 +45,15 @@ class ReplayCamera final : public Camera {
                    bool full_frame) noexcept;
   DriverStatus try_take_frame_rt(FrameInfo& info) noexcept override;
   std::span<const std::uint8_t> row_rt(int row) noexcept override;
-  /// Rows the cycle asked for that the recording does not hold (a what-if reading other rows).
+  /// Rows the cycle asked for that the recording does not hold (a what-if reading other rows,
+  /// or any row of a frame whose pixels were not recorded).
   [[nodiscard]] std::uint64_t rows_missing() const noexcept { return rows_missing_; }
 
  private:
   FrameTake take_;
   bool taken_ = false;
   bool full_frame_ = false;
+  bool no_pixels_ = false;  ///< the take's pixels were not recorded: every row read is missing
   std::span<const std::uint8_t> pixels_;
   std::vector<std::uint8_t> have_row_;  // kMaxHeight; only the rows of take_ are set
   std::uint64_t rows_missing_ = 0;

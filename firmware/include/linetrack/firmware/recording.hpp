@@ -68,6 +68,10 @@ struct RecordedCycle {
   bool pixels = false;  ///< this cycle's frame went to the frame ring
   rt::CycleRecord out;
   std::int64_t compute_ns = 0;
+  /// Set by push_rt: the rings' drop counts when this cycle was handed over, so the file says
+  /// exactly before which recorded cycle a cycle or a frame went missing.
+  std::uint64_t cycles_dropped_before = 0;
+  std::uint64_t frames_dropped_before = 0;
 };
 
 struct FrameHeader {
@@ -99,7 +103,7 @@ class Recorder {
   std::span<std::uint8_t> claim_frame_rt() noexcept;
   /// Loop side. Hands one cycle over (with its frame, if @p c.pixels). Never blocks unless
   /// wait_for_space (virtual clock only).
-  void push_rt(const RecordedCycle& c) noexcept;
+  void push_rt(RecordedCycle& c) noexcept;
   [[nodiscard]] bool full_frames() const noexcept { return options_.full_frames; }
 
   /// Drains the rings, writes the summary and closes the file. Idempotent. Throws on I/O errors.
@@ -111,7 +115,7 @@ class Recorder {
  private:
   void run();
   void write(const RecordedCycle& c);
-  void write_stats(std::int64_t tick);
+  void write_stats(std::int64_t tick, std::uint64_t cycles_dropped, std::uint64_t frames_dropped);
 
   RecordingOptions options_;
   std::size_t frame_bytes_;

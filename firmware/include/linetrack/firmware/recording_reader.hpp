@@ -38,6 +38,14 @@ struct ReadCycle {
   /// buffer kept for the next cycle).
   bool image = false;
   std::vector<std::uint8_t> pixels;
+  /// The recorder's drop counts as the file stood when this cycle began: a count above the
+  /// previous cycle's says a cycle (or a frame) went missing before this one.
+  std::uint64_t cycles_dropped_before = 0;
+  std::uint64_t frames_dropped_before = 0;
+  /// The cycle got a frame whose pixels the recording does not hold (a full frame ring).
+  [[nodiscard]] bool frame_pixels_missing() const noexcept {
+    return rec.io.frame.status == drivers::DriverStatus::kOk && !image;
+  }
   /// Bookkeeping: the rows @p pixels holds (frames "rows"), zeroed again when the buffer is
   /// reused for the next cycle.
   std::vector<std::int16_t> pixel_rows;

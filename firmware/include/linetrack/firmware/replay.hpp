@@ -56,7 +56,16 @@ struct ReplaySummary {
   double mean_command_change_rad = 0.0;
   std::uint64_t recorded_cycles_dropped = 0;
   std::uint64_t recorded_frames_dropped = 0;
+  /// Frames the cycles got whose pixels the recording does not hold (the recorder's frame ring
+  /// was full: on the wall clock the loop never waits for the recorder).
+  std::uint64_t frames_without_pixels = 0;
+  /// From this tick on the recording lacks an input the cycle had (a dropped cycle or a frame
+  /// without pixels): later cycles cannot be reproduced and are not compared.
+  std::optional<std::int64_t> inputs_incomplete_from_tick;
+  std::string inputs_incomplete_reason;
   bool checked = false;
+  std::uint64_t checked_cycles = 0;    ///< compared bit for bit
+  std::uint64_t unchecked_cycles = 0;  ///< from inputs_incomplete_from_tick on
   std::uint64_t differing_cycles = 0;
   std::optional<ReplayDifference> first_difference;
   /// The whole replay (opening, reading, decoding, the cycles, the check), steady clock.

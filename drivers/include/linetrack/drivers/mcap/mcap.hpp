@@ -26,6 +26,8 @@
 #include <string_view>
 #include <vector>
 
+struct ZSTD_CCtx_s;  // zstd.h: typedef struct ZSTD_CCtx_s ZSTD_CCtx
+
 namespace linetrack::drivers::mcap {
 
 /// Bad input: not MCAP, truncated, corrupted, inconsistent. what() names the file, the record
@@ -86,7 +88,10 @@ struct WriterOptions {
   std::string profile;  ///< "" : no well-known profile (custom schemas)
   std::string library = "linetrack";
   Compression compression = Compression::kZstd;
-  int zstd_level = 3;
+  /// Level 1: on our recordings (noisy camera rows and frames, doubles) both faster and smaller
+  /// than zstd's default 3, measured: 20 s sim-fast rows 14.7 vs 15.8 MB, 10 s of full frames
+  /// 95.7 vs 107.2 MB at two thirds of the CPU time.
+  int zstd_level = 1;
   std::size_t chunk_size = 1U << 20;  ///< uncompressed bytes after which a chunk is completed
 };
 
@@ -104,6 +109,11 @@ class Writer {
                             const std::string& message_encoding, const KeyValueMap& metadata = {});
   void write_message(std::uint16_t channel_id, std::uint32_t sequence, std::uint64_t log_time,
                      std::uint64_t publish_time, std::span<const std::uint8_t> data);
+  /// The same, the message's data given in two parts (e.g. a CDR header and an image's pixels,
+  /// which then are copied once, into the chunk).
+  void write_message(std::uint16_t channel_id, std::uint32_t sequence, std::uint64_t log_time,
+                     std::uint64_t publish_time, std::span<const std::uint8_t> head,
+                     std::span<const std::uint8_t> tail);
   void write_metadata(const Metadata& metadata);
   void write_attachment(const Attachment& attachment);
   /// Completes the chunk being filled (if any) and flushes it to the file.
@@ -145,6 +155,10 @@ class Writer {
   // The chunk being filled: its records, and per channel the (log time, offset) of each message.
   std::vector<std::uint8_t> chunk_;
   std::map<std::uint16_t, std::vector<std::pair<std::uint64_t, std::uint64_t>>> chunk_index_;
+  // Reused for every chunk (see flush_chunk).
+  ZSTD_CCtx_s* cctx_ = nullptr;
+  std::vector<std::uint8_t> compressed_;
+  std::vector<std::uint8_t> out_;
   std::uint64_t chunk_start_time_ = 0;
   std::uint64_t chunk_end_time_ = 0;
   std::vector<ChunkIndexEntry> chunk_indexes_;
