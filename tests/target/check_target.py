@@ -286,26 +286,39 @@ if trig:
           f"trigger: pulses at the cycle rate (median interval {median_gap:.3f} ms, period 20 ms)")
     wrong = []
     expect_missing = 0
+    straddling = 0
     for i in in_run:
         e = matched[i]
         if i in edges:
             before, after = edges[i]
-            inside = before - e["fired_ns"] < window_ns
-            if inside and not (e["strobe_ns"] is not None and before <= e["strobe_ns"] <= after):
-                wrong.append(f"pulse {e['tick']}: edge driven at {before}..{after}, got "
-                             f"{e['strobe_ns']}")
-            if not inside:
+            # The edge's kernel stamp lies somewhere inside the peer's write [before, after]
+            # (which an emulator stall can stretch over milliseconds): wholly inside the window
+            # it must be associated, wholly after it must not; a write that straddles the
+            # window's end is judged by the stamp itself (associated only if inside).
+            inside = after - e["fired_ns"] < window_ns
+            outside = before - e["fired_ns"] >= window_ns
+            got = e["strobe_ns"]
+            if inside and not (got is not None and before <= got <= after):
+                wrong.append(f"pulse {e['tick']}: edge driven at {before}..{after}, got {got}")
+            if outside:
                 expect_missing += 1
-                if e["strobe_ns"] is not None:
+                if got is not None:
                     wrong.append(f"pulse {e['tick']}: edge outside the window associated")
+            if not inside and not outside:
+                straddling += 1
+                if got is None:
+                    expect_missing += 1
+                elif not (before <= got <= after and got - e["fired_ns"] < window_ns):
+                    wrong.append(f"pulse {e['tick']}: edge driven at {before}..{after} across "
+                                 f"the window's end, got {got}")
         elif i in skips:
             expect_missing += 1
             if e["strobe_ns"] is not None:
                 wrong.append(f"pulse {e['tick']}: no edge driven, {e['strobe_ns']} associated")
     answered = sum(1 for i in in_run if i in edges)
     check(not wrong, f"trigger: {answered} strobe edges associated with the pulse that caused them "
-          f"(kernel stamp inside the peer's write); association errors: {len(wrong)} "
-          f"{wrong[:3]}")
+          f"(kernel stamp inside the peer's write; {straddling} writes across the window's end "
+          f"judged by the stamp); association errors: {len(wrong)} {wrong[:3]}")
     skipped_ticks = sorted(matched[i]["tick"] for i in in_run if i in skips)
     missing_ticks = sorted(e["tick"] for e in events if e["strobe_ns"] is None)
     check(len(skipped_ticks) == 3 and set(skipped_ticks) <= set(missing_ticks) and
