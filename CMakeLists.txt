@@ -21,12 +21,13 @@ add_library(linetrack_warnings INTERFACE)
 target_compile_options(linetrack_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wconversion
   -Wno-sign-conversion $<$<BOOL:${LINETRACK_WERROR}>:-Werror>)
 
-# Module libraries. Library dependencies follow the data flow: the loop (rt) composes drivers,
-# vision and control; control and vision know nothing of drivers; adapt sits beside the loop.
+# Module libraries. Library dependencies follow the data flow: the loop (rt) composes vision and
+# control and sees the drivers through their interfaces (linetrack::driver_api) only; control and
+# vision know nothing of drivers; adapt sits beside the loop.
 add_subdirectory(control)
 add_subdirectory(vision)
-add_subdirectory(drivers)
 add_subdirectory(rt)
+add_subdirectory(drivers)
 add_subdirectory(adapt)
 add_subdirectory(firmware)
 

@@ -1,33 +1,84 @@
-# Driver interfaces and their implementations: today the simulated cell; hardware (CiA 402 over
-# SocketCAN, Aravis, V4L2, libgpiod) and replay drivers come next behind the same interfaces.
-add_library(linetrack_drivers
-  src/sim/line_curve.cpp src/sim/joint_dynamics.cpp src/sim/line_renderer.cpp src/sim/sim_cell.cpp
-  src/mcap/mcap_writer.cpp src/mcap/mcap_reader.cpp src/tap.cpp src/replay.cpp
-  src/can/socketcan_bus.cpp src/canopen/canopen.cpp src/canopen/cia402_master.cpp
-  src/canopen/drive_sim.cpp src/clock.cpp src/trigger/edge_associator.cpp
-  src/trigger/sim_trigger.cpp src/trigger/gpiod_trigger.cpp src/camera/aravis_camera.cpp
-  src/sim/frame_renderer.cpp src/sim/gige_sim_camera.cpp src/camera/frame_tag.cpp
-  src/camera/v4l2_camera.cpp src/camera/v4l2_util.cpp src/sim/v4l2_sim_output.cpp)
-add_library(linetrack::drivers ALIAS linetrack_drivers)
-target_include_directories(linetrack_drivers PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-# The simulated arm reuses the controller's kinematics code (with the true mount and plane) and
-# the pinhole intrinsics type; the interfaces themselves depend on nothing.
-target_link_libraries(linetrack_drivers PUBLIC linetrack_control linetrack_vision PRIVATE linetrack_warnings)
-
-# MCAP recordings: zstd chunks (libzstd), CRC-32 from libdeflate.
+# Drivers, one library per concern, each with include/linetrack/drivers/... + src/:
+#   api/         the interfaces the loop talks to (robot, camera, clock): all the loop sees
+#   sim/         the simulated world: line, arm dynamics, renderer, the cell (no hardware)
+#   camera/      real cameras: Aravis (GigE Vision), V4L2, the embedded frame counter
+#   camera_sim/  the simulated cell served through the real camera stacks (Aravis fake
+#                camera, a V4L2 output device)
+#   canopen/     SocketCAN and the CiA 402 master
+#   canopen_sim/ the CiA 402 drive simulator (the simulated arm behind six drives)
+#   trigger/     the camera trigger: GPIO (libgpiod), simulated, edge association
+#   recording/   the MCAP format (writer, streaming reader, CDR), recording taps, replay drivers
+# linetrack::drivers is all of them, for the application and the tests.
 find_package(PkgConfig REQUIRED)
-pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
-pkg_check_modules(DEFLATE REQUIRED IMPORTED_TARGET libdeflate)
-target_link_libraries(linetrack_drivers PRIVATE PkgConfig::ZSTD PkgConfig::DEFLATE)
 
-# GPIO trigger: libgpiod 1.6 (the v1 API), linked statically so the target's initramfs needs no
-# extra library. The trigger's threads hand records to the loop through the RT primitives'
-# SpscRing (header-only; drivers do not link the loop).
-pkg_check_modules(GPIOD REQUIRED libgpiod>=1.6)
-target_include_directories(linetrack_drivers PRIVATE ${GPIOD_INCLUDE_DIRS}
-  ${CMAKE_SOURCE_DIR}/rt/include)
-target_link_libraries(linetrack_drivers PRIVATE -l:libgpiod.a Threads::Threads)
+add_library(linetrack_driver_api api/src/clock.cpp)
+add_library(linetrack::driver_api ALIAS linetrack_driver_api)
+target_include_directories(linetrack_driver_api PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/api/include)
+target_link_libraries(linetrack_driver_api PRIVATE linetrack_warnings)
+
+# The simulated arm reuses the controller's kinematics code (with the true mount and plane) and
+# the pinhole intrinsics type.
+add_library(linetrack_sim sim/src/line_curve.cpp sim/src/joint_dynamics.cpp
+  sim/src/line_renderer.cpp sim/src/sim_cell.cpp)
+add_library(linetrack::sim ALIAS linetrack_sim)
+target_include_directories(linetrack_sim PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/sim/include)
+target_link_libraries(linetrack_sim PUBLIC linetrack_driver_api linetrack_control linetrack_vision
+  PRIVATE linetrack_rt_primitives linetrack_warnings)
 
 # GigE Vision / USB3 Vision cameras: Aravis 0.8 (its .pc needs libusb-1.0's, installed by setup).
 pkg_check_modules(ARAVIS REQUIRED IMPORTED_TARGET GLOBAL aravis-0.8)
-target_link_libraries(linetrack_drivers PRIVATE PkgConfig::ARAVIS)
+add_library(linetrack_cameras camera/src/aravis_camera.cpp camera/src/v4l2_camera.cpp
+  camera/src/v4l2_util.cpp camera/src/frame_tag.cpp)
+add_library(linetrack::cameras ALIAS linetrack_cameras)
+target_include_directories(linetrack_cameras PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/camera/include)
+target_link_libraries(linetrack_cameras PUBLIC linetrack_driver_api
+  PRIVATE linetrack_rt_primitives PkgConfig::ARAVIS Threads::Threads linetrack_warnings)
+
+add_library(linetrack_camera_sim camera_sim/src/frame_renderer.cpp
+  camera_sim/src/gige_sim_camera.cpp camera_sim/src/v4l2_sim_output.cpp)
+add_library(linetrack::camera_sim ALIAS linetrack_camera_sim)
+target_include_directories(linetrack_camera_sim PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/camera_sim/include
+  PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/camera/src)  # v4l2_util.hpp, the cameras' private helper
+target_link_libraries(linetrack_camera_sim PUBLIC linetrack_sim linetrack_cameras
+  PRIVATE PkgConfig::ARAVIS Threads::Threads linetrack_warnings)
+
+add_library(linetrack_canopen canopen/src/socketcan_bus.cpp canopen/src/canopen.cpp
+  canopen/src/cia402_master.cpp)
+add_library(linetrack::canopen ALIAS linetrack_canopen)
+target_include_directories(linetrack_canopen PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/canopen/include)
+target_link_libraries(linetrack_canopen PUBLIC linetrack_driver_api PRIVATE linetrack_warnings)
+
+add_library(linetrack_canopen_sim canopen_sim/src/drive_sim.cpp)
+add_library(linetrack::canopen_sim ALIAS linetrack_canopen_sim)
+target_include_directories(linetrack_canopen_sim PUBLIC
+  ${CMAKE_CURRENT_SOURCE_DIR}/canopen_sim/include)
+target_link_libraries(linetrack_canopen_sim PUBLIC linetrack_canopen linetrack_sim
+  PRIVATE linetrack_warnings)
+
+# GPIO trigger: libgpiod 1.6 (the v1 API), linked statically so the target's initramfs needs no
+# extra library.
+pkg_check_modules(GPIOD REQUIRED libgpiod>=1.6)
+add_library(linetrack_trigger trigger/src/edge_associator.cpp trigger/src/sim_trigger.cpp
+  trigger/src/gpiod_trigger.cpp)
+add_library(linetrack::trigger ALIAS linetrack_trigger)
+target_include_directories(linetrack_trigger PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/trigger/include
+  PRIVATE ${GPIOD_INCLUDE_DIRS})
+target_link_libraries(linetrack_trigger PUBLIC linetrack_driver_api
+  PRIVATE linetrack_rt_primitives -l:libgpiod.a Threads::Threads linetrack_warnings)
+
+# MCAP recordings: zstd chunks (libzstd), CRC-32 from libdeflate.
+pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
+pkg_check_modules(DEFLATE REQUIRED IMPORTED_TARGET libdeflate)
+add_library(linetrack_recording_io recording/src/mcap_writer.cpp recording/src/mcap_reader.cpp
+  recording/src/tap.cpp recording/src/replay.cpp)
+add_library(linetrack::recording_io ALIAS linetrack_recording_io)
+target_include_directories(linetrack_recording_io PUBLIC
+  ${CMAKE_CURRENT_SOURCE_DIR}/recording/include)
+target_link_libraries(linetrack_recording_io PUBLIC linetrack_driver_api
+  PRIVATE PkgConfig::ZSTD PkgConfig::DEFLATE linetrack_warnings)
+
+add_library(linetrack_drivers INTERFACE)
+add_library(linetrack::drivers ALIAS linetrack_drivers)
+target_link_libraries(linetrack_drivers INTERFACE linetrack_driver_api linetrack_sim
+  linetrack_cameras linetrack_camera_sim linetrack_canopen linetrack_canopen_sim
+  linetrack_trigger linetrack_recording_io)

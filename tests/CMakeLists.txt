@@ -72,7 +72,6 @@ add_dependencies(firmware_recording_tests linetrack)
 add_executable(drivers_aravis_tests drivers/aravis_camera_test.cpp)
 target_link_libraries(drivers_aravis_tests PRIVATE linetrack_drivers GTest::gtest GTest::gmock
   PkgConfig::ARAVIS linetrack_warnings)
-target_include_directories(drivers_aravis_tests PRIVATE ${PROJECT_SOURCE_DIR}/rt/include)
 add_test(NAME drivers.aravis_camera COMMAND unshare -n sh -c
   "ip link set lo up && exec $<TARGET_FILE:drivers_aravis_tests>")
 # GLib and Aravis keep process-lifetime caches that LeakSanitizer would report as leaks.

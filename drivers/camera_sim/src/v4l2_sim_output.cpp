@@ -8,7 +8,7 @@
 #include <thread>
 #include <vector>
 
-#include "../camera/v4l2_util.hpp"
+#include "v4l2_util.hpp"  // the cameras' private helper (drivers/camera/src)
 #include "linetrack/drivers/camera/frame_tag.hpp"
 #include "linetrack/drivers/clock.hpp"
 #include "linetrack/drivers/sim/frame_renderer.hpp"
