@@ -8,10 +8,10 @@
 #include <thread>
 #include <vector>
 
-#include "v4l2_util.hpp"  // the cameras' private helper (drivers/camera/src)
 #include "linetrack/drivers/camera/frame_tag.hpp"
 #include "linetrack/drivers/clock.hpp"
 #include "linetrack/drivers/sim/frame_renderer.hpp"
+#include "v4l2_util.hpp"  // the cameras' private helper (drivers/camera/src)
 
 namespace linetrack::drivers::sim {
 
