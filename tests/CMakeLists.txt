@@ -46,7 +46,7 @@ linetrack_test(drivers_tests drivers/sim_cell_test.cpp drivers/mcap_test.cpp dri
   drivers/trigger_test.cpp)
 linetrack_test(rt_cycle_allocation_test rt/cycle_allocation_test.cpp rt/alloc_probe_test.cpp)
 target_link_libraries(rt_cycle_allocation_test PRIVATE linetrack_alloc_probe)
-linetrack_test(firmware_tests firmware/config_test.cpp firmware/run_test.cpp
+linetrack_test(firmware_tests firmware/config_test.cpp firmware/config_doc_test.cpp firmware/run_test.cpp
   firmware/summary_test.cpp firmware/progress_test.cpp)
 target_link_libraries(firmware_tests PRIVATE nlohmann_json::nlohmann_json)
 add_dependencies(firmware_tests linetrack)

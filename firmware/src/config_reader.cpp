@@ -3,6 +3,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <iomanip>
 #include <sstream>
 
 namespace linetrack::firmware {
@@ -20,7 +21,7 @@ std::vector<std::string> split_path(const std::string& path) {
 
 std::string format_number(double v) {
   std::ostringstream os;
-  os << v;
+  os << std::setprecision(12) << v;  // integers in full (4194304, not 4.1943e+06)
   return os.str();
 }
 
@@ -128,7 +129,15 @@ double ConfigReader::scalar_number(const std::string& path, const YAML::Node& no
 }
 
 double ConfigReader::number(const std::string& path, Range range, std::optional<double> fallback) {
-  known_.insert(path);
+  {
+    ConfigKey k;
+    k.key = path;
+    k.type = "number";
+    k.required = !fallback.has_value();
+    k.number_default = fallback.value_or(0.0);
+    k.range = range;
+    learn(std::move(k));
+  }
   const YAML::Node n = find(path);
   if (!n.IsDefined()) {
     if (fallback) {
@@ -151,7 +160,15 @@ double ConfigReader::number(const std::string& path, Range range, std::optional<
 
 std::int64_t ConfigReader::integer(const std::string& path, std::int64_t min, std::int64_t max,
                                    std::optional<std::int64_t> fallback) {
-  known_.insert(path);
+  {
+    ConfigKey k;
+    k.key = path;
+    k.type = "integer";
+    k.required = !fallback.has_value();
+    k.number_default = static_cast<double>(fallback.value_or(0));
+    k.range = Range{static_cast<double>(min), static_cast<double>(max)};
+    learn(std::move(k));
+  }
   const YAML::Node n = find(path);
   if (!n.IsDefined()) {
     if (fallback) {
@@ -183,7 +200,14 @@ std::int64_t ConfigReader::integer(const std::string& path, std::int64_t min, st
 }
 
 bool ConfigReader::boolean(const std::string& path, std::optional<bool> fallback) {
-  known_.insert(path);
+  {
+    ConfigKey k;
+    k.key = path;
+    k.type = "bool";
+    k.required = !fallback.has_value();
+    k.number_default = fallback.value_or(false) ? 1.0 : 0.0;
+    learn(std::move(k));
+  }
   const YAML::Node n = find(path);
   if (!n.IsDefined()) {
     if (fallback) {
@@ -208,7 +232,14 @@ bool ConfigReader::boolean(const std::string& path, std::optional<bool> fallback
 }
 
 std::string ConfigReader::string(const std::string& path, std::optional<std::string> fallback) {
-  known_.insert(path);
+  {
+    ConfigKey k;
+    k.key = path;
+    k.type = "string";
+    k.required = !fallback.has_value();
+    k.string_default = fallback.value_or(std::string());
+    learn(std::move(k));
+  }
   const YAML::Node n = find(path);
   if (!n.IsDefined()) {
     if (fallback) {
@@ -230,7 +261,16 @@ std::string ConfigReader::string(const std::string& path, std::optional<std::str
 
 std::vector<double> ConfigReader::numbers(const std::string& path, std::size_t size, Range range,
                                           std::optional<std::vector<double>> fallback) {
-  known_.insert(path);
+  {
+    ConfigKey k;
+    k.key = path;
+    k.type = "numbers";
+    k.required = !fallback.has_value();
+    k.numbers_default = fallback.value_or(std::vector<double>());
+    k.range = range;
+    k.size = size;
+    learn(std::move(k));
+  }
   const YAML::Node n = find(path);
   const std::size_t want = size == 0 ? 1 : size;
   if (!n.IsDefined()) {
@@ -268,7 +308,13 @@ std::vector<double> ConfigReader::numbers(const std::string& path, std::size_t s
 
 std::vector<std::array<double, 2>> ConfigReader::points(const std::string& path,
                                                         std::size_t min_size) {
-  known_.insert(path);
+  {
+    ConfigKey k;
+    k.key = path;
+    k.type = "points";
+    k.size = min_size;
+    learn(std::move(k));
+  }
   const YAML::Node n = find(path);
   if (!n.IsDefined()) {
     if (!strict_) {
@@ -326,6 +372,48 @@ void ConfigReader::check_unknown(const YAML::Node& node, const std::string& pref
     }
     check_unknown(kv.second, path);
   }
+}
+
+bool ConfigReader::learn(ConfigKey k) {
+  if (!known_.insert(k.key).second) {
+    return false;
+  }
+  keys_.push_back(std::move(k));
+  return true;
+}
+
+std::string ConfigKey::default_text() const {
+  if (required) {
+    return "required";
+  }
+  if (type == "bool") {
+    return number_default != 0.0 ? "true" : "false";
+  }
+  if (type == "string") {
+    return string_default;
+  }
+  if (type == "numbers") {
+    std::string t = "[";
+    for (std::size_t i = 0; i < numbers_default.size(); ++i) {
+      t += (i > 0 ? ", " : "") + format_number(numbers_default[i]);
+    }
+    return t + "]";
+  }
+  return format_number(number_default);
+}
+
+std::string ConfigKey::range_text() const {
+  if (type == "number" || type == "numbers" || type == "integer") {
+    std::string t = ::linetrack::firmware::range_text(range);
+    if (type == "numbers") {
+      t += size == 0 ? " each" : " x " + std::to_string(size);
+    }
+    return t;
+  }
+  if (type == "points") {
+    return ">= " + std::to_string(size) + " points";
+  }
+  return type;
 }
 
 void ConfigReader::check_unknown_keys() const {

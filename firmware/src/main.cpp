@@ -3,6 +3,7 @@
 #include <atomic>
 #include <csignal>
 #include <filesystem>
+#include <iomanip>
 #include <iostream>
 #include <memory>
 
@@ -110,7 +111,32 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(std::size_t{1}, std::size_t{1000000}));
   trigger_cmd->add_flag("--json", json, "print the report as one JSON object");
 
+  CLI::App* schema_cmd = app.add_subcommand(
+      "schema", "print every configuration key: type, default, range (docs/config.md explains)");
+  schema_cmd
+      ->add_option("-c,--config", config_file,
+                   "a cell configuration: defaults computed from other keys are read from it")
+      ->required();
+
   CLI11_PARSE(app, argc, argv);
+
+  if (schema_cmd->parsed()) {
+    try {
+      const std::vector<ConfigKey> keys = config_schema(config_file);
+      std::size_t w = 0;
+      for (const ConfigKey& k : keys) {
+        w = std::max(w, k.key.size());
+      }
+      for (const ConfigKey& k : keys) {
+        std::cout << std::left << std::setw(static_cast<int>(w) + 2) << k.key << std::setw(9)
+                  << k.type << std::setw(22) << k.default_text() << k.range_text() << "\n";
+      }
+      return 0;
+    } catch (const ConfigError& e) {
+      std::cerr << "linetrack: error: " << e.what() << "\n";
+      return kExitConfig;
+    }
+  }
 
   if (trigger_cmd->parsed()) {
     try {

@@ -105,6 +105,10 @@ struct AppConfig {
 
 /// Loads and validates @p file with `key.path=value` overrides. Throws ConfigError.
 AppConfig load_app_config(const std::string& file, const std::vector<std::string>& overrides);
+/// Every key of the schema with its type, default and range, as the schema reads @p file (a
+/// default computed from other keys is the one @p file gives). `linetrack schema` prints it;
+/// docs/config.md is held to it by a test.
+std::vector<ConfigKey> config_schema(const std::string& file);
 
 /// Start joints: inverse kinematics of the reference start pose, seeded by home_joints.
 /// Throws ConfigError when the pose is unreachable.

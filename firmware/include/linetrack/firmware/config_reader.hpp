@@ -29,6 +29,21 @@ struct Range {
   bool min_exclusive = false;
 };
 
+/// A key as the schema defines it: its type, default (none: required), and range. The single
+/// source of the key reference: `linetrack schema` prints it, a test holds docs/config.md to it.
+struct ConfigKey {
+  std::string key;
+  std::string type;  ///< number, integer, bool, string, numbers (a list), points
+  bool required = true;
+  double number_default = 0.0;          ///< number, integer, bool (0/1)
+  std::vector<double> numbers_default;  ///< numbers
+  std::string string_default;           ///< string
+  Range range;                          ///< number, numbers (integer: min/max)
+  std::size_t size = 0;                 ///< numbers: list length (0: any); points: minimum
+  [[nodiscard]] std::string default_text() const;
+  [[nodiscard]] std::string range_text() const;
+};
+
 /// Reads typed values by dotted key path. In recording mode (strict = false) it never throws and
 /// only learns which keys the schema knows; the strict pass then reports the first problem.
 class ConfigReader {
@@ -56,6 +71,8 @@ class ConfigReader {
   void check_unknown_keys() const;
 
   [[nodiscard]] bool strict() const noexcept { return strict_; }
+  /// Every key read so far, in the order the schema first read it.
+  [[nodiscard]] const std::vector<ConfigKey>& keys() const noexcept { return keys_; }
   [[nodiscard]] const std::string& file() const noexcept { return file_; }
 
  private:
@@ -73,7 +90,9 @@ class ConfigReader {
   YAML::Node root_;
   std::map<std::string, std::string> overrides_;  // key path -> "--set k=v"
   bool strict_;
+  bool learn(ConfigKey k);  // false if the key was read before
   std::set<std::string> known_;
+  std::vector<ConfigKey> keys_;
 };
 
 /// Loads a YAML file and applies `key.path=value` overrides (each value parsed as YAML).

@@ -1,0 +1,177 @@
+// Relations between configuration keys, checked after every key was read on its own.
+#include <algorithm>
+#include <cmath>
+#include <iomanip>
+#include <sstream>
+#include <string>
+
+#include "app_schema.hpp"
+#include "linetrack/control/kinematics.hpp"
+
+namespace linetrack::firmware {
+
+void check_consistency(ConfigReader& r, AppConfig& c) {
+  const std::string structure = control::ArmKinematics::check_structure(c.cycle.dh);
+  if (!structure.empty()) {
+    r.inconsistent("robot.dh", structure);
+  }
+  for (Eigen::Index j = 0; j < 6; ++j) {
+    if (c.cycle.limits.position_min[j] >= c.cycle.limits.position_max[j]) {
+      r.inconsistent("robot.limits.position_max_rad[" + std::to_string(j) + "]",
+                     "must be greater than position_min_rad[" + std::to_string(j) + "]");
+    }
+    if (c.home_joints[j] < c.cycle.limits.position_min[j] ||
+        c.home_joints[j] > c.cycle.limits.position_max[j]) {
+      r.inconsistent("robot.home_joints_rad[" + std::to_string(j) + "]",
+                     "outside the joint position limits");
+    }
+  }
+  const auto& in = c.cycle.intrinsics;
+  if (in.cx_px < 0 || in.cx_px > in.width_px - 1 || in.cy_px < 0 || in.cy_px > in.height_px - 1) {
+    r.inconsistent("camera.principal_point_px", "must lie inside the image");
+  }
+  if (c.cycle.extractor.min_width_px >= c.cycle.extractor.max_width_px) {
+    r.inconsistent("vision.min_width_px", "must be less than vision.max_width_px");
+  }
+  if (c.sim.render.line_grey >= c.sim.render.background) {
+    r.inconsistent("sim.camera.line_grey",
+                   "the cable must be darker than sim.camera.background_grey");
+  }
+  const auto& ref = c.cycle.reference;
+  if (ref.end_m <= ref.start_m) {
+    r.inconsistent("cell.reference.end_m", "must be greater than cell.reference.start_m");
+  }
+  const double period_s = static_cast<double>(c.cycle.period.count()) * 1e-9;
+  if (c.identify.max_frequency_hz >= 0.5 / period_s) {
+    r.inconsistent("identify.max_frequency_hz",
+                   "must be below the Nyquist frequency 1/(2 loop.period_s)");
+  }
+  if (c.identify.min_frequency_hz >= c.identify.max_frequency_hz) {
+    r.inconsistent("identify.min_frequency_hz", "must be below identify.max_frequency_hz");
+  }
+  if (c.trigger.gpiod.pulse_width >= c.cycle.period) {
+    r.inconsistent("trigger.pulse_width_s", "must be shorter than loop.period_s");
+  }
+  if (c.trigger.gpiod.offset >= c.cycle.period) {
+    r.inconsistent("trigger.offset_s", "must be shorter than loop.period_s");
+  }
+  if (c.trigger.gpiod.strobe_window >= c.cycle.period) {
+    r.inconsistent("trigger.strobe_window_s", "must be shorter than loop.period_s");
+  }
+  if (c.trigger.sim.strobe_delay + c.trigger.sim.strobe_jitter >= c.trigger.gpiod.strobe_window) {
+    r.inconsistent("trigger.sim.strobe_delay_s",
+                   "plus the jitter must lie inside "
+                   "trigger.strobe_window_s");
+  }
+  c.camera.aravis.trigger_offset = c.trigger.gpiod.offset;
+  c.camera.gige.trigger_offset = c.trigger.gpiod.offset;
+  c.camera.v4l2.trigger_offset = c.trigger.gpiod.offset;
+  c.camera.v4l2_output.trigger_offset = c.trigger.gpiod.offset;
+  if (c.camera.serve_v4l2 && c.camera.kind != CameraKind::kV4l2) {
+    r.inconsistent("sim.v4l2.serve", "writes into a V4L2 output: needs camera.driver: v4l2");
+  }
+  if (c.camera.serve_gige && c.camera.kind != CameraKind::kAravis) {
+    r.inconsistent("sim.gige.serve", "serves a GigE Vision camera: needs camera.driver: aravis");
+  }
+  if (c.camera.kind == CameraKind::kAravis && c.camera.aravis.trigger == "Software" &&
+      c.trigger.kind == TriggerKind::kGpiod) {
+    r.inconsistent("camera.aravis.trigger",
+                   "is Software while trigger.driver is gpiod: use the camera's trigger line "
+                   "(e.g. Line1) wired to trigger.output_line");
+  }
+  if (c.robot_interface == RobotInterfaceKind::kCanopen) {
+    c.canopen.master.period = c.cycle.period;
+    std::set<int> ids(c.canopen.master.node_ids.begin(), c.canopen.master.node_ids.end());
+    if (ids.size() != 6) {
+      r.inconsistent("robot.canopen.node_ids", "the six node ids must differ");
+    }
+    if (c.canopen.master.heartbeat_timeout_ms <= c.canopen.master.heartbeat_ms) {
+      r.inconsistent("robot.canopen.heartbeat_timeout_ms",
+                     "must exceed robot.canopen.heartbeat_ms");
+    }
+    for (std::size_t j = 0; j < 6; ++j) {
+      const auto i = static_cast<Eigen::Index>(j);
+      // The drives' ramps (quick stop, fault, a lost setpoint) must be a motion the joint can
+      // make: above its acceleration limit the ramp itself would be the violation.
+      if (c.canopen.master.quick_stop_decel_rad_s2 > c.cycle.limits.acceleration_max[i]) {
+        r.inconsistent("robot.canopen.quick_stop_decel_rad_s2",
+                       "exceeds joint " + std::to_string(j + 1) +
+                           "'s acceleration limit robot.limits.acceleration_rad_s2[" +
+                           std::to_string(j) + "]");
+      }
+      // The defence in depth checks against the robot's own limits.
+      c.canopen.master.position_min[j] = c.cycle.limits.position_min[i];
+      c.canopen.master.position_max[j] = c.cycle.limits.position_max[i];
+      c.canopen.master.velocity_max[j] = c.cycle.limits.velocity_max[i];
+    }
+  }
+  if (c.adapt.adaptation.rotation.min_equations > c.adapt.adaptation.rotation.window) {
+    r.inconsistent("adapt.rotation.min_equations",
+                   "must not exceed the equations of adapt.rotation.window_s (" +
+                       std::to_string(c.adapt.adaptation.rotation.window) + ")");
+  }
+  const double samples = c.identify.duration_s / period_s;
+  if (samples > 200000.0) {
+    r.inconsistent("identify.duration_s",
+                   "more than 200000 loop periods (the least squares would need gigabytes)");
+  }
+  // The simulated cell keeps the joint states of the last (latency + 4) periods.
+  if (c.sim.truth.time_offset_s - 0.5 * c.sim.exposure_s < -3.0 * period_s) {
+    r.inconsistent("sim.truth.time_offset_s",
+                   "the exposure may start at most 3 loop periods before its trigger");
+  }
+  // The frame of step k arrives latency steps later: the exposure must be over by then.
+  const double exposure_end = c.sim.truth.time_offset_s + 0.5 * c.sim.exposure_s;
+  if (exposure_end > static_cast<double>(c.sim.latency_steps) * period_s) {
+    r.inconsistent("sim.truth.time_offset_s",
+                   "the exposure would end after its frame is delivered (camera.latency_steps x "
+                   "loop.period_s)");
+  }
+  if (c.identify.future_taps + c.sim.latency_steps > c.cycle.upper.lookahead_steps) {
+    r.inconsistent("identify.future_taps",
+                   "the feedforward would need desired positions beyond what the camera sees "
+                   "(vision.lookahead_steps - camera.latency_steps)");
+  }
+  // Line: strictly increasing x, covering the path plus what the camera sees ahead at the end.
+  const auto& pts = c.sim.line_points;
+  for (std::size_t i = 1; i < pts.size(); ++i) {
+    if (pts[i][0] <= pts[i - 1][0]) {
+      r.inconsistent("sim.line.points[" + std::to_string(i) + "]",
+                     "x must increase strictly along the line");
+    }
+  }
+  const double ahead =
+      static_cast<double>(c.cycle.upper.lookahead_steps) * ref.speed_mps * period_s;
+  if (pts.front()[0] > ref.start_m - 0.02 || pts.back()[0] < ref.end_m + ahead + 0.02) {
+    std::ostringstream os;
+    os << "the line must cover the reference path [" << ref.start_m << ", " << ref.end_m
+       << "] plus the look-ahead distance " << ahead << " m (and 0.02 m margin)";
+    r.inconsistent("sim.line.points", os.str());
+  }
+  // Rows for the look-ahead must be inside the image (eq. 8 at the nominal camera height).
+  const control::JointVector q0 = start_joints(c);
+  const control::ArmKinematics kin(c.cycle.dh);
+  const control::Vec3 cam = c.cycle.reference.work_frame.inverse() *
+                            (kin.forward_rt(q0) * c.cycle.mount.flange_to_camera).translation();
+  if (cam.z() <= 0.0) {
+    r.inconsistent("cell.reference.tcp_height_m", "the camera would be below the work plane");
+  }
+  // The test motion must keep the line inside the image (half the half-width at most).
+  const double half_width_m = 0.5 * in.width_px * cam.z() / in.fx_px;
+  if (c.adapt.test_motion.amplitude_m > 0.5 * half_width_m) {
+    std::ostringstream os;
+    os << "the line would leave the middle of the image: at most " << 0.5 * half_width_m
+       << " m at this camera height";
+    r.inconsistent("adapt.test_motion.amplitude_m", os.str());
+  }
+  const double row = in.cy_px + in.fy_px * ahead / cam.z();
+  if (row + 1.0 > in.height_px - 1) {
+    std::ostringstream os;
+    os << "look-ahead step " << c.cycle.upper.lookahead_steps << " at " << ref.speed_mps
+       << " m/s maps to image row " << std::fixed << std::setprecision(1) << row
+       << ", outside the image (height " << in.height_px << ")";
+    r.inconsistent("vision.lookahead_steps", os.str());
+  }
+}
+
+}  // namespace linetrack::firmware

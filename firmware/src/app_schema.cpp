@@ -1,0 +1,506 @@
+#include "app_schema.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <iomanip>
+#include <limits>
+#include <numbers>
+#include <string>
+#include <vector>
+
+namespace linetrack::firmware {
+namespace {
+
+std::array<double, 6> six(const std::vector<double>& v) {
+  std::array<double, 6> a{};
+  for (std::size_t i = 0; i < 6 && i < v.size(); ++i) {
+    a[i] = v[i];
+  }
+  return a;
+}
+
+control::JointVector joint_vector(const std::vector<double>& v) {
+  control::JointVector q = control::JointVector::Zero();
+  for (std::size_t i = 0; i < 6 && i < v.size(); ++i) {
+    q[static_cast<Eigen::Index>(i)] = v[i];
+  }
+  return q;
+}
+
+control::Vec3 vec3(const std::vector<double>& v) {
+  return v.size() == 3 ? control::Vec3(v[0], v[1], v[2]) : control::Vec3::Zero();
+}
+
+control::Pose pose_from(const std::vector<double>& xyz, const std::vector<double>& rpy) {
+  control::Pose p = control::Pose::Identity();
+  p.translation() = vec3(xyz);
+  if (rpy.size() == 3) {
+    p.linear() = (Eigen::AngleAxisd(rpy[2], control::Vec3::UnitZ()) *
+                  Eigen::AngleAxisd(rpy[1], control::Vec3::UnitY()) *
+                  Eigen::AngleAxisd(rpy[0], control::Vec3::UnitX()))
+                     .toRotationMatrix();
+  }
+  return p;
+}
+
+/// robot.*: kinematics, limits, tool and camera mount.
+void read_robot(ConfigReader& r, AppConfig& c) {
+  auto& dh = c.cycle.dh;
+  dh.a = six(r.numbers("robot.dh.a_m", 6, {-5.0, 5.0}));
+  dh.d = six(r.numbers("robot.dh.d_m", 6, {-5.0, 5.0}));
+  dh.alpha = six(r.numbers("robot.dh.alpha_rad", 6, {-4.0, 4.0}));
+  dh.theta_offset =
+      six(r.numbers("robot.dh.theta_offset_rad", 6, {-7.0, 7.0}, std::vector<double>(6, 0.0)));
+  auto& lim = c.cycle.limits;
+  lim.position_min = joint_vector(r.numbers("robot.limits.position_min_rad", 6, {-7.0, 7.0}));
+  lim.position_max = joint_vector(r.numbers("robot.limits.position_max_rad", 6, {-7.0, 7.0}));
+  lim.velocity_max = joint_vector(r.numbers("robot.limits.velocity_rad_s", 6, kPositive));
+  lim.acceleration_max = joint_vector(r.numbers("robot.limits.acceleration_rad_s2", 6, kPositive));
+  c.home_joints = joint_vector(r.numbers("robot.home_joints_rad", 6, {-7.0, 7.0}));
+  c.cycle.mount.flange_to_tcp = pose_from(
+      r.numbers("robot.tool.flange_to_tcp_m", 3, {-2.0, 2.0}),
+      r.numbers("robot.tool.flange_to_tcp_rpy_rad", 3, {-4.0, 4.0}, std::vector<double>(3, 0.0)));
+  c.cycle.mount.flange_to_camera =
+      pose_from(r.numbers("robot.camera_mount.flange_to_camera_m", 3, {-2.0, 2.0}),
+                r.numbers("robot.camera_mount.flange_to_camera_rpy_rad", 3, {-4.0, 4.0},
+                          std::vector<double>(3, 0.0)));
+}
+
+/// camera.*: nominal intrinsics and the camera driver (the simulated camera has the same).
+void read_camera(ConfigReader& r, AppConfig& c, double period_s) {
+  auto& in = c.cycle.intrinsics;
+  in.width_px = static_cast<int>(r.integer("camera.width_px", 16, 4096));
+  in.height_px = static_cast<int>(r.integer("camera.height_px", 16, 4096));
+  const auto focal = r.numbers("camera.focal_length_px", 2, kPositive);
+  in.fx_px = focal[0];
+  in.fy_px = focal[1];
+  const auto pp = r.numbers("camera.principal_point_px", 2, kAny,
+                            std::vector<double>{(in.width_px - 1) * 0.5, (in.height_px - 1) * 0.5});
+  in.cx_px = pp[0];
+  in.cy_px = pp[1];
+  c.sim.exposure_s = r.number("camera.exposure_s", {1e-6, 0.1}, 0.002);
+  c.sim.latency_steps = static_cast<std::size_t>(r.integer("camera.latency_steps", 0, 16, 1));
+  {
+    const std::string kind = r.string("camera.driver", std::string("sim"));
+    if (kind == "aravis") {
+      c.camera.kind = CameraKind::kAravis;
+    } else if (kind == "v4l2") {
+      c.camera.kind = CameraKind::kV4l2;
+    } else if (kind != "sim" && r.strict()) {
+      r.out_of_range("camera.driver", "'" + kind + "' is not one of: sim, aravis, v4l2");
+    }
+    auto& a = c.camera.aravis;
+    a.device = r.string("camera.aravis.device", std::string("127.0.0.1"));
+    a.width = in.width_px;
+    a.height = in.height_px;
+    const auto roi =
+        r.numbers("camera.aravis.offset_px", 2, {0.0, 65535.0}, std::vector<double>{0, 0});
+    a.offset_x = static_cast<int>(roi[0]);
+    a.offset_y = static_cast<int>(roi[1]);
+    a.exposure_s = c.sim.exposure_s;
+    a.gain = r.number("camera.aravis.gain", {-1.0, 1000.0}, -1.0);
+    a.trigger = r.string("camera.aravis.trigger", std::string("Software"));
+    a.packet_size = static_cast<int>(r.integer("camera.aravis.packet_size", 0, 16384, 0));
+    a.packet_resend = r.boolean("camera.aravis.packet_resend", true);
+    a.frame_timeout = std::chrono::nanoseconds(static_cast<std::int64_t>(
+        std::llround(r.number("camera.aravis.frame_timeout_s", {1e-3, 10.0}, 0.2) * 1e9)));
+    a.buffers = static_cast<std::size_t>(r.integer("camera.aravis.buffers", 2, 256, 8));
+    // A frame not complete within a period is of no use to the loop: give it up then, so that
+    // it does not hold back the next one (frames come in order).
+    auto& v = c.camera.v4l2;
+    v.device = r.string("camera.v4l2.device", std::string("/dev/video0"));
+    v.width = in.width_px;
+    v.height = in.height_px;
+    v.pixel_format = r.string("camera.v4l2.pixel_format", std::string("GREY"));
+    if (v.pixel_format != "GREY" && v.pixel_format != "YUYV" && r.strict()) {
+      r.out_of_range("camera.v4l2.pixel_format",
+                     "'" + v.pixel_format + "' is not one of: GREY, YUYV");
+    }
+    v.buffers = static_cast<std::size_t>(r.integer("camera.v4l2.buffers", 2, 64, 4));
+    v.priority = static_cast<int>(
+        r.integer("camera.v4l2.capture_priority", 0, 98, std::max(0, c.executive.priority - 5)));
+    if (v.priority >= c.executive.priority && c.executive.priority > 0) {
+      r.inconsistent("camera.v4l2.capture_priority",
+                     "must be below loop.priority: the capture thread must never delay the loop");
+    }
+    v.frame_rate_hz = 1.0 / period_s;
+    v.exposure_s = c.sim.exposure_s;
+    v.set_exposure = r.boolean("camera.v4l2.set_exposure", true);
+    v.gain = r.number("camera.v4l2.gain", {-1.0, 1e6}, -1.0);
+    v.embedded_counter = r.boolean("camera.v4l2.embedded_counter", false);
+    v.readout = to_ns(r.number("camera.v4l2.readout_s", {0.0, 1.0}, 0.0));
+    {
+      // "id:value,id:value" (ids decimal or 0x hex), e.g. a device's own controls.
+      const std::string list = r.string("camera.v4l2.controls", std::string());
+      std::size_t pos = 0;
+      while (r.strict() && pos < list.size()) {
+        const std::size_t end = std::min(list.find(',', pos), list.size());
+        const std::string item = list.substr(pos, end - pos);
+        const std::size_t colon = item.find(':');
+        try {
+          if (colon == std::string::npos) {
+            throw std::invalid_argument("no ':'");
+          }
+          std::size_t used = 0;
+          const unsigned long id = std::stoul(item.substr(0, colon), &used, 0);
+          const std::string value_text = item.substr(colon + 1);
+          std::size_t used_v = 0;
+          const long value = std::stol(value_text, &used_v, 0);
+          if (used != colon || used_v != value_text.size() || id > 0xFFFFFFFFUL) {
+            throw std::invalid_argument("trailing characters");
+          }
+          v.controls.emplace_back(static_cast<std::uint32_t>(id), static_cast<std::int32_t>(value));
+        } catch (const std::exception&) {
+          r.out_of_range("camera.v4l2.controls",
+                         "'" + item + "' is not 'id:value' (e.g. 0x00f0f001:2)");
+        }
+        pos = end + 1;
+      }
+    }
+    a.frame_retention = to_ns(r.number("camera.aravis.frame_retention_s", {1e-3, 10.0}, period_s));
+    a.packet_timeout = to_ns(
+        r.number("camera.aravis.packet_timeout_s", {1e-4, 10.0}, std::min(0.02, period_s / 4)));
+    {
+      const std::string clock = r.string("camera.aravis.clock", std::string("host"));
+      if (clock == "free") {
+        a.clock = drivers::DeviceClock::kFree;
+      } else if (clock != "host" && r.strict()) {
+        r.out_of_range("camera.aravis.clock", "'" + clock + "' is not one of: host, free");
+      }
+    }
+    a.max_stamp_error =
+        to_ns(r.number("camera.max_stamp_error_s", {1e-6, 1.0}, std::min(0.002, period_s / 4)));
+    a.stamp_delay = to_ns(r.number("camera.stamp_delay_s", {0.0, 1.0}, 0.0));
+    if (a.max_stamp_error * 4 > c.cycle.period) {
+      r.inconsistent("camera.max_stamp_error_s",
+                     "must be at most a quarter of loop.period_s (a wider window could hold "
+                     "two triggers, or a frame exposed in the next slot)");
+    }
+    a.trigger_priority = static_cast<int>(
+        r.integer("camera.aravis.trigger_priority", 0, 98, std::max(0, c.executive.priority - 1)));
+    a.stream_priority = static_cast<int>(
+        r.integer("camera.aravis.stream_priority", 0, 98, std::max(0, c.executive.priority - 5)));
+    if (a.stream_priority >= c.executive.priority && c.executive.priority > 0) {
+      r.inconsistent("camera.aravis.stream_priority",
+                     "must be below loop.priority: Aravis' stream thread does GLib and network "
+                     "work, which must never delay the loop");
+    }
+    if (a.trigger_priority >= c.executive.priority && c.executive.priority > 0) {
+      r.inconsistent("camera.aravis.trigger_priority",
+                     "must be below loop.priority: the software trigger does GLib and GVCP "
+                     "work, which must never delay the loop");
+    }
+  }
+}
+
+/// cell.*: the work frame and the programmed path.
+void read_cell(ConfigReader& r, AppConfig& c) {
+  auto& ref = c.cycle.reference;
+  const auto origin = r.numbers("cell.work_frame.origin_m", 3, {-5.0, 5.0});
+  const double yaw = r.number("cell.work_frame.yaw_rad", {-7.0, 7.0}, 0.0);
+  ref.work_frame = pose_from(origin, {0.0, 0.0, yaw});
+  ref.tcp_height_m = r.number("cell.reference.tcp_height_m", kPositive);
+  ref.start_m = r.number("cell.reference.start_m", {-5.0, 5.0});
+  ref.end_m = r.number("cell.reference.end_m", {-5.0, 5.0});
+  ref.accel_mps2 = r.number("cell.reference.accel_mps2", {0.01, 50.0}, 3.0);
+  ref.start_delay_s = r.number("cell.reference.start_delay_s", {0.0, 10.0}, 0.2);
+  ref.speed_mps = r.number("sim.speed_mps", {0.001, 5.0}, 0.7);
+}
+
+/// vision.*, trigger.*: the extractor, missing frames, the camera trigger.
+void read_vision(ConfigReader& r, AppConfig& c, double period_s) {
+  const auto& ref = c.cycle.reference;
+  c.cycle.upper.lookahead_steps = static_cast<std::size_t>(
+      r.integer("vision.lookahead_steps", 0, static_cast<std::int64_t>(control::kMaxLookahead)));
+  {
+    const auto n = static_cast<std::int64_t>(c.cycle.upper.lookahead_steps);
+    const auto latency = static_cast<std::int64_t>(c.sim.latency_steps);
+    // Default: as long as the last frame's look-ahead reaches (at most 5 steps).
+    c.cycle.max_missing_frames = static_cast<std::size_t>(
+        r.integer("vision.max_missing_frames", 1, std::max<std::int64_t>(n, 1),
+                  std::clamp<std::int64_t>(n - latency, 1, 5)));
+  }
+  // Before the first frame: as long as the arm stands still at the start (and at least as long
+  // as later).
+  c.cycle.max_missing_first_frames =
+      std::max<std::size_t>(c.cycle.max_missing_frames,
+                            static_cast<std::size_t>(std::llround(ref.start_delay_s / period_s)));
+  auto& ex = c.cycle.extractor;
+  ex.search_halfwidth_px = static_cast<int>(r.integer("vision.search_halfwidth_px", 3, 2048, 30));
+  ex.min_contrast = r.number("vision.min_contrast", {1.0, 255.0}, 40.0);
+  ex.min_width_px = r.number("vision.min_width_px", kNonNegative, 2.0);
+  ex.max_width_px = r.number("vision.max_width_px", kPositive, 25.0);
+  ex.edge_margin_px = r.number("vision.edge_margin_px", {0.0, 20.0}, 3.0);
+
+  {
+    // Trigger
+    const auto ns = [](double s) {
+      return std::chrono::nanoseconds(static_cast<std::int64_t>(std::llround(s * 1e9)));
+    };
+    const std::string kind = r.string("trigger.driver", std::string("sim"));
+    if (kind == "gpiod") {
+      c.trigger.kind = TriggerKind::kGpiod;
+    } else if (kind != "sim" && r.strict()) {
+      r.out_of_range("trigger.driver", "'" + kind + "' is not one of: sim, gpiod");
+    }
+    auto& g = c.trigger.gpiod;
+    g.chip = r.string("trigger.chip", std::string("gpiochip0"));
+    g.output_line = static_cast<unsigned>(r.integer("trigger.output_line", 0, 511, 0));
+    // Defaults that fit any loop period: a pulse of at most a quarter, a window of at most
+    // half of it.
+    g.pulse_width =
+        ns(r.number("trigger.pulse_width_s", {1e-6, 0.5}, std::min(0.001, period_s / 4)));
+    g.offset = ns(r.number("trigger.offset_s", {0.0, 1.0}, 0.0));
+    g.strobe_line = static_cast<int>(r.integer("trigger.strobe_line", -1, 511, -1));
+    g.strobe_window =
+        ns(r.number("trigger.strobe_window_s", {1e-5, 1.0}, std::min(0.010, period_s / 2)));
+    g.edge_delivery = ns(r.number("trigger.edge_delivery_s", {0.0, 1.0}, 0.005));
+    g.priority = static_cast<int>(r.integer("trigger.priority", 0, 99, 85));
+    auto& sm = c.trigger.sim;
+    sm.offset = g.offset;
+    sm.strobe_wired = r.boolean("trigger.sim.strobe_wired", true);
+    sm.strobe_window = g.strobe_window;
+    const double window_s = static_cast<double>(g.strobe_window.count()) * 1e-9;
+    sm.strobe_delay =
+        ns(r.number("trigger.sim.strobe_delay_s", {0.0, 1.0}, std::min(0.0015, window_s / 2)));
+    sm.strobe_jitter =
+        ns(r.number("trigger.sim.strobe_jitter_s", {0.0, 0.1}, std::min(0.0001, window_s / 10)));
+    sm.missing_every =
+        static_cast<std::uint64_t>(r.integer("trigger.sim.missing_every", 0, 1000000, 0));
+    sm.extra_every =
+        static_cast<std::uint64_t>(r.integer("trigger.sim.extra_every", 0, 1000000, 0));
+  }
+}
+
+/// control.*, robot.interface and its drivers.
+void read_control(ConfigReader& r, AppConfig& c) {
+  c.cycle.feedforward_enabled = r.boolean("control.feedforward", true);
+  c.feedforward_file = r.string("control.feedforward_file");
+  {
+    const std::string kind = r.string("robot.interface", std::string("sim"));
+    if (kind == "canopen") {
+      c.robot_interface = RobotInterfaceKind::kCanopen;
+    } else if (kind != "sim" && r.strict()) {
+      r.out_of_range("robot.interface", "'" + kind + "' is not one of: sim, canopen");
+    }
+    auto& m = c.canopen.master;
+    c.canopen.interface = r.string("robot.canopen.interface", std::string("vcan0"));
+    const auto ids =
+        r.numbers("robot.canopen.node_ids", 6, {1.0, 127.0}, std::vector<double>{1, 2, 3, 4, 5, 6});
+    const auto counts = r.numbers("robot.canopen.counts_per_rev", 6, {16.0, 1e12},
+                                  std::vector<double>(6, 1048576.0));
+    const auto gear =
+        r.numbers("robot.canopen.gear_ratio", 6, {1e-3, 1e4}, std::vector<double>(6, 1.0));
+    for (std::size_t j = 0; j < 6; ++j) {
+      m.node_ids[j] = static_cast<std::uint8_t>(ids[j]);
+      m.counts_per_rev[j] = counts[j];
+      m.gear_ratio[j] = gear[j];
+    }
+    m.tpdo_deadline_fraction = r.number("robot.canopen.tpdo_deadline_fraction", {0.05, 0.95}, 0.5);
+    m.missed_tpdo_limit =
+        static_cast<std::uint32_t>(r.integer("robot.canopen.missed_tpdo_limit", 1, 1000, 3));
+    m.heartbeat_ms =
+        static_cast<std::uint16_t>(r.integer("robot.canopen.heartbeat_ms", 1, 10000, 50));
+    m.heartbeat_timeout_ms =
+        static_cast<std::uint16_t>(r.integer("robot.canopen.heartbeat_timeout_ms", 1, 60000, 150));
+    m.sdo_timeout =
+        std::chrono::milliseconds(r.integer("robot.canopen.sdo_timeout_ms", 1, 60000, 200));
+    m.boot_timeout =
+        std::chrono::milliseconds(r.integer("robot.canopen.boot_timeout_ms", 1, 600000, 3000));
+    m.quick_stop_decel_rad_s2 =
+        r.number("robot.canopen.quick_stop_decel_rad_s2", {0.0, 1e4, true}, 8.0);
+    m.extrapolation_periods = static_cast<std::uint8_t>(
+        r.integer("robot.canopen.setpoint_loss.extrapolation_periods", 0, 255, 2));
+    m.inject_jump_at_cycle =
+        r.integer("robot.canopen.fault_injection.setpoint_jump_cycle", -1, 1000000000, -1);
+    m.inject_jump_rad =
+        r.number("robot.canopen.fault_injection.setpoint_jump_rad", {-1.0, 1.0}, 0.01);
+  }
+  const std::string fusion = r.string("control.fusion", std::string("newest"));
+  if (fusion == "mean") {
+    c.cycle.upper.fusion = control::Fusion::kMean;
+  } else if (fusion != "newest" && r.strict()) {
+    r.out_of_range("control.fusion", "'" + fusion + "' is not one of: newest, mean");
+  }
+  c.cycle.limit_margin = r.number("control.limit_margin", {0.0, 0.5}, 0.02);
+  c.cycle.upper.smoothing_degree =
+      static_cast<int>(r.integer("control.smoothing_degree", -1, 3, -1));
+}
+
+/// identify.*: the excitation run.
+void read_identify(ConfigReader& r, AppConfig& c) {
+  auto& id = c.identify;
+  id.duration_s = r.number("identify.duration_s", {1.0, 3600.0}, 30.0);
+  id.amplitude_rad = r.number("identify.amplitude_rad", {1e-5, 0.5}, 0.02);
+  id.min_frequency_hz = r.number("identify.min_frequency_hz", kPositive, 0.2);
+  id.max_frequency_hz = r.number("identify.max_frequency_hz", kPositive, 6.0);
+  id.future_taps = static_cast<std::size_t>(
+      r.integer("identify.future_taps", 1, static_cast<std::int64_t>(control::kMaxFutureTaps), 6));
+  id.past_taps = static_cast<std::size_t>(
+      r.integer("identify.past_taps", 0, static_cast<std::int64_t>(control::kMaxPastTaps), 2));
+  id.ridge = r.number("identify.ridge", {0.0, 1.0}, 1e-6);
+  id.seed = static_cast<std::uint64_t>(
+      r.integer("identify.seed", 0, std::numeric_limits<std::int64_t>::max(), 7));
+}
+
+/// sim.*: the simulated cell and its truth.
+void read_sim(ConfigReader& r, AppConfig& c, double period_s) {
+  auto& s = c.sim;
+  s.seed = static_cast<std::uint64_t>(
+      r.integer("sim.seed", 0, std::numeric_limits<std::int64_t>::max(), 1));
+  {
+    const double from_s = r.number("sim.drop_frames_from_s", {-1.0, 1e6}, -1.0);
+    c.sim.drop_frames_from =
+        from_s < 0.0 ? -1 : static_cast<std::int64_t>(std::llround(from_s / period_s));
+    c.sim.drop_frames = r.integer("sim.drop_frames", 0, 1000000, 0);
+    const double fault_s = r.number("sim.camera_fault_from_s", {-1.0, 1e6}, -1.0);
+    c.sim.camera_fault_from =
+        fault_s < 0.0 ? -1 : static_cast<std::int64_t>(std::llround(fault_s / period_s));
+  }
+  s.dh = c.cycle.dh;
+  s.limits = c.cycle.limits;
+  s.mount = c.cycle.mount;
+  s.work_frame = c.cycle.reference.work_frame;
+  s.intrinsics = c.cycle.intrinsics;
+  const auto dead = r.integer("sim.robot.dead_time_steps", 2, 16, 2);
+  const auto bw = r.numbers("sim.robot.bandwidth_hz", 6, {0.1, 100.0});
+  const auto damping = r.numbers("sim.robot.damping", 6, {0.05, 5.0});
+  for (std::size_t j = 0; j < 6; ++j) {
+    s.joints[j].dead_time_steps = static_cast<std::size_t>(dead);
+    s.joints[j].bandwidth_hz = bw[j];
+    s.joints[j].damping = damping[j];
+  }
+  s.substeps = static_cast<std::size_t>(r.integer("sim.robot.substeps", 1, 1000, 20));
+  s.setpoint_loss_extrapolation = static_cast<std::size_t>(
+      r.integer("sim.robot.setpoint_loss_extrapolation_cycles", 0, 255, 2));
+  s.encoder_counts_per_rev = r.number("sim.robot.encoder_counts_per_rev", {16.0, 1e12}, 1048576.0);
+  s.encoder_noise_rad = r.number("sim.robot.encoder_noise_rad", {0.0, 0.01}, 1e-6);
+  s.render.noise_sigma = r.number("sim.camera.noise_sigma", {0.0, 100.0}, 2.0);
+  s.render.background = r.number("sim.camera.background_grey", {0.0, 255.0}, 200.0);
+  s.render.line_grey = r.number("sim.camera.line_grey", {0.0, 255.0}, 40.0);
+  s.render.blur_sigma_px = r.number("sim.camera.blur_sigma_px", {0.05, 20.0}, 0.8);
+  s.motion_blur_samples = static_cast<std::size_t>(
+      r.integer("sim.camera.motion_blur_samples", 1,
+                static_cast<std::int64_t>(drivers::sim::kMaxMotionSamples), 1));
+  c.camera.serve_gige = r.boolean("sim.gige.serve", false);
+  c.camera.gige.serial = r.string("sim.gige.serial", std::string("LT-SIM"));
+  c.camera.gige.lost_ratio = r.number("sim.gige.lost_ratio", {0.0, 0.5}, 0.0);
+  c.camera.gige.priority = static_cast<int>(
+      r.integer("sim.gige.priority", 0, 98, std::max(0, c.executive.priority - 10)));
+  c.camera.serve_v4l2 = r.boolean("sim.v4l2.serve", false);
+  c.camera.v4l2_output.device = r.string("sim.v4l2.device", std::string("/dev/video1"));
+  c.camera.v4l2_output.buffers = static_cast<std::size_t>(r.integer("sim.v4l2.buffers", 2, 64, 4));
+  c.camera.v4l2_output.priority = static_cast<int>(r.integer("sim.v4l2.priority", 0, 98, 0));
+  c.camera.v4l2_output.frame_rate_hz = 1.0 / period_s;
+  {
+    // "7,33": ticks whose frames the output leaves out (fault injection).
+    const std::string list = r.string("sim.v4l2.skip_ticks", std::string());
+    std::size_t pos = 0;
+    while (r.strict() && pos < list.size()) {
+      const std::size_t end = std::min(list.find(',', pos), list.size());
+      const std::string item = list.substr(pos, end - pos);
+      std::size_t used = 0;
+      long long t = -1;
+      try {
+        t = std::stoll(item, &used);
+      } catch (const std::exception&) {
+        used = 0;
+      }
+      if (used != item.size() || t < 0) {
+        r.out_of_range("sim.v4l2.skip_ticks", "'" + item + "' is not a tick (0, 1, ...)");
+      }
+      c.camera.v4l2_output.skip_ticks.push_back(t);
+      pos = end + 1;
+    }
+    std::sort(c.camera.v4l2_output.skip_ticks.begin(), c.camera.v4l2_output.skip_ticks.end());
+  }
+  s.render.line_width_m = r.number("sim.line.width_m", {1e-4, 0.1}, 0.003);
+  s.line_points = r.points("sim.line.points", 2);
+  s.truth.time_offset_s = r.number("sim.truth.time_offset_s", {-0.5, 0.5}, 0.0);
+  s.truth.optical_axis_rotation_rad =
+      r.number("sim.truth.optical_axis_rotation_rad", {-0.5, 0.5}, 0.0);
+  s.truth.scale_error = r.number("sim.truth.scale_error", {-0.5, 0.5}, 0.0);
+  s.render.seed = s.seed;
+}
+
+/// adapt.*, evaluation.*.
+void read_adapt(ConfigReader& r, AppConfig& c) {
+  auto& a = c.adapt;
+  a.test_motion.amplitude_m = r.number("adapt.test_motion.amplitude_m", {1e-4, 0.5}, 0.02);
+  a.test_motion.max_speed_mps = r.number("adapt.test_motion.max_speed_mps", {1e-3, 2.0}, 0.1);
+  a.test_motion.duration_s = r.number("adapt.test_motion.duration_s", {0.1, 60.0}, 3.0);
+  a.settle_s = r.number("adapt.test_motion.settle_s", {0.0, 10.0}, 0.2);
+  a.time_scale.iterations =
+      static_cast<std::size_t>(r.integer("adapt.time_scale.iterations", 1, 20, 3));
+  a.time_scale.min_frames =
+      static_cast<std::size_t>(r.integer("adapt.time_scale.min_frames", 4, 100000, 30));
+  a.time_scale.max_se_time_offset_s =
+      r.number("adapt.time_scale.max_se_time_offset_s", kPositive, 3e-4);
+  a.time_scale.max_se_scale_error =
+      r.number("adapt.time_scale.max_se_scale_error", kPositive, 3e-4);
+  a.time_scale.max_condition = r.number("adapt.time_scale.max_condition", {1.0, 1e12}, 100.0);
+  auto& ad = a.adaptation;
+  ad.online_rotation = r.boolean("adapt.rotation.online", true);
+  ad.update_every_frames =
+      static_cast<std::size_t>(r.integer("adapt.rotation.update_every_frames", 1, 10000, 5));
+  // The fit needs the bends of the path inside its window: the window is a time, the
+  // equations it holds follow from the loop period and the look-ahead.
+  const double window_s = r.number("adapt.rotation.window_s", {0.05, 600.0}, 2.0);
+  ad.rotation.window = static_cast<std::size_t>(
+      std::ceil(window_s / (static_cast<double>(c.cycle.period.count()) * 1e-9)) *
+      static_cast<double>(std::max<std::size_t>(c.cycle.upper.lookahead_steps, 1)));
+  ad.rotation.time_offset_prior_s = r.number("adapt.rotation.time_offset_prior_s", kPositive, 0.02);
+  ad.rotation.min_equations =
+      static_cast<std::size_t>(r.integer("adapt.rotation.min_equations", 1, 1000000, 60));
+  ad.rotation.min_baseline_m = r.number("adapt.rotation.min_baseline_m", kPositive, 0.02);
+  ad.rotation.outlier_gate_rad = r.number("adapt.rotation.outlier_gate_rad", kPositive, 0.05);
+  ad.rotation.max_se_rad = r.number("adapt.rotation.max_se_rad", kPositive, 2e-3);
+  auto& g = ad.guard;
+  g.max_abs_time_offset_s = r.number("adapt.guard.max_abs_time_offset_s", {0.0, 1.0, true}, 0.05);
+  g.max_abs_rotation_rad = r.number("adapt.guard.max_abs_rotation_rad", {0.0, 1.0, true}, 0.1);
+  g.max_abs_scale_error = r.number("adapt.guard.max_abs_scale_error", {0.0, 1.0, true}, 0.05);
+  g.max_rate_time_offset = r.number("adapt.guard.max_rate_time_offset", {0.0, 1.0, true}, 0.05);
+  g.max_rate_rotation_rad_s =
+      r.number("adapt.guard.max_rate_rotation_rad_s", {0.0, 1.0, true}, 0.05);
+  g.max_rate_scale_per_s = r.number("adapt.guard.max_rate_scale_per_s", {0.0, 1.0, true}, 0.05);
+  a.max_passes = static_cast<std::size_t>(r.integer("adapt.convergence.max_passes", 1, 100, 6));
+  a.rotation_change_rad = r.number("adapt.convergence.rotation_change_rad", kPositive, 1e-4);
+
+  c.evaluation.skip_s = r.number("evaluation.skip_s", {0.0, 100.0}, 0.1);
+}
+
+}  // namespace
+
+/// The whole schema, section by section in this order (later sections read earlier results).
+AppConfig read_schema(ConfigReader& r) {
+  AppConfig c;
+  const double period_s = r.number("loop.period_s", {1e-4, 1.0});
+  c.cycle.period = to_ns(period_s);
+  c.sim.period = c.cycle.period;
+  c.executive.period = c.cycle.period;
+  c.executive.priority = static_cast<int>(r.integer("loop.priority", 0, 99, 80));
+  c.executive.cpu = static_cast<int>(r.integer("loop.cpu", -1, 1023, -1));
+  c.executive.lock_memory = r.boolean("loop.lock_memory", true);
+  c.executive.prefault_stack_bytes =
+      static_cast<std::size_t>(r.integer("loop.prefault_stack_bytes", 0, 4 << 20, 256 * 1024));
+  const std::string policy = r.string("loop.overrun_policy", std::string("continue"));
+  if (policy == "fault") {
+    c.executive.overrun_policy = rt::OverrunPolicy::kFault;
+  } else if (policy != "continue" && r.strict()) {
+    r.out_of_range("loop.overrun_policy", "'" + policy + "' is not one of: continue, fault");
+  }
+  c.executive.max_consecutive_overruns =
+      static_cast<std::uint32_t>(r.integer("loop.max_consecutive_overruns", 1, 1000000, 10));
+
+  read_robot(r, c);
+  read_camera(r, c, period_s);
+  read_cell(r, c);
+  read_vision(r, c, period_s);
+  read_control(r, c);
+  read_identify(r, c);
+  read_sim(r, c, period_s);
+  read_adapt(r, c);
+  return c;
+}
+
+}  // namespace linetrack::firmware
