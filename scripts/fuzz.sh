@@ -1,15 +1,17 @@
 #!/usr/bin/env bash
-# libFuzzer on the MCAP reader and the recording decoder (tests/fuzz/), ASan + UBSan.
-# Usage: scripts/fuzz.sh [SECONDS]   (default 60; CI runs a short bounded session, run it long
-# by hand). The corpus is kept in build/fuzz/corpus between runs; crashes go to
+# libFuzzer on the MCAP reader and the recording decoder, then on the RSI robot packet scanner
+# (tests/fuzz/), ASan + UBSan.
+# Usage: scripts/fuzz.sh [SECONDS [RSI_SECONDS]]   (default 60 and 30; CI runs a short bounded
+# session, run it long by hand). The corpus is kept in build/fuzz/corpus between runs; crashes go to
 # build/fuzz/artifacts and fail the script.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seconds="${1:-60}"
+rsi_seconds="${2:-30}"
 scripts/setup.sh
 scripts/build.sh release >/dev/null
 cmake --preset fuzz >/dev/null
-cmake --build --preset fuzz --target mcap_reader_fuzzer >/dev/null
+cmake --build --preset fuzz --target mcap_reader_fuzzer rsi_packet_fuzzer >/dev/null
 corpus=build/fuzz/corpus
 artifacts=build/fuzz/artifacts
 mkdir -p "$corpus" "$artifacts"
@@ -29,6 +31,29 @@ execs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9
 crashes=$(find "$artifacts" -type f | wc -l)
 echo "fuzz: ${execs} executions in ${seconds} s, corpus $(ls "$corpus" | wc -l) inputs," \
   "findings ${crashes} (${artifacts})"
+if ((rc != 0 || crashes > 0)); then
+  tail -40 "$log"
+  exit 1
+fi
+
+# The RSI scanner, seeded with packets in the published spellings.
+corpus=build/fuzz/rsi-corpus
+artifacts=build/fuzz/rsi-artifacts
+mkdir -p "$corpus" "$artifacts"
+if [[ -z "$(ls -A "$corpus")" ]]; then
+  printf '%s' '<Rob Type="KUKA"><RIst X="445.0" Y="0.0" Z="890.0" A="180.0" B="0.0" C="180.0"/><AIPos A1="0.0" A2="-90.0" A3="90.0" A4="0.0" A5="90.0" A6="0.0"/><ASPos A1="0.0" A2="-90.0" A3="90.0" A4="0.0" A5="90.0" A6="0.0"/><Delay D="0"/><IPOC>4208163</IPOC></Rob>' >"$corpus/krc4"
+  printf '%s\n' '<?xml version="1.0"?>' '<Rob TYPE="KUKA">' ' <AIPos A1="1" A2="2" A3="3" A4="4" A5="5" A6="6" />' ' <IPOC> 12 </IPOC>' '</Rob>' >"$corpus/sim"
+fi
+log=build/fuzz/rsi-last.log
+set +e
+build/fuzz/tests/fuzz/rsi_packet_fuzzer "$corpus" -max_total_time="$rsi_seconds" -max_len=8192 \
+  -timeout=10 -rss_limit_mb=2048 -artifact_prefix="$artifacts/" -print_final_stats=1 2>"$log"
+rc=$?
+set -e
+execs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' || echo 0)
+crashes=$(find "$artifacts" -type f | wc -l)
+echo "fuzz (RSI packets): ${execs} executions in ${rsi_seconds} s, corpus $(ls "$corpus" | wc -l)" \
+  "inputs, findings ${crashes} (${artifacts})"
 if ((rc != 0 || crashes > 0)); then
   tail -40 "$log"
   exit 1

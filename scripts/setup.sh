@@ -10,6 +10,7 @@ packages=(
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   python3 python3-matplotlib
   libzstd-dev libdeflate-dev
+  libpugixml-dev
   clang-14 libfuzzer-14-dev libclang-rt-14-dev
   nodejs
   qemu-system-x86 busybox-static can-utils kmod cpio tshark

@@ -43,7 +43,7 @@ linetrack_test(control_tests control/kinematics_test.cpp control/setpoint_limite
   control/feedforward_test.cpp control/camera_module_test.cpp)
 linetrack_test(vision_tests vision/line_extractor_test.cpp)
 linetrack_test(drivers_tests drivers/sim_cell_test.cpp drivers/mcap_test.cpp drivers/canopen_test.cpp
-  drivers/trigger_test.cpp)
+  drivers/trigger_test.cpp drivers/rsi_test.cpp)
 linetrack_test(rt_cycle_allocation_test rt/cycle_allocation_test.cpp rt/alloc_probe_test.cpp)
 target_link_libraries(rt_cycle_allocation_test PRIVATE linetrack_alloc_probe)
 linetrack_test(firmware_tests firmware/config_test.cpp firmware/config_doc_test.cpp firmware/run_test.cpp
