@@ -4,11 +4,13 @@
 // words ("a SocketCAN interface") is not compared; the counts of both are reported.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <charconv>
 #include <cmath>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <optional>
-#include <regex>
 #include <set>
 #include <sstream>
 #include <string>
@@ -104,11 +106,18 @@ std::optional<double> doc_number(std::string t) {
   if (t == "-inf") {
     return -std::numeric_limits<double>::infinity();
   }
-  static const std::regex kNumber(R"(-?\d+(\.\d+)?([eE][-+]?\d+)?)");
-  if (!std::regex_match(t, kNumber)) {
+  // A plain decimal number, whole: from_chars (no std::regex: GCC 12 warns falsely inside it
+  // under the sanitizers' -O1, and -Werror makes that a build failure).
+  const bool plain = !t.empty() && std::all_of(t.begin(), t.end(), [](char ch) {
+    return (ch >= '0' && ch <= '9') || ch == '-' || ch == '+' || ch == '.' || ch == 'e' ||
+           ch == 'E';
+  });
+  double v = 0.0;
+  const auto [p, ec] = std::from_chars(t.data(), t.data() + t.size(), v);
+  if (!plain || ec != std::errc() || p != t.data() + t.size()) {
     return std::nullopt;
   }
-  return std::stod(t) * scale;
+  return v * scale;
 }
 
 bool same(double a, double b) {
@@ -184,22 +193,34 @@ void check_range(const ConfigKey& k, const DocRow& d, const std::string& where, 
     ++n.ranges_not_compared;
     return;
   }
-  static const std::regex kInterval(R"(^([\[(])([^,\]]+), ([^\]\)]+)([\])])( x (\d+))?(,.*)?$)");
-  static const std::regex kDots(R"(^(-?[0-9.e-]+)\.\.(-?[0-9.e+-]+)(,.*)?$)");
-  std::smatch m;
+  // "[a, b]" or "(a, b]", optionally " x N", optionally ", words"; or "a..b[, words]".
   std::optional<double> lo;
   std::optional<double> hi;
   bool lo_open = false;
-  if (std::regex_match(t, m, kInterval)) {
-    lo = doc_number(m[2]);
-    hi = doc_number(m[3]);
-    lo_open = m[1] == "(";
-    if (m[6].matched && k.type == "numbers") {
-      EXPECT_EQ(std::stoul(m[6]), k.size) << where << ": list length";
+  if (!t.empty() && (t.front() == '[' || t.front() == '(')) {
+    const auto comma = t.find(", ");
+    const auto close = t.find_first_of("])", 1);
+    if (comma != std::string::npos && close != std::string::npos && comma < close) {
+      lo = doc_number(t.substr(1, comma - 1));
+      hi = doc_number(t.substr(comma + 2, close - comma - 2));
+      lo_open = t.front() == '(';
+      std::string rest = t.substr(close + 1);
+      if (rest.rfind(" x ", 0) == 0) {
+        const std::string count = rest.substr(3, rest.find(',') - 3);
+        if (k.type == "numbers") {
+          EXPECT_EQ(std::stoul(count), k.size) << where << ": list length";
+        }
+        rest = rest.find(',') == std::string::npos ? "" : rest.substr(rest.find(','));
+      }
+      if (!rest.empty() && rest.front() != ',') {
+        lo.reset();  // more than an interval: not compared
+      }
     }
-  } else if (std::regex_match(t, m, kDots)) {
-    lo = doc_number(m[1]);
-    hi = doc_number(m[2]);
+  } else if (const auto dots = t.find(".."); dots != std::string::npos) {
+    const auto end = t.find(',', dots);
+    lo = doc_number(t.substr(0, dots));
+    hi = doc_number(
+        t.substr(dots + 2, end == std::string::npos ? std::string::npos : end - dots - 2));
   }
   if (!lo || !hi) {
     ++n.ranges_not_compared;
