@@ -93,14 +93,19 @@ bool read_attributes(Cursor& c, std::array<Attr, kMaxAttributes>& attrs, std::si
   }
 }
 
-bool to_double(std::string_view t, double& v) noexcept {
-  while (!t.empty() && (t.front() == ' ' || t.front() == '\t')) {
+std::string_view trimmed(std::string_view t) noexcept {
+  auto space = [](char ch) { return ch == ' ' || ch == '\t' || ch == '\r' || ch == '\n'; };
+  while (!t.empty() && space(t.front())) {
     t.remove_prefix(1);
   }
-  while (!t.empty() &&
-         (t.back() == ' ' || t.back() == '\t' || t.back() == '\r' || t.back() == '\n')) {
+  while (!t.empty() && space(t.back())) {
     t.remove_suffix(1);
   }
+  return t;
+}
+
+bool to_double(std::string_view t, double& v) noexcept {
+  t = trimmed(t);
   if (!t.empty() && t.front() == '+') {
     t.remove_prefix(1);
   }
@@ -112,14 +117,7 @@ bool to_double(std::string_view t, double& v) noexcept {
 }
 
 bool to_int(std::string_view t, std::int64_t& v) noexcept {
-  while (!t.empty() &&
-         (t.front() == ' ' || t.front() == '\t' || t.front() == '\r' || t.front() == '\n')) {
-    t.remove_prefix(1);
-  }
-  while (!t.empty() &&
-         (t.back() == ' ' || t.back() == '\t' || t.back() == '\r' || t.back() == '\n')) {
-    t.remove_suffix(1);
-  }
+  t = trimmed(t);
   if (t.empty()) {
     return false;
   }
