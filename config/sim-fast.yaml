@@ -17,6 +17,13 @@ robot:
     velocity_rad_s:      [2.72, 2.72, 2.72, 5.85, 6.20, 11.30]
     acceleration_rad_s2: [12.0, 12.0, 12.0, 25.0, 25.0, 40.0]
   home_joints_rad: [-0.5, -1.0, 0.2, 0.0, -1.0, 0.0]   # seeds the start pose's IK branch
+  # robot.interface: rsi (KUKA RSI, #IPO_FAST) against linetrack-robotsim on this machine; on a
+  # cell: listen_address the cabinet PC's RSI address (the file's IP_NUMBER when empty) and
+  # controller_address the robot controller's.
+  rsi:
+    config_file: rsi/linetrack_axis_corrections.xml
+    listen_address: 127.0.0.1
+    controller_address: 127.0.0.1
   tool:
     flange_to_tcp_m: [0.0, 0.0, 0.25]         # TCP on the optical axis, 0.25 m above the plane
   camera_mount:                                 # nominal hand-eye transform aT_c

@@ -8,7 +8,9 @@
 #   canopen_sim/ the CiA 402 drive simulator (the simulated arm behind six drives)
 #   trigger/     the camera trigger: GPIO (libgpiod), simulated, edge association
 #   recording/   the MCAP format (writer, streaming reader, CDR), recording taps, replay drivers
-#   rsi/         KUKA RSI: the controller's ethernet configuration, robot packets, replies
+#   rsi/         KUKA RSI: the controller's ethernet configuration, robot packets, replies,
+#                the driver (UDP, the robot as the loop's clock)
+#   rsi_sim/     the robot controller simulator behind RSI (the simulated arm, fault injection)
 # linetrack::drivers is all of them, for the application and the tests.
 find_package(PkgConfig REQUIRED)
 
@@ -80,14 +82,21 @@ target_link_libraries(linetrack_recording_io PUBLIC linetrack_driver_api
 
 # KUKA RSI: the ethernet configuration file is read with pugixml (Debian's libpugixml-dev).
 find_package(pugixml REQUIRED)
-add_library(linetrack_rsi rsi/src/ethernet_config.cpp rsi/src/packet.cpp)
+add_library(linetrack_rsi rsi/src/ethernet_config.cpp rsi/src/packet.cpp
+  rsi/src/ipoc_clock.cpp rsi/src/rsi_robot.cpp)
 add_library(linetrack::rsi ALIAS linetrack_rsi)
 target_include_directories(linetrack_rsi PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/rsi/include)
 target_link_libraries(linetrack_rsi PUBLIC linetrack_driver_api PRIVATE pugixml::pugixml
+  linetrack_warnings)
+
+add_library(linetrack_rsi_sim rsi_sim/src/controller_sim.cpp)
+add_library(linetrack::rsi_sim ALIAS linetrack_rsi_sim)
+target_include_directories(linetrack_rsi_sim PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/rsi_sim/include)
+target_link_libraries(linetrack_rsi_sim PUBLIC linetrack_rsi linetrack_sim PRIVATE pugixml::pugixml
   linetrack_warnings)
 
 add_library(linetrack_drivers INTERFACE)
 add_library(linetrack::drivers ALIAS linetrack_drivers)
 target_link_libraries(linetrack_drivers INTERFACE linetrack_driver_api linetrack_sim
   linetrack_cameras linetrack_camera_sim linetrack_canopen linetrack_canopen_sim
-  linetrack_trigger linetrack_recording_io linetrack_rsi)
+  linetrack_trigger linetrack_recording_io linetrack_rsi linetrack_rsi_sim)

@@ -5,7 +5,7 @@
 add_library(linetrack_app src/config_reader.cpp src/app_config.cpp src/app_schema.cpp src/app_consistency.cpp src/sim_job.cpp
   src/sim_session.cpp src/experiment.cpp src/recording.cpp src/recording_format.cpp
   src/recording_reader.cpp src/replay.cpp src/trigger_test.cpp src/progress.cpp
-  src/camera_rig.cpp)
+  src/camera_rig.cpp src/rsi_summary.cpp)
 add_library(linetrack::app ALIAS linetrack_app)
 # The version recorded in every recording: the project version and the commit it was built from.
 execute_process(COMMAND git describe --always --dirty --abbrev=12
@@ -23,3 +23,8 @@ target_link_libraries(linetrack PRIVATE linetrack_app CLI11::CLI11 linetrack_war
 # The drive simulator: six CiA 402 drives on a SocketCAN interface (tests, the emulated target).
 add_executable(linetrack-drivesim src/drivesim_main.cpp)
 target_link_libraries(linetrack-drivesim PRIVATE linetrack_app CLI11::CLI11 linetrack_warnings)
+
+# The robot controller simulator: KUKA RSI on loopback, the simulated arm behind it (tests, a
+# desk without a robot).
+add_executable(linetrack-robotsim src/robotsim_main.cpp)
+target_link_libraries(linetrack-robotsim PRIVATE linetrack_app CLI11::CLI11 linetrack_warnings)

@@ -37,13 +37,16 @@ if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
     ${PROJECT_SOURCE_DIR}/config/sim-paper.yaml --duration 2 --set camera.driver=aravis \
     --set sim.gige.serve=true")
   set_tests_properties(alloc_probe.run_aravis PROPERTIES RUN_SERIAL ON)
+  # Over KUKA RSI against the controller simulator on 127.0.0.1 (the shipped file's port).
+  add_test(NAME alloc_probe.run_rsi COMMAND sh -c "$<TARGET_FILE:linetrack-robotsim> -c     ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --priority 70 2>/dev/null & sim=$!;     ${probe_check} $<TARGET_FILE:linetrack> run --realtime -c     ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --duration 2 --set robot.interface=rsi; rc=$?;     kill $sim 2>/dev/null; exit $rc")
+  set_tests_properties(alloc_probe.run_rsi PROPERTIES RUN_SERIAL ON)
 endif()
 
 linetrack_test(control_tests control/kinematics_test.cpp control/setpoint_limiter_test.cpp
   control/feedforward_test.cpp control/camera_module_test.cpp)
 linetrack_test(vision_tests vision/line_extractor_test.cpp)
 linetrack_test(drivers_tests drivers/sim_cell_test.cpp drivers/mcap_test.cpp drivers/canopen_test.cpp
-  drivers/trigger_test.cpp drivers/rsi_test.cpp)
+  drivers/trigger_test.cpp drivers/rsi_test.cpp drivers/rsi_robot_test.cpp)
 linetrack_test(rt_cycle_allocation_test rt/cycle_allocation_test.cpp rt/alloc_probe_test.cpp)
 target_link_libraries(rt_cycle_allocation_test PRIVATE linetrack_alloc_probe)
 linetrack_test(firmware_tests firmware/config_test.cpp firmware/config_doc_test.cpp firmware/run_test.cpp
@@ -124,3 +127,17 @@ if(OpenCV_FOUND)
     target_link_libraries(bench_extraction PRIVATE bench_visp_peer ${VISP_LIBRARIES})
   endif()
 endif()
+
+# `run --realtime` over KUKA RSI against linetrack-robotsim on 127.0.0.1 (two processes).
+# On the wall clock like the GigE loop: alone, so that the parallel tests' load does not decide
+# whether the controller sees a reply late (the counts asserted do not depend on it anyway).
+add_executable(firmware_rsi_loop_tests firmware/rsi_loop_test.cpp)
+target_link_libraries(firmware_rsi_loop_tests PRIVATE linetrack_app GTest::gtest GTest::gtest_main
+  nlohmann_json::nlohmann_json linetrack_warnings)
+target_compile_definitions(firmware_rsi_loop_tests PRIVATE
+  LINETRACK_SOURCE_DIR="${PROJECT_SOURCE_DIR}" LINETRACK_BINARY="$<TARGET_FILE:linetrack>")
+gtest_discover_tests(firmware_rsi_loop_tests DISCOVERY_TIMEOUT 60
+  PROPERTIES TIMEOUT 300 RUN_SERIAL ON)
+target_compile_definitions(firmware_rsi_loop_tests PRIVATE
+  LINETRACK_ROBOTSIM="$<TARGET_FILE:linetrack-robotsim>")
+add_dependencies(firmware_rsi_loop_tests linetrack linetrack-robotsim)

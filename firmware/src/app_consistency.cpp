@@ -1,7 +1,9 @@
 // Relations between configuration keys, checked after every key was read on its own.
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <iomanip>
+#include <set>
 #include <sstream>
 #include <string>
 
@@ -103,6 +105,27 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
       c.canopen.master.position_min[j] = c.cycle.limits.position_min[i];
       c.canopen.master.position_max[j] = c.cycle.limits.position_max[i];
       c.canopen.master.velocity_max[j] = c.cycle.limits.velocity_max[i];
+    }
+  }
+  if (c.robot_interface == RobotInterfaceKind::kRsi) {
+    c.rsi.robot.period = c.cycle.period;
+    if (c.cycle.period.count() % 1'000'000 != 0) {
+      r.inconsistent("loop.period_s",
+                     "robot.interface: rsi needs a whole number of milliseconds "
+                     "(the robot's IPOC counts them; 0.004 for #IPO_FAST)");
+    }
+    for (const double s : c.rsi.robot.axis_sign) {
+      if (s != 1.0 && s != -1.0) {
+        r.inconsistent("robot.rsi.axis_sign", "each must be 1 or -1");
+      }
+    }
+    const std::filesystem::path f(c.rsi.config_file);
+    c.rsi.config_file =
+        f.is_absolute() ? f.string() : (std::filesystem::path(c.file).parent_path() / f).string();
+    try {
+      c.rsi.robot.ethernet = drivers::rsi::load_ethernet_config(c.rsi.config_file);
+    } catch (const drivers::rsi::EthernetConfigError& e) {
+      r.inconsistent("robot.rsi.config_file", e.what());
     }
   }
   if (c.adapt.adaptation.rotation.min_equations > c.adapt.adaptation.rotation.window) {

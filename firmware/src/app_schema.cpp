@@ -272,6 +272,36 @@ void read_vision(ConfigReader& r, AppConfig& c, double period_s) {
   }
 }
 
+/// robot.rsi.*: KUKA RSI (the ethernet file itself is loaded by check_consistency).
+void read_rsi(ConfigReader& r, AppConfig& c) {
+  auto& k = c.rsi.robot;
+  c.rsi.config_file =
+      r.string("robot.rsi.config_file", std::string("rsi/linetrack_axis_corrections.xml"));
+  k.listen_address = r.string("robot.rsi.listen_address", std::string(""));
+  k.controller_address = r.string("robot.rsi.controller_address", std::string("127.0.0.1"));
+  const std::string mode = r.string("robot.rsi.mode", std::string("absolute"));
+  if (mode == "relative") {
+    k.mode = drivers::rsi::CorrectionMode::kRelative;
+  } else if (mode != "absolute" && r.strict()) {
+    r.out_of_range("robot.rsi.mode", "'" + mode + "' is not one of: absolute, relative");
+  }
+  k.reply_budget = to_ns(r.number("robot.rsi.reply_budget_s", {1e-5, 1.0}, 0.001));
+  k.max_missing = static_cast<std::uint32_t>(r.integer("robot.rsi.max_missing", 1, 100000, 10));
+  k.connect_timeout = to_ns(r.number("robot.rsi.connect_timeout_s", {0.01, 3600.0}, 10.0));
+  k.correction_element = r.string("robot.rsi.correction_element", std::string("AK"));
+  k.stop_tag = r.string("robot.rsi.stop_tag", std::string("Stop"));
+  const auto sign = r.numbers("robot.rsi.axis_sign", 6, {-1.0, 1.0}, std::vector<double>(6, 1.0));
+  const auto offset =
+      r.numbers("robot.rsi.axis_offset_deg", 6, {-360.0, 360.0}, std::vector<double>(6, 0.0));
+  for (std::size_t j = 0; j < 6; ++j) {
+    k.axis_sign[j] = sign[j];
+    k.axis_offset_deg[j] = offset[j];
+  }
+  k.correction_max_step_deg = r.number("robot.rsi.correction_max_step_deg", {0.0, 10.0, true}, 1.0);
+  k.correction_max_total_deg =
+      r.number("robot.rsi.correction_max_total_deg", {0.0, 360.0, true}, 90.0);
+}
+
 /// control.*, robot.interface and its drivers.
 void read_control(ConfigReader& r, AppConfig& c) {
   c.cycle.feedforward_enabled = r.boolean("control.feedforward", true);
@@ -280,8 +310,10 @@ void read_control(ConfigReader& r, AppConfig& c) {
     const std::string kind = r.string("robot.interface", std::string("sim"));
     if (kind == "canopen") {
       c.robot_interface = RobotInterfaceKind::kCanopen;
+    } else if (kind == "rsi") {
+      c.robot_interface = RobotInterfaceKind::kRsi;
     } else if (kind != "sim" && r.strict()) {
-      r.out_of_range("robot.interface", "'" + kind + "' is not one of: sim, canopen");
+      r.out_of_range("robot.interface", "'" + kind + "' is not one of: sim, canopen, rsi");
     }
     auto& m = c.canopen.master;
     c.canopen.interface = r.string("robot.canopen.interface", std::string("vcan0"));
@@ -316,6 +348,7 @@ void read_control(ConfigReader& r, AppConfig& c) {
     m.inject_jump_rad =
         r.number("robot.canopen.fault_injection.setpoint_jump_rad", {-1.0, 1.0}, 0.01);
   }
+  read_rsi(r, c);
   const std::string fusion = r.string("control.fusion", std::string("newest"));
   if (fusion == "mean") {
     c.cycle.upper.fusion = control::Fusion::kMean;

@@ -10,6 +10,7 @@
 #include "linetrack/drivers/can/socketcan_bus.hpp"
 #include "linetrack/drivers/canopen/cia402_master.hpp"
 #include "linetrack/drivers/mcap/mcap.hpp"
+#include "linetrack/drivers/rsi/rsi_robot.hpp"
 #include "linetrack/firmware/app_config.hpp"
 #include "linetrack/firmware/experiment.hpp"
 #include "linetrack/firmware/recording.hpp"
@@ -299,6 +300,19 @@ int main(int argc, char** argv) {
         master = std::make_unique<co::Cia402Master>(*can_bus, can_clock, config.canopen.master);
         master->start();
       }
+      std::unique_ptr<linetrack::drivers::rsi::RsiRobot> rsi_robot;
+      if (config.robot_interface == RobotInterfaceKind::kRsi) {
+        if (!realtime) {
+          throw ConfigError(config.file +
+                            ": robot.interface: rsi is clocked by the robot: use run --realtime");
+        }
+        rsi_robot = std::make_unique<linetrack::drivers::rsi::RsiRobot>(config.rsi.robot);
+        rsi_robot->start();
+      }
+      linetrack::drivers::RobotInterface* external_robot = master.get();
+      if (rsi_robot) {
+        external_robot = rsi_robot.get();
+      }
       if (realtime) {
         struct sigaction sa {};
         sa.sa_handler = on_signal;
@@ -306,9 +320,10 @@ int main(int argc, char** argv) {
         sigaction(SIGINT, &sa, nullptr);
         sigaction(SIGTERM, &sa, nullptr);
         SimSession session(config, run_options.initial, run_options.adapt_online,
-                           /*lockstep=*/false, master.get());
+                           /*lockstep=*/false, external_robot);
         RealtimeOptions ro;
         ro.executive = config.executive;
+        ro.cycle_source = rsi_robot.get();
         ro.require_rt = require_rt;
         RunSummary summary;
         try {
@@ -323,6 +338,12 @@ int main(int argc, char** argv) {
           summary.canopen = master->stats();
           summary.robot_fault = master->fault_text();
           summary.fault = summary.fault || master->faulted();
+        }
+        if (rsi_robot) {
+          rsi_robot->finish();
+          summary.rsi = make_rsi_summary(*rsi_robot, summary.cycles_without_robot);
+          summary.robot_fault = summary.rsi->fault;
+          summary.fault = summary.fault || !summary.rsi->fault.empty();
         }
         if (!summary.rt_ok) {
           std::cerr << "linetrack: warning: the loop runs without real-time guarantees: "
@@ -362,6 +383,9 @@ int main(int argc, char** argv) {
   } catch (const ConfigError& e) {
     std::cerr << "linetrack: error: " << e.what() << "\n";
     return kExitConfig;
+  } catch (const linetrack::drivers::rsi::RsiError& e) {
+    std::cerr << "linetrack: error: " << e.what() << "\n";
+    return 1;
   } catch (const linetrack::drivers::canopen::CanopenError& e) {
     std::cerr << "linetrack: error: " << e.what() << "\n";
     return 1;

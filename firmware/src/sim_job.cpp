@@ -12,6 +12,7 @@
 #include "linetrack/firmware/progress.hpp"
 #include "linetrack/firmware/sim_session.hpp"
 #include "linetrack/rt/cycle.hpp"
+#include "rsi_summary.hpp"
 
 namespace linetrack::firmware {
 namespace {
@@ -259,6 +260,9 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
        << c.setpoints_rejected << "\n";
     os << "  robot fault       " << (s.robot_fault.empty() ? "none" : s.robot_fault) << "\n";
   }
+  if (s.rsi) {
+    print_rsi_text(os, *s.rsi);
+  }
   if (s.camera) {
     const CameraSummary& c = *s.camera;
     const drivers::CameraStats& k = c.stats;
@@ -394,6 +398,9 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
                     {"setpoints_rejected", s.canopen->setpoints_rejected},
                     {"nodes", nodes}};
   }
+  if (s.rsi) {
+    j["rsi"] = rsi_json(*s.rsi);
+  }
   if (s.camera) {
     const CameraSummary& c = *s.camera;
     const drivers::CameraStats& k = c.stats;
@@ -441,6 +448,9 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
                    {"realtime", s.rt_ok},
                    {"preempt_rt", s.preempt_rt},
                    {"problems", s.rt_problems}};
+    if (s.rsi) {
+      j["timing"]["robot_clock"] = rsi_timing_json(*s.rsi);
+    }
     j["stopped_by_signal"] = s.stopped_by_signal;
   }
   os << j.dump() << "\n";

@@ -592,6 +592,7 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
   }
   rt::MonotonicClock clock;
   rt::Executive executive(ec, clock);
+  executive.set_cycle_source(rt_options.cycle_source);
   RealtimeBody body(*this, st, cycles, telemetry.log(), rt_options.cycle_hook);
   body.set_executive(&executive);
   rt::RtSetup setup;
@@ -639,6 +640,7 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
   s.compute = report(ts.compute);
   s.overruns = executive.stats().overruns;
   s.skipped_slots = executive.stats().skipped_slots;
+  s.cycles_without_robot = executive.source_misses();
   s.timing_samples_dropped = ts.samples_dropped;
   if (result == rt::ExecutiveResult::kFault && !s.fault) {
     // The executive's bound ended the loop before the body saw the stop request.

@@ -98,13 +98,38 @@ ExecutiveResult Executive::run(CycleBody& body, TimingRing* timing,
   }
   std::uint32_t consecutive = 0;
   std::int64_t n = 0;
+  std::int64_t source_tick0 = 0;
+  drivers::CycleWake source_wake;
+  bool wake_in_hand = false;
+  if (source_ != nullptr) {
+    // The master clocks the loop: slot 0 is its first cycle from here.
+    const drivers::CycleWake first = source_->wait_cycle_rt();
+    source_tick0 = first.tick;
+    start_ = first.start;
+    source_wake = first;
+    wake_in_hand = true;
+  }
   // Once the overrun policy faulted: the last slot in which the body still gets a stop cycle.
   // Returning at the fault would leave the robot with the last (moving) setpoint; the body
   // brakes it instead, within a bound so that a body that never stops cannot hold the loop.
   std::int64_t fault_deadline = -1;
   while (true) {
-    const std::chrono::nanoseconds target = start_ + n * period;
-    clock_.sleep_until_rt(target);
+    std::chrono::nanoseconds target = start_ + n * period;
+    if (source_ != nullptr) {
+      if (!wake_in_hand) {
+        source_wake = source_->wait_cycle_rt();
+      }
+      wake_in_hand = false;
+      const std::int64_t tick = source_wake.tick - source_tick0;
+      if (tick > n) {
+        stats_.skipped_slots += static_cast<std::uint64_t>(tick - n);
+      }
+      n = std::max(n, tick);
+      source_misses_ += source_wake.arrived ? 0 : 1;
+      target = source_wake.start;
+    } else {
+      clock_.sleep_until_rt(target);
+    }
     const std::chrono::nanoseconds wake = clock_.now_rt();
     StopRequest request = StopRequest::kNone;
     if (fault_deadline >= 0) {
@@ -139,8 +164,10 @@ ExecutiveResult Executive::run(CycleBody& body, TimingRing* timing,
       }
       // Continue on the next slot that has not begun yet: the grid stays start + n x period
       // (also while stopping after a fault: overruns there are counted, not faulted again).
-      next = (end - start_) / period + 1;
-      stats_.skipped_slots += static_cast<std::uint64_t>(next - n - 1);
+      if (source_ == nullptr) {
+        next = (end - start_) / period + 1;
+        stats_.skipped_slots += static_cast<std::uint64_t>(next - n - 1);
+      }  // with a cycle source the next wake says which cycle is next
     } else {
       consecutive = 0;
     }

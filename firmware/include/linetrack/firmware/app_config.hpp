@@ -15,6 +15,7 @@
 #include "linetrack/drivers/camera/aravis_camera.hpp"
 #include "linetrack/drivers/camera/v4l2_camera.hpp"
 #include "linetrack/drivers/canopen/cia402_master.hpp"
+#include "linetrack/drivers/rsi/rsi_robot.hpp"
 #include "linetrack/drivers/sim/gige_sim_camera.hpp"
 #include "linetrack/drivers/sim/sim_cell.hpp"
 #include "linetrack/drivers/sim/v4l2_sim_output.hpp"
@@ -56,7 +57,14 @@ struct AdaptConfig {
 };
 
 /// Which robot interface the loop drives.
-enum class RobotInterfaceKind : std::uint8_t { kSim, kCanopen };
+enum class RobotInterfaceKind : std::uint8_t { kSim, kCanopen, kRsi };
+
+/// `robot.rsi.*`: KUKA RSI. The ethernet file is loaded with the configuration (its errors name
+/// its own file and line).
+struct RsiConfig {
+  std::string config_file;  ///< resolved against the configuration's directory
+  drivers::rsi::RsiRobotConfig robot;
+};
 
 struct CanopenConfig {
   std::string interface = "vcan0";
@@ -95,6 +103,7 @@ struct AppConfig {
   control::JointVector home_joints = control::JointVector::Zero();
   RobotInterfaceKind robot_interface = RobotInterfaceKind::kSim;
   CanopenConfig canopen;
+  RsiConfig rsi;
   TriggerConfig trigger;
   CameraConfig camera;
   drivers::sim::SimCellConfig sim;

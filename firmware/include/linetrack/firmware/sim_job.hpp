@@ -10,6 +10,7 @@
 #include <string>
 
 #include "linetrack/control/calibration.hpp"
+#include "linetrack/drivers/rsi/rsi_robot.hpp"
 #include "linetrack/firmware/app_config.hpp"
 
 namespace linetrack::firmware {
@@ -78,6 +79,23 @@ const char* to_string(RunEnd end) noexcept;
   return end == RunEnd::kRobotFault || end == RunEnd::kOverrunFault || end == RunEnd::kDriverFault;
 }
 
+/// robot.interface: rsi: the driver's counters, its receive -> reply latency and the robot's
+/// clock as the loop estimated it.
+struct RsiSummary {
+  std::string mode;  ///< absolute, relative
+  drivers::rsi::RsiStats stats;
+  double latency_p50_us = 0.0;
+  double latency_p99_us = 0.0;
+  double latency_p999_us = 0.0;
+  double latency_max_us = 0.0;
+  bool drift_known = false;
+  double drift_ppm = 0.0;
+  double jitter_mean_us = 0.0;
+  double jitter_max_us = 0.0;
+  std::uint64_t source_misses = 0;  ///< cycles the loop ran without the robot's packet
+  std::string fault;
+};
+
 struct RunSummary {
   std::uint64_t cycles = 0;
   std::uint64_t cycles_evaluated = 0;
@@ -127,6 +145,8 @@ struct RunSummary {
   TimingReport compute;  ///< the cycle (vision + both control levels), sim drivers included
   std::uint64_t overruns = 0;
   std::uint64_t skipped_slots = 0;
+  /// Clocked by the robot: cycles its packet did not come for (the loop ran them without).
+  std::uint64_t cycles_without_robot = 0;
   std::uint64_t timing_samples_dropped = 0;
   bool stopped_by_signal = false;
   /// No frame showed the line for longer than vision.max_missing_frames while tracking: the
@@ -145,10 +165,16 @@ struct RunSummary {
   bool end_at_rest = false;
   /// The CANopen robot interface (robot.interface: canopen).
   std::optional<drivers::canopen::MasterStats> canopen;
+  /// The RSI robot interface (robot.interface: rsi): the robot-clocked figures.
+  std::optional<RsiSummary> rsi;
   std::string robot_fault;  ///< the robot interface's fault, by name
   std::optional<CameraSummary> camera;
 };
 
+/// The RSI part of the summary from the driver after the run (firmware/src/rsi_summary.cpp).
+RsiSummary make_rsi_summary(const drivers::rsi::RsiRobot& robot, std::uint64_t cycles_without);
+/// Prints the RSI part of the summary.
+void print_rsi_text(std::ostream& os, const RsiSummary& r);
 /// Runs the closed loop in simulation (one pass). Throws ConfigError for a bad feedforward file.
 RunSummary run_sim(const AppConfig& config, const RunOptions& options);
 

@@ -35,6 +35,8 @@ class RtUnavailableError : public std::runtime_error {
 struct RealtimeOptions {
   rt::ExecutiveConfig executive;
   bool require_rt = false;
+  /// The robot clocks the loop (robot.interface: rsi): not owned; null: the executive's grid.
+  drivers::CycleSource* cycle_source = nullptr;
   /// Tests: called in the loop thread right before (true) and after (false) each cycle.
   void (*cycle_hook)(bool begin) = nullptr;
 };

@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <string>
 
+#include "linetrack/drivers/cycle_source.hpp"
 #include "linetrack/rt/loop_clock.hpp"
 #include "linetrack/rt/spsc_ring.hpp"
 
@@ -106,14 +107,25 @@ class Executive {
   ExecutiveResult run(CycleBody& body, TimingRing* timing, const std::atomic<bool>* stop) noexcept;
 
   [[nodiscard]] const ExecutiveStats& stats() const noexcept { return stats_; }
-  /// Start of slot 0 on the clock (valid once run() started).
+  /// Start of slot 0 on the clock (valid once run() started; with a cycle source: once its
+  /// first cycle arrived).
   [[nodiscard]] std::chrono::nanoseconds start() const noexcept { return start_; }
+
+  /// Clocked by @p source (not owned; null: the executive's own grid): every cycle starts when
+  /// the source's wake returns, tick n is the source's tick minus its first; a jump of the
+  /// source's tick counts as skipped slots; an overrun is a cycle that ends more than a period
+  /// after its wake's start. Setup time.
+  void set_cycle_source(drivers::CycleSource* source) noexcept { source_ = source; }
+  /// Cycles the source's event did not arrive for (the body ran them without it).
+  [[nodiscard]] std::uint64_t source_misses() const noexcept { return source_misses_; }
 
  private:
   ExecutiveConfig config_;
   LoopClock& clock_;
   ExecutiveStats stats_;
   std::chrono::nanoseconds start_{0};
+  drivers::CycleSource* source_ = nullptr;
+  std::uint64_t source_misses_ = 0;
 };
 
 }  // namespace linetrack::rt

@@ -1,0 +1,321 @@
+// The RSI driver against the controller simulator on 127.0.0.1: the exchange, the corrections,
+// each bad input with its counter, the controller's timeout. No assertion on timing: counts that
+// depend on the machine's load (late replies, missing cycles) are only reported.
+#include "linetrack/drivers/rsi/rsi_robot.hpp"
+
+#include <arpa/inet.h>
+#include <gtest/gtest.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <functional>
+#include <iostream>
+#include <numbers>
+#include <random>
+#include <thread>
+
+#include "linetrack/drivers/rsi/controller_sim.hpp"
+#include "linetrack/drivers/rsi/ipoc_clock.hpp"
+
+namespace rsi = linetrack::drivers::rsi;
+using linetrack::drivers::DriverStatus;
+using linetrack::drivers::JointSample;
+using linetrack::drivers::JointSetpoint;
+
+namespace {
+
+std::uint16_t free_udp_port() {
+  const int fd = socket(AF_INET, SOCK_DGRAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof(a));
+  socklen_t n = sizeof(a);
+  getsockname(fd, reinterpret_cast<sockaddr*>(&a), &n);
+  close(fd);
+  return ntohs(a.sin_port);
+}
+
+std::string ethernet_xml(std::uint16_t port, bool holdon) {
+  const std::string h = holdon ? "1" : "0";
+  std::string x = "<ROOT><CONFIG><IP_NUMBER>127.0.0.1</IP_NUMBER><PORT>" + std::to_string(port) +
+                  "</PORT><SENTYPE>LineTrack</SENTYPE><ONLYSEND>FALSE</ONLYSEND></CONFIG>\n"
+                  "<SEND><ELEMENTS>\n"
+                  "<ELEMENT TAG=\"DEF_AIPos\" TYPE=\"DOUBLE\" INDX=\"INTERNAL\" />\n"
+                  "<ELEMENT TAG=\"DEF_ASPos\" TYPE=\"DOUBLE\" INDX=\"INTERNAL\" />\n"
+                  "<ELEMENT TAG=\"DEF_Delay\" TYPE=\"LONG\" INDX=\"INTERNAL\" />\n"
+                  "</ELEMENTS></SEND>\n<RECEIVE><ELEMENTS>\n";
+  for (int j = 1; j <= 6; ++j) {
+    x += "<ELEMENT TAG=\"AK.A" + std::to_string(j) + "\" TYPE=\"DOUBLE\" INDX=\"" +
+         std::to_string(j) + "\" HOLDON=\"" + h + "\" />\n";
+  }
+  x += "<ELEMENT TAG=\"Stop\" TYPE=\"BOOL\" INDX=\"7\" HOLDON=\"0\" "
+       "/>\n</ELEMENTS></RECEIVE></ROOT>\n";
+  return x;
+}
+
+constexpr std::array<double, 6> kStart{-0.5, -1.0, 0.2, 0.0, -1.0, 0.0};
+
+struct Rig {
+  rsi::RsiRobotConfig driver;
+  rsi::ControllerSimConfig controller;
+
+  explicit Rig(rsi::CorrectionMode mode = rsi::CorrectionMode::kAbsolute) {
+    const std::uint16_t port = free_udp_port();
+    const bool holdon = mode == rsi::CorrectionMode::kAbsolute;
+    const rsi::EthernetConfig e =
+        rsi::parse_ethernet_config(ethernet_xml(port, holdon), "test.xml");
+    driver.ethernet = e;
+    driver.mode = mode;
+    driver.connect_timeout = std::chrono::seconds(5);
+    driver.max_missing = 5;
+    controller.ethernet = e;
+    controller.mode = mode;
+    controller.initial_rad = kStart;
+    for (auto& d : controller.dynamics) {
+      d = {1, 8.0, 0.8};
+    }
+    controller.velocity_max.fill(3.0);
+    controller.acceleration_max.fill(30.0);
+  }
+};
+
+/// Runs the controller for @p cycles in a thread and the driver loop until it stops sending;
+/// @p command gives the setpoint of each cycle (tick since start, position read).
+struct Exchange {
+  rsi::RsiStats driver;
+  rsi::ControllerSimStats controller;
+  std::array<double, 6> final_setpoint{};
+  std::array<double, 6> final_position{};
+  std::vector<DriverStatus> read_status;
+  std::vector<DriverStatus> send_status;
+};
+
+Exchange run_exchange(Rig& rig, std::int64_t cycles,
+                      const std::function<bool(std::int64_t, JointSetpoint&)>& command) {
+  Exchange out;
+  rsi::RsiRobot robot(rig.driver);
+  rsi::ControllerSim controller(rig.controller);
+  std::atomic<bool> stop{false};
+  std::thread t([&] { controller.run(stop, cycles); });
+  robot.start();
+  std::int64_t first = -1;
+  for (int i = 0; i < cycles + 50; ++i) {
+    const linetrack::drivers::CycleWake w = robot.wait_cycle_rt();
+    if (first < 0) {
+      first = w.tick;
+    }
+    JointSample s;
+    out.read_status.push_back(robot.read_joints_rt(s));
+    if (!w.arrived && robot.stats().max_consecutive_missing >= 5) {
+      break;  // the controller ended
+    }
+    JointSetpoint sp;
+    if (command(w.tick - first, sp)) {
+      out.send_status.push_back(robot.send_setpoint_rt(sp));
+    }
+  }
+  stop = true;
+  t.join();
+  out.driver = robot.stats();
+  out.controller = controller.stats();
+  out.final_setpoint = controller.setpoint();
+  out.final_position = controller.position();
+  return out;
+}
+
+/// A smooth move of every axis by @p amplitude rad over @p steps cycles, then holding.
+std::function<bool(std::int64_t, JointSetpoint&)> smooth_move(double amplitude,
+                                                              std::int64_t steps) {
+  return [=](std::int64_t k, JointSetpoint& sp) {
+    const double x = std::min(1.0, static_cast<double>(k) / static_cast<double>(steps));
+    const double s = 0.5 - 0.5 * std::cos(std::numbers::pi * x);
+    for (std::size_t j = 0; j < 6; ++j) {
+      sp.position[j] = kStart[j] + amplitude * s;
+    }
+    return true;
+  };
+}
+
+}  // namespace
+
+TEST(RsiRobot, AbsoluteCorrectionsMoveTheArmToTheCommandedJoints) {
+  Rig rig;
+  const Exchange x = run_exchange(rig, 400, smooth_move(0.05, 200));
+  // One reply per packet at most, and the controller took no reply the driver did not send.
+  EXPECT_LE(x.driver.replies, x.driver.packets);
+  EXPECT_LE(x.controller.replies, static_cast<std::int64_t>(x.driver.replies));
+  std::cout << "driver: " << x.driver.packets << " packets, " << x.driver.replies << " replies ("
+            << x.driver.late_replies << " late), " << x.driver.missing
+            << " missing; controller: " << x.controller.replies << " in time, " << x.controller.late
+            << " late\n";
+  EXPECT_EQ(x.controller.bad_replies, 0) << x.controller.last_bad_reply;
+  EXPECT_EQ(x.driver.malformed + x.driver.foreign + x.driver.oversize, 0u);
+  EXPECT_EQ(x.driver.refused_setpoints, 0u);
+  EXPECT_GT(x.driver.replies, 300u);
+  for (std::size_t j = 0; j < 6; ++j) {
+    EXPECT_NEAR(x.final_setpoint[j], kStart[j] + 0.05, 2e-6) << "A" << j + 1;
+    EXPECT_NEAR(x.final_position[j], kStart[j] + 0.05, 1e-3) << "A" << j + 1;
+  }
+  // No limit check here: this raw trajectory does not resume from a hold the controller made
+  // after a late reply (the loop's limiter does; the closed-loop test judges that).
+}
+
+TEST(RsiRobot, RelativeCorrectionsReachTheSameJoints) {
+  Rig rig(rsi::CorrectionMode::kRelative);
+  const Exchange x = run_exchange(rig, 400, smooth_move(0.05, 200));
+  EXPECT_EQ(x.controller.bad_replies, 0) << x.controller.last_bad_reply;
+  for (std::size_t j = 0; j < 6; ++j) {
+    EXPECT_NEAR(x.final_setpoint[j], kStart[j] + 0.05, 1e-5) << "A" << j + 1;
+  }
+}
+
+TEST(RsiRobot, TheHoldonTheModeForbidsIsRefusedByFileLineAndTag) {
+  Rig rig(rsi::CorrectionMode::kAbsolute);
+  rig.driver.mode = rsi::CorrectionMode::kRelative;  // the file has HOLDON=1
+  try {
+    rsi::RsiRobot robot(rig.driver);
+    FAIL() << "accepted";
+  } catch (const rsi::RsiError& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("test.xml:"), std::string::npos) << m;
+    EXPECT_NE(m.find("AK.A1"), std::string::npos) << m;
+    EXPECT_NE(m.find("HOLDON=1"), std::string::npos) << m;
+  }
+}
+
+TEST(RsiRobot, ALoopPeriodThatIsNotTheRobotsCycleIsAClearError) {
+  Rig rig;
+  rig.controller.cycle = std::chrono::milliseconds(12);
+  rsi::RsiRobot robot(rig.driver);
+  rsi::ControllerSim controller(rig.controller);
+  std::atomic<bool> stop{false};
+  std::thread t([&] { controller.run(stop, 20); });
+  try {
+    robot.start();
+    ADD_FAILURE() << "accepted a 12 ms robot with a 4 ms loop";
+  } catch (const rsi::RsiError& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("loop.period_s"), std::string::npos) << m;
+    EXPECT_NE(m.find("12 ms"), std::string::npos) << m;
+  }
+  stop = true;
+  t.join();
+}
+
+TEST(RsiRobot, EachBadRobotPacketIsCountedByItsName) {
+  Rig rig;
+  rig.controller.faults.garbage_at = 50;
+  rig.controller.faults.oversize_at = 60;
+  rig.controller.faults.duplicate_at = 70;
+  rig.controller.faults.reorder_at = 80;
+  rig.controller.faults.drop_from = 100;
+  rig.controller.faults.drop_count = 1;
+  const Exchange x = run_exchange(rig, 200, smooth_move(0.02, 100));
+  EXPECT_EQ(x.driver.malformed, 1u);
+  EXPECT_EQ(x.driver.oversize, 1u);
+  EXPECT_EQ(x.driver.duplicated, 1u);
+  EXPECT_EQ(x.driver.reordered, 1u);
+  // The held-back packet 80 and the dropped 100: IPOCs the loop skipped.
+  EXPECT_EQ(x.driver.lost, 2u);
+  EXPECT_EQ(x.driver.refused_setpoints, 0u);
+  EXPECT_NE(x.driver.last_scan_error.name(), "");
+  for (std::size_t j = 0; j < 6; ++j) {
+    EXPECT_NEAR(x.final_setpoint[j], kStart[j] + 0.02, 2e-6);
+  }
+}
+
+TEST(RsiRobot, PacketsFromAnotherSenderAreNeverAnswered) {
+  Rig rig;
+  rig.driver.connect_timeout = std::chrono::milliseconds(100);
+  rsi::RsiRobot robot(rig.driver);
+  const int fd = socket(AF_INET, SOCK_DGRAM, 0);
+  sockaddr_in from{};
+  from.sin_family = AF_INET;
+  inet_pton(AF_INET, "127.0.0.2", &from.sin_addr);  // loopback, not the controller's address
+  ASSERT_EQ(bind(fd, reinterpret_cast<sockaddr*>(&from), sizeof(from)), 0);
+  sockaddr_in to{};
+  to.sin_family = AF_INET;
+  to.sin_port = htons(rig.driver.ethernet.port);
+  inet_pton(AF_INET, "127.0.0.1", &to.sin_addr);
+  const std::string p =
+      "<Rob Type=\"KUKA\"><AIPos A1=\"0\" A2=\"0\" A3=\"0\" A4=\"0\" A5=\"0\" A6=\"0\"/>"
+      "<ASPos A1=\"0\" A2=\"0\" A3=\"0\" A4=\"0\" A5=\"0\" A6=\"0\"/><Delay D=\"0\"/>"
+      "<IPOC>100</IPOC></Rob>";
+  for (int i = 0; i < 3; ++i) {
+    sendto(fd, p.data(), p.size(), 0, reinterpret_cast<sockaddr*>(&to), sizeof(to));
+  }
+  EXPECT_THROW(robot.start(), rsi::RsiError);
+  EXPECT_EQ(robot.stats().foreign, 3u);
+  EXPECT_EQ(robot.stats().replies, 0u);
+  char buf[64];
+  EXPECT_LT(recv(fd, buf, sizeof(buf), MSG_DONTWAIT), 0);  // nothing came back
+  close(fd);
+}
+
+TEST(RsiRobot, ASetpointBeyondTheCorrectionLimitsOrNotFiniteIsNeverSent) {
+  for (const double bad : {std::numeric_limits<double>::quiet_NaN(), 0.1 /* rad: 5.7 deg */}) {
+    Rig rig;
+    const Exchange x = run_exchange(rig, 120, [&](std::int64_t k, JointSetpoint& sp) {
+      for (std::size_t j = 0; j < 6; ++j) {
+        sp.position[j] = kStart[j] + (k >= 50 && j == 2 ? bad : 0.0);
+      }
+      return true;
+    });
+    EXPECT_GT(x.driver.refused_setpoints, 0u) << bad;
+    EXPECT_NE(std::find(x.send_status.begin(), x.send_status.end(), DriverStatus::kFault),
+              x.send_status.end());
+    // The controller never saw it: its setpoint is still the start.
+    // (to the 4 decimals of a degree the controller reports its start setpoint with)
+    EXPECT_NEAR(x.final_setpoint[2], kStart[2], 2e-6) << bad;
+    EXPECT_EQ(x.controller.bad_replies, 0);
+  }
+}
+
+TEST(RsiRobot, RobotPacketsThatStopForGoodEndInAFaultAfterMaxMissing) {
+  Rig rig;
+  rig.controller.faults.drop_from = 60;
+  rig.controller.faults.drop_count = -1;
+  const Exchange x = run_exchange(rig, 200, smooth_move(0.0, 1));
+  EXPECT_TRUE(x.driver.stopped_by_missing);
+  EXPECT_GE(x.driver.max_consecutive_missing, rig.driver.max_missing);
+  EXPECT_NE(std::find(x.read_status.begin(), x.read_status.end(), DriverStatus::kFault),
+            x.read_status.end());
+}
+
+TEST(RsiRobot, TheControllersTimeoutStopsRsiAndTheDriverSeesIt) {
+  Rig rig;
+  rig.controller.timeout = 5;
+  rig.controller.timeout_rule = rsi::TimeoutRule::kConsecutive;
+  // The sensor stops answering from cycle 40 on (as a hung application would).
+  const Exchange x = run_exchange(rig, 400, [](std::int64_t k, JointSetpoint& sp) {
+    sp.position = kStart;
+    return k < 40;
+  });
+  EXPECT_TRUE(x.controller.stopped_by_timeout);
+  EXPECT_LT(x.controller.cycles, 400);
+  EXPECT_TRUE(x.driver.stopped_by_missing);
+  EXPECT_GE(x.driver.robot_delay, 4);  // the last Delay the controller reported
+}
+
+TEST(IpocClock, FindsOffsetAndDriftUnderDelayedPackets) {
+  rsi::IpocClock c;
+  std::mt19937_64 rng(5);
+  std::exponential_distribution<double> extra(1.0 / 30e3);  // ns: mean 30 us above the minimum
+  std::bernoulli_distribution spike(0.02);
+  const double drift = 150e-6;
+  const std::int64_t offset = 7'000'000'000;
+  for (std::int64_t n = 0; n < 2000; ++n) {
+    const std::int64_t ipoc = 1000 + 4 * n;
+    const double robot_ns = static_cast<double>(4 * n) * 1e6 * (1.0 + drift);
+    double delay = 50e3 + extra(rng) + (spike(rng) ? 3e6 : 0.0);  // some packets 3 ms late
+    c.add_rt(ipoc, std::chrono::nanoseconds(offset + static_cast<std::int64_t>(robot_ns + delay)));
+  }
+  ASSERT_TRUE(c.drift_known());
+  EXPECT_NEAR(c.drift_ppm(), 150.0, 5.0);
+  const std::int64_t last = 1000 + 4 * 1999;
+  const double truth = static_cast<double>(offset) + 4.0 * 1999 * 1e6 * (1.0 + drift) + 50e3;
+  EXPECT_NEAR(static_cast<double>(c.to_monotonic(last).count()), truth, 20e3);
+  EXPECT_GT(c.jitter_max().count(), 2'000'000);  // the late packets show as jitter
+}

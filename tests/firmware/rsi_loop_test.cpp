@@ -1,0 +1,225 @@
+// `linetrack run --realtime` with robot.interface: rsi, closed against linetrack-robotsim on
+// 127.0.0.1 (two processes, as on a cell): the loop clocked by the robot, and each fault the
+// simulator injects with the reaction the driver defines. Assertions are on counts and ends,
+// never on timing; load-dependent figures (late replies, missing cycles) are printed.
+#include <arpa/inet.h>
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <nlohmann/json.hpp>
+#include <regex>
+#include <sstream>
+#include <thread>
+
+namespace {
+
+std::uint16_t free_udp_port() {
+  const int fd = socket(AF_INET, SOCK_DGRAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof(a));
+  socklen_t n = sizeof(a);
+  getsockname(fd, reinterpret_cast<sockaddr*>(&a), &n);
+  close(fd);
+  return ntohs(a.sin_port);
+}
+
+std::string slurp(const std::string& f) {
+  std::stringstream s;
+  s << std::ifstream(f).rdbuf();
+  return s.str();
+}
+
+pid_t spawn(const std::string& bin, const std::vector<std::string>& args, const std::string& out,
+            const std::string& err) {
+  const pid_t pid = ::fork();
+  if (pid == 0) {
+    (void)std::freopen(out.c_str(), "w", stdout);
+    (void)std::freopen(err.c_str(), "w", stderr);
+    std::vector<std::string> copy = args;
+    std::string b = bin;
+    std::vector<char*> argv{b.data()};
+    for (std::string& a : copy) {
+      argv.push_back(a.data());
+    }
+    argv.push_back(nullptr);
+    ::execv(b.c_str(), argv.data());
+    std::_Exit(127);
+  }
+  return pid;
+}
+
+int wait_bounded(pid_t pid, int seconds) {
+  int status = 0;
+  for (int i = 0; i < seconds * 10; ++i) {
+    if (::waitpid(pid, &status, WNOHANG) == pid) {
+      return status;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  ::kill(pid, SIGKILL);
+  ::waitpid(pid, &status, 0);
+  return status;
+}
+
+struct Pair {
+  int linetrack_exit = -1;
+  nlohmann::json summary;
+  std::string linetrack_err;
+  std::string robotsim;  ///< its report line
+};
+
+/// The robot simulator with @p sim_args, then linetrack on the same configuration and a fresh
+/// port; the simulator ends by the stop flag of linetrack's last replies (or SIGINT after).
+Pair run_pair(const std::vector<std::string>& sim_args, const std::vector<std::string>& sets,
+              double duration_s = 2.0) {
+  const std::string src = LINETRACK_SOURCE_DIR;
+  const auto dir = std::filesystem::temp_directory_path() /
+                   ("lt-rsi-" + std::to_string(::getpid()) + "-" +
+                    std::to_string(std::chrono::steady_clock::now().time_since_epoch().count()));
+  std::filesystem::create_directories(dir);
+  // The shipped ethernet file on a port of its own (tests may run in parallel).
+  std::string xml = slurp(src + "/config/rsi/linetrack_axis_corrections.xml");
+  xml = std::regex_replace(xml, std::regex("<PORT>[0-9]+</PORT>"),
+                           "<PORT>" + std::to_string(free_udp_port()) + "</PORT>");
+  const std::string xml_file = (dir / "ethernet.xml").string();
+  std::ofstream(xml_file) << xml;
+  std::vector<std::string> common = {"-c", src + "/config/sim-fast.yaml", "--set",
+                                     "robot.rsi.config_file=" + xml_file};
+  for (const std::string& s : sets) {
+    common.push_back("--set");
+    common.push_back(s);
+  }
+  std::vector<std::string> sim = common;
+  // A controller keeps its cycle: SCHED_FIFO below the loop's 80, so that the machine's load
+  // delays neither its packets nor its check (refused without privileges: a warning).
+  sim.insert(sim.end(), {"--priority", "70"});
+  sim.insert(sim.end(), sim_args.begin(), sim_args.end());
+  const pid_t robot =
+      spawn(LINETRACK_ROBOTSIM, sim, (dir / "sim.out").string(), (dir / "sim.err").string());
+  std::vector<std::string> run = {
+      "run",   "--realtime",         "--json", "--duration", std::to_string(duration_s),
+      "--set", "robot.interface=rsi"};
+  run.insert(run.end(), common.begin(), common.end());
+  const pid_t lt =
+      spawn(LINETRACK_BINARY, run, (dir / "lt.out").string(), (dir / "lt.err").string());
+  Pair p;
+  const int status = wait_bounded(lt, 60);
+  p.linetrack_exit = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  // Normally the simulator ended with linetrack's stop flag; if not (RSI already off), ask it.
+  std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  ::kill(robot, SIGINT);
+  (void)wait_bounded(robot, 10);
+  const std::string out = slurp((dir / "lt.out").string());
+  p.linetrack_err = slurp((dir / "lt.err").string());
+  p.summary = nlohmann::json::parse(out, nullptr, false);
+  const std::string sim_err = slurp((dir / "sim.err").string());
+  const auto at = sim_err.rfind("linetrack-robotsim: ");
+  p.robotsim = at == std::string::npos ? sim_err : sim_err.substr(at);
+  std::filesystem::remove_all(dir);
+  std::cout << "robotsim: " << p.robotsim << "\n";
+  if (p.summary.is_object() && p.summary.contains("rsi")) {
+    std::cout << "rsi: " << p.summary["rsi"].dump()
+              << "\ntiming: " << p.summary["timing"]["robot_clock"].dump() << "\n";
+  }
+  return p;
+}
+
+std::int64_t sim_count(const std::string& report, const std::string& what) {
+  const std::regex re("([0-9]+) " + what);
+  std::smatch m;
+  return std::regex_search(report, m, re) ? std::stoll(m[1]) : -1;
+}
+
+void expect_safe_end(const Pair& p) {
+  ASSERT_TRUE(p.summary.is_object()) << p.linetrack_err;
+  EXPECT_TRUE(p.summary["end"]["at_rest"].get<bool>()) << p.summary["end"].dump();
+  EXPECT_LT(p.summary["end"]["last_command_speed_rad_s"].get<double>(), 1e-6);
+  // The loop's own setpoints as the robot took them: never a limit broken.
+  EXPECT_EQ(sim_count(p.robotsim, "setpoint limit violations"), 0) << p.robotsim;
+  const auto& r = p.summary["robot"];
+  EXPECT_EQ(r["velocity_limit_violations"].get<int>() +
+                r["acceleration_limit_violations"].get<int>() +
+                r["position_limit_violations"].get<int>(),
+            0)
+      << r.dump();
+  EXPECT_EQ(p.summary["rsi"]["refused_setpoints"].get<int>(), 0);
+}
+
+}  // namespace
+
+TEST(RsiLoop, TheLoopClockedByTheRobotFollowsTheLine) {
+  const Pair p = run_pair({}, {}, 3.0);
+  ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err;
+  expect_safe_end(p);
+  EXPECT_EQ(p.summary["end"]["reason"], "completed");
+  // Truth exists (the simulated cell renders from what the robot reports): the line followed.
+  EXPECT_LT(p.summary["mean_path_error_mm"].get<double>(), 1.0);
+  EXPECT_GT(p.summary["rsi"]["replies"].get<int>(), 500);
+  EXPECT_EQ(p.summary["rsi"]["malformed"].get<int>() + p.summary["rsi"]["foreign"].get<int>(), 0);
+  EXPECT_NE(p.robotsim.find("stopped by the sensor's stop flag"), std::string::npos) << p.robotsim;
+}
+
+TEST(RsiLoop, ARobotPacketDroppedOnceIsCountedAndTheRunGoesOn) {
+  const Pair p = run_pair({"--drop", "400", "1"}, {});
+  ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err;
+  expect_safe_end(p);
+  EXPECT_GE(p.summary["rsi"]["lost"].get<int>() + p.summary["rsi"]["missing"].get<int>(), 1);
+}
+
+TEST(RsiLoop, TenRobotPacketsDroppedInARowStopTheLoopWithoutAJumpWhenTheyResume) {
+  const Pair p = run_pair({"--drop", "400", "10"}, {"robot.rsi.max_missing=10"});
+  EXPECT_EQ(p.linetrack_exit, 1) << p.linetrack_err;
+  expect_safe_end(p);
+  EXPECT_EQ(p.summary["end"]["reason"], "robot_fault");
+  EXPECT_TRUE(p.summary["rsi"]["stopped_by_missing"].get<bool>());
+  // The packets came back: answered with the last correction held and the stop flag.
+  EXPECT_NE(p.robotsim.find("stopped by the sensor's stop flag"), std::string::npos) << p.robotsim;
+}
+
+TEST(RsiLoop, RobotPacketsThatStopForGoodEndInAControlledStop) {
+  const Pair p = run_pair({"--drop", "400", "-1"}, {});
+  EXPECT_EQ(p.linetrack_exit, 1) << p.linetrack_err;
+  expect_safe_end(p);
+  EXPECT_EQ(p.summary["end"]["reason"], "robot_fault");
+  EXPECT_NE(p.summary["rsi"]["fault_text"].get<std::string>().find("max_missing"),
+            std::string::npos);
+}
+
+TEST(RsiLoop, ARobotPacketDelayedByMoreThanACycleIsAnsweredLateAndTheRunGoesOn) {
+  const Pair p = run_pair({"--delay", "400", "6"}, {});
+  ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err;
+  expect_safe_end(p);
+  EXPECT_GE(p.summary["rsi"]["late_packets"].get<int>(), 1);
+  EXPECT_EQ(p.summary["rsi"]["lost"].get<int>(), 0);  // delayed, not lost
+}
+
+TEST(RsiLoop, DuplicatedAndGarbledRobotPacketsAreCountedByName) {
+  const Pair p = run_pair(
+      {"--duplicate", "300", "--garbage", "350", "--oversize", "360", "--reorder", "380"}, {});
+  ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err;
+  expect_safe_end(p);
+  EXPECT_EQ(p.summary["rsi"]["duplicated"].get<int>(), 1);
+  EXPECT_EQ(p.summary["rsi"]["malformed"].get<int>(), 1);
+  EXPECT_EQ(p.summary["rsi"]["oversize"].get<int>(), 1);
+  EXPECT_EQ(p.summary["rsi"]["reordered"].get<int>(), 1);
+}
+
+TEST(RsiLoop, TheControllersOwnTimeoutIsDetectedAndReported) {
+  // Every reply late for this controller (a 10 us window): its Timeout of 20 stops RSI.
+  const Pair p = run_pair({"--reply-window", "0.01", "--timeout", "20"}, {});
+  EXPECT_EQ(p.linetrack_exit, 1) << p.linetrack_err;
+  expect_safe_end(p);
+  EXPECT_NE(p.robotsim.find("stopped by its Timeout"), std::string::npos) << p.robotsim;
+  EXPECT_EQ(p.summary["end"]["reason"], "robot_fault");
+  EXPECT_GE(p.summary["rsi"]["robot_delay"].get<int>(), 19);  // the Delay it reported
+}
