@@ -300,6 +300,10 @@ int main(int argc, char** argv) {
         master = std::make_unique<co::Cia402Master>(*can_bus, can_clock, config.canopen.master);
         master->start();
       }
+      if (realtime && !run_options.csv_file.empty()) {
+        // Refused before any robot interface starts (nothing half-started).
+        throw ConfigError("--csv: not available with --realtime (the loop does no file I/O)");
+      }
       std::unique_ptr<linetrack::drivers::rsi::RsiRobot> rsi_robot;
       if (config.robot_interface == RobotInterfaceKind::kRsi) {
         if (!realtime) {
