@@ -5,8 +5,9 @@
      from it, so the two sides cannot disagree about a tag.
      HOLDON="1" on AK: a late reply keeps the last correction. With RSI_ON(#ABSOLUTE) that holds
      the arm where the last correction put it (HOLDON="0" would reset the correction to zero and
-     throw the arm back towards the pose at RSI_ON); with RSI_ON(#RELATIVE) it repeats the last
-     increment, which linetrack accounts for (docs/rsi.md). -->
+     throw the arm back towards the pose at RSI_ON). For RSI_ON(#RELATIVE) use
+     linetrack_axis_corrections_relative.xml (HOLDON="0": HOLDON="1" would repeat the last
+     increment after a late reply and keep the arm moving; linetrack refuses it, docs/rsi.md). -->
 <ROOT>
   <CONFIG>
     <IP_NUMBER>192.168.1.50</IP_NUMBER>

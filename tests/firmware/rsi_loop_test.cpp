@@ -81,14 +81,15 @@ struct Pair {
 /// The robot simulator with @p sim_args, then linetrack on the same configuration and a fresh
 /// port; the simulator ends by the stop flag of linetrack's last replies (or SIGINT after).
 Pair run_pair(const std::vector<std::string>& sim_args, const std::vector<std::string>& sets,
-              double duration_s = 2.0) {
+              double duration_s = 2.0,
+              const std::string& ethernet_file = "linetrack_axis_corrections.xml") {
   const std::string src = LINETRACK_SOURCE_DIR;
   const auto dir = std::filesystem::temp_directory_path() /
                    ("lt-rsi-" + std::to_string(::getpid()) + "-" +
                     std::to_string(std::chrono::steady_clock::now().time_since_epoch().count()));
   std::filesystem::create_directories(dir);
   // The shipped ethernet file on a port of its own (tests may run in parallel).
-  std::string xml = slurp(src + "/config/rsi/linetrack_axis_corrections.xml");
+  std::string xml = slurp(src + "/config/rsi/" + ethernet_file);
   xml = std::regex_replace(xml, std::regex("<PORT>[0-9]+</PORT>"),
                            "<PORT>" + std::to_string(free_udp_port()) + "</PORT>");
   const std::string xml_file = (dir / "ethernet.xml").string();
@@ -222,4 +223,14 @@ TEST(RsiLoop, TheControllersOwnTimeoutIsDetectedAndReported) {
   EXPECT_NE(p.robotsim.find("stopped by its Timeout"), std::string::npos) << p.robotsim;
   EXPECT_EQ(p.summary["end"]["reason"], "robot_fault");
   EXPECT_GE(p.summary["rsi"]["robot_delay"].get<int>(), 19);  // the Delay it reported
+}
+
+TEST(RsiLoop, RelativeCorrectionsFollowTheLineToo) {
+  const Pair p =
+      run_pair({}, {"robot.rsi.mode=relative"}, 3.0, "linetrack_axis_corrections_relative.xml");
+  ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err;
+  expect_safe_end(p);
+  EXPECT_EQ(p.summary["rsi"]["mode"], "relative");
+  EXPECT_EQ(p.summary["end"]["reason"], "completed");
+  EXPECT_LT(p.summary["mean_path_error_mm"].get<double>(), 1.0);
 }

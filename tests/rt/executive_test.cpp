@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <functional>
 #include <random>
 #include <vector>
 
@@ -236,4 +237,59 @@ TEST(TimingHistogram, Percentiles) {
 }
 
 }  // namespace
+/// The robot as the clock master: scripted wakes on the virtual clock.
+class ScriptedSource final : public drivers::CycleSource {
+ public:
+  ScriptedSource(VirtualClock& clock, std::vector<drivers::CycleWake> wakes)
+      : clock_(clock), wakes_(std::move(wakes)) {}
+  drivers::CycleWake wait_cycle_rt() noexcept override {
+    const drivers::CycleWake w = wakes_.at(std::min(next_++, wakes_.size() - 1));
+    clock_.sleep_until_rt(w.start);  // the packet arrives at its start
+    return w;
+  }
+
+ private:
+  VirtualClock& clock_;
+  std::vector<drivers::CycleWake> wakes_;
+  std::size_t next_ = 0;
+};
+
+TEST(Executive, ClockedByTheRobotTheTickIsTheRobotsAndAJumpCountsAsSkippedSlots) {
+  VirtualClock clock(nanoseconds(1'000'000'000));
+  ExecutiveConfig cfg;
+  cfg.period = microseconds(4000);
+  Executive ex(cfg, clock);
+  const nanoseconds t0(2'000'000'000);
+  auto at = [&](std::int64_t k) { return t0 + k * cfg.period; };
+  // The robot's cycles 100.. (its own numbering); 104 never came (103 -> 105); 107 ran without
+  // the packet (not arrived); 109 made the body compute for 1.5 periods (an overrun).
+  ScriptedSource source(clock, {{100, at(100), true},
+                                {101, at(101), true},
+                                {102, at(102), true},
+                                {103, at(103), true},
+                                {105, at(105), true},
+                                {106, at(106), true},
+                                {107, at(107), false},
+                                {108, at(108), true},
+                                {109, at(109), true},
+                                {110, at(110), true}});
+  ex.set_cycle_source(&source);
+  ScriptedBody body(clock, 10);
+  body.compute = [&](std::int64_t tick) {
+    return tick == 9 ? microseconds(6000) : microseconds(100);
+  };
+  EXPECT_EQ(ex.run(body, nullptr, nullptr), ExecutiveResult::kStopped);
+  EXPECT_EQ(body.ticks, (std::vector<std::int64_t>{0, 1, 2, 3, 5, 6, 7, 8, 9, 10}));
+  EXPECT_EQ(ex.start(), at(100));  // slot 0 is the robot's first cycle
+  EXPECT_EQ(ex.stats().skipped_slots, 1u);
+  EXPECT_EQ(ex.source_misses(), 1u);
+  EXPECT_EQ(ex.stats().overruns, 1u);
+  // Every cycle woke when its packet came, not on a grid of the executive's own.
+  for (std::size_t i = 0; i < body.ticks.size(); ++i) {
+    if (body.ticks[i] != 10) {
+      EXPECT_EQ(body.wakes[i], at(100 + body.ticks[i])) << i;
+    }
+  }
+}
+
 }  // namespace linetrack::rt
