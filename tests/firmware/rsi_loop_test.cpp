@@ -9,13 +9,13 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <cctype>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <nlohmann/json.hpp>
-#include <regex>
 #include <sstream>
 #include <thread>
 
@@ -90,8 +90,12 @@ Pair run_pair(const std::vector<std::string>& sim_args, const std::vector<std::s
   std::filesystem::create_directories(dir);
   // The shipped ethernet file on a port of its own (tests may run in parallel).
   std::string xml = slurp(src + "/config/rsi/" + ethernet_file);
-  xml = std::regex_replace(xml, std::regex("<PORT>[0-9]+</PORT>"),
-                           "<PORT>" + std::to_string(free_udp_port()) + "</PORT>");
+  {
+    // (no std::regex: GCC 12 warns falsely inside it under the ASan build's -Werror)
+    const auto a = xml.find("<PORT>");
+    const auto b = xml.find("</PORT>");
+    xml = xml.substr(0, a) + "<PORT>" + std::to_string(free_udp_port()) + xml.substr(b);
+  }
   const std::string xml_file = (dir / "ethernet.xml").string();
   std::ofstream(xml_file) << xml;
   std::vector<std::string> common = {"-c", src + "/config/sim-fast.yaml", "--set",
@@ -135,10 +139,17 @@ Pair run_pair(const std::vector<std::string>& sim_args, const std::vector<std::s
   return p;
 }
 
+/// The number in front of @p what in the simulator's report line (-1: not there).
 std::int64_t sim_count(const std::string& report, const std::string& what) {
-  const std::regex re("([0-9]+) " + what);
-  std::smatch m;
-  return std::regex_search(report, m, re) ? std::stoll(m[1]) : -1;
+  const auto at = report.find(" " + what);
+  if (at == std::string::npos) {
+    return -1;
+  }
+  auto begin = at;
+  while (begin > 0 && std::isdigit(static_cast<unsigned char>(report[begin - 1])) != 0) {
+    --begin;
+  }
+  return begin == at ? -1 : std::stoll(report.substr(begin, at - begin));
 }
 
 void expect_safe_end(const Pair& p) {
