@@ -1,8 +1,6 @@
 // linetrack-drivesim: six CiA 402 drives on a SocketCAN interface, the peer of
 // `linetrack run` with robot.interface: canopen (tests, the emulated target, a desk without a
 // robot). The arm's dynamics and start pose come from the same configuration file.
-#include <sched.h>
-
 #include <CLI/CLI.hpp>
 #include <atomic>
 #include <csignal>
@@ -12,6 +10,7 @@
 #include "linetrack/drivers/can/socketcan_bus.hpp"
 #include "linetrack/drivers/canopen/drive_sim.hpp"
 #include "linetrack/firmware/app_config.hpp"
+#include "peer_process.hpp"
 
 namespace {
 std::atomic<bool> g_stop{false};
@@ -113,18 +112,8 @@ int main(int argc, char** argv) {
       const auto v = parse_list(e);
       sim.faults(joint_of(v.at(0))).heartbeat_off_from_sync = v.at(1);
     }
-    struct sigaction sa {};
-    sa.sa_handler = on_signal;
-    sigemptyset(&sa.sa_mask);
-    sigaction(SIGINT, &sa, nullptr);
-    sigaction(SIGTERM, &sa, nullptr);
-    if (priority > 0) {
-      sched_param sp{};
-      sp.sched_priority = priority;
-      if (sched_setscheduler(0, SCHED_FIFO, &sp) != 0) {
-        std::cerr << "linetrack-drivesim: warning: SCHED_FIFO " << priority << " refused\n";
-      }
-    }
+    install_stop_handler(on_signal);
+    set_fifo_priority(priority, "linetrack-drivesim");
     const linetrack::drivers::can::MonotonicClock clock;
     std::cerr << "linetrack-drivesim: six drives on "
               << (interface.empty() ? c.canopen.interface : interface) << "\n";

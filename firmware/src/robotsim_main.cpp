@@ -2,8 +2,6 @@
 // robot.interface: rsi (tests, a desk without a robot). The arm's dynamics, start pose, limits,
 // the ethernet file and the correction mode come from the same configuration file. Loopback
 // only.
-#include <sched.h>
-
 #include <CLI/CLI.hpp>
 #include <atomic>
 #include <csignal>
@@ -11,6 +9,7 @@
 
 #include "linetrack/drivers/rsi/controller_sim.hpp"
 #include "linetrack/firmware/app_config.hpp"
+#include "peer_process.hpp"
 
 namespace {
 std::atomic<bool> g_stop{false};
@@ -97,18 +96,8 @@ int main(int argc, char** argv) {
     f.reply_window = std::chrono::nanoseconds(static_cast<std::int64_t>(reply_window_ms * 1e6));
     sc.faults = f;
     rsi::ControllerSim sim(sc);
-    struct sigaction sa {};
-    sa.sa_handler = on_signal;
-    sigemptyset(&sa.sa_mask);
-    sigaction(SIGINT, &sa, nullptr);
-    sigaction(SIGTERM, &sa, nullptr);
-    if (priority > 0) {
-      sched_param sp{};
-      sp.sched_priority = priority;
-      if (sched_setscheduler(0, SCHED_FIFO, &sp) != 0) {
-        std::cerr << "linetrack-robotsim: warning: SCHED_FIFO " << priority << " refused\n";
-      }
-    }
+    install_stop_handler(on_signal);
+    set_fifo_priority(priority, "linetrack-robotsim");
     std::cerr << "linetrack-robotsim: RSI " << rsi::to_string(sc.mode)
               << " to 127.0.0.1:" << sc.ethernet.port << ", " << sc.cycle.count() / 1'000'000
               << " ms cycle\n";

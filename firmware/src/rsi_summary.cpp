@@ -34,8 +34,8 @@ RsiSummary make_rsi_summary(const drivers::rsi::RsiRobot& robot, std::uint64_t c
 void print_rsi_text(std::ostream& os, const RsiSummary& r) {
   const drivers::rsi::RsiStats& k = r.stats;
   os << "  RSI               " << r.mode << " corrections: " << k.packets << " robot packets, "
-     << k.replies << " replies (" << k.late_replies << " late), 0 replies to a stale IPOC by "
-     << "construction (" << k.stale << " stale packets not answered)\n"
+     << k.replies << " replies (" << k.late_replies << " late), " << k.stale
+     << " stale packets not answered (a newer one was in hand)\n"
      << "    robot packets   missing " << k.missing << " (most in a row "
      << k.max_consecutive_missing << "), lost " << k.lost << ", late " << k.late_packets
      << ", duplicated " << k.duplicated << ", reordered " << k.reordered << ", malformed "
@@ -67,7 +67,6 @@ nlohmann::json rsi_json(const RsiSummary& r) {
           {"packets", k.packets},
           {"replies", k.replies},
           {"late_replies", k.late_replies},
-          {"stale_replies", 0},
           {"stale_packets", k.stale},
           {"missing", k.missing},
           {"max_consecutive_missing", k.max_consecutive_missing},

@@ -15,6 +15,7 @@
 #include <random>
 #include <thread>
 
+#include "../udp_port.hpp"
 #include "linetrack/drivers/rsi/controller_sim.hpp"
 #include "linetrack/drivers/rsi/ipoc_clock.hpp"
 
@@ -24,18 +25,6 @@ using linetrack::drivers::JointSample;
 using linetrack::drivers::JointSetpoint;
 
 namespace {
-
-std::uint16_t free_udp_port() {
-  const int fd = socket(AF_INET, SOCK_DGRAM, 0);
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof(a));
-  socklen_t n = sizeof(a);
-  getsockname(fd, reinterpret_cast<sockaddr*>(&a), &n);
-  close(fd);
-  return ntohs(a.sin_port);
-}
 
 std::string ethernet_xml(std::uint16_t port, bool holdon) {
   const std::string h = holdon ? "1" : "0";

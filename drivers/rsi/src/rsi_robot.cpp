@@ -303,7 +303,6 @@ CycleWake RsiRobot::wait_cycle_rt() noexcept {
   if (keeper_running_) {
     take_over_rt();
   }
-  clocked_ = true;
   if (have_current_) {
     ++stats_.unanswered;
     have_current_ = false;
@@ -590,7 +589,6 @@ void RsiRobot::start() {
   }
   last_tick_ = (last_ipoc_ - ipoc0_) / period_ms_;
   stats_.lost = 0;
-  started_ = true;
   setup_axes_deg_ = current_.actual_axes_deg;
   setup_stamp_ = clock_.to_monotonic(current_.ipoc);
   setup_have_ = true;

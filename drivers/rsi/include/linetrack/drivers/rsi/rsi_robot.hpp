@@ -183,8 +183,6 @@ class RsiRobot final : public RobotInterface, public CycleSource {
   std::chrono::nanoseconds current_stamp_{0};
   bool have_current_ = false;  // current_ is this cycle's packet, not yet answered
   bool joints_fresh_ = false;  // current_ not yet read by read_joints_rt
-  bool clocked_ = false;       // wait_cycle_rt() is in use (the loop's clock)
-  bool started_ = false;
   bool finished_ = false;
   std::int64_t ipoc0_ = 0;
   std::int64_t last_ipoc_ = 0;
