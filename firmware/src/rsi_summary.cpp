@@ -37,7 +37,8 @@ void print_rsi_text(std::ostream& os, const RsiSummary& r) {
      << k.replies << " replies (" << k.late_replies << " late), " << k.stale
      << " stale packets not answered (a newer one was in hand)\n"
      << "    robot packets   missing " << k.missing << " (most in a row "
-     << k.max_consecutive_missing << "), lost " << k.lost << ", late " << k.late_packets
+     << k.max_consecutive_missing << "), lost " << k.lost << ", late " << k.late_packets << " ("
+     << k.late_extrapolated << " answered by continuing the controller's setpoint)"
      << ", duplicated " << k.duplicated << ", reordered " << k.reordered << ", malformed "
      << k.malformed << ", oversize " << k.oversize << ", foreign " << k.foreign
      << ", irregular IPOC " << k.irregular_ipoc << "\n"
@@ -72,6 +73,7 @@ nlohmann::json rsi_json(const RsiSummary& r) {
           {"max_consecutive_missing", k.max_consecutive_missing},
           {"lost", k.lost},
           {"late_packets", k.late_packets},
+          {"late_extrapolated", k.late_extrapolated},
           {"duplicated", k.duplicated},
           {"reordered", k.reordered},
           {"malformed", k.malformed},

@@ -10,9 +10,12 @@
 
 #include <cmath>
 #include <functional>
+#include <iomanip>
 #include <iostream>
+#include <map>
 #include <numbers>
 #include <random>
+#include <sstream>
 #include <thread>
 
 #include "../udp_port.hpp"
@@ -286,6 +289,204 @@ TEST(RsiRobot, TheControllersTimeoutStopsRsiAndTheDriverSeesIt) {
   EXPECT_LT(x.controller.cycles, 400);
   EXPECT_TRUE(x.driver.stopped_by_missing);
   EXPECT_GE(x.driver.robot_delay, 4);  // the last Delay the controller reported
+}
+
+namespace {
+
+/// A controller scripted packet by packet from the test's own thread (no timing of its own):
+/// the order in which packets reach the driver is the test's, so each case of a late robot
+/// packet happens every time, whatever the machine's load.
+struct ScriptedController {
+  int fd = -1;
+  sockaddr_in to{};
+  std::array<double, 6> setpoint_deg{};  ///< what it reports as ASPos (and AIPos)
+  std::array<double, 6> start_deg{};
+
+  explicit ScriptedController(std::uint16_t port) {
+    fd = socket(AF_INET, SOCK_DGRAM, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    inet_pton(AF_INET, "127.0.0.1", &a.sin_addr);
+    bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof(a));
+    to.sin_family = AF_INET;
+    to.sin_port = htons(port);
+    inet_pton(AF_INET, "127.0.0.1", &to.sin_addr);
+    for (std::size_t j = 0; j < 6; ++j) {
+      start_deg[j] = std::round(kStart[j] * 180.0 / std::numbers::pi * 1e4) * 1e-4;
+    }
+    setpoint_deg = start_deg;
+  }
+  ~ScriptedController() { close(fd); }
+  ScriptedController(const ScriptedController&) = delete;
+  ScriptedController& operator=(const ScriptedController&) = delete;
+
+  void send_packet(std::int64_t n) const {
+    std::ostringstream p;
+    p << std::fixed << std::setprecision(4) << "<Rob Type=\"KUKA\">";
+    for (const char* name : {"AIPos", "ASPos"}) {
+      p << "<" << name;
+      for (std::size_t j = 0; j < 6; ++j) {
+        p << " A" << j + 1 << "=\"" << setpoint_deg[j] << "\"";
+      }
+      p << "/>";
+    }
+    p << "<Delay D=\"0\"/><IPOC>" << 1000 + 4 * n << "</IPOC></Rob>";
+    const std::string s = p.str();
+    sendto(fd, s.data(), s.size(), 0, reinterpret_cast<const sockaddr*>(&to), sizeof(to));
+  }
+
+  /// Every reply queued now: IPOC -> corrections (deg).
+  std::map<std::int64_t, std::array<double, 6>> replies() const {
+    std::map<std::int64_t, std::array<double, 6>> out;
+    std::array<char, 2048> buf{};
+    while (true) {
+      const ssize_t k = recv(fd, buf.data(), buf.size() - 1, MSG_DONTWAIT);
+      if (k <= 0) {
+        return out;
+      }
+      const std::string r(buf.data(), static_cast<std::size_t>(k));
+      const auto ipoc_at = r.find("<IPOC>");
+      const auto ak = r.find("<AK");
+      if (ipoc_at == std::string::npos || ak == std::string::npos) {
+        continue;
+      }
+      std::array<double, 6> c{};
+      for (std::size_t j = 0; j < 6; ++j) {
+        // (no "A" + std::to_string(): GCC 12's false -Wrestrict inside it under -Werror)
+        const std::array<char, 5> key{'A', static_cast<char>('1' + j), '=', '"', '\0'};
+        const auto at = r.find(key.data(), ak);
+        c[j] = std::strtod(r.c_str() + at + 4, nullptr);
+      }
+      out[(std::strtoll(r.c_str() + ipoc_at + 6, nullptr, 10) - 1000) / 4] = c;
+    }
+  }
+  /// Takes the reply to packet @p n if there is one (absolute corrections).
+  void take(const std::map<std::int64_t, std::array<double, 6>>& r, std::int64_t n) {
+    const auto it = r.find(n);
+    if (it != r.end()) {
+      for (std::size_t j = 0; j < 6; ++j) {
+        setpoint_deg[j] = start_deg[j] + it->second[j];
+      }
+    }
+  }
+};
+
+double plan_deg(std::size_t j, std::int64_t n) {
+  return std::round(kStart[j] * 180.0 / std::numbers::pi * 1e4) * 1e-4 +
+         0.01 * static_cast<double>(std::max<std::int64_t>(n - 4, 0));
+}
+
+JointSetpoint plan(std::int64_t n) {
+  JointSetpoint sp;
+  for (std::size_t j = 0; j < 6; ++j) {
+    sp.position[j] = plan_deg(j, n) * std::numbers::pi / 180.0;
+  }
+  return sp;
+}
+
+}  // namespace
+
+TEST(RsiRobot, ALatePacketIsAnsweredWithAContinuationOfWhereTheControllerIsNeverWithAJump) {
+  Rig rig;
+  rsi::RsiRobot robot(rig.driver);
+  ScriptedController ctrl(rig.driver.ethernet.port);
+  for (std::int64_t n = 0; n < 3; ++n) {
+    ctrl.send_packet(n);
+  }
+  robot.start();
+  (void)ctrl.replies();
+  JointSample s;
+  // The first wait takes the socket over; nothing is queued: a cycle without a packet.
+  EXPECT_FALSE(robot.wait_cycle_rt().arrived);
+  (void)robot.read_joints_rt(s);
+  (void)robot.send_setpoint_rt(plan(3));
+  auto normal = [&](std::int64_t n) {
+    ctrl.send_packet(n);
+    const linetrack::drivers::CycleWake w = robot.wait_cycle_rt();
+    EXPECT_TRUE(w.arrived) << n;
+    EXPECT_EQ(robot.read_joints_rt(s), DriverStatus::kOk) << n;
+    EXPECT_EQ(robot.send_setpoint_rt(plan(n)), DriverStatus::kOk) << n;
+    ctrl.take(ctrl.replies(), n);
+  };
+  auto without_packet = [&](std::int64_t n) {
+    EXPECT_FALSE(robot.wait_cycle_rt().arrived) << n;
+    EXPECT_EQ(robot.read_joints_rt(s), DriverStatus::kNoData) << n;
+    EXPECT_EQ(robot.send_setpoint_rt(plan(n)), DriverStatus::kNoData) << n;  // kept: pending
+  };
+  for (std::int64_t n = 4; n < 10; ++n) {
+    normal(n);
+  }
+  const std::uint64_t holds0 = robot.stats().controller_holds;
+
+  // 1) Packet 10 late, the controller had taken the reply to 9: answered with what cycle 10
+  //    computed (the loop's own continuation). Then packet 11 late too and the controller, which
+  //    got that reply too late, held: packet 12 comes in time and shows it.
+  without_packet(10);
+  ctrl.send_packet(10);
+  without_packet(11);  // the wait answers packet 10, then times out
+  auto r = ctrl.replies();
+  ASSERT_EQ(r.count(10), 1u);
+  for (std::size_t j = 0; j < 6; ++j) {
+    EXPECT_NEAR(r[10][j], plan_deg(j, 10) - ctrl.start_deg[j], 1e-5) << "A" << j + 1;
+  }
+  ctrl.take(r, 10);  // in its window: taken
+  ctrl.send_packet(11);
+  // held at 11 (the reply will come too late): packet 12 reports plan 10 still
+  ctrl.send_packet(12);
+  EXPECT_TRUE(robot.wait_cycle_rt().arrived);
+  r = ctrl.replies();  // the reply to 11 (late): the pending one, it continues plan 10
+  if (r.count(11) == 1) {
+    EXPECT_NEAR(r[11][0], plan_deg(0, 11) - ctrl.start_deg[0], 1e-5);
+  }
+  ASSERT_EQ(robot.read_joints_rt(s), DriverStatus::kOk);
+  EXPECT_TRUE(s.drives_moved_on);  // not where the loop commanded last: it held
+  EXPECT_EQ(robot.stats().controller_holds, holds0 + 1);
+  for (std::size_t j = 0; j < 6; ++j) {
+    EXPECT_NEAR(s.demand_position[j] * 180.0 / std::numbers::pi, plan_deg(j, 10), 1e-4);
+    EXPECT_NEAR(s.demand_velocity[j], 0.0, 1e-9) << "A" << j + 1;  // it stood still
+  }
+  // A loop would now continue from (plan 10, at rest); the script holds there, then goes on.
+  JointSetpoint here;
+  for (std::size_t j = 0; j < 6; ++j) {
+    here.position[j] = plan_deg(j, 10) * std::numbers::pi / 180.0;
+  }
+  EXPECT_EQ(robot.send_setpoint_rt(here), DriverStatus::kOk);
+  ctrl.take(ctrl.replies(), 12);
+  for (std::int64_t n = 13; n < 20; ++n) {
+    normal(n);
+  }
+
+  // 2) Packets 20 and 21 both late (a robot packet delayed by more than a cycle): the controller
+  //    held at 20 and 21. The reply to 21 must not be what cycle 21 computed (two cycles ahead of
+  //    where the controller stands): it continues the controller's setpoint at its velocity.
+  const std::uint64_t extrapolated0 = robot.stats().late_extrapolated;
+  without_packet(20);
+  without_packet(21);
+  const std::array<double, 6> held = ctrl.setpoint_deg;  // plan 19
+  ctrl.send_packet(20);
+  ctrl.send_packet(21);
+  ctrl.send_packet(22);
+  EXPECT_TRUE(robot.wait_cycle_rt().arrived);  // 20, 21 answered late; 22 in time
+  r = ctrl.replies();
+  // Both late answers are continuations of the controller's setpoint (20: at the velocity it
+  // had, 0.01 deg per cycle; 21: after a cycle it stood still, at rest), never plan 21.
+  if (r.count(20) == 1) {
+    for (std::size_t j = 0; j < 6; ++j) {
+      EXPECT_NEAR(r[20][j], held[j] + 0.01 - ctrl.start_deg[j], 2e-4) << "A" << j + 1;
+    }
+  }
+  ASSERT_EQ(r.count(21), 1u) << "no reply to the late packet 21";
+  for (std::size_t j = 0; j < 6; ++j) {
+    EXPECT_NEAR(r[21][j], held[j] - ctrl.start_deg[j], 1e-4) << "A" << j + 1;
+  }
+  EXPECT_GE(robot.stats().late_extrapolated, extrapolated0 + 1);
+  ASSERT_EQ(robot.read_joints_rt(s), DriverStatus::kOk);
+  EXPECT_TRUE(s.drives_moved_on);
+  for (std::size_t j = 0; j < 6; ++j) {
+    EXPECT_NEAR(s.demand_position[j] * 180.0 / std::numbers::pi, held[j], 1e-4);
+    EXPECT_NEAR(s.demand_velocity[j], 0.0, 1e-9);
+  }
+  robot.finish(0);
 }
 
 TEST(IpocClock, FindsOffsetAndDriftUnderDelayedPackets) {

@@ -123,6 +123,8 @@ Pair run_pair(const std::vector<std::string>& sim_args, const std::vector<std::s
   std::filesystem::remove_all(dir);
   std::cout << "robotsim: " << p.robotsim << "\n";
   if (p.summary.is_object() && p.summary.contains("rsi")) {
+    std::cout << "path error mm: mean " << p.summary["mean_path_error_mm"] << ", max "
+              << p.summary["max_path_error_mm"] << "\n";
     std::cout << "rsi: " << p.summary["rsi"].dump()
               << "\ntiming: " << p.summary["timing"]["robot_clock"].dump() << "\n";
   }
@@ -142,17 +144,6 @@ std::int64_t sim_count(const std::string& report, const std::string& what) {
   return begin == at ? -1 : std::stoll(report.substr(begin, at - begin));
 }
 
-#if defined(__SANITIZE_ADDRESS__)
-// Under ASan the cycle (with the simulated cell's rendering) takes 1.6 ms at the median and up to
-// the whole 4 ms cycle: replies come late for the controller all the time. Then, after a robot
-// packet delayed by more than a cycle, the correction following the controller's hold was seen
-// to jump (10 limit violations at one cycle): an open defect (docs/rsi.md), not hidden: the
-// counts are printed here, and the release build asserts them.
-constexpr bool kLoopTooSlowForTheRobot = true;
-#else
-constexpr bool kLoopTooSlowForTheRobot = false;
-#endif
-
 void expect_safe_end(const Pair& p) {
   ASSERT_TRUE(p.summary.is_object()) << p.linetrack_err;
   EXPECT_TRUE(p.summary["end"]["at_rest"].get<bool>()) << p.summary["end"].dump();
@@ -164,20 +155,22 @@ void expect_safe_end(const Pair& p) {
                    r["position_limit_violations"].get<int>();
   const std::int64_t robot = sim_count(p.robotsim, "setpoint limit violations");
   ASSERT_GE(robot, 0) << p.robotsim;
-  if (kLoopTooSlowForTheRobot) {
-    std::cout << "not asserted under ASan: limit violations " << robot << " as the robot took "
-              << "the corrections, " << cell << " as the cell judged them\n";
-    return;
-  }
-  // The loop's own setpoints as the robot took them: never a limit broken.
+  // The loop's own setpoints as the robot took them: never a limit broken, however late the
+  // loop's replies were (under load, under ASan) and however often the controller held.
   EXPECT_EQ(robot, 0) << p.robotsim;
   EXPECT_EQ(cell, 0) << r.dump();
 }
 
+/// For the runs that must go on: a simulator that stalls (this machine's hypervisor has
+/// descheduled it for 90 ms, SCHED_FIFO or not) sends no packets meanwhile, as a controller that
+/// stopped RSI would; robot.rsi.max_missing 50 (200 ms) keeps such a stall from ending the run,
+/// where the default 10 (40 ms) would. The tests of max_missing itself keep it.
+const std::string kStallTolerant = "robot.rsi.max_missing=50";
+
 }  // namespace
 
 TEST(RsiLoop, TheLoopClockedByTheRobotFollowsTheLine) {
-  const Pair p = run_pair({}, {}, 3.0);
+  const Pair p = run_pair({}, {kStallTolerant}, 3.0);
   ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err;
   expect_safe_end(p);
   EXPECT_EQ(p.summary["end"]["reason"], "completed");
@@ -189,7 +182,7 @@ TEST(RsiLoop, TheLoopClockedByTheRobotFollowsTheLine) {
 }
 
 TEST(RsiLoop, ARobotPacketDroppedOnceIsCountedAndTheRunGoesOn) {
-  const Pair p = run_pair({"--drop", "400", "1"}, {});
+  const Pair p = run_pair({"--drop", "400", "1"}, {kStallTolerant});
   ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err;
   expect_safe_end(p);
   EXPECT_GE(p.summary["rsi"]["lost"].get<int>() + p.summary["rsi"]["missing"].get<int>(), 1);
@@ -215,7 +208,7 @@ TEST(RsiLoop, RobotPacketsThatStopForGoodEndInAControlledStop) {
 }
 
 TEST(RsiLoop, ARobotPacketDelayedByMoreThanACycleIsAnsweredLateAndTheRunGoesOn) {
-  const Pair p = run_pair({"--delay", "400", "6"}, {});
+  const Pair p = run_pair({"--delay", "400", "6"}, {kStallTolerant});
   ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err;
   expect_safe_end(p);
   EXPECT_GE(p.summary["rsi"]["late_packets"].get<int>(), 1);
@@ -223,8 +216,9 @@ TEST(RsiLoop, ARobotPacketDelayedByMoreThanACycleIsAnsweredLateAndTheRunGoesOn) 
 }
 
 TEST(RsiLoop, DuplicatedAndGarbledRobotPacketsAreCountedByName) {
-  const Pair p = run_pair(
-      {"--duplicate", "300", "--garbage", "350", "--oversize", "360", "--reorder", "380"}, {});
+  const Pair p =
+      run_pair({"--duplicate", "300", "--garbage", "350", "--oversize", "360", "--reorder", "380"},
+               {kStallTolerant});
   ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err;
   expect_safe_end(p);
   EXPECT_EQ(p.summary["rsi"]["duplicated"].get<int>(), 1);
@@ -244,8 +238,8 @@ TEST(RsiLoop, TheControllersOwnTimeoutIsDetectedAndReported) {
 }
 
 TEST(RsiLoop, RelativeCorrectionsFollowTheLineToo) {
-  const Pair p =
-      run_pair({}, {"robot.rsi.mode=relative"}, 3.0, "linetrack_axis_corrections_relative.xml");
+  const Pair p = run_pair({}, {"robot.rsi.mode=relative", kStallTolerant}, 3.0,
+                          "linetrack_axis_corrections_relative.xml");
   ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err;
   expect_safe_end(p);
   EXPECT_EQ(p.summary["rsi"]["mode"], "relative");

@@ -85,10 +85,15 @@ RsiRobot::RsiRobot(const RsiRobotConfig& config)
   if (!e.sends("DEF_AIPos")) {
     throw RsiError(e.file + ": SEND: DEF_AIPos is missing (the loop needs the axis positions)");
   }
-  if (config_.mode == CorrectionMode::kRelative && !e.sends("DEF_ASPos")) {
+  if (!e.sends("DEF_ASPos")) {
+    // Without the controller's own setpoint the driver cannot tell a hold of the controller
+    // (a late reply) from a correction it took: the loop's next setpoint would jump.
     throw RsiError(e.file +
-                   ": SEND: DEF_ASPos is missing: relative corrections are computed "
-                   "against the controller's setpoint");
+                   ": SEND: DEF_ASPos is missing: the driver needs the controller's setpoint to "
+                   "continue without a jump after a late reply" +
+                   (config_.mode == CorrectionMode::kRelative
+                        ? " (and relative corrections are computed against it)"
+                        : ""));
   }
   if (writer_.values() > values_.size()) {
     throw RsiError(e.file + ": RECEIVE: more than " + std::to_string(values_.size()) + " elements");
@@ -324,14 +329,8 @@ CycleWake RsiRobot::wait_cycle_rt() noexcept {
       (void)take_packet();
       ++stats_.late_packets;
       joints_fresh_ = false;
-      if (has_pending_ && pending_tick_ == tick) {
-        has_pending_ = false;
-        (void)send_setpoint_rt(pending_);
-      } else {
-        send_hold_rt();
-      }
+      answer_late_rt(tick);
       have_current_ = false;
-      joints_fresh_ = false;
       continue;
     }
     got = take_packet();
@@ -400,34 +399,22 @@ DriverStatus RsiRobot::read_joints_rt(JointSample& sample) noexcept {
     // HOLDON rule kept when that reply came too late. The loop and the cell's check continue
     // from it after a cycle without a packet.
     sample.has_demand = true;
-    const double dt =
-        static_cast<double>(std::max<std::int64_t>(current_.ipoc - previous_ipoc_, period_ms_)) *
-        1e-3;
     for (std::size_t j = 0; j < kJoints; ++j) {
       sample.demand_position[j] = config_.axis_sign[j] *
                                   (current_.setpoint_axes_deg[j] + config_.axis_offset_deg[j]) /
                                   kDegPerRad;
-      sample.demand_velocity[j] = config_.axis_sign[j] *
-                                  (current_.setpoint_axes_deg[j] - previous_aspos_deg_[j]) /
-                                  kDegPerRad / dt;
     }
-    if (computed_since_read_) {
-      // Not what the loop commanded last (a reply too late, a packet that never came and so
-      // no reply): the controller kept an older correction.
-      bool held = false;
-      for (std::size_t j = 0; j < kJoints; ++j) {
-        held = held ||
-               std::abs(current_.setpoint_axes_deg[j] - last_computed_deg_[j]) > kHoldToleranceDeg;
-      }
-      if (held) {
-        // It kept an older correction: the plan continues from there (no time advanced).
-        // Its setpoint stood still for that cycle (HOLDON=1 kept the absolute correction;
-        // relative HOLDON=0 made a zero increment): velocity 0.
-        ++stats_.controller_holds;
-        sample.drives_moved_on = true;
-        sample.moved_periods = 0.0;
-        sample.demand_velocity.fill(0.0);
-      }
+    const std::array<double, kJoints> v = controller_velocity_deg_s();
+    for (std::size_t j = 0; j < kJoints; ++j) {
+      sample.demand_velocity[j] = config_.axis_sign[j] * v[j] / kDegPerRad;
+    }
+    if (computed_since_read_ && !same_setpoint(current_.setpoint_axes_deg, last_computed_deg_)) {
+      // Not what the loop commanded last (a reply too late, a packet that never came and so no
+      // reply, a late packet answered by the driver): the controller's setpoint is elsewhere and
+      // the loop continues from it, at the velocity the controller's own setpoints show.
+      ++stats_.controller_holds;
+      sample.drives_moved_on = true;
+      sample.moved_periods = 0.0;
     }
   }
   computed_since_read_ = false;
@@ -472,10 +459,73 @@ std::size_t RsiRobot::write_reply(std::span<const double> corrections_deg, bool 
   return n;
 }
 
+bool RsiRobot::same_setpoint(const std::array<double, kJoints>& a,
+                             const std::array<double, kJoints>& b) noexcept {
+  for (std::size_t j = 0; j < kJoints; ++j) {
+    if (std::abs(a[j] - b[j]) > kHoldToleranceDeg) {
+      return false;
+    }
+  }
+  return true;
+}
+
+std::array<double, kJoints> RsiRobot::controller_velocity_deg_s() const noexcept {
+  // ASPos of two consecutive packets: the controller's setpoint velocity. After an IPOC gap the
+  // packets in between got no reply, so the controller's HOLDON rule stood its setpoint still
+  // for the last cycle at least (absolute: the correction kept; relative: a zero increment).
+  std::array<double, kJoints> v{};
+  if (current_.ipoc - previous_ipoc_ == period_ms_) {
+    for (std::size_t j = 0; j < kJoints; ++j) {
+      v[j] = (current_.setpoint_axes_deg[j] - previous_aspos_deg_[j]) /
+             (static_cast<double>(period_ms_) * 1e-3);
+    }
+  }
+  return v;
+}
+
+void RsiRobot::answer_late_rt(std::int64_t tick) noexcept {
+  // The pending setpoint continues the setpoint the loop computed before it: answered only if
+  // the controller took that one (its ASPos shows it). Otherwise the controller is elsewhere (it
+  // held after an earlier late reply) and the pending setpoint would jump from there: the answer
+  // continues the controller's own setpoint at its own velocity instead (no acceleration).
+  if (has_pending_ && pending_tick_ == tick) {
+    has_pending_ = false;
+    if (same_setpoint(current_.setpoint_axes_deg, pending_base_deg_)) {
+      (void)send_setpoint_rt(pending_);
+      return;
+    }
+  }
+  ++stats_.late_extrapolated;
+  if (faulted_ || finished_) {
+    send_hold_rt();
+    return;
+  }
+  const std::array<double, kJoints> v = controller_velocity_deg_s();
+  const double t = static_cast<double>(period_ms_) * 1e-3;
+  std::array<double, kJoints> c{};
+  for (std::size_t j = 0; j < kJoints; ++j) {
+    const double next = current_.setpoint_axes_deg[j] + v[j] * t;
+    if (std::abs(next - start_deg_[j]) > config_.correction_max_total_deg) {
+      send_hold_rt();  // at the edge of the correction range: stand there
+      return;
+    }
+    c[j] = config_.mode == CorrectionMode::kAbsolute ? next - start_deg_[j] : v[j] * t;
+  }
+  if (write_reply(c, false) != 0 && config_.mode == CorrectionMode::kAbsolute) {
+    last_sent_deg_ = c;
+  }
+  have_current_ = false;
+}
+
 void RsiRobot::send_hold_rt() noexcept {
+  // Where the controller's setpoint is (its ASPos): absolute, that correction again; relative, a
+  // zero increment. Not the last correction sent: the controller may not have taken it.
   std::array<double, kJoints> c{};
   if (config_.mode == CorrectionMode::kAbsolute) {
-    c = last_sent_deg_;
+    for (std::size_t j = 0; j < kJoints; ++j) {
+      c[j] = current_.setpoint_axes_deg[j] - start_deg_[j];
+    }
+    last_sent_deg_ = c;
   }
   (void)write_reply(c, faulted_ || finished_);
   have_current_ = false;
@@ -489,18 +539,22 @@ DriverStatus RsiRobot::send_setpoint_rt(const JointSetpoint& setpoint) noexcept 
     cmd[j] = config_.axis_sign[j] * setpoint.position[j] * kDegPerRad - config_.axis_offset_deg[j];
     finite = finite && std::isfinite(cmd[j]);
   }
+  if (!have_current_) {
+    if (finite) {
+      // No packet for this cycle (yet): kept for the packet if it comes late, with the setpoint
+      // it continues (the controller's, if it took the last one).
+      pending_ = setpoint;
+      pending_base_deg_ = last_computed_deg_;
+      has_pending_ = true;
+      pending_tick_ = last_tick_;
+      last_computed_deg_ = cmd;
+      computed_since_read_ = true;
+    }
+    return DriverStatus::kNoData;
+  }
   if (finite) {
     last_computed_deg_ = cmd;  // where the loop believes the controller's setpoint goes
     computed_since_read_ = true;
-  }
-  if (!have_current_) {
-    if (finite) {
-      // No packet for this cycle (yet): kept for the packet if it comes late.
-      pending_ = setpoint;
-      has_pending_ = true;
-      pending_tick_ = last_tick_;
-    }
-    return DriverStatus::kNoData;
   }
   std::array<double, kJoints> c{};
   bool ok = finite;

@@ -28,7 +28,9 @@ class SetpointLimiter {
   void reset_rt(const JointVector& q) noexcept;
 
   /// The robot held the last setpoint for one or more periods (missed slots): it is at that
-  /// position with zero commanded velocity now. RT-safe.
+  /// position with zero commanded velocity now. Until the joints move as wanted again, the
+  /// acceleration bound scales every joint's velocity change by the same fraction
+  /// (path-synchronous re-acceleration); likewise after resume_rt(). RT-safe.
   void robot_held_rt() noexcept;
 
   /// The robot's own setpoint generator moved on without us (e.g. CiA 402 drives extrapolating
@@ -47,6 +49,7 @@ class SetpointLimiter {
   JointVector last_ = JointVector::Zero();
   JointVector previous_target_ = JointVector::Zero();
   JointVector velocity_ = JointVector::Zero();
+  bool synchronous_ = false;  // re-accelerating after a hold: all joints by the same fraction
 };
 
 }  // namespace linetrack::control

@@ -13,8 +13,10 @@
 /// expects and replies echoing the IPOC, once per packet, never to a stale one.
 ///
 /// @par Corrections
+/// The ethernet file must send ASPos (the controller's setpoint): it shows where the controller
+/// is after a late reply, and every reply continues from there.
 /// kAbsolute (`RSI_ON(#ABSOLUTE)`): correction = setpoint - the controller's setpoint at RSI
-/// start (ASPos of the first packet, or AIPos when the file does not send ASPos); requires
+/// start (ASPos of the first packet); requires
 /// HOLDON=1 on every correction tag (a late reply keeps the last correction; HOLDON=0 would
 /// reset it and throw the arm back to the start pose). kRelative (`RSI_ON(#RELATIVE)`): the
 /// increment of this cycle = setpoint - the controller's current setpoint (ASPos; the file must
@@ -22,7 +24,17 @@
 /// repeat the last increment after a late reply and keep the arm moving). A correction that is
 /// not finite, moves an axis by more than correction_max_step_deg from the last one sent, or
 /// lies more than correction_max_total_deg from the start setpoint is never sent: the driver
-/// holds (sends the last correction, or a zero increment) and reports kFault.
+/// holds (the correction that keeps the controller's setpoint, ASPos, where it is, or a zero
+/// increment) and reports kFault.
+///
+/// @par After a late reply
+/// The controller's HOLDON rule stood its setpoint still. read_joints_rt() then reports the
+/// controller's setpoint and velocity (JointSample::drives_moved_on): the loop's limiter
+/// continues from there, so the next correction is no jump. A robot packet that comes after its
+/// cycle ran without it is answered at once: with the setpoint that cycle computed if the
+/// controller took the one before (ASPos shows it), else by continuing the controller's own
+/// setpoint at its velocity (RsiStats::late_extrapolated); never with a setpoint computed for a
+/// controller that was elsewhere.
 ///
 /// @par Faults
 /// Counted by name (RsiStats): missing robot packets (no packet within 1.5 cycles), lost ones
@@ -102,8 +114,11 @@ struct RsiStats {
   std::uint64_t unanswered = 0;         ///< packets the loop sent no setpoint for
   std::uint64_t late_packets = 0;       ///< came after their cycle ran without them (answered late)
   std::uint64_t refused_setpoints = 0;  ///< not finite or beyond the correction limits: held
-  std::uint64_t controller_holds = 0;   ///< the controller kept an older correction (late reply)
-  std::int64_t robot_delay = 0;         ///< the robot's own Delay count, last packet
+  std::uint64_t controller_holds = 0;   ///< the controller's setpoint was not the loop's last
+  /// late packets answered by continuing the controller's own setpoint (ASPos at its velocity),
+  /// not with the loop's pending setpoint: that one would have jumped
+  std::uint64_t late_extrapolated = 0;
+  std::int64_t robot_delay = 0;  ///< the robot's own Delay count, last packet
   std::uint32_t max_consecutive_missing = 0;
   bool stopped_by_missing = false;  ///< max_missing reached: the loop stopped
   /// The last refusal of the scanner, for the report ("AIPos.A3: bad value at byte 57").
@@ -136,8 +151,8 @@ class RsiRobot final : public RobotInterface, public CycleSource {
 
   /// The loop's clock: the next robot packet (bounded wait: 1.5 cycles after the last one).
   /// tick = (IPOC - first IPOC) / cycle; a cycle without a packet gets the next tick. A packet
-  /// that comes after its cycle ran without it is answered at once with the setpoint that cycle
-  /// computed (late, counted), and the wait goes on. RT-safe.
+  /// that comes after its cycle ran without it is answered at once (late, counted; see "After a
+  /// late reply"), and the wait goes on. RT-safe.
   CycleWake wait_cycle_rt() noexcept override;
 
   DriverStatus read_joints_rt(JointSample& sample) noexcept override;
@@ -159,6 +174,10 @@ class RsiRobot final : public RobotInterface, public CycleSource {
   bool take_packet() noexcept;  // after a kPacket: sequence checks; false: not taken
   std::size_t write_reply(std::span<const double> corrections_deg, bool stop) noexcept;
   void send_hold_rt() noexcept;
+  void answer_late_rt(std::int64_t tick) noexcept;
+  [[nodiscard]] std::array<double, kJoints> controller_velocity_deg_s() const noexcept;
+  static bool same_setpoint(const std::array<double, kJoints>& a,
+                            const std::array<double, kJoints>& b) noexcept;
   [[nodiscard]] std::chrono::nanoseconds now() const noexcept;
   void keep_alive() noexcept;
   void take_over_rt() noexcept;
@@ -198,6 +217,7 @@ class RsiRobot final : public RobotInterface, public CycleSource {
   std::array<double, kJoints> last_computed_deg_{};  // the loop's last setpoint, sent or not
   bool computed_since_read_ = false;
   JointSetpoint pending_;  // the setpoint of a cycle that ran without its packet
+  std::array<double, kJoints> pending_base_deg_{};  // the setpoint computed before pending_
   bool has_pending_ = false;
   std::int64_t pending_tick_ = -1;
   RsiStats stats_;
