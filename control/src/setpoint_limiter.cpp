@@ -30,83 +30,108 @@ void SetpointLimiter::resume_rt(const JointVector& q, const JointVector& v) noex
 
 JointVector SetpointLimiter::apply_rt(const JointVector& target_in, LimitReport& report) noexcept {
   const double t = period_s_;
+  constexpr auto kN = static_cast<Eigen::Index>(kJoints);
   // A non-finite target (NaN from upstream) must never reach the robot: hold the last target.
   const bool finite = target_in.allFinite();
   report.non_finite = report.non_finite || !finite;
   const JointVector target = finite ? target_in : previous_target_;
-  // Pass 1, per joint: the velocity wanted and its velocity/position bounds.
-  JointVector wanted;
-  std::array<bool, kJoints> inside{};  // the last velocity lies within this step's bounds
-  double f = 1.0;  // the common fraction of the wanted velocity change that every joint allows
-  for (Eigen::Index i = 0; i < static_cast<Eigen::Index>(kJoints); ++i) {
-    const double a = limits_.acceleration_max[i];
-    const double vmax = limits_.velocity_max[i];
-    const double v_prev = velocity_[i];
-    // Follow the target's own velocity and close any lag left by earlier limiting no faster
-    // than a braking profile allows: chasing the target position directly would overshoot and
-    // chatter between the acceleration bounds.
-    const double v_target = (target[i] - previous_target_[i]) / t;
-    const double lag = previous_target_[i] - last_[i];
-    const double catch_up = std::min(std::abs(lag) / t, std::sqrt(a * std::abs(lag)));
-    double v = v_target + std::copysign(catch_up, lag);
 
-    // Highest speed from which the joint still stops before the limit with deceleration a,
-    // counting the distance covered in this step: v*t + v^2/(2a) <= distance.
-    const double room_up = std::max(0.0, limits_.position_max[i] - last_[i]);
-    const double room_down = std::max(0.0, last_[i] - limits_.position_min[i]);
-    const double v_up = -a * t + std::sqrt(a * a * t * t + 2.0 * a * room_up);
-    const double v_down = -(-a * t + std::sqrt(a * a * t * t + 2.0 * a * room_down));
-
-    const double hi = std::min(vmax, v_up);
-    const double lo = std::max(-vmax, v_down);
-    if (v > hi) {
-      v = hi;
-      report.velocity = report.velocity || hi == vmax;
-      report.position = report.position || hi != vmax;
-    } else if (v < lo) {
-      v = lo;
-      report.velocity = report.velocity || lo == -vmax;
-      report.position = report.position || lo != -vmax;
-    }
-    wanted[i] = v;
-    inside[static_cast<std::size_t>(i)] = v_prev >= lo && v_prev <= hi;
-    const double dv = std::abs(v - v_prev);
-    if (synchronous_ && inside[static_cast<std::size_t>(i)] && dv > a * t) {
-      f = std::min(f, a * t / dv);
+  // Closing a lag left by earlier limiting: each joint no faster than a braking profile allows
+  // (from that speed it still stops within its lag). Synchronous (after a hold, below), all
+  // joints close it at the same rate c (1/s), the slowest joint's: a lag along the path stays so.
+  double c = 1.0 / t;
+  if (synchronous_) {
+    for (Eigen::Index i = 0; i < kN; ++i) {
+      const double lag = std::abs(previous_target_[i] - last_[i]);
+      if (lag > 0.0) {
+        c = std::min(c, std::sqrt(limits_.acceleration_max[i] / lag));
+      }
     }
   }
-  // Pass 2: the acceleration bound. After the robot held or moved on without us, until the
-  // joints move as wanted again, joints whose velocity lies within its bounds change it by the
-  // same fraction f of what they want (path-synchronous: the joints keep the direction of the
-  // wanted motion, so the re-acceleration lags along the path instead of bending away from it,
-  // joint by joint; in ordinary tracking each joint is limited on its own, which follows tight
-  // bends more closely); each stays within its acceleration bound, and
-  // between its last and its wanted velocity, so within the velocity and braking bounds. A
-  // joint outside them (braking towards a position limit) is limited on its own. The
-  // acceleration bound is applied last so it always holds; the braking bound is reachable from
-  // any state this limiter produced, so the position limit holds as well.
-  report.acceleration = report.acceleration || f < 1.0;
-  synchronous_ = synchronous_ && f < 1.0;
-  JointVector out;
-  for (Eigen::Index i = 0; i < static_cast<Eigen::Index>(kJoints); ++i) {
+  // Pass 1, per joint: the velocity wanted (follow the target's own velocity and close the lag:
+  // chasing the target position directly would overshoot and chatter between the acceleration
+  // bounds) and the velocity bounds: vmax, and the highest speed from which the joint still stops
+  // before a position limit with deceleration a, counting the distance covered in this step:
+  // v*t + v^2/(2a) <= distance.
+  JointVector wanted;
+  JointVector lo;
+  JointVector hi;
+  for (Eigen::Index i = 0; i < kN; ++i) {
     const double a = limits_.acceleration_max[i];
-    const double v_prev = velocity_[i];
-    double v = wanted[i];
-    if (inside[static_cast<std::size_t>(i)]) {
-      v = v_prev + f * (wanted[i] - v_prev);
+    const double vmax = limits_.velocity_max[i];
+    const double lag = previous_target_[i] - last_[i];
+    const double catch_up = synchronous_
+                                ? c * std::abs(lag)
+                                : std::min(std::abs(lag) / t, std::sqrt(a * std::abs(lag)));
+    wanted[i] = (target[i] - previous_target_[i]) / t + std::copysign(catch_up, lag);
+    const double room_up = std::max(0.0, limits_.position_max[i] - last_[i]);
+    const double room_down = std::max(0.0, last_[i] - limits_.position_min[i]);
+    hi[i] = std::min(vmax, -a * t + std::sqrt(a * a * t * t + 2.0 * a * room_up));
+    lo[i] = std::max(-vmax, -(-a * t + std::sqrt(a * a * t * t + 2.0 * a * room_down)));
+  }
+  // Synchronous: after the robot held or moved on without us, until the joints move as wanted
+  // again, the wanted velocities are scaled by one factor g to their bounds and change by one
+  // fraction f of the way from the last ones, so the joints keep the direction of the wanted
+  // motion: the re-acceleration lags along the path instead of bending away from it joint by
+  // joint. In ordinary tracking each joint is limited on its own, which follows tight bends more
+  // closely. A joint whose last velocity lies outside its bounds (it must brake towards a position
+  // limit) is limited on its own in both.
+  std::array<bool, kJoints> together{};
+  double g = 1.0;
+  double f = 1.0;
+  if (synchronous_) {
+    for (Eigen::Index i = 0; i < kN; ++i) {
+      const auto k = static_cast<std::size_t>(i);
+      together[k] = velocity_[i] >= lo[i] && velocity_[i] <= hi[i];  // 0 within too, so g works
+      if (together[k] && wanted[i] > hi[i]) {
+        g = std::min(g, hi[i] / wanted[i]);
+      } else if (together[k] && wanted[i] < lo[i]) {
+        g = std::min(g, lo[i] / wanted[i]);
+      }
     }
-    const double v_acc_hi = v_prev + a * t;
-    const double v_acc_lo = v_prev - a * t;
-    if (v > v_acc_hi) {
-      v = v_acc_hi;
+  }
+  for (Eigen::Index i = 0; i < kN; ++i) {
+    double v = together[static_cast<std::size_t>(i)] ? g * wanted[i] : wanted[i];
+    if (v > hi[i]) {
+      v = hi[i];
+    } else if (v < lo[i]) {
+      v = lo[i];
+    }
+    if (wanted[i] > hi[i] || wanted[i] < lo[i]) {
+      const bool at_vmax = std::abs(wanted[i] > hi[i] ? hi[i] : lo[i]) == limits_.velocity_max[i];
+      report.velocity = report.velocity || at_vmax;
+      report.position = report.position || !at_vmax;
+    }
+    wanted[i] = v;
+    const double dv = std::abs(v - velocity_[i]);
+    const double dv_max = limits_.acceleration_max[i] * t;
+    if (together[static_cast<std::size_t>(i)] && dv > dv_max) {
+      f = std::min(f, dv_max / dv);
+    }
+  }
+  // Pass 2: the acceleration bound, applied last so it always holds. Each joint moving together
+  // changes its velocity by f of the way to its wanted one: within its acceleration bound, and
+  // between its last and its wanted velocity, so within the velocity and braking bounds. The
+  // braking bound is reachable from any state this limiter produced, so the position limit holds.
+  report.acceleration = report.acceleration || f < 1.0;
+  JointVector out;
+  for (Eigen::Index i = 0; i < kN; ++i) {
+    const double v_prev = velocity_[i];
+    const double dv_max = limits_.acceleration_max[i] * t;
+    double v =
+        together[static_cast<std::size_t>(i)] ? v_prev + f * (wanted[i] - v_prev) : wanted[i];
+    if (v > v_prev + dv_max) {
+      v = v_prev + dv_max;
       report.acceleration = true;
-    } else if (v < v_acc_lo) {
-      v = v_acc_lo;
+    } else if (v < v_prev - dv_max) {
+      v = v_prev - dv_max;
       report.acceleration = true;
     }
     out[i] = last_[i] + v * t;
     velocity_[i] = v;
   }
+  // Synchronous until no joint is limited any more and the lag closes in one step.
+  synchronous_ = synchronous_ && (f < 1.0 || g < 1.0 || c < 1.0 / t);
   last_ = out;
   previous_target_ = target;
   return out;

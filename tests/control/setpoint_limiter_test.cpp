@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <iostream>
 #include <random>
 
 #include "../property_count.hpp"
@@ -111,6 +112,39 @@ TEST(SetpointLimiter, ResumingFromTheRobotsOwnStateNeverBreaksLimits) {
       v_prev = v;
     }
   }
+}
+
+// After a hold at speed the arm must re-accelerate within the limits and so falls behind the
+// plan; it must fall behind *along* the path, not bend away from it joint by joint. A straight
+// line in joint space at different joint speeds: the output stays on it.
+TEST(SetpointLimiter, AfterAHoldAtSpeedTheArmReacceleratesAlongThePath) {
+  const double t = 0.004;
+  const JointLimits l = limits();
+  JointVector dir;
+  dir << 1.0, 0.2, -0.6, 0.05, 0.0, 0.7;  // rad/s: catching up needs speed below vmax
+  const JointVector q0 = -0.5 * dir;      // rad: the line stays well inside the range
+  SetpointLimiter lim(l, t);
+  lim.reset_rt(q0);
+  double worst_off = 0.0;  // distance from the line, rad
+  double worst_lag = 0.0;  // along it, rad
+  for (int k = 1; k < 240; ++k) {
+    // Ramp up over 100 steps, then constant speed (within the limits: tracked exactly).
+    const double s = k < 100 ? 0.5 * k * k * t * t / (100 * t) : (k - 50) * t;
+    if (k == 150) {
+      lim.robot_held_rt();  // one period at rest, the plan went on
+      continue;
+    }
+    LimitReport r;
+    const JointVector out = lim.apply_rt(q0 + s * dir, r);
+    const JointVector d = out - q0;
+    const double along = d.dot(dir) / dir.squaredNorm();
+    worst_off = std::max(worst_off, (d - along * dir).norm());
+    worst_lag = std::max(worst_lag, (s - along) * dir.norm());
+  }
+  std::cout << "after the hold: behind by up to " << worst_lag << " rad, off the line by up to "
+            << worst_off << " rad\n";
+  EXPECT_GT(worst_lag, 0.01);  // it did have to catch up
+  EXPECT_LT(worst_off, 0.02 * worst_lag);
 }
 
 TEST(SetpointLimiter, NonFiniteTargetsNeverReachTheRobot) {
