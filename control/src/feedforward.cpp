@@ -3,6 +3,7 @@
 #include <Eigen/Dense>
 #include <cmath>
 #include <stdexcept>
+#include <vector>
 
 namespace linetrack::control {
 
@@ -28,7 +29,8 @@ JointVector apply_feedforward_rt(const FeedforwardModel& model,
 FeedforwardModel identify_feedforward(std::span<const JointVector> commanded,
                                       std::span<const JointVector> measured,
                                       std::chrono::nanoseconds period, std::size_t future_taps,
-                                      std::size_t past_taps, double ridge) {
+                                      std::size_t past_taps, double ridge,
+                                      std::span<const std::uint8_t> usable) {
   if (future_taps > kMaxFutureTaps || past_taps > kMaxPastTaps) {
     throw std::invalid_argument("too many feedforward taps");
   }
@@ -43,16 +45,36 @@ FeedforwardModel identify_feedforward(std::span<const JointVector> commanded,
   model.period = period;
   model.future_taps = future_taps;
   model.past_taps = past_taps;
+  if (!usable.empty() && usable.size() != measured.size()) {
+    throw std::invalid_argument("the usable mask differs in length from the run");
+  }
   const std::size_t first = past_taps;
   const std::size_t last = measured.size() - future_taps;  // exclusive
-  const auto rows = static_cast<Eigen::Index>(last - first);
-  model.samples = last - first;
+  // The rows whose window [k - past, k + future] holds only usable samples.
+  std::vector<std::size_t> keep;
+  keep.reserve(last - first);
+  std::size_t bad_until = 0;  // the first k whose window no longer holds the last bad sample
+  for (std::size_t i = 0; i < measured.size(); ++i) {
+    if (!usable.empty() && usable[i] == 0) {
+      bad_until = i + past_taps + 1;
+    }
+    // Row k = i - future_taps: its window ends at i.
+    if (i >= future_taps + first && i - future_taps < last && i >= bad_until + future_taps) {
+      keep.push_back(i - future_taps);
+    }
+  }
+  if (keep.size() < 10 * (taps + 1)) {
+    throw std::invalid_argument("too few usable samples in the excitation run for the taps");
+  }
+  const auto rows = static_cast<Eigen::Index>(keep.size());
+  model.samples = keep.size();
   for (std::size_t j = 0; j < kJoints; ++j) {
     const auto jj = static_cast<Eigen::Index>(j);
     Eigen::MatrixXd a(rows, static_cast<Eigen::Index>(taps));
     Eigen::VectorXd b(rows);
-    for (std::size_t k = first; k < last; ++k) {
-      const auto r = static_cast<Eigen::Index>(k - first);
+    for (std::size_t ri = 0; ri < keep.size(); ++ri) {
+      const std::size_t k = keep[ri];
+      const auto r = static_cast<Eigen::Index>(ri);
       const double y0 = measured[k][jj];
       for (std::size_t i = 1; i <= future_taps; ++i) {
         a(r, static_cast<Eigen::Index>(i - 1)) = measured[k + i][jj] - y0;

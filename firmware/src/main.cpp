@@ -19,6 +19,7 @@
 #include "linetrack/firmware/sim_job.hpp"
 #include "linetrack/firmware/sim_session.hpp"
 #include "linetrack/firmware/trigger_test.hpp"
+#include "robot_link.hpp"
 
 namespace {
 constexpr int kExitConfig = 2;
@@ -274,49 +275,19 @@ int main(int argc, char** argv) {
                     << recorder->frames_dropped() << " frames dropped by full rings)\n";
         }
       };
-      std::unique_ptr<linetrack::drivers::can::SocketCanBus> can_bus;
-      linetrack::drivers::can::MonotonicClock can_clock;
-      std::unique_ptr<linetrack::drivers::canopen::Cia402Master> master;
       if (config.camera.kind != CameraKind::kSim && !realtime) {
         throw ConfigError(config.file + ": camera.driver: " +
                           (config.camera.kind == CameraKind::kAravis ? "aravis" : "v4l2") +
                           " streams in real time: use run --realtime");
       }
-      if (config.robot_interface == RobotInterfaceKind::kCanopen) {
-        if (!realtime) {
-          throw ConfigError(config.file +
-                            ": robot.interface: canopen drives real time: use run --realtime");
-        }
-        namespace co = linetrack::drivers::canopen;
-        std::vector<linetrack::drivers::can::CanFilter> filters;
-        for (const std::uint8_t n : config.canopen.master.node_ids) {
-          for (const std::uint32_t base : {co::kTpdo1Base, co::kTpdo2Base, co::kEmcyBase,
-                                           co::kHeartbeatBase, co::kSdoTxBase}) {
-            filters.push_back({base + n, 0x7FF});
-          }
-        }
-        can_bus = std::make_unique<linetrack::drivers::can::SocketCanBus>(config.canopen.interface,
-                                                                          filters);
-        master = std::make_unique<co::Cia402Master>(*can_bus, can_clock, config.canopen.master);
-        master->start();
-      }
       if (realtime && !run_options.csv_file.empty()) {
         // Refused before any robot interface starts (nothing half-started).
         throw ConfigError("--csv: not available with --realtime (the loop does no file I/O)");
       }
-      std::unique_ptr<linetrack::drivers::rsi::RsiRobot> rsi_robot;
-      if (config.robot_interface == RobotInterfaceKind::kRsi) {
-        if (!realtime) {
-          throw ConfigError(config.file +
-                            ": robot.interface: rsi is clocked by the robot: use run --realtime");
-        }
-        rsi_robot = std::make_unique<linetrack::drivers::rsi::RsiRobot>(config.rsi.robot);
-        rsi_robot->start();
-      }
-      linetrack::drivers::RobotInterface* external_robot = master.get();
-      if (rsi_robot) {
-        external_robot = rsi_robot.get();
-      }
+      const std::unique_ptr<RobotLink> link = open_robot_link(config, "run", realtime);
+      auto* const master = link->master.get();
+      auto* const rsi_robot = link->rsi.get();
+      linetrack::drivers::RobotInterface* external_robot = link->robot();
       if (realtime) {
         struct sigaction sa {};
         sa.sa_handler = on_signal;
@@ -327,7 +298,7 @@ int main(int argc, char** argv) {
                            /*lockstep=*/false, external_robot);
         RealtimeOptions ro;
         ro.executive = config.executive;
-        ro.cycle_source = rsi_robot.get();
+        ro.cycle_source = link->cycle_source();
         ro.require_rt = require_rt;
         RunSummary summary;
         try {
@@ -337,14 +308,13 @@ int main(int argc, char** argv) {
           return kExitNoRealtime;
         }
         finish_recording();
-        if (master) {
-          master->shutdown();
+        link->finish();
+        if (master != nullptr) {
           summary.canopen = master->stats();
           summary.robot_fault = master->fault_text();
           summary.fault = summary.fault || master->faulted();
         }
-        if (rsi_robot) {
-          rsi_robot->finish();
+        if (rsi_robot != nullptr) {
           summary.rsi = make_rsi_summary(*rsi_robot, summary.cycles_without_robot);
           summary.robot_fault = summary.rsi->fault;
           summary.fault = summary.fault || !summary.rsi->fault.empty();
@@ -370,7 +340,24 @@ int main(int argc, char** argv) {
       // A driver's fault (the simulated camera's, injected) ends a virtual run, too.
       return summary.fault || summary.vision_lost ? 1 : 0;
     }
-    const IdentifyResult r = identify(config);
+    // Through the configured robot interface: an external robot is driven in real time (the
+    // arm brakes to rest on SIGINT/SIGTERM).
+    const std::unique_ptr<RobotLink> link = open_robot_link(config, "identify", true);
+    if (link->robot() != nullptr) {
+      struct sigaction sa {};
+      sa.sa_handler = on_signal;
+      sigemptyset(&sa.sa_mask);
+      sigaction(SIGINT, &sa, nullptr);
+      sigaction(SIGTERM, &sa, nullptr);
+    }
+    IdentifyResult r;
+    try {
+      r = identify(config, link.get(), &g_stop);
+    } catch (...) {
+      link->finish();
+      throw;
+    }
+    link->finish();
     const std::string target = out_file.empty() ? config.feedforward_file : out_file;
     std::ostringstream comment;
     comment << "from " << config.file << "; validation RMS joint error: plain "
@@ -381,8 +368,20 @@ int main(int argc, char** argv) {
               << " past taps per joint from " << r.model.samples << " samples\n"
               << "validation: RMS joint tracking error " << r.rms_error_plain_rad << " rad plain, "
               << r.rms_error_feedforward_rad << " rad with feedforward (ratio "
-              << r.rms_error_plain_rad / r.rms_error_feedforward_rad << ")\n"
-              << "wrote " << target << "\n";
+              << r.rms_error_plain_rad / r.rms_error_feedforward_rad << ")\n";
+    if (r.external) {
+      std::cout << "through robot.interface "
+                << (config.robot_interface == RobotInterfaceKind::kRsi ? "rsi" : "canopen") << ": "
+                << r.cycles << " cycles, " << r.missing_samples << " without a joint sample, "
+                << r.robot_moved_on << " where the robot held or moved on (left out of the fit), "
+                << r.limited_cycles << " limited; validation over " << r.validation_kept_plain
+                << " (plain) and " << r.validation_kept_feedforward << " (with the model) of "
+                << r.validation_steps << " steps, the rest within 0.5 s after a hold\n";
+      if (link->rsi) {
+        print_rsi_text(std::cout, make_rsi_summary(*link->rsi, 0));
+      }
+    }
+    std::cout << "wrote " << target << "\n";
     return 0;
   } catch (const ConfigError& e) {
     std::cerr << "linetrack: error: " << e.what() << "\n";

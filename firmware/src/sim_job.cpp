@@ -1,18 +1,23 @@
 #include "linetrack/firmware/sim_job.hpp"
 
+#include <atomic>
 #include <chrono>
 #include <cmath>
+#include <exception>
 #include <fstream>
 #include <iomanip>
+#include <limits>
 #include <nlohmann/json.hpp>
 #include <numbers>
 #include <random>
+#include <thread>
 
 #include "linetrack/drivers/sim/sim_cell.hpp"
 #include "linetrack/firmware/progress.hpp"
 #include "linetrack/firmware/sim_session.hpp"
 #include "linetrack/rt/cycle.hpp"
 #include "rsi_summary.hpp"
+#include "trajectory_session.hpp"
 
 namespace linetrack::firmware {
 namespace {
@@ -112,9 +117,148 @@ std::vector<control::JointVector> drive(Progress& progress, const std::string& w
   return measured;
 }
 
+/// RMS of (measured - desired) over the middle 80 % of a recorded run. With @p usable: only
+/// where the arm has followed the trajectory's own commands for @p settle steps (after a
+/// controller hold the arm's response to it lasts); @p kept counts the steps used.
+double rms_tracking_error(const std::vector<control::JointVector>& measured,
+                          const std::vector<control::JointVector>& desired,
+                          const std::vector<std::uint8_t>& usable, std::size_t settle,
+                          std::size_t& kept) {
+  const std::size_t n = desired.size();
+  const std::size_t skip = n / 10;
+  double e = 0.0;
+  kept = 0;
+  std::size_t clean_since = 0;
+  for (std::size_t k = 0; k + skip < n; ++k) {
+    if (!usable.empty() && usable[k] == 0) {
+      clean_since = k + 1;
+    }
+    if (k >= skip && k >= clean_since + (clean_since > 0 ? settle : 0)) {
+      e += (measured[k] - desired[k]).squaredNorm();
+      ++kept;
+    }
+  }
+  return kept > 0 ? std::sqrt(e / (6.0 * static_cast<double>(kept)))
+                  : std::numeric_limits<double>::quiet_NaN();
+}
+
+/// The feedforward command for each step of @p qd (the window clamped at both ends).
+void feedforward_commands(const control::FeedforwardModel& model,
+                          const std::vector<control::JointVector>& qd,
+                          std::vector<control::JointVector>& out) {
+  const std::size_t n = qd.size();
+  control::DesiredWindow w;
+  for (std::size_t k = 0; k < n; ++k) {
+    for (std::ptrdiff_t i = -static_cast<std::ptrdiff_t>(control::kMaxPastTaps);
+         i <= static_cast<std::ptrdiff_t>(control::kMaxFutureTaps); ++i) {
+      const auto idx = std::clamp<std::ptrdiff_t>(static_cast<std::ptrdiff_t>(k) + i, 0,
+                                                  static_cast<std::ptrdiff_t>(n) - 1);
+      w.at(i) = qd[static_cast<std::size_t>(idx)];
+    }
+    out[k] = control::apply_feedforward_rt(model, w);
+  }
+}
+
+/// identify through an external robot: the excitation and both validation runs in one RT
+/// session from where the arm stands, back there and at rest between them; the model is fitted
+/// (in this thread) while the arm runs the plain validation.
+IdentifyResult identify_external(const AppConfig& c, RobotLink& link,
+                                 const std::atomic<bool>* stop) {
+  const control::JointVector q0 = read_robot_joints(*link.robot());
+  const double period_s = seconds(c.cycle.period);
+  const auto n = static_cast<std::size_t>(std::llround(c.identify.duration_s / period_s));
+  const auto settle = static_cast<std::size_t>(std::llround(1.0 / period_s));
+  const Excitation ex = make_excitation(c, c.identify.seed);
+  const Excitation val = make_excitation(c, c.identify.seed + 1000003);
+  std::vector<TrajectorySegment> seg(6);
+  seg[0].target.resize(n);
+  seg[2].target.resize(n);
+  for (std::size_t k = 0; k < n; ++k) {
+    seg[0].target[k] = ex.at(q0, static_cast<double>(k) * period_s);
+    seg[2].target[k] = val.at(q0, static_cast<double>(k) * period_s);
+  }
+  seg[0].record = true;
+  seg[2].record = true;
+  seg[4].record = true;
+  for (const std::size_t i : {1, 3, 5}) {
+    seg[i].target.assign(settle, q0);  // back where it started, at rest
+  }
+  seg[4].target.assign(n, q0);  // the feedforward commands, written below before the gate opens
+  std::atomic<bool> model_ready{false};
+  seg[4].gate = &model_ready;
+  std::atomic<std::size_t> done{0};
+  std::atomic<bool> ended{false};
+  TrajectoryStats stats;
+  std::exception_ptr failure;
+  std::thread session([&] {
+    try {
+      stats = run_trajectory_session(c, link, q0, seg, done, stop);
+    } catch (...) {
+      failure = std::current_exception();
+    }
+    ended.store(true, std::memory_order_release);
+  });
+  IdentifyResult result;
+  bool fitted = false;
+  std::string fit_error;
+  while (!ended.load(std::memory_order_acquire)) {
+    if (!fitted && done.load(std::memory_order_acquire) >= 1) {
+      fitted = true;
+      try {
+        result.model = control::identify_feedforward(seg[0].sent, seg[0].measured, c.cycle.period,
+                                                     c.identify.future_taps, c.identify.past_taps,
+                                                     c.identify.ridge, seg[0].usable);
+        feedforward_commands(result.model, seg[2].target, seg[4].target);
+      } catch (const std::exception& e) {
+        fit_error = e.what();
+        seg[4].target.assign(n, q0);  // the arm only holds: no run with a model that failed
+      }
+      model_ready.store(true, std::memory_order_release);
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  session.join();
+  if (failure) {
+    std::rethrow_exception(failure);
+  }
+  result.external = true;
+  result.cycles = stats.cycles;
+  result.missing_samples = stats.missing_samples;
+  result.robot_moved_on = stats.robot_moved_on;
+  result.limited_cycles = stats.limited;
+  if (stats.end != TrajectoryEnd::kCompleted) {
+    const std::string fault = link.fault_text();
+    throw TaskError(std::string("identify: the run ended early (") + to_string(stats.end) +
+                    (fault.empty() ? "" : ": " + fault) + "); the arm was brought to rest" +
+                    (stats.at_rest ? "" : " (not confirmed)") + "; nothing written");
+  }
+  if (!fit_error.empty()) {
+    throw TaskError("identify: " + fit_error + " (" + std::to_string(stats.missing_samples) +
+                    " cycles without a joint sample, " + std::to_string(stats.robot_moved_on) +
+                    " where the robot held); nothing written");
+  }
+  // The validation is of the model: the steps within 0.5 s after a controller hold are the
+  // arm's response to that, not to the model, and are left out (counted). Commands the limiter
+  // changed stay in: they are what the model asks of this arm.
+  const auto after = static_cast<std::size_t>(std::llround(0.5 / period_s));
+  std::size_t kept_plain = 0;
+  std::size_t kept_ff = 0;
+  result.rms_error_plain_rad =
+      rms_tracking_error(seg[2].measured, seg[2].target, seg[2].usable, after, kept_plain);
+  result.rms_error_feedforward_rad =
+      rms_tracking_error(seg[4].measured, seg[2].target, seg[4].usable, after, kept_ff);
+  result.validation_steps = n - 2 * (n / 10);
+  result.validation_kept_plain = kept_plain;
+  result.validation_kept_feedforward = kept_ff;
+  return result;
+}
+
 }  // namespace
 
-IdentifyResult identify(const AppConfig& c) {
+IdentifyResult identify(const AppConfig& c, RobotLink* link, const std::atomic<bool>* stop) {
+  if (link != nullptr && link->robot() != nullptr) {
+    return identify_external(c, *link, stop);
+  }
   const control::JointVector q0 = start_joints(c);
   const double period_s = seconds(c.cycle.period);
   const auto n = static_cast<std::size_t>(std::llround(c.identify.duration_s / period_s));

@@ -408,7 +408,11 @@ DriverStatus RsiRobot::read_joints_rt(JointSample& sample) noexcept {
     for (std::size_t j = 0; j < kJoints; ++j) {
       sample.demand_velocity[j] = config_.axis_sign[j] * v[j] / kDegPerRad;
     }
-    if (computed_since_read_ && !same_setpoint(current_.setpoint_axes_deg, last_computed_deg_)) {
+    // The packet before this one got no reply (it was stale behind this one, or never came):
+    // the controller held for that cycle, even if it stands where the loop commanded last.
+    const bool gap = current_.ipoc - answered_ipoc_ != period_ms_;
+    if (computed_since_read_ &&
+        (gap || !same_setpoint(current_.setpoint_axes_deg, last_computed_deg_))) {
       // Not what the loop commanded last (a reply too late, a packet that never came and so no
       // reply, a late packet answered by the driver): the controller's setpoint is elsewhere and
       // the loop continues from it, at the velocity the controller's own setpoints show.
@@ -450,6 +454,7 @@ std::size_t RsiRobot::write_reply(std::span<const double> corrections_deg, bool 
     return 0;
   }
   const std::chrono::nanoseconds latency = now() - current_stamp_;
+  answered_ipoc_ = current_.ipoc;
   ++stats_.replies;
   stats_.late_replies += latency > config_.reply_budget ? 1 : 0;
   stats_.latency_max = std::max(stats_.latency_max, latency);

@@ -12,6 +12,7 @@
 #include <array>
 #include <chrono>
 #include <cstddef>
+#include <cstdint>
 #include <span>
 #include <string>
 
@@ -57,10 +58,14 @@ JointVector apply_feedforward_rt(const FeedforwardModel& model,
 
 /// Least-squares identification from one excitation run (setup time, allocates).
 /// @p commanded and @p measured hold one joint vector per period, aligned by step.
+/// @p usable (empty: all): per step, 0 where the pair is not evidence of the plant (no joint
+/// sample, a robot that held or moved on without the command); every regression row whose
+/// window holds such a step is left out.
 /// Throws std::invalid_argument when the data are too short for the requested taps.
 FeedforwardModel identify_feedforward(std::span<const JointVector> commanded,
                                       std::span<const JointVector> measured,
                                       std::chrono::nanoseconds period, std::size_t future_taps,
-                                      std::size_t past_taps, double ridge);
+                                      std::size_t past_taps, double ridge,
+                                      std::span<const std::uint8_t> usable = {});
 
 }  // namespace linetrack::control

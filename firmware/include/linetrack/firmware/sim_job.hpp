@@ -4,6 +4,7 @@
 /// against the simulated truth; and the identification run of the feedforward.
 
 #include <array>
+#include <atomic>
 #include <cstdint>
 #include <optional>
 #include <ostream>
@@ -187,10 +188,28 @@ struct IdentifyResult {
   /// replaying the same trajectory as desired positions (rad, all joints).
   double rms_error_plain_rad = 0.0;
   double rms_error_feedforward_rad = 0.0;
+  /// Through an external robot (robot.interface canopen or rsi): what the RT session saw.
+  bool external = false;
+  std::int64_t cycles = 0;
+  std::int64_t missing_samples = 0;  ///< cycles without a joint sample (left out of the fit)
+  std::int64_t robot_moved_on = 0;   ///< the robot held or moved on (left out of the fit)
+  std::int64_t limited_cycles = 0;   ///< the setpoint limiter changed the trajectory
+  /// The validation steps (the middle 80 %) and those used: 0.5 s after a hold are left out
+  /// (the arm's response to that, not to the model).
+  std::size_t validation_steps = 0;
+  std::size_t validation_kept_plain = 0;
+  std::size_t validation_kept_feedforward = 0;
 };
 
-/// Excites every joint of the simulated robot through its robot interface, identifies the
+struct RobotLink;
+
+/// Excites every joint of the robot through its robot interface, identifies the
 /// feedforward by least squares and validates it on a fresh trajectory.
-IdentifyResult identify(const AppConfig& config);
+/// With @p link's external robot (robot.interface canopen or rsi) the runs go through it in one
+/// real-time session from where the arm stands (@p stop: a signal's flag, the arm brakes to
+/// rest); else through a fresh simulated cell on the virtual clock. Throws TaskError when the
+/// session ends early or the samples do not suffice.
+IdentifyResult identify(const AppConfig& config, RobotLink* link = nullptr,
+                        const std::atomic<bool>* stop = nullptr);
 
 }  // namespace linetrack::firmware

@@ -205,6 +205,7 @@ class RsiRobot final : public RobotInterface, public CycleSource {
   bool finished_ = false;
   std::int64_t ipoc0_ = 0;
   std::int64_t last_ipoc_ = 0;
+  std::int64_t answered_ipoc_ = 0;  // the IPOC of the last packet replied to
   std::int64_t last_tick_ = -1;
   std::chrono::nanoseconds last_rx_{0};
   std::uint32_t consecutive_missing_ = 0;
