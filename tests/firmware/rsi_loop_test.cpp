@@ -64,6 +64,7 @@ int wait_bounded(pid_t pid, int seconds) {
 struct Pair {
   int linetrack_exit = -1;
   nlohmann::json summary;
+  std::string linetrack_out;
   std::string linetrack_err;
   std::string robotsim;  ///< its report line
 };
@@ -72,7 +73,8 @@ struct Pair {
 /// port; the simulator ends by the stop flag of linetrack's last replies (or SIGINT after).
 Pair run_pair(const std::vector<std::string>& sim_args, const std::vector<std::string>& sets,
               double duration_s = 2.0,
-              const std::string& ethernet_file = "linetrack_axis_corrections.xml") {
+              const std::string& ethernet_file = "linetrack_axis_corrections.xml",
+              const std::vector<std::string>& command = {}) {
   const std::string src = LINETRACK_SOURCE_DIR;
   const auto dir = std::filesystem::temp_directory_path() /
                    ("lt-rsi-" + std::to_string(::getpid()) + "-" +
@@ -104,6 +106,10 @@ Pair run_pair(const std::vector<std::string>& sim_args, const std::vector<std::s
   std::vector<std::string> run = {
       "run",   "--realtime",         "--json", "--duration", std::to_string(duration_s),
       "--set", "robot.interface=rsi"};
+  if (!command.empty()) {
+    run = command;
+    run.insert(run.end(), {"--set", "robot.interface=rsi"});
+  }
   run.insert(run.end(), common.begin(), common.end());
   const pid_t lt =
       spawn(LINETRACK_BINARY, run, (dir / "lt.out").string(), (dir / "lt.err").string());
@@ -115,6 +121,7 @@ Pair run_pair(const std::vector<std::string>& sim_args, const std::vector<std::s
   ::kill(robot, SIGINT);
   (void)wait_bounded(robot, 10);
   const std::string out = slurp((dir / "lt.out").string());
+  p.linetrack_out = out;
   p.linetrack_err = slurp((dir / "lt.err").string());
   p.summary = nlohmann::json::parse(out, nullptr, false);
   const std::string sim_err = slurp((dir / "sim.err").string());
@@ -245,4 +252,39 @@ TEST(RsiLoop, RelativeCorrectionsFollowTheLineToo) {
   EXPECT_EQ(p.summary["rsi"]["mode"], "relative");
   EXPECT_EQ(p.summary["end"]["reason"], "completed");
   EXPECT_LT(p.summary["mean_path_error_mm"].get<double>(), 1.0);
+}
+
+TEST(RsiLoop, IdentifyThroughRsiFitsAFeedforwardThatTracks) {
+  const auto out = std::filesystem::temp_directory_path() /
+                   ("lt-rsi-ff-" + std::to_string(::getpid()) + ".yaml");
+  const Pair p = run_pair({}, {kStallTolerant, "identify.duration_s=6"}, 0.0,
+                          "linetrack_axis_corrections.xml", {"identify", "--out", out.string()});
+  std::cout << p.linetrack_out;
+  ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err;
+  EXPECT_TRUE(std::filesystem::exists(out));
+  std::filesystem::remove(out);
+  // Every correction within the limits as the robot took them, holds or not.
+  EXPECT_EQ(sim_count(p.robotsim, "setpoint limit violations"), 0) << p.robotsim;
+  EXPECT_NE(p.linetrack_out.find("through robot.interface rsi"), std::string::npos);
+  const auto at = p.linetrack_out.find("(ratio ");
+  ASSERT_NE(at, std::string::npos) << p.linetrack_out;
+  const double ratio = std::stod(p.linetrack_out.substr(at + 7));
+  // How well the model tracks depends on how often the controller held (a late reply on this
+  // machine): 0.5 s after each hold are left out of the validation, which is judged only when
+  // at least half of both validation runs remained; the figures are printed either way.
+  std::size_t kept_plain = 0;
+  std::size_t kept_ff = 0;
+  std::size_t steps = 0;
+  const auto v = p.linetrack_out.find("validation over ");
+  ASSERT_NE(v, std::string::npos) << p.linetrack_out;
+  ASSERT_EQ(std::sscanf(p.linetrack_out.c_str() + v,
+                        "validation over %zu (plain) and %zu (with the model) of %zu", &kept_plain,
+                        &kept_ff, &steps),
+            3);
+  if (2 * kept_plain >= steps && 2 * kept_ff >= steps) {
+    EXPECT_GT(ratio, 20.0) << p.linetrack_out;
+  } else {
+    std::cout << "not judged: " << kept_plain << " and " << kept_ff << " of " << steps
+              << " validation steps far enough from a controller hold (ratio " << ratio << ")\n";
+  }
 }
