@@ -5,7 +5,8 @@
 add_library(linetrack_app src/config_reader.cpp src/app_config.cpp src/app_schema.cpp src/app_consistency.cpp src/sim_job.cpp
   src/sim_session.cpp src/experiment.cpp src/recording.cpp src/recording_format.cpp
   src/recording_reader.cpp src/replay.cpp src/trigger_test.cpp src/progress.cpp
-  src/camera_rig.cpp src/rsi_summary.cpp src/robot_link.cpp src/trajectory_session.cpp)
+  src/camera_rig.cpp src/rsi_summary.cpp src/robot_link.cpp src/trajectory_session.cpp
+  src/calibrate_realtime.cpp)
 add_library(linetrack::app ALIAS linetrack_app)
 # The version recorded in every recording: the project version and the commit it was built from.
 execute_process(COMMAND git describe --always --dirty --abbrev=12

@@ -233,8 +233,41 @@ int main(int argc, char** argv) {
       return 0;
     }
     if (calib->parsed()) {
-      SimSession session(config, linetrack::control::CalibrationParams{}, false);
-      const CalibrationResult r = session.calibrate();
+      // Through the configured robot interface: an external robot runs the test motion in real
+      // time (the arm brakes to rest on SIGINT/SIGTERM), the cell's camera rendering from it.
+      const std::unique_ptr<RobotLink> link = open_robot_link(config, "calibrate", true);
+      CalibrationResult r;
+      try {
+        if (link->robot() != nullptr) {
+          struct sigaction sa {};
+          sa.sa_handler = on_signal;
+          sigemptyset(&sa.sa_mask);
+          sigaction(SIGINT, &sa, nullptr);
+          sigaction(SIGTERM, &sa, nullptr);
+          SimSession session(config, linetrack::control::CalibrationParams{}, false,
+                             /*lockstep=*/false, link->robot());
+          RealtimeOptions ro;
+          ro.executive = config.executive;
+          ro.cycle_source = link->cycle_source();
+          r = session.calibrate_realtime(ro, &g_stop);
+        } else {
+          SimSession session(config, linetrack::control::CalibrationParams{}, false);
+          r = session.calibrate();
+        }
+      } catch (...) {
+        link->finish();
+        throw;
+      }
+      link->finish();
+      if (r.external && !json) {
+        std::cout << "through robot.interface "
+                  << (config.robot_interface == RobotInterfaceKind::kRsi ? "rsi" : "canopen")
+                  << ": " << r.cycles << " cycles, " << r.limit_violations
+                  << " limit violations of the loop's setpoints\n";
+        if (link->rsi) {
+          print_rsi_text(std::cout, make_rsi_summary(*link->rsi, 0));
+        }
+      }
       print_calibration(json, std::cout, r, config);
       if (!r.estimate.accepted) {
         std::cerr << "linetrack: error: estimate not accepted: " << r.estimate.reason << "\n";

@@ -288,3 +288,23 @@ TEST(RsiLoop, IdentifyThroughRsiFitsAFeedforwardThatTracks) {
               << " validation steps far enough from a controller hold (ratio " << ratio << ")\n";
   }
 }
+
+TEST(RsiLoop, CalibrateThroughRsiFindsTheTimeOffsetAndScale) {
+  // The cell's camera (rendering from the joints the robot reports) is off by dk = -2.5 ms and
+  // dm = 1 %; the test motion runs through the robot simulator, clocked by it.
+  const auto out = std::filesystem::temp_directory_path() /
+                   ("lt-rsi-cal-" + std::to_string(::getpid()) + ".yaml");
+  const Pair p = run_pair(
+      {}, {kStallTolerant, "sim.truth.time_offset_s=-0.0025", "sim.truth.scale_error=0.01"}, 0.0,
+      "linetrack_axis_corrections.xml", {"calibrate", "--json", "--out", out.string()});
+  ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err << p.linetrack_out;
+  EXPECT_TRUE(std::filesystem::exists(out));
+  std::filesystem::remove(out);
+  EXPECT_EQ(sim_count(p.robotsim, "setpoint limit violations"), 0) << p.robotsim;
+  ASSERT_TRUE(p.summary.is_object()) << p.linetrack_out;
+  std::cout << "dk " << p.summary["time_offset_s"] << " s, dm " << p.summary["scale_error"] << "\n";
+  EXPECT_TRUE(p.summary["accepted"].get<bool>());
+  // Issue 3's tolerances, as on the virtual clock (tests/adapt/estimators_test.cpp).
+  EXPECT_NEAR(p.summary["time_offset_s"].get<double>(), -0.0025, 0.5e-3);
+  EXPECT_NEAR(p.summary["scale_error"].get<double>(), 0.01, 5e-4);
+}

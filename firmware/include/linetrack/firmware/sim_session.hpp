@@ -51,6 +51,11 @@ struct CalibrationResult {
   adapt::TimeScaleEstimate estimate;
   control::Vec3 direction = control::Vec3::Zero();  ///< of the test motion (base frame)
   drivers::sim::SimTruth truth;                     ///< for reporting only
+  /// Through an external robot (calibrate_realtime): the cycles and the limit violations of
+  /// the loop's setpoints as the cell judged them.
+  bool external = false;
+  std::int64_t cycles = 0;
+  std::uint64_t limit_violations = 0;
 };
 
 class SimSession {
@@ -79,6 +84,11 @@ class SimSession {
   /// The test motion at the start pose and the estimate of dk and dm (paper sec. 2.1).
   /// Throws TaskError when the line is not visible in the middle row.
   CalibrationResult calibrate();
+  /// The same through the external robot on the RT executive (clocked by @p rt_options'
+  /// cycle source, if any): the cell's camera renders from the joints the robot reports. On
+  /// @p stop, a fault or an overrun fault the arm is brought to rest and TaskError thrown.
+  CalibrationResult calibrate_realtime(const RealtimeOptions& rt_options,
+                                       const std::atomic<bool>* stop);
 
   /// The parameter set the loop would use now.
   [[nodiscard]] control::CalibrationParams params();
@@ -89,6 +99,7 @@ class SimSession {
 
  private:
   friend class RealtimeBody;
+  friend class CalibrateBody;
   /// Accumulators of one pass.
   struct PassState {
     RunSummary summary;
