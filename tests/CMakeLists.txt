@@ -40,6 +40,13 @@ if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
   # Over KUKA RSI against the controller simulator on 127.0.0.1 (the shipped file's port).
   add_test(NAME alloc_probe.run_rsi COMMAND sh -c "$<TARGET_FILE:linetrack-robotsim> -c     ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --priority 70 2>/dev/null & sim=$!;     ${probe_check} $<TARGET_FILE:linetrack> run --realtime -c     ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --duration 2 --set robot.interface=rsi; rc=$?;     kill $sim 2>/dev/null; exit $rc")
   set_tests_properties(alloc_probe.run_rsi PROPERTIES RUN_SERIAL ON)
+  # identify and calibrate through RSI: their RT sessions (the trajectory, the test motion).
+  foreach(cmd IN ITEMS "identify --set identify.duration_s=2 --out ${CMAKE_CURRENT_BINARY_DIR}/alloc_probe_ff.yaml"
+                       "calibrate --out ${CMAKE_CURRENT_BINARY_DIR}/alloc_probe_cal.yaml")
+    string(REGEX MATCH "^[a-z]+" name "${cmd}")
+    add_test(NAME alloc_probe.${name}_rsi COMMAND sh -c "$<TARGET_FILE:linetrack-robotsim> -c       ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --priority 70 2>/dev/null & sim=$!;       ${probe_check} $<TARGET_FILE:linetrack> ${cmd} -c ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml       --set robot.interface=rsi; rc=$?; kill $sim 2>/dev/null; exit $rc")
+    set_tests_properties(alloc_probe.${name}_rsi PROPERTIES RUN_SERIAL ON)
+  endforeach()
 endif()
 
 linetrack_test(control_tests control/kinematics_test.cpp control/setpoint_limiter_test.cpp

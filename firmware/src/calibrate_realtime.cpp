@@ -146,6 +146,7 @@ CalibrationResult SimSession::calibrate_realtime(const RealtimeOptions& rt_optio
     (void)rt::prepare_loop_thread(ec);
     (void)pthread_setname_np(pthread_self(), "lt-loop");
     r = executive.run(body, nullptr, stop);
+    (void)pthread_setname_np(pthread_self(), "lt-loop-done");  // the allocation probe's end
   });
   loop.join();
   lockstep_ = lockstep;

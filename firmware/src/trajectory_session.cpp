@@ -190,6 +190,7 @@ TrajectoryStats run_trajectory_session(const AppConfig& config, RobotLink& link,
     setup = rt::prepare_loop_thread(ec);
     (void)pthread_setname_np(pthread_self(), "lt-loop");
     const rt::ExecutiveResult r = executive.run(body, nullptr, stop);
+    (void)pthread_setname_np(pthread_self(), "lt-loop-done");  // the allocation probe's end
     if (r == rt::ExecutiveResult::kFault && stats.end == TrajectoryEnd::kCompleted &&
         !stats.at_rest) {
       stats.end = TrajectoryEnd::kOverrunFault;
