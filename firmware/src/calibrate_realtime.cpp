@@ -25,7 +25,12 @@ class CalibrateBody final : public rt::CycleBody {
   CalibrateBody(SimSession& s, SimSession::PassState& st, const rt::Executive& executive,
                 std::int64_t settle, control::PoseHistory& joints,
                 std::vector<adapt::MiddleRowSample>& samples)
-      : s_(s), st_(st), executive_(executive), settle_(settle), joints_(joints), samples_(samples) {}
+      : s_(s),
+        st_(st),
+        executive_(executive),
+        settle_(settle),
+        joints_(joints),
+        samples_(samples) {}
 
   rt::CycleAction cycle_rt(std::int64_t tick, rt::StopRequest stop) noexcept override {
     if (!epoch_set_) {
@@ -159,8 +164,8 @@ CalibrationResult SimSession::calibrate_realtime(const RealtimeOptions& rt_optio
   }
   if (!body.completed() || is_fault(s.end) || r == rt::ExecutiveResult::kFault) {
     throw TaskError(std::string("calibrate: the test motion ended early (") + to_string(s.end) +
-                    "); the arm was brought to rest" +
-                    (s.end_at_rest ? "" : " (not confirmed)") + "; nothing written");
+                    "); the arm was brought to rest" + (s.end_at_rest ? "" : " (not confirmed)") +
+                    "; nothing written");
   }
   result.direction = body.direction();
   result.estimate =
