@@ -27,6 +27,14 @@ constexpr int kExitNoRealtime = 3;
 constexpr int kExitCheckIncomplete = 4;  // replay --check: identical as far as the inputs go
 std::atomic<bool> g_stop{false};
 extern "C" void on_signal(int /*signal*/) { g_stop.store(true); }
+/// SIGINT and SIGTERM set g_stop: a loop on the wall clock brakes the arm to rest and returns.
+void install_stop_signals() {
+  struct sigaction sa {};
+  sa.sa_handler = on_signal;
+  sigemptyset(&sa.sa_mask);
+  sigaction(SIGINT, &sa, nullptr);
+  sigaction(SIGTERM, &sa, nullptr);
+}
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -239,11 +247,7 @@ int main(int argc, char** argv) {
       CalibrationResult r;
       try {
         if (link->robot() != nullptr) {
-          struct sigaction sa {};
-          sa.sa_handler = on_signal;
-          sigemptyset(&sa.sa_mask);
-          sigaction(SIGINT, &sa, nullptr);
-          sigaction(SIGTERM, &sa, nullptr);
+          install_stop_signals();
           SimSession session(config, linetrack::control::CalibrationParams{}, false,
                              /*lockstep=*/false, link->robot());
           RealtimeOptions ro;
@@ -322,11 +326,7 @@ int main(int argc, char** argv) {
       auto* const rsi_robot = link->rsi.get();
       linetrack::drivers::RobotInterface* external_robot = link->robot();
       if (realtime) {
-        struct sigaction sa {};
-        sa.sa_handler = on_signal;
-        sigemptyset(&sa.sa_mask);
-        sigaction(SIGINT, &sa, nullptr);
-        sigaction(SIGTERM, &sa, nullptr);
+        install_stop_signals();
         SimSession session(config, run_options.initial, run_options.adapt_online,
                            /*lockstep=*/false, external_robot);
         RealtimeOptions ro;
@@ -377,11 +377,7 @@ int main(int argc, char** argv) {
     // arm brakes to rest on SIGINT/SIGTERM).
     const std::unique_ptr<RobotLink> link = open_robot_link(config, "identify", true);
     if (link->robot() != nullptr) {
-      struct sigaction sa {};
-      sa.sa_handler = on_signal;
-      sigemptyset(&sa.sa_mask);
-      sigaction(SIGINT, &sa, nullptr);
-      sigaction(SIGTERM, &sa, nullptr);
+      install_stop_signals();
     }
     IdentifyResult r;
     try {

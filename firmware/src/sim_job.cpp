@@ -280,16 +280,7 @@ IdentifyResult identify(const AppConfig& c, RobotLink* link, const std::atomic<b
     qd[k] = val.at(q0, static_cast<double>(k) * period_s);
   }
   std::vector<control::JointVector> uff(n);
-  control::DesiredWindow w;
-  for (std::size_t k = 0; k < n; ++k) {
-    for (std::ptrdiff_t i = -static_cast<std::ptrdiff_t>(control::kMaxPastTaps);
-         i <= static_cast<std::ptrdiff_t>(control::kMaxFutureTaps); ++i) {
-      const auto idx = std::clamp<std::ptrdiff_t>(static_cast<std::ptrdiff_t>(k) + i, 0,
-                                                  static_cast<std::ptrdiff_t>(n) - 1);
-      w.at(i) = qd[static_cast<std::size_t>(idx)];
-    }
-    uff[k] = control::apply_feedforward_rt(result.model, w);
-  }
+  feedforward_commands(result.model, qd, uff);
   const auto y_plain = drive(progress, "validation, plain", c, q0, qd);
   const auto y_ff = drive(progress, "validation, with the model", c, q0, uff);
   double e_plain = 0.0;

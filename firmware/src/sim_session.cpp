@@ -13,6 +13,7 @@
 #include "linetrack/drivers/sim/frame_renderer.hpp"
 #include "linetrack/drivers/sim/gige_sim_camera.hpp"
 #include "linetrack/rt/loop_clock.hpp"
+#include "trajectory_session.hpp"
 
 namespace linetrack::firmware {
 namespace {
@@ -179,22 +180,7 @@ void SimSession::push_record(const rt::CycleRecord& record) noexcept {
 }
 
 control::JointVector SimSession::read_start() {
-  drivers::JointSample s;
-  drivers::RobotInterface& robot = external_robot_ != nullptr ? *external_robot_ : cell_.robot();
-  // A few tries: one late reply (a drive, the bus, a stalled emulator) is no reason to give up
-  // before anything moved; a robot that never answers still is.
-  drivers::DriverStatus status = robot.read_joints_rt(s);
-  for (int attempt = 1; attempt < 5 && status == drivers::DriverStatus::kNoData; ++attempt) {
-    status = robot.read_joints_rt(s);
-  }
-  if (status != drivers::DriverStatus::kOk) {
-    throw TaskError("robot interface gave no joint sample at start-up");
-  }
-  control::JointVector q;
-  for (std::size_t j = 0; j < 6; ++j) {
-    q[static_cast<Eigen::Index>(j)] = s.position[j];
-  }
-  return q;
+  return read_robot_joints(external_robot_ != nullptr ? *external_robot_ : cell_.robot());
 }
 
 void SimSession::note_event_rt(LoopEventKind kind, const control::JointVector& q,

@@ -150,6 +150,8 @@ const char* to_string(TrajectoryEnd end) noexcept {
 
 control::JointVector read_robot_joints(drivers::RobotInterface& robot) {
   drivers::JointSample s;
+  // A few tries: one late reply (a drive, the bus, a stalled emulator) is no reason to give up
+  // before anything moved; a robot that never answers still is.
   drivers::DriverStatus status = robot.read_joints_rt(s);
   for (int attempt = 1; attempt < 5 && status == drivers::DriverStatus::kNoData; ++attempt) {
     status = robot.read_joints_rt(s);
