@@ -41,13 +41,7 @@ class CalibrateBody final : public rt::CycleBody {
       s_.cycle_.hold_rt(s_.start_q_);
       epoch_set_ = true;
     }
-    if (s_.cell_.tick() < tick) {
-      const std::int64_t skipped = tick - s_.cell_.tick();
-      while (s_.cell_.tick() < tick) {
-        s_.cell_.advance_rt();
-      }
-      s_.cycle_.robot_held_rt(skipped);
-    }
+    s_.skip_to_rt(tick);
     if (stop != rt::StopRequest::kNone) {
       s_.begin_stop_rt(
           st_, tick,

@@ -226,7 +226,7 @@ IdentifyResult identify_external(const AppConfig& c, RobotLink& link,
   result.missing_samples = stats.missing_samples;
   result.robot_moved_on = stats.robot_moved_on;
   result.limited_cycles = stats.limited;
-  if (stats.end != TrajectoryEnd::kCompleted) {
+  if (stats.end != RunEnd::kCompleted) {
     const std::string fault = link.fault_text();
     throw TaskError(std::string("identify: the run ended early (") + to_string(stats.end) +
                     (fault.empty() ? "" : ": " + fault) + "); the arm was brought to rest" +

@@ -210,6 +210,18 @@ void SimSession::begin_pass(PassState& st, Recorder* recorder) {
   note_event_rt(LoopEventKind::kStart, q);
 }
 
+void SimSession::skip_to_rt(std::int64_t tick) noexcept {
+  // Slots skipped after an overrun: the robot went on without setpoints (the cell counts).
+  if (cell_.tick() < tick) {
+    const std::int64_t skipped = tick - cell_.tick();
+    while (cell_.tick() < tick) {
+      cell_.advance_rt();
+    }
+    cycle_.robot_held_rt(skipped);
+    note_event_rt(LoopEventKind::kRobotHeld, control::JointVector::Zero(), skipped * setup_.period);
+  }
+}
+
 rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
   RunSummary& s = st.summary;
   s.stop_cycles += st.stopping ? 1 : 0;
@@ -492,16 +504,7 @@ class RealtimeBody final : public rt::CycleBody {
       s_.note_event_rt(LoopEventKind::kStart, s_.start_q_, epoch);
     }
     epoch_set_ = true;
-    // Slots skipped after an overrun: the robot went on without setpoints (the cell counts).
-    if (s_.cell_.tick() < tick) {
-      const std::int64_t skipped = tick - s_.cell_.tick();
-      while (s_.cell_.tick() < tick) {
-        s_.cell_.advance_rt();
-      }
-      s_.cycle_.robot_held_rt(skipped);
-      s_.note_event_rt(LoopEventKind::kRobotHeld, control::JointVector::Zero(),
-                       skipped * s_.setup_.period);
-    }
+    s_.skip_to_rt(tick);
     if (stop != rt::StopRequest::kNone) {
       // Asked again every cycle until kStop: the first request begins the controlled stop
       // (before this cycle, so it already brakes); an overrun fault during another stop is

@@ -56,11 +56,11 @@ class TrajectoryBody final : public rt::CycleBody {
     }
     if (!stopping_) {
       if (status == drivers::DriverStatus::kFault) {
-        begin_stop(TrajectoryEnd::kRobotFault);
+        begin_stop(RunEnd::kRobotFault);
       } else if (stop == rt::StopRequest::kSignal) {
-        begin_stop(TrajectoryEnd::kSignal);
+        begin_stop(RunEnd::kSignal);
       } else if (stop == rt::StopRequest::kOverrunFault) {
-        begin_stop(TrajectoryEnd::kOverrunFault);
+        begin_stop(RunEnd::kOverrunFault);
       }
     }
     control::JointVector target = hold_;
@@ -84,7 +84,7 @@ class TrajectoryBody final : public rt::CycleBody {
           ++segment_;
           done_.store(static_cast<std::size_t>(segment_), std::memory_order_release);
           if (segment_ == segments_.size()) {
-            begin_stop(TrajectoryEnd::kCompleted);
+            begin_stop(RunEnd::kCompleted);
           }
         }
       }
@@ -111,10 +111,10 @@ class TrajectoryBody final : public rt::CycleBody {
   }
 
  private:
-  void begin_stop(TrajectoryEnd end) noexcept {
+  void begin_stop(RunEnd end) noexcept {
     stopping_ = true;
     stats_.end = end;
-    if (end != TrajectoryEnd::kCompleted) {
+    if (end != RunEnd::kCompleted) {
       hold_ = limiter_.last();  // brake where it is: the limiter decelerates within the limits
     }
   }
@@ -133,20 +133,6 @@ class TrajectoryBody final : public rt::CycleBody {
 };
 
 }  // namespace
-
-const char* to_string(TrajectoryEnd end) noexcept {
-  switch (end) {
-    case TrajectoryEnd::kCompleted:
-      return "completed";
-    case TrajectoryEnd::kSignal:
-      return "signal";
-    case TrajectoryEnd::kRobotFault:
-      return "robot_fault";
-    case TrajectoryEnd::kOverrunFault:
-      return "overrun_fault";
-  }
-  return "unknown";
-}
 
 control::JointVector read_robot_joints(drivers::RobotInterface& robot) {
   drivers::JointSample s;
@@ -193,9 +179,8 @@ TrajectoryStats run_trajectory_session(const AppConfig& config, RobotLink& link,
     (void)pthread_setname_np(pthread_self(), "lt-loop");
     const rt::ExecutiveResult r = executive.run(body, nullptr, stop);
     (void)pthread_setname_np(pthread_self(), "lt-loop-done");  // the allocation probe's end
-    if (r == rt::ExecutiveResult::kFault && stats.end == TrajectoryEnd::kCompleted &&
-        !stats.at_rest) {
-      stats.end = TrajectoryEnd::kOverrunFault;
+    if (r == rt::ExecutiveResult::kFault && stats.end == RunEnd::kCompleted && !stats.at_rest) {
+      stats.end = RunEnd::kOverrunFault;
     }
   });
   loop.join();

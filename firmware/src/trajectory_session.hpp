@@ -10,6 +10,7 @@
 
 #include "linetrack/control/types.hpp"
 #include "linetrack/firmware/app_config.hpp"
+#include "linetrack/firmware/sim_job.hpp"
 #include "robot_link.hpp"
 
 namespace linetrack::firmware {
@@ -28,11 +29,8 @@ struct TrajectorySegment {
   std::vector<std::uint8_t> usable;
 };
 
-enum class TrajectoryEnd : std::uint8_t { kCompleted, kSignal, kRobotFault, kOverrunFault };
-const char* to_string(TrajectoryEnd end) noexcept;
-
 struct TrajectoryStats {
-  TrajectoryEnd end = TrajectoryEnd::kCompleted;
+  RunEnd end = RunEnd::kCompleted;  ///< completed, signal, robot_fault or overrun_fault
   std::int64_t cycles = 0;
   std::int64_t missing_samples = 0;  ///< cycles without a joint sample
   std::int64_t robot_moved_on = 0;   ///< the robot held or moved on: the limiter resumed there

@@ -130,6 +130,9 @@ class SimSession {
   /// Notes what the session tells the cycle besides step_rt, for the recording. RT-safe.
   void note_event_rt(LoopEventKind kind, const control::JointVector& q,
                      std::chrono::nanoseconds epoch = std::chrono::nanoseconds(0)) noexcept;
+  /// Slots the executive skipped before tick @p tick (an overrun, a robot packet that never
+  /// came): the cell advances through them, the cycle pauses its plan by them. RT-safe.
+  void skip_to_rt(std::int64_t tick) noexcept;
   /// One cycle of the loop on the simulated cell, with evaluation. RT-safe (allocation-free).
   rt::CycleRecord step_once(std::int64_t k, PassState& st) noexcept;
   /// Begins the end of the run for @p why after (or, from the executive's stop request,
