@@ -86,7 +86,7 @@ add_library(linetrack_rsi rsi/src/ethernet_config.cpp rsi/src/packet.cpp
   rsi/src/ipoc_clock.cpp rsi/src/rsi_robot.cpp)
 add_library(linetrack::rsi ALIAS linetrack_rsi)
 target_include_directories(linetrack_rsi PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/rsi/include)
-target_link_libraries(linetrack_rsi PUBLIC linetrack_driver_api PRIVATE pugixml::pugixml
+target_link_libraries(linetrack_rsi PUBLIC linetrack_driver_api linetrack_rt_primitives PRIVATE pugixml::pugixml
   linetrack_warnings)
 
 add_library(linetrack_rsi_sim rsi_sim/src/controller_sim.cpp)

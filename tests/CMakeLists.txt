@@ -47,6 +47,17 @@ if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
     add_test(NAME alloc_probe.${name}_rsi COMMAND sh -c "$<TARGET_FILE:linetrack-robotsim> -c       ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --priority 70 2>/dev/null & sim=$!;       ${probe_check} $<TARGET_FILE:linetrack> ${cmd} -c ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml       --set robot.interface=rsi; rc=$?; kill $sim 2>/dev/null; exit $rc")
     set_tests_properties(alloc_probe.${name}_rsi PROPERTIES RUN_SERIAL ON)
   endforeach()
+  # experiment table1 through RSI: the test motion, every pass (with the online adaptation and
+  # the figure's trace) and every move back, each a loop of its own. A shorter path and at most
+  # two adaptation passes keep it short; the controller counts consecutive late replies (80 s of
+  # this machine's late replies would stop a cumulative one).
+  add_test(NAME alloc_probe.experiment_rsi COMMAND sh -c "$<TARGET_FILE:linetrack-robotsim> -c \
+    ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --priority 70 --timeout-rule consecutive \
+    2>/dev/null & sim=$!; ${probe_check} --many-loops $<TARGET_FILE:linetrack> experiment table1 \
+    -c ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --set robot.interface=rsi \
+    --set adapt.convergence.max_passes=2 --out ${CMAKE_CURRENT_BINARY_DIR}/alloc_probe_table1; \
+    rc=$?; kill $sim 2>/dev/null; exit $rc")
+  set_tests_properties(alloc_probe.experiment_rsi PROPERTIES RUN_SERIAL ON TIMEOUT 300)
 endif()
 
 linetrack_test(control_tests control/kinematics_test.cpp control/setpoint_limiter_test.cpp

@@ -9,6 +9,8 @@
 #include <sstream>
 
 #include "linetrack/firmware/progress.hpp"
+#include "rsi_summary.hpp"
+#include "table1_runner.hpp"
 
 namespace linetrack::firmware {
 namespace {
@@ -46,6 +48,23 @@ std::string quote(const std::string& s) {
     }
   }
   return out + "'";
+}
+
+std::string external_text(const Table1& t) {
+  std::ostringstream os;
+  os << "Through robot.interface " << t.robot_interface
+     << " in real time (clocked by the robot; the simulated cell's camera renders from the joints "
+        "it reports): "
+     << t.passes_run << " passes along the path, " << t.moves_back
+     << " moves back to the start pose, " << t.cycles << " cycles, " << t.limit_violations
+     << " limit violations of the loop's setpoints (" << t.setpoints_limited
+     << " setpoints limited).";
+  return os.str();
+}
+
+/// null for a figure that was not measured (no truth for the camera).
+nlohmann::json measured(bool is_measured, double value) {
+  return is_measured ? nlohmann::json(value) : nlohmann::json(nullptr);
 }
 
 nlohmann::json estimate_json(double estimated, double truth) {
@@ -113,15 +132,14 @@ void print_calibration(bool json, std::ostream& os, const CalibrationResult& r,
   os << "  " << (e.accepted ? "accepted" : "NOT accepted: " + e.reason) << "\n";
 }
 
-Table1 run_table1(const AppConfig& config, const std::string& out_dir) {
+Table1 run_table1(const AppConfig& config, const std::string& out_dir, RobotLink* link,
+                  const std::atomic<bool>* stop) {
   std::filesystem::create_directories(out_dir);
   Table1 t;
   t.out_dir = out_dir;
   t.truth = config.sim.truth;
-  {
-    SimSession s(config, control::CalibrationParams{}, false);
-    t.calibration = s.calibrate();
-  }
+  Table1Runner runner(config, link, stop);
+  t.calibration = runner.calibrate();
   if (!t.calibration.estimate.accepted) {
     throw TaskError("the test motion's estimate was not accepted: " +
                     t.calibration.estimate.reason);
@@ -196,18 +214,19 @@ Table1 run_table1(const AppConfig& config, const std::string& out_dir) {
       init.scale_error = row.adapt_scale ? t.calibration.estimate.scale_error : 0.0;
     }
     init.version = 1;
-    RunOptions eval;
+    std::string csv_file;
     if (row.key == "none" || row.key == "all") {
-      eval.csv_file = (std::filesystem::path(out_dir) / ("figure4_" + row.key + ".csv")).string();
+      csv_file = (std::filesystem::path(out_dir) / ("figure4_" + row.key + ".csv")).string();
     }
-    SimSession session(config, init, row.adapt_rotation);
+    const std::unique_ptr<SimSession> owned = runner.session(init, row.adapt_rotation);
+    SimSession& session = *owned;
     if (row.adapt_rotation) {
       row.converged = false;
       double previous = init.optical_axis_rotation_rad;
       std::size_t p = 0;
       while (p < config.adapt.max_passes) {
         show("adaptation pass " + std::to_string(p + 1));
-        (void)session.run_pass({});
+        (void)runner.pass(session, "");
         ++p;
         const auto est = session.rotation();
         const double now = session.params().optical_axis_rotation_rad;
@@ -223,9 +242,11 @@ Table1 run_table1(const AppConfig& config, const std::string& out_dir) {
     // parameters are judged out of sample.
     session.reseed(config.sim.seed + 1000003);
     show("evaluation pass");
-    row.summary = session.run_pass(eval);
+    row.summary = runner.pass(session, csv_file);
     row.estimated = row.summary.params;
   }
+
+  runner.report(t);
 
   // table1.md and table1.csv
   std::ofstream md(std::filesystem::path(out_dir) / "table1.md");
@@ -245,9 +266,18 @@ Table1 run_table1(const AppConfig& config, const std::string& out_dir) {
          "scale_error,passes,converged\n";
   md << std::fixed;
   for (const Table1Row& r : t.rows) {
-    md << "| " << r.label << " | " << std::setprecision(2) << r.summary.mean_pixel_error_px
-       << " px (" << r.summary.max_pixel_error_px << " px) | " << std::setprecision(3)
-       << r.summary.mean_path_error_mm << " mm | ";
+    md << "| " << r.label << " | ";
+    if (r.summary.pixel_error_measured) {
+      md << std::setprecision(2) << r.summary.mean_pixel_error_px << " px ("
+         << r.summary.max_pixel_error_px << " px) | ";
+    } else {
+      md << "not measured | ";
+    }
+    if (r.summary.path_error_measured) {
+      md << std::setprecision(3) << r.summary.mean_path_error_mm << " mm | ";
+    } else {
+      md << "not measured | ";
+    }
     if (r.paper_path_mm > 0.0) {
       md << std::setprecision(1) << r.paper_pixel_px << " px (" << r.paper_pixel_max_px << " px) | "
          << std::setprecision(2) << r.paper_path_mm << " mm | ";
@@ -271,6 +301,9 @@ Table1 run_table1(const AppConfig& config, const std::string& out_dir) {
      << t.calibration.estimate.se_time_offset_s * 1e3 << " ms), dm = " << std::setprecision(5)
      << t.calibration.estimate.scale_error << " (standard error "
      << t.calibration.estimate.se_scale_error << ").\n\nConvergence: " << t.convergence << ".\n";
+  if (t.external) {
+    md << "\n" << external_text(t) << "\n";
+  }
   md.close();
   csv.close();
 
@@ -298,10 +331,18 @@ void print_table1_text(std::ostream& os, const Table1& t) {
      << std::setprecision(4) << t.truth.scale_error << ")\n";
   os << "  adaptation                            pixel error       path error   | paper\n";
   for (const Table1Row& r : t.rows) {
-    os << "  " << std::left << std::setw(36) << r.label << std::right << std::setprecision(2)
-       << std::setw(6) << r.summary.mean_pixel_error_px << " px (" << std::setw(5)
-       << r.summary.max_pixel_error_px << ")  " << std::setprecision(3) << std::setw(7)
-       << r.summary.mean_path_error_mm << " mm  | ";
+    os << "  " << std::left << std::setw(36) << r.label << std::right;
+    if (r.summary.pixel_error_measured) {
+      os << std::setprecision(2) << std::setw(6) << r.summary.mean_pixel_error_px << " px ("
+         << std::setw(5) << r.summary.max_pixel_error_px << ")  ";
+    } else {
+      os << "    not measured  ";
+    }
+    if (r.summary.path_error_measured) {
+      os << std::setprecision(3) << std::setw(7) << r.summary.mean_path_error_mm << " mm  | ";
+    } else {
+      os << "not measured | ";
+    }
     if (r.paper_path_mm > 0.0) {
       os << std::setprecision(1) << r.paper_pixel_px << " px (" << r.paper_pixel_max_px << ")  "
          << std::setprecision(2) << r.paper_path_mm << " mm";
@@ -309,6 +350,9 @@ void print_table1_text(std::ostream& os, const Table1& t) {
       os << "-";
     }
     os << (r.converged ? "" : "   (not converged)") << "\n";
+  }
+  if (t.external) {
+    os << "  " << external_text(t) << "\n";
   }
   os << "  estimates (dk, dalpha, dm) of the 'all' row: ";
   for (const Table1Row& r : t.rows) {
@@ -320,16 +364,32 @@ void print_table1_text(std::ostream& os, const Table1& t) {
   }
 }
 
-void print_table1_json(std::ostream& os, const Table1& t) {
+void print_table1_json(std::ostream& os, const Table1& t, const RsiSummary* rsi) {
   nlohmann::json j;
+  if (t.external) {
+    j["through_robot"] = {{"interface", t.robot_interface},
+                          {"passes", t.passes_run},
+                          {"moves_back", t.moves_back},
+                          {"cycles", t.cycles},
+                          {"limit_violations", t.limit_violations},
+                          {"setpoints_limited", t.setpoints_limited}};
+  }
+  if (rsi != nullptr) {
+    j["rsi"] = rsi_json(*rsi);
+  }
   for (const Table1Row& r : t.rows) {
     j[r.key] = {
         {"label", r.label},
-        {"mean_pixel_error_px", r.summary.mean_pixel_error_px},
-        {"max_pixel_error_px", r.summary.max_pixel_error_px},
-        {"mean_path_error_mm", r.summary.mean_path_error_mm},
+        {"mean_pixel_error_px",
+         measured(r.summary.pixel_error_measured, r.summary.mean_pixel_error_px)},
+        {"max_pixel_error_px",
+         measured(r.summary.pixel_error_measured, r.summary.max_pixel_error_px)},
+        {"mean_path_error_mm",
+         measured(r.summary.path_error_measured, r.summary.mean_path_error_mm)},
         {"passes", r.passes},
         {"converged", r.converged},
+        // The robot held (a late reply) or its packet did not come, in the evaluation pass.
+        {"robot_disturbed_cycles", r.summary.robot_moved_on + r.summary.cycles_without_robot},
         {"estimates",
          {{"time_offset_s", estimate_json(r.estimated.time_offset_s, t.truth.time_offset_s)},
           {"optical_axis_rotation_rad",

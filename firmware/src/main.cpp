@@ -230,11 +230,32 @@ int main(int argc, char** argv) {
   try {
     const AppConfig config = load_app_config(config_file, overrides);
     if (experiment->parsed()) {
-      const Table1 table = run_table1(config, out_dir);
+      // Through the configured robot interface (rsi: in real time, clocked by the robot; the arm
+      // brakes to rest on SIGINT/SIGTERM), or on the simulated cell's virtual clock.
+      const std::unique_ptr<RobotLink> link = open_robot_link(config, "experiment", true);
+      Table1 table;
+      try {
+        if (link->robot() != nullptr) {
+          install_stop_signals();
+        }
+        table = run_table1(config, out_dir, link.get(), &g_stop);
+      } catch (...) {
+        link->finish();
+        throw;
+      }
+      link->finish();
       if (json) {
-        print_table1_json(std::cout, table);
+        if (link->rsi) {
+          const RsiSummary rsi = make_rsi_summary(*link->rsi, 0);
+          print_table1_json(std::cout, table, &rsi);
+        } else {
+          print_table1_json(std::cout, table);
+        }
       } else {
         print_table1_text(std::cout, table);
+        if (link->rsi) {
+          print_rsi_text(std::cout, make_rsi_summary(*link->rsi, 0));
+        }
         std::cout << "wrote " << out_dir << "/table1.md, " << out_dir << "/table1.csv, " << out_dir
                   << "/figure4.png\n";
       }

@@ -184,6 +184,14 @@ void Recorder::write(const RecordedCycle& c) {
     w.put<double>(c.io.joints.moved_periods);
     emit("/robot/joints", w);
   }
+  if (c.io.joints_read && c.io.joints.clock.device_time >= 0) {
+    CdrWriter w;
+    w.put<std::int64_t>(c.tick).put<std::int64_t>(c.io.joints.clock.device_time);
+    w.put<std::int64_t>(c.io.joints.clock.received.count());
+    w.put<std::int64_t>(c.io.joints.stamp.count());
+    w.put<double>(c.io.joints.clock.drift_ppm);
+    emit("/robot/clock", w);
+  }
   bool pixels = false;
   bool pop_slot = false;
   std::span<const std::uint8_t> image;

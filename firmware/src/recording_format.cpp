@@ -17,7 +17,7 @@ constexpr const char* kImageSchema =
 }  // namespace
 
 // One channel per stream; the schema texts are the exact field order of the encoders below.
-const std::array<Stream, 9> kStreams = {{
+const std::array<Stream, 10> kStreams = {{
     {"/robot/joints", "linetrack_msgs/msg/JointSample",
      "int64 tick\nbool read\nuint8 status\nint64 stamp_ns\nfloat64[6] position\n"
      "bool has_demand\nbool drives_moved_on\nfloat64[6] demand_position\n"
@@ -44,6 +44,12 @@ const std::array<Stream, 9> kStreams = {{
     {"/loop/timing", "linetrack_msgs/msg/CycleTiming", "int64 tick\nint64 compute_ns\n"},
     {"/recorder/stats", "linetrack_msgs/msg/RecorderStats",
      "int64 tick\nuint64 cycles_dropped\nuint64 frames_dropped\nuint64 frames_missing\n"},
+    // The robot's own clock for each joint sample that has one (RSI: the IPOC), with the kernel
+    // receive stamp and the mapping's drift: /robot/joints' stamp_ns is device_time mapped.
+    {"/robot/clock", "linetrack_msgs/msg/DeviceClock",
+     "int64 tick\nint64 device_time  # RSI: IPOC, ms\nint64 received_ns\nint64 stamp_ns\n"
+     "float64 drift_ppm\n",
+     true},
 }};
 
 std::string read_text(const std::string& file) {

@@ -19,10 +19,13 @@ struct Stream {
   const char* topic;
   const char* schema_name;
   const char* schema;
+  /// Recordings made before the stream existed lack it (same format version: nothing else
+  /// changed); every other stream must be there.
+  bool optional = false;
 };
 
 /// One channel per stream, in this order (StreamId indexes it).
-extern const std::array<Stream, 9> kStreams;
+extern const std::array<Stream, 10> kStreams;
 enum class StreamId : std::uint8_t {
   kJoints,
   kFrame,
@@ -33,6 +36,7 @@ enum class StreamId : std::uint8_t {
   kCycle,
   kTiming,
   kStats,
+  kRobotClock,
 };
 
 std::string read_text(const std::string& file);

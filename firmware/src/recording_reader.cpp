@@ -53,6 +53,9 @@ void RecordingReader::read_info() {
     (void)stream_of(entry.first);
   }
   for (const detail::Stream& s : kStreams) {
+    if (s.optional) {
+      continue;
+    }
     const bool found = std::any_of(reader_.channels().begin(), reader_.channels().end(),
                                    [&](const auto& e) { return e.second.topic == s.topic; });
     if (!found) {
@@ -320,6 +323,15 @@ void RecordingReader::decode(int stream, const MessageView& m) {
       cycles_dropped_ = r.get<std::uint64_t>();
       frames_dropped_ = r.get<std::uint64_t>();
       (void)r.get<std::uint64_t>();
+      break;
+    }
+    case StreamId::kRobotClock: {
+      (void)r.get<std::int64_t>();
+      drivers::DeviceClockSample& k = c.rec.io.joints.clock;
+      k.device_time = r.get<std::int64_t>();
+      k.received = std::chrono::nanoseconds(r.get<std::int64_t>());
+      (void)r.get<std::int64_t>();  // the stamp: /robot/joints has it
+      k.drift_ppm = r.get<double>();
       break;
     }
   }

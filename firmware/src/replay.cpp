@@ -163,6 +163,9 @@ ReplaySummary replay(const std::string& file, const ReplayOptions& options) {
     write_file(dir.path() / "feedforward.yaml", info.feedforward_yaml);
     std::vector<std::string> overrides = info.overrides;
     overrides.emplace_back("control.feedforward_file=feedforward.yaml");
+    // The recorded inputs stand in for the robot: its interface's own files (the RSI ethernet
+    // file, on the cell) are neither needed nor there where a recording is replayed.
+    overrides.emplace_back("robot.interface=sim");
     overrides.insert(overrides.end(), options.overrides.begin(), options.overrides.end());
     config = load_app_config((dir.path() / "config.yaml").string(), overrides);
     config.cycle.feedforward = load_feedforward(config);

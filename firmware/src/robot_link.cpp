@@ -28,6 +28,16 @@ void RobotLink::finish() {
   }
 }
 
+bool RobotLink::park() {
+  if (finished_) {
+    return false;
+  }
+  if (rsi) {
+    return rsi->park();
+  }
+  return master == nullptr;  // the simulated cell: nothing to keep alive
+}
+
 std::string RobotLink::fault_text() const {
   if (master) {
     return master->fault_text();
@@ -45,6 +55,13 @@ std::unique_ptr<RobotLink> open_robot_link(const AppConfig& config, const std::s
     if (!realtime) {
       throw ConfigError(config.file + ": robot.interface: canopen drives real time: use " +
                         command + " --realtime");
+    }
+    if (command == "experiment") {
+      // Between two loops nothing would send SYNC: the drives' setpoint-loss reaction and the
+      // heartbeat supervision would see a dead master (not built: park() for the master).
+      throw ConfigError(config.file +
+                        ": robot.interface: canopen: experiment table1 runs many loops in a row, "
+                        "which only the rsi and sim interfaces support");
     }
     namespace co = drivers::canopen;
     std::vector<drivers::can::CanFilter> filters;

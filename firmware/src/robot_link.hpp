@@ -25,6 +25,10 @@ struct RobotLink {
   [[nodiscard]] drivers::RobotInterface* robot() const noexcept;
   /// What clocks the loop (the RSI controller), nullptr: the executive's own grid.
   [[nodiscard]] drivers::CycleSource* cycle_source() const noexcept;
+  /// Between two loops of one command (the passes of `experiment table1` and the moves back to
+  /// their start): RSI answers every packet with a hold until the next loop takes over. Call once
+  /// the loop's thread ended. False: the session is over (a fault, or finished).
+  bool park();
   /// Ends the robot's session: RSI answers the last packets with the stop flag, the CiA 402
   /// master shuts the drives down. Once; later calls do nothing.
   void finish();
@@ -35,9 +39,10 @@ struct RobotLink {
   bool finished_ = false;
 };
 
-/// Opens and starts config.robot_interface for @p command ("run", "identify", "calibrate"):
-/// both external interfaces drive real time (@p realtime must be set). Throws ConfigError,
-/// RsiError or CanopenError naming what failed.
+/// Opens and starts config.robot_interface for @p command ("run", "identify", "calibrate",
+/// "experiment"; experiment runs many loops in a row and needs RSI's park(), so canopen is
+/// refused): both external interfaces drive real time (@p realtime must be set). Throws
+/// ConfigError, RsiError or CanopenError naming what failed.
 std::unique_ptr<RobotLink> open_robot_link(const AppConfig& config, const std::string& command,
                                            bool realtime);
 

@@ -587,6 +587,7 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
       j["timing"]["robot_clock"] = rsi_timing_json(*s.rsi);
     }
     j["stopped_by_signal"] = s.stopped_by_signal;
+    j["robot_moved_on"] = s.robot_moved_on;
   }
   os << j.dump() << "\n";
 }

@@ -76,8 +76,11 @@ SimSession::SimSession(const AppConfig& config, const control::CalibrationParams
       setup_(setup_of(config)),
       q0_(start_joints(config)),
       cell_(config.sim, q0_),
+      arm_feed_(external_robot, cell_),
       cameras_(rig_for_motion(config, cell_, external_robot != nullptr)),
-      robot_tap_(external_robot != nullptr ? *external_robot : cell_.robot(), io_),
+      robot_tap_(external_robot != nullptr ? static_cast<drivers::RobotInterface&>(arm_feed_)
+                                           : cell_.robot(),
+                 io_),
       camera_tap_(loop_camera(), io_),
       cycle_(setup_, rt::CycleDrivers{robot_tap_, camera_tap_}),
       external_robot_(external_robot),
@@ -96,6 +99,14 @@ SimSession::~SimSession() {
   if (thread_) {
     thread_->stop();
   }
+}
+
+drivers::DriverStatus SimSession::ArmFeed::read_joints_rt(drivers::JointSample& sample) noexcept {
+  const drivers::DriverStatus status = inner_->read_joints_rt(sample);
+  if (status == drivers::DriverStatus::kOk) {
+    cell_.external_sample_rt(sample.stamp, to_joint_vector(sample.position));
+  }
+  return status;
 }
 
 drivers::Camera& SimSession::loop_camera() noexcept {
@@ -235,6 +246,7 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
   const rt::CycleRecord rec = cycle_.step_rt(k, st.params);
   if (external_robot_ != nullptr) {
     // The arm is real (here: the drives): the cell's camera sees it where the drives say.
+    st.summary.robot_moved_on += io_.joints_read && io_.joints.drives_moved_on ? 1 : 0;
     if (io_.joints_read && (io_.joints.has_demand || io_.joints.drives_moved_on)) {
       // The setpoint is judged from the drives' own setpoint state (after a missed slot: where
       // their missing-setpoint reaction took them, or the last setpoint taken late).
@@ -242,18 +254,9 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
                                to_joint_vector(io_.joints.demand_velocity),
                                io_.joints.drives_moved_on);
     }
-    if (io_.joints_read && io_.joints_status == drivers::DriverStatus::kOk) {
-      control::JointVector q;
-      for (std::size_t j = 0; j < control::kJoints; ++j) {
-        q[static_cast<Eigen::Index>(j)] = io_.joints.position[j];
-      }
-      cell_.external_sample_rt(io_.joints.stamp, q);
-    }
     if (io_.setpoint_sent && io_.setpoint_status == drivers::DriverStatus::kOk) {
       cell_.external_setpoint_rt(rec.q_command);
     }
-    io_.joints_read = false;
-    io_.setpoint_sent = false;
   }
   if (recorder_ != nullptr) {
     pending_.compute_ns =
@@ -268,6 +271,10 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
     recorder_->push_rt(pending_);
     pending_.events = 0;
   }
+  // The taps set them again in the cycle that reads or sends (recorded above first: a
+  // recording of a run with an external robot holds what the loop read from it).
+  io_.joints_read = false;
+  io_.setpoint_sent = false;
   // Truth at the instant of this cycle's encoder sample, for evaluation only.
   st.path_mm = cell_.true_path_error_m() * 1e3;
   st.pixel_px = cell_.true_pixel_error_px();
@@ -425,6 +432,8 @@ std::int64_t SimSession::pass_cycles(const RunOptions& options) const {
   return static_cast<std::int64_t>(std::llround(duration_s / seconds(setup_.period)));
 }
 
+std::int64_t SimSession::stop_cycles() const { return kStopTimeout / setup_.period + 1; }
+
 RunSummary SimSession::run_pass(const RunOptions& options) {
   require_own_camera("a run on the virtual clock");
   PassState st;
@@ -479,8 +488,8 @@ RunSummary SimSession::run_pass(const RunOptions& options) {
 class RealtimeBody final : public rt::CycleBody {
  public:
   RealtimeBody(SimSession& session, SimSession::PassState& st, std::int64_t cycles,
-               rt::LogRing& log, void (*hook)(bool))
-      : s_(session), st_(st), cycles_(cycles), log_(log), hook_(hook) {
+               rt::LogRing& log, void (*hook)(bool), PassTrace* trace)
+      : s_(session), st_(st), cycles_(cycles), log_(log), hook_(hook), trace_(trace) {
     dropped_seen_ = s_.dropped_;
   }
 
@@ -514,6 +523,12 @@ class RealtimeBody final : public rt::CycleBody {
           stop == rt::StopRequest::kOverrunFault ? RunEnd::kOverrunFault : RunEnd::kSignal);
     }
     const rt::CycleRecord rec = s_.step_once(tick, st_);
+    if (trace_ != nullptr && trace_->count < trace_->points.size()) {
+      const std::chrono::nanoseconds t = tick * s_.setup_.period;
+      trace_->points[trace_->count++] =
+          TracePoint{seconds(t), s_.cycle_.reference().along_rt(t), st_.path_mm, st_.pixel_px,
+                     rec.measured_pixel_error_px};
+    }
     if (rec.ik_failed) {
       (void)log_.try_push_rt(rt::LogRecord{tick, rt::LogEvent::kIkFailure, 0.0});
     }
@@ -551,6 +566,7 @@ class RealtimeBody final : public rt::CycleBody {
   std::int64_t cycles_;
   rt::LogRing& log_;
   void (*hook_)(bool);
+  PassTrace* trace_;
   bool stop_logged_ = false;
   bool epoch_set_ = false;
   std::uint64_t dropped_seen_ = 0;  // adaptation records dropped, as last logged
@@ -582,7 +598,10 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
   rt::MonotonicClock clock;
   rt::Executive executive(ec, clock);
   executive.set_cycle_source(rt_options.cycle_source);
-  RealtimeBody body(*this, st, cycles, telemetry.log(), rt_options.cycle_hook);
+  if (options.trace != nullptr) {
+    options.trace->count = 0;
+  }
+  RealtimeBody body(*this, st, cycles, telemetry.log(), rt_options.cycle_hook, options.trace);
   body.set_executive(&executive);
   rt::RtSetup setup;
   rt::ExecutiveResult result = rt::ExecutiveResult::kStopped;

@@ -489,6 +489,124 @@ TEST(RsiRobot, ALatePacketIsAnsweredWithAContinuationOfWhereTheControllerIsNever
   robot.finish(0);
 }
 
+TEST(RsiRobot, BetweenTwoLoopsTheParkedDriverHoldsTheArmAndTheNextLoopContinuesWithoutAJump) {
+  Rig rig;
+  rsi::RsiRobot robot(rig.driver);
+  ScriptedController ctrl(rig.driver.ethernet.port);
+  for (std::int64_t n = 0; n < 3; ++n) {
+    ctrl.send_packet(n);
+  }
+  robot.start();
+  (void)ctrl.replies();
+  JointSample s;
+  EXPECT_FALSE(robot.wait_cycle_rt().arrived);  // takes the socket over
+  (void)robot.read_joints_rt(s);
+  (void)robot.send_setpoint_rt(plan(3));
+  for (std::int64_t n = 4; n < 12; ++n) {  // the first loop moves the arm
+    ctrl.send_packet(n);
+    ASSERT_TRUE(robot.wait_cycle_rt().arrived) << n;
+    ASSERT_EQ(robot.read_joints_rt(s), DriverStatus::kOk) << n;
+    ASSERT_EQ(robot.send_setpoint_rt(plan(n)), DriverStatus::kOk) << n;
+    ctrl.take(ctrl.replies(), n);
+  }
+  const std::array<double, 6> here = ctrl.setpoint_deg;  // plan 11
+  ASSERT_TRUE(robot.park());
+  // Parked: every packet answered (by the set-up thread) with the correction that keeps the
+  // controller's setpoint where it stands; the joints are those of the newest packet.
+  const std::uint64_t replies0 = robot.stats().replies;
+  for (std::int64_t n = 12; n < 22; ++n) {
+    ctrl.send_packet(n);
+    std::map<std::int64_t, std::array<double, 6>> r;
+    for (int i = 0; i < 2000 && r.count(n) == 0; ++i) {  // bounded: the thread answers soon
+      const auto got = ctrl.replies();
+      r.insert(got.begin(), got.end());
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    ASSERT_EQ(r.count(n), 1u) << "packet " << n << " not answered while parked";
+    for (std::size_t j = 0; j < 6; ++j) {
+      EXPECT_NEAR(r[n][j], here[j] - ctrl.start_deg[j], 1e-6) << "A" << j + 1;
+    }
+    ctrl.take(r, n);
+  }
+  EXPECT_EQ(robot.stats().replies, replies0 + 10);
+  ASSERT_EQ(robot.read_joints_rt(s), DriverStatus::kOk);
+  EXPECT_NEAR(s.position[0] * 180.0 / std::numbers::pi, here[0], 1e-4);
+  // The next loop: a fresh start where the arm stands, no hold reported, no jump.
+  // Its first wait takes the socket over (nothing queued: a cycle without a packet).
+  EXPECT_FALSE(robot.wait_cycle_rt().arrived);
+  const std::uint64_t holds0 = robot.stats().controller_holds;
+  for (std::int64_t n = 22; n < 30; ++n) {
+    ctrl.send_packet(n);
+    ASSERT_TRUE(robot.wait_cycle_rt().arrived) << n;
+    s = JointSample{};
+    ASSERT_EQ(robot.read_joints_rt(s), DriverStatus::kOk) << n;
+    EXPECT_FALSE(s.drives_moved_on) << n;
+    JointSetpoint sp;
+    for (std::size_t j = 0; j < 6; ++j) {
+      sp.position[j] = (here[j] + 0.01 * static_cast<double>(n - 21)) * std::numbers::pi / 180.0;
+    }
+    ASSERT_EQ(robot.send_setpoint_rt(sp), DriverStatus::kOk) << n;
+    const auto r = ctrl.replies();
+    ASSERT_EQ(r.count(n), 1u) << n;
+    for (std::size_t j = 0; j < 6; ++j) {
+      EXPECT_NEAR(r.at(n)[j] + ctrl.start_deg[j] - ctrl.setpoint_deg[j], 0.01, 1e-5) << n;
+    }
+    ctrl.take(r, n);
+  }
+  EXPECT_EQ(robot.stats().controller_holds, holds0);
+  robot.finish(0);
+  EXPECT_FALSE(robot.park());  // the session is over
+}
+
+TEST(RsiRobot, TheIpocClockMappingIsPublishedToAnotherThreadWithEveryPacket) {
+  Rig rig;
+  rig.controller.drift_ppm = 200.0;
+  rsi::RsiRobot robot(rig.driver);
+  rsi::ControllerSim controller(rig.controller);
+  std::atomic<bool> stop{false};
+  std::thread t([&] { controller.run(stop, 700); });
+  robot.start();
+  // The consumer (as the camera trigger will be): takes the newest mapping whenever it looks.
+  std::atomic<bool> loop_done{false};
+  std::int64_t takes = 0;
+  rsi::IpocMapping seen;
+  std::thread consumer([&] {
+    while (!loop_done.load(std::memory_order_acquire)) {
+      takes += robot.take_clock_mapping(seen) ? 1 : 0;
+      std::this_thread::sleep_for(std::chrono::milliseconds(3));
+    }
+    takes += robot.take_clock_mapping(seen) ? 1 : 0;  // the last one published
+  });
+  std::int64_t last_ipoc = 0;
+  for (int i = 0; i < 800; ++i) {
+    const linetrack::drivers::CycleWake w = robot.wait_cycle_rt();
+    JointSample s;
+    if (robot.read_joints_rt(s) == DriverStatus::kOk) {
+      // The sample carries the raw pair and its mapping.
+      EXPECT_GE(s.clock.device_time, 0);
+      EXPECT_EQ(s.stamp, robot.ipoc_clock().to_monotonic(s.clock.device_time));
+      last_ipoc = s.clock.device_time;
+    }
+    if (!w.arrived && robot.stats().max_consecutive_missing >= 5) {
+      break;
+    }
+    JointSetpoint sp;
+    sp.position = kStart;
+    (void)robot.send_setpoint_rt(sp);
+  }
+  loop_done.store(true, std::memory_order_release);
+  consumer.join();
+  stop = true;
+  t.join();
+  ASSERT_GT(takes, 0);
+  ASSERT_GT(last_ipoc, 0);
+  // What the other thread holds is the loop's estimate, exactly (the same value, not a torn one).
+  EXPECT_EQ(seen.to_monotonic(last_ipoc + 4), robot.ipoc_clock().to_monotonic(last_ipoc + 4));
+  EXPECT_EQ(seen.samples, robot.ipoc_clock().samples());
+  std::cout << takes << " mappings taken; drift " << robot.ipoc_clock().drift_ppm()
+            << " ppm (the controller's clock: 200 ppm)\n";
+}
+
 TEST(IpocClock, FindsOffsetAndDriftUnderDelayedPackets) {
   rsi::IpocClock c;
   std::mt19937_64 rng(5);

@@ -20,6 +20,8 @@
 #include <thread>
 
 #include "../udp_port.hpp"
+#include "linetrack/firmware/experiment.hpp"
+#include "linetrack/firmware/recording_reader.hpp"
 
 namespace {
 
@@ -74,7 +76,7 @@ struct Pair {
 Pair run_pair(const std::vector<std::string>& sim_args, const std::vector<std::string>& sets,
               double duration_s = 2.0,
               const std::string& ethernet_file = "linetrack_axis_corrections.xml",
-              const std::vector<std::string>& command = {}) {
+              const std::vector<std::string>& command = {}, int timeout_s = 60) {
   const std::string src = LINETRACK_SOURCE_DIR;
   const auto dir = std::filesystem::temp_directory_path() /
                    ("lt-rsi-" + std::to_string(::getpid()) + "-" +
@@ -114,7 +116,7 @@ Pair run_pair(const std::vector<std::string>& sim_args, const std::vector<std::s
   const pid_t lt =
       spawn(LINETRACK_BINARY, run, (dir / "lt.out").string(), (dir / "lt.err").string());
   Pair p;
-  const int status = wait_bounded(lt, 60);
+  const int status = wait_bounded(lt, timeout_s);
   p.linetrack_exit = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
   // Normally the simulator ended with linetrack's stop flag; if not (RSI already off), ask it.
   std::this_thread::sleep_for(std::chrono::milliseconds(200));
@@ -259,6 +261,53 @@ TEST(RsiLoop, TheControllersOwnTimeoutIsDetectedAndReported) {
   EXPECT_GE(p.summary["rsi"]["robot_delay"].get<int>(), 19);  // the Delay it reported
 }
 
+TEST(RsiLoop, TheRecordingHoldsTheRobotsClockAndItsMappingForEveryJointSample) {
+  const auto file = std::filesystem::temp_directory_path() /
+                    ("lt-rsi-rec-" + std::to_string(::getpid()) + ".mcap");
+  const Pair p =
+      run_pair({"--drift-ppm", "150"}, {kStallTolerant}, 0.0, "linetrack_axis_corrections.xml",
+               {"run", "--realtime", "--json", "--duration", "3", "--record", file.string()});
+  ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err;
+  const linetrack::firmware::Recording rec = linetrack::firmware::load_recording(file.string());
+  // Replayed with mocked drivers (the recording's inputs), every output is bit-identical: what
+  // the loop read from the robot is all in the file.
+  const std::string out = file.string() + ".out";
+  const pid_t replay =
+      spawn(LINETRACK_BINARY, {"replay", "--check", file.string()}, out, out + ".err");
+  const int status = wait_bounded(replay, 60);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << slurp(out) << slurp(out + ".err");
+  EXPECT_NE(slurp(out).find("bit-identical"), std::string::npos) << slurp(out);
+  std::filesystem::remove(out);
+  std::filesystem::remove(out + ".err");
+  std::filesystem::remove(file);
+  std::int64_t samples = 0;
+  std::int64_t tick0 = -1;
+  std::int64_t ipoc0 = 0;
+  std::int64_t below = 0;  // receive stamps earlier than the mapping says the robot sampled
+  double drift = 0.0;
+  for (const auto& c : rec.cycles) {
+    const auto& io = c.rec.io;
+    if (!io.joints_read || io.joints_status != linetrack::drivers::DriverStatus::kOk) {
+      continue;
+    }
+    ++samples;
+    ASSERT_GE(io.joints.clock.device_time, 0) << "tick " << c.rec.tick;
+    if (tick0 < 0) {
+      tick0 = c.rec.tick;
+      ipoc0 = io.joints.clock.device_time;
+    }
+    // The loop's tick follows the robot's IPOC (4 ms per cycle), cycle by cycle.
+    EXPECT_EQ(io.joints.clock.device_time - ipoc0, 4 * (c.rec.tick - tick0)) << c.rec.tick;
+    below += io.joints.clock.received < io.joints.stamp - std::chrono::microseconds(100) ? 1 : 0;
+    drift = io.joints.clock.drift_ppm;
+  }
+  EXPECT_GT(samples, 500);
+  // The mapping is the lower envelope of the receive stamps: a packet arrives after the robot
+  // sent it. Printed, with the drift estimated against the simulator's 150 ppm.
+  std::cout << samples << " samples, " << below
+            << " received more than 0.1 ms before their mapped stamp; drift " << drift << " ppm\n";
+}
+
 TEST(RsiLoop, RelativeCorrectionsFollowTheLineToo) {
   const Pair p = run_pair({}, {"robot.rsi.mode=relative", kStallTolerant}, 3.0,
                           "linetrack_axis_corrections_relative.xml");
@@ -322,4 +371,65 @@ TEST(RsiLoop, CalibrateThroughRsiFindsTheTimeOffsetAndScale) {
   // Issue 3's tolerances, as on the virtual clock (tests/adapt/estimators_test.cpp).
   EXPECT_NEAR(p.summary["time_offset_s"].get<double>(), -0.0025, 0.5e-3);
   EXPECT_NEAR(p.summary["scale_error"].get<double>(), 0.01, 5e-4);
+}
+
+TEST(RsiLoop, ExperimentTable1ThroughRsiReproducesTheTableOfTheVirtualClock) {
+  // The paper's errors (issue 3's case) on the 4 ms cell. The peer: the same experiment on the
+  // virtual clock (simulated interface), in this process.
+  const std::vector<std::string> truth = {"sim.truth.time_offset_s=0.010",
+                                          "sim.truth.optical_axis_rotation_rad=0.015",
+                                          "sim.truth.scale_error=0.003"};
+  const auto dir =
+      std::filesystem::temp_directory_path() / ("lt-rsi-table1-" + std::to_string(::getpid()));
+  const linetrack::firmware::AppConfig config = linetrack::firmware::load_app_config(
+      std::string(LINETRACK_SOURCE_DIR) + "/config/sim-fast.yaml", truth);
+  const linetrack::firmware::Table1 peer =
+      linetrack::firmware::run_table1(config, (dir / "virtual").string());
+  std::vector<std::string> sets = truth;
+  sets.push_back(kStallTolerant);
+  // Some 80 s through the controller: with its Timeout counted cumulatively (the simulator's
+  // default), this machine's late replies (40 to 140 in that time) would stop RSI before the
+  // end. A controller counting consecutive late replies lets the experiment finish here; the
+  // cumulative rule ending a run is tested above (TheControllersOwnTimeoutIsDetectedAndReported).
+  const Pair p =
+      run_pair({"--timeout-rule", "consecutive"}, sets, 0.0, "linetrack_axis_corrections.xml",
+               {"experiment", "table1", "--json", "--out", (dir / "rsi").string()}, 400);
+  const bool figure = std::filesystem::exists(dir / "rsi" / "figure4.png");
+  std::filesystem::remove_all(dir);
+  ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err << p.linetrack_out;
+  ASSERT_TRUE(p.summary.is_object()) << p.linetrack_out;
+  EXPECT_TRUE(figure);
+  // Safe throughout: the passes, the test motion and the moves back to the start.
+  EXPECT_EQ(sim_count(p.robotsim, "setpoint limit violations"), 0) << p.robotsim;
+  const auto& through = p.summary["through_robot"];
+  std::cout << "through the robot: " << through.dump() << "\n";
+  EXPECT_EQ(through["limit_violations"].get<int>(), 0);
+  EXPECT_EQ(p.summary["rsi"]["refused_setpoints"].get<int>(), 0);
+  EXPECT_GE(through["passes"].get<int>(), 6);
+  EXPECT_EQ(through["moves_back"].get<int>(), through["passes"].get<int>() - 1);
+  // The estimates within issue 3's tolerances, as on the virtual clock.
+  const auto& est = p.summary["all"]["estimates"];
+  EXPECT_TRUE(p.summary["all"]["converged"].get<bool>());
+  EXPECT_NEAR(est["time_offset_s"]["estimated"].get<double>(), 0.010, 0.5e-3);
+  EXPECT_NEAR(est["optical_axis_rotation_rad"]["estimated"].get<double>(), 0.015, 1e-3);
+  EXPECT_NEAR(est["scale_error"]["estimated"].get<double>(), 0.003, 5e-4);
+  // Each row within 1.2x of the same row on the virtual clock, judged where the controller did
+  // not hold in that row's evaluation pass (a hold at speed costs up to some 0.3 mm of the mean:
+  // load on this machine); printed either way.
+  int judged = 0;
+  for (const auto& row : peer.rows) {
+    const auto& r = p.summary[row.key];
+    const double rsi = r["mean_path_error_mm"].get<double>();
+    const double sim = row.summary.mean_path_error_mm;
+    const int disturbed = r["robot_disturbed_cycles"].get<int>();
+    std::cout << row.key << ": " << rsi << " mm through RSI, " << sim
+              << " mm on the virtual clock (" << rsi / sim << "x), " << disturbed
+              << " cycles the robot held\n";
+    if (disturbed == 0) {
+      ++judged;
+      EXPECT_LT(rsi, 1.2 * sim) << row.key;
+      EXPECT_GT(rsi, 0.7 * sim) << row.key;  // the truth is there: the cable was simulated
+    }
+  }
+  std::cout << judged << " of " << peer.rows.size() << " rows judged\n";
 }

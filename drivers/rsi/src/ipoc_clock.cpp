@@ -49,13 +49,14 @@ void IpocClock::add_rt(std::int64_t ipoc_ms, std::chrono::nanoseconds received) 
   }
 }
 
-std::chrono::nanoseconds IpocClock::to_monotonic(std::int64_t ipoc_ms) const noexcept {
-  if (samples_ == 0) {
+std::chrono::nanoseconds IpocMapping::to_monotonic(std::int64_t ipoc_ms) const noexcept {
+  if (samples == 0) {
     return std::chrono::nanoseconds(0);
   }
-  const std::int64_t at = (ipoc_ms - ipoc0_) * 1'000'000;
+  const std::int64_t at = (ipoc_ms - ipoc0_ms) * 1'000'000;
   return std::chrono::nanoseconds(
-      at + envelope_ + static_cast<std::int64_t>(drift_ * static_cast<double>(at - envelope_at_)));
+      at + envelope_ns +
+      static_cast<std::int64_t>(drift * static_cast<double>(at - envelope_at_ns)));
 }
 
 }  // namespace linetrack::drivers::rsi

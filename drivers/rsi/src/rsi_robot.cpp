@@ -268,6 +268,8 @@ bool RsiRobot::take_packet() noexcept {
   last_ipoc_ = current_.ipoc;
   last_rx_ = current_stamp_;
   clock_.add_rt(current_.ipoc, current_stamp_);
+  published_clock_.back() = clock_.mapping();
+  (void)published_clock_.publish();  // the newest wins: a trigger that did not look loses none
   ++stats_.packets;
   if (current_.has_delay) {
     stats_.robot_delay = current_.delay;
@@ -394,6 +396,7 @@ DriverStatus RsiRobot::read_joints_rt(JointSample& sample) noexcept {
   }
   // The robot sampled its axes at its IPOC: that instant on our clock.
   sample.stamp = clock_.to_monotonic(current_.ipoc);
+  sample.clock = DeviceClockSample{current_.ipoc, current_stamp_, clock_.drift_ppm()};
   if (current_.has_setpoint_axes) {
     // The controller's setpoint now (ASPos): what it took from our last reply, or what its
     // HOLDON rule kept when that reply came too late. The loop and the cell's check continue
@@ -656,6 +659,47 @@ void RsiRobot::start() {
     (void)pthread_setname_np(pthread_self(), "lt-rsi-setup");
     keep_alive();
   });
+}
+
+bool RsiRobot::take_clock_mapping(IpocMapping& out) noexcept {
+  if (!published_clock_.try_take_rt()) {
+    return false;
+  }
+  out = published_clock_.front();
+  return true;
+}
+
+bool RsiRobot::park() {
+  if (keeper_running_) {
+    return true;  // parked already (or the loop never ran)
+  }
+  if (finished_ || faulted_) {
+    return false;
+  }
+  if (keeper_.joinable()) {
+    keeper_.join();
+  }
+  if (have_current_) {
+    send_hold_rt();  // the loop's last packet, if it went unanswered
+  }
+  // The next loop starts afresh: nothing pending from this one, no setpoint it computed.
+  has_pending_ = false;
+  computed_since_read_ = false;
+  consecutive_missing_ = 0;
+  {
+    const std::lock_guard<std::mutex> lock(setup_mutex_);
+    setup_axes_deg_ = current_.actual_axes_deg;
+    setup_stamp_ = clock_.to_monotonic(current_.ipoc);
+    setup_have_ = true;
+  }
+  handover_.store(false, std::memory_order_release);
+  keeper_done_.store(false, std::memory_order_release);
+  keeper_running_ = true;
+  keeper_ = std::thread([this] {
+    (void)pthread_setname_np(pthread_self(), "lt-rsi-setup");
+    keep_alive();
+  });
+  return true;
 }
 
 void RsiRobot::finish(int packets) noexcept {

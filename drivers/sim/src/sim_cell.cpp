@@ -69,18 +69,15 @@ class SimCell::CameraImpl final : public Camera {
       ++cell_.stats_.frames_dropped;
       return DriverStatus::kNoData;  // lost on the way: the loop never sees it
     }
-    if (cell_.external_) {
-      // The arm is the drives': the cell knows where it was only from their samples. After the
-      // loop skipped slots the newest sample is older than this frame's exposure by a period or
-      // more (the drives moved on meanwhile, by their own reaction): the cell cannot render
-      // what the camera saw, and the frame is not delivered (counted), never rendered at a
-      // stale pose.
-      const std::size_t n = cell_.history_.size();
-      const Sample& last = cell_.history_[(cell_.history_head_ + n - 1) % n];
-      if (cell_.history_size_ == 0 || last.stamp < newest * c.period - c.period / 2) {
-        ++cell_.stats_.frames_unknown_pose;
-        return DriverStatus::kNoData;
-      }
+    if (!cell_.exposure_known_rt(newest)) {
+      // The cell knows where the arm was only from its history (an external robot: its
+      // samples). An exposure beyond the newest sample (a true time offset near the camera's
+      // latency, or the robot's sample of this cycle missing), or across a gap (the loop
+      // skipped slots and the drives moved on by their own reaction): the cell cannot render
+      // what the camera saw; the frame is not delivered (counted), never rendered at a pose
+      // clamped to the newest sample or interpolated across the gap.
+      ++cell_.stats_.frames_unknown_pose;
+      return DriverStatus::kNoData;
     }
     cell_.take_frame_rt(static_cast<std::uint64_t>(newest));
     info.frame_id = static_cast<std::uint64_t>(newest);
@@ -454,6 +451,34 @@ void SimCell::exposure_at_rt(std::int64_t tick, ExposurePoses& out) const noexce
         m == 1 ? 0.0 : (static_cast<double>(i) + 0.5) / static_cast<double>(m) - 0.5;
     out.camera_in_work[i] = camera_in_work_at(centre + from_seconds(frac * config_.exposure_s));
   }
+}
+
+bool SimCell::exposure_known_rt(std::int64_t tick) const noexcept {
+  if (history_size_ == 0) {
+    return false;
+  }
+  const std::chrono::nanoseconds centre =
+      tick * config_.period + from_seconds(config_.truth.time_offset_s);
+  const std::chrono::nanoseconds half = from_seconds(0.5 * config_.exposure_s);
+  const std::size_t n = history_.size();
+  const auto at = [&](std::size_t i) -> const Sample& {  // 0 = oldest
+    return history_[(history_head_ + n - history_size_ + i) % n];
+  };
+  if (at(history_size_ - 1).stamp < centre + half) {
+    return false;
+  }
+  const std::chrono::nanoseconds max_gap = config_.period + config_.period / 2;
+  for (std::size_t i = history_size_ - 1; i > 0; --i) {
+    if (at(i).stamp - at(i - 1).stamp > max_gap) {
+      return false;
+    }
+    if (at(i - 1).stamp <= centre - half) {
+      return true;  // every gap over the exposure checked
+    }
+  }
+  // Back to the oldest sample: before it the arm stood at its restart pose, unless the ring has
+  // dropped older samples since.
+  return history_size_ < n;
 }
 
 void SimCell::take_frame_rt(std::uint64_t frame_id) noexcept {

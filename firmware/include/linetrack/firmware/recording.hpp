@@ -11,6 +11,8 @@
 ///   (start, hold, robot-held: what the session told the cycle besides step_rt);
 /// - outputs, what it produced: `/robot/setpoint`, `/loop/cycle` (desired and commanded joints,
 ///   line points, row status, limiter report, ...), `/loop/timing`;
+/// - `/robot/clock`: the robot's own clock of each joint sample that has one (RSI: the IPOC), the
+///   receive stamp and the mapping's drift (optional: older recordings lack it);
 /// - `/recorder/stats`: drops of the recorder's rings (the loop never waits for the recorder
 ///   on the wall clock; a full ring drops, and the drop is recorded);
 /// - attachments `config.yaml` and `feedforward.yaml` (the exact files), metadata `linetrack`

@@ -9,6 +9,7 @@
 #include <optional>
 #include <ostream>
 #include <string>
+#include <vector>
 
 #include "linetrack/control/calibration.hpp"
 #include "linetrack/drivers/rsi/rsi_robot.hpp"
@@ -17,6 +18,22 @@
 namespace linetrack::firmware {
 
 class Recorder;
+
+/// One cycle of a pass on the wall clock, for a figure (the --csv of the virtual clock is file
+/// I/O the loop may not do): its truth and what the vision measured.
+struct TracePoint {
+  double t_s = 0.0;  ///< tick x period since the pass began
+  double along_m = 0.0;
+  double path_error_mm = 0.0;   ///< truth (the simulated cable)
+  double pixel_error_px = 0.0;  ///< truth, middle row
+  double measured_pixel_error_px = 0.0;
+};
+
+/// Written by the loop without allocating: sized before the run, one point per cycle until full.
+struct PassTrace {
+  std::vector<TracePoint> points;
+  std::size_t count = 0;
+};
 
 struct RunOptions {
   std::optional<double> duration_s;  ///< default: the reference path plus 0.5 s
@@ -27,6 +44,8 @@ struct RunOptions {
   bool adapt_online = false;
   /// Record the run (`--record`); not owned.
   Recorder* recorder = nullptr;
+  /// The cycles of a pass on the wall clock (run_realtime); not owned.
+  PassTrace* trace = nullptr;
 };
 
 /// Percentiles of a timing histogram (microseconds).
@@ -148,6 +167,9 @@ struct RunSummary {
   std::uint64_t skipped_slots = 0;
   /// Clocked by the robot: cycles its packet did not come for (the loop ran them without).
   std::uint64_t cycles_without_robot = 0;
+  /// An external robot: cycles it reported having held or moved on without the loop's setpoint
+  /// (RSI: a late reply and the HOLDON rule; CANopen: the drives' missing-setpoint reaction).
+  std::uint64_t robot_moved_on = 0;
   std::uint64_t timing_samples_dropped = 0;
   bool stopped_by_signal = false;
   /// No frame showed the line for longer than vision.max_missing_frames while tracking: the

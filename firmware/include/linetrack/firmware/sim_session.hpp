@@ -90,6 +90,11 @@ class SimSession {
   CalibrationResult calibrate_realtime(const RealtimeOptions& rt_options,
                                        const std::atomic<bool>* stop);
 
+  /// The cycles a pass runs before its end begins (the path plus 0.5 s, or options.duration_s).
+  [[nodiscard]] std::int64_t pass_cycles(const RunOptions& options) const;
+  /// The longest a pass's end (a controlled stop) can last, in cycles.
+  [[nodiscard]] std::int64_t stop_cycles() const;
+
   /// The parameter set the loop would use now.
   [[nodiscard]] control::CalibrationParams params();
   /// The rotation estimator's state (only with online adaptation; read while the thread idles).
@@ -144,7 +149,6 @@ class SimSession {
   /// The end under way is over: the command at rest, or the stop's deadline. RT-safe.
   [[nodiscard]] static bool stop_done_rt(const PassState& st, std::int64_t k) noexcept;
   void finish_pass(PassState& st, double wall_s);
-  [[nodiscard]] std::int64_t pass_cycles(const RunOptions& options) const;
   void push_record(const rt::CycleRecord& record) noexcept;
   control::JointVector read_start();
   /// The camera the loop reads: the cell's own, or the external one (camera.driver).
@@ -153,10 +157,28 @@ class SimSession {
   /// Fills summary.camera from the external camera's counters.
   void camera_summary(RunSummary& summary, const PassState& st) const;
 
+  /// The external robot as the cycle reads it: each joint sample reaches the cell at once, so
+  /// the frame taken in the same cycle renders from it, as the cell's own arm's history would.
+  class ArmFeed final : public drivers::RobotInterface {
+   public:
+    ArmFeed(drivers::RobotInterface* inner, drivers::sim::SimCell& cell) noexcept
+        : inner_(inner), cell_(cell) {}
+    drivers::DriverStatus read_joints_rt(drivers::JointSample& sample) noexcept override;
+    drivers::DriverStatus send_setpoint_rt(
+        const drivers::JointSetpoint& setpoint) noexcept override {
+      return inner_->send_setpoint_rt(setpoint);
+    }
+
+   private:
+    drivers::RobotInterface* inner_;
+    drivers::sim::SimCell& cell_;
+  };
+
   AppConfig config_;
   rt::CycleSetup setup_;
   control::JointVector q0_;
   drivers::sim::SimCell cell_;
+  ArmFeed arm_feed_;
   std::unique_ptr<CameraRig> cameras_;  // camera.driver other than sim
   // The cycle talks to the cell through the recording taps (pass-through unless recording).
   drivers::CycleIo io_;

@@ -17,7 +17,17 @@ using JointArray = std::array<double, kJoints>;
 enum class DriverStatus : std::uint8_t { kOk, kNoData, kFault };
 
 /// Joint positions (rad) as the robot measured them, stamped on CLOCK_MONOTONIC.
+/// The robot's own clock for a sample, where its protocol has one (RSI: the IPOC), and what
+/// the driver made of it: JointSample::stamp is device_time mapped into CLOCK_MONOTONIC; the
+/// raw pair goes into the recording, so the mapping can be checked (or redone) offline.
+struct DeviceClockSample {
+  std::int64_t device_time = -1;         ///< in the device's unit (RSI: IPOC, ms); -1: none
+  std::chrono::nanoseconds received{0};  ///< the kernel's receive stamp on CLOCK_MONOTONIC
+  double drift_ppm = 0.0;                ///< the mapping's drift estimate (0 until known)
+};
+
 struct JointSample {
+  /// When the robot sampled its joints, on CLOCK_MONOTONIC (device clocks mapped into it).
   std::chrono::nanoseconds stamp{0};
   JointArray position{};
   /// The drives reported their setpoint generator's state (demand_*) this sample: where the
@@ -32,6 +42,7 @@ struct JointSample {
   /// How far the drives moved on beyond the last setpoint sent, in periods of its velocity
   /// (extrapolated periods count 1, braking less): the plan time they advanced on their own.
   double moved_periods = 0.0;
+  DeviceClockSample clock;
 };
 
 /// Commanded joint positions (rad) for the cycle that starts at @p stamp.

@@ -15,6 +15,19 @@
 
 namespace linetrack::drivers::rsi {
 
+/// The estimate at one instant, as a plain value other threads can be handed: CLOCK_MONOTONIC
+/// of an IPOC is (ipoc - ipoc0) ms + envelope + drift x ((ipoc - ipoc0) ms - envelope_at).
+struct IpocMapping {
+  std::int64_t ipoc0_ms = 0;
+  std::int64_t envelope_ns = 0;
+  std::int64_t envelope_at_ns = 0;
+  double drift = 0.0;        ///< ns per ns of IPOC
+  std::int64_t samples = 0;  ///< packets the estimate has seen (0: no estimate)
+  bool drift_known = false;
+  /// CLOCK_MONOTONIC of @p ipoc_ms (0 without an estimate). RT-safe.
+  [[nodiscard]] std::chrono::nanoseconds to_monotonic(std::int64_t ipoc_ms) const noexcept;
+};
+
 class IpocClock {
  public:
   static constexpr std::int64_t kWindow = 250;  ///< packets per envelope window (1 s at 4 ms)
@@ -22,7 +35,13 @@ class IpocClock {
   /// A packet with @p ipoc_ms arrived at @p received (CLOCK_MONOTONIC). RT-safe.
   void add_rt(std::int64_t ipoc_ms, std::chrono::nanoseconds received) noexcept;
   /// CLOCK_MONOTONIC of @p ipoc_ms on the current estimate (before the first packet: 0). RT-safe.
-  [[nodiscard]] std::chrono::nanoseconds to_monotonic(std::int64_t ipoc_ms) const noexcept;
+  [[nodiscard]] std::chrono::nanoseconds to_monotonic(std::int64_t ipoc_ms) const noexcept {
+    return mapping().to_monotonic(ipoc_ms);
+  }
+  /// The current estimate as a value. RT-safe.
+  [[nodiscard]] IpocMapping mapping() const noexcept {
+    return IpocMapping{ipoc0_, envelope_, envelope_at_, drift_, samples_, windows_ >= 2};
+  }
   /// Drift of the robot's clock against CLOCK_MONOTONIC (ppm, positive: the robot's ms are
   /// longer); 0 until two windows are complete.
   [[nodiscard]] double drift_ppm() const noexcept { return drift_ * 1e6; }

@@ -65,6 +65,7 @@
 #include "linetrack/drivers/rsi/ethernet_config.hpp"
 #include "linetrack/drivers/rsi/ipoc_clock.hpp"
 #include "linetrack/drivers/rsi/packet.hpp"
+#include "linetrack/rt/triple_buffer.hpp"
 
 namespace linetrack::drivers::rsi {
 
@@ -158,12 +159,25 @@ class RsiRobot final : public RobotInterface, public CycleSource {
   DriverStatus read_joints_rt(JointSample& sample) noexcept override;
   DriverStatus send_setpoint_rt(const JointSetpoint& setpoint) noexcept override;
 
+  /// Between two loops on one RSI session (the passes of `experiment table1`, the move back to
+  /// their start): the set-up thread answers every packet with a hold again (the controller's
+  /// setpoint kept where it stands) until the next loop's first wait_cycle_rt() takes the socket
+  /// over, so the controller counts no late replies while the application prepares the next
+  /// loop. Call once the loop's thread has ended (joined), the arm at rest. Not RT. Returns false
+  /// (nothing started) after finish() or a fault: the session is over.
+  bool park();
+
   /// The loop ended: the next packets (at most @p packets, bounded by 1.5 cycles each) get the
   /// last correction held (or zero increments) with the stop flag set. Not RT (end of run).
   void finish(int packets = 3) noexcept;
 
   [[nodiscard]] const RsiStats& stats() const noexcept { return stats_; }
   [[nodiscard]] const IpocClock& ipoc_clock() const noexcept { return clock_; }
+  /// The IPOC -> CLOCK_MONOTONIC mapping, published with every robot packet taken (by the loop
+  /// or the set-up thread) for one other thread (the camera trigger's, which fires on the
+  /// robot's grid): the newest one into @p out if one came since the last call, else false and
+  /// @p out unchanged. Wait-free on both sides (a triple buffer); one consumer thread only.
+  bool take_clock_mapping(IpocMapping& out) noexcept;
   [[nodiscard]] const RsiRobotConfig& config() const noexcept { return config_; }
   /// The fault in words (empty: none). Not RT.
   [[nodiscard]] std::string fault_text() const;
@@ -223,6 +237,7 @@ class RsiRobot final : public RobotInterface, public CycleSource {
   std::int64_t pending_tick_ = -1;
   RsiStats stats_;
   IpocClock clock_;
+  rt::TripleBuffer<IpocMapping> published_clock_;
 
   // The set-up thread between start() and the loop's first cycle.
   std::thread keeper_;
