@@ -107,8 +107,8 @@ RunSummary Table1Runner::pass(SimSession& session, const std::string& csv_file) 
     return session.run_pass(o);
   }
   move_back();
-  // Cycles the controller held pause the plan: room for them before the path's end.
-  o.duration_s = static_cast<double>(session.pass_cycles(o)) * seconds(config_.cycle.period) + 1.5;
+  // As many cycles as on the virtual clock (the path and 0.5 s): cycles the controller held
+  // pause the plan, and a pass with many may end by its duration before the path's end.
   PassTrace trace;
   if (!csv_file.empty()) {
     trace.points.resize(static_cast<std::size_t>(session.pass_cycles(o) + session.stop_cycles()));

@@ -72,10 +72,9 @@ class SimCell::CameraImpl final : public Camera {
     if (!cell_.exposure_known_rt(newest)) {
       // The cell knows where the arm was only from its history (an external robot: its
       // samples). An exposure beyond the newest sample (a true time offset near the camera's
-      // latency, or the robot's sample of this cycle missing), or across a gap (the loop
-      // skipped slots and the drives moved on by their own reaction): the cell cannot render
-      // what the camera saw; the frame is not delivered (counted), never rendered at a pose
-      // clamped to the newest sample or interpolated across the gap.
+      // latency, or the loop skipped slots and the drives moved on by their own reaction): the
+      // cell cannot render what the camera saw; the frame is not delivered (counted), never
+      // rendered at a pose clamped to the newest sample.
       ++cell_.stats_.frames_unknown_pose;
       return DriverStatus::kNoData;
     }
@@ -467,18 +466,11 @@ bool SimCell::exposure_known_rt(std::int64_t tick) const noexcept {
   if (at(history_size_ - 1).stamp < centre + half) {
     return false;
   }
-  const std::chrono::nanoseconds max_gap = config_.period + config_.period / 2;
-  for (std::size_t i = history_size_ - 1; i > 0; --i) {
-    if (at(i).stamp - at(i - 1).stamp > max_gap) {
-      return false;
-    }
-    if (at(i - 1).stamp <= centre - half) {
-      return true;  // every gap over the exposure checked
-    }
-  }
-  // Back to the oldest sample: before it the arm stood at its restart pose, unless the ring has
-  // dropped older samples since.
-  return history_size_ < n;
+  // Between two samples the pose is interpolated: after slots the loop skipped (the robot's
+  // packets were stale behind a newer one) that spans a few cycles, an approximation of the
+  // arm's smooth motion there. Before the oldest sample the arm stood at its restart pose,
+  // unless the ring has dropped older samples since.
+  return at(0).stamp <= centre - half || history_size_ < n;
 }
 
 void SimCell::take_frame_rt(std::uint64_t frame_id) noexcept {

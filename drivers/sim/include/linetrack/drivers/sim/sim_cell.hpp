@@ -162,8 +162,7 @@ class SimCell {
   [[nodiscard]] control::Pose camera_in_work_at(std::chrono::nanoseconds t) const noexcept;
   void take_frame_rt(std::uint64_t frame_id) noexcept;
   /// Whether the arm's history covers the exposure of the frame of @p tick (its true time
-  /// offset included) with samples at most 1.5 periods apart: else the cell does not know the
-  /// pose the camera saw. RT-safe.
+  /// offset included): else the cell does not know the pose the camera saw. RT-safe.
   [[nodiscard]] bool exposure_known_rt(std::int64_t tick) const noexcept;
   void check_limits_rt(const control::JointVector& u) noexcept;
   /// The joint controller's reaction to a cycle without a setpoint (SimCellConfig).
