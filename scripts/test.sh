@@ -35,13 +35,16 @@ fi
 if [[ "${LINETRACK_QUICK:-0}" != 1 ]]; then
   scripts/build.sh asan
   ctest --preset asan -j"$(nproc)" -LE target
-  # ThreadSanitizer: the cross-thread primitives (10^7 handoffs each) and the adaptation thread.
+  # ThreadSanitizer: the cross-thread primitives (10^7 handoffs each), the adaptation thread, the
+  # recorder, and the RSI driver's set-up thread (its hand-over, the park between loops, the
+  # IPOC mapping's publication).
   cmake --preset tsan >/dev/null
   cmake --build --preset tsan --target rt_primitives_tests adapt_tests firmware_recorder_tests \
-    -- -j"$(nproc)"
+    drivers_tests -- -j"$(nproc)"
   LINETRACK_STRESS_HANDOFFS=10000000 TSAN_OPTIONS=halt_on_error=1 build/tsan/tests/rt_primitives_tests
   TSAN_OPTIONS=halt_on_error=1 build/tsan/tests/adapt_tests --gtest_filter='AdaptationThread.*'
   TSAN_OPTIONS=halt_on_error=1 build/tsan/tests/firmware_recorder_tests
+  TSAN_OPTIONS=halt_on_error=1 build/tsan/tests/drivers_tests --gtest_filter='RsiRobot.*'
   # A short bounded libFuzzer session on the recording reader (run it long by hand).
   scripts/fuzz.sh "${LINETRACK_FUZZ_SECONDS:-60}"
 fi

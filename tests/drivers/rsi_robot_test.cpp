@@ -510,10 +510,10 @@ TEST(RsiRobot, BetweenTwoLoopsTheParkedDriverHoldsTheArmAndTheNextLoopContinuesW
     ctrl.take(ctrl.replies(), n);
   }
   const std::array<double, 6> here = ctrl.setpoint_deg;  // plan 11
+  const std::uint64_t replies0 = robot.stats().replies;
   ASSERT_TRUE(robot.park());
   // Parked: every packet answered (by the set-up thread) with the correction that keeps the
   // controller's setpoint where it stands; the joints are those of the newest packet.
-  const std::uint64_t replies0 = robot.stats().replies;
   for (std::int64_t n = 12; n < 22; ++n) {
     ctrl.send_packet(n);
     std::map<std::int64_t, std::array<double, 6>> r;
@@ -528,12 +528,13 @@ TEST(RsiRobot, BetweenTwoLoopsTheParkedDriverHoldsTheArmAndTheNextLoopContinuesW
     }
     ctrl.take(r, n);
   }
-  EXPECT_EQ(robot.stats().replies, replies0 + 10);
   ASSERT_EQ(robot.read_joints_rt(s), DriverStatus::kOk);
   EXPECT_NEAR(s.position[0] * 180.0 / std::numbers::pi, here[0], 1e-4);
   // The next loop: a fresh start where the arm stands, no hold reported, no jump.
-  // Its first wait takes the socket over (nothing queued: a cycle without a packet).
+  // Its first wait takes the socket over (nothing queued: a cycle without a packet); from there
+  // the statistics are the loop's again (the set-up thread wrote them while parked).
   EXPECT_FALSE(robot.wait_cycle_rt().arrived);
+  EXPECT_EQ(robot.stats().replies, replies0 + 10);
   const std::uint64_t holds0 = robot.stats().controller_holds;
   for (std::int64_t n = 22; n < 30; ++n) {
     ctrl.send_packet(n);

@@ -171,6 +171,7 @@ class RsiRobot final : public RobotInterface, public CycleSource {
   /// last correction held (or zero increments) with the stop flag set. Not RT (end of run).
   void finish(int packets = 3) noexcept;
 
+  /// From the loop's thread, or after it (and while no set-up thread runs: not while parked).
   [[nodiscard]] const RsiStats& stats() const noexcept { return stats_; }
   [[nodiscard]] const IpocClock& ipoc_clock() const noexcept { return clock_; }
   /// The IPOC -> CLOCK_MONOTONIC mapping, published with every robot packet taken (by the loop
