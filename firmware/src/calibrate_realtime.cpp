@@ -148,6 +148,9 @@ CalibrationResult SimSession::calibrate_realtime(const RealtimeOptions& rt_optio
     (void)pthread_setname_np(pthread_self(), "lt-loop-done");  // the allocation probe's end
   });
   loop.join();
+  if (rt_options.after_loop) {
+    rt_options.after_loop();
+  }
   lockstep_ = lockstep;
   finish_pass(st, 0.0);
   const RunSummary& s = st.summary;

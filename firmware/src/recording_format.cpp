@@ -49,7 +49,7 @@ const std::array<Stream, 10> kStreams = {{
     {"/robot/clock", "linetrack_msgs/msg/DeviceClock",
      "int64 tick\nint64 device_time  # RSI: IPOC, ms\nint64 received_ns\nint64 stamp_ns\n"
      "float64 drift_ppm\n",
-     true},
+     /*since_version3=*/true},
 }};
 
 std::string read_text(const std::string& file) {

@@ -19,9 +19,8 @@ struct Stream {
   const char* topic;
   const char* schema_name;
   const char* schema;
-  /// Recordings made before the stream existed lack it (same format version: nothing else
-  /// changed); every other stream must be there.
-  bool optional = false;
+  /// New in format version 3: version 2 recordings (read too) lack it.
+  bool since_version3 = false;
 };
 
 /// One channel per stream, in this order (StreamId indexes it).

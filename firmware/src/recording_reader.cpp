@@ -47,21 +47,6 @@ RecordingReader::~RecordingReader() = default;
 void RecordingReader::read_info() {
   const std::string& file = info_.file;
   have_held_ = reader_.next(held_);
-  // Every channel declared so far must be one of this format's, with this build's schema; all
-  // of them are declared before the first message.
-  for (const auto& entry : reader_.channels()) {
-    (void)stream_of(entry.first);
-  }
-  for (const detail::Stream& s : kStreams) {
-    if (s.optional) {
-      continue;
-    }
-    const bool found = std::any_of(reader_.channels().begin(), reader_.channels().end(),
-                                   [&](const auto& e) { return e.second.topic == s.topic; });
-    if (!found) {
-      throw FormatError(file + ": channel " + std::string(s.topic) + " missing", 0);
-    }
-  }
   const drivers::mcap::Metadata* meta = nullptr;
   for (const auto& m : reader_.metadata()) {
     if (m.name == "linetrack") {
@@ -79,10 +64,28 @@ void RecordingReader::read_info() {
     return it->second;
   };
   info_.format_version = key("format_version");
-  if (info_.format_version != kRecordingFormatVersion) {
+  // Version 2 is version 3 without /robot/clock: read too. Checked before the channels, so a
+  // file of another version says so rather than naming a channel it does not know.
+  const bool v2 = info_.format_version == "2";
+  if (info_.format_version != kRecordingFormatVersion && !v2) {
     throw ConfigError(file + ": recording format version " + info_.format_version +
-                      ", this build reads version " + kRecordingFormatVersion +
+                      ", this build reads versions 2 and " + kRecordingFormatVersion +
                       " (recorded by linetrack " + key("build_version") + ")");
+  }
+  // Every channel declared so far must be one of this format's, with this build's schema; all
+  // of them are declared before the first message.
+  for (const auto& entry : reader_.channels()) {
+    (void)stream_of(entry.first);
+  }
+  for (const detail::Stream& s : kStreams) {
+    if (s.since_version3 && v2) {
+      continue;
+    }
+    const bool found = std::any_of(reader_.channels().begin(), reader_.channels().end(),
+                                   [&](const auto& e) { return e.second.topic == s.topic; });
+    if (!found) {
+      throw FormatError(file + ": channel " + std::string(s.topic) + " missing", 0);
+    }
   }
   info_.build_version = key("build_version");
   info_.full_frames = key("frames") == "full";

@@ -525,9 +525,10 @@ class RealtimeBody final : public rt::CycleBody {
     const rt::CycleRecord rec = s_.step_once(tick, st_);
     if (trace_ != nullptr && trace_->count < trace_->points.size()) {
       const std::chrono::nanoseconds t = tick * s_.setup_.period;
+      // The reference is timed by the plan's steps (they pause while the robot is held).
       trace_->points[trace_->count++] =
-          TracePoint{seconds(t), s_.cycle_.reference().along_rt(t), st_.path_mm, st_.pixel_px,
-                     rec.measured_pixel_error_px};
+          TracePoint{seconds(t), s_.cycle_.reference().along_rt(rec.step * s_.setup_.period),
+                     st_.path_mm, st_.pixel_px, rec.measured_pixel_error_px};
     }
     if (rec.ik_failed) {
       (void)log_.try_push_rt(rt::LogRecord{tick, rt::LogEvent::kIkFailure, 0.0});
@@ -621,6 +622,17 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
     (void)pthread_setname_np(pthread_self(), "lt-loop-done");
   });
   loop.join();
+  if (rt_options.after_loop) {
+    rt_options.after_loop();
+  }
+  if (thread_) {
+    // The records the loop handed over last are still being consumed: the estimates after the
+    // run (and the next pass's start) include them, and nothing reads the adaptation's state
+    // while its thread still writes it.
+    while (thread_->running() && thread_->consumed() < pushed_) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+  }
   if (cameras_) {
     cameras_->stop();
   }

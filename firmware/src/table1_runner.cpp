@@ -37,8 +37,13 @@ std::unique_ptr<SimSession> Table1Runner::session(const control::CalibrationPara
                                       robot_);
 }
 
-void Table1Runner::park(const std::string& after) {
-  if (!link_->park()) {
+std::function<void()> Table1Runner::park_at_once() {
+  parked_ = false;
+  return [this] { parked_ = link_->park(); };
+}
+
+void Table1Runner::require_parked(const std::string& after) const {
+  if (!parked_) {
     const std::string fault = link_->fault_text();
     throw TaskError("experiment table1: the robot's session ended after " + after +
                     (fault.empty() ? "" : " (" + fault + ")"));
@@ -54,10 +59,11 @@ CalibrationResult Table1Runner::calibrate() {
   RealtimeOptions ro;
   ro.executive = config_.executive;
   ro.cycle_source = link_->cycle_source();
+  ro.after_loop = park_at_once();
   CalibrationResult r = s.calibrate_realtime(ro, stop_);
   cycles_ += r.cycles;
   violations_ += r.limit_violations;
-  park("the test motion");
+  require_parked("the test motion");
   return r;
 }
 
@@ -88,7 +94,8 @@ void Table1Runner::move_back() {
   }
   seg[1].target.assign(static_cast<std::size_t>(std::ceil(0.25 / period)), home_);  // settle
   std::atomic<std::size_t> done{0};
-  const TrajectoryStats st = run_trajectory_session(config_, *link_, q, seg, done, stop_);
+  const TrajectoryStats st =
+      run_trajectory_session(config_, *link_, q, seg, done, stop_, park_at_once());
   cycles_ += st.cycles;
   limited_ += static_cast<std::uint64_t>(st.limited);
   ++moves_back_;
@@ -97,7 +104,7 @@ void Table1Runner::move_back() {
                     end_text(st.end, *link_) + "); the arm was brought to rest" +
                     (st.at_rest ? "" : " (not confirmed)"));
   }
-  park("the move back to the start pose");
+  require_parked("the move back to the start pose");
 }
 
 RunSummary Table1Runner::pass(SimSession& session, const std::string& csv_file) {
@@ -117,6 +124,7 @@ RunSummary Table1Runner::pass(SimSession& session, const std::string& csv_file) 
   RealtimeOptions ro;
   ro.executive = config_.executive;
   ro.cycle_source = link_->cycle_source();
+  ro.after_loop = park_at_once();
   RunSummary s = session.run_realtime(o, ro, stop_);
   ++passes_;
   cycles_ += static_cast<std::int64_t>(s.cycles);
@@ -127,7 +135,13 @@ RunSummary Table1Runner::pass(SimSession& session, const std::string& csv_file) 
     throw TaskError("experiment table1: a pass ended early (" + end_text(s.end, *link_) +
                     "); the arm was brought to rest" + (s.end_at_rest ? "" : " (not confirmed)"));
   }
-  park("a pass along the path");
+  if (!s.end_at_rest) {
+    // Its stop's deadline came first: the driver holds the controller's setpoint since.
+    throw TaskError(
+        "experiment table1: a pass ended without the arm at rest (the controlled "
+        "stop's deadline); the robot holds where its setpoint was");
+  }
+  require_parked("a pass along the path");
   if (!csv_file.empty()) {
     std::ofstream csv(csv_file);
     if (!csv) {

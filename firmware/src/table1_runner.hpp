@@ -7,6 +7,7 @@
 // answers every packet with a hold), so the controller never counts a late reply meanwhile.
 #include <atomic>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <string>
 
@@ -35,7 +36,10 @@ class Table1Runner {
 
  private:
   void move_back();
-  void park(const std::string& after);
+  /// For RealtimeOptions::after_loop: parks the link as soon as a loop's thread ended.
+  std::function<void()> park_at_once();
+  /// Throws TaskError when that park failed (the robot's session ended).
+  void require_parked(const std::string& after) const;
 
   const AppConfig& config_;
   RobotLink* link_;
@@ -47,6 +51,7 @@ class Table1Runner {
   std::int64_t cycles_ = 0;
   std::uint64_t violations_ = 0;
   std::uint64_t limited_ = 0;
+  bool parked_ = false;
 };
 
 }  // namespace linetrack::firmware

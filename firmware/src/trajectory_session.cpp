@@ -152,7 +152,8 @@ TrajectoryStats run_trajectory_session(const AppConfig& config, RobotLink& link,
                                        const control::JointVector& start,
                                        std::vector<TrajectorySegment>& segments,
                                        std::atomic<std::size_t>& segments_done,
-                                       const std::atomic<bool>* stop) {
+                                       const std::atomic<bool>* stop,
+                                       const std::function<void()>& after_loop) {
   if (link.robot() == nullptr || segments.empty()) {
     throw TaskError("a trajectory session needs an external robot and a trajectory");
   }
@@ -184,6 +185,9 @@ TrajectoryStats run_trajectory_session(const AppConfig& config, RobotLink& link,
     }
   });
   loop.join();
+  if (after_loop) {
+    after_loop();
+  }
   stats.overruns = executive.stats().overruns;
   stats.rt_ok = setup.realtime();
   stats.rt_problems = setup.problems;

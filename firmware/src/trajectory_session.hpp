@@ -6,6 +6,7 @@
 // signal, a robot fault, an overrun fault) brakes to rest within the limits.
 #include <atomic>
 #include <cstdint>
+#include <functional>
 #include <vector>
 
 #include "linetrack/control/types.hpp"
@@ -47,11 +48,13 @@ control::JointVector read_robot_joints(drivers::RobotInterface& robot);
 
 /// Runs @p segments through @p link's robot from @p start (where it stands); blocks until the
 /// arm is at rest. @p segments_done counts the segments finished (release order), for the thread
-/// that fills a gated segment. The vectors are allocated before the loop starts.
+/// that fills a gated segment. The vectors are allocated before the loop starts. @p after_loop
+/// (optional) is called as soon as the loop's thread ended (e.g. to park the link). Not RT.
 TrajectoryStats run_trajectory_session(const AppConfig& config, RobotLink& link,
                                        const control::JointVector& start,
                                        std::vector<TrajectorySegment>& segments,
                                        std::atomic<std::size_t>& segments_done,
-                                       const std::atomic<bool>* stop);
+                                       const std::atomic<bool>* stop,
+                                       const std::function<void()>& after_loop = {});
 
 }  // namespace linetrack::firmware

@@ -531,12 +531,15 @@ TEST(RsiRobot, BetweenTwoLoopsTheParkedDriverHoldsTheArmAndTheNextLoopContinuesW
   ASSERT_EQ(robot.read_joints_rt(s), DriverStatus::kOk);
   EXPECT_NEAR(s.position[0] * 180.0 / std::numbers::pi, here[0], 1e-4);
   // The next loop: a fresh start where the arm stands, no hold reported, no jump.
-  // Its first wait takes the socket over (nothing queued: a cycle without a packet); from there
-  // the statistics are the loop's again (the set-up thread wrote them while parked).
-  EXPECT_FALSE(robot.wait_cycle_rt().arrived);
+  // Its first wait takes the socket over (nothing queued: a cycle without a packet, the one
+  // after the last the set-up thread answered, not one after the first loop's last); from
+  // there the statistics are the loop's again (the set-up thread wrote them while parked).
+  const linetrack::drivers::CycleWake w0 = robot.wait_cycle_rt();
+  EXPECT_FALSE(w0.arrived);
+  EXPECT_EQ(w0.tick, 22);
   EXPECT_EQ(robot.stats().replies, replies0 + 10);
   const std::uint64_t holds0 = robot.stats().controller_holds;
-  for (std::int64_t n = 22; n < 30; ++n) {
+  for (std::int64_t n = 23; n < 30; ++n) {
     ctrl.send_packet(n);
     ASSERT_TRUE(robot.wait_cycle_rt().arrived) << n;
     s = JointSample{};
@@ -544,7 +547,7 @@ TEST(RsiRobot, BetweenTwoLoopsTheParkedDriverHoldsTheArmAndTheNextLoopContinuesW
     EXPECT_FALSE(s.drives_moved_on) << n;
     JointSetpoint sp;
     for (std::size_t j = 0; j < 6; ++j) {
-      sp.position[j] = (here[j] + 0.01 * static_cast<double>(n - 21)) * std::numbers::pi / 180.0;
+      sp.position[j] = (here[j] + 0.01 * static_cast<double>(n - 22)) * std::numbers::pi / 180.0;
     }
     ASSERT_EQ(robot.send_setpoint_rt(sp), DriverStatus::kOk) << n;
     const auto r = ctrl.replies();

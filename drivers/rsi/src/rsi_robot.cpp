@@ -304,6 +304,10 @@ void RsiRobot::take_over_rt() noexcept {
   keeper_running_ = false;
   have_current_ = false;  // the keeper answered the packet in hand
   joints_fresh_ = false;
+  // The keeper's packets were cycles too: the loop's next tick follows the newest of them (a
+  // first wait without a packet must not return a tick from before the set-up or the park,
+  // which would make the next packet look like a jump of that whole time).
+  last_tick_ = std::max(last_tick_, (last_ipoc_ - ipoc0_ + period_ms_ / 2) / period_ms_);
 }
 
 CycleWake RsiRobot::wait_cycle_rt() noexcept {

@@ -12,7 +12,7 @@
 /// - outputs, what it produced: `/robot/setpoint`, `/loop/cycle` (desired and commanded joints,
 ///   line points, row status, limiter report, ...), `/loop/timing`;
 /// - `/robot/clock`: the robot's own clock of each joint sample that has one (RSI: the IPOC), the
-///   receive stamp and the mapping's drift (optional: older recordings lack it);
+///   receive stamp and the mapping's drift (format version 3; version 2 recordings lack it);
 /// - `/recorder/stats`: drops of the recorder's rings (the loop never waits for the recorder
 ///   on the wall clock; a full ring drops, and the drop is recorded);
 /// - attachments `config.yaml` and `feedforward.yaml` (the exact files), metadata `linetrack`
@@ -40,7 +40,8 @@ namespace linetrack::firmware {
 
 /// Recordings of another format version are refused by replay.
 /// Version 2: with frames "rows" the image holds the rows read, stacked in call order.
-inline constexpr const char* kRecordingFormatVersion = "2";
+/// Version 3: /robot/clock (the robot's own clock per joint sample); version 2 is read too.
+inline constexpr const char* kRecordingFormatVersion = "3";
 /// The build's version, recorded and compared by replay.
 const char* build_version() noexcept;
 

@@ -8,6 +8,7 @@
 /// estimator that keeps up with the loop and makes runs deterministic; the cycle itself never
 /// waits, and with lockstep off (or on the wall clock) nothing waits for the adaptation.
 
+#include <functional>
 #include <memory>
 #include <optional>
 #include <stdexcept>
@@ -39,6 +40,9 @@ struct RealtimeOptions {
   drivers::CycleSource* cycle_source = nullptr;
   /// Tests: called in the loop thread right before (true) and after (false) each cycle.
   void (*cycle_hook)(bool begin) = nullptr;
+  /// Called in the calling thread as soon as the loop's thread has ended, before anything else
+  /// (e.g. parking the robot link, so the robot gets its replies again at once). Not RT.
+  std::function<void()> after_loop;
 };
 
 /// The task cannot be carried out as asked (e.g. the line is not visible for the test motion).

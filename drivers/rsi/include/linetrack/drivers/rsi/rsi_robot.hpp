@@ -238,6 +238,8 @@ class RsiRobot final : public RobotInterface, public CycleSource {
   std::int64_t pending_tick_ = -1;
   RsiStats stats_;
   IpocClock clock_;
+  // Its producer is whoever takes packets: the set-up thread or the loop, never both at once
+  // (handover_/keeper_done_ and the thread's start and join order them).
   rt::TripleBuffer<IpocMapping> published_clock_;
 
   // The set-up thread between start() and the loop's first cycle.
