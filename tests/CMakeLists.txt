@@ -66,6 +66,7 @@ linetrack_test(vision_tests vision/line_extractor_test.cpp)
 linetrack_test(drivers_tests drivers/sim_cell_test.cpp drivers/mcap_test.cpp drivers/canopen_test.cpp
   drivers/trigger_test.cpp drivers/rsi_test.cpp drivers/rsi_robot_test.cpp)
 linetrack_test(rt_cycle_allocation_test rt/cycle_allocation_test.cpp rt/alloc_probe_test.cpp)
+linetrack_test(rt_cycle_tests rt/cycle_silence_test.cpp)
 target_link_libraries(rt_cycle_allocation_test PRIVATE linetrack_alloc_probe)
 linetrack_test(firmware_tests firmware/config_test.cpp firmware/config_doc_test.cpp firmware/run_test.cpp
   firmware/summary_test.cpp firmware/progress_test.cpp)

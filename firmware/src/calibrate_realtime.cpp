@@ -41,7 +41,7 @@ class CalibrateBody final : public rt::CycleBody {
       s_.cycle_.hold_rt(s_.start_q_);
       epoch_set_ = true;
     }
-    s_.skip_to_rt(tick);
+    s_.skip_to_rt(tick, executive_.source_event_missing());
     if (stop != rt::StopRequest::kNone) {
       s_.begin_stop_rt(
           st_, tick,

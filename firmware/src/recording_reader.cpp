@@ -295,7 +295,7 @@ void RecordingReader::decode(int stream, const MessageView& m) {
       }
       LoopEvent& e = c.rec.event[c.rec.events++];
       const auto kind = r.get<std::uint8_t>();
-      if (kind > static_cast<std::uint8_t>(LoopEventKind::kTrack)) {
+      if (kind > static_cast<std::uint8_t>(LoopEventKind::kRobotSilent)) {
         r.fail("event kind " + std::to_string(kind) + " unknown");
       }
       e.kind = static_cast<LoopEventKind>(kind);

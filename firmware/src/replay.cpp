@@ -218,6 +218,9 @@ ReplaySummary replay(const std::string& file, const ReplayOptions& options) {
         case LoopEventKind::kTrack:
           cycle.track_rt();
           break;
+        case LoopEventKind::kRobotSilent:
+          cycle.robot_silent_rt();
+          break;
       }
     }
     robot.set_next_rt(c.rec.io);

@@ -221,7 +221,7 @@ void SimSession::begin_pass(PassState& st, Recorder* recorder) {
   note_event_rt(LoopEventKind::kStart, q);
 }
 
-void SimSession::skip_to_rt(std::int64_t tick) noexcept {
+void SimSession::skip_to_rt(std::int64_t tick, bool robot_silent) noexcept {
   // Slots skipped after an overrun: the robot went on without setpoints (the cell counts).
   if (cell_.tick() < tick) {
     const std::int64_t skipped = tick - cell_.tick();
@@ -230,6 +230,10 @@ void SimSession::skip_to_rt(std::int64_t tick) noexcept {
     }
     cycle_.robot_held_rt(skipped);
     note_event_rt(LoopEventKind::kRobotHeld, control::JointVector::Zero(), skipped * setup_.period);
+  }
+  if (robot_silent) {
+    cycle_.robot_silent_rt();
+    note_event_rt(LoopEventKind::kRobotSilent, control::JointVector::Zero());
   }
 }
 
@@ -513,7 +517,7 @@ class RealtimeBody final : public rt::CycleBody {
       s_.note_event_rt(LoopEventKind::kStart, s_.start_q_, epoch);
     }
     epoch_set_ = true;
-    s_.skip_to_rt(tick);
+    s_.skip_to_rt(tick, executive_ != nullptr && executive_->source_event_missing());
     if (stop != rt::StopRequest::kNone) {
       // Asked again every cycle until kStop: the first request begins the controlled stop
       // (before this cycle, so it already brakes); an overrun fault during another stop is

@@ -53,6 +53,7 @@ void Cycle::start_rt(const control::JointVector& q, std::chrono::nanoseconds epo
   motion_ = Motion::kTrack;
   epoch_ = epoch;
   step_offset_ = 0;
+  silent_slots_ = 0;
   vision_restart_ = true;
   ++run_id_;
   limiter_.reset_rt(q);
@@ -175,6 +176,13 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
   record.robot_status = drivers_.robot.read_joints_rt(sample);
   const bool reported = record.robot_status != drivers::DriverStatus::kFault &&
                         (sample.drives_moved_on || (robot_held_ && sample.has_demand));
+  if (silent_slots_ > 0) {
+    // The robot held through steps it sent nothing for: the plan waits for it (the limiter
+    // does not restart; the robot's report, once it comes, says where it stands).
+    step_offset_ += silent_slots_;
+    epoch_ += silent_slots_ * setup_.period;
+    silent_slots_ = 0;
+  }
   if (robot_held_) {
     // Skipped slots: a robot that held its last setpoint pauses the plan by the held time
     // (its epoch moves), the limiter restarts from rest. A robot that reports its own setpoint

@@ -126,6 +126,7 @@ ExecutiveResult Executive::run(CycleBody& body, TimingRing* timing,
       }
       n = std::max(n, tick);
       source_misses_ += source_wake.arrived ? 0 : 1;
+      source_missing_now_ = !source_wake.arrived;
       target = source_wake.start;
     } else {
       clock_.sleep_until_rt(target);

@@ -212,6 +212,22 @@ TEST(RsiLoop, ARobotPacketDroppedOnceIsCountedAndTheRunGoesOn) {
   EXPECT_GE(p.summary["rsi"]["lost"].get<int>() + p.summary["rsi"]["missing"].get<int>(), 1);
 }
 
+TEST(RsiLoop, NineRobotPacketsLostInARowPauseThePlanAndTheRunGoesOn) {
+  // The controller held through the 9 cycles it got no reply for; the cell's camera could not
+  // deliver frames whose pose the robot never reported. Before the plan paused for such cycles
+  // the run ended there (vision lost after 5 steps without a frame), as a stalled controller
+  // (its host under load) ended CI's experiment table1 through RSI.
+  const Pair p = run_pair({"--drop", "400", "9"}, {kStallTolerant});
+  ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err << p.linetrack_out;
+  expect_safe_end(p);
+  EXPECT_EQ(p.summary["end"]["reason"], "duration");
+  EXPECT_FALSE(p.summary["vision_lost"].get<bool>());
+  EXPECT_GE(p.summary["rsi"]["loop_cycles_without_packet"].get<int>(), 9);
+  // The holds themselves cost (measured: mean 0.34 mm against 0.024 mm undisturbed, max 2.9 mm
+  // as the arm restarts from the controller's abrupt hold); the line is still followed.
+  EXPECT_LT(p.summary["mean_path_error_mm"].get<double>(), 1.0);
+}
+
 TEST(RsiLoop, TenRobotPacketsDroppedInARowStopTheLoopWithoutAJumpWhenTheyResume) {
   const Pair p = run_pair({"--drop", "400", "10"}, {"robot.rsi.max_missing=10"});
   EXPECT_EQ(p.linetrack_exit, 1) << p.linetrack_err;

@@ -46,7 +46,16 @@ inline constexpr const char* kRecordingFormatVersion = "3";
 const char* build_version() noexcept;
 
 /// What the session told the cycle besides step_rt, in order, before the step of its tick.
-enum class LoopEventKind : std::uint8_t { kStart = 0, kHold = 1, kRobotHeld = 2, kTrack = 3 };
+enum class LoopEventKind : std::uint8_t {
+  kStart = 0,
+  kHold = 1,
+  kRobotHeld = 2,
+  kTrack = 3,
+  /// The robot sent nothing this cycle (Cycle::robot_silent_rt); in format version 3 on. The
+  /// schema's comment still lists 0..3: its text is compared verbatim, and version 2 files
+  /// carry that text.
+  kRobotSilent = 4,
+};
 struct LoopEvent {
   LoopEventKind kind = LoopEventKind::kStart;
   control::JointVector q = control::JointVector::Zero();

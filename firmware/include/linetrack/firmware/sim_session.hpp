@@ -139,9 +139,11 @@ class SimSession {
   /// Notes what the session tells the cycle besides step_rt, for the recording. RT-safe.
   void note_event_rt(LoopEventKind kind, const control::JointVector& q,
                      std::chrono::nanoseconds epoch = std::chrono::nanoseconds(0)) noexcept;
-  /// Slots the executive skipped before tick @p tick (an overrun, a robot packet that never
-  /// came): the cell advances through them, the cycle pauses its plan by them. RT-safe.
-  void skip_to_rt(std::int64_t tick) noexcept;
+  /// Slots the executive skipped before tick @p tick (an overrun, robot packets the loop found
+  /// stale): the cell advances through them, the cycle pauses its plan by them. @p robot_silent:
+  /// this cycle runs without the robot's packet (Executive::source_event_missing): the plan
+  /// pauses by it too (Cycle::robot_silent_rt). Both noted for the recording. RT-safe.
+  void skip_to_rt(std::int64_t tick, bool robot_silent = false) noexcept;
   /// One cycle of the loop on the simulated cell, with evaluation. RT-safe (allocation-free).
   rt::CycleRecord step_once(std::int64_t k, PassState& st) noexcept;
   /// Begins the end of the run for @p why after (or, from the executive's stop request,

@@ -141,6 +141,16 @@ class Cycle {
   /// state instead of rest, and the plan moves only by the slots it did not advance along its
   /// path (JointSample::moved_periods). RT-safe.
   void robot_held_rt(std::int64_t skipped_slots) noexcept;
+  /// The robot sent nothing for this step (a clock master's packet that did not come: RSI):
+  /// it cannot take this step's setpoint in time and holds where it was (its rule for a
+  /// missing reply). The plan pauses by this step (its epoch moves by a period), so that it
+  /// neither runs ahead of the held robot nor counts the step against the vision
+  /// (CycleRecord::vision_lost: frames need the robot's report of where it was). The limiter
+  /// goes on from its own state: what the cycle computes now reaches the robot only as a late
+  /// answer it may still take, and must be within the limits from what it took last. When the
+  /// robot reports again its own setpoint state is continued from (JointSample::drives_moved_on).
+  /// Call before the step. RT-safe.
+  void robot_silent_rt() noexcept { ++silent_slots_; }
 
   /// Stand still at the flange pose of joints @p q (e.g. before the test motion). RT-safe.
   void hold_rt(const control::JointVector& q) noexcept;
@@ -199,9 +209,10 @@ class Cycle {
   /// Step of the last frame that showed the line; restarted when tracking (re)starts.
   std::int64_t last_vision_step_ = 0;
   bool vision_restart_ = true;
-  bool vision_seen_ = false;     // a frame showed the line since tracking (re)started
-  bool robot_held_ = false;      // robot_held_rt since the last step
-  std::int64_t held_slots_ = 0;  // the slots it reported
+  bool vision_seen_ = false;       // a frame showed the line since tracking (re)started
+  bool robot_held_ = false;        // robot_held_rt since the last step
+  std::int64_t held_slots_ = 0;    // the slots it reported
+  std::int64_t silent_slots_ = 0;  // robot_silent_rt since the last step
   std::uint32_t run_id_ = 0;
   Motion motion_ = Motion::kTrack;
   control::Pose hold_flange_ = control::Pose::Identity();

@@ -118,6 +118,10 @@ class Executive {
   void set_cycle_source(drivers::CycleSource* source) noexcept { source_ = source; }
   /// Cycles the source's event did not arrive for (the body ran them without it).
   [[nodiscard]] std::uint64_t source_misses() const noexcept { return source_misses_; }
+  /// The cycle the body runs now came without the source's event (its bounded wait ended
+  /// first): a robot that clocks the loop sent nothing this cycle, so it cannot take this
+  /// cycle's setpoint in time. For the body, during its cycle. RT-safe.
+  [[nodiscard]] bool source_event_missing() const noexcept { return source_missing_now_; }
 
  private:
   ExecutiveConfig config_;
@@ -126,6 +130,7 @@ class Executive {
   std::chrono::nanoseconds start_{0};
   drivers::CycleSource* source_ = nullptr;
   std::uint64_t source_misses_ = 0;
+  bool source_missing_now_ = false;
 };
 
 }  // namespace linetrack::rt
