@@ -61,6 +61,7 @@ if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
 endif()
 
 linetrack_test(control_tests control/kinematics_test.cpp control/setpoint_limiter_test.cpp
+  control/upper_level_test.cpp
   control/feedforward_test.cpp control/camera_module_test.cpp)
 linetrack_test(vision_tests vision/line_extractor_test.cpp)
 linetrack_test(drivers_tests drivers/sim_cell_test.cpp drivers/mcap_test.cpp drivers/canopen_test.cpp

@@ -103,8 +103,9 @@ void RotationEstimator::add_frame(const FrameRecord& f, const control::Calibrati
     have_fit_ = true;
     frames_since_fit_ = 0;
   }
+  const auto stride = static_cast<std::int64_t>(std::max<std::size_t>(config_.stride, 1));
   for (std::size_t i = 1; i < n; ++i) {
-    const std::int64_t k_step = f.step - static_cast<std::int64_t>(i);
+    const std::int64_t k_step = f.step - static_cast<std::int64_t>(i) * stride;
     if (k_step < 0) {
       break;
     }

@@ -33,11 +33,12 @@ double DesiredLateral::get_rt(std::int64_t step) const noexcept {
     // continued along its last measured slope, not held flat; holding would bend the future
     // path the feedforward already acts on, and the arm would have to catch up when frames
     // come back.
-    const std::int64_t prev = newest_ - 1;
+    const std::int64_t prev = newest_ - stride_;
     const auto a = static_cast<std::size_t>(newest_) % kCapacity;
     const auto b = static_cast<std::size_t>(prev < 0 ? 0 : prev) % kCapacity;
     if (prev >= 0 && step_[a] == newest_ && step_[b] == prev) {
-      return lateral_[a] + static_cast<double>(step - newest_) * (lateral_[a] - lateral_[b]);
+      return lateral_[a] + static_cast<double>(step - newest_) * (lateral_[a] - lateral_[b]) /
+                               static_cast<double>(stride_);
     }
   }
   std::int64_t s = std::min(step, newest_);
@@ -45,6 +46,36 @@ double DesiredLateral::get_rt(std::int64_t step) const noexcept {
   for (std::size_t n = 0; n < kCapacity && s >= 0; ++n, --s) {
     const auto slot = static_cast<std::size_t>(s) % kCapacity;
     if (step_[slot] == s) {
+      if (s == step) {
+        return lateral_[slot];
+      }
+      // Between two measured steps of the camera's grid (stride > 1): linear in the step, so
+      // that the loop's grid sees no staircase. One stride at most: a wider gap (rows that
+      // failed) is held as with stride 1.
+      for (std::int64_t u = step + 1; u <= s + stride_ && u <= newest_; ++u) {
+        const auto up = static_cast<std::size_t>(u) % kCapacity;
+        if (step_[up] != u) {
+          continue;
+        }
+        const double w = static_cast<double>(step - s) / static_cast<double>(u - s);
+        const double p1 = lateral_[slot];
+        const double p2 = lateral_[up];
+        // On the regular grid with both outer neighbours: a Catmull-Rom cubic, whose error on
+        // a bend falls with the fourth power of the spacing (linear: the square; 0.17 mm mid
+        // chord on a 140 mm bend at 14 mm spacing).
+        const std::int64_t before = s - stride_;
+        const std::int64_t after = u + stride_;
+        const auto b = static_cast<std::size_t>(before < 0 ? 0 : before) % kCapacity;
+        const auto a = static_cast<std::size_t>(after) % kCapacity;
+        if (u - s == stride_ && before >= 0 && step_[b] == before && after <= newest_ &&
+            step_[a] == after) {
+          const double p0 = lateral_[b];
+          const double p3 = lateral_[a];
+          return 0.5 * (2.0 * p1 + (p2 - p0) * w + (2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3) * w * w +
+                        (3.0 * p1 - p0 - 3.0 * p2 + p3) * w * w * w);
+        }
+        return (1.0 - w) * p1 + w * p2;
+      }
       return lateral_[slot];
     }
   }
@@ -91,6 +122,7 @@ UpperLevel::UpperLevel(const ReferencePath& path, const CameraModule& camera,
       camera_(camera),
       config_(config),
       period_(period),
+      desired_(config.stride),
       tcp_to_flange_(camera.mount().flange_to_tcp.inverse()) {}
 
 double UpperLevel::along_rt(std::int64_t step) const noexcept {
@@ -101,8 +133,9 @@ void UpperLevel::plan_rt(std::int64_t j, const Pose& camera, const CalibrationPa
                          LookaheadRows& rows) const noexcept {
   rows.count = std::min(config_.lookahead_steps, kMaxLookahead) + 1;
   const Pose& work = path_.config().work_frame;
+  const auto stride = static_cast<std::int64_t>(std::max<std::size_t>(config_.stride, 1));
   for (std::size_t i = 0; i < rows.count; ++i) {
-    const std::int64_t l = j + static_cast<std::int64_t>(i);
+    const std::int64_t l = j + static_cast<std::int64_t>(i) * stride;
     const Vec3 on_plane = work * Vec3(along_rt(l), desired_.get_rt(l), 0.0);
     double xi = 0.0;
     double eta = 0.0;
@@ -154,11 +187,12 @@ std::size_t UpperLevel::update_rt(std::int64_t j, const Pose& camera, const Look
     coeff = ata.ldlt().solve(atb);
   }
   std::size_t updated = 0;
+  const auto stride = static_cast<std::int64_t>(std::max<std::size_t>(config_.stride, 1));
   for (std::size_t i = 0; i < rows.count; ++i) {
     if (!ok[i]) {
       continue;
     }
-    const std::int64_t l = j + static_cast<std::int64_t>(i);
+    const std::int64_t l = j + static_cast<std::int64_t>(i) * stride;
     // eq. 1: x_d(k+i) = x_s(k+i), lateral component. The row of step k+i was chosen from the
     // reference (eq. 8), but with corrected time, rotation and scale the point seen lies a little
     // before or behind along(k+i): take the line's lateral position at along(k+i) from the

@@ -150,10 +150,23 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
                    "the exposure would end after its frame is delivered (camera.latency_steps x "
                    "loop.period_s)");
   }
-  if (c.identify.future_taps + c.sim.latency_steps > c.cycle.upper.lookahead_steps) {
+  const std::size_t every = c.cycle.upper.stride;
+  if (c.identify.future_taps + c.sim.latency_steps > c.cycle.upper.lookahead_steps * every) {
     r.inconsistent("identify.future_taps",
                    "the feedforward would need desired positions beyond what the camera sees "
-                   "(vision.lookahead_steps - camera.latency_steps)");
+                   "(vision.lookahead_steps x camera.every_cycles - camera.latency_steps)");
+  }
+  if (c.cycle.upper.lookahead_steps * every > control::kMaxLookahead) {
+    r.inconsistent("vision.lookahead_steps",
+                   "times camera.every_cycles must be at most " +
+                       std::to_string(control::kMaxLookahead) +
+                       " loop cycles (the frames the rotation's estimation pairs are kept that "
+                       "long)");
+  }
+  if (every > 1 && c.camera.kind != CameraKind::kSim) {
+    r.inconsistent("camera.every_cycles",
+                   "above 1 only with camera.driver sim so far: the GigE and V4L2 paths "
+                   "trigger every cycle (issue 16's trigger in the loop is not built yet)");
   }
   // Line: strictly increasing x, covering the path plus what the camera sees ahead at the end.
   const auto& pts = c.sim.line_points;
@@ -164,7 +177,7 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
     }
   }
   const double ahead =
-      static_cast<double>(c.cycle.upper.lookahead_steps) * ref.speed_mps * period_s;
+      static_cast<double>(c.cycle.upper.lookahead_steps * every) * ref.speed_mps * period_s;
   if (pts.front()[0] > ref.start_m - 0.02 || pts.back()[0] < ref.end_m + ahead + 0.02) {
     std::ostringstream os;
     os << "the line must cover the reference path [" << ref.start_m << ", " << ref.end_m

@@ -81,6 +81,15 @@ void read_camera(ConfigReader& r, AppConfig& c, double period_s) {
   c.sim.exposure_s = r.number("camera.exposure_s", {1e-6, 0.1}, 0.002);
   c.sim.latency_steps = static_cast<std::size_t>(r.integer("camera.latency_steps", 0, 16, 1));
   {
+    // The camera's interval in loop (robot) cycles: vision and the upper level run on the
+    // camera's grid, the feedforward on the robot's.
+    // (at least 1 also when the reader goes on after an out-of-range value)
+    const auto n = static_cast<std::size_t>(
+        std::max<std::int64_t>(r.integer("camera.every_cycles", 1, 16, 1), 1));
+    c.cycle.upper.stride = n;
+    c.sim.every_cycles = n;
+  }
+  {
     const std::string kind = r.string("camera.driver", std::string("sim"));
     if (kind == "aravis") {
       c.camera.kind = CameraKind::kAravis;
@@ -215,16 +224,19 @@ void read_vision(ConfigReader& r, AppConfig& c, double period_s) {
   {
     const auto n = static_cast<std::int64_t>(c.cycle.upper.lookahead_steps);
     const auto latency = static_cast<std::int64_t>(c.sim.latency_steps);
-    // Default: as long as the last frame's look-ahead reaches (at most 5 steps).
+    const auto every = static_cast<std::int64_t>(c.cycle.upper.stride);
+    // Default: as long as the last frame's look-ahead reaches (at most 5 frames), the latency
+    // in frames rounded up.
     c.cycle.max_missing_frames = static_cast<std::size_t>(
         r.integer("vision.max_missing_frames", 1, std::max<std::int64_t>(n, 1),
-                  std::clamp<std::int64_t>(n - latency, 1, 5)));
+                  std::clamp<std::int64_t>(n - (latency + every - 1) / every, 1, 5)));
   }
   // Before the first frame: as long as the arm stands still at the start (and at least as long
   // as later).
-  c.cycle.max_missing_first_frames =
-      std::max<std::size_t>(c.cycle.max_missing_frames,
-                            static_cast<std::size_t>(std::llround(ref.start_delay_s / period_s)));
+  c.cycle.max_missing_first_frames = std::max<std::size_t>(
+      c.cycle.max_missing_frames,
+      static_cast<std::size_t>(std::llround(
+          ref.start_delay_s / (period_s * static_cast<double>(c.cycle.upper.stride)))));
   auto& ex = c.cycle.extractor;
   ex.search_halfwidth_px = static_cast<int>(r.integer("vision.search_halfwidth_px", 3, 2048, 30));
   ex.min_contrast = r.number("vision.min_contrast", {1.0, 255.0}, 40.0);
@@ -480,8 +492,10 @@ void read_adapt(ConfigReader& r, AppConfig& c) {
   // equations it holds follow from the loop period and the look-ahead.
   const double window_s = r.number("adapt.rotation.window_s", {0.05, 600.0}, 2.0);
   ad.rotation.window = static_cast<std::size_t>(
-      std::ceil(window_s / (static_cast<double>(c.cycle.period.count()) * 1e-9)) *
+      std::ceil(window_s / (static_cast<double>(c.cycle.period.count()) * 1e-9 *
+                            static_cast<double>(c.cycle.upper.stride))) *
       static_cast<double>(std::max<std::size_t>(c.cycle.upper.lookahead_steps, 1)));
+  ad.rotation.stride = c.cycle.upper.stride;
   ad.rotation.time_offset_prior_s = r.number("adapt.rotation.time_offset_prior_s", kPositive, 0.02);
   ad.rotation.min_equations =
       static_cast<std::size_t>(r.integer("adapt.rotation.min_equations", 1, 1000000, 60));

@@ -128,7 +128,8 @@ CalibrationResult SimSession::calibrate_realtime(const RealtimeOptions& rt_optio
   begin_pass(st, nullptr);
   const double period_s = seconds(setup_.period);
   const auto settle = static_cast<std::int64_t>(std::ceil(config_.adapt.settle_s / period_s)) +
-                      static_cast<std::int64_t>(config_.sim.latency_steps) + 2;
+                      static_cast<std::int64_t>(config_.sim.latency_steps) +
+                      static_cast<std::int64_t>(config_.sim.every_cycles) + 1;
   const auto motion_cycles = static_cast<std::int64_t>(
       std::llround(4.0 * config_.adapt.test_motion.duration_s / period_s));
   control::PoseHistory joints(static_cast<std::size_t>(2 * settle + motion_cycles + 16));

@@ -685,7 +685,8 @@ CalibrationResult SimSession::calibrate() {
   cycle_.hold_rt(q0_);
   const double period_s = seconds(setup_.period);
   const auto settle = static_cast<std::int64_t>(std::ceil(config_.adapt.settle_s / period_s)) +
-                      static_cast<std::int64_t>(config_.sim.latency_steps) + 2;
+                      static_cast<std::int64_t>(config_.sim.latency_steps) +
+                      static_cast<std::int64_t>(config_.sim.every_cycles) + 1;
   std::int64_t k = 0;
   rt::CycleRecord last_frame;
   bool have_frame = false;

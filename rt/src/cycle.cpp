@@ -235,11 +235,13 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
   }
   // Without frames the upper level follows the look-ahead points of the last good one; once
   // they run out the loop has nothing left to follow.
+  // The limits count frames: steps on the camera's grid.
+  const auto missing_frames = static_cast<std::int64_t>(
+      vision_seen_ ? setup_.max_missing_frames : setup_.max_missing_first_frames);
   record.vision_lost =
       motion_ == Motion::kTrack &&
-      step - last_vision_step_ > static_cast<std::int64_t>(vision_seen_
-                                                               ? setup_.max_missing_frames
-                                                               : setup_.max_missing_first_frames);
+      step - last_vision_step_ >
+          missing_frames * static_cast<std::int64_t>(std::max<std::size_t>(setup_.upper.stride, 1));
 
   // Desired joints for steps tick .. tick + H (IK of the desired flange poses, each seeded by
   // its predecessor so the branch stays continuous), and the past desired for the filter.

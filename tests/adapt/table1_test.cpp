@@ -115,6 +115,16 @@ TEST(Table1, FastConfigWithThePapersErrors) {
   expect_criteria(run({"sim-fast", 0.010, 0.015, 0.003, ""}));
 }
 
+TEST(Table1, FiftyHertzCameraOnTheFourMillisecondRobotWithThePapersErrors) {
+  // camera.every_cycles 5: vision and the upper level on the camera's 20 ms grid, the
+  // feedforward on the robot's 4 ms one.
+  expect_criteria(run({"sim-50hz", 0.010, 0.015, 0.003, ""}));
+}
+
+TEST(Table1, TwelveMillisecondRobotCycleWithTheCameraEveryCycleWithThePapersErrors) {
+  expect_criteria(run({"sim-12ms", 0.010, 0.015, 0.003, ""}));
+}
+
 TEST(Table1, LineCWithNegativeErrorsOnBothConfigs) {
   expect_criteria(run({"sim-paper", -0.010, -0.015, -0.003, kLineC}));
   // On this line's 100 mm bends the 4 ms cell keeps a residual lag (0.040 mm with perfect

@@ -84,6 +84,27 @@ TEST(SimCell, LazyRowsEqualTheFullFrame) {
   EXPECT_EQ(a.camera().try_take_frame_rt(fa), DriverStatus::kNoData);
 }
 
+TEST(SimCell, ACameraEveryFifthCycleIsTriggeredOnTicksOfItsGridOnly) {
+  const firmware::AppConfig c =
+      paper_config({"camera.every_cycles=5", "vision.lookahead_steps=1", "identify.future_taps=4",
+                    "adapt.rotation.min_equations=10"});
+  const control::JointVector q0 = firmware::start_joints(c);
+  SimCell cell(c.sim, q0);
+  std::vector<std::uint64_t> ids;
+  std::vector<std::int64_t> taken_at;
+  for (std::int64_t k = 0; k < 40; ++k) {
+    FrameInfo f;
+    if (cell.camera().try_take_frame_rt(f) == DriverStatus::kOk) {
+      ids.push_back(f.frame_id);
+      taken_at.push_back(k);
+    }
+    cell.advance_rt();
+  }
+  // latency_steps 1 (sim-paper): the frame of tick 5m is there at tick 5m + 1, once.
+  EXPECT_EQ(ids, (std::vector<std::uint64_t>{0, 5, 10, 15, 20, 25, 30, 35}));
+  EXPECT_EQ(taken_at, (std::vector<std::int64_t>{1, 6, 11, 16, 21, 26, 31, 36}));
+}
+
 // The frame a served camera renders when its trigger comes exactly at a slot's instant is the
 // frame the cell's own camera gives for that slot (same poses, renderer and noise); before the
 // arm has moved past the exposure there is nothing to render, and an exposure older than the

@@ -118,6 +118,30 @@ TEST_F(ConfigTest, InconsistentLookaheadOutsideTheImage) {
   EXPECT_THAT(e, HasSubstr("outside the image"));
 }
 
+TEST_F(ConfigTest, CameraEveryCyclesKeysAndRefusals) {
+  const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
+  const AppConfig c = load_app_config(
+      p, {"camera.every_cycles=2", "vision.lookahead_steps=3", "identify.future_taps=4"});
+  EXPECT_EQ(c.cycle.upper.stride, 2U);
+  EXPECT_EQ(c.sim.every_cycles, 2U);
+  EXPECT_EQ(c.adapt.adaptation.rotation.stride, 2U);
+  EXPECT_THAT(error_of(p, {"camera.every_cycles=0"}),
+              HasSubstr("out of range 'camera.every_cycles': 0 not in [1, 16]"));
+  // The look-ahead rows every 2 steps reach twice as far: 7 x 2 leaves the image.
+  EXPECT_THAT(error_of(p, {"camera.every_cycles=2"}),
+              HasSubstr("inconsistent value 'vision.lookahead_steps'"));
+  EXPECT_THAT(error_of(p, {"camera.every_cycles=2", "camera.driver=aravis"}),
+              HasSubstr("inconsistent value 'camera.every_cycles': above 1 only with "
+                        "camera.driver sim"));
+  // The shipped 50 Hz cell: rows 5 robot cycles apart, 6 x 5 within the frames kept for the
+  // rotation's pairs; 13 x 5 would not be.
+  const std::string fifty = std::string(LINETRACK_SOURCE_DIR) + "/config/sim-50hz.yaml";
+  EXPECT_EQ(load_app_config(fifty, {}).cycle.upper.stride, 5U);
+  EXPECT_THAT(error_of(fifty, {"vision.lookahead_steps=13"}),
+              HasSubstr("inconsistent value 'vision.lookahead_steps': times camera.every_cycles "
+                        "must be at most 63"));
+}
+
 TEST_F(ConfigTest, InconsistentLinePoints) {
   const std::string p = variant("[0.1, 0.0], [0.15, 0.0]", "[0.1, 0.0], [0.05, 0.0]");
   EXPECT_THAT(error_of(p), HasSubstr("inconsistent value 'sim.line.points[7]': x must increase"));

@@ -76,7 +76,8 @@ struct Pair {
 Pair run_pair(const std::vector<std::string>& sim_args, const std::vector<std::string>& sets,
               double duration_s = 2.0,
               const std::string& ethernet_file = "linetrack_axis_corrections.xml",
-              const std::vector<std::string>& command = {}, int timeout_s = 60) {
+              const std::vector<std::string>& command = {}, int timeout_s = 60,
+              const std::string& config = "sim-fast") {
   const std::string src = LINETRACK_SOURCE_DIR;
   const auto dir = std::filesystem::temp_directory_path() /
                    ("lt-rsi-" + std::to_string(::getpid()) + "-" +
@@ -92,7 +93,7 @@ Pair run_pair(const std::vector<std::string>& sim_args, const std::vector<std::s
   }
   const std::string xml_file = (dir / "ethernet.xml").string();
   std::ofstream(xml_file) << xml;
-  std::vector<std::string> common = {"-c", src + "/config/sim-fast.yaml", "--set",
+  std::vector<std::string> common = {"-c", src + "/config/" + config + ".yaml", "--set",
                                      "robot.rsi.config_file=" + xml_file};
   for (const std::string& s : sets) {
     common.push_back("--set");
@@ -203,6 +204,20 @@ TEST(RsiLoop, TheLoopClockedByTheRobotFollowsTheLine) {
   EXPECT_GT(p.summary["rsi"]["replies"].get<int>(), 500);
   EXPECT_EQ(p.summary["rsi"]["malformed"].get<int>() + p.summary["rsi"]["foreign"].get<int>(), 0);
   EXPECT_NE(p.robotsim.find("stopped by the sensor's stop flag"), std::string::npos) << p.robotsim;
+}
+
+TEST(RsiLoop, TheFiftyHertzCameraCellOverRsiTracksTheLine) {
+  // config/rsi-50hz.yaml as shipped (robot.interface: rsi): the camera every 5th robot cycle.
+  const Pair p =
+      run_pair({}, {kStallTolerant}, 3.0, "linetrack_axis_corrections.xml", {}, 60, "rsi-50hz");
+  ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err;
+  expect_safe_end(p);
+  EXPECT_EQ(p.summary["end"]["reason"], "completed");
+  expect_line_followed(p);
+  // 3 s of tracking at 50 Hz: some 150 frames, not 750.
+  const int frames = p.summary["frames"].get<int>();
+  EXPECT_GT(frames, 120);
+  EXPECT_LT(frames, 160);
 }
 
 TEST(RsiLoop, ARobotPacketDroppedOnceIsCountedAndTheRunGoesOn) {

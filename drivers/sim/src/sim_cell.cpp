@@ -58,7 +58,11 @@ class SimCell::CameraImpl final : public Camera {
       return DriverStatus::kFault;  // injected: the driver gave up
     }
     const auto latency = static_cast<std::int64_t>(cell_.config_.latency_steps);
-    const std::int64_t newest = cell_.tick_ - latency;  // frame triggered `latency` cycles ago
+    const auto every =
+        static_cast<std::int64_t>(std::max<std::size_t>(cell_.config_.every_cycles, 1));
+    // The newest frame triggered at least `latency` cycles ago, on the camera's grid.
+    const std::int64_t since = cell_.tick_ - latency;
+    const std::int64_t newest = since < 0 ? -1 : since - since % every;
     if (newest < 0 || newest <= cell_.last_frame_offered_) {
       return DriverStatus::kNoData;
     }
@@ -161,7 +165,7 @@ SimCell::SimCell(const SimCellConfig& config, const control::JointVector& initia
   for (std::size_t j = 0; j < control::kJoints; ++j) {
     joints_.emplace_back(config_.joints[j], period_s, config_.substeps);
   }
-  history_.resize(config_.substeps * (config_.latency_steps + 4) + 2);
+  history_.resize(config_.substeps * (config_.latency_steps + config_.every_cycles + 4) + 2);
   image_.assign(static_cast<std::size_t>(config_.intrinsics.width_px) *
                     static_cast<std::size_t>(config_.intrinsics.height_px),
                 0U);

@@ -31,6 +31,10 @@ struct RotationConfig {
   /// Prior standard deviation of the time offset in the joint fit around the one in use. Small:
   /// the plain eq. 15 (dk trusted); large: dk left free where the bends determine it.
   double time_offset_prior_s = 0.02;
+  /// Loop steps between the look-ahead rows (UpperLevelConfig::stride): row i of the frame of
+  /// step k sees step k + i x stride. Frames are kept by step over the last kMaxLookahead + 1
+  /// steps, so lookahead x stride must stay within that (checked by the configuration).
+  std::size_t stride = 1;
 };
 
 /// Shift of the exposure instant for the numerical derivative of eq. 13 in the time offset.

@@ -3,6 +3,7 @@
 /// The upper level (paper sec. 1): the desired TCP trajectory for the current and the next
 /// steps, from the line points the camera sees ahead of the TCP.
 
+#include <algorithm>
 #include <array>
 #include <cstddef>
 #include <cstdint>
@@ -29,7 +30,12 @@ enum class Fusion : std::uint8_t {
 };
 
 struct UpperLevelConfig {
+  /// Look-ahead steps on the camera's grid: row i of the frame of step j sees step j + i x
+  /// stride.
   std::size_t lookahead_steps = 7;
+  /// The camera's interval in loop steps (camera.every_cycles): frames come every stride
+  /// steps, the desired positions between their steps are interpolated for the loop's grid.
+  std::size_t stride = 1;
   Fusion fusion = Fusion::kNewest;
   /// Degree of a least-squares polynomial (lateral over along-track) through the points of one
   /// frame before they become desired positions; -1 uses every point as measured (eq. 1).
@@ -40,6 +46,11 @@ struct UpperLevelConfig {
 class DesiredLateral {
  public:
   static constexpr std::size_t kCapacity = 256;
+  /// @p stride: the spacing of the measured steps (UpperLevelConfig::stride); a step between
+  /// two measured ones closer than that is interpolated, beyond the newest the line goes on
+  /// along the slope of the newest two stride apart. Setup time.
+  explicit DesiredLateral(std::size_t stride = 1) noexcept
+      : stride_(static_cast<std::int64_t>(std::max<std::size_t>(stride, 1))) {}
   void reset_rt(double lateral) noexcept;
   /// Adds a measurement of @p step, fused with earlier ones of the same step by @p fusion.
   void add_rt(std::int64_t step, double lateral, Fusion fusion) noexcept;
@@ -53,6 +64,7 @@ class DesiredLateral {
   std::array<std::int64_t, kCapacity> step_{};
   std::int64_t newest_ = -1;
   double initial_ = 0.0;
+  std::int64_t stride_ = 1;
 };
 
 class UpperLevel {

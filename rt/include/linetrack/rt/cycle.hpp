@@ -40,8 +40,8 @@ struct CycleSetup {
   /// Fraction of the joint limits kept in reserve by the setpoint limiter (encoder noise and
   /// quantisation make the measured start differ slightly from the robot's own setpoint).
   double limit_margin = 0.02;
-  /// Steps of tracking without a frame that showed the line (at least one row measured) after
-  /// which the cycle reports the vision lost (CycleRecord::vision_lost): up to then the
+  /// Frames (camera intervals of upper.stride steps) of tracking without a frame that showed
+  /// the line (at least one row measured) after which the cycle reports the vision lost (CycleRecord::vision_lost): up to then the
   /// look-ahead points of the last good frame carry the path, after it the caller stops.
   std::size_t max_missing_frames = 5;
   /// The same before the first frame that showed the line since tracking (re)started: a camera

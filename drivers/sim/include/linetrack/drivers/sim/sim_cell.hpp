@@ -49,6 +49,8 @@ struct SimCellConfig {
   double exposure_s = 0.002;
   std::size_t motion_blur_samples = 1;
   std::size_t latency_steps = 1;
+  /// The camera is triggered at every n-th tick (0, n, 2n, ...): its interval in loop cycles.
+  std::size_t every_cycles = 1;
   SimTruth truth;
   /// Fault injection: the frames triggered at ticks [drop_frames_from, + drop_frames) never
   /// arrive (-1: none).
