@@ -86,7 +86,7 @@ TriggerTestReport run_trigger_test(const AppConfig& config, std::size_t count) {
   if (cell) {
     cell->set_epoch(epoch);
   }
-  trigger->start(epoch, period);
+  trigger->start(drivers::CycleGrid{epoch, period, 0.0}, 1);
   if (rig) {
     rig->start(epoch, period);
   }

@@ -582,8 +582,19 @@ TEST(RsiRobot, TheIpocClockMappingIsPublishedToAnotherThreadWithEveryPacket) {
     takes += robot.take_clock_mapping(seen) ? 1 : 0;  // the last one published
   });
   std::int64_t last_ipoc = 0;
+  std::int64_t tick0 = -1;
+  std::int64_t grid_checked = 0;
   for (int i = 0; i < 800; ++i) {
     const linetrack::drivers::CycleWake w = robot.wait_cycle_rt();
+    tick0 = tick0 < 0 ? w.tick : tick0;
+    if (w.arrived) {
+      // The loop's slot n on the robot's grid is where the executive starts it (the packet's
+      // IPOC on the same mapping), within the rounding of the drift's share.
+      const linetrack::drivers::CycleGrid g = robot.cycle_grid();
+      EXPECT_NEAR(static_cast<double>((g.at(w.tick - tick0) - w.start).count()), 0.0, 2.0);
+      EXPECT_EQ(g.period, std::chrono::milliseconds(4));
+      ++grid_checked;
+    }
     JointSample s;
     if (robot.read_joints_rt(s) == DriverStatus::kOk) {
       // The sample carries the raw pair and its mapping.
@@ -604,6 +615,10 @@ TEST(RsiRobot, TheIpocClockMappingIsPublishedToAnotherThreadWithEveryPacket) {
   t.join();
   ASSERT_GT(takes, 0);
   ASSERT_GT(last_ipoc, 0);
+  EXPECT_GT(grid_checked, 600);
+  // The grid runs at the robot's clock rate as estimated (its accuracy: IpocClock's tests).
+  EXPECT_DOUBLE_EQ(robot.cycle_grid().drift * 1e6, robot.ipoc_clock().drift_ppm());
+  EXPECT_NE(robot.cycle_grid().drift, 0.0);
   // What the other thread holds is the loop's estimate, exactly (the same value, not a torn one).
   EXPECT_EQ(seen.to_monotonic(last_ipoc + 4), robot.ipoc_clock().to_monotonic(last_ipoc + 4));
   EXPECT_EQ(seen.samples, robot.ipoc_clock().samples());

@@ -8,6 +8,7 @@
 #include <chrono>
 #include <vector>
 
+#include "linetrack/drivers/trigger/pulse_schedule.hpp"
 #include "linetrack/drivers/trigger/sim_trigger.hpp"
 
 namespace linetrack::drivers {
@@ -98,7 +99,7 @@ TEST(SimTrigger, FiresOnTheGridAndInjectsMissingAndExtraEdges) {
   c.strobe_delay = 1500us;
   c.strobe_jitter = 100us;
   SimTrigger t(c, clock);
-  t.start(1s, 20ms);
+  t.start(CycleGrid{1s, 20ms, 0.0}, 1);
   std::vector<TriggerEvent> got;
   for (int k = 0; k <= 12; ++k) {
     clock.t = 1s + k * 20ms + 10ms;  // polled mid-period, as the loop does
@@ -124,11 +125,74 @@ TEST(SimTrigger, FiresOnTheGridAndInjectsMissingAndExtraEdges) {
   // Seeded: a second run gives the same stamps.
   ManualClock clock2;
   SimTrigger t2(c, clock2);
-  t2.start(1s, 20ms);
+  t2.start(CycleGrid{1s, 20ms, 0.0}, 1);
   clock2.t = 1s + 12 * 20ms + 10ms;
   TriggerEvent e;
   ASSERT_EQ(t2.try_take_rt(e), DriverStatus::kOk);
   EXPECT_EQ(e.strobe, got[0].strobe);
+}
+
+TEST(CycleGrid, SlotsAreTheNominalProductStretchedByTheDriftNeverASum) {
+  const CycleGrid g{std::chrono::nanoseconds(5'000'000'123), 4ms, 150e-6};
+  EXPECT_EQ(g.at(0), g.origin);
+  // An hour of 4 ms cycles: 900000 slots, 150 ppm longer than nominal (540 ms).
+  EXPECT_EQ(g.at(900'000) - g.origin, std::chrono::nanoseconds(3'600'000'000'000 + 540'000'000));
+  for (const std::int64_t n : {0L, 1L, 17L, 900'000L, -3L}) {
+    SCOPED_TRACE(n);
+    EXPECT_EQ(g.first_slot_from(g.at(n), 0ns), n);
+    EXPECT_EQ(g.first_slot_from(g.at(n) + 1ns, 0ns), n + 1);
+    EXPECT_EQ(g.first_slot_from(g.at(n) + 1ms, 1ms), n);
+  }
+}
+
+TEST(PulseSchedule, EveryNthSlotOnTheGridItFollowsAndOnAfterAStall) {
+  PulseSchedule s;
+  s.start(CycleGrid{1s, 4ms, 0.0}, 5, 1ms);
+  EXPECT_EQ(s.next_slot(), 0);
+  EXPECT_EQ(s.next_planned(), 1s + 1ms);
+  EXPECT_EQ(s.interval(), 20ms);
+  s.fired();
+  EXPECT_EQ(s.next_slot(), 5);
+  EXPECT_EQ(s.next_planned(), 1s + 21ms);
+  // The master's grid, estimated anew: 2 ms later and 100 ppm slower; the slot stays 5.
+  s.follow(CycleGrid{1s + 2ms, 4ms, 100e-6});
+  EXPECT_EQ(s.next_slot(), 5);
+  EXPECT_EQ(s.next_planned(), 1s + 2ms + 20ms + 2us + 1ms);
+  // A stall to 1.1 s: slots up to 24 (at 1.098 s + 1 ms) have begun; the next one of the
+  // schedule not begun is 25.
+  s.skip_begun(1s + 100ms);
+  EXPECT_EQ(s.next_slot(), 25);
+  // No stall: nothing skipped.
+  s.skip_begun(1s);
+  EXPECT_EQ(s.next_slot(), 25);
+}
+
+TEST(SimTrigger, FollowsTheRobotsDriftingGridEveryFifthSlotKeepingItsPhase) {
+  // The robot's 4 ms cycles are 150 ppm long: after 10 s the own grid would be 1.5 ms off.
+  ManualClock clock;
+  SimTriggerConfig c;
+  c.offset = 500us;
+  SimTrigger t(c, clock);
+  const CycleGrid own{1s, 4ms, 0.0};
+  const CycleGrid robot{1s, 4ms, 150e-6};
+  t.start(own, 5);
+  t.follow_rt(robot);
+  std::vector<TriggerEvent> got;
+  for (std::int64_t k = 0; k <= 2600; ++k) {
+    clock.t = robot.at(k) + 2ms;
+    TriggerEvent e;
+    while (t.try_take_rt(e) == DriverStatus::kOk) {
+      got.push_back(e);
+    }
+  }
+  ASSERT_GE(got.size(), 500U);
+  for (std::size_t i = 0; i < got.size(); ++i) {
+    EXPECT_EQ(got[i].tick, static_cast<std::int64_t>(5 * i));
+    EXPECT_EQ(got[i].planned, robot.at(got[i].tick) + 500us);
+  }
+  // The peer: on the own grid the last pulse would be 1.5 ms early against the robot's slot.
+  const TriggerEvent& last = got.back();
+  EXPECT_GT(last.planned - (own.at(last.tick) + 500us), 1400us);
 }
 
 }  // namespace

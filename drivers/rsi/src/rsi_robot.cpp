@@ -308,6 +308,12 @@ void RsiRobot::take_over_rt() noexcept {
   // first wait without a packet must not return a tick from before the set-up or the park,
   // which would make the next packet look like a jump of that whole time).
   last_tick_ = std::max(last_tick_, (last_ipoc_ - ipoc0_ + period_ms_ / 2) / period_ms_);
+  loop_tick0_pending_ = true;
+}
+
+CycleGrid RsiRobot::cycle_grid() const noexcept {
+  const IpocMapping m = clock_.mapping();
+  return CycleGrid{m.to_monotonic(ipoc0_ + loop_tick0_ * period_ms_), config_.period, m.drift};
 }
 
 CycleWake RsiRobot::wait_cycle_rt() noexcept {
@@ -356,6 +362,10 @@ CycleWake RsiRobot::wait_cycle_rt() noexcept {
     has_pending_ = false;
     const std::int64_t tick = (current_.ipoc - ipoc0_ + period_ms_ / 2) / period_ms_;
     last_tick_ = std::max(tick, last_tick_ + 1);
+    if (loop_tick0_pending_) {
+      loop_tick0_ = last_tick_;
+      loop_tick0_pending_ = false;
+    }
     return CycleWake{last_tick_, clock_.to_monotonic(current_.ipoc), true};
   }
   ++stats_.missing;
@@ -366,6 +376,10 @@ CycleWake RsiRobot::wait_cycle_rt() noexcept {
     stats_.stopped_by_missing = true;
   }
   ++last_tick_;
+  if (loop_tick0_pending_) {
+    loop_tick0_ = last_tick_;
+    loop_tick0_pending_ = false;
+  }
   // The next wait ends 1.5 cycles after this one's nominal packet, and lasts a cycle at least
   // (a loop that fell behind must not count the robot's next packets missing unwaited for).
   last_rx_ = std::max(last_rx_ + config_.period, now() - config_.period / 2);

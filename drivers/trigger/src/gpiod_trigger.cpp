@@ -11,7 +11,9 @@
 #include <thread>
 
 #include "linetrack/drivers/clock.hpp"
+#include "linetrack/drivers/trigger/pulse_schedule.hpp"
 #include "linetrack/rt/spsc_ring.hpp"
+#include "linetrack/rt/triple_buffer.hpp"
 
 namespace linetrack::drivers {
 namespace {
@@ -39,13 +41,15 @@ struct GpiodTrigger::Impl {
   std::atomic<std::uint64_t> ring_full{0};
   EdgeAssociator associator;
   MonotonicClock clock;
+  PulseSchedule schedule;            // the pulse thread's
+  rt::TripleBuffer<CycleGrid> grid;  // loop -> pulse thread
 
   explicit Impl(const GpiodTriggerConfig& c)
       : config(c),
         associator(EdgeAssociator::Config{c.strobe_line >= 0, std::chrono::nanoseconds(0),
                                           c.strobe_window, c.edge_delivery}) {}
 
-  void pulse_loop(std::chrono::nanoseconds epoch, std::chrono::nanoseconds period) {
+  void pulse_loop() {
     (void)pthread_setname_np(pthread_self(), "lt-trigger");
     if (config.priority > 0) {
       sched_param sp{};
@@ -53,9 +57,12 @@ struct GpiodTrigger::Impl {
       (void)pthread_setschedparam(pthread_self(), SCHED_FIFO,
                                   &sp);  // best effort: lateness shows in the report
     }
-    std::int64_t k = 0;
     while (!stop.load(std::memory_order_relaxed)) {
-      const std::chrono::nanoseconds planned = epoch + k * period + config.offset;
+      if (grid.try_take_rt()) {
+        schedule.follow(grid.front());  // the loop's newest grid (a clock master's estimate)
+      }
+      const std::int64_t k = schedule.next_slot();
+      const std::chrono::nanoseconds planned = schedule.next_planned();
       sleep_until_monotonic(planned);
       if (stop.load(std::memory_order_relaxed)) {
         break;
@@ -63,15 +70,15 @@ struct GpiodTrigger::Impl {
       // Stamped before the line goes high: a strobe edge can never precede its pulse's stamp.
       const std::chrono::nanoseconds fired = clock.now();
       (void)gpiod_line_set_value(out, 1);
-      const bool late = fired - planned > period;
+      const bool late = fired - planned > schedule.interval();
       if (!pulse_ring.try_push_rt(Pulse{k, planned.count(), fired.count(), late})) {
         ring_full.fetch_add(1, std::memory_order_relaxed);
       }
+      schedule.fired();
       sleep_until_monotonic(fired + config.pulse_width);
       (void)gpiod_line_set_value(out, 0);
-      // After a stall: on to the next slot that has not begun (the grid stays epoch + k x T).
-      const std::int64_t next = (clock.now() - epoch - config.offset) / period + 1;
-      k = std::max(k + 1, next);
+      // After a stall: on to the next slot that has not begun (the grid stays).
+      schedule.skip_begun(clock.now());
     }
   }
 
@@ -155,7 +162,7 @@ GpiodTrigger::~GpiodTrigger() {
   gpiod_chip_close(impl_->chip);
 }
 
-void GpiodTrigger::start(std::chrono::nanoseconds epoch, std::chrono::nanoseconds period) {
+void GpiodTrigger::start(const CycleGrid& grid, std::int64_t every) {
   stop();
   Impl& m = *impl_;
   m.stop = false;
@@ -167,7 +174,9 @@ void GpiodTrigger::start(std::chrono::nanoseconds epoch, std::chrono::nanosecond
   std::int64_t e = 0;
   while (m.edge_ring.try_pop(e)) {
   }
-  m.pulser = std::thread([&m, epoch, period] { m.pulse_loop(epoch, period); });
+  m.schedule.start(grid, every, m.config.offset);
+  (void)m.grid.try_take_rt();  // a grid an earlier run left is not this one's
+  m.pulser = std::thread([&m] { m.pulse_loop(); });
   if (m.strobe != nullptr) {
     m.edges = std::thread([&m] { m.edge_loop(); });
   }
@@ -183,6 +192,11 @@ void GpiodTrigger::stop() {
     m.edges.join();
   }
   (void)gpiod_line_set_value(m.out, 0);
+}
+
+void GpiodTrigger::follow_rt(const CycleGrid& grid) noexcept {
+  impl_->grid.back() = grid;
+  (void)impl_->grid.publish();
 }
 
 DriverStatus GpiodTrigger::try_take_rt(TriggerEvent& event) noexcept {

@@ -9,10 +9,8 @@ SimTrigger::SimTrigger(const SimTriggerConfig& config, const Clock& clock)
                                          config.strobe_window, std::chrono::nanoseconds(0)}),
       rng_(config.seed) {}
 
-void SimTrigger::start(std::chrono::nanoseconds epoch, std::chrono::nanoseconds period) {
-  epoch_ = epoch;
-  period_ = period;
-  next_ = 0;
+void SimTrigger::start(const CycleGrid& grid, std::int64_t every) {
+  schedule_.start(grid, every, config_.offset);
   associator_.reset();
   rng_.seed(config_.seed);
   running_ = true;
@@ -20,11 +18,12 @@ void SimTrigger::start(std::chrono::nanoseconds epoch, std::chrono::nanoseconds 
 
 DriverStatus SimTrigger::try_take_rt(TriggerEvent& event) noexcept {
   const std::chrono::nanoseconds now = clock_.now();
-  while (running_ && epoch_ + next_ * period_ + config_.offset <= now) {
-    const std::int64_t k = next_++;
-    const std::chrono::nanoseconds planned = epoch_ + k * period_ + config_.offset;
+  while (running_ && schedule_.next_planned() <= now) {
+    const std::int64_t k = schedule_.next_slot();
+    const std::chrono::nanoseconds planned = schedule_.next_planned();
+    schedule_.fired();
     associator_.add_pulse_rt(k, planned, planned);
-    const auto n = static_cast<std::uint64_t>(k);
+    const auto n = static_cast<std::uint64_t>(k / schedule_.every());  // the pulse's number
     const bool missing =
         config_.missing_every > 0 && n % config_.missing_every == config_.missing_every - 1;
     if (config_.strobe_wired && !missing) {
@@ -35,7 +34,7 @@ DriverStatus SimTrigger::try_take_rt(TriggerEvent& event) noexcept {
     }
     if (config_.extra_every > 0 && n % config_.extra_every == config_.extra_every - 1) {
       // A stray edge half a period after the pulse, outside its window.
-      associator_.add_edge_rt(planned + period_ / 2);
+      associator_.add_edge_rt(planned + schedule_.interval() / 2);
     }
   }
   return associator_.try_take_rt(now, event) ? DriverStatus::kOk : DriverStatus::kNoData;

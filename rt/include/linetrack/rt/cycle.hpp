@@ -41,8 +41,9 @@ struct CycleSetup {
   /// quantisation make the measured start differ slightly from the robot's own setpoint).
   double limit_margin = 0.02;
   /// Frames (camera intervals of upper.stride steps) of tracking without a frame that showed
-  /// the line (at least one row measured) after which the cycle reports the vision lost (CycleRecord::vision_lost): up to then the
-  /// look-ahead points of the last good frame carry the path, after it the caller stops.
+  /// the line (at least one row measured) after which the cycle reports the vision lost
+  /// (CycleRecord::vision_lost): up to then the look-ahead points of the last good frame carry the
+  /// path, after it the caller stops.
   std::size_t max_missing_frames = 5;
   /// The same before the first frame that showed the line since tracking (re)started: a camera
   /// needs a few triggers to deliver, and the arm stands still for the reference's start delay.

@@ -60,6 +60,7 @@
 #include <string>
 #include <thread>
 
+#include "linetrack/drivers/cycle_grid.hpp"
 #include "linetrack/drivers/cycle_source.hpp"
 #include "linetrack/drivers/robot_interface.hpp"
 #include "linetrack/drivers/rsi/ethernet_config.hpp"
@@ -179,6 +180,12 @@ class RsiRobot final : public RobotInterface, public CycleSource {
   /// robot's grid): the newest one into @p out if one came since the last call, else false and
   /// @p out unchanged. Wait-free on both sides (a triple buffer); one consumer thread only.
   bool take_clock_mapping(IpocMapping& out) noexcept;
+  /// The loop's slots on the robot's clock: slot n (the n-th cycle since the loop's first wake
+  /// after the set-up thread or a park handed the socket over: the executive's slot n) begins
+  /// at CLOCK_MONOTONIC of its IPOC on the current mapping, the drift that of the robot's clock.
+  /// What the camera trigger plans its pulses on (Trigger::follow_rt), so that the exposures
+  /// keep their phase to the robot's joint samples. Loop thread; RT-safe.
+  [[nodiscard]] CycleGrid cycle_grid() const noexcept;
   [[nodiscard]] const RsiRobotConfig& config() const noexcept { return config_; }
   /// The fault in words (empty: none). Not RT.
   [[nodiscard]] std::string fault_text() const;
@@ -222,6 +229,8 @@ class RsiRobot final : public RobotInterface, public CycleSource {
   std::int64_t last_ipoc_ = 0;
   std::int64_t answered_ipoc_ = 0;  // the IPOC of the last packet replied to
   std::int64_t last_tick_ = -1;
+  std::int64_t loop_tick0_ = 0;      // the driver's tick of the loop's slot 0
+  bool loop_tick0_pending_ = false;  // set by a take-over: the next wake is slot 0
   std::chrono::nanoseconds last_rx_{0};
   std::uint32_t consecutive_missing_ = 0;
   bool faulted_ = false;

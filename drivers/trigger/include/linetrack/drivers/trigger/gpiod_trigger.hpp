@@ -20,7 +20,7 @@ struct GpiodTriggerConfig {
   std::string chip;
   unsigned output_line = 0;
   std::chrono::nanoseconds pulse_width{std::chrono::milliseconds(1)};
-  /// Pulse instant relative to the slot (epoch + k x period).
+  /// Pulse instant relative to the slot's start.
   std::chrono::nanoseconds offset{0};
   int strobe_line = -1;  ///< input line of the camera's strobe; -1: not wired
   std::chrono::nanoseconds strobe_window{std::chrono::milliseconds(10)};
@@ -42,7 +42,8 @@ class GpiodTrigger final : public Trigger {
   GpiodTrigger(const GpiodTrigger&) = delete;
   GpiodTrigger& operator=(const GpiodTrigger&) = delete;
 
-  void start(std::chrono::nanoseconds epoch, std::chrono::nanoseconds period) override;
+  void start(const CycleGrid& grid, std::int64_t every) override;
+  void follow_rt(const CycleGrid& grid) noexcept override;
   void stop() override;
   DriverStatus try_take_rt(TriggerEvent& event) noexcept override;
   [[nodiscard]] TriggerStats stats() const noexcept override;

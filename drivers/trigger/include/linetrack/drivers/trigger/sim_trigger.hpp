@@ -10,6 +10,7 @@
 #include <random>
 
 #include "linetrack/drivers/clock.hpp"
+#include "linetrack/drivers/trigger/pulse_schedule.hpp"
 #include "linetrack/drivers/trigger/trigger.hpp"
 
 namespace linetrack::drivers {
@@ -28,7 +29,8 @@ struct SimTriggerConfig {
 class SimTrigger final : public Trigger {
  public:
   SimTrigger(const SimTriggerConfig& config, const Clock& clock);
-  void start(std::chrono::nanoseconds epoch, std::chrono::nanoseconds period) override;
+  void start(const CycleGrid& grid, std::int64_t every) override;
+  void follow_rt(const CycleGrid& grid) noexcept override { schedule_.follow(grid); }
   void stop() override { running_ = false; }
   DriverStatus try_take_rt(TriggerEvent& event) noexcept override;
   [[nodiscard]] TriggerStats stats() const noexcept override { return associator_.stats(); }
@@ -38,9 +40,7 @@ class SimTrigger final : public Trigger {
   const Clock& clock_;
   EdgeAssociator associator_;
   std::mt19937_64 rng_;
-  std::chrono::nanoseconds epoch_{0};
-  std::chrono::nanoseconds period_{std::chrono::milliseconds(20)};
-  std::int64_t next_ = 0;
+  PulseSchedule schedule_;
   bool running_ = false;
 };
 

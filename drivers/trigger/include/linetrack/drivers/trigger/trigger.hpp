@@ -11,14 +11,15 @@
 #include <cstddef>
 #include <cstdint>
 
+#include "linetrack/drivers/cycle_grid.hpp"
 #include "linetrack/drivers/robot_interface.hpp"
 
 namespace linetrack::drivers {
 
 /// One fired pulse and what came back for it.
 struct TriggerEvent {
-  std::int64_t tick = -1;               ///< the slot it was fired for (0 = the first)
-  std::chrono::nanoseconds planned{0};  ///< epoch + tick x period + offset
+  std::int64_t tick = -1;               ///< the loop slot it was fired for (0 = the first)
+  std::chrono::nanoseconds planned{0};  ///< the slot's start on its grid + offset
   std::chrono::nanoseconds fired{0};    ///< when the output line went high
   bool has_strobe = false;              ///< a strobe edge was associated
   std::chrono::nanoseconds strobe{0};   ///< its stamp (kernel, CLOCK_MONOTONIC)
@@ -41,9 +42,13 @@ struct TriggerStats {
 class Trigger {
  public:
   virtual ~Trigger() = default;
-  /// Fires a pulse at @p epoch + k x @p period (+ the configured offset) for k = 0, 1, ...
-  /// until stop(). Not RT (may start threads).
-  virtual void start(std::chrono::nanoseconds epoch, std::chrono::nanoseconds period) = 0;
+  /// Fires a pulse at the start of slots 0, @p every, 2 @p every, ... of @p grid (+ the
+  /// configured offset) until stop(). Not RT (may start threads).
+  virtual void start(const CycleGrid& grid, std::int64_t every) = 0;
+  /// The loop's grid as its clock master now estimates it (RSI: the robot's IPOC mapped into
+  /// CLOCK_MONOTONIC): pulses not yet fired are planned on it. From the loop thread; RT-safe
+  /// (wait-free hand-over to the pulse thread).
+  virtual void follow_rt(const CycleGrid& grid) noexcept = 0;
   virtual void stop() = 0;
   /// The oldest pulse whose strobe window has closed, not yet taken; kNoData when none.
   /// RT-safe: no allocation, no locks, no blocking.
