@@ -16,6 +16,7 @@ packages=(
   qemu-system-x86 busybox-static can-utils kmod cpio tshark
   libgpiod-dev gpiod linux-source-6.1 linux-headers-rt-amd64
   libaravis-dev aravis-tools libusb-1.0-0-dev
+  stress-ng
 )
 
 missing=()
