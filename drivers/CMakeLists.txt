@@ -26,7 +26,7 @@ add_library(linetrack_sim sim/src/line_curve.cpp sim/src/joint_dynamics.cpp
 add_library(linetrack::sim ALIAS linetrack_sim)
 target_include_directories(linetrack_sim PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/sim/include)
 target_link_libraries(linetrack_sim PUBLIC linetrack_driver_api linetrack_control linetrack_vision
-  PRIVATE linetrack_rt_primitives linetrack_warnings)
+  linetrack_trigger PRIVATE linetrack_rt_primitives linetrack_warnings)
 
 # GigE Vision / USB3 Vision cameras: Aravis 0.8 (its .pc needs libusb-1.0's, installed by setup).
 pkg_check_modules(ARAVIS REQUIRED IMPORTED_TARGET GLOBAL aravis-0.8)

@@ -7,6 +7,7 @@
 #include "linetrack/drivers/camera/frame_tag.hpp"
 #include "linetrack/drivers/sim/frame_renderer.hpp"
 #include "linetrack/drivers/sim/gige_sim_camera.hpp"
+#include "linetrack/drivers/trigger/sim_trigger.hpp"
 #include "linetrack/firmware/app_config.hpp"
 
 namespace linetrack::drivers::sim {
@@ -103,6 +104,82 @@ TEST(SimCell, ACameraEveryFifthCycleIsTriggeredOnTicksOfItsGridOnly) {
   // latency_steps 1 (sim-paper): the frame of tick 5m is there at tick 5m + 1, once.
   EXPECT_EQ(ids, (std::vector<std::uint64_t>{0, 5, 10, 15, 20, 25, 30, 35}));
   EXPECT_EQ(taken_at, (std::vector<std::int64_t>{1, 6, 11, 16, 21, 26, 31, 36}));
+}
+
+// A cell camera exposed by the trigger's pulses: exposed at the strobe edge (plus the true time
+// offset), stamped with it, there latency_steps after the pulse. The same pixels as the cell's
+// own camera whose true time offset is the strobe delay: the exposure is where the strobe says.
+TEST(SimCell, ATriggeredCameraExposesAtTheStrobeAndStampsTheFrameWithIt) {
+  class CellClock final : public Clock {
+   public:
+    std::chrono::nanoseconds t{0};
+    [[nodiscard]] std::chrono::nanoseconds now() const noexcept override { return t; }
+  };
+  const firmware::AppConfig c = paper_config();
+  const firmware::AppConfig shifted = paper_config({"sim.truth.time_offset_s=0.0015"});
+  const control::JointVector q0 = firmware::start_joints(c);
+  SimCell triggered(c.sim, q0);
+  SimCell own(shifted.sim, q0);
+  SimCell plain(c.sim, q0);  // the peer that must differ: no strobe delay
+  CellClock clock;
+  SimTriggerConfig tc;
+  tc.strobe_delay = std::chrono::microseconds(1500);
+  tc.strobe_jitter = std::chrono::nanoseconds(0);
+  tc.strobe_window = std::chrono::milliseconds(5);
+  SimTrigger trigger(tc, clock);
+  triggered.set_trigger(&trigger);
+  const std::chrono::nanoseconds epoch = std::chrono::seconds(3);
+  triggered.set_epoch(epoch);
+  own.set_epoch(epoch);
+  plain.set_epoch(epoch);
+  trigger.start(CycleGrid{epoch, c.cycle.period, 0.0}, 1);
+  // Both arms move the same way: a joint ramp.
+  control::JointVector q = q0;
+  int compared = 0;
+  int differ_from_plain = 0;
+  for (std::int64_t k = 0; k < 30; ++k) {
+    clock.t = epoch + k * c.cycle.period;
+    FrameInfo a;
+    FrameInfo b;
+    const DriverStatus sa = triggered.camera().try_take_frame_rt(a);
+    const DriverStatus sb = own.camera().try_take_frame_rt(b);
+    FrameInfo p;
+    const DriverStatus sp_status = plain.camera().try_take_frame_rt(p);
+    ASSERT_EQ(sa, sb) << k;
+    ASSERT_EQ(sa, sp_status) << k;
+    if (sa == DriverStatus::kOk) {
+      EXPECT_EQ(a.frame_id, b.frame_id);
+      EXPECT_EQ(static_cast<std::int64_t>(a.frame_id), k - 1);  // latency_steps 1
+      EXPECT_EQ(a.trigger_stamp, epoch + (k - 1) * c.cycle.period + tc.strobe_delay);
+      bool differs = false;
+      for (int r : {0, 100, 287, 575}) {
+        const auto pa = triggered.camera().row_rt(r);
+        const auto pb = own.camera().row_rt(r);
+        const auto pp = plain.camera().row_rt(r);
+        const std::vector<std::uint8_t> va(pa.begin(), pa.end());
+        ASSERT_EQ(va, std::vector<std::uint8_t>(pb.begin(), pb.end()))
+            << "frame " << a.frame_id << " row " << r;
+        differs = differs || va != std::vector<std::uint8_t>(pp.begin(), pp.end());
+      }
+      ++compared;
+      differ_from_plain += differs ? 1 : 0;
+    }
+    q[0] += 0.004;
+    drivers::JointSetpoint sp;
+    for (std::size_t j = 0; j < 6; ++j) {
+      sp.position[j] = q[static_cast<Eigen::Index>(j)];
+    }
+    (void)triggered.robot().send_setpoint_rt(sp);
+    (void)own.robot().send_setpoint_rt(sp);
+    (void)plain.robot().send_setpoint_rt(sp);
+    triggered.advance_rt();
+    own.advance_rt();
+    plain.advance_rt();
+  }
+  EXPECT_GE(compared, 25);
+  EXPECT_EQ(triggered.stats().frames_triggered, static_cast<std::uint64_t>(compared));
+  // The arm moved within the strobe's 1.5 ms: the frames exposed at the pulse itself differ.
+  EXPECT_GE(differ_from_plain, compared / 2);
 }
 
 // The frame a served camera renders when its trigger comes exactly at a slot's instant is the

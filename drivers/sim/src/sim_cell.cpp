@@ -57,6 +57,9 @@ class SimCell::CameraImpl final : public Camera {
     if (cell_.config_.camera_fault_from >= 0 && cell_.tick_ >= cell_.config_.camera_fault_from) {
       return DriverStatus::kFault;  // injected: the driver gave up
     }
+    if (cell_.trigger_ != nullptr) {
+      return take_triggered_rt(info);
+    }
     const auto latency = static_cast<std::int64_t>(cell_.config_.latency_steps);
     const auto every =
         static_cast<std::int64_t>(std::max<std::size_t>(cell_.config_.every_cycles, 1));
@@ -73,7 +76,7 @@ class SimCell::CameraImpl final : public Camera {
       ++cell_.stats_.frames_dropped;
       return DriverStatus::kNoData;  // lost on the way: the loop never sees it
     }
-    if (!cell_.exposure_known_rt(newest)) {
+    if (!cell_.exposure_known_rt(cell_.exposure_centre(newest))) {
       // The cell knows where the arm was only from its history (an external robot: its
       // samples). An exposure beyond the newest sample (a true time offset near the camera's
       // latency, or the loop skipped slots and the drives moved on by their own reaction): the
@@ -82,7 +85,7 @@ class SimCell::CameraImpl final : public Camera {
       ++cell_.stats_.frames_unknown_pose;
       return DriverStatus::kNoData;
     }
-    cell_.take_frame_rt(static_cast<std::uint64_t>(newest));
+    cell_.take_frame_rt(static_cast<std::uint64_t>(newest), cell_.exposure_centre(newest));
     info.frame_id = static_cast<std::uint64_t>(newest);
     info.trigger_stamp = cell_.epoch_ + newest * cell_.config_.period;
     info.width = cell_.config_.intrinsics.width_px;
@@ -106,6 +109,52 @@ class SimCell::CameraImpl final : public Camera {
   }
 
  private:
+  /// A frame per pulse of the trigger: exposed at the pulse's exposure instant (its strobe edge,
+  /// else the pulse) plus the true time offset, there latency_steps periods after the pulse,
+  /// stamped with the exposure instant. The newest due pulse wins (the loop takes one frame a
+  /// cycle); the older ones due with it are counted as overwritten.
+  DriverStatus take_triggered_rt(FrameInfo& info) noexcept {
+    TriggerEvent e;
+    while (cell_.pending_count_ < kPending && cell_.trigger_->try_take_rt(e) == DriverStatus::kOk) {
+      cell_.pending_[(cell_.pending_head_ + cell_.pending_count_) % kPending] = e;
+      ++cell_.pending_count_;
+    }
+    const std::chrono::nanoseconds now = cell_.epoch_ + cell_.tick_ * cell_.config_.period;
+    const std::chrono::nanoseconds latency =
+        static_cast<std::int64_t>(cell_.config_.latency_steps) * cell_.config_.period;
+    bool have = false;
+    TriggerEvent due;
+    while (cell_.pending_count_ > 0 && cell_.pending_[cell_.pending_head_].fired + latency <= now) {
+      cell_.stats_.frames_overwritten += have ? 1 : 0;
+      due = cell_.pending_[cell_.pending_head_];
+      have = true;
+      cell_.pending_head_ = (cell_.pending_head_ + 1) % kPending;
+      --cell_.pending_count_;
+    }
+    if (!have) {
+      return DriverStatus::kNoData;
+    }
+    const SimCellConfig& c = cell_.config_;
+    if (c.drop_frames_from >= 0 && due.tick >= c.drop_frames_from &&
+        due.tick < c.drop_frames_from + c.drop_frames) {
+      ++cell_.stats_.frames_dropped;
+      return DriverStatus::kNoData;
+    }
+    const std::chrono::nanoseconds centre =
+        due.exposure() - cell_.epoch_ + from_seconds(c.truth.time_offset_s);
+    if (!cell_.exposure_known_rt(centre)) {
+      ++cell_.stats_.frames_unknown_pose;
+      return DriverStatus::kNoData;
+    }
+    cell_.take_frame_rt(static_cast<std::uint64_t>(due.tick), centre);
+    ++cell_.stats_.frames_triggered;
+    info.frame_id = static_cast<std::uint64_t>(due.tick);
+    info.trigger_stamp = due.exposure();
+    info.width = c.intrinsics.width_px;
+    info.height = c.intrinsics.height_px;
+    return DriverStatus::kOk;
+  }
+
   SimCell& cell_;
 };
 
@@ -186,6 +235,8 @@ void SimCell::reseed(std::uint64_t seed) {
 
 void SimCell::restart(const control::JointVector& q) noexcept {
   tick_ = 0;
+  pending_head_ = 0;
+  pending_count_ = 0;
   for (std::size_t j = 0; j < control::kJoints; ++j) {
     joints_[j].reset(q[static_cast<Eigen::Index>(j)]);
   }
@@ -444,9 +495,11 @@ control::Pose SimCell::camera_in_work_at(std::chrono::nanoseconds t) const noexc
   return base_to_true_work_ * kinematics_.forward_rt(joints_at(t)) * flange_to_camera_true_;
 }
 
-void SimCell::exposure_at_rt(std::int64_t tick, ExposurePoses& out) const noexcept {
-  const std::chrono::nanoseconds centre =
-      tick * config_.period + from_seconds(config_.truth.time_offset_s);
+std::chrono::nanoseconds SimCell::exposure_centre(std::int64_t tick) const noexcept {
+  return tick * config_.period + from_seconds(config_.truth.time_offset_s);
+}
+
+void SimCell::exposure_at_rt(std::chrono::nanoseconds centre, ExposurePoses& out) const noexcept {
   out.count = exposure_.count;
   const std::size_t m = out.count;
   for (std::size_t i = 0; i < m; ++i) {
@@ -456,12 +509,10 @@ void SimCell::exposure_at_rt(std::int64_t tick, ExposurePoses& out) const noexce
   }
 }
 
-bool SimCell::exposure_known_rt(std::int64_t tick) const noexcept {
+bool SimCell::exposure_known_rt(std::chrono::nanoseconds centre) const noexcept {
   if (history_size_ == 0) {
     return false;
   }
-  const std::chrono::nanoseconds centre =
-      tick * config_.period + from_seconds(config_.truth.time_offset_s);
   const std::chrono::nanoseconds half = from_seconds(0.5 * config_.exposure_s);
   const std::size_t n = history_.size();
   const auto at = [&](std::size_t i) -> const Sample& {  // 0 = oldest
@@ -477,11 +528,11 @@ bool SimCell::exposure_known_rt(std::int64_t tick) const noexcept {
   return at(0).stamp <= centre - half || history_size_ < n;
 }
 
-void SimCell::take_frame_rt(std::uint64_t frame_id) noexcept {
+void SimCell::take_frame_rt(std::uint64_t frame_id, std::chrono::nanoseconds centre) noexcept {
   frame_id_ = frame_id;
   frame_taken_tick_ = tick_;
   std::fill(row_done_.begin(), row_done_.end(), 0U);
-  exposure_at_rt(static_cast<std::int64_t>(frame_id), exposure_);
+  exposure_at_rt(centre, exposure_);
 }
 
 control::JointVector SimCell::true_joints() const noexcept {

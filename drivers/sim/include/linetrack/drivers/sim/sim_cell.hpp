@@ -4,6 +4,7 @@
 /// manufacturer's delaying joint control, encoders, a triggered camera rendering the cable, and
 /// the truth (time offset, camera rotation, plane distance) that the controller never reads.
 
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <cstdint>
@@ -18,6 +19,7 @@
 #include "linetrack/drivers/sim/joint_dynamics.hpp"
 #include "linetrack/drivers/sim/line_curve.hpp"
 #include "linetrack/drivers/sim/line_renderer.hpp"
+#include "linetrack/drivers/trigger/trigger.hpp"
 #include "linetrack/vision/intrinsics.hpp"
 
 namespace linetrack::drivers::sim {
@@ -75,6 +77,10 @@ struct SimCellStats {
   /// than the exposure by a period or more (the loop skipped slots): the cell cannot know the
   /// pose the camera saw.
   std::uint64_t frames_unknown_pose = 0;
+  /// With a trigger (SimCell::set_trigger): frames exposed by its pulses, and pulses whose frame
+  /// a newer one replaced before the loop took it.
+  std::uint64_t frames_triggered = 0;
+  std::uint64_t frames_overwritten = 0;
   std::uint64_t missing_setpoints = 0;
   /// Cycles of the joint controller's own missing-setpoint reaction (continued, braked): not
   /// judged as the loop's setpoints; the loop's next setpoint is judged from where they went.
@@ -109,6 +115,12 @@ class SimCell {
     epoch_ = epoch;
     epoch_shared_.store(epoch.count(), std::memory_order_release);
   }
+  /// The camera is exposed by @p trigger's pulses (not owned; null, the default: on the
+  /// cell's own grid, tick 0, n, 2n, ...). A frame per pulse, exposed at the pulse's exposure
+  /// instant (its strobe edge when wired, else the pulse) plus the true time offset, delivered
+  /// camera.latency_steps periods after the pulse and stamped with the exposure instant: what a
+  /// hardware-triggered camera gives the loop. The caller starts the trigger. Setup time.
+  void set_trigger(Trigger* trigger) noexcept { trigger_ = trigger; }
   /// An external robot (e.g. drives over CANopen) moves the arm: the cell integrates nothing and
   /// renders its images from the joint positions the robot reported (external_sample_rt), and
   /// checks the setpoints sent to it against the limits (external_setpoint_rt). Setup time.
@@ -162,14 +174,17 @@ class SimCell {
   };
   [[nodiscard]] control::JointVector joints_at(std::chrono::nanoseconds t) const noexcept;
   [[nodiscard]] control::Pose camera_in_work_at(std::chrono::nanoseconds t) const noexcept;
-  void take_frame_rt(std::uint64_t frame_id) noexcept;
-  /// Whether the arm's history covers the exposure of the frame of @p tick (its true time
-  /// offset included): else the cell does not know the pose the camera saw. RT-safe.
-  [[nodiscard]] bool exposure_known_rt(std::int64_t tick) const noexcept;
+  void take_frame_rt(std::uint64_t frame_id, std::chrono::nanoseconds centre) noexcept;
+  /// The true exposure centre of the frame of @p tick on the cell's own grid (since the epoch,
+  /// the true time offset included).
+  [[nodiscard]] std::chrono::nanoseconds exposure_centre(std::int64_t tick) const noexcept;
+  /// Whether the arm's history covers an exposure centred at @p centre (since the epoch): else
+  /// the cell does not know the pose the camera saw. RT-safe.
+  [[nodiscard]] bool exposure_known_rt(std::chrono::nanoseconds centre) const noexcept;
   void check_limits_rt(const control::JointVector& u) noexcept;
   /// The joint controller's reaction to a cycle without a setpoint (SimCellConfig).
   void setpoint_reaction_rt() noexcept;
-  void exposure_at_rt(std::int64_t tick, ExposurePoses& out) const noexcept;
+  void exposure_at_rt(std::chrono::nanoseconds centre, ExposurePoses& out) const noexcept;
   void publish_exposures_rt() noexcept;
   std::chrono::nanoseconds published_until_{-1};
 
@@ -210,6 +225,12 @@ class SimCell {
   std::uint64_t frame_id_ = 0;
   std::int64_t frame_taken_tick_ = -1;
   std::int64_t last_frame_offered_ = -1;
+  // Triggered camera (set_trigger): pulses taken from the trigger whose frames are not due yet.
+  static constexpr std::size_t kPending = 16;
+  Trigger* trigger_ = nullptr;
+  std::array<TriggerEvent, kPending> pending_{};
+  std::size_t pending_head_ = 0;
+  std::size_t pending_count_ = 0;
 
   SimCellStats stats_;
   std::unique_ptr<Robot> robot_;
