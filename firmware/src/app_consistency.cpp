@@ -163,6 +163,43 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
                        " loop cycles (the frames the rotation's estimation pairs are kept that "
                        "long)");
   }
+  if (c.camera.triggered) {
+    if (c.robot_interface == RobotInterfaceKind::kRsi) {
+      r.inconsistent("camera.triggered",
+                     "not yet with robot.interface rsi: a frame's step is its exposure stamp "
+                     "rounded on the loop's grid, and on the robot's grid (its IPOC clock's "
+                     "estimate) nothing keeps that stamp within half a cycle yet; the pulse's "
+                     "slot must tie the frame first");
+    }
+    if (c.camera.kind != CameraKind::kSim) {
+      r.inconsistent("camera.triggered",
+                     "only with camera.driver sim so far (the GigE and V4L2 paths trigger "
+                     "themselves: issue 16's trigger in the loop goes on)");
+    }
+    // The pulse's event is complete once its strobe window closed (and, on GPIO, the edge's
+    // delivery bound passed): before the frame is due, or every frame would wait for it.
+    const bool gpiod = c.trigger.kind == TriggerKind::kGpiod;
+    const std::chrono::nanoseconds complete =
+        gpiod ? c.trigger.gpiod.strobe_window + c.trigger.gpiod.edge_delivery
+              : c.trigger.sim.strobe_window;
+    if (complete > static_cast<std::int64_t>(c.sim.latency_steps) * c.cycle.period) {
+      r.inconsistent("trigger.strobe_window_s",
+                     gpiod ? "plus trigger.edge_delivery_s must be at most camera.latency_steps "
+                             "x loop.period_s (a pulse's event must be complete before its frame "
+                             "is due)"
+                           : "must be at most camera.latency_steps x loop.period_s (a pulse's "
+                             "event must be complete before its frame is due)");
+    }
+    // The frame's step is its exposure stamp rounded to the loop's grid.
+    const std::chrono::nanoseconds late =
+        c.trigger.gpiod.offset + (gpiod ? std::chrono::nanoseconds(0)
+                                        : c.trigger.sim.strobe_delay + c.trigger.sim.strobe_jitter);
+    if (2 * late >= c.cycle.period) {
+      r.inconsistent("trigger.offset_s",
+                     "plus the strobe's delay must stay below half of loop.period_s (a frame's "
+                     "step is its exposure stamp on the loop's grid)");
+    }
+  }
   if (every > 1 && c.camera.kind != CameraKind::kSim) {
     r.inconsistent("camera.every_cycles",
                    "above 1 only with camera.driver sim so far: the GigE and V4L2 paths "

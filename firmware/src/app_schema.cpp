@@ -90,6 +90,7 @@ void read_camera(ConfigReader& r, AppConfig& c, double period_s) {
     c.sim.every_cycles = n;
   }
   {
+    c.camera.triggered = r.boolean("camera.triggered", false);
     const std::string kind = r.string("camera.driver", std::string("sim"));
     if (kind == "aravis") {
       c.camera.kind = CameraKind::kAravis;

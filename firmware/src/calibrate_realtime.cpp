@@ -11,6 +11,8 @@
 #include "linetrack/adapt/time_scale_estimator.hpp"
 #include "linetrack/control/pose_history.hpp"
 #include "linetrack/control/test_motion.hpp"
+#include "linetrack/drivers/clock.hpp"
+#include "linetrack/drivers/trigger/trigger.hpp"
 #include "linetrack/firmware/sim_session.hpp"
 #include "linetrack/rt/executive.hpp"
 #include "linetrack/rt/loop_clock.hpp"
@@ -137,6 +139,12 @@ CalibrationResult SimSession::calibrate_realtime(const RealtimeOptions& rt_optio
   samples.reserve(static_cast<std::size_t>(motion_cycles + settle + 16));
   rt::ExecutiveConfig ec = rt_options.executive;
   ec.period = setup_.period;
+  if (trigger_) {
+    // On the wall clock (the loop's own grid: with the robot as the clock master refused).
+    drivers::MonotonicClock mono;
+    ec.start = mono.now() + std::chrono::milliseconds(300);
+    start_trigger(ec.start, true);
+  }
   rt::MonotonicClock clock;
   rt::Executive executive(ec, clock);
   executive.set_cycle_source(rt_options.cycle_source);
@@ -151,6 +159,9 @@ CalibrationResult SimSession::calibrate_realtime(const RealtimeOptions& rt_optio
   loop.join();
   if (rt_options.after_loop) {
     rt_options.after_loop();
+  }
+  if (trigger_) {
+    trigger_->stop();
   }
   lockstep_ = lockstep;
   finish_pass(st, 0.0);

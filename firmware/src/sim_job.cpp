@@ -511,6 +511,18 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
   j["vision_lost_step"] = s.vision_lost_step;
   j["frames_dropped_injected"] = s.sim.frames_dropped;
   j["frames_unknown_pose"] = s.sim.frames_unknown_pose;
+  if (s.trigger) {
+    const drivers::TriggerStats& t = *s.trigger;
+    j["trigger"] = {{"pulses", t.pulses},
+                    {"late_pulses", t.late_pulses},
+                    {"strobe_edges", t.edges},
+                    {"associated", t.associated},
+                    {"missing_edges", t.missing_edges},
+                    {"extra_edges", t.extra_edges},
+                    {"dropped", t.dropped},
+                    {"frames_exposed", s.sim.frames_triggered},
+                    {"frames_overwritten", s.sim.frames_overwritten}};
+  }
   if (s.canopen) {
     nlohmann::json nodes = nlohmann::json::array();
     for (const auto& n : s.canopen->node) {

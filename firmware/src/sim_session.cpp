@@ -10,8 +10,11 @@
 
 #include "camera_rig.hpp"
 #include "linetrack/drivers/camera/aravis_camera.hpp"
+#include "linetrack/drivers/clock.hpp"
 #include "linetrack/drivers/sim/frame_renderer.hpp"
 #include "linetrack/drivers/sim/gige_sim_camera.hpp"
+#include "linetrack/drivers/trigger/gpiod_trigger.hpp"
+#include "linetrack/drivers/trigger/sim_trigger.hpp"
 #include "linetrack/rt/loop_clock.hpp"
 #include "trajectory_session.hpp"
 
@@ -70,6 +73,21 @@ rt::CycleSetup setup_of(const AppConfig& c) {
 
 }  // namespace
 
+/// The simulated trigger's clock: the cell's time on the virtual clock (slot k begins at its
+/// epoch + k x period), CLOCK_MONOTONIC on the wall clock.
+class SimSession::TriggerClock final : public drivers::Clock {
+ public:
+  explicit TriggerClock(const drivers::sim::SimCell& cell) : cell_(cell) {}
+  bool wall = false;
+  [[nodiscard]] std::chrono::nanoseconds now() const noexcept override {
+    return wall ? mono_.now() : cell_.cell_time();
+  }
+
+ private:
+  const drivers::sim::SimCell& cell_;
+  drivers::MonotonicClock mono_;
+};
+
 SimSession::SimSession(const AppConfig& config, const control::CalibrationParams& initial,
                        bool online, bool lockstep, drivers::RobotInterface* external_robot)
     : config_(config),
@@ -87,6 +105,15 @@ SimSession::SimSession(const AppConfig& config, const control::CalibrationParams
       fixed_(initial),
       lockstep_(lockstep) {
   cell_.set_external_robot(external_robot != nullptr);
+  if (config.camera.triggered) {
+    trigger_clock_ = std::make_unique<TriggerClock>(cell_);
+    if (config.trigger.kind == TriggerKind::kGpiod) {
+      trigger_ = std::make_unique<drivers::GpiodTrigger>(config.trigger.gpiod);
+    } else {
+      trigger_ = std::make_unique<drivers::SimTrigger>(config.trigger.sim, *trigger_clock_);
+    }
+    cell_.set_trigger(trigger_.get());
+  }
   if (online) {
     adapt::AdaptationConfig ac = config_.adapt.adaptation;
     ac.online_rotation = true;
@@ -96,9 +123,22 @@ SimSession::SimSession(const AppConfig& config, const control::CalibrationParams
 }
 
 SimSession::~SimSession() {
+  if (trigger_) {
+    trigger_->stop();
+  }
   if (thread_) {
     thread_->stop();
   }
+}
+
+void SimSession::start_trigger(std::chrono::nanoseconds origin, bool wall) {
+  if (!trigger_) {
+    return;
+  }
+  trigger_->stop();
+  trigger_clock_->wall = wall;
+  trigger_->start(drivers::CycleGrid{origin, setup_.period, 0.0},
+                  static_cast<std::int64_t>(config_.sim.every_cycles));
 }
 
 drivers::DriverStatus SimSession::ArmFeed::read_joints_rt(drivers::JointSample& sample) noexcept {
@@ -207,6 +247,7 @@ void SimSession::begin_pass(PassState& st, Recorder* recorder) {
   st = PassState{};
   st.summary.feedforward = setup_.feedforward_enabled;
   cell_.restart(q0_);
+  start_trigger(cell_.epoch(), false);  // the virtual clock's; a wall-clock run restarts it
   if (thread_) {
     thread_->start();  // no-op when running; started late so tests can set a hook first
     st.published_before = thread_->published();
@@ -402,6 +443,9 @@ void SimSession::finish_pass(PassState& st, double wall_s) {
   s.simulated_s = static_cast<double>(cell_.tick()) * seconds(setup_.period);
   s.wall_s = wall_s;
   s.realtime_factor = s.wall_s > 0.0 ? s.simulated_s / s.wall_s : 0.0;
+  if (trigger_) {
+    s.trigger = trigger_->stats();
+  }
   // The cell's truth is the camera's only where the camera sees the cell.
   const bool truth = !cameras_ || cameras_->server || cameras_->v4l2_output;
   s.path_error_measured = truth && s.cycles_evaluated > 0;
@@ -440,6 +484,11 @@ std::int64_t SimSession::stop_cycles() const { return kStopTimeout / setup_.peri
 
 RunSummary SimSession::run_pass(const RunOptions& options) {
   require_own_camera("a run on the virtual clock");
+  if (trigger_ && config_.trigger.kind == TriggerKind::kGpiod) {
+    throw ConfigError(
+        "camera.triggered with trigger.driver gpiod: a run on the virtual clock "
+        "cannot fire GPIO pulses (use run --realtime)");
+  }
   PassState st;
   begin_pass(st, options.recorder);
   const std::int64_t cycles = pass_cycles(options);
@@ -503,7 +552,8 @@ class RealtimeBody final : public rt::CycleBody {
     if (hook_ != nullptr) {
       hook_(true);
     }
-    if (!epoch_set_ && (s_.external_robot_ != nullptr || s_.cameras_) && executive_ != nullptr) {
+    if (!epoch_set_ && (s_.external_robot_ != nullptr || s_.cameras_ || s_.trigger_) &&
+        executive_ != nullptr) {
       // A real robot or camera stamps on CLOCK_MONOTONIC: the cell and the cycle's step grid
       // start at the executive's slot 0 on the same clock.
       const std::chrono::nanoseconds epoch = executive_->start();
@@ -593,12 +643,15 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
   telemetry.start();
   rt::ExecutiveConfig ec = rt_options.executive;
   ec.period = setup_.period;
-  if (cameras_) {
+  if (cameras_ || trigger_) {
     // The software trigger fires on the loop's grid: fix slot 0 beforehand (the executive stays
     // on this grid even if its thread starts late) and start the camera on it.
     drivers::MonotonicClock mono;
     ec.start = mono.now() + std::chrono::milliseconds(300);
-    cameras_->start(ec.start, setup_.period);
+    if (cameras_) {
+      cameras_->start(ec.start, setup_.period);
+    }
+    start_trigger(ec.start, true);
   }
   rt::MonotonicClock clock;
   rt::Executive executive(ec, clock);
@@ -639,6 +692,9 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
   }
   if (cameras_) {
     cameras_->stop();
+  }
+  if (trigger_) {
+    trigger_->stop();
   }
   recorder_ = nullptr;
   lockstep_ = lockstep;
@@ -681,6 +737,7 @@ CalibrationResult SimSession::calibrate() {
   CalibrationResult result;
   result.truth = config_.sim.truth;
   cell_.restart(q0_);
+  start_trigger(cell_.epoch(), false);
   cycle_.start_rt(read_start());
   cycle_.hold_rt(q0_);
   const double period_s = seconds(setup_.period);

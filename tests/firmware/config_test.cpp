@@ -142,6 +142,25 @@ TEST_F(ConfigTest, CameraEveryCyclesKeysAndRefusals) {
                         "must be at most 63"));
 }
 
+TEST_F(ConfigTest, CameraTriggeredKeysAndRefusals) {
+  const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
+  EXPECT_TRUE(load_app_config(p, {"camera.triggered=true"}).camera.triggered);
+  EXPECT_FALSE(load_app_config(p, {}).camera.triggered);
+  EXPECT_THAT(error_of(p, {"camera.triggered=true", "camera.driver=v4l2"}),
+              HasSubstr("inconsistent value 'camera.triggered': only with camera.driver sim"));
+  // The frame's step is its exposure stamp on the grid: offset + strobe below half a period.
+  EXPECT_THAT(error_of(p, {"camera.triggered=true", "trigger.offset_s=0.009"}),
+              HasSubstr("inconsistent value 'trigger.offset_s': plus the strobe's delay"));
+  // The pulse's event must be complete before its frame is due (latency 1 x 20 ms).
+  EXPECT_THAT(error_of(p, {"camera.triggered=true", "trigger.strobe_window_s=0.019",
+                           "trigger.driver=gpiod"}),
+              HasSubstr("inconsistent value 'trigger.strobe_window_s': plus "
+                        "trigger.edge_delivery_s must be at most camera.latency_steps"));
+  const std::string rsi = std::string(LINETRACK_SOURCE_DIR) + "/config/rsi-50hz.yaml";
+  EXPECT_THAT(error_of(rsi, {"camera.triggered=true"}),
+              HasSubstr("inconsistent value 'camera.triggered': not yet with robot.interface rsi"));
+}
+
 TEST_F(ConfigTest, InconsistentLinePoints) {
   const std::string p = variant("[0.1, 0.0], [0.15, 0.0]", "[0.1, 0.0], [0.05, 0.0]");
   EXPECT_THAT(error_of(p), HasSubstr("inconsistent value 'sim.line.points[7]': x must increase"));

@@ -6,6 +6,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <iostream>
 #include <sstream>
 
 #include "faulting_robot.hpp"
@@ -34,6 +35,31 @@ TEST(SimRun, PerfectCalibrationFollowsTheLineClosely) {
                 s.sim.acceleration_limit_violations,
             0U);
   EXPECT_EQ(s.sim.missing_setpoints, 0U);
+}
+
+TEST(SimRun, ATriggeredCameraExposesAtThePulsesAndTheStrobeTellsTheLoopWhen) {
+  // The cell's camera exposed by the simulated trigger's pulses: a frame per pulse.
+  const RunSummary plain = run_sim(paper({"camera.triggered=true"}), {});
+  ASSERT_TRUE(plain.trigger.has_value());
+  EXPECT_EQ(plain.end, RunEnd::kCompleted);
+  EXPECT_GT(plain.trigger->pulses, 150U);
+  EXPECT_EQ(plain.trigger->associated, plain.trigger->pulses);
+  EXPECT_GE(plain.sim.frames_triggered + 2, plain.trigger->pulses);  // the last one or two due
+  EXPECT_LT(plain.mean_path_error_mm, 0.05);
+  // A camera that exposes 8 ms after its pulse: with the strobe edge reporting it the loop
+  // knows when the frame was exposed and follows as closely as before...
+  const std::vector<std::string> late = {"camera.triggered=true",
+                                         "trigger.sim.strobe_delay_s=0.008",
+                                         "trigger.sim.strobe_jitter_s=0.0005"};
+  const RunSummary strobe = run_sim(paper(late), {});
+  EXPECT_LT(strobe.mean_path_error_mm, 0.05);
+  // ...the peer: the same 8 ms unknown to the loop (the cell's own camera with that true time
+  // offset, Table 1's uncompensated dk) is ten times worse.
+  const RunSummary unknown = run_sim(paper({"sim.truth.time_offset_s=0.008"}), {});
+  EXPECT_GT(unknown.mean_path_error_mm, 10.0 * strobe.mean_path_error_mm);
+  std::cout << "mean path error: triggered " << plain.mean_path_error_mm << " mm, strobe 8 ms "
+            << strobe.mean_path_error_mm << " mm, the same delay unknown "
+            << unknown.mean_path_error_mm << " mm\n";
 }
 
 TEST(SimRun, TheLowerLevelMatters) {

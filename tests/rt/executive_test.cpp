@@ -247,6 +247,9 @@ class ScriptedSource final : public drivers::CycleSource {
     clock_.sleep_until_rt(w.start);  // the packet arrives at its start
     return w;
   }
+  [[nodiscard]] drivers::CycleGrid cycle_grid() const noexcept override {
+    return drivers::CycleGrid{wakes_.front().start, std::chrono::microseconds(4000), 0.0};
+  }
 
  private:
   VirtualClock& clock_;

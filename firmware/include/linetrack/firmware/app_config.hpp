@@ -85,6 +85,8 @@ struct TriggerConfig {
 enum class CameraKind : std::uint8_t { kSim, kAravis, kV4l2 };
 struct CameraConfig {
   CameraKind kind = CameraKind::kSim;
+  /// camera.triggered: the cell's camera is exposed by the trigger's pulses (trigger.*).
+  bool triggered = false;
   drivers::AravisCameraConfig aravis;
   drivers::V4l2CameraConfig v4l2;
   /// Serve the simulated cell's frames as a fake GigE Vision camera on loopback (`sim.gige.*`).

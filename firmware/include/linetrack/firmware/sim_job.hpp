@@ -144,6 +144,8 @@ struct RunSummary {
   std::uint64_t setpoints_limited = 0;
   std::uint64_t ik_failures = 0;
   drivers::sim::SimCellStats sim;
+  /// camera.triggered: the trigger's counters (pulses, strobe edges associated, missing, extra).
+  std::optional<drivers::TriggerStats> trigger;
   bool feedforward = true;
   /// Calibration in use at the end of the run, and how often the adaptation published.
   control::CalibrationParams params;

@@ -23,6 +23,10 @@
 #include "linetrack/rt/executive.hpp"
 #include "linetrack/rt/telemetry.hpp"
 
+namespace linetrack::drivers {
+class Trigger;
+}  // namespace linetrack::drivers
+
 namespace linetrack::firmware {
 
 struct CameraRig;
@@ -136,6 +140,9 @@ class SimSession {
     control::JointVector last_command = control::JointVector::Zero();
   };
   void begin_pass(PassState& st, Recorder* recorder);
+  /// camera.triggered: (re)starts the trigger on the grid from @p origin (every
+  /// camera.every_cycles slots), its clock the wall's or the cell's. Not RT.
+  void start_trigger(std::chrono::nanoseconds origin, bool wall);
   /// Notes what the session tells the cycle besides step_rt, for the recording. RT-safe.
   void note_event_rt(LoopEventKind kind, const control::JointVector& q,
                      std::chrono::nanoseconds epoch = std::chrono::nanoseconds(0)) noexcept;
@@ -186,6 +193,11 @@ class SimSession {
   drivers::sim::SimCell cell_;
   ArmFeed arm_feed_;
   std::unique_ptr<CameraRig> cameras_;  // camera.driver other than sim
+  // camera.triggered: the cell's camera exposed by these pulses; the simulated trigger reads
+  // the cell's time on the virtual clock, CLOCK_MONOTONIC on the wall clock.
+  class TriggerClock;
+  std::unique_ptr<TriggerClock> trigger_clock_;
+  std::unique_ptr<drivers::Trigger> trigger_;
   // The cycle talks to the cell through the recording taps (pass-through unless recording).
   drivers::CycleIo io_;
   drivers::RobotTap robot_tap_;

@@ -7,6 +7,8 @@
 #include <chrono>
 #include <cstdint>
 
+#include "linetrack/drivers/cycle_grid.hpp"
+
 namespace linetrack::drivers {
 
 struct CycleWake {
@@ -26,6 +28,9 @@ class CycleSource {
   /// Waits for the master's next cycle, bounded (e.g. 1.5 cycles). RT-safe: the driver's own
   /// I/O is the only blocking call.
   virtual CycleWake wait_cycle_rt() noexcept = 0;
+  /// The loop's slots on the master's clock as estimated now (slot 0: the first wake of this
+  /// loop), e.g. for the camera trigger to fire in phase with the master. RT-safe.
+  [[nodiscard]] virtual CycleGrid cycle_grid() const noexcept = 0;
 };
 
 }  // namespace linetrack::drivers

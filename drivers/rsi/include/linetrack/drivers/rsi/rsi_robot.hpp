@@ -185,7 +185,7 @@ class RsiRobot final : public RobotInterface, public CycleSource {
   /// at CLOCK_MONOTONIC of its IPOC on the current mapping, the drift that of the robot's clock.
   /// What the camera trigger plans its pulses on (Trigger::follow_rt), so that the exposures
   /// keep their phase to the robot's joint samples. Loop thread; RT-safe.
-  [[nodiscard]] CycleGrid cycle_grid() const noexcept;
+  [[nodiscard]] CycleGrid cycle_grid() const noexcept override;
   [[nodiscard]] const RsiRobotConfig& config() const noexcept { return config_; }
   /// The fault in words (empty: none). Not RT.
   [[nodiscard]] std::string fault_text() const;

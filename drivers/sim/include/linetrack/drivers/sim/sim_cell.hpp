@@ -115,6 +115,11 @@ class SimCell {
     epoch_ = epoch;
     epoch_shared_.store(epoch.count(), std::memory_order_release);
   }
+  [[nodiscard]] std::chrono::nanoseconds epoch() const noexcept { return epoch_; }
+  /// The cell's time: the start of its current slot (epoch + tick x period). RT-safe.
+  [[nodiscard]] std::chrono::nanoseconds cell_time() const noexcept {
+    return epoch_ + tick_ * config_.period;
+  }
   /// The camera is exposed by @p trigger's pulses (not owned; null, the default: on the
   /// cell's own grid, tick 0, n, 2n, ...). A frame per pulse, exposed at the pulse's exposure
   /// instant (its strobe edge when wired, else the pulse) plus the true time offset, delivered
