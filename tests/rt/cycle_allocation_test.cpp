@@ -9,6 +9,7 @@
 #include "alloc_probe.hpp"
 #include "linetrack/drivers/sim/sim_cell.hpp"
 #include "linetrack/drivers/tap.hpp"
+#include "linetrack/drivers/trigger/sim_trigger.hpp"
 #include "linetrack/firmware/app_config.hpp"
 #include "linetrack/firmware/recording.hpp"
 #include "linetrack/firmware/replay.hpp"
@@ -60,6 +61,50 @@ TEST(CycleAllocation, NoHeapAllocationOver10000Cycles) {
   EXPECT_EQ(allocations(linetrack_alloc_probe_counts()), 0U)
       << "heap allocations inside step_rt over " << cycles << " cycles";
   EXPECT_GT(frames, 9000U) << "the cycles must really have processed frames";
+}
+
+// The cell's camera exposed by the simulated trigger (camera.triggered): the trigger's pulses,
+// their strobe edges, the pairing and the cell's pending pulses, all taken in the loop.
+TEST(CycleAllocation, TheTriggeredCameraAndItsTriggerDoNotAllocate) {
+  firmware::AppConfig c = firmware::load_app_config(
+      std::string(LINETRACK_SOURCE_DIR) + "/config/sim-paper.yaml", {"camera.triggered=true"});
+  CycleSetup setup = c.cycle;
+  setup.feedforward = firmware::load_feedforward(c);
+  const control::JointVector q0 = firmware::start_joints(c);
+  drivers::sim::SimCell cell(c.sim, q0);
+  class CellClock final : public drivers::Clock {
+   public:
+    explicit CellClock(const drivers::sim::SimCell& cell) : cell_(cell) {}
+    [[nodiscard]] std::chrono::nanoseconds now() const noexcept override {
+      return cell_.cell_time();
+    }
+
+   private:
+    const drivers::sim::SimCell& cell_;
+  };
+  CellClock clock(cell);
+  drivers::SimTrigger trigger(c.trigger.sim, clock);
+  cell.set_trigger(&trigger);
+  Cycle cycle(setup, CycleDrivers{cell.robot(), cell.camera()});
+  const control::CalibrationParams params;
+  linetrack_alloc_probe_reset();
+  std::size_t frames = 0;
+  std::size_t cycles = 0;
+  for (int run = 0; run < 4; ++run) {
+    cell.restart(q0);  // set-up between runs: not counted
+    trigger.start(drivers::CycleGrid{cell.epoch(), c.cycle.period, 0.0}, 1);
+    cycle.start_rt(q0);
+    for (std::int64_t k = 0; k < 150; ++k, ++cycles) {
+      linetrack_alloc_probe_count_this_thread(true);
+      const CycleRecord rec = cycle.step_rt(k, params);
+      linetrack_alloc_probe_count_this_thread(false);
+      frames += rec.frame ? 1 : 0;
+      cell.advance_rt();
+    }
+  }
+  EXPECT_EQ(allocations(linetrack_alloc_probe_counts()), 0U)
+      << "heap allocations inside step_rt over " << cycles << " cycles";
+  EXPECT_GT(frames, 500U) << "the triggered camera must really have delivered frames";
 }
 
 // The recording path on the loop side: the taps between the cycle and its drivers, the frame
