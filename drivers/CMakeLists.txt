@@ -1,12 +1,12 @@
 # Drivers, one library per concern, each with include/linetrack/drivers/... + src/:
 #   api/         the interfaces the loop talks to (robot, camera, clock): all the loop sees
 #   sim/         the simulated world: line, arm dynamics, renderer, the cell (no hardware)
-#   camera/      real cameras: Aravis (GigE Vision), V4L2, the embedded frame counter
+#   camera/      real cameras: Aravis (GigE Vision), V4L2, embedded image information, truth tag
 #   camera_sim/  the simulated cell served through the real camera stacks (Aravis fake
 #                camera, a V4L2 output device)
 #   canopen/     SocketCAN and the CiA 402 master
 #   canopen_sim/ the CiA 402 drive simulator (the simulated arm behind six drives)
-#   trigger/     the camera trigger: GPIO (libgpiod), simulated, edge association
+#   trigger/     the camera trigger: GPIO (libgpiod), simulated, edge association, pulse tie
 #   recording/   the MCAP format (writer, streaming reader, CDR), recording taps, replay drivers
 #   rsi/         KUKA RSI: the controller's ethernet configuration, robot packets, replies,
 #                the driver (UDP, the robot as the loop's clock)
@@ -31,7 +31,7 @@ target_link_libraries(linetrack_sim PUBLIC linetrack_driver_api linetrack_contro
 # GigE Vision / USB3 Vision cameras: Aravis 0.8 (its .pc needs libusb-1.0's, installed by setup).
 pkg_check_modules(ARAVIS REQUIRED IMPORTED_TARGET GLOBAL aravis-0.8)
 add_library(linetrack_cameras camera/src/aravis_camera.cpp camera/src/v4l2_camera.cpp
-  camera/src/v4l2_util.cpp camera/src/frame_tag.cpp)
+  camera/src/v4l2_util.cpp camera/src/frame_tag.cpp camera/src/embedded_info.cpp)
 add_library(linetrack::cameras ALIAS linetrack_cameras)
 target_include_directories(linetrack_cameras PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/camera/include)
 target_link_libraries(linetrack_cameras PUBLIC linetrack_driver_api
@@ -62,6 +62,7 @@ target_link_libraries(linetrack_canopen_sim PUBLIC linetrack_canopen linetrack_s
 # extra library.
 pkg_check_modules(GPIOD REQUIRED libgpiod>=1.6)
 add_library(linetrack_trigger trigger/src/edge_associator.cpp trigger/src/sim_trigger.cpp
+  trigger/src/pulse_tie.cpp
   trigger/src/gpiod_trigger.cpp)
 add_library(linetrack::trigger ALIAS linetrack_trigger)
 target_include_directories(linetrack_trigger PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/trigger/include

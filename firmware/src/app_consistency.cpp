@@ -69,6 +69,10 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
   c.camera.gige.trigger_offset = c.trigger.gpiod.offset;
   c.camera.v4l2.trigger_offset = c.trigger.gpiod.offset;
   c.camera.v4l2_output.trigger_offset = c.trigger.gpiod.offset;
+  c.camera.v4l2.max_stamp_error = c.camera.aravis.max_stamp_error;
+  c.camera.v4l2.stamp_delay = c.camera.aravis.stamp_delay;
+  // A triggered V4L2 camera's frames are tied by the loop's pulses (PulseTiedCamera).
+  c.camera.v4l2.tie_to_grid = !c.camera.triggered;
   if (c.camera.serve_v4l2 && c.camera.kind != CameraKind::kV4l2) {
     r.inconsistent("sim.v4l2.serve", "writes into a V4L2 output: needs camera.driver: v4l2");
   }
@@ -171,10 +175,21 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
                      "estimate) nothing keeps that stamp within half a cycle yet; the pulse's "
                      "slot must tie the frame first");
     }
-    if (c.camera.kind != CameraKind::kSim) {
+    if (c.camera.kind == CameraKind::kAravis) {
       r.inconsistent("camera.triggered",
-                     "only with camera.driver sim so far (the GigE and V4L2 paths trigger "
-                     "themselves: issue 16's trigger in the loop goes on)");
+                     "not yet with camera.driver aravis (its software trigger fires on the grid "
+                     "itself); camera.driver sim or v4l2");
+    }
+    if (c.camera.kind == CameraKind::kV4l2 && c.trigger.kind != TriggerKind::kGpiod) {
+      r.inconsistent("camera.triggered",
+                     "with camera.driver v4l2 needs trigger.driver gpiod: a V4L2 camera is "
+                     "triggered on a wire");
+    }
+    if (c.camera.kind == CameraKind::kV4l2 && c.camera.serve_v4l2 &&
+        c.camera.v4l2_output.gpio_sim_dir.empty()) {
+      r.inconsistent("camera.triggered",
+                     "with sim.v4l2.serve needs sim.v4l2.gpio_sim_dir: the served camera must "
+                     "see the trigger line the loop drives");
     }
     // The pulse's event is complete once its strobe window closed (and, on GPIO, the edge's
     // delivery bound passed): before the frame is due, or every frame would wait for it.

@@ -137,7 +137,7 @@ void read_camera(ConfigReader& r, AppConfig& c, double period_s) {
     v.exposure_s = c.sim.exposure_s;
     v.set_exposure = r.boolean("camera.v4l2.set_exposure", true);
     v.gain = r.number("camera.v4l2.gain", {-1.0, 1e6}, -1.0);
-    v.embedded_counter = r.boolean("camera.v4l2.embedded_counter", false);
+    v.embedded_info = r.boolean("camera.v4l2.embedded_info", false);
     v.readout = to_ns(r.number("camera.v4l2.readout_s", {0.0, 1.0}, 0.0));
     {
       // "id:value,id:value" (ids decimal or 0x hex), e.g. a device's own controls.
@@ -438,6 +438,17 @@ void read_sim(ConfigReader& r, AppConfig& c, double period_s) {
   c.camera.v4l2_output.buffers = static_cast<std::size_t>(r.integer("sim.v4l2.buffers", 2, 64, 4));
   c.camera.v4l2_output.priority = static_cast<int>(r.integer("sim.v4l2.priority", 0, 98, 0));
   c.camera.v4l2_output.frame_rate_hz = 1.0 / period_s;
+  {
+    auto& o = c.camera.v4l2_output;
+    o.gpio_sim_dir = r.string("sim.v4l2.gpio_sim_dir", std::string());
+    o.trigger_line = static_cast<int>(r.integer("sim.v4l2.trigger_line", 0, 511, 0));
+    o.strobe_line = static_cast<int>(r.integer("sim.v4l2.strobe_line", -1, 511, -1));
+    o.strobe_delay = to_ns(r.number("sim.v4l2.strobe_delay_s", {0.0, 0.1}, 0.002));
+    o.stamp_shift_slots = r.integer("sim.v4l2.stamp_shift_slots", -4, 4, 0);
+    if (o.strobe_line >= 0 && o.strobe_line == o.trigger_line) {
+      r.inconsistent("sim.v4l2.strobe_line", "must differ from sim.v4l2.trigger_line");
+    }
+  }
   {
     // "7,33": ticks whose frames the output leaves out (fault injection).
     const std::string list = r.string("sim.v4l2.skip_ticks", std::string());

@@ -21,6 +21,12 @@ std::unique_ptr<CameraRig> make_camera_rig(const AppConfig& c, drivers::sim::Sim
       cams->v4l2_output = std::make_unique<drivers::sim::V4l2SimOutput>(cell, c.camera.v4l2_output);
     }
   }
+  if (c.camera.triggered) {
+    cams->tied = std::make_unique<drivers::PulseTiedCamera>(
+        *cams->loop,
+        drivers::PulseTieConfig{c.camera.aravis.max_stamp_error, c.camera.aravis.stamp_delay});
+    cams->loop = cams->tied.get();
+  }
   return cams;
 }
 

@@ -9,6 +9,7 @@
 #include "linetrack/drivers/camera/v4l2_camera.hpp"
 #include "linetrack/drivers/sim/gige_sim_camera.hpp"
 #include "linetrack/drivers/sim/v4l2_sim_output.hpp"
+#include "linetrack/drivers/trigger/pulse_tie.hpp"
 #include "linetrack/firmware/app_config.hpp"
 
 namespace linetrack::firmware {
@@ -20,14 +21,27 @@ struct CameraRig {
   std::unique_ptr<drivers::AravisCamera> aravis;
   std::unique_ptr<drivers::sim::V4l2SimOutput> v4l2_output;
   std::unique_ptr<drivers::V4l2Camera> v4l2;
+  /// camera.triggered: the driver's frames tied by the loop's trigger pulses (the loop's camera).
+  std::unique_ptr<drivers::PulseTiedCamera> tied;
   drivers::Camera* loop = nullptr;
 
-  /// The driver's counters and what it negotiated (any thread).
+  /// The driver's counters and what it negotiated; with the pulse tie, the frames it did not use
+  /// count as stamp_rejected and its errors are the stamp errors (the loop thread, or after stop).
   [[nodiscard]] drivers::CameraStats stats() const noexcept {
-    return aravis ? aravis->stats() : v4l2->stats();
+    drivers::CameraStats s = aravis ? aravis->stats() : v4l2->stats();
+    if (tied) {
+      const drivers::PulseTieStats& t = tied->stats();
+      s.stamp_rejected += t.rejected();
+      s.max_stamp_error_ns = t.max_error_ns;
+      s.sum_stamp_error_ns = t.sum_error_ns;
+    }
+    return s;
   }
   /// Starts the served cell (if any) and the driver on the grid epoch + k x period.
   void start(std::chrono::nanoseconds epoch, std::chrono::nanoseconds period) {
+    if (tied) {
+      tied->reset();
+    }
     if (v4l2_output) {
       v4l2_output->start();
     }

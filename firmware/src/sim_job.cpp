@@ -428,6 +428,13 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
       os << "    served          " << c.served_frames << " frames written, " << c.served_blank
          << " blank, " << c.served_late << " slots missed by the writer\n";
     }
+    if (c.pulse_tie) {
+      const drivers::PulseTieStats& t = *c.pulse_tie;
+      os << "    pulse tie       " << t.tied << " frames tied to the loop's trigger pulses ("
+         << t.pulses << " pulses); not used: " << t.no_pulse << " without a pulse in the window, "
+         << t.ambiguous << " ambiguous, " << t.pulse_taken << " whose pulse was taken, "
+         << t.unstamped << " unstamped\n";
+    }
     if (!c.served.empty()) {
       os << "    association     " << c.frames_misassociated
          << " frames exposed in another slot than the loop took them for, " << c.frames_untagged
@@ -582,6 +589,16 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
                    {"frames_misassociated", c.frames_misassociated},
                    {"frames_untagged", c.frames_untagged},
                    {"triggers", k.triggers}};
+    if (c.pulse_tie) {
+      const drivers::PulseTieStats& t = *c.pulse_tie;
+      j["camera"]["pulse_tie"] = {{"pulses", t.pulses},
+                                  {"tied", t.tied},
+                                  {"no_pulse", t.no_pulse},
+                                  {"ambiguous", t.ambiguous},
+                                  {"pulse_taken", t.pulse_taken},
+                                  {"unstamped", t.unstamped},
+                                  {"max_error_ns", t.max_error_ns}};
+    }
   }
   if (s.realtime) {
     auto t = [](const TimingReport& r) {

@@ -112,7 +112,11 @@ SimSession::SimSession(const AppConfig& config, const control::CalibrationParams
     } else {
       trigger_ = std::make_unique<drivers::SimTrigger>(config.trigger.sim, *trigger_clock_);
     }
-    cell_.set_trigger(trigger_.get());
+    if (cameras_) {
+      cameras_->tied->set_trigger(trigger_.get());  // the loop's camera takes the pulses
+    } else {
+      cell_.set_trigger(trigger_.get());
+    }
   }
   if (online) {
     adapt::AdaptationConfig ac = config_.adapt.adaptation;
@@ -198,6 +202,9 @@ void SimSession::camera_summary(RunSummary& summary, const PassState& st) const 
   if (!c.served.empty()) {
     c.frames_misassociated = st.misassociated;
     c.frames_untagged = st.untagged;
+  }
+  if (cameras_->tied) {
+    c.pulse_tie = cameras_->tied->stats();
   }
   summary.camera = c;
 }

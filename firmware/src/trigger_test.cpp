@@ -86,6 +86,9 @@ TriggerTestReport run_trigger_test(const AppConfig& config, std::size_t count) {
   if (cell) {
     cell->set_epoch(epoch);
   }
+  if (rig && rig->tied) {
+    rig->tied->set_trigger(trigger.get());
+  }
   trigger->start(drivers::CycleGrid{epoch, period, 0.0}, 1);
   if (rig) {
     rig->start(epoch, period);
@@ -112,6 +115,14 @@ TriggerTestReport run_trigger_test(const AppConfig& config, std::size_t count) {
       }
     }
     drivers::TriggerEvent e;
+    if (rig && rig->tied) {
+      // camera.triggered: the camera's frames are tied by the pulses, which the tie takes.
+      rig->tied->poll_trigger_rt();
+      while (r.events.size() < count &&
+             rig->tied->try_take_pulse_rt(e) == drivers::DriverStatus::kOk) {
+        r.events.push_back(e);
+      }
+    }
     while (r.events.size() < count && trigger->try_take_rt(e) == drivers::DriverStatus::kOk) {
       r.events.push_back(e);
     }
@@ -164,6 +175,7 @@ TriggerTestReport run_trigger_test(const AppConfig& config, std::size_t count) {
       c.served_frames = o.frames;
       c.served_missed = o.late + o.no_buffer + o.blank;
       c.served_skipped = o.skipped;
+      c.served_triggers = o.triggers;
     }
     // The trigger of a frame: the pulse of its tick when one was fired, else the driver's own
     // trigger stamp (software trigger).
@@ -243,7 +255,8 @@ void print_trigger_test_text(std::ostream& os, const TriggerTestReport& r) {
        << "camera.max_stamp_error_s of every trigger) " << k.stamp_rejected << "\n";
     if (c.served_frames > 0) {
       os << "  served cell: " << c.served_frames << " frames, " << c.served_missed << " missed, "
-         << c.served_skipped << " left out on purpose\n";
+         << c.served_skipped << " left out on purpose, " << c.served_triggers
+         << " trigger edges seen on its input\n";
     }
     if (!c.lost_ticks.empty()) {
       os << "  lost frames at ticks";
@@ -327,6 +340,7 @@ void print_trigger_test_json(std::ostream& os, const TriggerTestReport& r) {
                    {"served_frames", c.served_frames},
                    {"served_missed", c.served_missed},
                    {"served_skipped", c.served_skipped},
+                   {"served_triggers", c.served_triggers},
                    {"frame_list", frames}};
   }
   os << j.dump() << "\n";

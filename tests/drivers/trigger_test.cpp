@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "linetrack/drivers/trigger/pulse_schedule.hpp"
+#include "linetrack/drivers/trigger/pulse_tie.hpp"
 #include "linetrack/drivers/trigger/sim_trigger.hpp"
 
 namespace linetrack::drivers {
@@ -196,4 +197,140 @@ TEST(SimTrigger, FollowsTheRobotsDriftingGridEveryFifthSlotKeepingItsPhase) {
 }
 
 }  // namespace
+// --- The pulse tie: a frame tied to the pulse that exposed it by the camera's own stamp ---
+
+namespace tie {
+
+TriggerEvent pulse(std::int64_t tick, std::chrono::nanoseconds fired,
+                   std::chrono::nanoseconds strobe_delay = -1ns) {
+  TriggerEvent e;
+  e.tick = tick;
+  e.planned = fired;
+  e.fired = fired;
+  e.has_strobe = strobe_delay >= 0ns;
+  e.strobe = fired + strobe_delay;
+  return e;
+}
+
+FrameInfo frame(std::uint64_t id, std::chrono::nanoseconds camera_stamp) {
+  FrameInfo f;
+  f.frame_id = id;
+  f.device_mono = camera_stamp;
+  f.trigger_stamp = 999s;  // whatever the driver put there: the tie replaces it
+  return f;
+}
+
+}  // namespace tie
+
+TEST(PulseTie, AFrameGetsTheStrobeOfTheOnePulseItsStampLiesNear) {
+  PulseTie t(PulseTieConfig{2ms, 500us});
+  const std::chrono::nanoseconds t0 = 10s;
+  for (std::int64_t k = 0; k < 4; ++k) {
+    t.add_pulse_rt(tie::pulse(k, t0 + k * 20ms, 3ms));  // strobe 3 ms after each pulse
+  }
+  // Camera stamps 0.5 ms (its delay) + up to 1.5 ms after the strobe: tied, in any order.
+  FrameInfo f = tie::frame(7, t0 + 2 * 20ms + 3ms + 500us + 1500us);
+  ASSERT_TRUE(t.tie_rt(f));
+  EXPECT_EQ(f.trigger_stamp, t0 + 2 * 20ms + 3ms);
+  EXPECT_EQ(t.last_tick(), 2);
+  f = tie::frame(6, t0 + 20ms + 3ms + 500us - 1900us);
+  ASSERT_TRUE(t.tie_rt(f));
+  EXPECT_EQ(t.last_tick(), 1);
+  EXPECT_EQ(t.stats().tied, 2U);
+  EXPECT_EQ(t.stats().max_error_ns, 1'900'000);
+  EXPECT_EQ(t.stats().sum_error_ns, 3'400'000);
+  // 2.1 ms off the nearest strobe: not used, whatever it shows.
+  f = tie::frame(8, t0 + 3 * 20ms + 3ms + 500us + 2100us);
+  EXPECT_FALSE(t.tie_rt(f));
+  EXPECT_EQ(f.trigger_stamp, 999s);  // untouched
+  EXPECT_EQ(t.stats().no_pulse, 1U);
+  // The same pulse a second time (a repeated capture the driver did not see): not used.
+  f = tie::frame(9, t0 + 2 * 20ms + 3ms + 500us);
+  EXPECT_FALSE(t.tie_rt(f));
+  EXPECT_EQ(t.stats().pulse_taken, 1U);
+  f = tie::frame(10, 0ns);  // no camera stamp at all
+  EXPECT_FALSE(t.tie_rt(f));
+  EXPECT_EQ(t.stats().unstamped, 1U);
+  EXPECT_EQ(t.stats().rejected(), 3U);
+}
+
+TEST(PulseTie, WithoutAStrobeThePulseItselfIsTheExposureAndTwoInAWindowAreRefused) {
+  // A window wider than half the pulses' spacing (the config forbids it; the tie still refuses
+  // to guess).
+  PulseTie t(PulseTieConfig{6ms, 0ns});
+  t.add_pulse_rt(tie::pulse(0, 1s));
+  t.add_pulse_rt(tie::pulse(1, 1s + 10ms));
+  FrameInfo f = tie::frame(0, 1s + 5ms);
+  EXPECT_FALSE(t.tie_rt(f));
+  EXPECT_EQ(t.stats().ambiguous, 1U);
+  f = tie::frame(0, 1s - 1ms);
+  ASSERT_TRUE(t.tie_rt(f));
+  EXPECT_EQ(f.trigger_stamp, 1s);
+}
+
+TEST(PulseTie, ACameraClockAWholePeriodOffTiesEveryFrameToTheWrongPulseUnseen) {
+  // What the gate cannot see, and why the served frames carry a truth tag: each frame's stamp
+  // one period early names the previous pulse, which is free, so every frame is "tied".
+  PulseTie t(PulseTieConfig{2ms, 0ns});
+  std::int64_t wrong = 0;
+  for (std::int64_t k = 0; k < 10; ++k) {
+    t.add_pulse_rt(tie::pulse(k, 1s + k * 20ms));
+    FrameInfo f = tie::frame(static_cast<std::uint64_t>(k), 1s + (k - 1) * 20ms + 300us);
+    if (t.tie_rt(f)) {
+      wrong += t.last_tick() != k ? 1 : 0;
+    }
+  }
+  EXPECT_EQ(t.stats().tied, 9U);  // frame 0 names a pulse never fired
+  EXPECT_EQ(wrong, 9);
+}
+
+namespace {
+class ScriptedCamera final : public Camera {
+ public:
+  std::vector<FrameInfo> frames;
+  std::size_t next = 0;
+  DriverStatus try_take_frame_rt(FrameInfo& info) noexcept override {
+    if (next >= frames.size()) {
+      return DriverStatus::kNoData;
+    }
+    info = frames[next++];
+    return DriverStatus::kOk;
+  }
+  std::span<const std::uint8_t> row_rt(int /*row*/) noexcept override { return {}; }
+};
+}  // namespace
+
+TEST(PulseTiedCamera, TakesTheTriggersPulsesFirstAndHandsOnOnlyTiedFrames) {
+  ManualClock clock;
+  SimTriggerConfig sc;
+  sc.strobe_wired = true;
+  sc.strobe_delay = 1ms;
+  sc.strobe_jitter = 0ns;
+  sc.strobe_window = 5ms;
+  SimTrigger trigger(sc, clock);
+  ScriptedCamera inner;
+  PulseTiedCamera cam(inner, PulseTieConfig{500us, 0ns});
+  cam.set_trigger(&trigger);
+  const std::chrono::nanoseconds t0 = 2s;
+  trigger.start(CycleGrid{t0, 20ms, 0.0}, 1);
+  // Slot 0's pulse fires at t0 and its strobe 1 ms later; the frame comes in slot 1, stamped
+  // at the strobe. A second frame 4 ms off every strobe is not used.
+  inner.frames.push_back(tie::frame(0, t0 + 1ms + 100us));
+  inner.frames.push_back(tie::frame(1, t0 + 20ms + 5ms));
+  FrameInfo f;
+  clock.t = t0 + 20ms;
+  ASSERT_EQ(cam.try_take_frame_rt(f), DriverStatus::kOk);
+  EXPECT_EQ(f.frame_id, 0U);
+  EXPECT_EQ(f.trigger_stamp, t0 + 1ms);
+  clock.t = t0 + 40ms;
+  EXPECT_EQ(cam.try_take_frame_rt(f), DriverStatus::kNoData);
+  EXPECT_EQ(cam.stats().tied, 1U);
+  EXPECT_EQ(cam.stats().no_pulse, 1U);
+  // The pulses it took are there for a report, oldest first.
+  TriggerEvent e;
+  ASSERT_EQ(cam.try_take_pulse_rt(e), DriverStatus::kOk);
+  EXPECT_EQ(e.tick, 0);
+  EXPECT_TRUE(e.has_strobe);
+}
+
 }  // namespace linetrack::drivers

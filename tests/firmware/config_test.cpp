@@ -146,8 +146,29 @@ TEST_F(ConfigTest, CameraTriggeredKeysAndRefusals) {
   const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
   EXPECT_TRUE(load_app_config(p, {"camera.triggered=true"}).camera.triggered);
   EXPECT_FALSE(load_app_config(p, {}).camera.triggered);
+  EXPECT_THAT(
+      error_of(p, {"camera.triggered=true", "camera.driver=aravis"}),
+      HasSubstr("inconsistent value 'camera.triggered': not yet with camera.driver aravis"));
+  // A V4L2 camera is triggered on a wire; the served one must see the line.
   EXPECT_THAT(error_of(p, {"camera.triggered=true", "camera.driver=v4l2"}),
-              HasSubstr("inconsistent value 'camera.triggered': only with camera.driver sim"));
+              HasSubstr("inconsistent value 'camera.triggered': with camera.driver v4l2 needs "
+                        "trigger.driver gpiod"));
+  EXPECT_THAT(error_of(p, {"camera.triggered=true", "camera.driver=v4l2", "sim.v4l2.serve=true",
+                           "trigger.driver=gpiod"}),
+              HasSubstr("inconsistent value 'camera.triggered': with sim.v4l2.serve needs "
+                        "sim.v4l2.gpio_sim_dir"));
+  const AppConfig v = load_app_config(
+      p,
+      {"camera.triggered=true", "camera.driver=v4l2", "sim.v4l2.serve=true", "trigger.driver=gpiod",
+       "sim.v4l2.gpio_sim_dir=/sys/devices/platform/gpio-sim.0/gpiochip1", "sim.v4l2.strobe_line=1",
+       "sim.v4l2.stamp_shift_slots=-1", "camera.stamp_delay_s=0.001"});
+  EXPECT_FALSE(v.camera.v4l2.tie_to_grid);  // the loop's pulses tie the frames
+  EXPECT_EQ(v.camera.v4l2.stamp_delay, std::chrono::milliseconds(1));
+  EXPECT_EQ(v.camera.v4l2_output.strobe_line, 1);
+  EXPECT_EQ(v.camera.v4l2_output.stamp_shift_slots, -1);
+  EXPECT_TRUE(load_app_config(p, {"camera.driver=v4l2"}).camera.v4l2.tie_to_grid);
+  EXPECT_THAT(error_of(p, {"sim.v4l2.strobe_line=0"}),
+              HasSubstr("inconsistent value 'sim.v4l2.strobe_line': must differ"));
   // The frame's step is its exposure stamp on the grid: offset + strobe below half a period.
   EXPECT_THAT(error_of(p, {"camera.triggered=true", "trigger.offset_s=0.009"}),
               HasSubstr("inconsistent value 'trigger.offset_s': plus the strobe's delay"));

@@ -330,8 +330,9 @@ if trig:
           f"p99 {trig['trigger_to_strobe']['p99_us']:.0f} us, offset estimate "
           f"{trig['offset_estimate_us']:.0f} +- {trig['offset_spread_us']:.0f} us; pulse lateness "
           f"p50 {trig['pulse_lateness']['p50_us']:.0f} us")
-# 5. V4L2 through vivid's loopback: the loop tracked the line from captured frames; repeated and
-#    skipped frames seen by the embedded counter; refusals by name.
+# 5. The triggered camera in the loop: GPIO pulses -> the camera's exposure and strobe -> V4L2
+#    output -> vivid -> capture -> tied to its pulse by the camera's stamp; the truth tag checks
+#    the tie; repeated captures seen by the camera's counter; refusals by name.
 try:
     v4 = json.loads(files.get("v4l2.json", "") or "{}")
 except json.JSONDecodeError:
@@ -340,21 +341,42 @@ cam = v4.get("camera", {})
 check(bool(cam) and cam.get("driver") == "v4l2", "v4l2: summary with a V4L2 camera section")
 if cam:
     served, frames = cam["served_frames"], cam["frames"]
+    tie = cam.get("pulse_tie", {})
+    trig = v4.get("trigger", {})
     check(v4["cycles"] >= 90 and not v4["vision_lost"],
           f"v4l2: {v4['cycles']} cycles at 5 Hz, vision kept (lost: {v4['vision_lost']})")
+    check(bool(tie) and bool(trig) and trig["pulses"] >= v4["cycles"] - 3 and
+          trig["associated"] >= trig["pulses"] - 3,
+          f"v4l2: the loop's GPIO trigger fired {trig.get('pulses')} pulses in "
+          f"{v4['cycles']} cycles, {trig.get('associated')} answered by the camera's strobe "
+          f"({trig.get('missing_edges')} missing, {trig.get('extra_edges')} extra)")
     check(cam["frames_misassociated"] == 0 and cam["frames_untagged"] == 0,
-          f"v4l2: every frame taken for the step of its own trigger ({cam['frames_misassociated']} "
-          f"misassociated, {cam['frames_untagged']} without the counter)")
-    check(served - 2 <= frames <= served,
-          f"v4l2: {frames} distinct frames captured of the {served} written (the writer missed "
-          f"{cam['served_late']} slots under TCG; the capture saw {cam['skipped']} counter gaps)")
+          f"v4l2: every frame taken for the step of its own pulse ({cam['frames_misassociated']} "
+          f"misassociated, {cam['frames_untagged']} without the truth tag)")
+    check(served - 2 <= frames <= served and bool(tie) and tie["tied"] >= frames - 3,
+          f"v4l2: {frames} distinct frames captured of the {served} exposed, {tie.get('tied')} tied "
+          f"to their pulse by the camera's stamp (not used: {tie.get('no_pulse')} without a pulse, "
+          f"{tie.get('ambiguous')} ambiguous, {tie.get('pulse_taken')} pulse taken; largest error "
+          f"{tie.get('max_error_ns', 0) / 1e3:.0f} us); the writer missed {cam['served_late']} "
+          f"slots, the capture saw {cam['skipped']} counter gaps")
     check(cam["repeated"] > 0,
           f"v4l2: {cam['repeated']} repeated captures (vivid at 60 fps, frames written at 5 Hz) "
-          f"seen by the counter, none handed on twice; {cam['dropped']} sequence gaps")
+          f"seen by the camera's counter, none handed on twice; {cam['dropped']} sequence gaps")
     check(v4["mean_path_error_mm"] < 1.0,
-          f"v4l2: tracking from V4L2 frames: mean path error {v4['mean_path_error_mm']:.3f} mm, "
-          f"max {v4['max_path_error_mm']:.3f} mm over {v4['cycles_evaluated']} cycles")
+          f"v4l2: tracking from triggered V4L2 frames: mean path error "
+          f"{v4['mean_path_error_mm']:.3f} mm, max {v4['max_path_error_mm']:.3f} mm over "
+          f"{v4['cycles_evaluated']} cycles")
     print(f"        negotiated: {cam['description']}")
+try:
+    sh = json.loads(files.get("v4l2-shift.json", "") or "{}")
+except json.JSONDecodeError:
+    sh = {}
+shc = sh.get("camera", {})
+check(bool(shc) and shc["frames_misassociated"] > 0 and
+      shc["frames_misassociated"] >= shc.get("pulse_tie", {}).get("tied", 0) - 2,
+      f"v4l2: the check fails on an injected fault: the camera's clock one period early, "
+      f"{shc.get('frames_misassociated')} of {shc.get('pulse_tie', {}).get('tied')} tied frames "
+      f"reported misassociated by the truth tag")
 for key, names in (("v4l2-bad-size", ["/dev/video0", "700x480"]),
                    ("v4l2-bad-device", ["/dev/video9", "cannot open"]),
                    ("v4l2-bad-exposure", ["/dev/video0", "exposure"])):
@@ -370,30 +392,39 @@ except (OSError, json.JSONDecodeError):
 cam = tc.get("camera", {})
 check(bool(cam), "trigger+camera: a report with a camera section")
 if cam:
-    check(tc["pulses"] == 60 and tc["associated"] == 57 and tc["missing_edges"] == 3,
-          f"trigger+camera: {tc['pulses']} pulses, {tc['associated']} strobe edges associated, "
-          f"{tc['missing_edges']} missing (the peer left out 3)")
+    # The camera answers every pulse it sees with a strobe, except those it was told to miss;
+    # the trigger fires on for a few slots after the 60 (the frames' delivery), so its counters
+    # cover more pulses than the report's events.
+    unanswered = sorted(e["tick"] for e in tc["events"] if e.get("strobe_ns") is None)
+    fired = tc["associated"] + tc["missing_edges"]
+    unseen = fired - cam["served_triggers"]
+    check(tc["pulses"] == 60 and {10, 25, 40} <= set(unanswered) and
+          len(unanswered) - 3 <= max(0, unseen) and tc["extra_edges"] == 0,
+          f"trigger+camera: {tc['pulses']} pulses, unanswered ticks {unanswered} (3 missed on "
+          f"purpose; the camera's input saw {cam['served_triggers']} edges, the trigger completed "
+          f"{fired} pulses), "
+          f"{tc['extra_edges']} extra edges")
     lost = set(cam["lost_ticks"])
-    injected = {7, 33}
+    injected = {10, 25, 40}
     other = sorted(lost - injected)
     warmup = [t for t in other if t < 3]
     unexplained = [t for t in other if t >= 3]
     check(injected <= lost,
-          f"trigger+camera: the frames left out at ticks 7 and 33 reported lost (lost: {sorted(lost)})")
-    # A lost frame is one the emulated camera never wrote in time (its missed slots), or one a
-    # newer frame replaced before the slot's take (the writer wrote it late and the next one
-    # came in the same slot: the loop takes the newest; counted by the driver as overwritten).
+          f"trigger+camera: the frames of the 3 missed pulses (ticks 10, 25, 40) reported lost "
+          f"(lost: {sorted(lost)})")
+    # A lost frame is one the emulated camera never wrote in time (a blank render or no free
+    # buffer), or one a newer frame replaced before the slot's take (counted as overwritten).
     explained = cam["served_missed"] + cam.get("overwritten", 0)
     check(len(unexplained) <= explained,
           f"trigger+camera: other lost frames {unexplained} explained by the {cam['served_missed']} "
-          f"slots the emulated camera missed under TCG and the {cam.get('overwritten', 0)} frames "
+          f"frames the emulated camera missed under TCG and the {cam.get('overwritten', 0)} frames "
           f"a newer one replaced before the take (warm-up {warmup})")
     check(cam["association_errors"] == 0 and cam["extra"] == 0,
           f"trigger+camera: {cam['frames']} frames, each tied to the pulse whose tick it carries "
           f"({cam['association_errors']} errors, {cam['extra']} extra)")
     check(cam["repeated"] > 0, f"trigger+camera: {cam['repeated']} repeated captures seen by the counter")
     print(f"        trigger -> strobe p50 {tc['trigger_to_strobe']['p50_us']:.0f} us; "
-          f"trigger -> camera stamp (V4L2 end of frame) p50 {cam['trigger_to_camera']['p50_us']:.0f} us, "
+          f"trigger -> camera stamp (the camera's embedded exposure stamp) p50 {cam['trigger_to_camera']['p50_us']:.0f} us, "
           f"camera stamp -> arrival p50 {cam['camera_to_arrival']['p50_us']:.0f} us, "
           f"arrival -> loop p50 {cam['arrival_to_loop']['p50_us']:.0f} us; offset estimate "
           f"({tc['offset_source']}) {tc['offset_estimate_us']:.0f} +- {tc['offset_spread_us']:.0f} us")

@@ -143,58 +143,73 @@ else
   result trigger FAIL "cannot create the gpio-sim chip"
 fi
 
-# 5. V4L2 through vivid's video loopback: the simulated cell's frames (tagged with their trigger
-#    count) written into the output node /dev/video1 come back on the capture node /dev/video0;
-#    `linetrack run` tracks the line from the captured frames. 640x480 (a DV timing vivid
-#    offers; the focal length scaled so the look-ahead rows stay in the image). OSD text off and
-#    video loopback on are the capture node's controls. The loop runs at 5 Hz (0.07 m/s: the
+# 5. The triggered camera in the loop: `linetrack run` fires the GPIO trigger (libgpiod) on
+#    gpio-sim line 0 every slot; the simulated cell's camera (the V4L2 output's thread) sees the
+#    line's rising level through sysfs, exposes 2 ms later, answers with a strobe edge on line 1
+#    (the loop's trigger reads it: the exposure stamp), embeds its own frame counter and exposure
+#    stamp and writes the frame into the output node /dev/video1; it comes back on the capture
+#    node /dev/video0 through vivid's loopback, and the loop ties it to its pulse by the camera's
+#    stamp (PulseTiedCamera); the served frames' truth tag checks the tie. 640x480 (a DV timing
+#    vivid offers; the focal length scaled so the look-ahead rows stay in the image). OSD text off
+#    and video loopback on are the capture node's controls. The loop runs at 5 Hz (0.07 m/s: the
 #    same 14 mm of path per step, feedforward off): under TCG a full frame takes ~100 ms to
 #    render (3 ms on the host), which a 20 ms period cannot carry.
 v4l2set="--set camera.driver=v4l2 --set sim.v4l2.serve=true --set camera.v4l2.device=/dev/video0
-  --set sim.v4l2.device=/dev/video1 --set camera.v4l2.embedded_counter=true
+  --set sim.v4l2.device=/dev/video1 --set camera.v4l2.embedded_info=true
   --set camera.v4l2.set_exposure=false --set camera.v4l2.controls=0x00f0f001:2,0x00f0f025:1
   --set camera.width_px=640 --set camera.height_px=480 --set camera.focal_length_px=[800,800]
   --set camera.principal_point_px=[319.5,239.5] --set loop.period_s=0.2 --set sim.speed_mps=0.07
-  --set control.feedforward=false --set identify.max_frequency_hz=1"
-if [ -e /dev/video0 ] && [ -e /dev/video1 ]; then
+  --set control.feedforward=false --set identify.max_frequency_hz=1
+  --set camera.max_stamp_error_s=0.02"
+trigset="--set camera.triggered=true --set trigger.driver=gpiod --set trigger.chip=$chip
+  --set trigger.output_line=0 --set trigger.strobe_line=1 --set trigger.pulse_width_s=0.1
+  --set trigger.strobe_window_s=0.15 --set sim.v4l2.gpio_sim_dir=$simdir
+  --set sim.v4l2.trigger_line=0 --set sim.v4l2.strobe_line=1 --set sim.v4l2.strobe_delay_s=0.002"
+if [ -n "$chip" ] && [ -e /dev/video0 ] && [ -e /dev/video1 ]; then
+  # shellcheck disable=SC2086
   LD_PRELOAD=$probe LINETRACK_ALLOC_REPORT=/tmp/alloc-v4l2.txt \
-    linetrack run --realtime --require-rt -c $cfg $v4l2set --json >/tmp/v4l2.json 2>/tmp/v4l2.err
+    linetrack run --realtime --require-rt -c $cfg $v4l2set $trigset --json >/tmp/v4l2.json \
+    2>/tmp/v4l2.err
   rc=$?
   echo "TARGET-FILE alloc-v4l2 $(cat /tmp/alloc-v4l2.txt 2>/dev/null)"
   echo "TARGET-FILE v4l2.json $(cat /tmp/v4l2.json)"
   echo "TARGET-FILE v4l2.err $(tr '\n' ' ' </tmp/v4l2.err | cut -c1-600)"
   result v4l2_loop "$([ $rc = 0 ] && echo PASS || echo FAIL)" "exit=$rc"
+  # The check of the check: the camera's clock one period early (every frame's stamp names the
+  # previous pulse, which no plausibility window can see) must show up in the truth tag.
+  # shellcheck disable=SC2086
+  linetrack run --realtime -c $cfg $v4l2set $trigset --set sim.v4l2.stamp_shift_slots=-1 \
+    --duration 6 --json >/tmp/v4l2-shift.json 2>/tmp/v4l2-shift.err
+  echo "TARGET-FILE v4l2-shift.json $(cat /tmp/v4l2-shift.json)"
   # What the device cannot do is refused by name before anything streams.
-  linetrack run --realtime -c $cfg $v4l2set --set camera.width_px=700 --duration 1 \
+  # shellcheck disable=SC2086
+  linetrack run --realtime -c $cfg $v4l2set $trigset --set camera.width_px=700 --duration 1 \
     >/dev/null 2>/tmp/v4l2-bad.err
   echo "TARGET-FILE v4l2-bad-size $? $(cat /tmp/v4l2-bad.err)"
-  linetrack run --realtime -c $cfg $v4l2set --set camera.v4l2.device=/dev/video9 --duration 1 \
-    >/dev/null 2>/tmp/v4l2-bad.err
+  # shellcheck disable=SC2086
+  linetrack run --realtime -c $cfg $v4l2set $trigset --set camera.v4l2.device=/dev/video9 \
+    --duration 1 >/dev/null 2>/tmp/v4l2-bad.err
   echo "TARGET-FILE v4l2-bad-device $? $(cat /tmp/v4l2-bad.err)"
-  linetrack run --realtime -c $cfg $v4l2set --set camera.v4l2.set_exposure=true --duration 1 \
-    >/dev/null 2>/tmp/v4l2-bad.err
+  # shellcheck disable=SC2086
+  linetrack run --realtime -c $cfg $v4l2set $trigset --set camera.v4l2.set_exposure=true \
+    --duration 1 >/dev/null 2>/tmp/v4l2-bad.err
   echo "TARGET-FILE v4l2-bad-exposure $? $(cat /tmp/v4l2-bad.err)"
 else
-  result v4l2_loop FAIL "vivid gave no /dev/video0 and /dev/video1: $(ls /dev/video* 2>&1)"
+  result v4l2_loop FAIL "no gpio-sim chip, or vivid gave no /dev/video0 and /dev/video1: $(ls /dev/video* 2>&1)"
 fi
 
-# 6. trigger-test with the camera: the GPIO trigger on gpio-sim (the peer answers each pulse
-#    with a strobe edge 2 ms later, except pulses 10, 25 and 40) and the V4L2 camera (vivid's
-#    loopback, the simulated cell's output leaving out the frames of ticks 7 and 33). The host
-#    checks the association and the lost frames against that schedule. Noise-free images here:
+# 6. trigger-test with the triggered camera: the GPIO trigger on gpio-sim line 0, the simulated
+#    cell's camera (as in 5) exposing on each pulse and answering with a strobe edge on line 1,
+#    except for the pulses of ticks 10, 25 and 40, which it misses (no strobe, no frame). The
+#    host checks the pulses, strobes and frames against that schedule. Noise-free images here:
 #    the emulated camera renders in the test's process, beside the trigger's threads (TCG); the
-#    pulses are 100 ms wide so that the peer, polling sysfs beside it, sees each one.
+#    pulses are 100 ms wide so that the camera's thread, polling sysfs between renders, sees each.
 if [ -n "$chip" ] && [ -e /dev/video0 ]; then
-  linetrack-gpio-peer $simdir 0 1 2000 25 10,25,40 >/tmp/peer-cam.txt 2>/tmp/peer-cam.err &
-  peer=$!
-  sleep 0.5
-  linetrack trigger-test -c $cfg $v4l2set --set trigger.driver=gpiod --set trigger.chip=$chip \
-    --set trigger.output_line=0 --set trigger.strobe_line=1 --set trigger.pulse_width_s=0.1 \
-    --set trigger.strobe_window_s=0.15 --set sim.v4l2.skip_ticks=7,33 \
+  # shellcheck disable=SC2086
+  linetrack trigger-test -c $cfg $v4l2set $trigset --set sim.v4l2.skip_ticks=10,25,40 \
     --set sim.camera.noise_sigma=0 --count 60 --json \
     >/tmp/trigger-cam.json 2>/tmp/trigger-cam.err
   rc=$?
-  wait $peer
   echo "TARGET-FILE trigger-cam.err $(tr '\n' ' ' </tmp/trigger-cam.err | cut -c1-400)"
   result trigger_camera "$([ $rc = 0 ] && echo PASS || echo FAIL)" "trigger-test exit=$rc"
 else
@@ -205,7 +220,7 @@ log=$(ls /tmp/candump.log 2>/dev/null | head -1)
 if [ -n "$log" ]; then
   # Too large for the serial console: a tar on the virtio disk the host reads back.
   if tar -cf /dev/vda -C /tmp candump.log canopen.json sim.json trigger.json peer.txt \
-    trigger-cam.json peer-cam.txt && sync; then
+    trigger-cam.json && sync; then
     result capture PASS "$(wc -l </tmp/candump.log) frames"
   else
     result capture FAIL "cannot write the results disk /dev/vda"

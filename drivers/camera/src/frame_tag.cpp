@@ -9,9 +9,10 @@ constexpr std::array<std::uint8_t, 4> kMagic{'L', 'T', 'F', 'T'};
 }  // namespace
 
 void write_frame_tag(std::span<std::uint8_t> row0, std::int64_t count) noexcept {
-  if (row0.size() < kFrameTagPixels) {
+  if (row0.size() < kFrameTagOffset + kFrameTagPixels) {
     return;
   }
+  row0 = row0.subspan(kFrameTagOffset);
   std::copy(kMagic.begin(), kMagic.end(), row0.begin());
   const auto v = static_cast<std::uint64_t>(count);
   for (std::size_t i = 0; i < 8; ++i) {
@@ -20,7 +21,11 @@ void write_frame_tag(std::span<std::uint8_t> row0, std::int64_t count) noexcept 
 }
 
 std::int64_t read_frame_tag(std::span<const std::uint8_t> row0) noexcept {
-  if (row0.size() < kFrameTagPixels || !std::equal(kMagic.begin(), kMagic.end(), row0.begin())) {
+  if (row0.size() < kFrameTagOffset + kFrameTagPixels) {
+    return -1;
+  }
+  row0 = row0.subspan(kFrameTagOffset);
+  if (!std::equal(kMagic.begin(), kMagic.end(), row0.begin())) {
     return -1;
   }
   std::uint64_t v = 0;

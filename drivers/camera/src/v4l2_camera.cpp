@@ -9,10 +9,11 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <optional>
 #include <sstream>
 #include <thread>
 
-#include "linetrack/drivers/camera/frame_tag.hpp"
+#include "linetrack/drivers/camera/embedded_info.hpp"
 #include "linetrack/rt/triple_buffer.hpp"
 #include "v4l2_util.hpp"
 
@@ -51,16 +52,18 @@ struct V4l2Camera::Impl {
   std::atomic<bool> stop{true};
   bool streaming = false;
   std::thread capture;
-  // Slot 0 of the trigger grid the embedded counter counts from: set at start, re-based by
-  // the loop's first cycle when its executive started on a later slot (set_epoch_rt).
+  // Slot 0 of the trigger grid frames are tied on: set at start, re-based by the loop's first
+  // cycle when its executive started on a later slot (set_epoch_rt).
   std::atomic<std::int64_t> epoch_ns{0};
   std::chrono::nanoseconds period{std::chrono::milliseconds(20)};
   // Capture thread's state.
   bool have_sequence = false;
   std::uint32_t last_sequence = 0;
-  std::int64_t last_tag = -1;
+  bool have_counter = false;
+  std::uint32_t last_counter = 0;
   std::atomic<std::uint64_t> n_frames{0}, n_incomplete{0}, n_dropped{0}, n_repeated{0},
-      n_overwritten{0}, n_late{0}, n_skipped{0}, n_unstamped{0};
+      n_overwritten{0}, n_late{0}, n_skipped{0}, n_unstamped{0}, n_stamp_rejected{0};
+  std::atomic<std::int64_t> max_stamp_error_ns{0}, sum_stamp_error_ns{0};
 
   [[nodiscard]] std::string where() const { return "V4L2 device '" + config.device + "'"; }
 
@@ -129,27 +132,62 @@ struct V4l2Camera::Impl {
       return;
     }
     const auto* src = static_cast<const std::uint8_t*>(buffers[b.index].data);
-    std::int64_t tag = -1;
-    if (config.embedded_counter) {
-      std::array<std::uint8_t, kFrameTagPixels> row0{};
-      for (std::size_t i = 0; i < kFrameTagPixels; ++i) {
+    std::optional<EmbeddedInfo> info;
+    if (config.embedded_info) {
+      std::array<std::uint8_t, kEmbeddedInfoPixels> row0{};
+      for (std::size_t i = 0; i < kEmbeddedInfoPixels; ++i) {
         row0[i] = fourcc == V4L2_PIX_FMT_YUYV ? src[2 * i] : src[i];
       }
-      tag = read_frame_tag(row0);
-      if (tag < 0) {
-        // Without the counter: before the camera's first frame (an output's start-up fill),
-        // ignored; after it, not a frame of the camera we expect.
-        n_incomplete += last_tag >= 0 ? 1 : 0;
+      info = read_embedded_info(row0);
+      if (!info) {
+        // Without the information: before the camera's first frame (an output's start-up
+        // fill), ignored; after it, not a frame of the camera we expect.
+        n_incomplete += have_counter ? 1 : 0;
         return;
       }
-      if (last_tag >= 0 && tag <= last_tag) {
+      if (have_counter && info->counter <= last_counter) {
         ++n_repeated;  // the same exposure again (or an older one): never handed on twice
         return;
       }
-      if (last_tag >= 0) {
-        n_skipped += static_cast<std::uint64_t>(tag - last_tag - 1);
+      if (have_counter) {
+        n_skipped += info->counter - last_counter - 1U;  // exposed, never captured
       }
-      last_tag = tag;
+      have_counter = true;
+      last_counter = info->counter;
+    }
+    const bool monotonic =
+        (b.flags & V4L2_BUF_FLAG_TIMESTAMP_MASK) == V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC;
+    const std::chrono::nanoseconds stamp = monotonic
+                                               ? std::chrono::seconds(b.timestamp.tv_sec) +
+                                                     std::chrono::microseconds(b.timestamp.tv_usec)
+                                               : now;
+    if (!monotonic && !info) {
+      ++n_unstamped;
+    }
+    const bool soe = (b.flags & V4L2_BUF_FLAG_TSTAMP_SRC_MASK) == V4L2_BUF_FLAG_TSTAMP_SRC_SOE;
+    const std::chrono::nanoseconds exposure_start =
+        info               ? std::chrono::nanoseconds(static_cast<std::int64_t>(info->exposure_ns))
+        : soe && monotonic ? stamp
+                           : stamp - config.readout - ns_of(config.exposure_s);
+    std::chrono::nanoseconds trigger = exposure_start - config.stamp_delay;
+    if (config.tie_to_grid) {
+      // The one trigger of the grid within max_stamp_error of the stamp, or none (eq. of the
+      // gate in the header: a window of at most a quarter period holds at most one trigger).
+      const std::chrono::nanoseconds epoch(epoch_ns.load(std::memory_order_acquire));
+      const std::chrono::nanoseconds t =
+          exposure_start - config.stamp_delay - epoch - config.trigger_offset;
+      const std::int64_t k = t.count() < 0 ? -1 : (t + period / 2) / period;
+      const std::chrono::nanoseconds error = t - k * period;
+      if (k < 0 || std::chrono::abs(error) > config.max_stamp_error) {
+        ++n_stamp_rejected;
+        return;
+      }
+      trigger = epoch + k * period + config.trigger_offset;
+      const std::int64_t e = std::chrono::abs(error).count();
+      sum_stamp_error_ns.fetch_add(e, std::memory_order_relaxed);
+      if (e > max_stamp_error_ns.load(std::memory_order_relaxed)) {
+        max_stamp_error_ns.store(e, std::memory_order_relaxed);  // one writer
+      }
     }
     Frame& f = frames.back();
     const auto w = static_cast<std::size_t>(config.width);
@@ -164,27 +202,13 @@ struct V4l2Camera::Impl {
         std::copy_n(row, w, out);
       }
     }
-    const bool monotonic =
-        (b.flags & V4L2_BUF_FLAG_TIMESTAMP_MASK) == V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC;
-    const std::chrono::nanoseconds stamp = monotonic
-                                               ? std::chrono::seconds(b.timestamp.tv_sec) +
-                                                     std::chrono::microseconds(b.timestamp.tv_usec)
-                                               : now;
-    if (!monotonic) {
-      ++n_unstamped;
-    }
-    const std::chrono::nanoseconds half = ns_of(0.5 * config.exposure_s);
-    const bool soe = (b.flags & V4L2_BUF_FLAG_TSTAMP_SRC_MASK) == V4L2_BUF_FLAG_TSTAMP_SRC_SOE;
-    const std::chrono::nanoseconds exposure =
-        soe && monotonic ? stamp + half : stamp - config.readout - half;
-    f.info.frame_id = tag >= 0 ? static_cast<std::uint64_t>(tag) : b.sequence;
+    f.info.frame_id = info ? info->counter : b.sequence;
     f.info.width = config.width;
     f.info.height = config.height;
-    f.info.device_stamp = static_cast<std::uint64_t>(stamp.count());
+    f.info.device_stamp = info ? info->exposure_ns : static_cast<std::uint64_t>(stamp.count());
     f.info.host_stamp = now;
-    f.info.device_mono = monotonic ? stamp : std::chrono::nanoseconds(0);
-    const std::chrono::nanoseconds epoch(epoch_ns.load(std::memory_order_acquire));
-    f.info.trigger_stamp = tag >= 0 ? epoch + tag * period + config.trigger_offset : exposure;
+    f.info.device_mono = monotonic || info ? exposure_start : std::chrono::nanoseconds(0);
+    f.info.trigger_stamp = trigger;
     if (now - f.info.trigger_stamp > period) {
       ++n_late;
     }
@@ -288,7 +312,7 @@ void V4l2Camera::start(std::chrono::nanoseconds epoch, std::chrono::nanoseconds 
   m.epoch_ns.store(epoch.count(), std::memory_order_release);
   m.period = period;
   m.have_sequence = false;
-  m.last_tag = -1;
+  m.have_counter = false;
   for (std::size_t i = 0; i < m.buffers.size(); ++i) {
     v4l2_buffer b{};
     b.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
@@ -348,6 +372,9 @@ CameraStats V4l2Camera::stats() const noexcept {
   s.late = m.n_late.load(std::memory_order_relaxed);
   s.skipped = m.n_skipped.load(std::memory_order_relaxed);
   s.unstamped = m.n_unstamped.load(std::memory_order_relaxed);
+  s.stamp_rejected = m.n_stamp_rejected.load(std::memory_order_relaxed);
+  s.max_stamp_error_ns = m.max_stamp_error_ns.load(std::memory_order_relaxed);
+  s.sum_stamp_error_ns = m.sum_stamp_error_ns.load(std::memory_order_relaxed);
   return s;
 }
 

@@ -5,9 +5,14 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <condition_variable>
+#include <deque>
+#include <mutex>
+#include <string>
 #include <thread>
 #include <vector>
 
+#include "linetrack/drivers/camera/embedded_info.hpp"
 #include "linetrack/drivers/camera/frame_tag.hpp"
 #include "linetrack/drivers/clock.hpp"
 #include "linetrack/drivers/sim/frame_renderer.hpp"
@@ -32,7 +37,12 @@ struct V4l2SimOutput::Impl {
   std::atomic<bool> stop{true};
   bool streaming = false;
   std::thread writer;
-  std::atomic<std::uint64_t> frames{0}, late{0}, no_buffer{0}, blank{0}, skipped{0};
+  std::atomic<std::uint64_t> frames{0}, late{0}, no_buffer{0}, blank{0}, skipped{0}, triggers{0},
+      strobes{0};
+  // GPIO mode: the trigger line's level and the strobe line's pull (sysfs, opened at start).
+  int level_fd = -1;
+  std::string strobe_pull;
+  std::uint32_t counter = 0;  // the camera's exposures since start (writer thread's)
 
   [[nodiscard]] std::string where() const { return "V4L2 output '" + config.device + "'"; }
 
@@ -54,49 +64,169 @@ struct V4l2SimOutput::Impl {
     }
   }
 
-  void write_loop() {
-    (void)pthread_setname_np(pthread_self(), "lt-v4l2out");
+  static bool write_text(const std::string& path, const char* text) {
+    const int fd = ::open(path.c_str(), O_WRONLY | O_CLOEXEC);
+    if (fd < 0) {
+      return false;
+    }
+    const auto n = static_cast<ssize_t>(std::char_traits<char>::length(text));
+    const bool ok = ::write(fd, text, static_cast<size_t>(n)) == n;
+    ::close(fd);
+    return ok;
+  }
+
+  void set_priority() const {
     if (config.priority > 0) {
       sched_param sp{};
       sp.sched_priority = config.priority;
       (void)pthread_setschedparam(pthread_self(), SCHED_FIFO, &sp);  // best effort
     }
-    MonotonicClock clock;
-    while (!stop.load(std::memory_order_relaxed) && cell.epoch_any_thread().count() == 0) {
-      sleep_until_monotonic(clock.now() + std::chrono::milliseconds(1));
-    }
+  }
+
+  /// Exposes one frame at @p exposure for the trigger of @p tick (truth) and queues it.
+  void expose(std::chrono::nanoseconds exposure, std::int64_t tick, std::chrono::nanoseconds now) {
     const std::chrono::nanoseconds period = cell.config().period;
+    const std::uint32_t n = counter++;
+    // Take back what the device has shown.
+    v4l2_buffer b{};
+    b.type = V4L2_BUF_TYPE_VIDEO_OUTPUT;
+    b.memory = V4L2_MEMORY_MMAP;
+    while (xioctl(fd, VIDIOC_DQBUF, &b) == 0) {
+      free.push_back(b.index);
+    }
+    if (free.empty()) {
+      ++no_buffer;
+    } else if (renderer.render(exposure,
+                               static_cast<std::uint64_t>(std::max<std::int64_t>(tick, 0)), image,
+                               std::max(now, exposure) + period)) {
+      const std::chrono::nanoseconds stamped = exposure + config.stamp_shift_slots * period;
+      write_embedded_info(image, EmbeddedInfo{n, static_cast<std::uint64_t>(stamped.count())});
+      write_frame_tag(image, tick);
+      const std::uint32_t index = free.back();
+      copy_into(index);
+      if (queue(index)) {
+        free.pop_back();
+        ++frames;
+      }
+    } else {
+      ++blank;
+    }
+  }
+
+  /// A camera in timed mode: exposes at every trigger instant of the loop's grid.
+  void timer_loop() {
+    MonotonicClock clock;
     for (std::int64_t k = 0; !stop.load(std::memory_order_relaxed);) {
       const std::chrono::nanoseconds at = renderer.slot_trigger(k, config.trigger_offset);
       sleep_until_monotonic(at);
       const std::chrono::nanoseconds now = clock.now();
-      // Take back what the device has shown.
-      v4l2_buffer b{};
-      b.type = V4L2_BUF_TYPE_VIDEO_OUTPUT;
-      b.memory = V4L2_MEMORY_MMAP;
-      while (xioctl(fd, VIDIOC_DQBUF, &b) == 0) {
-        free.push_back(b.index);
-      }
       if (std::binary_search(config.skip_ticks.begin(), config.skip_ticks.end(), k)) {
         ++skipped;
-      } else if (free.empty()) {
-        ++no_buffer;
-      } else if (renderer.render(now, static_cast<std::uint64_t>(k), image, now + period)) {
-        write_frame_tag(image, k);
-        const std::uint32_t index = free.back();
-        copy_into(index);
-        if (queue(index)) {
-          free.pop_back();
-          ++frames;
-        }
       } else {
-        ++blank;
+        expose(now, k, now);  // the camera's timer fired now: it exposes now
       }
       const std::int64_t next = renderer.tick_at(clock.now(), config.trigger_offset) + 1;
       if (next > k + 1) {
         late += static_cast<std::uint64_t>(next - k - 1);
       }
       k = std::max(k + 1, next);
+    }
+  }
+
+  // GPIO mode: the trigger input (watcher thread) hands each exposure to the writer thread,
+  // as a camera's trigger input works beside its readout; a few pending at most.
+  struct Exposure {
+    std::chrono::nanoseconds at{0};
+    std::int64_t tick = -1;
+  };
+  std::mutex pending_mutex;
+  std::condition_variable pending_cv;
+  std::deque<Exposure> pending;
+  std::thread watcher;
+
+  /// The trigger input: polls the line's level (sysfs: what the wire carries), and on each
+  /// rising edge starts an exposure strobe_delay later, answering with the strobe when wired.
+  void watch_loop() {
+    (void)pthread_setname_np(pthread_self(), "lt-v4l2trig");
+    set_priority();
+    MonotonicClock clock;
+    while (!stop.load(std::memory_order_relaxed) && cell.epoch_any_thread().count() == 0) {
+      sleep_until_monotonic(clock.now() + std::chrono::milliseconds(1));
+    }
+    char prev = '1';  // a line high at start is no edge
+    while (!stop.load(std::memory_order_relaxed)) {
+      char c = '0';
+      if (::pread(level_fd, &c, 1, 0) != 1) {
+        sleep_until_monotonic(clock.now() + std::chrono::milliseconds(1));
+        continue;
+      }
+      const bool rising = c == '1' && prev != '1';
+      prev = c;
+      if (!rising) {
+        sleep_until_monotonic(clock.now() + std::chrono::microseconds(200));
+        continue;
+      }
+      const std::chrono::nanoseconds seen = clock.now();
+      ++triggers;
+      // Truth for evaluation only: the slot whose pulse this is (pulses fire in their slot).
+      const std::int64_t tick = renderer.tick_at(seen, config.trigger_offset);
+      if (std::binary_search(config.skip_ticks.begin(), config.skip_ticks.end(), tick)) {
+        ++skipped;  // the camera missed this trigger: no exposure, no strobe
+        continue;
+      }
+      const std::chrono::nanoseconds exposure = seen + config.strobe_delay;
+      if (!strobe_pull.empty()) {
+        sleep_until_monotonic(exposure);
+        if (write_text(strobe_pull, "pull-up")) {
+          ++strobes;
+        }
+      }
+      {
+        const std::lock_guard<std::mutex> lock(pending_mutex);
+        if (pending.size() >= 4) {
+          pending.pop_front();
+          ++no_buffer;  // the writer is that far behind: the oldest exposure is lost
+        }
+        pending.push_back(Exposure{exposure, tick});
+      }
+      pending_cv.notify_one();
+      if (!strobe_pull.empty()) {
+        sleep_until_monotonic(exposure + config.strobe_width);
+        (void)write_text(strobe_pull, "pull-down");
+      }
+    }
+  }
+
+  /// The camera's readout: renders and writes each exposure the trigger input started.
+  void gpio_loop() {
+    MonotonicClock clock;
+    while (!stop.load(std::memory_order_relaxed)) {
+      Exposure e;
+      {
+        std::unique_lock<std::mutex> lock(pending_mutex);
+        pending_cv.wait_for(lock, std::chrono::milliseconds(50),
+                            [this] { return !pending.empty(); });
+        if (pending.empty()) {
+          continue;
+        }
+        e = pending.front();
+        pending.pop_front();
+      }
+      expose(e.at, e.tick, clock.now());
+    }
+  }
+
+  void write_loop() {
+    (void)pthread_setname_np(pthread_self(), "lt-v4l2out");
+    set_priority();
+    MonotonicClock clock;
+    while (!stop.load(std::memory_order_relaxed) && cell.epoch_any_thread().count() == 0) {
+      sleep_until_monotonic(clock.now() + std::chrono::milliseconds(1));
+    }
+    if (level_fd >= 0) {
+      gpio_loop();
+    } else {
+      timer_loop();
     }
   }
 };
@@ -155,8 +285,28 @@ V4l2SimOutput::~V4l2SimOutput() {
 void V4l2SimOutput::start() {
   stop();
   Impl& m = *impl_;
-  // Every buffer starts queued with a plain frame (no tag): the output streams from the start,
-  // the capture side ignores untagged frames before the first tagged one.
+  m.counter = 0;
+  if (!m.config.gpio_sim_dir.empty()) {
+    const std::string level =
+        m.config.gpio_sim_dir + "/sim_gpio" + std::to_string(m.config.trigger_line) + "/value";
+    m.level_fd = ::open(level.c_str(), O_RDONLY | O_CLOEXEC);
+    if (m.level_fd < 0) {
+      throw CameraError(m.where() + ": trigger input '" + level +
+                        "': cannot open: " + errno_text());
+    }
+    if (m.config.strobe_line >= 0) {
+      m.strobe_pull =
+          m.config.gpio_sim_dir + "/sim_gpio" + std::to_string(m.config.strobe_line) + "/pull";
+      if (!Impl::write_text(m.strobe_pull, "pull-down")) {
+        const std::string why = errno_text();
+        ::close(m.level_fd);
+        m.level_fd = -1;
+        throw CameraError(m.where() + ": strobe output '" + m.strobe_pull + "': " + why);
+      }
+    }
+  }
+  // Every buffer starts queued with a plain frame (no embedded information): the output streams
+  // from the start, the capture side ignores such frames before the camera's first.
   m.free.clear();
   std::fill(m.image.begin(), m.image.end(), 128);
   for (std::uint32_t i = 0; i < m.buffers.size(); ++i) {
@@ -172,26 +322,38 @@ void V4l2SimOutput::start() {
   m.streaming = true;
   m.stop = false;
   m.writer = std::thread([&m] { m.write_loop(); });
+  if (m.level_fd >= 0) {
+    m.watcher = std::thread([&m] { m.watch_loop(); });
+  }
 }
 
 void V4l2SimOutput::stop() {
   Impl& m = *impl_;
   m.stop = true;
+  if (m.watcher.joinable()) {
+    m.watcher.join();
+  }
   if (m.writer.joinable()) {
     m.writer.join();
   }
+  m.pending.clear();
   if (m.streaming) {
     int type = V4L2_BUF_TYPE_VIDEO_OUTPUT;
     (void)xioctl(m.fd, VIDIOC_STREAMOFF, &type);
     m.streaming = false;
   }
+  if (m.level_fd >= 0) {
+    ::close(m.level_fd);
+    m.level_fd = -1;
+  }
 }
 
 V4l2SimOutputStats V4l2SimOutput::stats() const noexcept {
   const Impl& m = *impl_;
-  return {m.frames.load(std::memory_order_relaxed), m.late.load(std::memory_order_relaxed),
+  return {m.frames.load(std::memory_order_relaxed),    m.late.load(std::memory_order_relaxed),
           m.no_buffer.load(std::memory_order_relaxed), m.blank.load(std::memory_order_relaxed),
-          m.skipped.load(std::memory_order_relaxed)};
+          m.skipped.load(std::memory_order_relaxed),   m.triggers.load(std::memory_order_relaxed),
+          m.strobes.load(std::memory_order_relaxed)};
 }
 
 }  // namespace linetrack::drivers::sim

@@ -13,6 +13,7 @@
 
 #include "linetrack/control/calibration.hpp"
 #include "linetrack/drivers/rsi/rsi_robot.hpp"
+#include "linetrack/drivers/trigger/pulse_tie.hpp"
 #include "linetrack/firmware/app_config.hpp"
 
 namespace linetrack::firmware {
@@ -77,6 +78,8 @@ struct CameraSummary {
   /// stamp) is not the tick the camera was triggered in, and frames without a tag.
   std::uint64_t frames_misassociated = 0;
   std::uint64_t frames_untagged = 0;
+  /// camera.triggered: how the frames were tied to the loop's trigger pulses.
+  std::optional<drivers::PulseTieStats> pulse_tie;
 };
 
 /// How a run ended; set by whoever ended it. Every end brings the arm to rest within its limits

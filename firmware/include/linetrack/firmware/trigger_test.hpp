@@ -54,6 +54,8 @@ struct TriggerTestCamera {
   std::uint64_t served_frames = 0;
   std::uint64_t served_missed = 0;   ///< slots the served cell missed (late writer, no buffer)
   std::uint64_t served_skipped = 0;  ///< left out on purpose (sim.v4l2.skip_ticks)
+  /// Trigger edges the served camera saw on its input line (GPIO mode; 0 otherwise).
+  std::uint64_t served_triggers = 0;
 };
 
 struct TriggerTestReport {

@@ -1,11 +1,12 @@
 #pragma once
 /// @file
-/// An embedded frame counter: the trigger count a frame was exposed for, written by the camera
-/// into the first kFrameTagPixels pixels of row 0 (the magic "LTFT", then the count as eight
-/// little-endian bytes), as industrial cameras embed frame counters in their pixels. linetrack's
-/// own camera emulators (the simulated cell over GigE Vision, or into a V4L2 output) write it;
-/// the V4L2 driver reads it to see repeated and skipped frames and to tie a frame to its
-/// trigger. The vision never reads there (edge margin; the line runs through the middle).
+/// The simulator's truth tag: the loop slot (tick) whose trigger a served frame was exposed for,
+/// written by linetrack's camera emulators (the simulated cell over GigE Vision, or into a V4L2
+/// output) into row 0 at pixels [kFrameTagOffset, kFrameTagOffset + kFrameTagPixels) (the magic
+/// "LTFT", then the tick as eight little-endian bytes), right of where a camera's embedded
+/// information goes (embedded_info.hpp). Evaluation truth only: the session and trigger-test read
+/// it to count frames used for another slot than their own; no driver reads it. The vision never
+/// reads row 0's edge (margin; the line runs through the middle).
 
 #include <cstddef>
 #include <cstdint>
@@ -13,6 +14,7 @@
 
 namespace linetrack::drivers {
 
+inline constexpr std::size_t kFrameTagOffset = 32;
 inline constexpr std::size_t kFrameTagPixels = 12;
 /// Writes @p count into @p row0 (no-op when the row is too short). RT-safe.
 void write_frame_tag(std::span<std::uint8_t> row0, std::int64_t count) noexcept;

@@ -4,15 +4,18 @@
 /// the cheap conversion), size and DV timings negotiated at set-up with an error that lists what
 /// the device offers, mmap streaming with every buffer allocated at start-up, controls from
 /// config, a capture thread that checks each buffer (error flag, size, sequence gaps, the
-/// embedded frame counter) and copies the newest good frame into a triple buffer the loop takes
-/// from without waiting.
+/// camera's embedded frame counter) and copies the newest good frame into a triple buffer the
+/// loop takes from without waiting.
 ///
-/// Time: buffers must carry V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC stamps (already our clock; others
-/// are counted as unstamped and get the dequeue time). The stamp is the end of the frame
-/// (V4L2_BUF_FLAG_TSTAMP_SRC_EOF, the default) or the start of the exposure (SOE); the exposure
-/// centre is stamp + exposure/2 (SOE) or stamp - readout - exposure/2 (EOF). With an embedded
-/// frame counter (frame_tag.hpp) the frame belongs to that trigger of the grid the driver was
-/// started on; without one its exposure centre is its trigger stamp.
+/// Time: the frame's exposure start comes from the camera: its embedded exposure stamp
+/// (embedded_info.hpp, the camera's clock taken as CLOCK_MONOTONIC: a camera synchronised to the
+/// host) when configured, else the buffer's stamp, which must be V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC
+/// (already our clock; others are counted as unstamped and get the dequeue time): the start of
+/// the exposure (V4L2_BUF_FLAG_TSTAMP_SRC_SOE) or its end (EOF, the default: minus readout and
+/// exposure). It is the frame's device_mono. Which trigger exposed it is decided by that stamp
+/// alone: on the grid the driver was started on (a frame is used only when its stamp minus
+/// stamp_delay lies within max_stamp_error of one trigger instant, else counted stamp_rejected),
+/// or, with tie_to_grid false, by the loop's pulses (PulseTiedCamera, drivers/trigger).
 
 #include <chrono>
 #include <cstdint>
@@ -40,9 +43,14 @@ struct V4l2CameraConfig {
   double gain = -1.0;        ///< V4L2_CID_GAIN; < 0: leave as is
   /// Further controls (id, value) set at start-up, e.g. a device's own.
   std::vector<std::pair<std::uint32_t, std::int32_t>> controls;
-  bool embedded_counter = false;  ///< frames carry the frame_tag.hpp counter
+  /// Frames carry the camera's embedded image information (frame counter, exposure stamp).
+  bool embedded_info = false;
   std::chrono::nanoseconds readout{0};
   std::chrono::nanoseconds trigger_offset{0};
+  /// The tie on the grid (camera.max_stamp_error_s, camera.stamp_delay_s).
+  bool tie_to_grid = true;
+  std::chrono::nanoseconds max_stamp_error{std::chrono::milliseconds(2)};
+  std::chrono::nanoseconds stamp_delay{0};
 };
 
 class V4l2Camera final : public Camera {
@@ -54,12 +62,11 @@ class V4l2Camera final : public Camera {
   V4l2Camera(const V4l2Camera&) = delete;
   V4l2Camera& operator=(const V4l2Camera&) = delete;
 
-  /// Starts streaming; frames with an embedded counter n belong to the trigger at
-  /// @p epoch + n x @p period + offset.
+  /// Starts streaming; a frame is tied to the trigger at @p epoch + k x @p period + offset its
+  /// stamp names (unless tie_to_grid is off).
   void start(std::chrono::nanoseconds epoch, std::chrono::nanoseconds period);
-  /// Re-bases the counter's grid on slot 0 at @p epoch: the loop's executive started on a later
-  /// slot of the grid than planned (a late thread start), and the writer's counter counts from
-  /// there. An atomic store: RT-safe.
+  /// Re-bases the trigger grid on slot 0 at @p epoch: the loop's executive started on a later
+  /// slot than planned (a late thread start). An atomic store: RT-safe.
   void set_epoch_rt(std::chrono::nanoseconds epoch) noexcept;
   void stop();
 
