@@ -368,6 +368,19 @@ if cam:
           f"{v4['cycles_evaluated']} cycles")
     print(f"        negotiated: {cam['description']}")
 try:
+    tm = json.loads(files.get("v4l2-timer.json", "") or "{}")
+except json.JSONDecodeError:
+    tm = {}
+tmc = tm.get("camera", {})
+check(bool(tmc) and tm["cycles"] >= 35 and tmc["frames_misassociated"] == 0 and
+      tmc["frames"] >= tm["cycles"] - 10 - tmc["stamp_rejected"] and
+      tm.get("mean_path_error_mm", 99) < 1.0,
+      f"v4l2 untriggered (the camera's own timer, tied on the grid by its stamp): "
+      f"{tm.get('cycles')} cycles, {tmc.get('frames')} frames, {tmc.get('stamp_rejected')} not "
+      f"used by the stamp gate (largest error of a used one {tmc.get('max_stamp_error_ns', 0) / 1e3:.0f} us), "
+      f"{tmc.get('frames_misassociated')} misassociated, mean path error "
+      f"{tm.get('mean_path_error_mm', float('nan')):.3f} mm")
+try:
     sh = json.loads(files.get("v4l2-shift.json", "") or "{}")
 except json.JSONDecodeError:
     sh = {}

@@ -181,6 +181,12 @@ if [ -n "$chip" ] && [ -e /dev/video0 ] && [ -e /dev/video1 ]; then
   linetrack run --realtime -c $cfg $v4l2set $trigset --set sim.v4l2.stamp_shift_slots=-1 \
     --duration 6 --json >/tmp/v4l2-shift.json 2>/tmp/v4l2-shift.err
   echo "TARGET-FILE v4l2-shift.json $(cat /tmp/v4l2-shift.json)"
+  # Untriggered: the camera exposes on its own timer at the loop's grid and the driver ties
+  # each frame to the grid instant its stamp names (camera.max_stamp_error_s), short.
+  # shellcheck disable=SC2086
+  linetrack run --realtime -c $cfg $v4l2set --duration 8 --json >/tmp/v4l2-timer.json \
+    2>/tmp/v4l2-timer.err
+  echo "TARGET-FILE v4l2-timer.json $(cat /tmp/v4l2-timer.json)"
   # What the device cannot do is refused by name before anything streams.
   # shellcheck disable=SC2086
   linetrack run --realtime -c $cfg $v4l2set $trigset --set camera.width_px=700 --duration 1 \
