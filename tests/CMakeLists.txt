@@ -40,6 +40,9 @@ if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
   # Over KUKA RSI against the controller simulator on 127.0.0.1 (the shipped file's port).
   add_test(NAME alloc_probe.run_rsi COMMAND sh -c "$<TARGET_FILE:linetrack-robotsim> -c     ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --priority 70 2>/dev/null & sim=$!;     ${probe_check} $<TARGET_FILE:linetrack> run --realtime -c     ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --duration 2 --set robot.interface=rsi; rc=$?;     kill $sim 2>/dev/null; exit $rc")
   set_tests_properties(alloc_probe.run_rsi PROPERTIES RUN_SERIAL ON)
+  # The same with the cell's camera triggered: the trigger following the robot's grid each cycle.
+  add_test(NAME alloc_probe.run_rsi_triggered COMMAND sh -c "$<TARGET_FILE:linetrack-robotsim> -c     ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --priority 70 2>/dev/null & sim=$!;     ${probe_check} $<TARGET_FILE:linetrack> run --realtime -c     ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --duration 2 --set robot.interface=rsi     --set camera.triggered=true; rc=$?; kill $sim 2>/dev/null; exit $rc")
+  set_tests_properties(alloc_probe.run_rsi_triggered PROPERTIES RUN_SERIAL ON)
   # identify and calibrate through RSI: their RT sessions (the trajectory, the test motion).
   foreach(cmd IN ITEMS "identify --set identify.duration_s=2 --out ${CMAKE_CURRENT_BINARY_DIR}/alloc_probe_ff.yaml"
                        "calibrate --out ${CMAKE_CURRENT_BINARY_DIR}/alloc_probe_cal.yaml")
@@ -67,7 +70,7 @@ linetrack_test(vision_tests vision/line_extractor_test.cpp)
 linetrack_test(drivers_tests drivers/sim_cell_test.cpp drivers/mcap_test.cpp drivers/canopen_test.cpp
   drivers/trigger_test.cpp drivers/rsi_test.cpp drivers/rsi_robot_test.cpp)
 linetrack_test(rt_cycle_allocation_test rt/cycle_allocation_test.cpp rt/alloc_probe_test.cpp)
-linetrack_test(rt_cycle_tests rt/cycle_silence_test.cpp)
+linetrack_test(rt_cycle_tests rt/cycle_silence_test.cpp rt/cycle_robot_clock_test.cpp)
 target_link_libraries(rt_cycle_allocation_test PRIVATE linetrack_alloc_probe)
 linetrack_test(firmware_tests firmware/config_test.cpp firmware/config_doc_test.cpp firmware/run_test.cpp
   firmware/summary_test.cpp firmware/progress_test.cpp)

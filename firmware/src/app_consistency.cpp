@@ -168,13 +168,6 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
                        "long)");
   }
   if (c.camera.triggered) {
-    if (c.robot_interface == RobotInterfaceKind::kRsi) {
-      r.inconsistent("camera.triggered",
-                     "not yet with robot.interface rsi: a frame's step is its exposure stamp "
-                     "rounded on the loop's grid, and on the robot's grid (its IPOC clock's "
-                     "estimate) nothing keeps that stamp within half a cycle yet; the pulse's "
-                     "slot must tie the frame first");
-    }
     if (c.camera.kind == CameraKind::kAravis) {
       r.inconsistent("camera.triggered",
                      "not yet with camera.driver aravis (its software trigger fires on the grid "

@@ -34,7 +34,13 @@ class CalibrateBody final : public rt::CycleBody {
         joints_(joints),
         samples_(samples) {}
 
+  /// The robot that clocks the loop (RSI), if any: the trigger follows its grid.
+  void set_cycle_source(const drivers::CycleSource* source) noexcept { source_ = source; }
+
   rt::CycleAction cycle_rt(std::int64_t tick, rt::StopRequest stop) noexcept override {
+    if (source_ != nullptr && s_.trigger_) {
+      s_.trigger_->follow_rt(source_->cycle_grid());  // the pulses in phase with the robot
+    }
     if (!epoch_set_) {
       // The robot stamps on CLOCK_MONOTONIC: the cell and the cycle's grid start at slot 0.
       const std::chrono::nanoseconds epoch = executive_.start();
@@ -111,6 +117,7 @@ class CalibrateBody final : public rt::CycleBody {
   std::int64_t motion_start_ = -1;
   std::int64_t motion_end_ = 0;
   bool epoch_set_ = false;
+  const drivers::CycleSource* source_ = nullptr;
   bool seen_ = false;
   bool refused_ = false;
   bool completed_ = false;
@@ -140,7 +147,8 @@ CalibrationResult SimSession::calibrate_realtime(const RealtimeOptions& rt_optio
   rt::ExecutiveConfig ec = rt_options.executive;
   ec.period = setup_.period;
   if (trigger_) {
-    // On the wall clock (the loop's own grid: with the robot as the clock master refused).
+    // On the wall clock (the loop's own grid; with a robot as the clock master the pulses
+    // follow its grid from the first cycle on).
     drivers::MonotonicClock mono;
     ec.start = mono.now() + std::chrono::milliseconds(300);
     start_trigger(ec.start, true);
@@ -149,6 +157,7 @@ CalibrationResult SimSession::calibrate_realtime(const RealtimeOptions& rt_optio
   rt::Executive executive(ec, clock);
   executive.set_cycle_source(rt_options.cycle_source);
   CalibrateBody body(*this, st, executive, settle, joints, samples);
+  body.set_cycle_source(rt_options.cycle_source);
   rt::ExecutiveResult r = rt::ExecutiveResult::kStopped;
   std::thread loop([&] {
     (void)rt::prepare_loop_thread(ec);

@@ -528,7 +528,8 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
                     {"extra_edges", t.extra_edges},
                     {"dropped", t.dropped},
                     {"frames_exposed", s.sim.frames_triggered},
-                    {"frames_overwritten", s.sim.frames_overwritten}};
+                    {"frames_overwritten", s.sim.frames_overwritten},
+                    {"frames_misassociated", s.trigger_frames_misassociated}};
   }
   if (s.canopen) {
     nlohmann::json nodes = nlohmann::json::array();

@@ -68,6 +68,8 @@ control::JointVector to_joint_vector(const drivers::JointArray& a) noexcept {
 rt::CycleSetup setup_of(const AppConfig& c) {
   rt::CycleSetup s = c.cycle;
   s.feedforward = load_feedforward(c);
+  // Pulses on the robot's grid: a frame's step is found on the robot's clock (its samples).
+  s.frame_step_from_samples = c.camera.triggered && c.robot_interface == RobotInterfaceKind::kRsi;
   return s;
 }
 
@@ -141,6 +143,8 @@ void SimSession::start_trigger(std::chrono::nanoseconds origin, bool wall) {
   }
   trigger_->stop();
   trigger_clock_->wall = wall;
+  trigger_origin_ = origin;
+  trigger_slot_base_ = 0;
   trigger_->start(drivers::CycleGrid{origin, setup_.period, 0.0},
                   static_cast<std::int64_t>(config_.sim.every_cycles));
 }
@@ -334,6 +338,11 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
   push_record(rec);
   ++s.cycles;
   s.frames += rec.frame ? 1 : 0;
+  if (rec.frame && trigger_ && !cameras_) {
+    // Truth: the cell's frame id is the slot of the pulse that exposed it.
+    const std::int64_t expected = static_cast<std::int64_t>(rec.frame_id) - trigger_slot_base_;
+    st.trigger_misassociated += expected != rec.frame_step + (rec.tick - rec.step) ? 1 : 0;
+  }
   if (rec.frame && cameras_ && (cameras_->server || cameras_->v4l2_output)) {
     // Truth: the served frame says which tick its trigger came in.
     const std::int64_t tag = drivers::read_frame_tag(loop_camera().row_rt(0));
@@ -452,6 +461,7 @@ void SimSession::finish_pass(PassState& st, double wall_s) {
   s.realtime_factor = s.wall_s > 0.0 ? s.simulated_s / s.wall_s : 0.0;
   if (trigger_) {
     s.trigger = trigger_->stats();
+    s.trigger_frames_misassociated = st.trigger_misassociated;
   }
   // The cell's truth is the camera's only where the camera sees the cell.
   const bool truth = !cameras_ || cameras_->server || cameras_->v4l2_output;
@@ -554,10 +564,16 @@ class RealtimeBody final : public rt::CycleBody {
   }
 
   void set_executive(const rt::Executive* e) noexcept { executive_ = e; }
+  /// The robot that clocks the loop (RSI), if any: the trigger follows its grid.
+  void set_cycle_source(const drivers::CycleSource* source) noexcept { source_ = source; }
 
   rt::CycleAction cycle_rt(std::int64_t tick, rt::StopRequest stop) noexcept override {
     if (hook_ != nullptr) {
       hook_(true);
+    }
+    if (source_ != nullptr && s_.trigger_) {
+      // The pulses not yet fired keep their phase to the robot's joint samples.
+      s_.trigger_->follow_rt(source_->cycle_grid());
     }
     if (!epoch_set_ && (s_.external_robot_ != nullptr || s_.cameras_ || s_.trigger_) &&
         executive_ != nullptr) {
@@ -565,6 +581,12 @@ class RealtimeBody final : public rt::CycleBody {
       // start at the executive's slot 0 on the same clock.
       const std::chrono::nanoseconds epoch = executive_->start();
       s_.cell_.set_epoch(epoch);
+      // A loop thread that started late began on a later slot of the trigger's grid; pulses on
+      // the robot's grid count from the loop's first wake.
+      s_.trigger_slot_base_ =
+          source_ != nullptr
+              ? 0
+              : (epoch - s_.trigger_origin_ + s_.setup_.period / 2) / s_.setup_.period;
       if (s_.cameras_) {
         // A loop thread that started late began on a later slot than the cameras were started
         // for: seen under load in the target, every V4L2 frame then tied n slots off.
@@ -633,6 +655,7 @@ class RealtimeBody final : public rt::CycleBody {
   bool epoch_set_ = false;
   std::uint64_t dropped_seen_ = 0;  // adaptation records dropped, as last logged
   const rt::Executive* executive_ = nullptr;
+  const drivers::CycleSource* source_ = nullptr;
 };
 
 RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOptions& rt_options,
@@ -668,6 +691,7 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
   }
   RealtimeBody body(*this, st, cycles, telemetry.log(), rt_options.cycle_hook, options.trace);
   body.set_executive(&executive);
+  body.set_cycle_source(rt_options.cycle_source);
   rt::RtSetup setup;
   rt::ExecutiveResult result = rt::ExecutiveResult::kStopped;
   bool refused = false;

@@ -52,6 +52,7 @@ std::size_t Cycle::horizon() const noexcept {
 void Cycle::start_rt(const control::JointVector& q, std::chrono::nanoseconds epoch) noexcept {
   motion_ = Motion::kTrack;
   epoch_ = epoch;
+  have_sample_ = false;
   step_offset_ = 0;
   silent_slots_ = 0;
   vision_restart_ = true;
@@ -100,8 +101,14 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
   record.frame = true;
   record.frame_id = info.frame_id;
   record.trigger_stamp = info.trigger_stamp;
-  // The step a frame belongs to: its trigger stamp in periods since the epoch of the run.
-  const std::int64_t j = (info.trigger_stamp - epoch_ + setup_.period / 2) / setup_.period;
+  // The step a frame belongs to: its trigger stamp in periods since the epoch of the run, or
+  // (on the robot's clock) in periods before the newest joint sample, rounded to the nearest.
+  std::int64_t j = (info.trigger_stamp - epoch_ + setup_.period / 2) / setup_.period;
+  if (setup_.frame_step_from_samples && have_sample_) {
+    const std::int64_t ahead = (info.trigger_stamp - sample_stamp_ + setup_.period / 2).count();
+    const std::int64_t period = setup_.period.count();
+    j = sample_step_ + (ahead >= 0 ? ahead / period : -((-ahead + period - 1) / period));
+  }
   record.frame_step = j;
   control::Pose camera;
   mark(Stage::kJoints);
@@ -215,6 +222,9 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
     record.q_measured = to_vector(sample.position);
     record.stamp = sample.stamp;  // the driver's stamp on CLOCK_MONOTONIC
     history_.push_rt(sample.stamp, record.q_measured);
+    have_sample_ = true;
+    sample_stamp_ = sample.stamp;
+    sample_step_ = step;
   } else {
     record.q_measured = limiter_.last();
   }

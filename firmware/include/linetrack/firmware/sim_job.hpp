@@ -149,6 +149,9 @@ struct RunSummary {
   drivers::sim::SimCellStats sim;
   /// camera.triggered: the trigger's counters (pulses, strobe edges associated, missing, extra).
   std::optional<drivers::TriggerStats> trigger;
+  /// camera.triggered with the cell's own camera, evaluation: frames the loop took for another
+  /// step than the slot of the pulse that exposed them.
+  std::uint64_t trigger_frames_misassociated = 0;
   bool feedforward = true;
   /// Calibration in use at the end of the run, and how often the adaptation published.
   control::CalibrationParams params;

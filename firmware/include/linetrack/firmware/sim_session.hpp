@@ -127,7 +127,8 @@ class SimSession {
     std::uint64_t dropped_before = 0;
     std::uint64_t misassociated = 0;
     std::uint64_t untagged = 0;
-    std::int64_t last_frame_cycle = -1;  ///< cycle of the last frame taken while tracking
+    std::uint64_t trigger_misassociated = 0;  ///< the cell's triggered frames (truth: the pulse)
+    std::int64_t last_frame_cycle = -1;       ///< cycle of the last frame taken while tracking
     std::chrono::nanoseconds skip{0};
     bool stopping = false;  ///< the end of the run is under way (summary.end says why)
     std::int64_t stop_deadline = 0;
@@ -198,6 +199,11 @@ class SimSession {
   class TriggerClock;
   std::unique_ptr<TriggerClock> trigger_clock_;
   std::unique_ptr<drivers::Trigger> trigger_;
+  // Evaluation of the cell's triggered frames: the trigger grid's slot 0 (start_trigger), and
+  // the slot of the run's tick 0 on it (set by the run's first cycle; 0 when the pulses follow
+  // the robot's grid, whose slot 0 is the loop's first wake).
+  std::chrono::nanoseconds trigger_origin_{0};
+  std::int64_t trigger_slot_base_ = 0;
   // The cycle talks to the cell through the recording taps (pass-through unless recording).
   drivers::CycleIo io_;
   drivers::RobotTap robot_tap_;

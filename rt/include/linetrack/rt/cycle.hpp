@@ -48,6 +48,11 @@ struct CycleSetup {
   /// The same before the first frame that showed the line since tracking (re)started: a camera
   /// needs a few triggers to deliver, and the arm stands still for the reference's start delay.
   std::size_t max_missing_first_frames = 10;
+  /// A frame's step from its trigger stamp against the newest joint sample's stamp and step
+  /// (the robot's clock: a trigger that follows the robot's grid, camera.triggered through RSI)
+  /// instead of on the run's nominal grid (epoch + step x period), which a robot clock that
+  /// drifts against CLOCK_MONOTONIC leaves by half a cycle within seconds to minutes.
+  bool frame_step_from_samples = false;
 };
 
 /// The limits the cycle commands within: @p limits shrunk by @p margin.
@@ -205,6 +210,10 @@ class Cycle {
   std::array<double, control::kMaxLookahead + 1> last_column_{};
   double period_s_;
   std::chrono::nanoseconds epoch_{0};
+  /// The newest joint sample of this run (frame_step_from_samples): its stamp and step.
+  bool have_sample_ = false;
+  std::chrono::nanoseconds sample_stamp_{0};
+  std::int64_t sample_step_ = 0;
   /// Ticks minus plan steps: the slots the robot held in this run.
   std::int64_t step_offset_ = 0;
   /// Step of the last frame that showed the line; restarted when tracking (re)starts.
