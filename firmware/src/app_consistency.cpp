@@ -200,12 +200,14 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
     }
     // The frame's step is its exposure stamp rounded to the loop's grid.
     const std::chrono::nanoseconds late =
-        c.trigger.gpiod.offset + (gpiod ? std::chrono::nanoseconds(0)
-                                        : c.trigger.sim.strobe_delay + c.trigger.sim.strobe_jitter);
+        c.trigger.gpiod.offset +
+        std::max(c.trigger.gpiod.exposure_delay,
+                 gpiod ? std::chrono::nanoseconds(0)
+                       : c.trigger.sim.strobe_delay + c.trigger.sim.strobe_jitter);
     if (2 * late >= c.cycle.period) {
       r.inconsistent("trigger.offset_s",
-                     "plus the strobe's delay must stay below half of loop.period_s (a frame's "
-                     "step is its exposure stamp on the loop's grid)");
+                     "plus the strobe's delay (or trigger.exposure_delay_s) must stay below half "
+                     "of loop.period_s (a frame's step is its exposure stamp on the loop's grid)");
     }
   }
   if (every > 1 && c.camera.kind != CameraKind::kSim) {

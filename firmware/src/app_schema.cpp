@@ -268,11 +268,13 @@ void read_vision(ConfigReader& r, AppConfig& c, double period_s) {
     g.strobe_window =
         ns(r.number("trigger.strobe_window_s", {1e-5, 1.0}, std::min(0.010, period_s / 2)));
     g.edge_delivery = ns(r.number("trigger.edge_delivery_s", {0.0, 1.0}, 0.005));
+    g.exposure_delay = ns(r.number("trigger.exposure_delay_s", {0.0, 0.5}, 0.0));
     g.priority = static_cast<int>(r.integer("trigger.priority", 0, 99, 85));
     auto& sm = c.trigger.sim;
     sm.offset = g.offset;
     sm.strobe_wired = r.boolean("trigger.sim.strobe_wired", true);
     sm.strobe_window = g.strobe_window;
+    sm.exposure_delay = g.exposure_delay;
     const double window_s = static_cast<double>(g.strobe_window.count()) * 1e-9;
     sm.strobe_delay =
         ns(r.number("trigger.sim.strobe_delay_s", {0.0, 1.0}, std::min(0.0015, window_s / 2)));

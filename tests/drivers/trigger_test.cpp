@@ -80,6 +80,23 @@ TEST(EdgeAssociator, UnwiredStrobeCompletesAtOnceAndCountsEdgesAsExtra) {
   EXPECT_EQ(a.stats().missing_edges, 0U);
 }
 
+TEST(EdgeAssociator, WithoutAStrobeTheExposureIsThePulsePlusTheCamerasConfiguredDelay) {
+  EdgeAssociator::Config unwired{false, 0ns, 10ms, 2ms, 3ms};
+  EdgeAssociator a(unwired);
+  a.add_pulse_rt(0, 1s, 1s + 40us);
+  TriggerEvent e;
+  ASSERT_TRUE(a.try_take_rt(1s + 1ms, e));
+  EXPECT_FALSE(e.has_strobe);
+  EXPECT_EQ(e.exposure(), 1s + 40us + 3ms);
+  // With the strobe wired its edge is the exposure, whatever the datasheet says.
+  EdgeAssociator::Config wired_delay{true, 0ns, 10ms, 2ms, 3ms};
+  EdgeAssociator b(wired_delay);
+  b.add_pulse_rt(0, 1s, 1s + 40us);
+  b.add_edge_rt(1s + 2500us);
+  ASSERT_TRUE(b.try_take_rt(1s + 20ms, e));
+  EXPECT_EQ(e.exposure(), 1s + 2500us);
+}
+
 TEST(EdgeAssociator, NobodyTakingTheEventsDropsTheOldestCounted) {
   EdgeAssociator a(EdgeAssociator::Config{false, 0ns, 10ms, 2ms});
   const std::int64_t n = EdgeAssociator::kCapacity + 5;

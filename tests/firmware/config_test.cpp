@@ -172,6 +172,12 @@ TEST_F(ConfigTest, CameraTriggeredKeysAndRefusals) {
   // The frame's step is its exposure stamp on the grid: offset + strobe below half a period.
   EXPECT_THAT(error_of(p, {"camera.triggered=true", "trigger.offset_s=0.009"}),
               HasSubstr("inconsistent value 'trigger.offset_s': plus the strobe's delay"));
+  EXPECT_THAT(error_of(p, {"camera.triggered=true", "trigger.exposure_delay_s=0.0095",
+                           "trigger.offset_s=0.001"}),
+              HasSubstr("inconsistent value 'trigger.offset_s': plus the strobe's delay (or "
+                        "trigger.exposure_delay_s)"));
+  EXPECT_EQ(load_app_config(p, {"trigger.exposure_delay_s=0.003"}).trigger.sim.exposure_delay,
+            std::chrono::milliseconds(3));
   // The pulse's event must be complete before its frame is due (latency 1 x 20 ms).
   EXPECT_THAT(error_of(p, {"camera.triggered=true", "trigger.strobe_window_s=0.019",
                            "trigger.driver=gpiod"}),

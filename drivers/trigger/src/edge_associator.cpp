@@ -21,6 +21,7 @@ void EdgeAssociator::add_pulse_rt(std::int64_t tick, std::chrono::nanoseconds pl
   e.tick = tick;
   e.planned = planned;
   e.fired = fired;
+  e.exposure_delay = config_.exposure_delay;
   ++pulse_count_;
 }
 

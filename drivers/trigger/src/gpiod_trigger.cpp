@@ -47,7 +47,7 @@ struct GpiodTrigger::Impl {
   explicit Impl(const GpiodTriggerConfig& c)
       : config(c),
         associator(EdgeAssociator::Config{c.strobe_line >= 0, std::chrono::nanoseconds(0),
-                                          c.strobe_window, c.edge_delivery}) {}
+                                          c.strobe_window, c.edge_delivery, c.exposure_delay}) {}
 
   void pulse_loop() {
     (void)pthread_setname_np(pthread_self(), "lt-trigger");

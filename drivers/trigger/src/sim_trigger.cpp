@@ -6,7 +6,8 @@ SimTrigger::SimTrigger(const SimTriggerConfig& config, const Clock& clock)
     : config_(config),
       clock_(clock),
       associator_(EdgeAssociator::Config{config.strobe_wired, std::chrono::nanoseconds(0),
-                                         config.strobe_window, std::chrono::nanoseconds(0)}),
+                                         config.strobe_window, std::chrono::nanoseconds(0),
+                                         config.exposure_delay}),
       rng_(config.seed) {}
 
 void SimTrigger::start(const CycleGrid& grid, std::int64_t every) {

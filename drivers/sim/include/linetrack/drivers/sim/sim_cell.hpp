@@ -122,9 +122,10 @@ class SimCell {
   }
   /// The camera is exposed by @p trigger's pulses (not owned; null, the default: on the
   /// cell's own grid, tick 0, n, 2n, ...). A frame per pulse, exposed at the pulse's exposure
-  /// instant (its strobe edge when wired, else the pulse) plus the true time offset, delivered
-  /// camera.latency_steps periods after the pulse and stamped with the exposure instant: what a
-  /// hardware-triggered camera gives the loop. The caller starts the trigger. Setup time.
+  /// instant (its strobe edge when wired, else the pulse plus trigger.exposure_delay_s) plus the
+  /// true time offset, delivered camera.latency_steps periods after the pulse and stamped with the
+  /// exposure instant: what a hardware-triggered camera gives the loop. The caller starts the
+  /// trigger. Setup time.
   void set_trigger(Trigger* trigger) noexcept { trigger_ = trigger; }
   /// An external robot (e.g. drives over CANopen) moves the arm: the cell integrates nothing and
   /// renders its images from the joint positions the robot reported (external_sample_rt), and

@@ -25,6 +25,8 @@ struct GpiodTriggerConfig {
   int strobe_line = -1;  ///< input line of the camera's strobe; -1: not wired
   std::chrono::nanoseconds strobe_window{std::chrono::milliseconds(10)};
   std::chrono::nanoseconds edge_delivery{std::chrono::milliseconds(5)};
+  /// Without a strobe edge the exposure is the pulse plus this (the camera's datasheet).
+  std::chrono::nanoseconds exposure_delay{0};
   int priority = 85;  ///< of the pulse thread; 0: normal scheduling
 };
 

@@ -3,9 +3,9 @@
 /// Ties a frame to the trigger pulse that exposed it, by the camera's own stamp: a frame is used
 /// only if exactly one pulse, not yet tied to another frame, lies within `max_error` of the
 /// camera's exposure stamp minus `stamp_delay`; the frame then gets that pulse's exposure instant
-/// (its strobe edge when wired, else the pulse) as its trigger stamp. Every other frame is not
-/// used, and counted by why (the plausibility gate of camera.max_stamp_error_s for every camera
-/// and trigger source).
+/// (its strobe edge when wired, else the pulse plus the configured delay) as its trigger stamp.
+/// Every other frame is not used, and counted by why (the plausibility gate of
+/// camera.max_stamp_error_s for every camera and trigger source).
 ///
 /// Why a used frame belongs to its own pulse: pulses are at least half a period apart (late ones
 /// are skipped by the trigger), the window is at most a quarter period each way, so no window

@@ -21,6 +21,8 @@ struct SimTriggerConfig {
   std::chrono::nanoseconds strobe_delay{std::chrono::microseconds(1500)};
   std::chrono::nanoseconds strobe_jitter{std::chrono::microseconds(100)};  ///< uniform +-
   std::chrono::nanoseconds strobe_window{std::chrono::milliseconds(10)};
+  /// Without a strobe edge the exposure is the pulse plus this (trigger.exposure_delay_s).
+  std::chrono::nanoseconds exposure_delay{0};
   std::uint64_t missing_every = 0;  ///< pulse k with k % n == n - 1 gets no edge; 0: none
   std::uint64_t extra_every = 0;    ///< after pulse k with k % m == m - 1 a stray edge; 0: none
   std::uint64_t seed = 1;

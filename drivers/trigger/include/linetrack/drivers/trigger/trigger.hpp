@@ -23,9 +23,12 @@ struct TriggerEvent {
   std::chrono::nanoseconds fired{0};    ///< when the output line went high
   bool has_strobe = false;              ///< a strobe edge was associated
   std::chrono::nanoseconds strobe{0};   ///< its stamp (kernel, CLOCK_MONOTONIC)
-  /// The exposure instant the loop uses: the strobe edge if any, else the pulse.
+  /// The camera's trigger-to-exposure delay as configured (trigger.exposure_delay_s).
+  std::chrono::nanoseconds exposure_delay{0};
+  /// The exposure instant the loop uses: the strobe edge if any, else the pulse plus the
+  /// configured delay.
   [[nodiscard]] std::chrono::nanoseconds exposure() const noexcept {
-    return has_strobe ? strobe : fired;
+    return has_strobe ? strobe : fired + exposure_delay;
   }
 };
 
@@ -68,6 +71,8 @@ class EdgeAssociator {
     std::chrono::nanoseconds window_begin{0};
     std::chrono::nanoseconds window_end{std::chrono::milliseconds(10)};
     std::chrono::nanoseconds delivery{std::chrono::milliseconds(5)};
+    /// Without a strobe edge the exposure is the pulse plus this (the camera's datasheet).
+    std::chrono::nanoseconds exposure_delay{0};
   };
   static constexpr std::size_t kCapacity = 64;
 
