@@ -6,7 +6,7 @@ add_library(linetrack_app src/config_reader.cpp src/app_config.cpp src/app_schem
   src/sim_session.cpp src/experiment.cpp src/table1_runner.cpp src/recording.cpp src/recording_format.cpp
   src/recording_reader.cpp src/replay.cpp src/trigger_test.cpp src/progress.cpp
   src/camera_rig.cpp src/rsi_summary.cpp src/robot_link.cpp src/trajectory_session.cpp
-  src/calibrate_realtime.cpp)
+  src/calibrate_realtime.cpp src/doctor.cpp)
 add_library(linetrack::app ALIAS linetrack_app)
 # The version recorded in every recording: the project version and the commit it was built from.
 execute_process(COMMAND git describe --always --dirty --abbrev=12

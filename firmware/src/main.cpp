@@ -12,6 +12,7 @@
 #include "linetrack/drivers/mcap/mcap.hpp"
 #include "linetrack/drivers/rsi/rsi_robot.hpp"
 #include "linetrack/firmware/app_config.hpp"
+#include "linetrack/firmware/doctor.hpp"
 #include "linetrack/firmware/experiment.hpp"
 #include "linetrack/firmware/recording.hpp"
 #include "linetrack/firmware/recording_reader.hpp"
@@ -121,6 +122,16 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(std::size_t{1}, std::size_t{1000000}));
   trigger_cmd->add_flag("--json", json, "print the report as one JSON object");
 
+  CLI::App* doctor_cmd = app.add_subcommand(
+      "doctor", "check this host against a cell's configuration: PASS / WARN / FAIL and the fix");
+  doctor_cmd->add_option("-c,--config", config_file,
+                         "cell configuration (YAML); without it the loop's defaults");
+  doctor_cmd->add_option("--set", overrides, "override a key: key.path=value");
+  double probe_s = 10.0;
+  doctor_cmd->add_option("--probe", probe_s, "seconds of the latency probe (0: none; default 10)")
+      ->check(CLI::Range(0.0, 3600.0));
+  doctor_cmd->add_flag("--json", json, "print the report as one JSON object");
+
   CLI::App* schema_cmd = app.add_subcommand(
       "schema", "print every configuration key: type, default, range (docs/config.md explains)");
   schema_cmd
@@ -142,6 +153,25 @@ int main(int argc, char** argv) {
                   << k.type << std::setw(22) << k.default_text() << k.range_text() << "\n";
       }
       return 0;
+    } catch (const ConfigError& e) {
+      std::cerr << "linetrack: error: " << e.what() << "\n";
+      return kExitConfig;
+    }
+  }
+
+  if (doctor_cmd->parsed()) {
+    try {
+      const AppConfig c =
+          config_file.empty() ? AppConfig{} : load_app_config(config_file, overrides);
+      DoctorOptions o;
+      o.probe = std::chrono::nanoseconds(static_cast<std::int64_t>(probe_s * 1e9));
+      const DoctorReport r = run_doctor(c, o, current_rights());
+      if (json) {
+        print_doctor_json(std::cout, r);
+      } else {
+        print_doctor_text(std::cout, r);
+      }
+      return r.ok() ? 0 : 1;
     } catch (const ConfigError& e) {
       std::cerr << "linetrack: error: " << e.what() << "\n";
       return kExitConfig;

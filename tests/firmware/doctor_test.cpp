@@ -1,0 +1,195 @@
+// linetrack doctor against prepared host trees: what a tuned cabinet PC passes, what this kind
+// of build machine fails, and that each finding names its fix.
+#include "linetrack/firmware/doctor.hpp"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+namespace linetrack::firmware {
+namespace {
+
+using ::testing::HasSubstr;
+
+class DoctorTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    root_ = std::filesystem::temp_directory_path() /
+            ("lt-doctor-" + std::to_string(::getpid()) + "-" +
+             ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    std::filesystem::remove_all(root_);
+  }
+  void TearDown() override { std::filesystem::remove_all(root_); }
+  void put(const std::string& path, const std::string& text) {
+    const auto p = root_ / path;
+    std::filesystem::create_directories(p.parent_path());
+    std::ofstream(p) << text << "\n";
+  }
+  /// A tuned cabinet PC: PREEMPT_RT, no throttling, CPU 2 isolated and tickless, IRQs on 0-1,
+  /// performance governor, no deep idle state, the TSC.
+  void tuned() {
+    put("sys/kernel/realtime", "1");
+    put("proc/sys/kernel/osrelease", "6.1.0-28-rt-amd64");
+    put("proc/sys/kernel/sched_rt_runtime_us", "-1");
+    put("sys/devices/system/clocksource/clocksource0/current_clocksource", "tsc");
+    put("sys/devices/system/cpu/cpu2/online", "1");
+    put("sys/devices/system/cpu/isolated", "2-3");
+    put("sys/devices/system/cpu/nohz_full", "2-3");
+    put("proc/irq/default_smp_affinity", "3");
+    put("sys/devices/system/cpu/cpu2/cpufreq/scaling_governor", "performance");
+    put("sys/devices/system/cpu/cpu2/cpuidle/state0/latency", "0");
+    put("sys/devices/system/cpu/cpu2/cpuidle/state1/latency", "2");
+  }
+  DoctorReport doctor(const AppConfig& c, const ProcessRights& rights) {
+    DoctorOptions o;
+    o.root = root_.string();
+    o.probe = std::chrono::nanoseconds(0);
+    return run_doctor(c, o, rights);
+  }
+  static const DoctorCheck& find(const DoctorReport& r, const std::string& name) {
+    for (const DoctorCheck& c : r.checks) {
+      if (c.name == name) {
+        return c;
+      }
+    }
+    static const DoctorCheck kNone{"(missing)", CheckLevel::kFail, "", ""};
+    ADD_FAILURE() << "no check " << name;
+    return kNone;
+  }
+  static ProcessRights service_rights() {
+    ProcessRights p;
+    p.cap_sys_nice = true;
+    p.cap_ipc_lock = true;
+    p.user = "linetrack";
+    return p;
+  }
+  std::filesystem::path root_;
+};
+
+TEST_F(DoctorTest, ATunedCabinetPcPassesEveryHostCheck) {
+  tuned();
+  AppConfig c;
+  c.executive.cpu = 2;
+  const DoctorReport r = doctor(c, service_rights());
+  for (const char* name :
+       {"kernel.preempt_rt", "kernel.rt_throttling", "kernel.clocksource", "loop.cpu",
+        "cpu.governor", "cpu.cstates", "limits.rtprio", "limits.memlock"}) {
+    EXPECT_EQ(find(r, name).level, CheckLevel::kPass) << name << ": " << find(r, name).detail;
+    EXPECT_TRUE(find(r, name).fix.empty()) << name;
+  }
+  EXPECT_EQ(find(r, "loop.latency").level, CheckLevel::kWarn);  // no probe asked: not measured
+  EXPECT_THAT(find(r, "loop.latency").detail, HasSubstr("not measured"));
+  EXPECT_TRUE(r.ok());
+}
+
+TEST_F(DoctorTest, AnUntunedHostFailsAndEachFindingNamesItsFix) {
+  put("proc/sys/kernel/osrelease", "6.1.0-28-amd64");  // no /sys/kernel/realtime
+  put("proc/sys/kernel/sched_rt_runtime_us", "950000");
+  put("proc/sys/kernel/sched_rt_period_us", "1000000");
+  put("sys/devices/system/clocksource/clocksource0/current_clocksource", "hpet");
+  put("sys/devices/system/cpu/cpu0/online", "1");
+  put("sys/devices/system/cpu/cpu0/cpufreq/scaling_governor", "powersave");
+  put("sys/devices/system/cpu/cpu0/cpuidle/state3/latency", "200");  // ignored: state0 missing
+  put("sys/devices/system/cpu/cpu0/cpuidle/state0/latency", "0");
+  put("sys/devices/system/cpu/cpu0/cpuidle/state1/latency", "133");
+  put("sys/devices/system/cpu/cpu0/cpuidle/state1/name", "C6");
+  AppConfig c;  // loop.priority 80, memory locked, no loop.cpu
+  ProcessRights user;
+  user.rtprio_limit = 0;
+  user.memlock_bytes = 8U << 20U;
+  user.user = "robot";
+  const DoctorReport r = doctor(c, user);
+  EXPECT_FALSE(r.ok());
+  const DoctorCheck& rt = find(r, "kernel.preempt_rt");
+  EXPECT_EQ(rt.level, CheckLevel::kFail);
+  EXPECT_THAT(rt.detail, HasSubstr("6.1.0-28-amd64 is not PREEMPT_RT"));
+  EXPECT_THAT(rt.fix, HasSubstr("linux-image-rt-amd64"));
+  EXPECT_EQ(find(r, "kernel.rt_throttling").level, CheckLevel::kWarn);
+  EXPECT_THAT(find(r, "kernel.rt_throttling").fix, HasSubstr("kernel.sched_rt_runtime_us = -1"));
+  EXPECT_EQ(find(r, "kernel.clocksource").level, CheckLevel::kWarn);
+  EXPECT_EQ(find(r, "loop.cpu").level, CheckLevel::kWarn);
+  EXPECT_THAT(find(r, "loop.cpu").fix, HasSubstr("isolcpus="));
+  EXPECT_EQ(find(r, "cpu.governor").level, CheckLevel::kWarn);
+  EXPECT_THAT(find(r, "cpu.governor").detail, HasSubstr("powersave"));
+  EXPECT_EQ(find(r, "cpu.cstates").level, CheckLevel::kWarn);
+  EXPECT_THAT(find(r, "cpu.cstates").detail, HasSubstr("C6 (133 us)"));
+  const DoctorCheck& prio = find(r, "limits.rtprio");
+  EXPECT_EQ(prio.level, CheckLevel::kFail);
+  EXPECT_THAT(prio.detail, HasSubstr("user 'robot' may not use SCHED_FIFO 80"));
+  EXPECT_THAT(prio.fix, HasSubstr("LimitRTPRIO=80"));
+  EXPECT_THAT(prio.fix, HasSubstr("/etc/security/limits.d/linetrack.conf"));
+  const DoctorCheck& mem = find(r, "limits.memlock");
+  EXPECT_EQ(mem.level, CheckLevel::kFail);
+  EXPECT_THAT(mem.detail, HasSubstr("8192 KiB"));
+  EXPECT_THAT(mem.fix, HasSubstr("LimitMEMLOCK=infinity"));
+  // The same user with the limit raised far enough passes that check.
+  user.rtprio_limit = 80;
+  user.memlock_unlimited = true;
+  const DoctorReport raised = doctor(c, user);
+  EXPECT_EQ(find(raised, "limits.rtprio").level, CheckLevel::kPass);
+  EXPECT_EQ(find(raised, "limits.memlock").level, CheckLevel::kPass);
+}
+
+TEST_F(DoctorTest, TheLoopCpuInTheDefaultIrqAffinityOrNotIsolatedIsAWarning) {
+  tuned();
+  put("proc/irq/default_smp_affinity", "f");  // CPUs 0-3 take IRQs, the loop's too
+  AppConfig c;
+  c.executive.cpu = 2;
+  EXPECT_EQ(find(doctor(c, service_rights()), "loop.cpu").level, CheckLevel::kWarn);
+  c.executive.cpu = 7;  // no such CPU in the tree
+  EXPECT_EQ(find(doctor(c, service_rights()), "loop.cpu").level, CheckLevel::kFail);
+}
+
+TEST_F(DoctorTest, TheConfiguredDevicesAreLookedForByName) {
+  tuned();
+  AppConfig c;
+  c.robot_interface = RobotInterfaceKind::kCanopen;
+  c.canopen.interface = "can1";
+  c.camera.kind = CameraKind::kV4l2;
+  c.camera.v4l2.device = "/dev/video7";
+  c.trigger.kind = TriggerKind::kGpiod;
+  c.trigger.gpiod.chip = "gpiochip3";
+  DoctorReport r = doctor(c, service_rights());
+  EXPECT_EQ(find(r, "device.can").level, CheckLevel::kFail);
+  EXPECT_THAT(find(r, "device.can").detail, HasSubstr("'can1' does not exist"));
+  EXPECT_EQ(find(r, "device.v4l2").level, CheckLevel::kFail);
+  EXPECT_THAT(find(r, "device.v4l2").detail, HasSubstr("/dev/video7"));
+  EXPECT_EQ(find(r, "device.gpio").level, CheckLevel::kFail);
+  EXPECT_THAT(find(r, "device.gpio").detail, HasSubstr("gpiochip3"));
+  put("sys/class/net/can1/flags", "0x1002");  // IFF_UP clear
+  EXPECT_THAT(find(doctor(c, service_rights()), "device.can").detail, HasSubstr("is down"));
+  put("sys/class/net/can1/flags", "0x40c1");
+  EXPECT_EQ(find(doctor(c, service_rights()), "device.can").level, CheckLevel::kPass);
+}
+
+TEST(DoctorProbe, TheLatencyProbeWakesOnThePeriodAndReportsIt) {
+  rt::ExecutiveConfig e;
+  e.period = std::chrono::milliseconds(4);
+  e.priority = 0;  // no RT rights needed to run the probe; no timing is judged here
+  const LatencyProbe p = probe_latency(e, std::chrono::milliseconds(100));
+  EXPECT_EQ(p.wakeups, 25);
+  EXPECT_GE(p.max_us, p.p99_us);
+  EXPECT_GE(p.p99_us, 0.0);
+  EXPECT_FALSE(p.sched_fifo);
+}
+
+TEST(DoctorText, EveryFindingIsPrintedWithItsFixAndTheJsonCarriesTheVerdict) {
+  DoctorReport r;
+  r.checks.push_back({"kernel.preempt_rt", CheckLevel::kFail, "not RT", "install it"});
+  r.checks.push_back({"cpu.governor", CheckLevel::kPass, "performance", ""});
+  std::ostringstream text;
+  print_doctor_text(text, r);
+  EXPECT_THAT(text.str(), HasSubstr("FAIL  kernel.preempt_rt"));
+  EXPECT_THAT(text.str(), HasSubstr("fix: install it"));
+  EXPECT_THAT(text.str(), HasSubstr("1 PASS, 0 WARN, 1 FAIL"));
+  std::ostringstream json;
+  print_doctor_json(json, r);
+  EXPECT_THAT(json.str(), HasSubstr("\"ok\":false"));
+}
+
+}  // namespace
+}  // namespace linetrack::firmware
