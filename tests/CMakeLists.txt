@@ -40,9 +40,6 @@ if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
   # Over KUKA RSI against the controller simulator on 127.0.0.1 (the shipped file's port).
   add_test(NAME alloc_probe.run_rsi COMMAND sh -c "$<TARGET_FILE:linetrack-robotsim> -c     ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --priority 70 2>/dev/null & sim=$!;     ${probe_check} $<TARGET_FILE:linetrack> run --realtime -c     ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --duration 2 --set robot.interface=rsi; rc=$?;     kill $sim 2>/dev/null; exit $rc")
   set_tests_properties(alloc_probe.run_rsi PROPERTIES RUN_SERIAL ON)
-  # The same with the cell's camera triggered: the trigger following the robot's grid each cycle.
-  add_test(NAME alloc_probe.run_rsi_triggered COMMAND sh -c "$<TARGET_FILE:linetrack-robotsim> -c     ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --priority 70 2>/dev/null & sim=$!;     ${probe_check} $<TARGET_FILE:linetrack> run --realtime -c     ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --duration 2 --set robot.interface=rsi     --set camera.triggered=true; rc=$?; kill $sim 2>/dev/null; exit $rc")
-  set_tests_properties(alloc_probe.run_rsi_triggered PROPERTIES RUN_SERIAL ON)
   # identify and calibrate through RSI: their RT sessions (the trajectory, the test motion).
   foreach(cmd IN ITEMS "identify --set identify.duration_s=2 --out ${CMAKE_CURRENT_BINARY_DIR}/alloc_probe_ff.yaml"
                        "calibrate --out ${CMAKE_CURRENT_BINARY_DIR}/alloc_probe_cal.yaml")

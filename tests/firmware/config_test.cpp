@@ -184,8 +184,8 @@ TEST_F(ConfigTest, CameraTriggeredKeysAndRefusals) {
               HasSubstr("inconsistent value 'trigger.strobe_window_s': plus "
                         "trigger.edge_delivery_s must be at most camera.latency_steps"));
   const std::string rsi = std::string(LINETRACK_SOURCE_DIR) + "/config/rsi-50hz.yaml";
-  // Through RSI the pulses follow the robot's grid (RsiLoop.TheTriggeredCamera...).
-  EXPECT_TRUE(load_app_config(rsi, {"camera.triggered=true"}).camera.triggered);
+  EXPECT_THAT(error_of(rsi, {"camera.triggered=true"}),
+              HasSubstr("inconsistent value 'camera.triggered': not yet with robot.interface rsi"));
 }
 
 TEST_F(ConfigTest, InconsistentLinePoints) {

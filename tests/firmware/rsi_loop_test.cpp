@@ -220,23 +220,6 @@ TEST(RsiLoop, TheFiftyHertzCameraCellOverRsiTracksTheLine) {
   EXPECT_LT(frames, 160);
 }
 
-TEST(RsiLoop, TheTriggeredCameraKeepsItsPhaseToTheRobotsDriftingClock) {
-  // The 50 Hz cell with the camera exposed by the loop's (simulated) trigger, which follows the
-  // robot's grid (its IPOC mapped), on a controller clock 1000 ppm fast: in 3.5 s the grids part
-  // by 3.5 ms, most of a 4 ms cycle. Every frame must still be taken for its pulse's slot.
-  const Pair p = run_pair({"--drift-ppm", "1000"}, {kStallTolerant, "camera.triggered=true"}, 3.0,
-                          "linetrack_axis_corrections.xml", {}, 60, "rsi-50hz");
-  ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err;
-  expect_safe_end(p);
-  EXPECT_EQ(p.summary["end"]["reason"], "completed");
-  expect_line_followed(p);
-  const auto& t = p.summary["trigger"];
-  std::cout << "trigger: " << t.dump() << "\n";
-  EXPECT_GT(t["frames_exposed"].get<int>(), 120);
-  EXPECT_EQ(t["frames_misassociated"].get<int>(), 0);
-  EXPECT_GE(t["associated"].get<int>(), t["pulses"].get<int>() - 2);
-}
-
 TEST(RsiLoop, ARobotPacketDroppedOnceIsCountedAndTheRunGoesOn) {
   const Pair p = run_pair({"--drop", "400", "1"}, {kStallTolerant});
   ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err;
