@@ -3,18 +3,20 @@
 #include <pthread.h>
 #include <sys/resource.h>
 #include <sys/stat.h>
-#include <time.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <cstdlib>
 #include <fstream>
 #include <iomanip>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <sstream>
 #include <thread>
 
+#include "linetrack/drivers/clock.hpp"
 #include "linetrack/rt/executive.hpp"
+#include "linetrack/rt/timing.hpp"
 
 namespace linetrack::firmware {
 namespace {
@@ -339,35 +341,26 @@ ProcessRights current_rights() {
 LatencyProbe probe_latency(const rt::ExecutiveConfig& executive,
                            std::chrono::nanoseconds duration) {
   LatencyProbe probe;
-  std::vector<double> late;
+  // The loop's own statistics (TimingHistogram, as the run's summary reports them).
+  auto late = std::make_unique<rt::TimingHistogram>();
   const std::int64_t n = std::max<std::int64_t>(duration / executive.period, 1);
-  late.reserve(static_cast<std::size_t>(n));
   std::thread t([&] {
     rt::ExecutiveConfig c = executive;
     c.lock_memory = false;  // the probe measures the timer path, not the process's memory
-    const rt::RtSetup s = rt::prepare_loop_thread(c);
-    probe.sched_fifo = s.sched_fifo;
-    timespec now{};
-    clock_gettime(CLOCK_MONOTONIC, &now);
-    const std::int64_t start =
-        now.tv_sec * 1'000'000'000LL + now.tv_nsec + executive.period.count();
+    probe.sched_fifo = rt::prepare_loop_thread(c).sched_fifo;
+    const drivers::MonotonicClock clock;
+    const std::chrono::nanoseconds start = clock.now() + executive.period;
     for (std::int64_t k = 0; k < n; ++k) {
-      const std::int64_t at = start + k * executive.period.count();
-      const timespec ts{static_cast<time_t>(at / 1'000'000'000LL),
-                        static_cast<long>(at % 1'000'000'000LL)};
-      while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) != 0) {
-      }
-      clock_gettime(CLOCK_MONOTONIC, &now);
-      late.push_back(static_cast<double>(now.tv_sec * 1'000'000'000LL + now.tv_nsec - at) * 1e-3);
+      const std::chrono::nanoseconds at = start + k * executive.period;
+      drivers::sleep_until_monotonic(at);
+      late->record(clock.now() - at);
     }
   });
   t.join();
-  std::sort(late.begin(), late.end());
-  probe.wakeups = static_cast<std::int64_t>(late.size());
-  if (!late.empty()) {
-    probe.p99_us = late[std::min(late.size() - 1, late.size() * 99 / 100)];
-    probe.max_us = late.back();
-  }
+  probe.wakeups = static_cast<std::int64_t>(late->count());
+  probe.max_us = static_cast<double>(late->max().count()) * 1e-3;
+  // The histogram gives a bucket's upper edge; never more than the largest seen.
+  probe.p99_us = std::min(late->percentile_us(0.99), probe.max_us);
   return probe;
 }
 

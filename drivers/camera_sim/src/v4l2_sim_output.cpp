@@ -75,6 +75,14 @@ struct V4l2SimOutput::Impl {
     return ok;
   }
 
+  /// Until the cell's epoch is set (the loop's first cycle) or the output stops.
+  void wait_for_epoch() const {
+    const MonotonicClock clock;
+    while (!stop.load(std::memory_order_relaxed) && cell.epoch_any_thread().count() == 0) {
+      sleep_until_monotonic(clock.now() + std::chrono::milliseconds(1));
+    }
+  }
+
   void set_priority() const {
     if (config.priority > 0) {
       sched_param sp{};
@@ -149,10 +157,8 @@ struct V4l2SimOutput::Impl {
   void watch_loop() {
     (void)pthread_setname_np(pthread_self(), "lt-v4l2trig");
     set_priority();
+    wait_for_epoch();
     MonotonicClock clock;
-    while (!stop.load(std::memory_order_relaxed) && cell.epoch_any_thread().count() == 0) {
-      sleep_until_monotonic(clock.now() + std::chrono::milliseconds(1));
-    }
     char prev = '1';  // a line high at start is no edge
     while (!stop.load(std::memory_order_relaxed)) {
       char c = '0';
@@ -219,10 +225,7 @@ struct V4l2SimOutput::Impl {
   void write_loop() {
     (void)pthread_setname_np(pthread_self(), "lt-v4l2out");
     set_priority();
-    MonotonicClock clock;
-    while (!stop.load(std::memory_order_relaxed) && cell.epoch_any_thread().count() == 0) {
-      sleep_until_monotonic(clock.now() + std::chrono::milliseconds(1));
-    }
+    wait_for_epoch();
     if (level_fd >= 0) {
       gpio_loop();
     } else {
