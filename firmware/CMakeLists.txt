@@ -6,7 +6,7 @@ add_library(linetrack_app src/config_reader.cpp src/app_config.cpp src/app_schem
   src/sim_session.cpp src/experiment.cpp src/table1_runner.cpp src/recording.cpp src/recording_format.cpp
   src/recording_reader.cpp src/replay.cpp src/trigger_test.cpp src/progress.cpp
   src/camera_rig.cpp src/rsi_summary.cpp src/robot_link.cpp src/trajectory_session.cpp
-  src/calibrate_realtime.cpp src/doctor.cpp)
+  src/calibrate_realtime.cpp src/doctor.cpp src/service.cpp)
 add_library(linetrack::app ALIAS linetrack_app)
 # The version recorded in every recording: the project version and the commit it was built from.
 execute_process(COMMAND git describe --always --dirty --abbrev=12
@@ -14,9 +14,12 @@ execute_process(COMMAND git describe --always --dirty --abbrev=12
   OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
 set_source_files_properties(src/recording.cpp PROPERTIES COMPILE_DEFINITIONS
   "LINETRACK_VERSION=\"${PROJECT_VERSION}+${LINETRACK_GIT}\"")
+# sd_notify(3): READY, STATUS, STOPPING and the watchdog under systemd (service.hpp).
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 target_include_directories(linetrack_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(linetrack_app PUBLIC linetrack_rt linetrack_adapt linetrack_drivers yaml-cpp
-  PRIVATE nlohmann_json::nlohmann_json linetrack_warnings)
+  PRIVATE nlohmann_json::nlohmann_json PkgConfig::SYSTEMD linetrack_warnings)
 
 add_executable(linetrack src/main.cpp)
 target_link_libraries(linetrack PRIVATE linetrack_app CLI11::CLI11 linetrack_warnings)

@@ -11,6 +11,7 @@ packages=(
   python3 python3-matplotlib
   libzstd-dev libdeflate-dev
   libpugixml-dev
+  libsystemd-dev help2man lintian mmdebstrap
   clang-14 libfuzzer-14-dev libclang-rt-14-dev
   nodejs
   qemu-system-x86 busybox-static can-utils kmod cpio tshark

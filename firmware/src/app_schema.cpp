@@ -552,6 +552,7 @@ AppConfig read_schema(ConfigReader& r) {
   }
   c.executive.max_consecutive_overruns =
       static_cast<std::uint32_t>(r.integer("loop.max_consecutive_overruns", 1, 1000000, 10));
+  c.executive.stall_at_cycle = r.integer("loop.fault_injection.stall_at_cycle", -1, 1000000000, -1);
 
   read_robot(r, c);
   read_camera(r, c, period_s);

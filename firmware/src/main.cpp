@@ -17,6 +17,7 @@
 #include "linetrack/firmware/recording.hpp"
 #include "linetrack/firmware/recording_reader.hpp"
 #include "linetrack/firmware/replay.hpp"
+#include "linetrack/firmware/service.hpp"
 #include "linetrack/firmware/sim_job.hpp"
 #include "linetrack/firmware/sim_session.hpp"
 #include "linetrack/firmware/trigger_test.hpp"
@@ -384,6 +385,8 @@ int main(int argc, char** argv) {
         ro.executive = config.executive;
         ro.cycle_source = link->cycle_source();
         ro.require_rt = require_rt;
+        const ServiceNotifier service;
+        ro.service = &service;
         RunSummary summary;
         try {
           summary = session.run_realtime(run_options, ro, &g_stop);

@@ -15,6 +15,7 @@
 #include "linetrack/drivers/sim/gige_sim_camera.hpp"
 #include "linetrack/drivers/trigger/gpiod_trigger.hpp"
 #include "linetrack/drivers/trigger/sim_trigger.hpp"
+#include "linetrack/firmware/service.hpp"
 #include "linetrack/rt/loop_clock.hpp"
 #include "trajectory_session.hpp"
 
@@ -696,10 +697,12 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
   rt::ExecutiveResult result = rt::ExecutiveResult::kStopped;
   bool refused = false;
   const auto t_start = std::chrono::steady_clock::now();
+  std::atomic<bool> loop_done{false};
   std::thread loop([&] {
     setup = rt::prepare_loop_thread(ec);
     if (rt_options.require_rt && !setup.realtime()) {
       refused = true;  // nothing started: the robot was never commanded
+      loop_done.store(true, std::memory_order_release);
       return;
     }
     // The name operators see in `top -H` and perf; the allocation probe counts what the thread
@@ -708,7 +711,12 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
     (void)telemetry.log().try_push_rt(rt::LogRecord{0, rt::LogEvent::kStarted, 0.0});
     result = executive.run(body, &telemetry.timing(), stop);
     (void)pthread_setname_np(pthread_self(), "lt-loop-done");
+    loop_done.store(true, std::memory_order_release);
   });
+  if (rt_options.service != nullptr) {
+    (void)supervise_loop(
+        *rt_options.service, [&executive] { return executive.progress(); }, loop_done, stop);
+  }
   loop.join();
   if (rt_options.after_loop) {
     rt_options.after_loop();

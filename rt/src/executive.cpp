@@ -3,6 +3,7 @@
 #include <pthread.h>
 #include <sched.h>
 #include <sys/mman.h>
+#include <sys/resource.h>
 #include <time.h>
 
 #include <algorithm>
@@ -40,6 +41,14 @@ namespace {
   }
 }
 
+std::string rlimit_text(int resource) {
+  rlimit l{};
+  if (getrlimit(resource, &l) != 0) {
+    return "unknown";
+  }
+  return l.rlim_cur == RLIM_INFINITY ? std::string("unlimited") : std::to_string(l.rlim_cur);
+}
+
 }  // namespace
 
 RtSetup prepare_loop_thread(const ExecutiveConfig& config) {
@@ -58,8 +67,16 @@ RtSetup prepare_loop_thread(const ExecutiveConfig& config) {
     const int err = pthread_setschedparam(pthread_self(), SCHED_FIFO, &p);
     s.sched_fifo = err == 0;
     if (err != 0) {
-      s.problems += std::string("SCHED_FIFO ") + std::to_string(config.priority) + ": " +
-                    std::strerror(err) + "; ";
+      s.problems +=
+          std::string("SCHED_FIFO ") + std::to_string(config.priority) + ": " + std::strerror(err);
+      if (err == EPERM) {
+        // Say which limit is missing and where it is set, in the operator's words.
+        s.problems += " (RLIMIT_RTPRIO is " + rlimit_text(RLIMIT_RTPRIO) +
+                      ", needs >= " + std::to_string(config.priority) +
+                      ": LimitRTPRIO= in the service unit, or rtprio in "
+                      "/etc/security/limits.d/ for a login; or AmbientCapabilities=CAP_SYS_NICE)";
+      }
+      s.problems += "; ";
     }
   }
   if (config.cpu >= 0) {
@@ -76,7 +93,15 @@ RtSetup prepare_loop_thread(const ExecutiveConfig& config) {
   if (config.lock_memory) {
     s.memory_locked = mlockall(MCL_CURRENT | MCL_FUTURE) == 0;
     if (!s.memory_locked) {
-      s.problems += std::string("mlockall: ") + std::strerror(errno) + "; ";
+      const int e = errno;
+      s.problems += std::string("mlockall: ") + std::strerror(e);
+      if (e == ENOMEM || e == EPERM) {
+        s.problems += " (RLIMIT_MEMLOCK is " + rlimit_text(RLIMIT_MEMLOCK) +
+                      ", needs unlimited: LimitMEMLOCK=infinity in the service unit, or memlock "
+                      "in /etc/security/limits.d/ for a login; or "
+                      "AmbientCapabilities=CAP_IPC_LOCK)";
+      }
+      s.problems += "; ";
     }
   }
   prefault_stack(config.prefault_stack_bytes);
@@ -142,6 +167,14 @@ ExecutiveResult Executive::run(CycleBody& body, TimingRing* timing,
     const std::chrono::nanoseconds end = clock_.now_rt();
     ++stats_.cycles;
     stats_.last_tick = n;
+    progress_.store(stats_.cycles, std::memory_order_relaxed);
+    if (n == config_.stall_at_cycle) {
+      // Fault injection only: the thread makes no progress any more (as if stuck in a driver
+      // call); a supervisor (the service watchdog) must notice it and end the process.
+      while (true) {
+        clock_.sleep_until_rt(end + std::chrono::hours(24));
+      }
+    }
     const bool overrun = end > target + period;
     if (timing != nullptr) {
       (void)timing->try_push_rt(TimingSample{n, wake - target, end - wake, overrun});

@@ -29,6 +29,8 @@ class Trigger;
 
 namespace linetrack::firmware {
 
+class ServiceNotifier;
+
 struct CameraRig;
 
 /// `--require-rt` and the loop thread could not get real-time scheduling (exit code 3).
@@ -47,6 +49,9 @@ struct RealtimeOptions {
   /// Called in the calling thread as soon as the loop's thread has ended, before anything else
   /// (e.g. parking the robot link, so the robot gets its replies again at once). Not RT.
   std::function<void()> after_loop;
+  /// Under systemd: READY once the loop runs, the watchdog fed while it makes progress
+  /// (service.hpp). Not owned; null: the calling thread simply waits for the loop.
+  const ServiceNotifier* service = nullptr;
 };
 
 /// The task cannot be carried out as asked (e.g. the line is not visible for the test motion).

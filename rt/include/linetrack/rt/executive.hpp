@@ -37,6 +37,9 @@ struct ExecutiveConfig {
   /// elsewhere (a camera's trigger grid); if that instant has passed when run() begins, the next
   /// start + n x period after it. 0: one period after run() begins.
   std::chrono::nanoseconds start{0};
+  /// Fault injection (the service watchdog's test): at this cycle the loop thread stops making
+  /// progress for good, as a loop stuck in a driver call would. -1: never.
+  std::int64_t stall_at_cycle = -1;
 };
 
 /// What prepare_loop_thread() achieved; problems lists what failed (empty: fully RT).
@@ -107,6 +110,11 @@ class Executive {
   ExecutiveResult run(CycleBody& body, TimingRing* timing, const std::atomic<bool>* stop) noexcept;
 
   [[nodiscard]] const ExecutiveStats& stats() const noexcept { return stats_; }
+  /// Cycles completed so far, readable from any thread while run() goes on (the service
+  /// watchdog is fed only while it advances). Lock-free.
+  [[nodiscard]] std::uint64_t progress() const noexcept {
+    return progress_.load(std::memory_order_relaxed);
+  }
   /// Start of slot 0 on the clock (valid once run() started; with a cycle source: once its
   /// first cycle arrived).
   [[nodiscard]] std::chrono::nanoseconds start() const noexcept { return start_; }
@@ -127,6 +135,8 @@ class Executive {
   ExecutiveConfig config_;
   LoopClock& clock_;
   ExecutiveStats stats_;
+  std::atomic<std::uint64_t> progress_{0};
+  static_assert(std::atomic<std::uint64_t>::is_always_lock_free);
   std::chrono::nanoseconds start_{0};
   drivers::CycleSource* source_ = nullptr;
   std::uint64_t source_misses_ = 0;
