@@ -17,6 +17,12 @@ find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(Threads REQUIRED)
 
+# Immediate binding and full RELRO: no lazy PLT resolution (the dynamic linker's lock) the first
+# time the loop calls a library function, and what lintian's hardening checks ask of a package.
+# Fortified libc calls in optimized builds.
+add_link_options(-Wl,-z,relro,-z,now)
+add_compile_definitions($<$<CONFIG:Release>:_FORTIFY_SOURCE=2>)
+
 add_library(linetrack_warnings INTERFACE)
 target_compile_options(linetrack_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wconversion
   -Wno-sign-conversion $<$<BOOL:${LINETRACK_WERROR}>:-Werror>)
@@ -38,3 +44,4 @@ if(LINETRACK_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
 endif()
+include(firmware/deploy/packaging.cmake)

@@ -6,7 +6,8 @@ add_library(linetrack_app src/config_reader.cpp src/app_config.cpp src/app_schem
   src/sim_session.cpp src/experiment.cpp src/table1_runner.cpp src/recording.cpp src/recording_format.cpp
   src/recording_reader.cpp src/replay.cpp src/trigger_test.cpp src/progress.cpp
   src/camera_rig.cpp src/rsi_summary.cpp src/robot_link.cpp src/trajectory_session.cpp
-  src/calibrate_realtime.cpp src/doctor.cpp src/service.cpp)
+  src/calibrate_realtime.cpp src/doctor.cpp src/service.cpp src/calibration_state.cpp
+  src/state_commands.cpp src/tool_commands.cpp)
 add_library(linetrack::app ALIAS linetrack_app)
 # The version recorded in every recording: the project version and the commit it was built from.
 execute_process(COMMAND git describe --always --dirty --abbrev=12
@@ -21,14 +22,26 @@ target_include_directories(linetrack_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/incl
 target_link_libraries(linetrack_app PUBLIC linetrack_rt linetrack_adapt linetrack_drivers yaml-cpp
   PRIVATE nlohmann_json::nlohmann_json PkgConfig::SYSTEMD linetrack_warnings)
 
+# `--version` of the executables (and the man pages made from it).
+set(LINETRACK_VERSION_TEXT "${PROJECT_VERSION}+${LINETRACK_GIT}")
 add_executable(linetrack src/main.cpp)
+target_compile_definitions(linetrack PRIVATE LINETRACK_VERSION_TEXT="${LINETRACK_VERSION_TEXT}")
 target_link_libraries(linetrack PRIVATE linetrack_app CLI11::CLI11 linetrack_warnings)
 
 # The drive simulator: six CiA 402 drives on a SocketCAN interface (tests, the emulated target).
 add_executable(linetrack-drivesim src/drivesim_main.cpp)
+target_compile_definitions(linetrack-drivesim PRIVATE LINETRACK_VERSION_TEXT="${LINETRACK_VERSION_TEXT}")
 target_link_libraries(linetrack-drivesim PRIVATE linetrack_app CLI11::CLI11 linetrack_warnings)
 
 # The robot controller simulator: KUKA RSI on loopback, the simulated arm behind it (tests, a
 # desk without a robot).
 add_executable(linetrack-robotsim src/robotsim_main.cpp)
+target_compile_definitions(linetrack-robotsim PRIVATE LINETRACK_VERSION_TEXT="${LINETRACK_VERSION_TEXT}")
 target_link_libraries(linetrack-robotsim PRIVATE linetrack_app CLI11::CLI11 linetrack_warnings)
+
+# The shipped executables without the compilers' .comment notes (the C runtime's objects carry
+# them too; lintian's binary-has-unneeded-section).
+foreach(exe IN ITEMS linetrack linetrack-drivesim linetrack-robotsim)
+  add_custom_command(TARGET ${exe} POST_BUILD
+    COMMAND ${CMAKE_OBJCOPY} --remove-section=.comment $<TARGET_FILE:${exe}> VERBATIM)
+endforeach()

@@ -7,7 +7,9 @@ scripts/setup.sh
 scripts/check-format.sh
 scripts/build.sh release
 scripts/check-tidy.sh
-ctest --preset release -j"$(nproc)" -LE target
+# The Debian packages from this build: lintian and systemd-analyze verify (docs/deploy.md).
+scripts/package.sh --no-build
+ctest --preset release -j"$(nproc)" -LE "target|deploy"
 # The emulated PREEMPT_RT target (QEMU TCG, scripts/target.sh): CANopen over vcan0, the GPIO
 # trigger on gpio-sim. Alone, after the parallel tests: host load stalls the emulator. On a
 # terminal a progress line counts the guest's results as they come (nothing when piped).
@@ -34,7 +36,7 @@ else
 fi
 if [[ "${LINETRACK_QUICK:-0}" != 1 ]]; then
   scripts/build.sh asan
-  ctest --preset asan -j"$(nproc)" -LE target
+  ctest --preset asan -j"$(nproc)" -LE "target|deploy"
   # ThreadSanitizer: the cross-thread primitives (10^7 handoffs each), the adaptation thread, the
   # recorder, and the RSI driver's set-up thread (its hand-over, the park between loops, the
   # IPOC mapping's publication).

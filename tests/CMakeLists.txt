@@ -85,6 +85,7 @@ linetrack_test(firmware_recording_tests firmware/recording_test.cpp)
 linetrack_test(firmware_recorder_tests firmware/recorder_thread_test.cpp)
 linetrack_test(firmware_doctor_tests firmware/doctor_test.cpp)
 linetrack_test(firmware_service_tests firmware/service_test.cpp)
+linetrack_test(firmware_calibration_state_tests firmware/calibration_state_test.cpp)
 target_link_libraries(firmware_recording_tests PRIVATE nlohmann_json::nlohmann_json)
 add_dependencies(firmware_recording_tests linetrack)
 

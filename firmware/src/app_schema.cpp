@@ -554,6 +554,12 @@ AppConfig read_schema(ConfigReader& r) {
       static_cast<std::uint32_t>(r.integer("loop.max_consecutive_overruns", 1, 1000000, 10));
   c.executive.stall_at_cycle = r.integer("loop.fault_injection.stall_at_cycle", -1, 1000000000, -1);
 
+  c.state.dir = r.string("state.dir", std::string());
+  c.state.load_calibration = r.boolean("state.load_calibration", false);
+  c.state.save_calibration = r.boolean("state.save_calibration", true);
+  c.state.recordings_budget_bytes = static_cast<std::uint64_t>(
+      r.number("state.recordings_budget_mb", {1.0, 1e7}, 1024.0) * 1024.0 * 1024.0);
+
   read_robot(r, c);
   read_camera(r, c, period_s);
   read_cell(r, c);

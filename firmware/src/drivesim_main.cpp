@@ -32,6 +32,7 @@ int main(int argc, char** argv) {
   namespace co = linetrack::drivers::canopen;
   using namespace linetrack::firmware;
   CLI::App app{"linetrack-drivesim: six CiA 402 drives (CSP) on a CAN interface"};
+  app.set_version_flag("--version", std::string("linetrack-drivesim ") + LINETRACK_VERSION_TEXT);
   std::string config_file;
   std::vector<std::string> overrides;
   std::string interface;

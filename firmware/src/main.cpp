@@ -12,6 +12,7 @@
 #include "linetrack/drivers/mcap/mcap.hpp"
 #include "linetrack/drivers/rsi/rsi_robot.hpp"
 #include "linetrack/firmware/app_config.hpp"
+#include "linetrack/firmware/calibration_state.hpp"
 #include "linetrack/firmware/doctor.hpp"
 #include "linetrack/firmware/experiment.hpp"
 #include "linetrack/firmware/recording.hpp"
@@ -22,11 +23,10 @@
 #include "linetrack/firmware/sim_session.hpp"
 #include "linetrack/firmware/trigger_test.hpp"
 #include "robot_link.hpp"
+#include "state_commands.hpp"
+#include "tool_commands.hpp"
 
 namespace {
-constexpr int kExitConfig = 2;
-constexpr int kExitNoRealtime = 3;
-constexpr int kExitCheckIncomplete = 4;  // replay --check: identical as far as the inputs go
 std::atomic<bool> g_stop{false};
 extern "C" void on_signal(int /*signal*/) { g_stop.store(true); }
 /// SIGINT and SIGTERM set g_stop: a loop on the wall clock brakes the arm to rest and returns.
@@ -42,6 +42,7 @@ void install_stop_signals() {
 int main(int argc, char** argv) {
   using namespace linetrack::firmware;
   CLI::App app{"linetrack: camera-guided fast line tracking with a two-level controller"};
+  app.set_version_flag("--version", std::string("linetrack ") + LINETRACK_VERSION_TEXT);
   app.require_subcommand(1);
 
   std::string config_file;
@@ -66,7 +67,8 @@ int main(int argc, char** argv) {
   bool require_rt = false;
   std::string record_file;
   std::string record_frames = "rows";
-  run->add_option("--record", record_file, "record the run to an MCAP file");
+  run->add_option("--record", record_file,
+                  "record the run to an MCAP file (auto: into state.dir/recordings)");
   run->add_option("--record-frames", record_frames,
                   "rows: the rows the loop read (default); full: whole frames")
       ->check(CLI::IsMember({"rows", "full"}));
@@ -133,6 +135,16 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(0.0, 3600.0));
   doctor_cmd->add_flag("--json", json, "print the report as one JSON object");
 
+  std::string state_action;
+  CLI::App* state_cmd = app.add_subcommand(
+      "calibration", "show or reset the calibration the runs learned for a cell (state.dir)");
+  state_cmd->add_option("action", state_action, "show | reset")
+      ->required()
+      ->check(CLI::IsMember({"show", "reset"}));
+  state_cmd->add_option("-c,--config", config_file, "cell configuration (YAML)")->required();
+  state_cmd->add_option("--set", overrides, "override a key: key.path=value");
+  state_cmd->add_flag("--json", json, "print the stored set as one JSON object");
+
   CLI::App* schema_cmd = app.add_subcommand(
       "schema", "print every configuration key: type, default, range (docs/config.md explains)");
   schema_cmd
@@ -143,119 +155,22 @@ int main(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
 
   if (schema_cmd->parsed()) {
-    try {
-      const std::vector<ConfigKey> keys = config_schema(config_file);
-      std::size_t w = 0;
-      for (const ConfigKey& k : keys) {
-        w = std::max(w, k.key.size());
-      }
-      for (const ConfigKey& k : keys) {
-        std::cout << std::left << std::setw(static_cast<int>(w) + 2) << k.key << std::setw(9)
-                  << k.type << std::setw(22) << k.default_text() << k.range_text() << "\n";
-      }
-      return 0;
-    } catch (const ConfigError& e) {
-      std::cerr << "linetrack: error: " << e.what() << "\n";
-      return kExitConfig;
-    }
+    return schema_command(config_file);
   }
-
+  if (state_cmd->parsed()) {
+    return calibration_state_command(state_action, config_file, overrides, json);
+  }
   if (doctor_cmd->parsed()) {
-    try {
-      const AppConfig c =
-          config_file.empty() ? AppConfig{} : load_app_config(config_file, overrides);
-      DoctorOptions o;
-      o.probe = std::chrono::nanoseconds(static_cast<std::int64_t>(probe_s * 1e9));
-      const DoctorReport r = run_doctor(c, o, current_rights());
-      if (json) {
-        print_doctor_json(std::cout, r);
-      } else {
-        print_doctor_text(std::cout, r);
-      }
-      return r.ok() ? 0 : 1;
-    } catch (const ConfigError& e) {
-      std::cerr << "linetrack: error: " << e.what() << "\n";
-      return kExitConfig;
-    }
+    return doctor_command(config_file, overrides, probe_s, json);
   }
-
   if (trigger_cmd->parsed()) {
-    try {
-      const AppConfig c = load_app_config(config_file, overrides);
-      const TriggerTestReport r = run_trigger_test(c, trigger_count);
-      if (json) {
-        print_trigger_test_json(std::cout, r);
-      } else {
-        print_trigger_test_text(std::cout, r);
-      }
-      return 0;
-    } catch (const ConfigError& e) {
-      std::cerr << "linetrack: error: " << e.what() << "\n";
-      return kExitConfig;
-    } catch (const linetrack::drivers::TriggerError& e) {
-      std::cerr << "linetrack: error: " << e.what() << "\n";
-      return kExitConfig;
-    } catch (const std::exception& e) {
-      std::cerr << "linetrack: error: " << e.what() << "\n";
-      return 1;
-    }
+    return trigger_test_command(config_file, overrides, trigger_count, json);
   }
-
   if (replay_cmd->parsed()) {
-    try {
-      ReplayOptions ro;
-      ro.overrides = overrides;
-      ro.check = check;
-      const ReplaySummary s = replay(replay_file, ro);
-      if (json) {
-        print_replay_json(std::cout, s);
-      } else {
-        print_replay_text(std::cout, s);
-      }
-      // --check: 1 a checked cycle differs; 3 none differs but the recording's inputs end
-      // early (recorder drops), so the rest could not be checked.
-      if (s.first_difference) {
-        return 1;
-      }
-      return s.checked && s.unchecked_cycles > 0 ? kExitCheckIncomplete : 0;
-    } catch (const linetrack::drivers::mcap::FormatError& e) {
-      std::cerr << "linetrack: error: " << e.what() << "\n";
-      return kExitConfig;
-    } catch (const ConfigError& e) {
-      std::cerr << "linetrack: error: " << e.what() << "\n";
-      return kExitConfig;
-    } catch (const std::exception& e) {
-      std::cerr << "linetrack: error: " << e.what() << "\n";
-      return 1;
-    }
+    return replay_command(replay_file, overrides, check, json);
   }
   if (fix_cmd->parsed()) {
-    try {
-      if (fix_out.empty()) {
-        std::filesystem::path p(fix_file);
-        fix_out = (p.parent_path() / (p.stem().string() + ".fixed.mcap")).string();
-      }
-      if (std::filesystem::exists(fix_out) && std::filesystem::equivalent(fix_out, fix_file)) {
-        std::cerr << "linetrack: error: --out must not be the damaged file itself\n";
-        return kExitConfig;
-      }
-      const auto report = fix_recording(fix_file, fix_out);
-      if (report.complete) {
-        std::cout << fix_file << " was complete (" << report.chunks << " chunks, "
-                  << report.messages << " messages); rewrote it to " << fix_out << "\n";
-      } else {
-        std::cout << fix_file << ": " << report.problem << "\nrecovered " << report.chunks
-                  << " chunks, " << report.messages << " messages (intact up to offset "
-                  << report.good_end << ") into " << fix_out << "\n";
-      }
-      return 0;
-    } catch (const linetrack::drivers::mcap::FormatError& e) {
-      std::cerr << "linetrack: error: " << e.what() << "\n";
-      return kExitConfig;
-    } catch (const std::exception& e) {
-      std::cerr << "linetrack: error: " << e.what() << "\n";
-      return 1;
-    }
+    return record_fix_command(fix_file, fix_out);
   }
 
   try {
@@ -330,6 +245,7 @@ int main(int argc, char** argv) {
         return 1;
       }
       save_calibration(calib_out, calibration_params(r), calibration_lines(r));
+      store_calibrate_result(config, r, "calibrate -c " + config_file, std::cerr);
       if (!json) {
         std::cout << "wrote " << calib_out << "\n";
       }
@@ -339,8 +255,11 @@ int main(int argc, char** argv) {
       if (duration > 0.0) {
         run_options.duration_s = duration;
       }
-      if (!calibration_file.empty()) {
-        run_options.initial = load_calibration(calibration_file);
+      run_options.initial = calibration_file.empty() ? initial_calibration(config, std::cerr)
+                                                     : load_calibration(calibration_file);
+      if (record_file == "auto") {
+        record_file = new_recording_path(config).string();
+        (void)prune_recordings(config, {});
       }
       std::unique_ptr<Recorder> recorder;
       if (!record_file.empty()) {
@@ -362,6 +281,11 @@ int main(int argc, char** argv) {
           std::cerr << "linetrack: recorded " << recorder->cycles_written() << " cycles to "
                     << record_file << " (" << recorder->cycles_dropped() << " cycles and "
                     << recorder->frames_dropped() << " frames dropped by full rings)\n";
+          const std::size_t pruned = prune_recordings(config, record_file);
+          if (pruned > 0) {
+            std::cerr << "linetrack: removed the " << pruned
+                      << " oldest recordings (state.recordings_budget_mb)\n";
+          }
         }
       };
       if (config.camera.kind != CameraKind::kSim && !realtime) {
@@ -410,6 +334,8 @@ int main(int argc, char** argv) {
           std::cerr << "linetrack: warning: the loop runs without real-time guarantees: "
                     << summary.rt_problems << "\n";
         }
+        store_run_calibration(config, summary, "run --realtime --adapt -c " + config_file,
+                              std::cerr);
         if (json) {
           print_summary_json(std::cout, summary);
         } else {
@@ -419,6 +345,7 @@ int main(int argc, char** argv) {
       }
       const RunSummary summary = run_sim(config, run_options);
       finish_recording();
+      store_run_calibration(config, summary, "run --adapt -c " + config_file, std::cerr);
       if (json) {
         print_summary_json(std::cout, summary);
       } else {

@@ -20,6 +20,7 @@ int main(int argc, char** argv) {
   namespace rsi = linetrack::drivers::rsi;
   using namespace linetrack::firmware;
   CLI::App app{"linetrack-robotsim: a robot controller behind KUKA RSI, on loopback"};
+  app.set_version_flag("--version", std::string("linetrack-robotsim ") + LINETRACK_VERSION_TEXT);
   std::string config_file;
   std::vector<std::string> overrides;
   rsi::ControllerFaults f;

@@ -292,8 +292,10 @@ Child run_linetrack(const std::vector<std::string>& args, std::chrono::milliseco
   const std::string err = (dir / ("lt-err-" + std::to_string(::getpid()))).string();
   const pid_t pid = ::fork();
   if (pid == 0) {
-    (void)std::freopen(out.c_str(), "w", stdout);
-    (void)std::freopen(err.c_str(), "w", stderr);
+    if (std::freopen(out.c_str(), "w", stdout) == nullptr ||
+        std::freopen(err.c_str(), "w", stderr) == nullptr) {
+      std::_Exit(126);
+    }
     std::vector<char*> argv;
     std::string bin = LINETRACK_BINARY;
     argv.push_back(bin.data());

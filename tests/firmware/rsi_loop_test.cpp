@@ -35,8 +35,10 @@ pid_t spawn(const std::string& bin, const std::vector<std::string>& args, const 
             const std::string& err) {
   const pid_t pid = ::fork();
   if (pid == 0) {
-    (void)std::freopen(out.c_str(), "w", stdout);
-    (void)std::freopen(err.c_str(), "w", stderr);
+    if (std::freopen(out.c_str(), "w", stdout) == nullptr ||
+        std::freopen(err.c_str(), "w", stderr) == nullptr) {
+      std::_Exit(126);
+    }
     std::vector<std::string> copy = args;
     std::string b = bin;
     std::vector<char*> argv{b.data()};

@@ -210,8 +210,10 @@ Child run_service(NotifyPeer& peer, const std::vector<std::string>& args,
   const std::string err = (dir / ("lt-svc-err-" + std::to_string(::getpid()))).string();
   const pid_t pid = ::fork();
   if (pid == 0) {
-    (void)std::freopen(out.c_str(), "w", stdout);
-    (void)std::freopen(err.c_str(), "w", stderr);
+    if (std::freopen(out.c_str(), "w", stdout) == nullptr ||
+        std::freopen(err.c_str(), "w", stderr) == nullptr) {
+      std::_Exit(126);
+    }
     ::setenv("NOTIFY_SOCKET", peer.path().c_str(), 1);
     ::setenv("WATCHDOG_USEC", "200000", 1);
     ::setenv("WATCHDOG_PID", std::to_string(::getpid()).c_str(), 1);

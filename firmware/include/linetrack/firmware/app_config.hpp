@@ -39,6 +39,14 @@ struct IdentifyConfig {
   std::uint64_t seed = 7;
 };
 
+/// `state.*`: what outlives a run (calibration_state.hpp).
+struct StateConfig {
+  std::string dir;                ///< "" : no state kept
+  bool load_calibration = false;  ///< runs start from the stored calibration
+  bool save_calibration = true;   ///< runs and calibrate store what they learned
+  std::uint64_t recordings_budget_bytes = std::uint64_t{1} << 30;
+};
+
 struct EvaluationConfig {
   /// Seconds of the cruise phase skipped before errors count (the run-in after acceleration).
   double skip_s = 0.1;
@@ -112,6 +120,7 @@ struct AppConfig {
   IdentifyConfig identify;
   AdaptConfig adapt;
   EvaluationConfig evaluation;
+  StateConfig state;
 };
 
 /// Loads and validates @p file with `key.path=value` overrides. Throws ConfigError.
