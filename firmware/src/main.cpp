@@ -51,7 +51,8 @@ int main(int argc, char** argv) {
   bool json = false;
   double duration = 0.0;
 
-  CLI::App* run = app.add_subcommand("run", "run the simulated cell on a virtual clock");
+  CLI::App* run = app.add_subcommand(
+      "run", "the task: on the simulated cell's virtual clock, or --realtime through the robot");
   run->add_option("-c,--config", config_file, "cell configuration (YAML)")->required();
   run->add_option("--set", overrides, "override a key: key.path=value (repeatable)");
   run->add_option("--duration", duration, "simulated seconds (default: the path plus 0.5 s)")

@@ -193,3 +193,75 @@ TEST(DoctorText, EveryFindingIsPrintedWithItsFixAndTheJsonCarriesTheVerdict) {
 
 }  // namespace
 }  // namespace linetrack::firmware
+
+namespace linetrack::firmware {
+namespace {
+
+class DoctorRsiTest : public DoctorTest {
+ protected:
+  DoctorReport doctor_rsi(const std::string& nic, std::optional<std::uint32_t> usecs) {
+    AppConfig c;
+    c.robot_interface = RobotInterfaceKind::kRsi;
+    c.rsi.config_file = "linetrack_axis_corrections.xml";
+    c.rsi.robot.listen_address = "192.168.10.5";
+    c.executive.cpu = 2;
+    DoctorOptions o;
+    o.root = root_.string();
+    o.probe = std::chrono::nanoseconds(0);
+    o.interface_of = [nic](const std::string& address) {
+      return address == "192.168.10.5" ? nic : std::string();
+    };
+    o.rx_coalesce_usecs = [usecs](const std::string&) { return usecs; };
+    return run_doctor(c, o, service_rights());
+  }
+};
+
+TEST_F(DoctorRsiTest, NoInterfaceHoldingTheRsiAddressFailsWithTheFix) {
+  const DoctorReport r = doctor_rsi("", 0U);
+  const DoctorCheck& d = find(r, "device.rsi");
+  EXPECT_EQ(d.level, CheckLevel::kFail);
+  EXPECT_THAT(d.detail, HasSubstr("no interface holds 192.168.10.5"));
+  EXPECT_THAT(d.fix, HasSubstr("ip addr add 192.168.10.5/24"));
+  EXPECT_FALSE(r.ok());
+}
+
+TEST_F(DoctorRsiTest, TheNicsIrqOnTheLoopCpuAndCoalescingAreFoundAndFixed) {
+  put("sys/class/net/enp3s0/operstate", "up");
+  put("proc/interrupts",
+      "           CPU0       CPU1\n"
+      "  16:         12          0  IR-IO-APIC   16-fasteoi   ehci_hcd\n"
+      " 131:       4711          0  IR-PCI-MSI 524288-edge      enp3s0-TxRx-0\n");
+  put("proc/irq/131/smp_affinity_list", "0-3");  // may run on the loop's CPU 2
+  const DoctorReport bad = doctor_rsi("enp3s0", 3U);
+  EXPECT_EQ(find(bad, "device.rsi").level, CheckLevel::kPass);
+  const DoctorCheck& irq = find(bad, "device.rsi_irq");
+  EXPECT_EQ(irq.level, CheckLevel::kWarn);
+  EXPECT_THAT(irq.detail, HasSubstr("IRQ 131 (0-3) of enp3s0 may run on loop.cpu 2"));
+  EXPECT_THAT(irq.fix, HasSubstr("chrt -f -p 81"));
+  const DoctorCheck& co = find(bad, "device.rsi_coalescing");
+  EXPECT_EQ(co.level, CheckLevel::kWarn);
+  EXPECT_THAT(co.fix, HasSubstr("ethtool -C enp3s0 rx-usecs 0"));
+  // Fixed as told: both pass.
+  put("proc/irq/131/smp_affinity_list", "0-1");
+  const DoctorReport good = doctor_rsi("enp3s0", 0U);
+  EXPECT_EQ(find(good, "device.rsi_irq").level, CheckLevel::kPass);
+  EXPECT_EQ(find(good, "device.rsi_coalescing").level, CheckLevel::kPass);
+  // A link that is down fails.
+  put("sys/class/net/enp3s0/operstate", "down");
+  EXPECT_EQ(find(doctor_rsi("enp3s0", 0U), "device.rsi").level, CheckLevel::kFail);
+}
+
+TEST_F(DoctorRsiTest, TheSimulatorOnLoopbackPasses) {
+  const DoctorReport r = doctor_rsi("lo", std::nullopt);
+  EXPECT_EQ(find(r, "device.rsi").level, CheckLevel::kPass);
+  EXPECT_THAT(find(r, "device.rsi").detail, HasSubstr("loopback"));
+}
+
+TEST(DoctorSystem, LoopbackHoldsTheLoopbackAddress) {
+  // The real lookup on this host: 127.0.0.1 is on lo wherever the loopback is up.
+  EXPECT_EQ(interface_holding("127.0.0.1"), "lo");
+  EXPECT_EQ(interface_holding("not an address"), "");
+}
+
+}  // namespace
+}  // namespace linetrack::firmware

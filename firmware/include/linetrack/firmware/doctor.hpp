@@ -12,6 +12,7 @@
 
 #include <chrono>
 #include <cstdint>
+#include <functional>
 #include <optional>
 #include <ostream>
 #include <string>
@@ -38,9 +39,19 @@ struct LatencyProbe {
   bool sched_fifo = false;  ///< the probe thread got SCHED_FIFO at loop.priority
 };
 
+/// The interface that holds IPv4 @p address on this host (getifaddrs(3)); "" if none.
+std::string interface_holding(const std::string& address);
+/// @p nic's rx-usecs (SIOCETHTOOL, ETHTOOL_GCOALESCE); nothing if the driver does not say.
+std::optional<std::uint32_t> nic_rx_coalesce_usecs(const std::string& nic);
+
 struct DoctorOptions {
   std::string root = "/";  ///< where /sys, /proc and /dev are read
   std::chrono::nanoseconds probe{std::chrono::seconds(10)};  ///< 0: no latency probe
+  /// The network interface that holds an IPv4 address ("" none); default: getifaddrs(3).
+  std::function<std::string(const std::string& address)> interface_of = interface_holding;
+  /// A NIC's rx-usecs interrupt coalescing (nothing: not readable); default: the ethtool ioctl.
+  std::function<std::optional<std::uint32_t>(const std::string& nic)> rx_coalesce_usecs =
+      nic_rx_coalesce_usecs;
 };
 
 /// The process's own real-time rights (measured by the caller; replaceable in tests).
