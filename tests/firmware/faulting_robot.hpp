@@ -31,6 +31,12 @@ class FaultingRobot final : public drivers::RobotInterface {
 
   drivers::DriverStatus read_joints_rt(drivers::JointSample& sample) noexcept override {
     sample.stamp = stamp();
+    // The slot of the loop's grid this cycle belongs to: the read comes right after the wake,
+    // so only the wake-up latency's variation (not the cycle's compute time) blurs it.
+    if (first_read_.count() == 0) {
+      first_read_ = sample.stamp;
+    }
+    read_slot_ = (sample.stamp - first_read_ + period_ / 2) / period_;
     sample.position = q_;
     return faulted() ? drivers::DriverStatus::kFault : drivers::DriverStatus::kOk;
   }
@@ -39,13 +45,13 @@ class FaultingRobot final : public drivers::RobotInterface {
     const bool fault = faulted();
     const double t = static_cast<double>(period_.count()) * 1e-9;
     // On the wall clock a slot can be skipped (an overrun): the arm held its setpoint meanwhile
-    // and starts the next one from rest, as the loop's limiter assumes.
-    const std::chrono::nanoseconds now = stamp();
-    if (wall_clock_ && setpoints > 0 && now - last_send_ > period_ + period_ / 2) {
+    // and starts the next one from rest, as the loop's limiter assumes. Judged by the slots of
+    // the reads, not by when the setpoints arrive (a late cycle is not a skipped one).
+    if (wall_clock_ && setpoints > 0 && read_slot_ - sent_slot_ > 1) {
       v_.fill(0.0);
       ++held;
     }
-    last_send_ = now;
+    sent_slot_ = read_slot_;
     double speed = 0.0;
     for (std::size_t j = 0; j < drivers::kJoints; ++j) {
       const auto i = static_cast<Eigen::Index>(j);
@@ -93,7 +99,9 @@ class FaultingRobot final : public drivers::RobotInterface {
   bool wall_clock_;
   drivers::JointArray q_{};
   drivers::JointArray v_{};
-  std::chrono::nanoseconds last_send_{0};
+  std::chrono::nanoseconds first_read_{0};
+  std::int64_t read_slot_ = 0;
+  std::int64_t sent_slot_ = 0;
 };
 
 }  // namespace linetrack::firmware::test
