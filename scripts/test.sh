@@ -34,6 +34,11 @@ if [[ -t 2 ]]; then
 else
   ctest --preset release -L target --output-on-failure
 fi
+# The emulated cabinet PC (scripts/cabinet.sh, docs/deploy.md): the packages installed with dpkg
+# in a Debian root file system booted with systemd under the RT kernel, the service exercised
+# (user, capabilities, SCHED_FIFO and mlock from /proc, stop, CANopen, the watchdog), purged.
+# Alone, like the target stage.
+ctest --preset release -L deploy --output-on-failure
 if [[ "${LINETRACK_QUICK:-0}" != 1 ]]; then
   scripts/build.sh asan
   ctest --preset asan -j"$(nproc)" -LE "target|deploy"

@@ -164,3 +164,15 @@ gtest_discover_tests(firmware_rsi_loop_tests DISCOVERY_TIMEOUT 60
 target_compile_definitions(firmware_rsi_loop_tests PRIVATE
   LINETRACK_ROBOTSIM="$<TARGET_FILE:linetrack-robotsim>")
 add_dependencies(firmware_rsi_loop_tests linetrack linetrack-robotsim)
+
+# The emulated cabinet PC (scripts/cabinet.sh): a Debian bookworm root file system (mmdebstrap)
+# booted with systemd under the PREEMPT_RT kernel in QEMU; the packages of build/package installed
+# with dpkg, the service exercised (user, capabilities, SCHED_FIFO and mlock seen from /proc, the
+# controlled stop, CANopen against linetrack-drivesim@, the watchdog on a stalled loop), purged.
+# Label `deploy`; alone (TCG timing suffers from parallel load). Needs the packages
+# (scripts/package.sh --no-build) and, for a first root file system, Debian's mirror.
+if(CMAKE_BUILD_TYPE STREQUAL "Release")
+  add_test(NAME deploy.cabinet
+    COMMAND ${PROJECT_SOURCE_DIR}/scripts/cabinet.sh ${CMAKE_BINARY_DIR}/cabinet-out)
+  set_tests_properties(deploy.cabinet PROPERTIES LABELS deploy TIMEOUT 1800 RUN_SERIAL ON)
+endif()

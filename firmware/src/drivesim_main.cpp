@@ -139,7 +139,8 @@ int main(int argc, char** argv) {
     }
     // One line for the target checker (tests/target/check_target.py parses it).
     std::cerr << "linetrack-drivesim: " << sim.syncs() << " SYNCs, " << sim.held_periods()
-              << " periods without SYNC, " << sim.missing_setpoints()
+              << " periods without SYNC (" << sim.watched_periods()
+              << " by the SYNC watch, the master silent), " << sim.missing_setpoints()
               << " drive periods without a setpoint (" << sim.extrapolated() << " extrapolated, "
               << sim.braked() << " braking), " << sim.setpoint_violations()
               << " setpoint limit violations, " << sim.reaction_violations()

@@ -554,6 +554,27 @@ TEST(Cia402Master, MissedPeriodsAreExtrapolatedThenBrakedAndTheLoopContinuesFrom
   EXPECT_FALSE(run.r.master->faulted());
 }
 
+// A master gone for good (its process stalled and killed: the service watchdog): the drives'
+// own SYNC watch runs their periods as they fall due, extrapolating, then braking to rest
+// within the limits, without a SYNC ever coming again.
+TEST(Cia402Master, DrivesWhoseMasterWentSilentBrakeToRestOnTheirOwn) {
+  StallRun run(false);
+  const std::chrono::nanoseconds silent_from = run.r.clock.t;
+  // Within the watch (10 periods, at least 250 ms) nothing runs: a late SYNC may still come.
+  run.r.sim->poll(silent_from + std::chrono::milliseconds(200));
+  EXPECT_EQ(run.r.sim->held_periods(), 0U);
+  for (int ms = 260; ms <= 1000; ms += 5) {
+    run.r.sim->poll(silent_from + std::chrono::milliseconds(ms));
+  }
+  EXPECT_GE(run.r.sim->watched_periods(), 240U);  // every 4 ms period of the second
+  EXPECT_EQ(run.r.sim->held_periods(), run.r.sim->watched_periods());
+  EXPECT_EQ(run.r.sim->extrapolated(), 2U * kJoints);
+  EXPECT_GT(run.r.sim->braked(), 10U);  // 0.4 rad/s at 8 rad/s^2: 13 periods
+  EXPECT_NEAR(run.r.sim->velocity_rad_s(1), 0.0, 1e-6);
+  EXPECT_EQ(run.r.sim->setpoint_violations(), 0U);
+  EXPECT_EQ(run.r.sim->reaction_violations(), 0U);
+}
+
 // A loop that ignored where the drives went and went on from its own last setpoint would make
 // them jump: the drives' check finds a small one, the master's defence refuses a large one.
 TEST(Cia402Master, ALoopThatIgnoresWhereTheDrivesWentIsFound) {

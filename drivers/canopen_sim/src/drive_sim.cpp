@@ -202,6 +202,23 @@ const std::vector<std::uint32_t>& DriveSimulator::sdo_log(std::size_t j) const {
 }
 
 void DriveSimulator::poll(std::chrono::nanoseconds now) {
+  if (last_sync_.count() > 0 && !nodes_.empty()) {
+    const double period_ns = nodes_.front()->dyn_period * 1e9;
+    const auto watch =
+        std::max(kSyncWatchMin, std::chrono::nanoseconds(static_cast<std::int64_t>(
+                                    static_cast<double>(kSyncWatchPeriods) * period_ns)));
+    if (now - last_sync_ > watch) {
+      // The same periods the next SYNC would catch up (see handle()), run as they fall due.
+      const double gap = static_cast<double>((now - last_sync_).count()) / period_ns;
+      const auto due = static_cast<std::int64_t>(std::floor(gap - 0.95));
+      while (own_periods_ < due) {
+        ++own_periods_;
+        ++watched_periods_;
+        advance_held(last_sync_ + std::chrono::nanoseconds(static_cast<std::int64_t>(
+                                      (static_cast<double>(own_periods_) + 0.95) * period_ns)));
+      }
+    }
+  }
   for (auto& n : nodes_) {
     const std::uint32_t ms = n->od[key(kHeartbeatProducer, 0)].value;
     if (ms == 0 || n->nmt == NmtState::kBootUp ||
@@ -411,14 +428,16 @@ void DriveSimulator::handle(const CanFrame& f) {
       if (last_sync_.count() > 0) {
         const double gap = static_cast<double>((f.stamp - last_sync_).count()) / period_ns;
         auto missing = static_cast<std::int64_t>(std::floor(gap - 0.95));
-        missing = std::min<std::int64_t>(missing, 50);
-        for (std::int64_t i = 1; i <= missing; ++i) {
+        missing = std::min<std::int64_t>(missing, std::max<std::int64_t>(50, own_periods_));
+        // The SYNC watch (poll()) may have run the first of them already.
+        for (std::int64_t i = own_periods_ + 1; i <= missing; ++i) {
           // The i-th period on the drive's own timer began when it gave up waiting for SYNC.
           advance_held(last_sync_ + std::chrono::nanoseconds(static_cast<std::int64_t>(
                                         (static_cast<double>(i) + 0.95) * period_ns)));
         }
       }
       last_sync_ = f.stamp;
+      own_periods_ = 0;
     }
     on_sync(f.stamp);
     return;

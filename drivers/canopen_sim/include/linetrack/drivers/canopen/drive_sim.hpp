@@ -59,8 +59,16 @@ class DriveSimulator {
 
   /// Processes one frame from the bus (replies go out on the bus).
   void handle(const can::CanFrame& f);
-  /// Sends the heartbeats that are due at @p now.
+  /// Sends the heartbeats that are due at @p now, and runs the drives' own SYNC watch: once no
+  /// SYNC came for kSyncWatchPeriods periods (at least kSyncWatchMin), the master is taken to be
+  /// gone and every period since the last SYNC runs on the drives' own timer as it falls due
+  /// (the missing-setpoint reaction: extrapolate, then brake to rest), not only when a SYNC
+  /// comes again. A SYNC merely late (an emulator stall) is still caught up on its arrival.
   void poll(std::chrono::nanoseconds now);
+  static constexpr std::int64_t kSyncWatchPeriods = 10;
+  static constexpr std::chrono::nanoseconds kSyncWatchMin{250'000'000};
+  /// Periods the SYNC watch ran (the master silent).
+  [[nodiscard]] std::uint64_t watched_periods() const noexcept { return watched_periods_; }
 
   DriveFaults& faults(std::size_t joint) { return faults_.at(joint); }
   [[nodiscard]] DriveState state(std::size_t joint) const;
@@ -108,6 +116,8 @@ class DriveSimulator {
   std::uint64_t braked_ = 0;
   std::vector<std::string> violation_log_;
   std::chrono::nanoseconds last_sync_{0};  // receive stamp of the last SYNC
+  std::int64_t own_periods_ = 0;           // periods since last_sync_ already run by the SYNC watch
+  std::uint64_t watched_periods_ = 0;
 };
 
 }  // namespace linetrack::drivers::canopen
