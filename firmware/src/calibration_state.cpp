@@ -70,6 +70,16 @@ void read_parameter(ConfigReader& r, const YAML::Node& root, const std::string& 
   p.source = r.string(key + ".source");
 }
 
+/// Makes a rename or removal of @p file durable: fsync of its directory.
+void fsync_directory(const std::filesystem::path& file) {
+  const int dir = ::open(file.parent_path().empty() ? "." : file.parent_path().c_str(),
+                         O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (dir >= 0) {
+    (void)::fsync(dir);
+    ::close(dir);
+  }
+}
+
 }  // namespace
 
 control::CalibrationParams StoredCalibration::params() const {
@@ -189,11 +199,7 @@ bool reset_stored_calibration(const AppConfig& config) {
   const std::filesystem::path path = calibration_state_path(config);
   const bool had = std::filesystem::remove(path);
   if (had) {
-    const int dir = ::open(path.parent_path().c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-    if (dir >= 0) {
-      (void)::fsync(dir);
-      ::close(dir);
-    }
+    fsync_directory(path);
   }
   return had;
 }
@@ -234,12 +240,7 @@ void write_file_atomically(const std::filesystem::path& file, const std::string&
     throw std::runtime_error(e);
   }
   // The rename itself is durable only once the directory is.
-  const int dir = ::open(file.parent_path().empty() ? "." : file.parent_path().c_str(),
-                         O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-  if (dir >= 0) {
-    (void)::fsync(dir);
-    ::close(dir);
-  }
+  fsync_directory(file);
 }
 
 std::string utc_now() {

@@ -43,6 +43,15 @@ std::optional<std::string> read_line(const std::string& root, const std::string&
   return line;
 }
 
+/// "a, b, c".
+std::string join(const std::vector<std::string>& items) {
+  std::string list;
+  for (const std::string& x : items) {
+    list += (list.empty() ? "" : ", ") + x;
+  }
+  return list;
+}
+
 /// Whether @p cpu is in a kernel CPU list ("2-3,6").
 bool in_cpu_list(const std::string& list, int cpu) {
   std::stringstream ss(list);
@@ -199,10 +208,7 @@ void check_cpu(DoctorReport& r, const std::string& root, int cpu) {
         "no idle state with more than 10 us exit latency enabled (of " + std::to_string(states) +
             ")");
   } else {
-    std::string list;
-    for (const auto& d : deep) {
-      list += (list.empty() ? "" : ", ") + d;
-    }
+    const std::string list = join(deep);
     add(r, "cpu.cstates", CheckLevel::kWarn,
         "CPU " + std::to_string(c) + " may sleep in " + list + ": a wake-up pays that latency",
         "kernel command line processor.max_cstate=1 intel_idle.max_cstate=0, or write 1 to "
@@ -249,21 +255,6 @@ void check_rights(DoctorReport& r, const AppConfig& c, const ProcessRights& p) {
   }
 }
 
-/// Whether CPU @p cpu is in a list like "0-3,6".
-bool cpu_in_list(const std::string& list, int cpu) {
-  std::stringstream ss(list);
-  std::string part;
-  while (std::getline(ss, part, ',')) {
-    const std::size_t dash = part.find('-');
-    const int lo = std::atoi(part.substr(0, dash).c_str());
-    const int hi = dash == std::string::npos ? lo : std::atoi(part.substr(dash + 1).c_str());
-    if (cpu >= lo && cpu <= hi) {
-      return true;
-    }
-  }
-  return false;
-}
-
 /// The NIC to the robot controller: it holds the address RSI listens on, its link is up, its
 /// IRQs stay off the loop's CPU and it does not hold packets back (interrupt coalescing).
 void check_rsi_nic(DoctorReport& r, const AppConfig& c, const std::string& root,
@@ -306,7 +297,7 @@ void check_rsi_nic(DoctorReport& r, const AppConfig& c, const std::string& root,
     const std::string n = irq.substr(irq.find_first_not_of(' '));
     all.push_back(n);
     const std::string aff = read_line(root, "proc/irq/" + n + "/smp_affinity_list").value_or("");
-    if (c.executive.cpu >= 0 && cpu_in_list(aff, c.executive.cpu)) {
+    if (c.executive.cpu >= 0 && in_cpu_list(aff, c.executive.cpu)) {
       on_loop.push_back(n + " (" + aff + ")");
     }
   }
@@ -314,10 +305,7 @@ void check_rsi_nic(DoctorReport& r, const AppConfig& c, const std::string& root,
     add(r, "device.rsi_irq", CheckLevel::kWarn, "no IRQ of " + nic + " in /proc/interrupts",
         "grep " + nic + " /proc/interrupts; pin its IRQ off loop.cpu");
   } else if (!on_loop.empty()) {
-    std::string list;
-    for (const auto& x : on_loop) {
-      list += (list.empty() ? "" : ", ") + x;
-    }
+    const std::string list = join(on_loop);
     add(r, "device.rsi_irq", CheckLevel::kWarn,
         "IRQ " + list + " of " + nic + " may run on loop.cpu " + std::to_string(c.executive.cpu) +
             ": its IRQ thread (FIFO 50) below the loop waits for the loop, the robot's packet "
@@ -326,10 +314,7 @@ void check_rsi_nic(DoctorReport& r, const AppConfig& c, const std::string& root,
         "thread above loop.priority: chrt -f -p " +
             std::to_string(std::min(99, c.executive.priority + 1)) + " $(pgrep irq/N-)");
   } else {
-    std::string list;
-    for (const auto& x : all) {
-      list += (list.empty() ? "" : ", ") + x;
-    }
+    const std::string list = join(all);
     add(r, "device.rsi_irq", CheckLevel::kPass,
         "IRQ " + list + " of " + nic +
             (c.executive.cpu >= 0 ? " off loop.cpu " + std::to_string(c.executive.cpu)

@@ -168,7 +168,8 @@ ExecutiveResult Executive::run(CycleBody& body, TimingRing* timing,
     ++stats_.cycles;
     stats_.last_tick = n;
     progress_.store(stats_.cycles, std::memory_order_relaxed);
-    if (n == config_.stall_at_cycle) {
+    // >=: a skipped slot must not step over the stall.
+    if (config_.stall_at_cycle >= 0 && n >= config_.stall_at_cycle) {
       // Fault injection only: the thread makes no progress any more (as if stuck in a driver
       // call); a supervisor (the service watchdog) must notice it and end the process.
       while (true) {

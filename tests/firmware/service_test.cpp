@@ -160,12 +160,12 @@ TEST_F(ServiceTest, ReadyOnlyOnceTheLoopRunsAndTheWatchdogOnlyWhileItAdvances) {
   EXPECT_THAT(running.front(), HasSubstr("READY=1"));
   EXPECT_EQ(count_with(running, "READY=1"), 1);
   EXPECT_GE(count_with(running, "WATCHDOG=1"), 1);
-  // The loop stalls: at most the one ping for the last advance may still go out, then none,
-  // however long it stays stalled.
-  std::this_thread::sleep_for(100ms);
+  // The loop stalls: from here at most the ping for the last advance (and one still on its way
+  // to the peer) may arrive, however late the supervisor runs; a supervisor that pinged without
+  // progress would send ~20 in these 400 ms.
   (void)peer.drain();
-  std::this_thread::sleep_for(300ms);
-  EXPECT_EQ(count_with(peer.drain(), "WATCHDOG=1"), 0);
+  std::this_thread::sleep_for(400ms);
+  EXPECT_LE(count_with(peer.drain(), "WATCHDOG=1"), 2);
   // It resumes: pings again; a stop request is announced once.
   for (int i = 0; i < 20; ++i) {
     progress.fetch_add(1);
@@ -197,12 +197,14 @@ struct Child {
   std::string out;
   std::string err;
   std::vector<std::string> notes;             // what the peer received
-  std::vector<std::chrono::milliseconds> at;  // when (since the start), within 20 ms
+  std::vector<std::chrono::milliseconds> at;  // when, after READY arrived (negative: before)
+  bool ready = false;
 };
 
 /// The real binary as systemd starts it: NOTIFY_SOCKET and the watchdog in its environment.
-/// SIGTERM after @p term_after (0: none), SIGKILL after @p kill_after (as the manager does when
-/// the watchdog expires).
+/// SIGTERM @p term_after (0: none) and SIGKILL @p kill_after (as the manager does when the
+/// watchdog expires) after READY arrived, so that a slow start on a loaded machine shifts
+/// nothing; at the latest 60 s after the start.
 Child run_service(NotifyPeer& peer, const std::vector<std::string>& args,
                   std::chrono::milliseconds term_after, std::chrono::milliseconds kill_after) {
   const auto dir = std::filesystem::temp_directory_path();
@@ -230,16 +232,27 @@ Child run_service(NotifyPeer& peer, const std::vector<std::string>& args,
   }
   Child c;
   const auto t0 = std::chrono::steady_clock::now();
+  std::chrono::milliseconds ready_at{0};  // on the peer's clock
   bool termed = false;
   bool ended = false;
   while (!ended) {
     std::this_thread::sleep_for(20ms);
-    const auto t = std::chrono::steady_clock::now() - t0;
-    if (!termed && term_after.count() > 0 && t >= term_after) {
+    if (!c.ready) {
+      for (const auto& [at, m] : peer.all()) {
+        if (m.find("READY=1") != std::string::npos) {
+          c.ready = true;
+          ready_at = at;
+        }
+      }
+    }
+    const auto since_ready = std::chrono::duration_cast<std::chrono::milliseconds>(
+                                 std::chrono::steady_clock::now() - t0) -
+                             ready_at;
+    if (c.ready && !termed && term_after.count() > 0 && since_ready >= term_after) {
       ::kill(pid, SIGTERM);
       termed = true;
     }
-    if (t >= kill_after) {
+    if ((c.ready && since_ready >= kill_after) || std::chrono::steady_clock::now() - t0 > 60s) {
       ::kill(pid, SIGKILL);
     }
     ended = ::waitpid(pid, &c.status, WNOHANG) == pid;
@@ -247,7 +260,7 @@ Child run_service(NotifyPeer& peer, const std::vector<std::string>& args,
   std::this_thread::sleep_for(50ms);  // the receiver's last datagrams
   for (auto& [at, m] : peer.all()) {
     c.notes.push_back(m);
-    c.at.push_back(at);
+    c.at.push_back(at - ready_at);
   }
   std::stringstream so;
   so << std::ifstream(out).rdbuf();
@@ -276,14 +289,14 @@ TEST_F(ServiceTest, TheRunIsReadyFedAndStopsUnderControlOnSigterm) {
 TEST_F(ServiceTest, AStalledLoopStopsFeedingTheWatchdog) {
   NotifyPeer peer;
   const std::string cfg = std::string(LINETRACK_SOURCE_DIR) + "/config/sim-paper.yaml";
-  // The loop stalls at cycle 25 (0.5 s after its start) for good; the process lives on until
-  // killed at 6 s, as systemd kills it when the watchdog (here 0.2 s) expires. A loop running
-  // the whole time pings every 0.1 s up to the end (the test above); this one must have gone
-  // silent long before: no ping in the last 2 s.
+  // The loop stalls at cycle 25 (slot 25 of its grid: 0.5 s after its first cycle, READY) for
+  // good; the process lives on until killed 4 s after READY, as systemd kills it when the
+  // watchdog (here 0.2 s) expires. A loop running the whole time pings every 0.1 s up to the
+  // end (the test below); this one must have gone silent long before: no ping in the last 2 s.
   const Child c = run_service(peer,
                               {"run", "-c", cfg, "--realtime", "--duration", "30", "--set",
                                "loop.fault_injection.stall_at_cycle=25"},
-                              0ms, 6s);
+                              0ms, 4s);
   EXPECT_TRUE(WIFSIGNALED(c.status)) << c.err;  // it never ended by itself
   EXPECT_EQ(count_with(c.notes, "READY=1"), 1) << c.err;
   int pings = 0;
@@ -291,7 +304,7 @@ TEST_F(ServiceTest, AStalledLoopStopsFeedingTheWatchdog) {
   for (std::size_t i = 0; i < c.notes.size(); ++i) {
     if (c.notes[i].find("WATCHDOG=1") != std::string::npos) {
       ++pings;
-      late += c.at[i] > 4s ? 1 : 0;
+      late += c.at[i] > 2s ? 1 : 0;
     }
   }
   EXPECT_GE(pings, 1);  // it was fed while the loop ran
@@ -305,10 +318,10 @@ TEST_F(ServiceTest, TheCheckAboveSeesARunningLoop) {
   // the assertion above can fail.
   NotifyPeer peer;
   const std::string cfg = std::string(LINETRACK_SOURCE_DIR) + "/config/sim-paper.yaml";
-  const Child c = run_service(peer, {"run", "-c", cfg, "--realtime", "--duration", "30"}, 0ms, 6s);
+  const Child c = run_service(peer, {"run", "-c", cfg, "--realtime", "--duration", "30"}, 0ms, 4s);
   int late = 0;
   for (std::size_t i = 0; i < c.notes.size(); ++i) {
-    late += c.notes[i].find("WATCHDOG=1") != std::string::npos && c.at[i] > 4s ? 1 : 0;
+    late += c.notes[i].find("WATCHDOG=1") != std::string::npos && c.at[i] > 2s ? 1 : 0;
   }
   EXPECT_GT(late, 0);
 }
