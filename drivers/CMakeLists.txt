@@ -30,7 +30,7 @@ target_link_libraries(linetrack_sim PUBLIC linetrack_driver_api linetrack_contro
 
 # GigE Vision / USB3 Vision cameras: Aravis 0.8 (its .pc needs libusb-1.0's, installed by setup).
 pkg_check_modules(ARAVIS REQUIRED IMPORTED_TARGET GLOBAL aravis-0.8)
-add_library(linetrack_cameras camera/src/aravis_camera.cpp camera/src/v4l2_camera.cpp
+add_library(linetrack_cameras camera/src/aravis_camera.cpp camera/src/gige_open.cpp camera/src/v4l2_camera.cpp
   camera/src/v4l2_util.cpp camera/src/frame_tag.cpp camera/src/embedded_info.cpp)
 add_library(linetrack::cameras ALIAS linetrack_cameras)
 target_include_directories(linetrack_cameras PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/camera/include)

@@ -6,7 +6,7 @@ add_library(linetrack_app src/config_reader.cpp src/app_config.cpp src/app_schem
   src/sim_session.cpp src/experiment.cpp src/table1_runner.cpp src/recording.cpp src/recording_format.cpp
   src/recording_reader.cpp src/replay.cpp src/trigger_test.cpp src/progress.cpp
   src/camera_rig.cpp src/rsi_summary.cpp src/robot_link.cpp src/trajectory_session.cpp
-  src/calibrate_realtime.cpp src/doctor.cpp src/service.cpp src/calibration_state.cpp
+  src/calibrate_realtime.cpp src/doctor.cpp src/doctor_devices.cpp src/service.cpp src/calibration_state.cpp
   src/state_commands.cpp src/tool_commands.cpp)
 add_library(linetrack::app ALIAS linetrack_app)
 # The version recorded in every recording: the project version and the commit it was built from.
@@ -18,9 +18,11 @@ set_source_files_properties(src/recording.cpp PROPERTIES COMPILE_DEFINITIONS
 # sd_notify(3): READY, STATUS, STOPPING and the watchdog under systemd (service.hpp).
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
+# doctor reads a CAN interface's bit rate over netlink (libnl-route-3; docs/dependencies.md).
+pkg_check_modules(NLROUTE REQUIRED IMPORTED_TARGET libnl-route-3.0)
 target_include_directories(linetrack_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(linetrack_app PUBLIC linetrack_rt linetrack_adapt linetrack_drivers yaml-cpp
-  PRIVATE nlohmann_json::nlohmann_json PkgConfig::SYSTEMD linetrack_warnings)
+  PRIVATE nlohmann_json::nlohmann_json PkgConfig::SYSTEMD PkgConfig::NLROUTE linetrack_warnings)
 
 # `--version` of the executables (and the man pages made from it).
 set(LINETRACK_VERSION_TEXT "${PROJECT_VERSION}+${LINETRACK_GIT}")

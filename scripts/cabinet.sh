@@ -143,10 +143,20 @@ cp "$out"/debs/*.deb "$ov/opt/cabinet/debs/"
 install -m 0755 "${LINETRACK_CABINET_GUEST:-tests/deploy/guest-deploy.sh}" "$ov/opt/cabinet/guest-deploy.sh"
 printf '%s\n' "${LINETRACK_CABINET_INJECT:-}" >"$ov/opt/cabinet/inject"
 # SocketCAN: can, can-raw, can-dev, vcan, with depmod's index (modprobe, and the kernel's own
-# request for can-raw when a CAN_RAW socket is opened).
-for m in net/can/can.ko net/can/can-raw.ko drivers/net/can/dev/can-dev.ko drivers/net/can/vcan.ko; do
+# request for can-raw when a CAN_RAW socket is opened). V4L2: vivid and what it needs. GPIO:
+# configfs and gpio-sim (built out of tree, cached beside the target's).
+for m in net/can/can.ko net/can/can-raw.ko drivers/net/can/dev/can-dev.ko drivers/net/can/vcan.ko \
+  fs/configfs/configfs.ko drivers/media/mc/mc.ko drivers/media/v4l2-core/videodev.ko \
+  drivers/media/common/videobuf2/videobuf2-common.ko drivers/media/common/videobuf2/videobuf2-v4l2.ko \
+  drivers/media/common/videobuf2/videobuf2-memops.ko drivers/media/common/videobuf2/videobuf2-vmalloc.ko \
+  drivers/media/common/videobuf2/videobuf2-dma-contig.ko drivers/media/v4l2-core/v4l2-dv-timings.ko \
+  drivers/media/common/v4l2-tpg/v4l2-tpg.ko drivers/media/rc/rc-core.ko drivers/media/cec/core/cec.ko \
+  drivers/media/test-drivers/vivid/vivid.ko; do
   install -D -m 0644 "$kmods/kernel/$m" "$ov/usr/lib/modules/$kver/kernel/$m"
 done
+gsim=$(scripts/gpio-sim-module.sh "$tcache" "$kver")
+install -D -m 0644 "$gsim/irq_sim.ko" "$ov/usr/lib/modules/$kver/extra/irq_sim.ko"
+install -D -m 0644 "$gsim/gpio-sim.ko" "$ov/usr/lib/modules/$kver/extra/gpio-sim.ko"
 cp "$kmods"/modules.order "$kmods"/modules.builtin "$kmods"/modules.builtin.modinfo \
   "$ov/usr/lib/modules/$kver/"
 # (depmod -b ROOT looks in ROOT/lib/modules: with ROOT=$ov/usr that is $ov/usr/lib/modules.)

@@ -28,24 +28,8 @@ if [[ ! -f "$kdir/boot/vmlinuz-$kver" ]]; then
 fi
 mods="$kdir/lib/modules/$kver/kernel"
 
-# gpio-sim is not in Debian's kernels: built out of tree from Debian's own kernel source
-# (linux-source-6.1) against the RT kernel's headers, once (cached). irq_sim becomes a module of
-# its own; its irq_to_desc() is not exported, generic_handle_irq() does the same.
-gsim="$cache/gpio-sim/$kver"
-if [[ ! -f "$gsim/gpio-sim.ko" || ! -f "$gsim/irq_sim.ko" ]]; then
-  rm -rf "$gsim" && mkdir -p "$gsim/src"
-  src=$(ls /usr/src/linux-source-6.1.tar.xz)
-  tar -xJf "$src" -C "$gsim/src" --wildcards --strip-components=1 \
-    '*/drivers/gpio/gpio-sim.c' '*/drivers/gpio/gpiolib.h' '*/kernel/irq/irq_sim.c'
-  cp "$gsim/src/drivers/gpio/gpio-sim.c" "$gsim/src/drivers/gpio/gpiolib.h" "$gsim/"
-  sed -e 's/handle_simple_irq(irq_to_desc(irqnum))/generic_handle_irq(irqnum)/' \
-    "$gsim/src/kernel/irq/irq_sim.c" >"$gsim/irq_sim.c"
-  grep -q 'generic_handle_irq(irqnum)' "$gsim/irq_sim.c" || { echo "target: irq_sim.c patch failed"; exit 1; }
-  printf '\n#include <linux/module.h>\nMODULE_LICENSE("GPL");\n' >>"$gsim/irq_sim.c"
-  printf 'obj-m += irq_sim.o gpio-sim.o\n' >"$gsim/Kbuild"
-  make -C "/usr/src/linux-headers-$kver" M="$(cd "$gsim" && pwd)" modules >"$gsim/build.log" 2>&1 ||
-    { tail -20 "$gsim/build.log"; echo "target: building gpio-sim failed"; exit 1; }
-fi
+# gpio-sim, built once for this kernel (cached).
+gsim=$(scripts/gpio-sim-module.sh "$cache" "$kver")
 
 # Initramfs.
 ird=$(mktemp -d)

@@ -103,6 +103,11 @@ add_test(NAME drivers.aravis_camera COMMAND unshare -n sh -c
 # GLib and Aravis keep process-lifetime caches that LeakSanitizer would report as leaks.
 set_tests_properties(drivers.aravis_camera PROPERTIES TIMEOUT 120
   ENVIRONMENT "ASAN_OPTIONS=detect_leaks=0")
+# doctor asks a GigE camera on its interface only: the fake camera as a process, same namespace.
+add_test(NAME firmware.doctor_gige COMMAND unshare -n ${CMAKE_CURRENT_SOURCE_DIR}/firmware/doctor_gige.sh
+  $<TARGET_FILE:linetrack> ${PROJECT_SOURCE_DIR}/config/sim-paper.yaml)
+set_tests_properties(firmware.doctor_gige PROPERTIES TIMEOUT 60
+  ENVIRONMENT "ASAN_OPTIONS=detect_leaks=0")
 
 # `linetrack run` closed over GigE Vision: the cell served as Aravis' fake camera (same namespace
 # rule as above).

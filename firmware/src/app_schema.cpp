@@ -1,5 +1,7 @@
 #include "app_schema.hpp"
 
+#include <arpa/inet.h>
+
 #include <algorithm>
 #include <cmath>
 #include <iomanip>
@@ -101,6 +103,13 @@ void read_camera(ConfigReader& r, AppConfig& c, double period_s) {
     }
     auto& a = c.camera.aravis;
     a.device = r.string("camera.aravis.device", std::string("127.0.0.1"));
+    a.interface = r.string("camera.aravis.interface", std::string());
+    if (in_addr ip{}; !a.interface.empty() && inet_pton(AF_INET, a.device.c_str(), &ip) != 1) {
+      r.inconsistent("camera.aravis.interface",
+                     "needs camera.aravis.device to be the camera's IPv4 address (it is opened "
+                     "on the interface without discovery), not '" +
+                         a.device + "'");
+    }
     a.width = in.width_px;
     a.height = in.height_px;
     const auto roi =
@@ -332,6 +341,8 @@ void read_control(ConfigReader& r, AppConfig& c) {
     }
     auto& m = c.canopen.master;
     c.canopen.interface = r.string("robot.canopen.interface", std::string("vcan0"));
+    c.canopen.bitrate =
+        static_cast<std::uint32_t>(r.integer("robot.canopen.bitrate", 10000, 1000000, 1000000));
     const auto ids =
         r.numbers("robot.canopen.node_ids", 6, {1.0, 127.0}, std::vector<double>{1, 2, 3, 4, 5, 6});
     const auto counts = r.numbers("robot.canopen.counts_per_rev", 6, {16.0, 1e12},

@@ -1,20 +1,11 @@
 #include "linetrack/firmware/doctor.hpp"
 
-#include <arpa/inet.h>
-#include <ifaddrs.h>
-#include <linux/ethtool.h>
-#include <linux/sockios.h>
-#include <net/if.h>
-#include <netinet/in.h>
 #include <pthread.h>
-#include <sys/ioctl.h>
 #include <sys/resource.h>
-#include <sys/socket.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
-#include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <iomanip>
@@ -23,12 +14,13 @@
 #include <sstream>
 #include <thread>
 
+#include "doctor_checks.hpp"
 #include "linetrack/drivers/clock.hpp"
 #include "linetrack/rt/executive.hpp"
 #include "linetrack/rt/timing.hpp"
 
 namespace linetrack::firmware {
-namespace {
+namespace detail {
 
 /// The first line of a file under the root, trimmed; empty when it cannot be read.
 std::optional<std::string> read_line(const std::string& root, const std::string& path) {
@@ -91,11 +83,16 @@ bool is_char_device(const std::string& path) {
   return ::stat(path.c_str(), &st) == 0 && S_ISCHR(st.st_mode);
 }
 
-void add(DoctorReport& r, std::string name, CheckLevel level, std::string detail,
-         std::string fix = {}) {
+void add(DoctorReport& r, std::string name, CheckLevel level, std::string detail, std::string fix) {
   r.checks.push_back(DoctorCheck{std::move(name), level, std::move(detail),
                                  level == CheckLevel::kPass ? std::string() : std::move(fix)});
 }
+
+}  // namespace detail
+
+namespace {
+
+using namespace detail;  // NOLINT(google-build-using-namespace)
 
 void check_kernel(DoctorReport& r, const std::string& root) {
   const auto release = read_line(root, "proc/sys/kernel/osrelease").value_or("unknown");
@@ -255,150 +252,6 @@ void check_rights(DoctorReport& r, const AppConfig& c, const ProcessRights& p) {
   }
 }
 
-/// The NIC to the robot controller: it holds the address RSI listens on, its link is up, its
-/// IRQs stay off the loop's CPU and it does not hold packets back (interrupt coalescing).
-void check_rsi_nic(DoctorReport& r, const AppConfig& c, const std::string& root,
-                   const DoctorOptions& o) {
-  const drivers::rsi::RsiRobotConfig& rsi = c.rsi.robot;
-  const std::string address =
-      rsi.listen_address.empty() ? rsi.ethernet.ip_number : rsi.listen_address;
-  const std::string nic = o.interface_of ? o.interface_of(address) : std::string();
-  if (nic.empty()) {
-    add(r, "device.rsi", CheckLevel::kFail,
-        "no interface holds " + address + " (the address the controller sends to, " +
-            c.rsi.config_file + " IP_NUMBER or robot.rsi.listen_address)",
-        "ip addr add " + address + "/24 dev <nic to the controller> (the RSI network, apart " +
-            "from the KLI one), persisted in /etc/network/interfaces.d/");
-    return;
-  }
-  if (nic == "lo") {
-    add(r, "device.rsi", CheckLevel::kPass,
-        address + " on loopback (the controller simulator on this machine)");
-    return;
-  }
-  const std::string oper = read_line(root, "sys/class/net/" + nic + "/operstate").value_or("?");
-  if (oper != "up") {
-    add(r, "device.rsi", CheckLevel::kFail, address + " is on " + nic + ", whose link is " + oper,
-        "the cable to the controller; ip link set " + nic + " up");
-  } else {
-    add(r, "device.rsi", CheckLevel::kPass, address + " on " + nic + ", link up");
-  }
-  // The NIC's IRQs (lines of /proc/interrupts that name it) and where they may run.
-  std::ifstream irqs(root + "/proc/interrupts");
-  std::string line;
-  std::vector<std::string> on_loop;
-  std::vector<std::string> all;
-  while (std::getline(irqs, line)) {
-    if (line.find(nic) == std::string::npos) {
-      continue;
-    }
-    const std::size_t colon = line.find(':');
-    const std::string irq = line.substr(0, colon);
-    const std::string n = irq.substr(irq.find_first_not_of(' '));
-    all.push_back(n);
-    const std::string aff = read_line(root, "proc/irq/" + n + "/smp_affinity_list").value_or("");
-    if (c.executive.cpu >= 0 && in_cpu_list(aff, c.executive.cpu)) {
-      on_loop.push_back(n + " (" + aff + ")");
-    }
-  }
-  if (all.empty()) {
-    add(r, "device.rsi_irq", CheckLevel::kWarn, "no IRQ of " + nic + " in /proc/interrupts",
-        "grep " + nic + " /proc/interrupts; pin its IRQ off loop.cpu");
-  } else if (!on_loop.empty()) {
-    const std::string list = join(on_loop);
-    add(r, "device.rsi_irq", CheckLevel::kWarn,
-        "IRQ " + list + " of " + nic + " may run on loop.cpu " + std::to_string(c.executive.cpu) +
-            ": its IRQ thread (FIFO 50) below the loop waits for the loop, the robot's packet "
-            "with it",
-        "echo <another CPU> > /proc/irq/N/smp_affinity_list at boot, or keep it there with its "
-        "thread above loop.priority: chrt -f -p " +
-            std::to_string(std::min(99, c.executive.priority + 1)) + " $(pgrep irq/N-)");
-  } else {
-    const std::string list = join(all);
-    add(r, "device.rsi_irq", CheckLevel::kPass,
-        "IRQ " + list + " of " + nic +
-            (c.executive.cpu >= 0 ? " off loop.cpu " + std::to_string(c.executive.cpu)
-                                  : std::string(" (no loop.cpu set)")));
-  }
-  const std::optional<std::uint32_t> usecs =
-      o.rx_coalesce_usecs ? o.rx_coalesce_usecs(nic) : std::nullopt;
-  if (!usecs) {
-    add(r, "device.rsi_coalescing", CheckLevel::kWarn,
-        "the interrupt coalescing of " + nic + " is not readable", "ethtool -c " + nic);
-  } else if (*usecs > 0) {
-    add(r, "device.rsi_coalescing", CheckLevel::kWarn,
-        nic + " holds received packets up to " + std::to_string(*usecs) +
-            " us before its interrupt (rx-usecs): that much of the reply budget is gone",
-        "ethtool -C " + nic + " rx-usecs 0 (persist it: a udev rule or a post-up line)");
-  } else {
-    add(r, "device.rsi_coalescing", CheckLevel::kPass, nic + " rx-usecs 0");
-  }
-}
-
-void check_devices(DoctorReport& r, const AppConfig& c, const std::string& root,
-                   const DoctorOptions& o) {
-  if (c.robot_interface == RobotInterfaceKind::kCanopen) {
-    const std::string dev = c.canopen.interface;
-    const auto flags = read_line(root, "sys/class/net/" + dev + "/flags");
-    if (!flags) {
-      add(r, "device.can", CheckLevel::kFail, "CAN interface '" + dev + "' does not exist",
-          "ip link add dev " + dev + " type vcan (a test bus), or load the adapter's driver");
-    } else if ((std::strtoul(flags->c_str(), nullptr, 16) & 0x1U) == 0U) {
-      add(r, "device.can", CheckLevel::kFail, "CAN interface '" + dev + "' is down",
-          "ip link set " + dev +
-              " up type can bitrate 1000000 (the drives' bitrate); a vcan: ip "
-              "link set " +
-              dev + " up");
-    } else {
-      add(r, "device.can", CheckLevel::kPass,
-          "'" + dev + "' up (its bitrate is not checked here: ip -details link show " + dev + ")");
-    }
-  }
-  if (c.robot_interface == RobotInterfaceKind::kRsi) {
-    check_rsi_nic(r, c, root, o);
-  }
-  if (c.camera.kind == CameraKind::kV4l2) {
-    const std::string dev = c.camera.v4l2.device;
-    const std::string path =
-        dev.empty() ? std::string() : root + dev.substr(dev.front() == '/' ? 1 : 0);
-    if (!dev.empty() && is_char_device(path) && ::access(path.c_str(), R_OK | W_OK) != 0) {
-      add(r, "device.v4l2", CheckLevel::kFail, dev + " is not readable and writable by this user",
-          "the service runs in group video (SupplementaryGroups=video); by hand: adduser <user> "
-          "video, log in again");
-    } else if (!dev.empty() && is_char_device(path)) {
-      add(r, "device.v4l2", CheckLevel::kPass,
-          dev +
-              " is a character device this user may open (formats are checked when the loop "
-              "opens it)");
-    } else {
-      add(r, "device.v4l2", CheckLevel::kFail, dev + " is not a character device",
-          "v4l2-ctl --list-devices; set camera.v4l2.device; the user needs group video");
-    }
-  }
-  if (c.camera.kind == CameraKind::kAravis) {
-    add(r, "device.gige", CheckLevel::kWarn,
-        "the GigE camera '" + c.camera.aravis.device +
-            "' is not looked for (discovery broadcasts on every interface)",
-        "arv-tool-0.8 -a <camera address> on the camera's own interface");
-  }
-  if (c.trigger.kind == TriggerKind::kGpiod) {
-    const std::string chip = c.trigger.gpiod.chip;
-    const std::string path = chip.rfind("/dev/", 0) == 0 ? chip.substr(1) : "dev/" + chip;
-    if (is_char_device(root + path) && ::access((root + path).c_str(), R_OK | W_OK) != 0) {
-      add(r, "device.gpio", CheckLevel::kFail,
-          "/" + path + " is not readable and writable by this user",
-          "the package's udev rule (60-linetrack.rules) gives the GPIO chips to group linetrack: "
-          "udevadm trigger --subsystem-match=gpio; by hand: adduser <user> linetrack");
-    } else if (is_char_device(root + path)) {
-      add(r, "device.gpio", CheckLevel::kPass,
-          "/" + path + " (its lines are checked when the trigger opens it)");
-    } else {
-      add(r, "device.gpio", CheckLevel::kFail, "GPIO chip '" + chip + "' not found as /" + path,
-          "gpiodetect; set trigger.chip");
-    }
-  }
-}
-
 }  // namespace
 
 const char* level_name(CheckLevel level) noexcept {
@@ -466,45 +319,6 @@ LatencyProbe probe_latency(const rt::ExecutiveConfig& executive,
   // The histogram gives a bucket's upper edge; never more than the largest seen.
   probe.p99_us = std::min(late->percentile_us(0.99), probe.max_us);
   return probe;
-}
-
-std::string interface_holding(const std::string& address) {
-  in_addr want{};
-  if (inet_pton(AF_INET, address.c_str(), &want) != 1) {
-    return {};
-  }
-  ifaddrs* list = nullptr;
-  if (getifaddrs(&list) != 0) {
-    return {};
-  }
-  std::string name;
-  for (const ifaddrs* a = list; a != nullptr; a = a->ifa_next) {
-    if (a->ifa_addr != nullptr && a->ifa_addr->sa_family == AF_INET &&
-        reinterpret_cast<const sockaddr_in*>(a->ifa_addr)->sin_addr.s_addr == want.s_addr) {
-      name = a->ifa_name;
-      break;
-    }
-  }
-  freeifaddrs(list);
-  return name;
-}
-
-std::optional<std::uint32_t> nic_rx_coalesce_usecs(const std::string& nic) {
-  const int fd = ::socket(AF_INET, SOCK_DGRAM | SOCK_CLOEXEC, 0);
-  if (fd < 0) {
-    return std::nullopt;
-  }
-  ethtool_coalesce ec{};
-  ec.cmd = ETHTOOL_GCOALESCE;
-  ifreq ifr{};
-  std::snprintf(ifr.ifr_name, sizeof(ifr.ifr_name), "%s", nic.c_str());
-  ifr.ifr_data = reinterpret_cast<char*>(&ec);
-  const int rc = ::ioctl(fd, SIOCETHTOOL, &ifr);
-  ::close(fd);
-  if (rc != 0) {
-    return std::nullopt;
-  }
-  return ec.rx_coalesce_usecs;
 }
 
 DoctorReport run_doctor(const AppConfig& config, const DoctorOptions& options,

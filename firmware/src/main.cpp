@@ -211,19 +211,21 @@ int main(int argc, char** argv) {
     if (calib->parsed()) {
       // Through the configured robot interface: an external robot runs the test motion in real
       // time (the arm brakes to rest on SIGINT/SIGTERM), the cell's camera rendering from it.
+      // state.load_calibration: from the stored set (its rotation maps the image points the
+      // estimate of dk and dm is made from), else from the nominal calibration.
+      const linetrack::control::CalibrationParams start = initial_calibration(config, std::cerr);
       const std::unique_ptr<RobotLink> link = open_robot_link(config, "calibrate", true);
       CalibrationResult r;
       try {
         if (link->robot() != nullptr) {
           install_stop_signals();
-          SimSession session(config, linetrack::control::CalibrationParams{}, false,
-                             /*lockstep=*/false, link->robot());
+          SimSession session(config, start, false, /*lockstep=*/false, link->robot());
           RealtimeOptions ro;
           ro.executive = config.executive;
           ro.cycle_source = link->cycle_source();
           r = session.calibrate_realtime(ro, &g_stop);
         } else {
-          SimSession session(config, linetrack::control::CalibrationParams{}, false);
+          SimSession session(config, start, false);
           r = session.calibrate();
         }
       } catch (...) {
@@ -245,7 +247,9 @@ int main(int argc, char** argv) {
         std::cerr << "linetrack: error: estimate not accepted: " << r.estimate.reason << "\n";
         return 1;
       }
-      save_calibration(calib_out, calibration_params(r), calibration_lines(r));
+      linetrack::control::CalibrationParams written = calibration_params(r);
+      written.optical_axis_rotation_rad = start.optical_axis_rotation_rad;  // the one it used
+      save_calibration(calib_out, written, calibration_lines(r));
       store_calibrate_result(config, r, "calibrate -c " + config_file, std::cerr);
       if (!json) {
         std::cout << "wrote " << calib_out << "\n";

@@ -27,6 +27,7 @@ GUEST_CHECKS = [
     "drivesim_nonewprivs", "drivesim_fifo", "vcan_start", "vcan_uid", "vcan_loop_fifo", "vcan_vmlck", "vcan_caps",
     "vcan_loop_caps", "vcan_nonewprivs", "vcan_running", "vcan_stop", "drivesim_stop",
     "vcan_progress", "vcan_drives_clean",
+    "devices_present", "devices_groups",
     "watchdog", "watchdog_drives",
     "dpkg_purge", "prerm_stops_running", "purge_dpkg_status", "purge_user", "purge_group", "purge_dirs", "purge_units",
 ]
@@ -98,6 +99,28 @@ def doctor_checks(files):
         out["doctor_unit_limits"] = ("PASS" if ok else "FAIL",
                                      "with the unit's rights: limits.rtprio %s, limits.memlock %s"
                                      % (lv.get("limits.rtprio"), lv.get("limits.memlock")))
+    # The V4L2 camera and the GPIO trigger opened by doctor as the loop opens them: with the
+    # unit's rights both must pass; as a user in neither group (DynamicUser) both must fail.
+    def device(name, check):
+        try:
+            c = {x["name"]: x for x in json.loads(files.get(name, ""))["checks"]}
+        except Exception as e:
+            return "none", "%s is no doctor JSON: %s" % (name, e)
+        x = c.get(check, {})
+        return x.get("level", "none"), x.get("detail", "not reported")
+    for check, key in (("device.v4l2", "devices_v4l2_unit"), ("device.gpio", "devices_gpio_unit")):
+        lvl, detail = device("doctor.devices.json", check)
+        out[key] = ("PASS" if lvl == "PASS" else "FAIL", "%s %s: %s" % (check, lvl, detail))
+    bad = [device("doctor.nogroups.json", c) for c in ("device.v4l2", "device.gpio")]
+    ok = all(lvl == "FAIL" and "not readable and writable" in d for lvl, d in bad)
+    out["devices_refused_without_groups"] = (
+        "PASS" if ok else "FAIL",
+        "a user in neither group: device.v4l2 %s (%s); device.gpio %s (%s)" %
+        (bad[0][0], bad[0][1], bad[1][0], bad[1][1]))
+    # The vcan bus: a virtual one, no bit rate (netlink says what kind of link it is).
+    lvl, detail = device("doctor.vcan.json", "device.can")
+    out["doctor_vcan_bus"] = ("PASS" if lvl == "PASS" and "virtual bus" in detail else "FAIL",
+                              "device.can %s: %s" % (lvl, detail))
     return out, levels
 
 

@@ -371,7 +371,48 @@ dval drivesim.report "$(grep 'SYNCs' $w/drivesim.journal | tail -1)"
 viol=$(grep 'SYNCs' $w/drivesim.journal | tail -1 | grep -oE '[0-9]+ (setpoint|reaction) limit violations' | awk '{s += $1} END {print s + 0}')
 result vcan_drives_clean "$([ -n "$syncs" ] && [ "$viol" = 0 ] && echo PASS || echo FAIL)" "limit violations the drives saw: $viol"
 
-# ---- f. the watchdog: the loop stalls for good at cycle 50 --------------------------------------
+# ---- f. a V4L2 camera and a GPIO trigger with the unit's rights ---------------------------------
+# vivid (a capture node) and gpio-sim (a chip of 8 lines) appear after the package is installed:
+# udev gives /dev/video* to group video (Debian's rule) and the chip to group linetrack (the
+# package's 60-linetrack.rules). doctor, run with the unit's user, groups, capabilities and
+# limits, opens both as the loop does (format and size set, buffers mapped; the trigger's output
+# line requested low and the strobe line for edges): what it needs is measured, not assumed.
+# The same as a user in neither group must fail, by name.
+step devices
+modprobe vivid n_devs=1 node_types=0x1 num_inputs=1 input_types=0x3
+rc=$?
+modprobe gpio-sim
+rc2=$?
+g=/sys/kernel/config/gpio-sim/lt
+mountpoint -q /sys/kernel/config || mount -t configfs none /sys/kernel/config
+mkdir $g $g/bank0 && echo 8 >$g/bank0/num_lines && echo 1 >$g/live
+rc3=$?
+udevadm settle -t 10
+chip=$(cat $g/bank0/chip_name 2>/dev/null)
+vdev=$(for v in /sys/class/video4linux/video*; do grep -q vivid "$v/name" 2>/dev/null && echo /dev/$(basename "$v") && break; done)
+result devices_present "$([ $rc = 0 ] && [ $rc2 = 0 ] && [ $rc3 = 0 ] && [ -n "$chip" ] && [ -c "/dev/$chip" ] && [ -n "$vdev" ] && echo PASS || echo FAIL)" \
+  "modprobe vivid: $rc, gpio-sim: $rc2, chip: $rc3 ($chip); $(ls -l /dev/$chip $vdev 2>&1 | awk '{print $1, $4, $NF}' | oneline)"
+result devices_groups "$([ "$(stat -c %G "/dev/$chip" 2>/dev/null)" = linetrack ] && [ "$(stat -c %G "$vdev" 2>/dev/null)" = video ] && echo PASS || echo FAIL)" \
+  "/dev/$chip group $(stat -c '%G mode %a' "/dev/$chip" 2>&1), $vdev group $(stat -c '%G mode %a' "$vdev" 2>&1)"
+devset="--set camera.driver=v4l2 --set camera.v4l2.device=$vdev --set camera.v4l2.set_exposure=false
+  --set camera.width_px=640 --set camera.height_px=480 --set camera.focal_length_px=[800,800]
+  --set camera.principal_point_px=[319.5,239.5] --set trigger.driver=gpiod --set trigger.chip=$chip
+  --set trigger.output_line=0 --set trigger.strobe_line=1"
+# shellcheck disable=SC2086
+systemd-run --quiet --wait --pipe --collect -p User=linetrack -p Group=linetrack \
+  -p SupplementaryGroups=video -p "AmbientCapabilities=CAP_SYS_NICE CAP_IPC_LOCK" \
+  -p "CapabilityBoundingSet=CAP_SYS_NICE CAP_IPC_LOCK" -p LimitRTPRIO=99 -p LimitMEMLOCK=infinity \
+  -p NoNewPrivileges=yes linetrack doctor -c /etc/linetrack/sim-paper.yaml $devset --probe 0 --json \
+  >$w/doctor-devices.json 2>$w/doctor-devices.err
+dfile doctor.devices.json $w/doctor-devices.json
+dfile doctor.devices.err $w/doctor-devices.err
+# shellcheck disable=SC2086
+systemd-run --quiet --wait --pipe --collect -p DynamicUser=yes \
+  linetrack doctor -c /etc/linetrack/sim-paper.yaml $devset --probe 0 --json \
+  >$w/doctor-nogroups.json 2>$w/doctor-nogroups.err
+dfile doctor.nogroups.json $w/doctor-nogroups.json
+
+# ---- g. the watchdog: the loop stalls for good at cycle 50 --------------------------------------
 # An instance drop-in; systemd applies the drop-ins of the template's and the instance's
 # directories in the order of their file names: this one sorts after test.conf and wins.
 step watchdog
@@ -434,7 +475,7 @@ result watchdog_drives "$([ $rc = 0 ] && ended_ok $ds "$dspid" && [ "${syncs:-0}
   "drive simulator: ${syncs:-?} SYNCs (the master silent from its stall at cycle 50), then ${held:-?} periods without SYNC (${watched:-?} by its SYNC watch), ${braked:-?} drive periods braking, $viol limit violations; drives at the end: $states; stopped: exit $rc ($e)"
 systemctl reset-failed $u
 
-# ---- g. purge -----------------------------------------------------------------------------------
+# ---- h. purge -----------------------------------------------------------------------------------
 step purge
 systemctl stop 'linetrack@*.service' 'linetrack-drivesim@*.service'
 systemctl reset-failed 'linetrack*' 2>/dev/null

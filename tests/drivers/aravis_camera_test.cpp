@@ -170,6 +170,47 @@ TEST(AravisCamera, LostPacketsGiveDamagedFramesThatAreCountedNeverHandedOn) {
   EXPECT_EQ(got.out_of_order, 0);
 }
 
+TEST(AravisCamera, OpenedOnItsInterfaceWithoutDiscoveryItsFramesStillCome) {
+  FakeCamera fake;
+  AravisCameraConfig c = config();
+  c.interface = "lo";  // arv_gv_device_new from 127.0.0.1: unicast GVCP only
+  AravisCamera cam(c);
+  cam.start(mono_now() + 20ms, 20ms);
+  const Collected got = collect(cam, 1000ms);
+  cam.stop();
+  EXPECT_GE(got.frames, 25);  // 50 triggers in 1 s
+  EXPECT_EQ(got.bad_pixels, 0);
+  EXPECT_EQ(got.out_of_order, 0);
+}
+
+TEST(AravisCamera, TheCameraIsIdentifiedOnItsInterfaceAndRefusedWhereItIsNot) {
+  FakeCamera fake;
+  const GigeIdentity id = identify_gige_camera("127.0.0.1", "lo");
+  std::printf("identity: '%s' '%s' '%s' from %s\n", id.vendor.c_str(), id.model.c_str(),
+              id.serial.c_str(), id.local_address.c_str());
+  EXPECT_EQ(id.serial, "LT0001");  // the fake camera's serial, read over GVCP
+  EXPECT_EQ(id.local_address, "127.0.0.1");
+  EXPECT_EQ(interface_ipv4_address("lo"), "127.0.0.1");
+  EXPECT_EQ(interface_ipv4_address("lt-none0"), "");
+  // An interface this namespace does not have: refused by name, nothing sent.
+  try {
+    (void)identify_gige_camera("127.0.0.1", "lt-none0");
+    FAIL() << "identified a camera on an interface that does not exist";
+  } catch (const CameraError& e) {
+    EXPECT_NE(std::string(e.what()).find("on lt-none0: the interface does not exist"),
+              std::string::npos)
+        << e.what();
+  }
+  // No camera at that address: no answer, said so.
+  try {
+    (void)identify_gige_camera("127.0.0.9", "lo");
+    FAIL() << "a camera answered at 127.0.0.9";
+  } catch (const CameraError& e) {
+    EXPECT_NE(std::string(e.what()).find("camera '127.0.0.9' on lo"), std::string::npos)
+        << e.what();
+  }
+}
+
 TEST(AravisCamera, AnUnknownCameraIsRefusedByName) {
   AravisCameraConfig c = config();
   c.device = "LT-no-such-camera";

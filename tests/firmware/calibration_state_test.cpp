@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 #include <unistd.h>
+#include <yaml-cpp/yaml.h>
 
 #include <csignal>
 #include <cstdio>
@@ -254,6 +255,19 @@ TEST_F(CalibrationStateTest, TheNextRunStartsFromWhatRunAdaptLearned) {
   std::printf("mean path error: nominal %.3f mm, from the stored calibration %.3f mm\n", e_nominal,
               e_stored);
   EXPECT_LT(e_stored, 0.5 * e_nominal);
+  // calibrate, told to, starts from the stored set too: its file carries the rotation its dk and
+  // dm were estimated with, and the stored rotation stays what run --adapt learned.
+  const std::string calib_file = (dir_ / "calibrate-out.yaml").string();
+  const Child calib = run_linetrack("calibrate -c " + cfg + " --json --out " + calib_file +
+                                    " --set state.load_calibration=true" + state + truth);
+  ASSERT_EQ(calib.status, 0) << calib.err;
+  EXPECT_THAT(calib.err, HasSubstr("starting from the stored calibration"));
+  const YAML::Node written = YAML::LoadFile(calib_file);
+  EXPECT_DOUBLE_EQ(written["optical_axis_rotation_rad"].as<double>(), rot);
+  const auto after_calib =
+      nlohmann::json::parse(run_linetrack("calibration show --json -c " + cfg + state).out);
+  EXPECT_DOUBLE_EQ(after_calib["optical_axis_rotation_rad"]["value"].get<double>(), rot);
+  EXPECT_THAT(after_calib["time_offset_s"]["source"].get<std::string>(), HasSubstr("calibrate"));
   // Another arm: refused before anything starts (exit 2, nothing printed on stdout).
   const Child other =
       run_linetrack("run -c " + cfg + " --json --set state.load_calibration=true" + state + truth +

@@ -45,10 +45,16 @@ class DoctorTest : public ::testing::Test {
     put("sys/devices/system/cpu/cpu2/cpuidle/state1/latency", "2");
   }
   DoctorReport doctor(const AppConfig& c, const ProcessRights& rights) {
+    DoctorOptions o = options();
+    return run_doctor(c, o, rights);
+  }
+  DoctorOptions options() const {
     DoctorOptions o;
     o.root = root_.string();
     o.probe = std::chrono::nanoseconds(0);
-    return run_doctor(c, o, rights);
+    // What netlink would say of the test's CAN interface: a CAN controller at 1 Mbit/s.
+    o.can_link_of = [](const std::string&) { return CanLink{"can", 1000000U}; };
+    return o;
   }
   static const DoctorCheck& find(const DoctorReport& r, const std::string& name) {
     for (const DoctorCheck& c : r.checks) {
@@ -164,6 +170,109 @@ TEST_F(DoctorTest, TheConfiguredDevicesAreLookedForByName) {
   EXPECT_THAT(find(doctor(c, service_rights()), "device.can").detail, HasSubstr("is down"));
   put("sys/class/net/can1/flags", "0x40c1");
   EXPECT_EQ(find(doctor(c, service_rights()), "device.can").level, CheckLevel::kPass);
+}
+
+TEST_F(DoctorTest, TheCanBusMustRunAtTheDrivesBitRateAndAVcanHasNone) {
+  tuned();
+  put("sys/class/net/can0/flags", "0x40c1");
+  AppConfig c;
+  c.robot_interface = RobotInterfaceKind::kCanopen;
+  c.canopen.interface = "can0";
+  c.canopen.bitrate = 1000000;
+  const auto with_link = [&](std::optional<CanLink> link) {
+    DoctorOptions o = options();
+    o.can_link_of = [link](const std::string& name) {
+      return name == "can0" ? link : std::nullopt;
+    };
+    return find(run_doctor(c, o, service_rights()), "device.can");
+  };
+  const DoctorCheck slow = with_link(CanLink{"can", 500000U});
+  EXPECT_EQ(slow.level, CheckLevel::kFail);
+  EXPECT_THAT(slow.detail, HasSubstr("up at 500000 bit/s, the drives at 1000000 bit/s"));
+  EXPECT_THAT(slow.fix, HasSubstr("ip link set can0 up type can bitrate 1000000"));
+  EXPECT_EQ(with_link(CanLink{"can", std::nullopt}).level, CheckLevel::kFail);
+  EXPECT_EQ(with_link(CanLink{"can", 1000000U}).level, CheckLevel::kPass);
+  const DoctorCheck vcan = with_link(CanLink{"vcan", std::nullopt});
+  EXPECT_EQ(vcan.level, CheckLevel::kPass);
+  EXPECT_THAT(vcan.detail, HasSubstr("virtual bus"));
+  EXPECT_EQ(with_link(CanLink{"veth", std::nullopt}).level, CheckLevel::kFail);
+  EXPECT_EQ(with_link(std::nullopt).level, CheckLevel::kWarn);  // netlink did not answer
+}
+
+TEST_F(DoctorTest, TheCameraAndTheTriggerAreOpenedAsTheLoopOpensThem) {
+  // Character devices this user may open: the real /dev/null stands for both.
+  AppConfig c;
+  c.camera.kind = CameraKind::kV4l2;
+  c.camera.v4l2.device = "/dev/null";
+  c.trigger.kind = TriggerKind::kGpiod;
+  c.trigger.gpiod.chip = "/dev/null";
+  DoctorOptions o = options();
+  o.root = "/";
+  o.open_v4l2 = [](const AppConfig&) {
+    return DeviceAnswer{false, "V4L2 device '/dev/null': 700x480 not offered (GREY 640x480)"};
+  };
+  o.open_gpio = [](const AppConfig&) {
+    return DeviceAnswer{false, "GPIO chip '/dev/null' line 3: cannot request it as output"};
+  };
+  DoctorReport r = run_doctor(c, o, service_rights());
+  EXPECT_EQ(find(r, "device.v4l2").level, CheckLevel::kFail);
+  EXPECT_THAT(find(r, "device.v4l2").detail, HasSubstr("700x480 not offered"));
+  EXPECT_THAT(find(r, "device.v4l2").fix, HasSubstr("v4l2-ctl -d /dev/null --list-formats-ext"));
+  EXPECT_EQ(find(r, "device.gpio").level, CheckLevel::kFail);
+  EXPECT_THAT(find(r, "device.gpio").fix, HasSubstr("gpioinfo /dev/null"));
+  o.open_v4l2 = [](const AppConfig&) { return DeviceAnswer{true, "GREY 640x480"}; };
+  o.open_gpio = [](const AppConfig&) { return DeviceAnswer{true, "line 0 requested"}; };
+  r = run_doctor(c, o, service_rights());
+  EXPECT_EQ(find(r, "device.v4l2").level, CheckLevel::kPass);
+  EXPECT_THAT(find(r, "device.v4l2").detail, HasSubstr("GREY 640x480"));
+  EXPECT_EQ(find(r, "device.gpio").level, CheckLevel::kPass);
+  // The real drivers on /dev/null: neither a V4L2 device nor a GPIO chip, said by name.
+  const DeviceAnswer v = open_v4l2_as_loop(c);
+  EXPECT_FALSE(v.ok);
+  EXPECT_THAT(v.text, HasSubstr("/dev/null"));
+  const DeviceAnswer g = open_gpio_as_loop(c);
+  EXPECT_FALSE(g.ok);
+  EXPECT_THAT(g.text, HasSubstr("GPIO chip '/dev/null'"));
+}
+
+TEST_F(DoctorTest, TheGigeCameraIsAskedOnItsOwnInterfaceOnly) {
+  tuned();
+  AppConfig c;
+  c.camera.kind = CameraKind::kAravis;
+  c.camera.aravis.device = "192.168.20.10";
+  DoctorOptions o = options();
+  std::string route = "enp4s0";
+  bool answers = true;
+  int asked = 0;
+  o.route_of = [&](const std::string& a) { return a == "192.168.20.10" ? route : std::string(); };
+  o.ask_gige = [&](const std::string&, const std::string& nic) {
+    ++asked;
+    return answers ? DeviceAnswer{true, "Basler acA1300 answers on " + nic}
+                   : DeviceAnswer{false, "camera '192.168.20.10' on enp4s0: timeout"};
+  };
+  // Not configured: discovery would broadcast on every interface; not asked.
+  EXPECT_EQ(find(run_doctor(c, o, service_rights()), "device.gige").level, CheckLevel::kWarn);
+  EXPECT_EQ(asked, 0);
+  c.camera.aravis.interface = "enp4s0";
+  EXPECT_EQ(find(run_doctor(c, o, service_rights()), "device.gige").level, CheckLevel::kPass);
+  answers = false;
+  EXPECT_EQ(find(run_doctor(c, o, service_rights()), "device.gige").level, CheckLevel::kFail);
+  // Routed through another interface: failed before anything is sent.
+  route = "enp3s0";
+  asked = 0;
+  const DoctorCheck other = find(run_doctor(c, o, service_rights()), "device.gige");
+  EXPECT_EQ(other.level, CheckLevel::kFail);
+  EXPECT_THAT(other.detail, HasSubstr("would leave through enp3s0, not enp4s0"));
+  EXPECT_EQ(asked, 0);
+}
+
+TEST(DoctorSystem, TheRouteToLoopbackLeavesThroughLo) {
+  EXPECT_EQ(route_interface("127.0.0.1"), "lo");
+  EXPECT_EQ(route_interface("not an address"), "");
+  EXPECT_FALSE(can_link("lt-none0").has_value());
+  const std::optional<CanLink> lo = can_link("lo");
+  ASSERT_TRUE(lo.has_value());  // netlink answers for a link that exists: not a CAN one
+  EXPECT_FALSE(lo->bitrate.has_value());
 }
 
 TEST(DoctorProbe, TheLatencyProbeWakesOnThePeriodAndReportsIt) {

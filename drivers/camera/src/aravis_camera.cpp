@@ -15,6 +15,7 @@
 #include <thread>
 #include <vector>
 
+#include "gige_open.hpp"
 #include "linetrack/drivers/clock.hpp"
 #include "linetrack/rt/spsc_ring.hpp"
 #include "linetrack/rt/triple_buffer.hpp"
@@ -395,8 +396,7 @@ AravisCamera::AravisCamera(const AravisCameraConfig& config) : impl_(std::make_u
   m.config = config;
   const std::string& name = config.device;
   GError* error = nullptr;
-  m.camera = arv_camera_new(name.empty() ? nullptr : name.c_str(), &error);
-  check(error, name, "cannot open");
+  m.camera = gige::open_camera(config);
   try {
     arv_camera_set_pixel_format(m.camera, ARV_PIXEL_FORMAT_MONO_8, &error);
     check(error, name, "pixel format Mono8");

@@ -76,6 +76,8 @@ struct RsiConfig {
 
 struct CanopenConfig {
   std::string interface = "vcan0";
+  /// The bus's bit rate the drives are set to (doctor checks the interface's; a vcan has none).
+  std::uint32_t bitrate = 1000000;
   drivers::canopen::MasterConfig master;
 };
 

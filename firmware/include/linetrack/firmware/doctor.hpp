@@ -43,6 +43,32 @@ struct LatencyProbe {
 std::string interface_holding(const std::string& address);
 /// @p nic's rx-usecs (SIOCETHTOOL, ETHTOOL_GCOALESCE); nothing if the driver does not say.
 std::optional<std::uint32_t> nic_rx_coalesce_usecs(const std::string& nic);
+/// The interface the kernel routes packets to IPv4 @p address through: a UDP socket connected to
+/// it (no packet is sent) and the interface holding the source address it got; "" if none.
+std::string route_interface(const std::string& address);
+
+/// A network link as netlink reports it (RTM_GETLINK through libnl-route).
+struct CanLink {
+  std::string kind;                      ///< the link's type: "can", "vcan", "" (none)
+  std::optional<std::uint32_t> bitrate;  ///< a CAN controller's configured bit rate
+};
+/// @p name's link (libnl-route-3); nothing if there is no such link.
+std::optional<CanLink> can_link(const std::string& name);
+
+/// What opening a device as the loop would gave: it worked (and what was negotiated), or why not.
+struct DeviceAnswer {
+  bool ok = false;
+  std::string text;
+};
+/// The V4L2 camera of @p config opened and configured as the loop does (format, size, timings,
+/// controls, buffers mapped; no streaming), then closed.
+DeviceAnswer open_v4l2_as_loop(const AppConfig& config);
+/// The GPIO trigger of @p config opened as the loop does (the output line requested low, its
+/// idle level; the strobe line for rising edges), then released.
+DeviceAnswer open_gpio_as_loop(const AppConfig& config);
+/// The GigE camera at @p address asked for its identity from @p interface's address (unicast
+/// GVCP, no discovery).
+DeviceAnswer ask_gige_camera(const std::string& address, const std::string& interface);
 
 struct DoctorOptions {
   std::string root = "/";  ///< where /sys, /proc and /dev are read
@@ -52,6 +78,15 @@ struct DoctorOptions {
   /// A NIC's rx-usecs interrupt coalescing (nothing: not readable); default: the ethtool ioctl.
   std::function<std::optional<std::uint32_t>(const std::string& nic)> rx_coalesce_usecs =
       nic_rx_coalesce_usecs;
+  /// The interface packets to an address leave through; default: route_interface.
+  std::function<std::string(const std::string& address)> route_of = route_interface;
+  /// A CAN interface's link; default: netlink.
+  std::function<std::optional<CanLink>(const std::string& name)> can_link_of = can_link;
+  /// The devices opened as the loop would (only where the device node exists under root).
+  std::function<DeviceAnswer(const AppConfig&)> open_v4l2 = open_v4l2_as_loop;
+  std::function<DeviceAnswer(const AppConfig&)> open_gpio = open_gpio_as_loop;
+  std::function<DeviceAnswer(const std::string& address, const std::string& interface)> ask_gige =
+      ask_gige_camera;
 };
 
 /// The process's own real-time rights (measured by the caller; replaceable in tests).

@@ -48,6 +48,10 @@ enum class DeviceClock : std::uint8_t {
 
 struct AravisCameraConfig {
   std::string device;  ///< name, serial or address (as arv_camera_new takes it)
+  /// The network interface the camera is wired to ("" any). Set, @c device must be the camera's
+  /// IPv4 address: the camera is opened on that interface's address directly
+  /// (arv_gv_device_new), without GigE Vision discovery, which broadcasts on every interface.
+  std::string interface;
   int width = 640;
   int height = 480;
   int offset_x = 0;
@@ -87,6 +91,22 @@ class CameraError : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
 };
+
+/// What a GigE Vision camera says about itself (its GenICam Device* features).
+struct GigeIdentity {
+  std::string vendor;
+  std::string model;
+  std::string serial;
+  std::string local_address;  ///< the interface's address it was asked from
+};
+
+/// Opens the camera at IPv4 @p address from the address @p interface holds (unicast GVCP only,
+/// no discovery), reads its identity and closes it. Throws CameraError saying why not (no such
+/// interface, no address on it, no answer).
+GigeIdentity identify_gige_camera(const std::string& address, const std::string& interface);
+
+/// The IPv4 address @p interface holds (getifaddrs(3)); "" if none or no such interface.
+std::string interface_ipv4_address(const std::string& interface);
 
 class AravisCamera final : public Camera {
  public:
