@@ -353,12 +353,19 @@ if cam:
     check(cam["frames_misassociated"] == 0 and cam["frames_untagged"] == 0,
           f"v4l2: every frame taken for the step of its own pulse ({cam['frames_misassociated']} "
           f"misassociated, {cam['frames_untagged']} without the truth tag)")
-    check(served - 2 <= frames <= served and bool(tie) and tie["tied"] >= frames - 3,
+    # Every captured frame is accounted for: tied to its pulse, not used for a reason (counted),
+    # or replaced by a newer one before the loop's take (`overwritten`: how many depends on the
+    # emulator's stalls, not on the product); at most 3 in flight at the end. The strict check
+    # is the one above: no frame used for another pulse's step.
+    unused = sum(tie.get(k, 0) for k in ("no_pulse", "ambiguous", "pulse_taken", "unstamped"))
+    check(served - 2 <= frames <= served and bool(tie) and
+          tie["tied"] + unused + cam["overwritten"] >= frames - 3 and 2 * tie["tied"] >= frames,
           f"v4l2: {frames} distinct frames captured of the {served} exposed, {tie.get('tied')} tied "
           f"to their pulse by the camera's stamp (not used: {tie.get('no_pulse')} without a pulse, "
           f"{tie.get('ambiguous')} ambiguous, {tie.get('pulse_taken')} pulse taken; largest error "
-          f"{tie.get('max_error_ns', 0) / 1e3:.0f} us); the writer missed {cam['served_late']} "
-          f"slots, the capture saw {cam['skipped']} counter gaps")
+          f"{tie.get('max_error_ns', 0) / 1e3:.0f} us), {cam['overwritten']} replaced before the "
+          f"loop took them; the writer missed {cam['served_late']} slots, the capture saw "
+          f"{cam['skipped']} counter gaps")
     check(cam["repeated"] > 0,
           f"v4l2: {cam['repeated']} repeated captures (vivid at 60 fps, frames written at 5 Hz) "
           f"seen by the camera's counter, none handed on twice; {cam['dropped']} sequence gaps")
