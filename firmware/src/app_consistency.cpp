@@ -168,13 +168,6 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
                        "long)");
   }
   if (c.camera.triggered) {
-    if (c.robot_interface == RobotInterfaceKind::kRsi) {
-      r.inconsistent("camera.triggered",
-                     "not yet with robot.interface rsi: a frame's step is its exposure stamp "
-                     "rounded against the robot's joint samples, and with the pulses planned on "
-                     "the robot's grid as estimated then, 1 of 151 frames came out a step off in "
-                     "one of four runs (1000 ppm drift); the pulse's own slot must tie the frame");
-    }
     if (c.camera.kind == CameraKind::kAravis) {
       r.inconsistent("camera.triggered",
                      "not yet with camera.driver aravis (its software trigger fires on the grid "

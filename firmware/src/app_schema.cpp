@@ -93,6 +93,7 @@ void read_camera(ConfigReader& r, AppConfig& c, double period_s) {
   }
   {
     c.camera.triggered = r.boolean("camera.triggered", false);
+    c.camera.pulse_slot_shift = r.integer("camera.fault_injection.pulse_slot_shift", -16, 16, 0);
     const std::string kind = r.string("camera.driver", std::string("sim"));
     if (kind == "aravis") {
       c.camera.kind = CameraKind::kAravis;

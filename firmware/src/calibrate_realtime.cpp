@@ -45,6 +45,7 @@ class CalibrateBody final : public rt::CycleBody {
       // The robot stamps on CLOCK_MONOTONIC: the cell and the cycle's grid start at slot 0.
       const std::chrono::nanoseconds epoch = executive_.start();
       s_.cell_.set_epoch(epoch);
+      s_.set_trigger_slot_base_rt(source_ != nullptr, epoch);
       s_.cycle_.start_rt(s_.start_q_, epoch);
       s_.cycle_.hold_rt(s_.start_q_);
       epoch_set_ = true;

@@ -245,6 +245,11 @@ void Recorder::write(const RecordedCycle& c) {
     w.put<std::uint16_t>(f.rows_not_noted).boolean(pixels);
     emit("/camera/frame", w);
   }
+  if (c.io.frame.status == drivers::DriverStatus::kOk && c.io.frame.info.trigger_tick >= 0) {
+    CdrWriter w;
+    w.put<std::int64_t>(c.tick).put<std::int64_t>(c.io.frame.info.trigger_tick);
+    emit("/camera/pulse", w);
+  }
   if (pixels) {
     const drivers::FrameInfo& info = c.io.frame.info;
     CdrWriter w;

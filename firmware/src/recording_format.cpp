@@ -17,7 +17,7 @@ constexpr const char* kImageSchema =
 }  // namespace
 
 // One channel per stream; the schema texts are the exact field order of the encoders below.
-const std::array<Stream, 10> kStreams = {{
+const std::array<Stream, 11> kStreams = {{
     {"/robot/joints", "linetrack_msgs/msg/JointSample",
      "int64 tick\nbool read\nuint8 status\nint64 stamp_ns\nfloat64[6] position\n"
      "bool has_demand\nbool drives_moved_on\nfloat64[6] demand_position\n"
@@ -49,7 +49,12 @@ const std::array<Stream, 10> kStreams = {{
     {"/robot/clock", "linetrack_msgs/msg/DeviceClock",
      "int64 tick\nint64 device_time  # RSI: IPOC, ms\nint64 received_ns\nint64 stamp_ns\n"
      "float64 drift_ppm\n",
-     /*since_version3=*/true},
+     /*since_version=*/3},
+    // For a frame tied to a trigger pulse (camera.triggered): the loop tick of that pulse, which
+    // the cycle takes as the frame's step.
+    {"/camera/pulse", "linetrack_msgs/msg/FramePulse",
+     "int64 tick\nint64 pulse_tick  # the loop tick of the pulse that exposed the frame\n",
+     /*since_version=*/4},
 }};
 
 std::string read_text(const std::string& file) {

@@ -19,12 +19,12 @@ struct Stream {
   const char* topic;
   const char* schema_name;
   const char* schema;
-  /// New in format version 3: version 2 recordings (read too) lack it.
-  bool since_version3 = false;
+  /// The format version that brought it (2: the first read); older recordings lack it.
+  int since_version = 2;
 };
 
 /// One channel per stream, in this order (StreamId indexes it).
-extern const std::array<Stream, 10> kStreams;
+extern const std::array<Stream, 11> kStreams;
 enum class StreamId : std::uint8_t {
   kJoints,
   kFrame,
@@ -36,6 +36,7 @@ enum class StreamId : std::uint8_t {
   kTiming,
   kStats,
   kRobotClock,
+  kPulse,
 };
 
 std::string read_text(const std::string& file);

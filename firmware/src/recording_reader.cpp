@@ -64,12 +64,17 @@ void RecordingReader::read_info() {
     return it->second;
   };
   info_.format_version = key("format_version");
-  // Version 2 is version 3 without /robot/clock: read too. Checked before the channels, so a
-  // file of another version says so rather than naming a channel it does not know.
-  const bool v2 = info_.format_version == "2";
-  if (info_.format_version != kRecordingFormatVersion && !v2) {
+  // Versions 2 and 3 are version 4 without the streams it brought (/robot/clock in 3,
+  // /camera/pulse in 4): read too. Checked before the channels, so a file of another version
+  // says so rather than naming a channel it does not know.
+  const int version = info_.format_version == "2"   ? 2
+                      : info_.format_version == "3" ? 3
+                      : info_.format_version == kRecordingFormatVersion
+                          ? std::stoi(kRecordingFormatVersion)
+                          : 0;
+  if (version == 0) {
     throw ConfigError(file + ": recording format version " + info_.format_version +
-                      ", this build reads versions 2 and " + kRecordingFormatVersion +
+                      ", this build reads versions 2 to " + kRecordingFormatVersion +
                       " (recorded by linetrack " + key("build_version") + ")");
   }
   // Every channel declared so far must be one of this format's, with this build's schema; all
@@ -78,7 +83,7 @@ void RecordingReader::read_info() {
     (void)stream_of(entry.first);
   }
   for (const detail::Stream& s : kStreams) {
-    if (s.since_version3 && v2) {
+    if (s.since_version > version) {
       continue;
     }
     const bool found = std::any_of(reader_.channels().begin(), reader_.channels().end(),
@@ -335,6 +340,11 @@ void RecordingReader::decode(int stream, const MessageView& m) {
       k.received = std::chrono::nanoseconds(r.get<std::int64_t>());
       (void)r.get<std::int64_t>();  // the stamp: /robot/joints has it
       k.drift_ppm = r.get<double>();
+      break;
+    }
+    case StreamId::kPulse: {
+      (void)r.get<std::int64_t>();
+      c.rec.io.frame.info.trigger_tick = r.get<std::int64_t>();
       break;
     }
   }

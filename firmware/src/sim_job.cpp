@@ -529,7 +529,8 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
                     {"dropped", t.dropped},
                     {"frames_exposed", s.sim.frames_triggered},
                     {"frames_overwritten", s.sim.frames_overwritten},
-                    {"frames_misassociated", s.trigger_frames_misassociated}};
+                    {"frames_misassociated", s.trigger_frames_misassociated},
+                    {"frames_not_judged", s.trigger_frames_not_judged}};
   }
   if (s.canopen) {
     nlohmann::json nodes = nlohmann::json::array();

@@ -146,8 +146,18 @@ void SimSession::start_trigger(std::chrono::nanoseconds origin, bool wall) {
   trigger_clock_->wall = wall;
   trigger_origin_ = origin;
   trigger_slot_base_ = 0;
+  camera_tap_.set_trigger_tick_base_rt(-config_.camera.pulse_slot_shift);
   trigger_->start(drivers::CycleGrid{origin, setup_.period, 0.0},
                   static_cast<std::int64_t>(config_.sim.every_cycles));
+}
+
+void SimSession::set_trigger_slot_base_rt(bool robot_grid,
+                                          std::chrono::nanoseconds epoch) noexcept {
+  // A loop thread that started late began on a later slot of the trigger's grid; pulses on the
+  // robot's grid count from the loop's first wake.
+  trigger_slot_base_ =
+      robot_grid ? 0 : (epoch - trigger_origin_ + setup_.period / 2) / setup_.period;
+  camera_tap_.set_trigger_tick_base_rt(trigger_slot_base_ - config_.camera.pulse_slot_shift);
 }
 
 drivers::DriverStatus SimSession::ArmFeed::read_joints_rt(drivers::JointSample& sample) noexcept {
@@ -257,6 +267,7 @@ void SimSession::begin_pass(PassState& st, Recorder* recorder) {
   recorder_ = recorder;
   pending_.events = 0;
   st = PassState{};
+  st.stamp_tick.fill(-1);
   st.summary.feedforward = setup_.feedforward_enabled;
   cell_.restart(q0_);
   start_trigger(cell_.epoch(), false);  // the virtual clock's; a wall-clock run restarts it
@@ -339,10 +350,28 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
   push_record(rec);
   ++s.cycles;
   s.frames += rec.frame ? 1 : 0;
+  {
+    const auto slot = static_cast<std::size_t>(rec.tick) % PassState::kTickStamps;
+    st.tick_stamp[slot] = rec.stamp;  // the joint sample's (nominal when none came)
+    st.stamp_tick[slot] = rec.tick;
+  }
   if (rec.frame && trigger_ && !cameras_) {
-    // Truth: the cell's frame id is the slot of the pulse that exposed it.
-    const std::int64_t expected = static_cast<std::int64_t>(rec.frame_id) - trigger_slot_base_;
-    st.trigger_misassociated += expected != rec.frame_step + (rec.tick - rec.step) ? 1 : 0;
+    // The pulse that exposed the frame (the cell's truth) was planned for the instant of the
+    // joint sample of the loop tick the frame was used for, plus the trigger's offset: the
+    // pulse's numbering and the loop's agree in time, not only by label.
+    const drivers::TriggerEvent& pulse = cell_.last_frame_pulse();
+    const std::int64_t used = rec.frame_step + (rec.tick - rec.step);
+    const auto slot =
+        static_cast<std::size_t>(std::max<std::int64_t>(used, 0)) % PassState::kTickStamps;
+    const std::chrono::nanoseconds offset = config_.trigger.kind == TriggerKind::kGpiod
+                                                ? config_.trigger.gpiod.offset
+                                                : config_.trigger.sim.offset;
+    const std::chrono::nanoseconds apart = pulse.planned - offset - st.tick_stamp[slot];
+    if (used < 0 || st.stamp_tick[slot] != used) {
+      ++st.trigger_not_judged;  // no joint sample of that tick (skipped, or long ago)
+    } else if (apart >= setup_.period / 2 || -apart >= setup_.period / 2) {
+      ++st.trigger_misassociated;
+    }
   }
   if (rec.frame && cameras_ && (cameras_->server || cameras_->v4l2_output)) {
     // Truth: the served frame says which tick its trigger came in.
@@ -463,6 +492,7 @@ void SimSession::finish_pass(PassState& st, double wall_s) {
   if (trigger_) {
     s.trigger = trigger_->stats();
     s.trigger_frames_misassociated = st.trigger_misassociated;
+    s.trigger_frames_not_judged = st.trigger_not_judged;
   }
   // The cell's truth is the camera's only where the camera sees the cell.
   const bool truth = !cameras_ || cameras_->server || cameras_->v4l2_output;
@@ -584,10 +614,7 @@ class RealtimeBody final : public rt::CycleBody {
       s_.cell_.set_epoch(epoch);
       // A loop thread that started late began on a later slot of the trigger's grid; pulses on
       // the robot's grid count from the loop's first wake.
-      s_.trigger_slot_base_ =
-          source_ != nullptr
-              ? 0
-              : (epoch - s_.trigger_origin_ + s_.setup_.period / 2) / s_.setup_.period;
+      s_.set_trigger_slot_base_rt(source_ != nullptr, epoch);
       if (s_.cameras_) {
         // A loop thread that started late began on a later slot than the cameras were started
         // for: seen under load in the target, every V4L2 frame then tied n slots off.

@@ -101,10 +101,14 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
   record.frame = true;
   record.frame_id = info.frame_id;
   record.trigger_stamp = info.trigger_stamp;
-  // The step a frame belongs to: its trigger stamp in periods since the epoch of the run, or
-  // (on the robot's clock) in periods before the newest joint sample, rounded to the nearest.
+  // The step a frame belongs to: the loop tick of the pulse that exposed it (a camera tied to
+  // the loop's pulses; on the plan's clock, less the slots the robot held), else its trigger
+  // stamp in periods since the epoch of the run, or (on the robot's clock) in periods before
+  // the newest joint sample, rounded to the nearest.
   std::int64_t j = (info.trigger_stamp - epoch_ + setup_.period / 2) / setup_.period;
-  if (setup_.frame_step_from_samples && have_sample_) {
+  if (info.trigger_tick >= 0) {
+    j = info.trigger_tick - step_offset_;
+  } else if (setup_.frame_step_from_samples && have_sample_) {
     const std::int64_t ahead = (info.trigger_stamp - sample_stamp_ + setup_.period / 2).count();
     const std::int64_t period = setup_.period.count();
     j = sample_step_ + (ahead >= 0 ? ahead / period : -((-ahead + period - 1) / period));

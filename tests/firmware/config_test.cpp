@@ -183,9 +183,9 @@ TEST_F(ConfigTest, CameraTriggeredKeysAndRefusals) {
                            "trigger.driver=gpiod"}),
               HasSubstr("inconsistent value 'trigger.strobe_window_s': plus "
                         "trigger.edge_delivery_s must be at most camera.latency_steps"));
+  // Through RSI the frames are tied by their pulse's slot: accepted.
   const std::string rsi = std::string(LINETRACK_SOURCE_DIR) + "/config/rsi-50hz.yaml";
-  EXPECT_THAT(error_of(rsi, {"camera.triggered=true"}),
-              HasSubstr("inconsistent value 'camera.triggered': not yet with robot.interface rsi"));
+  EXPECT_TRUE(load_app_config(rsi, {"camera.triggered=true"}).camera.triggered);
 }
 
 TEST_F(ConfigTest, InconsistentLinePoints) {

@@ -222,6 +222,35 @@ TEST(RsiLoop, TheFiftyHertzCameraCellOverRsiTracksTheLine) {
   EXPECT_LT(frames, 160);
 }
 
+TEST(RsiLoop, TheTriggeredCameraOverRsiUsesEachFrameForItsPulsesSlot) {
+  // The 50 Hz cell over RSI with the camera triggered every 5th robot cycle on the robot's
+  // (drifting) grid: each frame is used for the loop tick of the pulse that exposed it. The
+  // check: each pulse was planned for the instant of that tick's joint sample (plus the
+  // trigger's offset), not half a period or more away, on stamps the loop saw.
+  const std::vector<std::string> sets = {kStallTolerant, "camera.triggered=true"};
+  const Pair p = run_pair({"--drift-ppm", "1000"}, sets, 3.0, "linetrack_axis_corrections.xml", {},
+                          60, "rsi-50hz");
+  ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err;
+  expect_safe_end(p);
+  EXPECT_EQ(p.summary["end"]["reason"], "completed");
+  expect_line_followed(p);
+  const auto& t = p.summary["trigger"];
+  const int frames = t["frames_exposed"].get<int>();
+  std::cout << "triggered over RSI: " << frames << " frames exposed, "
+            << t["frames_misassociated"].get<int>() << " used for another slot; mean path error "
+            << p.summary["mean_path_error_mm"].get<double>() << " mm\n";
+  EXPECT_GT(frames, 120);
+  EXPECT_EQ(t["frames_misassociated"].get<int>(), 0);
+  // The check of the check: frames labelled one slot off are all reported.
+  std::vector<std::string> shifted = sets;
+  shifted.emplace_back("camera.fault_injection.pulse_slot_shift=1");
+  const Pair q = run_pair({"--drift-ppm", "1000"}, shifted, 2.0, "linetrack_axis_corrections.xml",
+                          {}, 60, "rsi-50hz");
+  ASSERT_EQ(q.linetrack_exit, 0) << q.linetrack_err;
+  const auto& u = q.summary["trigger"];
+  EXPECT_GT(u["frames_misassociated"].get<int>(), u["frames_exposed"].get<int>() * 9 / 10);
+}
+
 TEST(RsiLoop, ARobotPacketDroppedOnceIsCountedAndTheRunGoesOn) {
   const Pair p = run_pair({"--drop", "400", "1"}, {kStallTolerant});
   ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err;

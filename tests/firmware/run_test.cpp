@@ -46,6 +46,17 @@ TEST(SimRun, ATriggeredCameraExposesAtThePulsesAndTheStrobeTellsTheLoopWhen) {
   EXPECT_EQ(plain.trigger->associated, plain.trigger->pulses);
   EXPECT_GE(plain.sim.frames_triggered + 2, plain.trigger->pulses);  // the last one or two due
   EXPECT_LT(plain.mean_path_error_mm, 0.05);
+  // Each frame used for the tick of its pulse: the pulse planned for that tick's joint sample.
+  EXPECT_EQ(plain.trigger_frames_misassociated, 0U);
+  // The check of the check: frames labelled one slot off are reported. (The lateral path error
+  // hardly sees it: the points are placed from the pose at the frame's exposure stamp, and one
+  // step along the path moves the plan along the line, printed below.)
+  const RunSummary shifted =
+      run_sim(paper({"camera.triggered=true", "camera.fault_injection.pulse_slot_shift=1"}), {});
+  EXPECT_GE(shifted.trigger_frames_misassociated * 10, shifted.frames * 9);
+  std::cout << "labelled one slot off: " << shifted.trigger_frames_misassociated << " of "
+            << shifted.frames << " frames reported, mean path error " << shifted.mean_path_error_mm
+            << " mm\n";
   // A camera that exposes 8 ms after its pulse: with the strobe edge reporting it the loop
   // knows when the frame was exposed and follows as closely as before...
   const std::vector<std::string> late = {"camera.triggered=true",

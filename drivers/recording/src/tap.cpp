@@ -31,6 +31,9 @@ DriverStatus CameraTap::try_take_frame_rt(FrameInfo& info) noexcept {
   if (s != DriverStatus::kOk) {
     return s;
   }
+  if (info.trigger_tick >= 0) {
+    info.trigger_tick -= trigger_tick_base_;  // the trigger's slot -> the loop's tick
+  }
   io_.frame.info = info;
   width_ = info.width;
   height_ = info.height;

@@ -150,6 +150,8 @@ class SimCell::CameraImpl final : public Camera {
     ++cell_.stats_.frames_triggered;
     info.frame_id = static_cast<std::uint64_t>(due.tick);
     info.trigger_stamp = due.exposure();
+    info.trigger_tick = due.tick;
+    cell_.last_pulse_ = due;
     info.width = c.intrinsics.width_px;
     info.height = c.intrinsics.height_px;
     return DriverStatus::kOk;

@@ -50,6 +50,7 @@ bool PulseTie::tie_rt(FrameInfo& info) noexcept {
   }
   match->used = true;
   info.trigger_stamp = match->event.exposure();
+  info.trigger_tick = match->event.tick;
   last_tick_ = match->event.tick;
   ++stats_.tied;
   const std::int64_t magnitude = error < 0 ? -error : error;

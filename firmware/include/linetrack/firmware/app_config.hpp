@@ -97,6 +97,9 @@ struct CameraConfig {
   CameraKind kind = CameraKind::kSim;
   /// camera.triggered: the cell's camera is exposed by the trigger's pulses (trigger.*).
   bool triggered = false;
+  /// camera.fault_injection.pulse_slot_shift: frames tied to a pulse are handed on labelled this
+  /// many slots off (tests of the tests: the association check must see it); 0: none.
+  std::int64_t pulse_slot_shift = 0;
   drivers::AravisCameraConfig aravis;
   drivers::V4l2CameraConfig v4l2;
   /// Serve the simulated cell's frames as a fake GigE Vision camera on loopback (`sim.gige.*`).

@@ -13,6 +13,9 @@
 ///   line points, row status, limiter report, ...), `/loop/timing`;
 /// - `/robot/clock`: the robot's own clock of each joint sample that has one (RSI: the IPOC), the
 ///   receive stamp and the mapping's drift (format version 3; version 2 recordings lack it);
+/// - `/camera/pulse`: for a frame tied to a trigger pulse, the loop tick of that pulse, the
+///   frame's step (format version 4; older recordings lack it and replay as recorded: their
+///   frames' steps came from the stamps);
 /// - `/recorder/stats`: drops of the recorder's rings (the loop never waits for the recorder
 ///   on the wall clock; a full ring drops, and the drop is recorded);
 /// - attachments `config.yaml` and `feedforward.yaml` (the exact files), metadata `linetrack`
@@ -40,8 +43,9 @@ namespace linetrack::firmware {
 
 /// Recordings of another format version are refused by replay.
 /// Version 2: with frames "rows" the image holds the rows read, stacked in call order.
-/// Version 3: /robot/clock (the robot's own clock per joint sample); version 2 is read too.
-inline constexpr const char* kRecordingFormatVersion = "3";
+/// Version 3: /robot/clock (the robot's own clock per joint sample).
+/// Version 4: /camera/pulse (the pulse's loop tick of a triggered frame); 2 and 3 are read too.
+inline constexpr const char* kRecordingFormatVersion = "4";
 /// The build's version, recorded and compared by replay.
 const char* build_version() noexcept;
 

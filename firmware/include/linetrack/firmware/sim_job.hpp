@@ -149,9 +149,13 @@ struct RunSummary {
   drivers::sim::SimCellStats sim;
   /// camera.triggered: the trigger's counters (pulses, strobe edges associated, missing, extra).
   std::optional<drivers::TriggerStats> trigger;
-  /// camera.triggered with the cell's own camera, evaluation: frames the loop took for another
-  /// step than the slot of the pulse that exposed them.
+  /// camera.triggered with the cell's own camera, evaluation: frames the loop used for a tick
+  /// whose joint sample lies half a period or more from the instant the pulse that exposed them
+  /// was planned for (minus the trigger's offset).
   std::uint64_t trigger_frames_misassociated = 0;
+  /// Frames of pulses planned for a tick the loop has no joint sample of (a slot it skipped after
+  /// an overrun, a robot packet that never came): not judged.
+  std::uint64_t trigger_frames_not_judged = 0;
   bool feedforward = true;
   /// Calibration in use at the end of the run, and how often the adaptation published.
   control::CalibrationParams params;

@@ -132,8 +132,15 @@ class SimSession {
     std::uint64_t dropped_before = 0;
     std::uint64_t misassociated = 0;
     std::uint64_t untagged = 0;
-    std::uint64_t trigger_misassociated = 0;  ///< the cell's triggered frames (truth: the pulse)
-    std::int64_t last_frame_cycle = -1;       ///< cycle of the last frame taken while tracking
+    /// The cell's triggered frames whose pulse was planned for another instant than the joint
+    /// sample of the loop tick the frame was used for (more than half a period apart).
+    std::uint64_t trigger_misassociated = 0;
+    std::uint64_t trigger_not_judged = 0;  ///< their tick has no joint sample (skipped)
+    /// The joint sample stamp of each of the last kTickStamps loop ticks (by tick), for that.
+    static constexpr std::size_t kTickStamps = 64;
+    std::array<std::chrono::nanoseconds, kTickStamps> tick_stamp{};
+    std::array<std::int64_t, kTickStamps> stamp_tick{};
+    std::int64_t last_frame_cycle = -1;  ///< cycle of the last frame taken while tracking
     std::chrono::nanoseconds skip{0};
     bool stopping = false;  ///< the end of the run is under way (summary.end says why)
     std::int64_t stop_deadline = 0;
@@ -209,6 +216,9 @@ class SimSession {
   // the robot's grid, whose slot 0 is the loop's first wake).
   std::chrono::nanoseconds trigger_origin_{0};
   std::int64_t trigger_slot_base_ = 0;
+  /// The trigger's slot of the loop's tick 0, once the loop's epoch is known (@p robot_grid:
+  /// the pulses follow the robot's grid, whose slot 0 is the loop's). RT-safe.
+  void set_trigger_slot_base_rt(bool robot_grid, std::chrono::nanoseconds epoch) noexcept;
   // The cycle talks to the cell through the recording taps (pass-through unless recording).
   drivers::CycleIo io_;
   drivers::RobotTap robot_tap_;

@@ -24,6 +24,10 @@ struct FrameInfo {
   /// The device's stamp mapped into CLOCK_MONOTONIC (0 when the driver has none): a GigE
   /// camera's clock by its estimated offset, a V4L2 buffer's monotonic stamp as it is.
   std::chrono::nanoseconds device_mono{0};
+  /// The slot of the trigger pulse that exposed the frame, for a camera tied to the loop's
+  /// pulses (TriggerEvent::tick: the trigger's numbering; the session's camera tap turns it into
+  /// the loop's ticks); -1: not tied to a pulse (the step is then found from the trigger stamp).
+  std::int64_t trigger_tick = -1;
 };
 
 /// What a camera driver counts (hardware drivers; the simulated camera is perfect).

@@ -62,6 +62,9 @@ class CameraTap final : public Camera {
   }
   /// Whether the current frame's pixels went to the buffer (it was large enough). RT-safe.
   [[nodiscard]] bool frame_buffered() const noexcept { return buffered_; }
+  /// The trigger's slot of the loop's tick 0: a frame's FrameInfo::trigger_tick is handed on
+  /// (and recorded) as the loop's tick of its pulse. RT-safe.
+  void set_trigger_tick_base_rt(std::int64_t base) noexcept { trigger_tick_base_ = base; }
   DriverStatus try_take_frame_rt(FrameInfo& info) noexcept override;
   std::span<const std::uint8_t> row_rt(int row) noexcept override;
 
@@ -72,6 +75,7 @@ class CameraTap final : public Camera {
   std::span<std::uint8_t> buffer_;
   bool full_frame_ = false;
   bool buffered_ = false;
+  std::int64_t trigger_tick_base_ = 0;
   int width_ = 0;
   int height_ = 0;
 };

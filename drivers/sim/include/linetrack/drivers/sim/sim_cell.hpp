@@ -169,6 +169,8 @@ class SimCell {
   [[nodiscard]] double true_pixel_error_px() const noexcept;
   [[nodiscard]] const LineCurve& curve() const noexcept { return curve_; }
   [[nodiscard]] const SimCellStats& stats() const noexcept { return stats_; }
+  /// The pulse whose frame the loop took last (triggered camera; tick -1 before the first).
+  [[nodiscard]] const TriggerEvent& last_frame_pulse() const noexcept { return last_pulse_; }
 
  private:
   class Robot;
@@ -237,6 +239,7 @@ class SimCell {
   std::array<TriggerEvent, kPending> pending_{};
   std::size_t pending_head_ = 0;
   std::size_t pending_count_ = 0;
+  TriggerEvent last_pulse_;
 
   SimCellStats stats_;
   std::unique_ptr<Robot> robot_;
