@@ -347,11 +347,15 @@ if cam:
     trig = v4.get("trigger", {})
     check(v4["cycles"] >= 90 and not v4["vision_lost"],
           f"v4l2: {v4['cycles']} cycles at 5 Hz, vision kept (lost: {v4['vision_lost']})")
+    # A pulse the emulated camera did not answer (its thread stalled under TCG: the writer's
+    # missed slots) has no strobe: counted missing by the trigger, explained by those slots.
     check(bool(tie) and bool(trig) and trig["pulses"] >= v4["cycles"] - 3 and
-          trig["associated"] >= trig["pulses"] - 3,
+          trig["associated"] + trig["missing_edges"] >= trig["pulses"] - 2 and
+          trig["missing_edges"] <= cam["served_late"] + 3,
           f"v4l2: the loop's GPIO trigger fired {trig.get('pulses')} pulses in "
           f"{v4['cycles']} cycles, {trig.get('associated')} answered by the camera's strobe "
-          f"({trig.get('missing_edges')} missing, {trig.get('extra_edges')} extra)")
+          f"({trig.get('missing_edges')} missing, at most the emulated camera's "
+          f"{cam['served_late']} missed slots + 3; {trig.get('extra_edges')} extra)")
     check(cam["frames_misassociated"] == 0 and cam["frames_untagged"] == 0,
           f"v4l2: every frame taken for the step of its own pulse ({cam['frames_misassociated']} "
           f"misassociated, {cam['frames_untagged']} without the truth tag)")
