@@ -41,7 +41,11 @@ fi
 ctest --preset release -L deploy --output-on-failure
 if [[ "${LINETRACK_QUICK:-0}" != 1 ]]; then
   scripts/build.sh asan
-  ctest --preset asan -j"$(nproc)" -LE "target|deploy"
+  # Without the wall-clock loops against a peer process (label wallclock: RSI against the
+  # controller simulator, the GigE loop): instrumented, the 4 ms cycle's compute reaches the
+  # period here (p99 ~4.0 ms measured, 2026-12-19), and what they check is the timing the
+  # release pass runs them for. Their drivers' own tests (RsiRobot.*) stay in this pass.
+  ctest --preset asan -j"$(nproc)" -LE "target|deploy|wallclock"
   # ThreadSanitizer: the cross-thread primitives (10^7 handoffs each), the adaptation thread, the
   # recorder, and the RSI driver's set-up thread (its hand-over, the park between loops, the
   # IPOC mapping's publication).

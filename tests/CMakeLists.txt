@@ -121,7 +121,9 @@ add_test(NAME firmware.aravis_loop COMMAND unshare -n sh -c
   "ip link set lo up && exec $<TARGET_FILE:firmware_aravis_loop_tests>")
 # On the wall clock with an emulated camera whose thread competes for the CPU: run alone, or a
 # loaded machine delays the camera's exposures beyond a slot (the world, not the driver).
-set_tests_properties(firmware.aravis_loop PROPERTIES TIMEOUT 300 RUN_SERIAL ON
+# Label wallclock: a 4 ms loop against a peer in real time (docs/rsi.md says why the sanitizer
+# pass leaves these out).
+set_tests_properties(firmware.aravis_loop PROPERTIES TIMEOUT 300 RUN_SERIAL ON LABELS wallclock
   ENVIRONMENT "ASAN_OPTIONS=detect_leaks=0")
 
 # The trigger test's peer on gpio-sim (sysfs only), run inside the target.
@@ -165,7 +167,7 @@ target_link_libraries(firmware_rsi_loop_tests PRIVATE linetrack_app GTest::gtest
 target_compile_definitions(firmware_rsi_loop_tests PRIVATE
   LINETRACK_SOURCE_DIR="${PROJECT_SOURCE_DIR}" LINETRACK_BINARY="$<TARGET_FILE:linetrack>")
 gtest_discover_tests(firmware_rsi_loop_tests DISCOVERY_TIMEOUT 60
-  PROPERTIES TIMEOUT 300 RUN_SERIAL ON)
+  PROPERTIES TIMEOUT 300 RUN_SERIAL ON LABELS wallclock)
 target_compile_definitions(firmware_rsi_loop_tests PRIVATE
   LINETRACK_ROBOTSIM="$<TARGET_FILE:linetrack-robotsim>")
 add_dependencies(firmware_rsi_loop_tests linetrack linetrack-robotsim)
