@@ -145,7 +145,6 @@ void SimSession::start_trigger(std::chrono::nanoseconds origin, bool wall) {
   trigger_->stop();
   trigger_clock_->wall = wall;
   trigger_origin_ = origin;
-  trigger_slot_base_ = 0;
   camera_tap_.set_trigger_tick_base_rt(-config_.camera.pulse_slot_shift);
   trigger_->start(drivers::CycleGrid{origin, setup_.period, 0.0},
                   static_cast<std::int64_t>(config_.sim.every_cycles));
@@ -155,9 +154,9 @@ void SimSession::set_trigger_slot_base_rt(bool robot_grid,
                                           std::chrono::nanoseconds epoch) noexcept {
   // A loop thread that started late began on a later slot of the trigger's grid; pulses on the
   // robot's grid count from the loop's first wake.
-  trigger_slot_base_ =
+  const std::int64_t base =
       robot_grid ? 0 : (epoch - trigger_origin_ + setup_.period / 2) / setup_.period;
-  camera_tap_.set_trigger_tick_base_rt(trigger_slot_base_ - config_.camera.pulse_slot_shift);
+  camera_tap_.set_trigger_tick_base_rt(base - config_.camera.pulse_slot_shift);
 }
 
 drivers::DriverStatus SimSession::ArmFeed::read_joints_rt(drivers::JointSample& sample) noexcept {
@@ -267,7 +266,6 @@ void SimSession::begin_pass(PassState& st, Recorder* recorder) {
   recorder_ = recorder;
   pending_.events = 0;
   st = PassState{};
-  st.stamp_tick.fill(-1);
   st.summary.feedforward = setup_.feedforward_enabled;
   cell_.restart(q0_);
   start_trigger(cell_.epoch(), false);  // the virtual clock's; a wall-clock run restarts it
@@ -350,24 +348,23 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
   push_record(rec);
   ++s.cycles;
   s.frames += rec.frame ? 1 : 0;
-  {
-    const auto slot = static_cast<std::size_t>(rec.tick) % PassState::kTickStamps;
-    st.tick_stamp[slot] = rec.stamp;  // the joint sample's (nominal when none came)
-    st.stamp_tick[slot] = rec.tick;
-  }
+  // The joint sample's stamp (nominal when none came).
+  st.tick_stamps[static_cast<std::size_t>(rec.tick) % PassState::kTickStamps] = {rec.tick,
+                                                                                 rec.stamp};
   if (rec.frame && trigger_ && !cameras_) {
     // The pulse that exposed the frame (the cell's truth) was planned for the instant of the
     // joint sample of the loop tick the frame was used for, plus the trigger's offset: the
     // pulse's numbering and the loop's agree in time, not only by label.
     const drivers::TriggerEvent& pulse = cell_.last_frame_pulse();
     const std::int64_t used = rec.frame_step + (rec.tick - rec.step);
-    const auto slot =
-        static_cast<std::size_t>(std::max<std::int64_t>(used, 0)) % PassState::kTickStamps;
+    const PassState::TickStamp& sample =
+        st.tick_stamps[static_cast<std::size_t>(std::max<std::int64_t>(used, 0)) %
+                       PassState::kTickStamps];
     const std::chrono::nanoseconds offset = config_.trigger.kind == TriggerKind::kGpiod
                                                 ? config_.trigger.gpiod.offset
                                                 : config_.trigger.sim.offset;
-    const std::chrono::nanoseconds apart = pulse.planned - offset - st.tick_stamp[slot];
-    if (used < 0 || st.stamp_tick[slot] != used) {
+    const std::chrono::nanoseconds apart = pulse.planned - offset - sample.stamp;
+    if (used < 0 || sample.tick != used) {
       ++st.trigger_not_judged;  // no joint sample of that tick (skipped, or long ago)
     } else if (apart >= setup_.period / 2 || -apart >= setup_.period / 2) {
       ++st.trigger_misassociated;

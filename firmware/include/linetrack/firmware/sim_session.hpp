@@ -137,9 +137,12 @@ class SimSession {
     std::uint64_t trigger_misassociated = 0;
     std::uint64_t trigger_not_judged = 0;  ///< their tick has no joint sample (skipped)
     /// The joint sample stamp of each of the last kTickStamps loop ticks (by tick), for that.
+    struct TickStamp {
+      std::int64_t tick = -1;
+      std::chrono::nanoseconds stamp{0};
+    };
     static constexpr std::size_t kTickStamps = 64;
-    std::array<std::chrono::nanoseconds, kTickStamps> tick_stamp{};
-    std::array<std::int64_t, kTickStamps> stamp_tick{};
+    std::array<TickStamp, kTickStamps> tick_stamps{};
     std::int64_t last_frame_cycle = -1;  ///< cycle of the last frame taken while tracking
     std::chrono::nanoseconds skip{0};
     bool stopping = false;  ///< the end of the run is under way (summary.end says why)
@@ -211,13 +214,11 @@ class SimSession {
   class TriggerClock;
   std::unique_ptr<TriggerClock> trigger_clock_;
   std::unique_ptr<drivers::Trigger> trigger_;
-  // Evaluation of the cell's triggered frames: the trigger grid's slot 0 (start_trigger), and
-  // the slot of the run's tick 0 on it (set by the run's first cycle; 0 when the pulses follow
-  // the robot's grid, whose slot 0 is the loop's first wake).
+  // The trigger grid's slot 0 (start_trigger).
   std::chrono::nanoseconds trigger_origin_{0};
-  std::int64_t trigger_slot_base_ = 0;
-  /// The trigger's slot of the loop's tick 0, once the loop's epoch is known (@p robot_grid:
-  /// the pulses follow the robot's grid, whose slot 0 is the loop's). RT-safe.
+  /// Tells the camera tap the trigger's slot of the loop's tick 0, once the loop's epoch is
+  /// known (@p robot_grid: the pulses follow the robot's grid, whose slot 0 is the loop's).
+  /// RT-safe.
   void set_trigger_slot_base_rt(bool robot_grid, std::chrono::nanoseconds epoch) noexcept;
   // The cycle talks to the cell through the recording taps (pass-through unless recording).
   drivers::CycleIo io_;
