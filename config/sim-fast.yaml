@@ -35,6 +35,7 @@ camera:
   height_px: 480
   focal_length_px: [1000.0, 1000.0]   # 0.4 mm per pixel at 0.4 m
   principal_point_px: [319.5, 239.5]
+  distortion: [-0.12, 0.05, 0.0005, -0.0003]   # k1 k2 p1 p2: a 12 mm C-mount lens (2.5 % barrel in the corners)
   exposure_s: 0.001
   latency_steps: 3                    # exposure, readout and transfer: the frame of step k arrives at k+3
 
@@ -77,6 +78,10 @@ sim:
   seed: 1
   speed_mps: 0.7
   robot:
+    model: linear                  # linear | mujoco: the rigid-body arm (docs/arm.md), then with
+                                   # control.feedforward_file: feedforward/sim-fast-mujoco.yaml
+    mujoco:
+      model_file: arm/kr6_class.xml
     dead_time_steps: 2
     bandwidth_hz: [4.0, 4.0, 4.0, 6.0, 6.0, 6.0]
     damping: [0.8, 0.8, 0.8, 0.8, 0.8, 0.8]
@@ -85,9 +90,12 @@ sim:
     encoder_noise_rad: 1.0e-6
   camera:
     noise_sigma: 2.0
+    distortion_error: [0.004, -0.003, 0.0001, 0.0001]   # the lens calibration's residual
     background_grey: 200
     line_grey: 40
     blur_sigma_px: 0.8
+    vignetting: 0.3                   # 30 % less light in the farthest corner (lens and lamp)
+    illumination_gradient: 0.15       # a lamp to one side: 15 % brighter across the image
     motion_blur_samples: 1
   line:
     width_m: 0.003

@@ -21,12 +21,15 @@ target_link_libraries(linetrack_driver_api PRIVATE linetrack_warnings)
 
 # The simulated arm reuses the controller's kinematics code (with the true mount and plane) and
 # the pinhole intrinsics type.
+find_package(mujoco REQUIRED CONFIG)  # libmujoco-dev: the rigid-body arm
+find_package(pugixml REQUIRED)  # the arm's MJCF given elastic joints; the RSI configuration
 add_library(linetrack_sim sim/src/line_curve.cpp sim/src/joint_dynamics.cpp
-  sim/src/line_renderer.cpp sim/src/sim_cell.cpp)
+  sim/src/line_renderer.cpp sim/src/arm_dynamics.cpp sim/src/mujoco_arm.cpp sim/src/sim_cell.cpp)
 add_library(linetrack::sim ALIAS linetrack_sim)
 target_include_directories(linetrack_sim PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/sim/include)
 target_link_libraries(linetrack_sim PUBLIC linetrack_driver_api linetrack_control linetrack_vision
-  linetrack_trigger PRIVATE linetrack_rt_primitives linetrack_warnings)
+  linetrack_trigger PRIVATE linetrack_rt_primitives linetrack_warnings mujoco::mujoco
+  pugixml::pugixml)
 
 # GigE Vision / USB3 Vision cameras: Aravis 0.8 (its .pc needs libusb-1.0's, installed by setup).
 pkg_check_modules(ARAVIS REQUIRED IMPORTED_TARGET GLOBAL aravis-0.8)
@@ -38,7 +41,8 @@ target_link_libraries(linetrack_cameras PUBLIC linetrack_driver_api
   PRIVATE linetrack_rt_primitives PkgConfig::ARAVIS Threads::Threads linetrack_warnings)
 
 add_library(linetrack_camera_sim camera_sim/src/frame_renderer.cpp
-  camera_sim/src/gige_sim_camera.cpp camera_sim/src/v4l2_sim_output.cpp)
+  camera_sim/src/gige_sim_camera.cpp camera_sim/src/gpio_sim_pins.cpp
+  camera_sim/src/v4l2_sim_output.cpp)
 add_library(linetrack::camera_sim ALIAS linetrack_camera_sim)
 target_include_directories(linetrack_camera_sim PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/camera_sim/include
   PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/camera/src)  # v4l2_util.hpp, the cameras' private helper
@@ -82,7 +86,6 @@ target_link_libraries(linetrack_recording_io PUBLIC linetrack_driver_api
   PRIVATE PkgConfig::ZSTD PkgConfig::DEFLATE linetrack_warnings)
 
 # KUKA RSI: the ethernet configuration file is read with pugixml (Debian's libpugixml-dev).
-find_package(pugixml REQUIRED)
 add_library(linetrack_rsi rsi/src/ethernet_config.cpp rsi/src/packet.cpp
   rsi/src/ipoc_clock.cpp rsi/src/rsi_robot.cpp)
 add_library(linetrack::rsi ALIAS linetrack_rsi)

@@ -28,7 +28,8 @@ target_link_libraries(linetrack_app PUBLIC linetrack_rt linetrack_adapt linetrac
 set(LINETRACK_VERSION_TEXT "${PROJECT_VERSION}+${LINETRACK_GIT}")
 add_executable(linetrack src/main.cpp)
 target_compile_definitions(linetrack PRIVATE LINETRACK_VERSION_TEXT="${LINETRACK_VERSION_TEXT}")
-target_link_libraries(linetrack PRIVATE linetrack_app CLI11::CLI11 linetrack_warnings)
+target_link_libraries(linetrack PRIVATE linetrack_app CLI11::CLI11 nlohmann_json::nlohmann_json
+  linetrack_warnings)
 
 # The drive simulator: six CiA 402 drives on a SocketCAN interface (tests, the emulated target).
 add_executable(linetrack-drivesim src/drivesim_main.cpp)

@@ -10,7 +10,7 @@ packages=(
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   python3 python3-matplotlib
   libzstd-dev libdeflate-dev
-  libpugixml-dev libnl-route-3-dev
+  libpugixml-dev libnl-route-3-dev libmujoco-dev libqhull-dev
   libsystemd-dev help2man lintian mmdebstrap
   clang-14 libfuzzer-14-dev libclang-rt-14-dev
   nodejs

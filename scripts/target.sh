@@ -118,8 +118,10 @@ grep -q TARGET-DONE "$out/console.txt" || { tail -30 "$out/console.txt"; echo "t
 rm -rf "$out/results" && mkdir -p "$out/results"
 tar -xf "$out/results.img" -C "$out/results" 2>/dev/null || true
 cp "$out/results/candump.log" "$out/vcan0.candump.log" 2>/dev/null || : >"$out/vcan0.candump.log"
-# Wireshark's CANopen dissector (not ours) decodes the capture.
-tshark -r "$out/vcan0.candump.log" -d can.subdissector,canopen -T fields -E separator=, \
+# Wireshark's CANopen dissector (not ours) decodes the capture; candump's own drop reports
+# (DROPCOUNT lines, not frames) stay in vcan0.candump.log for the check.
+grep -v '^DROPCOUNT' "$out/vcan0.candump.log" >"$out/vcan0.frames.log" || :
+tshark -r "$out/vcan0.frames.log" -d can.subdissector,canopen -T fields -E separator=, \
   -e frame.time_epoch -e canopen.function_code -e canopen.node_id -e canopen.sdo.main_idx \
   -e canopen.sdo.sub_idx -e canopen.sdo.cmd 2>/dev/null >"$out/vcan0.fields.csv"
 python3 tests/target/check_target.py "$out" "$elapsed"

@@ -31,6 +31,14 @@ if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
   add_test(NAME alloc_probe.run_sim COMMAND sh -c "${probe_check} $<TARGET_FILE:linetrack> run \
 --realtime -c ${PROJECT_SOURCE_DIR}/config/sim-paper.yaml --adapt --duration 2 \
 --record ${CMAKE_CURRENT_BINARY_DIR}/alloc_probe_run.mcap")
+  # The rigid-body arm (MuJoCo, stepped in the loop thread by the simulated cell) with the
+  # adaptive feedforward publishing new models that the loop takes and the recorder records.
+  add_test(NAME alloc_probe.run_mujoco COMMAND sh -c "${probe_check} $<TARGET_FILE:linetrack> run \
+--realtime -c ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --duration 3 \
+--set sim.robot.model=mujoco --set adapt.feedforward.enabled=true \
+--set adapt.feedforward.window_s=1.7 --set adapt.feedforward.holdout_fraction=0.5 \
+--set adapt.feedforward.update_every_s=0.85 \
+--record ${CMAKE_CURRENT_BINARY_DIR}/alloc_probe_mujoco.mcap")
   # The same over GigE Vision: the Aravis driver in the loop (namespace rule as below).
   add_test(NAME alloc_probe.run_aravis COMMAND unshare -n sh -c "ip link set lo up && exec \
     ${probe_check} $<TARGET_FILE:linetrack> run --realtime -c \
@@ -63,9 +71,14 @@ endif()
 linetrack_test(control_tests control/kinematics_test.cpp control/setpoint_limiter_test.cpp
   control/upper_level_test.cpp
   control/feedforward_test.cpp control/camera_module_test.cpp)
-linetrack_test(vision_tests vision/line_extractor_test.cpp)
+linetrack_test(vision_tests vision/line_extractor_test.cpp vision/lens_test.cpp
+  vision/illumination_test.cpp vision/gap_test.cpp)
 linetrack_test(drivers_tests drivers/sim_cell_test.cpp drivers/mcap_test.cpp drivers/canopen_test.cpp
   drivers/trigger_test.cpp drivers/rsi_test.cpp drivers/rsi_robot_test.cpp)
+# The rigid-body arm (MuJoCo, Debian's libmujoco-dev): its model against the cell's kinematics.
+find_package(mujoco REQUIRED CONFIG)
+linetrack_test(mujoco_arm_tests drivers/mujoco_arm_test.cpp)
+target_link_libraries(mujoco_arm_tests PRIVATE mujoco::mujoco linetrack_alloc_probe)
 linetrack_test(rt_cycle_allocation_test rt/cycle_allocation_test.cpp rt/alloc_probe_test.cpp)
 linetrack_test(rt_cycle_tests rt/cycle_silence_test.cpp rt/cycle_robot_clock_test.cpp)
 target_link_libraries(rt_cycle_allocation_test PRIVATE linetrack_alloc_probe)
@@ -75,7 +88,8 @@ target_link_libraries(firmware_tests PRIVATE nlohmann_json::nlohmann_json)
 add_dependencies(firmware_tests linetrack)
 linetrack_test(rt_primitives_tests rt/spsc_ring_test.cpp rt/double_buffer_test.cpp rt/slot_ring_test.cpp
   rt/triple_buffer_test.cpp)
-linetrack_test(adapt_tests adapt/estimators_test.cpp adapt/adaptation_thread_test.cpp adapt/table1_test.cpp)
+linetrack_test(adapt_tests adapt/estimators_test.cpp adapt/adaptation_thread_test.cpp adapt/table1_test.cpp
+  adapt/feedforward_adaptation_test.cpp)
 linetrack_test(rt_executive_tests rt/executive_test.cpp rt/telemetry_test.cpp)
 linetrack_test(firmware_realtime_tests firmware/realtime_test.cpp)
 target_link_libraries(firmware_realtime_tests PRIVATE nlohmann_json::nlohmann_json
@@ -95,9 +109,10 @@ add_dependencies(firmware_recording_tests linetrack)
 # The Aravis camera against Aravis' GigE Vision fake camera on loopback, in a private network
 # namespace with loopback alone (discovery broadcasts on every interface); the binary refuses
 # to run anywhere else.
-add_executable(drivers_aravis_tests drivers/aravis_camera_test.cpp)
-target_link_libraries(drivers_aravis_tests PRIVATE linetrack_drivers GTest::gtest GTest::gmock
+add_executable(drivers_aravis_tests drivers/aravis_camera_test.cpp drivers/gige_sim_camera_test.cpp)
+target_link_libraries(drivers_aravis_tests PRIVATE linetrack_app GTest::gtest GTest::gmock
   PkgConfig::ARAVIS linetrack_warnings)
+target_compile_definitions(drivers_aravis_tests PRIVATE LINETRACK_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_test(NAME drivers.aravis_camera COMMAND unshare -n sh -c
   "ip link set lo up && exec $<TARGET_FILE:drivers_aravis_tests>")
 # GLib and Aravis keep process-lifetime caches that LeakSanitizer would report as leaks.

@@ -13,8 +13,19 @@ AdaptationThread::AdaptationThread(Adaptation& adaptation, int nice)
     : adaptation_(adaptation),
       nice_(nice),
       ring_(std::make_unique<Ring>()),
-      parameters_(std::make_unique<Parameters>()) {
+      parameters_(std::make_unique<Parameters>()),
+      feedforward_buffer_(std::make_unique<FeedforwardBuffer>()) {
   parameters_->write(adaptation_.params());
+}
+
+void AdaptationThread::set_feedforward(FeedforwardAdaptation* feedforward) {
+  if (started_) {
+    return;
+  }
+  feedforward_ = feedforward;
+  if (feedforward_ != nullptr) {
+    feedforward_buffer_->write(feedforward_->model());
+  }
 }
 
 AdaptationThread::~AdaptationThread() { stop(); }
@@ -54,6 +65,17 @@ void AdaptationThread::run() {
       if (adaptation_.consume(record)) {
         parameters_->write(adaptation_.params());
         published_.fetch_add(1, std::memory_order_release);
+      }
+      if (feedforward_ != nullptr && !feedforward_failed_.load(std::memory_order_relaxed)) {
+        try {
+          if (feedforward_->consume(record)) {
+            feedforward_buffer_->write(feedforward_->model());
+            feedforward_published_.fetch_add(1, std::memory_order_release);
+          }
+        } catch (...) {
+          // Out of memory in a refit: nothing more is published, the loop keeps its model.
+          feedforward_failed_.store(true, std::memory_order_release);
+        }
       }
       consumed_.fetch_add(1, std::memory_order_release);
       continue;

@@ -1,7 +1,9 @@
 #include "linetrack/control/feedforward.hpp"
 
 #include <Eigen/Dense>
+#include <algorithm>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 #include <vector>
 
@@ -26,6 +28,137 @@ JointVector apply_feedforward_rt(const FeedforwardModel& model,
   return u;
 }
 
+namespace {
+
+/// The rows whose window [k - past, k + future] lies inside the run and holds only usable
+/// samples.
+std::vector<std::size_t> usable_rows(std::size_t n, std::size_t future_taps, std::size_t past_taps,
+                                     std::span<const std::uint8_t> usable) {
+  std::vector<std::size_t> keep;
+  if (n < future_taps + past_taps + 1) {
+    return keep;
+  }
+  const std::size_t first = past_taps;
+  const std::size_t last = n - future_taps;  // exclusive
+  keep.reserve(last - first);
+  std::size_t bad_until = 0;  // the first k whose window no longer holds the last bad sample
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!usable.empty() && usable[i] == 0) {
+      bad_until = i + past_taps + 1;
+    }
+    // Row k = i - future_taps: its window ends at i.
+    if (i >= future_taps + first && i - future_taps < last && i >= bad_until + future_taps) {
+      keep.push_back(i - future_taps);
+    }
+  }
+  return keep;
+}
+
+Eigen::VectorXd weights_of(const FeedforwardModel& m, std::size_t j) {
+  Eigen::VectorXd w(static_cast<Eigen::Index>(m.future_taps + m.past_taps));
+  for (std::size_t i = 0; i < m.future_taps; ++i) {
+    w[static_cast<Eigen::Index>(i)] = m.future[j][i];
+  }
+  for (std::size_t i = 0; i < m.past_taps; ++i) {
+    w[static_cast<Eigen::Index>(m.future_taps + i)] = m.past[j][i];
+  }
+  return w;
+}
+
+void set_weights(FeedforwardModel& m, std::size_t j, const Eigen::VectorXd& w) {
+  for (std::size_t i = 0; i < m.future_taps; ++i) {
+    m.future[j][i] = w[static_cast<Eigen::Index>(i)];
+  }
+  for (std::size_t i = 0; i < m.past_taps; ++i) {
+    m.past[j][i] = w[static_cast<Eigen::Index>(m.future_taps + i)];
+  }
+}
+
+double residual_rms(const Eigen::VectorXd& w, const FeedforwardNormal& n) {
+  if (n.rows == 0) {
+    return std::numeric_limits<double>::quiet_NaN();
+  }
+  // |A w - b|^2 = w^T A^T A w - 2 w^T A^T b + b^T b (clamped: rounding can make it negative).
+  const double ss = w.dot(n.ata * w) - 2.0 * w.dot(n.atb) + n.btb;
+  return std::sqrt(std::max(0.0, ss) / static_cast<double>(n.rows));
+}
+
+/// Solves (A^T A + lambda s I) w = A^T b + lambda s w0, s = trace(A^T A) / taps: the ridge
+/// scaled by the data, so that it only holds badly excited directions (at w0).
+Eigen::VectorXd solve_regularised(const FeedforwardNormal& n, const Eigen::VectorXd& w0,
+                                  double lambda) {
+  const auto taps = n.ata.rows();
+  const double scale = n.ata.trace() / static_cast<double>(std::max<Eigen::Index>(1, taps));
+  Eigen::MatrixXd m = n.ata;
+  m.diagonal().array() += lambda * scale;
+  return m.ldlt().solve(n.atb + lambda * scale * w0);
+}
+
+}  // namespace
+
+std::array<FeedforwardNormal, kJoints> feedforward_normal_equations(
+    std::span<const JointVector> commanded, std::span<const JointVector> measured,
+    std::size_t future_taps, std::size_t past_taps, std::span<const std::uint8_t> usable) {
+  if (future_taps > kMaxFutureTaps || past_taps > kMaxPastTaps) {
+    throw std::invalid_argument("too many feedforward taps");
+  }
+  if (commanded.size() != measured.size()) {
+    throw std::invalid_argument("commanded and measured runs differ in length");
+  }
+  if (!usable.empty() && usable.size() != measured.size()) {
+    throw std::invalid_argument("the usable mask differs in length from the run");
+  }
+  const std::size_t taps = future_taps + past_taps;
+  const std::vector<std::size_t> keep =
+      usable_rows(measured.size(), future_taps, past_taps, usable);
+  std::array<FeedforwardNormal, kJoints> out;
+  Eigen::VectorXd a(static_cast<Eigen::Index>(taps));
+  for (std::size_t j = 0; j < kJoints; ++j) {
+    const auto jj = static_cast<Eigen::Index>(j);
+    FeedforwardNormal& n = out[j];
+    n.ata = Eigen::MatrixXd::Zero(a.size(), a.size());
+    n.atb = Eigen::VectorXd::Zero(a.size());
+    for (const std::size_t k : keep) {
+      const double y0 = measured[k][jj];
+      for (std::size_t i = 1; i <= future_taps; ++i) {
+        a[static_cast<Eigen::Index>(i - 1)] = measured[k + i][jj] - y0;
+      }
+      for (std::size_t m = 1; m <= past_taps; ++m) {
+        a[static_cast<Eigen::Index>(future_taps + m - 1)] = measured[k - m][jj] - y0;
+      }
+      const double b = commanded[k][jj] - y0;
+      n.ata.selfadjointView<Eigen::Lower>().rankUpdate(a);
+      n.atb += b * a;
+      n.btb += b * b;
+    }
+    n.ata = n.ata.selfadjointView<Eigen::Lower>();
+    n.rows = keep.size();
+  }
+  return out;
+}
+
+double feedforward_residual_rms(const FeedforwardModel& model, std::size_t joint,
+                                const FeedforwardNormal& normal) noexcept {
+  try {
+    return residual_rms(weights_of(model, joint), normal);
+  } catch (...) {  // allocation failure only
+    return std::numeric_limits<double>::quiet_NaN();
+  }
+}
+
+FeedforwardModel refine_feedforward_joint(const FeedforwardModel& prior, std::size_t joint,
+                                          const FeedforwardNormal& normal, double prior_weight) {
+  if (joint >= kJoints ||
+      normal.ata.rows() != static_cast<Eigen::Index>(prior.future_taps + prior.past_taps)) {
+    throw std::invalid_argument("the normal equations do not fit the model's taps");
+  }
+  FeedforwardModel m = prior;
+  const Eigen::VectorXd w = solve_regularised(normal, weights_of(prior, joint), prior_weight);
+  set_weights(m, joint, w);
+  m.fit_rms_rad[joint] = residual_rms(w, normal);
+  return m;
+}
+
 FeedforwardModel identify_feedforward(std::span<const JointVector> commanded,
                                       std::span<const JointVector> measured,
                                       std::chrono::nanoseconds period, std::size_t future_taps,
@@ -41,35 +174,25 @@ FeedforwardModel identify_feedforward(std::span<const JointVector> commanded,
   if (measured.size() < past_taps + future_taps + 10 * (taps + 1)) {
     throw std::invalid_argument("excitation run too short for the requested taps");
   }
+  if (!usable.empty() && usable.size() != measured.size()) {
+    throw std::invalid_argument("the usable mask differs in length from the run");
+  }
+  const std::vector<std::size_t> keep =
+      usable_rows(measured.size(), future_taps, past_taps, usable);
+  if (keep.size() < 10 * (taps + 1)) {
+    throw std::invalid_argument("too few usable samples in the excitation run for the taps");
+  }
   FeedforwardModel model;
   model.period = period;
   model.future_taps = future_taps;
   model.past_taps = past_taps;
-  if (!usable.empty() && usable.size() != measured.size()) {
-    throw std::invalid_argument("the usable mask differs in length from the run");
-  }
-  const std::size_t first = past_taps;
-  const std::size_t last = measured.size() - future_taps;  // exclusive
-  // The rows whose window [k - past, k + future] holds only usable samples.
-  std::vector<std::size_t> keep;
-  keep.reserve(last - first);
-  std::size_t bad_until = 0;  // the first k whose window no longer holds the last bad sample
-  for (std::size_t i = 0; i < measured.size(); ++i) {
-    if (!usable.empty() && usable[i] == 0) {
-      bad_until = i + past_taps + 1;
-    }
-    // Row k = i - future_taps: its window ends at i.
-    if (i >= future_taps + first && i - future_taps < last && i >= bad_until + future_taps) {
-      keep.push_back(i - future_taps);
-    }
-  }
-  if (keep.size() < 10 * (taps + 1)) {
-    throw std::invalid_argument("too few usable samples in the excitation run for the taps");
-  }
-  const auto rows = static_cast<Eigen::Index>(keep.size());
   model.samples = keep.size();
+  const auto rows = static_cast<Eigen::Index>(keep.size());
+  const Eigen::VectorXd zero = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(taps));
   for (std::size_t j = 0; j < kJoints; ++j) {
     const auto jj = static_cast<Eigen::Index>(j);
+    // The rows themselves (not only their sums): the fit's residual from them is exact where
+    // the normal equations' form would lose it to cancellation.
     Eigen::MatrixXd a(rows, static_cast<Eigen::Index>(taps));
     Eigen::VectorXd b(rows);
     for (std::size_t ri = 0; ri < keep.size(); ++ri) {
@@ -84,17 +207,13 @@ FeedforwardModel identify_feedforward(std::span<const JointVector> commanded,
       }
       b[r] = commanded[k][jj] - y0;
     }
-    // Ridge term scaled by the data so that it only regularises badly excited directions.
-    const double scale = a.squaredNorm() / static_cast<double>(std::max<Eigen::Index>(1, a.cols()));
-    Eigen::MatrixXd ata = a.transpose() * a;
-    ata.diagonal().array() += ridge * scale;
-    const Eigen::VectorXd w = ata.ldlt().solve(a.transpose() * b);
-    for (std::size_t i = 0; i < future_taps; ++i) {
-      model.future[j][i] = w[static_cast<Eigen::Index>(i)];
-    }
-    for (std::size_t m = 0; m < past_taps; ++m) {
-      model.past[j][m] = w[static_cast<Eigen::Index>(future_taps + m)];
-    }
+    FeedforwardNormal n;
+    n.ata = a.transpose() * a;
+    n.atb = a.transpose() * b;
+    n.btb = b.squaredNorm();
+    n.rows = keep.size();
+    const Eigen::VectorXd w = solve_regularised(n, zero, ridge);
+    set_weights(model, j, w);
     model.fit_rms_rad[j] = std::sqrt((a * w - b).squaredNorm() / static_cast<double>(rows));
   }
   return model;

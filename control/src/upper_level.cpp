@@ -2,6 +2,7 @@
 
 #include <Eigen/Dense>
 #include <algorithm>
+#include <cmath>
 
 namespace linetrack::control {
 
@@ -29,16 +30,53 @@ double DesiredLateral::get_rt(std::int64_t step) const noexcept {
     return initial_;
   }
   if (step > newest_) {
-    // Beyond the newest measured step (frames lost, or rows outside the image): the line is
-    // continued along its last measured slope, not held flat; holding would bend the future
-    // path the feedforward already acts on, and the arm would have to catch up when frames
-    // come back.
-    const std::int64_t prev = newest_ - stride_;
-    const auto a = static_cast<std::size_t>(newest_) % kCapacity;
-    const auto b = static_cast<std::size_t>(prev < 0 ? 0 : prev) % kCapacity;
-    if (prev >= 0 && step_[a] == newest_ && step_[b] == prev) {
-      return lateral_[a] + static_cast<double>(step - newest_) * (lateral_[a] - lateral_[b]) /
-                               static_cast<double>(stride_);
+    // Beyond the newest measured step (frames lost, rows outside the image or over a cover):
+    // the line is continued, not held flat; holding would bend the future path the feedforward
+    // already acts on, and the arm would have to catch up when frames come back. Along the
+    // least-squares parabola through the newest fit_points_ steps of the grid where the setup
+    // asked for one (they span about 20 mm of path: on a 250 Hz camera's bend the slope alone
+    // leaves the square of the distance), for as many strides as it spans, straight on along
+    // its slope beyond; else (or with fewer measured) along the newest two's slope. A parabola
+    // through a longer stretch would carry an earlier bend's curvature past an inflection.
+    std::array<double, kMaxFitPoints> y{};
+    std::size_t n = 0;
+    const std::size_t want = std::max<std::size_t>(fit_points_, 2);
+    for (; n < want; ++n) {
+      const std::int64_t at = newest_ - static_cast<std::int64_t>(n) * stride_;
+      const auto k = static_cast<std::size_t>(at < 0 ? 0 : at) % kCapacity;
+      if (at < 0 || step_[k] != at) {
+        break;
+      }
+      y[n] = lateral_[k];
+    }
+    const double x = static_cast<double>(step - newest_) / static_cast<double>(stride_);
+    if (fit_points_ >= 3 && n == fit_points_) {
+      // y = a + b u + c u^2 in u = t + m (t = 0, -1, .., -(n-1): the newest at t = 0), centred
+      // (m = (n - 1) / 2): the odd sums of u vanish and the normal equations split.
+      const double m = 0.5 * static_cast<double>(n - 1);
+      double s0 = 0.0;
+      double s1 = 0.0;
+      double s2 = 0.0;
+      double u2 = 0.0;
+      double u4 = 0.0;
+      for (std::size_t i = 0; i < n; ++i) {
+        const double u = m - static_cast<double>(i);
+        s0 += y[i];
+        s1 += u * y[i];
+        s2 += u * u * y[i];
+        u2 += u * u;
+        u4 += u * u * u * u;
+      }
+      const auto nn = static_cast<double>(n);
+      const double c = (nn * s2 - u2 * s0) / (nn * u4 - u2 * u2);
+      const double b = s1 / u2;
+      const double a = (s0 - c * u2) / nn;
+      const double h = std::min(x, static_cast<double>(n));
+      const double slope_h = b + 2.0 * c * (h + m);
+      return a + b * (h + m) + c * (h + m) * (h + m) + slope_h * (x - h);
+    }
+    if (n >= 2) {
+      return y[0] + x * (y[0] - y[1]);
     }
   }
   std::int64_t s = std::min(step, newest_);
@@ -76,6 +114,48 @@ double DesiredLateral::get_rt(std::int64_t step) const noexcept {
         }
         return (1.0 - w) * p1 + w * p2;
       }
+      // A wider hole (rows that failed over several frames: a covered stretch of the cable, a
+      // glint) with a measured step beyond it: bridged by the cubic Hermite through both sides
+      // with the slopes measured at each (one stride further out), not held: holding would put
+      // a step of slope x hole into the path where the far side begins.
+      for (std::int64_t u = s + stride_ + 1;
+           u <= newest_ && u - s < static_cast<std::int64_t>(kCapacity); ++u) {
+        const auto up = static_cast<std::size_t>(u) % kCapacity;
+        if (step_[up] != u) {
+          continue;
+        }
+        const auto h = static_cast<double>(u - s);
+        const double w = static_cast<double>(step - s) / h;
+        const double p1 = lateral_[slot];
+        const double p2 = lateral_[up];
+        // Each side's slope from its own steps: second order (exact on a parabola) from two
+        // steps, first order from one, else the chord.
+        auto stored = [&](std::int64_t at, double& value) {
+          const auto k = static_cast<std::size_t>(at < 0 ? 0 : at) % kCapacity;
+          if (at < 0 || at > newest_ || step_[k] != at) {
+            return false;
+          }
+          value = lateral_[k];
+          return true;
+        };
+        const auto d = static_cast<double>(stride_);
+        const double chord = (p2 - p1) / h;
+        double m1 = chord;
+        double m2 = chord;
+        double o1 = 0.0;
+        double o2 = 0.0;
+        if (stored(s - stride_, o1)) {
+          m1 = stored(s - 2 * stride_, o2) ? (3.0 * p1 - 4.0 * o1 + o2) / (2.0 * d) : (p1 - o1) / d;
+        }
+        if (stored(u + stride_, o1)) {
+          m2 =
+              stored(u + 2 * stride_, o2) ? (-3.0 * p2 + 4.0 * o1 - o2) / (2.0 * d) : (o1 - p2) / d;
+        }
+        const double w2 = w * w;
+        const double w3 = w2 * w;
+        return (2.0 * w3 - 3.0 * w2 + 1.0) * p1 + (w3 - 2.0 * w2 + w) * h * m1 +
+               (-2.0 * w3 + 3.0 * w2) * p2 + (w3 - w2) * h * m2;
+      }
       return lateral_[slot];
     }
   }
@@ -83,6 +163,17 @@ double DesiredLateral::get_rt(std::int64_t step) const noexcept {
 }
 
 namespace {
+
+/// The points of the extrapolating parabola: the measured steps of the newest ~20 mm of path at
+/// the cruise speed, 0 (the slope alone) where fewer than 5 fall in it.
+std::size_t extrapolation_points(double speed_mps, std::chrono::nanoseconds step) {
+  const double step_m = speed_mps * static_cast<double>(step.count()) * 1e-9;
+  if (!(step_m > 0.0)) {
+    return 0;
+  }
+  const auto n = static_cast<std::size_t>(std::floor(0.02 / step_m)) + 1;
+  return n >= 5 ? std::min(n, DesiredLateral::kMaxFitPoints) : 0;
+}
 
 /// Lateral position at along-track @p s from the valid points (ordered along the line), linear
 /// between the two valid neighbours of point @p i that bracket s (or the nearest pair).
@@ -122,7 +213,10 @@ UpperLevel::UpperLevel(const ReferencePath& path, const CameraModule& camera,
       camera_(camera),
       config_(config),
       period_(period),
-      desired_(config.stride),
+      desired_(config.stride,
+               extrapolation_points(
+                   path.config().speed_mps,
+                   period * static_cast<std::int64_t>(std::max<std::size_t>(config.stride, 1)))),
       tcp_to_flange_(camera.mount().flange_to_tcp.inverse()) {}
 
 double UpperLevel::along_rt(std::int64_t step) const noexcept {

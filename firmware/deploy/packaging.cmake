@@ -22,6 +22,7 @@ foreach(cfg ${linetrack_configs})
   string(REPLACE "feedforward_file: feedforward/"
     "feedforward_file: /usr/share/linetrack/feedforward/" text "${text}")
   string(REPLACE "config_file: rsi/" "config_file: /usr/share/linetrack/rsi/" text "${text}")
+  string(REPLACE "model_file: arm/" "model_file: /usr/share/linetrack/arm/" text "${text}")
   get_filename_component(name ${cfg} NAME)
   file(WRITE ${LINETRACK_PKG_DIR}/etc/${name} "${text}")
   install(FILES ${LINETRACK_PKG_DIR}/etc/${name} DESTINATION /etc/linetrack COMPONENT linetrack)
@@ -30,7 +31,7 @@ endforeach()
 # CPack does not mark files under /etc as conffiles by itself.
 file(WRITE ${LINETRACK_PKG_DIR}/conffiles "${linetrack_conffiles}")
 install(DIRECTORY ${PROJECT_SOURCE_DIR}/config/feedforward ${PROJECT_SOURCE_DIR}/config/rsi
-  DESTINATION share/linetrack COMPONENT linetrack)
+  ${PROJECT_SOURCE_DIR}/config/arm DESTINATION share/linetrack COMPONENT linetrack)
 install(FILES ${LINETRACK_DEPLOY_DIR}/linetrack@.service DESTINATION /lib/systemd/system
   COMPONENT linetrack)
 install(FILES ${LINETRACK_DEPLOY_DIR}/debian/linetrack.lintian-overrides

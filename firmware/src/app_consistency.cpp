@@ -6,11 +6,47 @@
 #include <set>
 #include <sstream>
 #include <string>
+#include <vector>
 
 #include "app_schema.hpp"
 #include "linetrack/control/kinematics.hpp"
 
 namespace linetrack::firmware {
+
+namespace {
+
+/// The lens model is one-to-one over the image: on a 65 x 65 grid of pixels (corners included)
+/// each undistorts, distorts back to itself, and the ideal points keep the pixels' order along
+/// rows and columns (a fold would put two rays on one pixel: no lens does that).
+bool lens_inverts(const vision::Intrinsics& in) {
+  if (in.distortion.none()) {
+    return true;
+  }
+  constexpr int kGrid = 64;
+  constexpr std::size_t kSide = 65;  // kGrid + 1 points a side
+  std::vector<double> xi(kSide * kSide);
+  std::vector<double> eta(xi.size());
+  for (int b = 0; b <= kGrid; ++b) {
+    for (int a = 0; a <= kGrid; ++a) {
+      const double u = -0.5 + in.width_px * a / static_cast<double>(kGrid);
+      const double v = -0.5 + in.height_px * b / static_cast<double>(kGrid);
+      const std::size_t k = static_cast<std::size_t>(b) * kSide + static_cast<std::size_t>(a);
+      double u2 = 0.0;
+      double v2 = 0.0;
+      if (!in.normalised_of(u, v, xi[k], eta[k])) {
+        return false;
+      }
+      in.pixel_of(xi[k], eta[k], u2, v2);
+      if (std::abs(u2 - u) > 1e-6 || std::abs(v2 - v) > 1e-6 || (a > 0 && xi[k] <= xi[k - 1]) ||
+          (b > 0 && eta[k] <= eta[k - kSide])) {
+        return false;
+      }
+    }
+  }
+  return true;
+}
+
+}  // namespace
 
 void check_consistency(ConfigReader& r, AppConfig& c) {
   const std::string structure = control::ArmKinematics::check_structure(c.cycle.dh);
@@ -32,6 +68,16 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
   if (in.cx_px < 0 || in.cx_px > in.width_px - 1 || in.cy_px < 0 || in.cy_px > in.height_px - 1) {
     r.inconsistent("camera.principal_point_px", "must lie inside the image");
   }
+  if (!lens_inverts(in)) {
+    r.inconsistent("camera.distortion",
+                   "the lens model does not invert over the whole image (it folds): not a real "
+                   "lens' k1 k2 p1 p2");
+  }
+  if (!lens_inverts(c.sim.intrinsics)) {
+    r.inconsistent("sim.camera.distortion_error",
+                   "camera.distortion plus this error does not invert over the whole image (the "
+                   "simulated lens folds)");
+  }
   if (c.cycle.extractor.min_width_px >= c.cycle.extractor.max_width_px) {
     r.inconsistent("vision.min_width_px", "must be less than vision.max_width_px");
   }
@@ -50,6 +96,31 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
   }
   if (c.identify.min_frequency_hz >= c.identify.max_frequency_hz) {
     r.inconsistent("identify.min_frequency_hz", "must be below identify.max_frequency_hz");
+  }
+  const auto& ff = c.adapt.feedforward;
+  if (ff.enabled) {
+    if (!c.cycle.feedforward_enabled) {
+      r.inconsistent("adapt.feedforward.enabled",
+                     "needs control.feedforward: true (a model to adapt)");
+    }
+    if (ff.window_s < ff.update_every_s) {
+      r.inconsistent("adapt.feedforward.window_s",
+                     "must hold at least adapt.feedforward.update_every_s");
+    }
+    // Each part of the window (fit, hold-out, the newest update for the probation) must
+    // overdetermine the model's taps ten times: the same rule as the identification's.
+    const double taps = static_cast<double>(c.identify.future_taps + c.identify.past_taps);
+    const double shortest =
+        std::min({ff.window_s * ff.holdout_fraction, ff.window_s * (1.0 - ff.holdout_fraction),
+                  ff.update_every_s});
+    const double part_min = 10.0 * (taps + 1.0) + taps;  // rows: the part minus the taps
+    if (shortest / period_s < part_min) {
+      r.inconsistent(
+          "adapt.feedforward.window_s",
+          "too short for the model's identify.future_taps + past_taps: each of the "
+          "hold-out, the fitted part and adapt.feedforward.update_every_s needs at least " +
+              std::to_string(static_cast<int>(part_min)) + " loop periods");
+    }
   }
   if (c.trigger.gpiod.pulse_width >= c.cycle.period) {
     r.inconsistent("trigger.pulse_width_s", "must be shorter than loop.period_s");
@@ -85,6 +156,11 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
                    "is Software while trigger.driver is gpiod: use the camera's trigger line "
                    "(e.g. Line1) wired to trigger.output_line");
   }
+  if (!c.camera.gige.gpio_sim_dir.empty() && c.camera.aravis.trigger != "Line1") {
+    r.inconsistent("sim.gige.gpio_sim_dir",
+                   "wires the served camera's trigger input Line1: needs camera.aravis.trigger: "
+                   "Line1");
+  }
   if (c.robot_interface == RobotInterfaceKind::kCanopen) {
     c.canopen.master.period = c.cycle.period;
     std::set<int> ids(c.canopen.master.node_ids.begin(), c.canopen.master.node_ids.end());
@@ -109,6 +185,17 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
       c.canopen.master.position_min[j] = c.cycle.limits.position_min[i];
       c.canopen.master.position_max[j] = c.cycle.limits.position_max[i];
       c.canopen.master.velocity_max[j] = c.cycle.limits.velocity_max[i];
+    }
+  }
+  {
+    // The arm's model file, relative to the configuration's directory.
+    const std::filesystem::path f(c.sim.mujoco.model_file);
+    c.sim.mujoco.model_file =
+        f.is_absolute() ? f.string() : (std::filesystem::path(c.file).parent_path() / f).string();
+    if (c.sim.arm_model == drivers::sim::ArmModel::kMujoco &&
+        !std::filesystem::is_regular_file(c.sim.mujoco.model_file)) {
+      r.inconsistent("sim.robot.mujoco.model_file",
+                     "'" + c.sim.mujoco.model_file + "' is not a file");
     }
   }
   if (c.robot_interface == RobotInterfaceKind::kRsi) {
@@ -169,9 +256,20 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
   }
   if (c.camera.triggered) {
     if (c.camera.kind == CameraKind::kAravis) {
-      r.inconsistent("camera.triggered",
-                     "not yet with camera.driver aravis (its software trigger fires on the grid "
-                     "itself); camera.driver sim or v4l2");
+      if (c.trigger.kind != TriggerKind::kGpiod) {
+        r.inconsistent("camera.triggered",
+                       "with camera.driver aravis needs trigger.driver gpiod: the camera is "
+                       "triggered on a wire (camera.aravis.trigger: its line)");
+      } else if (c.camera.aravis.trigger == "Off") {
+        r.inconsistent("camera.aravis.trigger",
+                       "is Off (free run) while camera.triggered: use the camera's trigger line "
+                       "(e.g. Line1) wired to trigger.output_line");
+      }
+      if (c.camera.serve_gige && c.camera.gige.gpio_sim_dir.empty()) {
+        r.inconsistent("camera.triggered",
+                       "with sim.gige.serve needs sim.gige.gpio_sim_dir: the served camera must "
+                       "see the trigger line the loop drives");
+      }
     }
     if (c.camera.kind == CameraKind::kV4l2 && c.trigger.kind != TriggerKind::kGpiod) {
       r.inconsistent("camera.triggered",
@@ -210,10 +308,11 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
                      "of loop.period_s (a frame's step is its exposure stamp on the loop's grid)");
     }
   }
-  if (every > 1 && c.camera.kind != CameraKind::kSim) {
+  if (every > 1 && c.camera.kind != CameraKind::kSim && !c.camera.triggered) {
     r.inconsistent("camera.every_cycles",
-                   "above 1 only with camera.driver sim so far: the GigE and V4L2 paths "
-                   "trigger every cycle (issue 16's trigger in the loop is not built yet)");
+                   "above 1 with camera.driver aravis or v4l2 needs camera.triggered (the loop's "
+                   "pulses every n-th cycle): untriggered, the GigE software trigger and the V4L2 "
+                   "grid tie run every cycle");
   }
   // Line: strictly increasing x, covering the path plus what the camera sees ahead at the end.
   const auto& pts = c.sim.line_points;

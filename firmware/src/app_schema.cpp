@@ -80,6 +80,10 @@ void read_camera(ConfigReader& r, AppConfig& c, double period_s) {
                             std::vector<double>{(in.width_px - 1) * 0.5, (in.height_px - 1) * 0.5});
   in.cx_px = pp[0];
   in.cy_px = pp[1];
+  {
+    const auto d = r.numbers("camera.distortion", 4, {-1.0, 1.0}, std::vector<double>(4, 0.0));
+    in.distortion = vision::Distortion{d[0], d[1], d[2], d[3]};
+  }
   c.sim.exposure_s = r.number("camera.exposure_s", {1e-6, 0.1}, 0.002);
   c.sim.latency_steps = static_cast<std::size_t>(r.integer("camera.latency_steps", 0, 16, 1));
   {
@@ -253,6 +257,7 @@ void read_vision(ConfigReader& r, AppConfig& c, double period_s) {
   ex.min_contrast = r.number("vision.min_contrast", {1.0, 255.0}, 40.0);
   ex.min_width_px = r.number("vision.min_width_px", kNonNegative, 2.0);
   ex.max_width_px = r.number("vision.max_width_px", kPositive, 25.0);
+  ex.max_width_deviation = r.number("vision.max_width_deviation", {0.0, 10.0}, 0.25);
   ex.edge_margin_px = r.number("vision.edge_margin_px", {0.0, 20.0}, 3.0);
 
   {
@@ -430,15 +435,67 @@ void read_sim(ConfigReader& r, AppConfig& c, double period_s) {
     s.joints[j].bandwidth_hz = bw[j];
     s.joints[j].damping = damping[j];
   }
+  {
+    // The arm: linear lags (unit tests) or rigid bodies under a vendor servo (docs/arm.md).
+    const std::string model = r.string("sim.robot.model", std::string("linear"));
+    if (model == "mujoco") {
+      s.arm_model = drivers::sim::ArmModel::kMujoco;
+    } else if (model != "linear" && r.strict()) {
+      r.out_of_range("sim.robot.model", "'" + model + "' is not one of: linear, mujoco");
+    }
+    auto& m = s.mujoco;
+    m.model_file = r.string("sim.robot.mujoco.model_file", std::string("arm/kr6_class.xml"));
+    m.servo_rate_hz = r.number("sim.robot.mujoco.servo_rate_hz", {100.0, 100000.0}, 2000.0);
+    m.dead_time_steps = static_cast<std::size_t>(dead);
+    // Defaults: velocity loops at 25 Hz on the home pose's inertia of config/arm/kr6_class.xml,
+    // integral corner 8 Hz, position loops 4 Hz (docs/arm.md).
+    const auto kp = r.numbers("sim.robot.mujoco.position_gain_per_s", 6, {0.1, 1000.0},
+                              std::vector<double>(6, 25.1));
+    const auto kv = r.numbers("sim.robot.mujoco.velocity_gain_nms", 6, {0.0, 1e6},
+                              std::vector<double>{8900.0, 6300.0, 1700.0, 64.0, 46.0, 13.5});
+    const auto ti = r.numbers("sim.robot.mujoco.velocity_integral_time_s", 6, {0.0, 10.0},
+                              std::vector<double>(6, 0.02));
+    const auto ff = r.numbers("sim.robot.mujoco.velocity_feedforward", 6, {0.0, 2.0},
+                              std::vector<double>(6, 1.0));
+    const auto tau = r.numbers("sim.robot.mujoco.torque_limit_nm", 6, {1.0, 1e5},
+                               std::vector<double>{1500.0, 1500.0, 800.0, 150.0, 150.0, 80.0});
+    for (std::size_t j = 0; j < 6; ++j) {
+      m.joints[j] = drivers::sim::JointServoConfig{kp[j], kv[j], ti[j], ff[j], tau[j]};
+    }
+    // 0: a rigid gear (the default); docs/arm.md gives the values of the shipped configs.
+    const auto k = r.numbers("sim.robot.mujoco.joint_stiffness_nm_per_rad", 6, {0.0, 1e8},
+                             std::vector<double>(6, 0.0));
+    const auto d = r.numbers("sim.robot.mujoco.joint_spring_damping_nms_per_rad", 6, {0.0, 1e6},
+                             std::vector<double>(6, 0.0));
+    for (std::size_t j = 0; j < 6; ++j) {
+      m.joint_stiffness[j] = k[j];
+      m.joint_spring_damping[j] = d[j];
+      if (k[j] == 0.0 && d[j] > 0.0) {
+        r.inconsistent(
+            "sim.robot.mujoco.joint_spring_damping_nms_per_rad[" + std::to_string(j) + "]",
+            "damps a rigid gear (joint_stiffness_nm_per_rad 0)");
+      }
+    }
+  }
   s.substeps = static_cast<std::size_t>(r.integer("sim.robot.substeps", 1, 1000, 20));
   s.setpoint_loss_extrapolation = static_cast<std::size_t>(
       r.integer("sim.robot.setpoint_loss_extrapolation_cycles", 0, 255, 2));
   s.encoder_counts_per_rev = r.number("sim.robot.encoder_counts_per_rev", {16.0, 1e12}, 1048576.0);
   s.encoder_noise_rad = r.number("sim.robot.encoder_noise_rad", {0.0, 0.01}, 1e-6);
+  {
+    // The true lens: the nominal distortion (camera.distortion, what the controller knows) plus
+    // the calibration's error (what it does not).
+    const auto e =
+        r.numbers("sim.camera.distortion_error", 4, {-1.0, 1.0}, std::vector<double>(4, 0.0));
+    vision::Distortion& d = s.intrinsics.distortion;
+    d = vision::Distortion{d.k1 + e[0], d.k2 + e[1], d.p1 + e[2], d.p2 + e[3]};
+  }
   s.render.noise_sigma = r.number("sim.camera.noise_sigma", {0.0, 100.0}, 2.0);
   s.render.background = r.number("sim.camera.background_grey", {0.0, 255.0}, 200.0);
   s.render.line_grey = r.number("sim.camera.line_grey", {0.0, 255.0}, 40.0);
   s.render.blur_sigma_px = r.number("sim.camera.blur_sigma_px", {0.05, 20.0}, 0.8);
+  s.render.vignetting = r.number("sim.camera.vignetting", {0.0, 0.95}, 0.0);
+  s.render.illumination_gradient = r.number("sim.camera.illumination_gradient", {-1.0, 1.0}, 0.0);
   s.motion_blur_samples = static_cast<std::size_t>(
       r.integer("sim.camera.motion_blur_samples", 1,
                 static_cast<std::int64_t>(drivers::sim::kMaxMotionSamples), 1));
@@ -447,6 +504,16 @@ void read_sim(ConfigReader& r, AppConfig& c, double period_s) {
   c.camera.gige.lost_ratio = r.number("sim.gige.lost_ratio", {0.0, 0.5}, 0.0);
   c.camera.gige.priority = static_cast<int>(
       r.integer("sim.gige.priority", 0, 98, std::max(0, c.executive.priority - 10)));
+  {
+    auto& g = c.camera.gige;
+    g.gpio_sim_dir = r.string("sim.gige.gpio_sim_dir", std::string());
+    g.trigger_line = static_cast<int>(r.integer("sim.gige.trigger_line", 0, 511, 0));
+    g.strobe_line = static_cast<int>(r.integer("sim.gige.strobe_line", -1, 511, -1));
+    g.strobe_delay = to_ns(r.number("sim.gige.strobe_delay_s", {0.0, 0.1}, 0.002));
+    if (g.strobe_line >= 0 && g.strobe_line == g.trigger_line) {
+      r.inconsistent("sim.gige.strobe_line", "must differ from sim.gige.trigger_line");
+    }
+  }
   c.camera.serve_v4l2 = r.boolean("sim.v4l2.serve", false);
   c.camera.v4l2_output.device = r.string("sim.v4l2.device", std::string("/dev/video1"));
   c.camera.v4l2_output.buffers = static_cast<std::size_t>(r.integer("sim.v4l2.buffers", 2, 64, 4));
@@ -487,6 +554,24 @@ void read_sim(ConfigReader& r, AppConfig& c, double period_s) {
   }
   s.render.line_width_m = r.number("sim.line.width_m", {1e-4, 0.1}, 0.003);
   s.line_points = r.points("sim.line.points", 2);
+  {
+    // Covered stretches as begin, end pairs along the line's x (m).
+    const auto g = r.numbers("sim.line.gaps_m", 0, {-100.0, 100.0}, std::vector<double>{});
+    if (r.strict() && (g.size() % 2 != 0 || g.size() / 2 > drivers::sim::kMaxLineGaps)) {
+      r.inconsistent("sim.line.gaps_m", "must be begin, end pairs (at most 8 of them)");
+    }
+    s.render.gap_count = std::min(g.size() / 2, drivers::sim::kMaxLineGaps);
+    for (std::size_t i = 0; i < s.render.gap_count; ++i) {
+      const double b = g[2 * i];
+      const double e = g[2 * i + 1];
+      if (r.strict() && (!(e > b) || e - b > 0.2 || (i > 0 && b <= g[2 * i - 1]))) {
+        r.inconsistent("sim.line.gaps_m[" + std::to_string(2 * i) + "]",
+                       "each gap must end after it begins, be at most 0.2 m long and begin "
+                       "after the previous one ends");
+      }
+      s.render.gaps[i] = drivers::sim::LineGap{b, e};
+    }
+  }
   s.truth.time_offset_s = r.number("sim.truth.time_offset_s", {-0.5, 0.5}, 0.0);
   s.truth.optical_axis_rotation_rad =
       r.number("sim.truth.optical_axis_rotation_rad", {-0.5, 0.5}, 0.0);
@@ -528,6 +613,21 @@ void read_adapt(ConfigReader& r, AppConfig& c) {
   ad.rotation.min_baseline_m = r.number("adapt.rotation.min_baseline_m", kPositive, 0.02);
   ad.rotation.outlier_gate_rad = r.number("adapt.rotation.outlier_gate_rad", kPositive, 0.05);
   ad.rotation.max_se_rad = r.number("adapt.rotation.max_se_rad", kPositive, 2e-3);
+  auto& ff = a.feedforward;
+  ff.enabled = r.boolean("adapt.feedforward.enabled", false);
+  ff.window_s = r.number("adapt.feedforward.window_s", {0.5, 600.0}, 8.0);
+  ff.update_every_s = r.number("adapt.feedforward.update_every_s", {0.1, 600.0}, 2.0);
+  ff.holdout_fraction = r.number("adapt.feedforward.holdout_fraction", {0.05, 0.95}, 0.25);
+  ff.prior_weight = r.number("adapt.feedforward.prior_weight", {1e-9, 1e3}, 1e-3);
+  ff.min_excitation_rad = r.number("adapt.feedforward.min_excitation_rad", {0.0, 1.0}, 2e-5);
+  ff.max_step = r.number("adapt.feedforward.max_step", {1e-6, 100.0}, 0.5);
+  ff.max_noise_gain = r.number("adapt.feedforward.max_noise_gain", {1.0, 1e4}, 30.0);
+  ff.min_improvement = r.number("adapt.feedforward.min_improvement", {0.0, 0.99}, 0.05);
+  ff.divergence_ratio = r.number("adapt.feedforward.divergence_ratio", {1.0, 100.0}, 1.2);
+  ff.fault_scale_candidate =
+      r.number("adapt.feedforward.fault_injection.scale_candidate", {0.0, 100.0}, 1.0);
+  ff.fault_skip_improvement_check =
+      r.boolean("adapt.feedforward.fault_injection.skip_improvement_check", false);
   auto& g = ad.guard;
   g.max_abs_time_offset_s = r.number("adapt.guard.max_abs_time_offset_s", {0.0, 1.0, true}, 0.05);
   g.max_abs_rotation_rad = r.number("adapt.guard.max_abs_rotation_rad", {0.0, 1.0, true}, 0.1);

@@ -118,6 +118,12 @@ std::string nominal_fingerprint(const AppConfig& config) {
                    in.fy_px, in.cx_px, in.cy_px}) {
     f.add(x);
   }
+  if (!in.distortion.none()) {
+    // Only a lens with distortion adds it: the fingerprints of states kept before it stay.
+    for (double x : {in.distortion.k1, in.distortion.k2, in.distortion.p1, in.distortion.p2}) {
+      f.add(x);
+    }
+  }
   return f.hex();
 }
 

@@ -282,7 +282,9 @@ std::vector<double> ConfigReader::numbers(const std::string& path, std::size_t s
     }
     fail(path, "missing key", "required (a list of " + std::to_string(size) + " numbers)");
   }
-  if (!n.IsSequence() || (size != 0 && n.size() != size) || n.size() == 0) {
+  // An empty list only where the key's default is one (an optional list of things: none).
+  const bool empty_ok = size == 0 && fallback && fallback->empty();
+  if (!n.IsSequence() || (size != 0 && n.size() != size) || (n.size() == 0 && !empty_ok)) {
     if (!strict_) {
       return std::vector<double>(want, 0.0);
     }

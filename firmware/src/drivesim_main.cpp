@@ -68,6 +68,8 @@ int main(int argc, char** argv) {
       dc.initial_rad[j] = q0[static_cast<Eigen::Index>(j)];
     }
     dc.substeps = c.sim.substeps;
+    dc.arm_model = c.sim.arm_model;  // the same arm as the cell's (sim.robot.model)
+    dc.mujoco = c.sim.mujoco;
     // The master configures 0x6085 at start-up; this is the drives' value until then.
     dc.quick_stop_decel_rad_s2 = c.canopen.master.quick_stop_decel_rad_s2;
     for (std::size_t j = 0; j < 6; ++j) {

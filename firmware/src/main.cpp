@@ -6,6 +6,8 @@
 #include <iomanip>
 #include <iostream>
 #include <memory>
+#include <nlohmann/json.hpp>
+#include <sstream>
 
 #include "linetrack/drivers/can/socketcan_bus.hpp"
 #include "linetrack/drivers/canopen/cia402_master.hpp"
@@ -62,6 +64,15 @@ int main(int argc, char** argv) {
   std::string calibration_file;
   run->add_option("--calibration", calibration_file,
                   "start with a calibration file from `calibrate`");
+  std::size_t passes = 1;
+  run->add_option("--passes", passes,
+                  "virtual clock: this many passes along the path in one session (the "
+                  "adaptations carry over), one summary line each")
+      ->check(CLI::Range(1, 1000));
+  std::string save_feedforward_file;
+  run->add_option("--save-feedforward", save_feedforward_file,
+                  "with --passes and adapt.feedforward.enabled: write the adapted model at the "
+                  "end (the format of control.feedforward_file)");
   run->add_flag("--adapt", run_options.adapt_online,
                 "adapt the camera rotation during the run (adaptation thread)");
   bool realtime = false;
@@ -101,6 +112,9 @@ int main(int argc, char** argv) {
   ident->add_option("-c,--config", config_file, "cell configuration (YAML)")->required();
   ident->add_option("--set", overrides, "override a key: key.path=value (repeatable)");
   ident->add_option("--out", out_file, "model file (default: control.feedforward_file)");
+  bool validate_only = false;
+  ident->add_flag("--validate", validate_only,
+                  "no fit: validate control.feedforward_file (the simulated cell), per joint");
 
   std::string replay_file;
   bool check = false;
@@ -298,6 +312,10 @@ int main(int argc, char** argv) {
                           (config.camera.kind == CameraKind::kAravis ? "aravis" : "v4l2") +
                           " streams in real time: use run --realtime");
       }
+      if ((realtime && passes > 1) || (!save_feedforward_file.empty() && passes == 1)) {
+        throw ConfigError(realtime ? "--passes: the virtual clock only (not with --realtime)"
+                                   : "--save-feedforward: needs --passes above 1");
+      }
       if (realtime && !run_options.csv_file.empty()) {
         // Refused before any robot interface starts (nothing half-started).
         throw ConfigError("--csv: not available with --realtime (the loop does no file I/O)");
@@ -348,6 +366,43 @@ int main(int argc, char** argv) {
         }
         return summary.fault || summary.vision_lost ? 1 : 0;
       }
+      if (passes > 1) {
+        if (run_options.recorder != nullptr || !run_options.csv_file.empty()) {
+          throw ConfigError("--passes: not with --record or --csv (one pass per file)");
+        }
+        if (!save_feedforward_file.empty() && !config.adapt.feedforward.enabled) {
+          throw ConfigError("--save-feedforward: needs adapt.feedforward.enabled: true");
+        }
+        SimSession session(config, run_options.initial, run_options.adapt_online);
+        nlohmann::json all = nlohmann::json::array();
+        bool bad = false;
+        for (std::size_t p = 1; p <= passes; ++p) {
+          const RunSummary s = session.run_pass(run_options);
+          bad = bad || s.fault || s.vision_lost;
+          if (json) {
+            std::ostringstream one;
+            print_summary_json(one, s);
+            all.push_back(nlohmann::json::parse(one.str()));
+          } else {
+            print_pass_line(std::cout, p, s);
+          }
+          if (s.fault || s.vision_lost) {
+            break;
+          }
+        }
+        if (json) {
+          std::cout << nlohmann::json{{"passes", all}}.dump(2) << "\n";
+        }
+        if (!save_feedforward_file.empty()) {
+          std::ostringstream comment;
+          comment << "adapted by `run --passes " << passes << "` from " << config.feedforward_file
+                  << " on " << config.file << " (model version "
+                  << session.cycle_feedforward().version << ")";
+          save_feedforward(save_feedforward_file, session.cycle_feedforward(), comment.str());
+          std::cerr << "linetrack: wrote " << save_feedforward_file << "\n";
+        }
+        return bad ? 1 : 0;
+      }
       const RunSummary summary = run_sim(config, run_options);
       finish_recording();
       store_run_calibration(config, summary, "run --adapt -c " + config_file, std::cerr);
@@ -358,6 +413,31 @@ int main(int argc, char** argv) {
       }
       // A driver's fault (the simulated camera's, injected) ends a virtual run, too.
       return summary.fault || summary.vision_lost ? 1 : 0;
+    }
+    auto print_per_joint = [](const IdentifyResult& r) {
+      if (!r.per_joint) {
+        return;
+      }
+      std::cout << "per joint (RMS, urad):   plain   with the model\n";
+      for (std::size_t j = 0; j < r.joint_rms_plain_rad.size(); ++j) {
+        std::cout << "  joint " << j + 1 << "  " << std::setw(12) << std::fixed
+                  << std::setprecision(1) << r.joint_rms_plain_rad[j] * 1e6 << std::setw(12)
+                  << r.joint_rms_feedforward_rad[j] * 1e6 << "\n";
+      }
+      std::cout.unsetf(std::ios::fixed);
+      std::cout << std::setprecision(6);
+    };
+    if (validate_only) {
+      if (config.robot_interface != RobotInterfaceKind::kSim) {
+        throw ConfigError("identify --validate: the simulated cell only (robot.interface sim)");
+      }
+      const IdentifyResult r = validate_feedforward(config, load_feedforward(config));
+      std::cout << "validated " << config.feedforward_file << ": RMS joint tracking error "
+                << r.rms_error_plain_rad << " rad plain, " << r.rms_error_feedforward_rad
+                << " rad with the model (ratio "
+                << r.rms_error_plain_rad / r.rms_error_feedforward_rad << ")\n";
+      print_per_joint(r);
+      return 0;
     }
     // Through the configured robot interface: an external robot is driven in real time (the
     // arm brakes to rest on SIGINT/SIGTERM).
@@ -384,6 +464,7 @@ int main(int argc, char** argv) {
               << "validation: RMS joint tracking error " << r.rms_error_plain_rad << " rad plain, "
               << r.rms_error_feedforward_rad << " rad with feedforward (ratio "
               << r.rms_error_plain_rad / r.rms_error_feedforward_rad << ")\n";
+    print_per_joint(r);
     if (r.external) {
       std::cout << "through robot.interface "
                 << (config.robot_interface == RobotInterfaceKind::kRsi ? "rsi" : "canopen") << ": "

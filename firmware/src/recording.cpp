@@ -163,6 +163,21 @@ void Recorder::write(const RecordedCycle& c) {
     put_vec(w, c.event[i].q);
     emit("/loop/events", w);
   }
+  if (c.feedforward_changed) {
+    const control::FeedforwardModel& m = c.feedforward;
+    CdrWriter w;
+    w.put<std::int64_t>(c.tick).put<std::uint64_t>(m.version);
+    w.put<std::uint32_t>(static_cast<std::uint32_t>(m.future_taps));
+    w.put<std::uint32_t>(static_cast<std::uint32_t>(m.past_taps));
+    std::vector<double> weights;
+    weights.reserve(control::kJoints * (m.future_taps + m.past_taps));
+    for (std::size_t j = 0; j < control::kJoints; ++j) {
+      weights.insert(weights.end(), m.future[j].begin(), m.future[j].begin() + m.future_taps);
+      weights.insert(weights.end(), m.past[j].begin(), m.past[j].begin() + m.past_taps);
+    }
+    w.sequence<double>(weights);
+    emit("/loop/feedforward", w);
+  }
   {
     CdrWriter w;
     w.put<std::int64_t>(c.tick).put<std::uint64_t>(c.params.version);

@@ -17,7 +17,7 @@ constexpr const char* kImageSchema =
 }  // namespace
 
 // One channel per stream; the schema texts are the exact field order of the encoders below.
-const std::array<Stream, 11> kStreams = {{
+const std::array<Stream, 12> kStreams = {{
     {"/robot/joints", "linetrack_msgs/msg/JointSample",
      "int64 tick\nbool read\nuint8 status\nint64 stamp_ns\nfloat64[6] position\n"
      "bool has_demand\nbool drives_moved_on\nfloat64[6] demand_position\n"
@@ -55,6 +55,13 @@ const std::array<Stream, 11> kStreams = {{
     {"/camera/pulse", "linetrack_msgs/msg/FramePulse",
      "int64 tick\nint64 pulse_tick  # the loop tick of the pulse that exposed the frame\n",
      /*since_version=*/4},
+    // The adaptive feedforward (adapt.feedforward.enabled): the model the loop takes from this
+    // tick on, whenever its version changes (the first: the one it started with). The weights
+    // per joint, future taps then past taps (control/feedforward.hpp).
+    {"/loop/feedforward", "linetrack_msgs/msg/FeedforwardModel",
+     "int64 tick\nuint64 version\nuint32 future_taps\nuint32 past_taps\n"
+     "float64[] weights  # joint 1 future, joint 1 past, joint 2 future, ...\n",
+     /*since_version=*/5},
 }};
 
 std::string read_text(const std::string& file) {

@@ -24,7 +24,7 @@ struct Stream {
 };
 
 /// One channel per stream, in this order (StreamId indexes it).
-extern const std::array<Stream, 11> kStreams;
+extern const std::array<Stream, 12> kStreams;
 enum class StreamId : std::uint8_t {
   kJoints,
   kFrame,
@@ -37,6 +37,7 @@ enum class StreamId : std::uint8_t {
   kStats,
   kRobotClock,
   kPulse,
+  kFeedforward,
 };
 
 std::string read_text(const std::string& file);

@@ -69,6 +69,7 @@ void RecordingReader::read_info() {
   // says so rather than naming a channel it does not know.
   const int version = info_.format_version == "2"   ? 2
                       : info_.format_version == "3" ? 3
+                      : info_.format_version == "4" ? 4
                       : info_.format_version == kRecordingFormatVersion
                           ? std::stoi(kRecordingFormatVersion)
                           : 0;
@@ -345,6 +346,34 @@ void RecordingReader::decode(int stream, const MessageView& m) {
     case StreamId::kPulse: {
       (void)r.get<std::int64_t>();
       c.rec.io.frame.info.trigger_tick = r.get<std::int64_t>();
+      break;
+    }
+    case StreamId::kFeedforward: {
+      (void)r.get<std::int64_t>();
+      control::FeedforwardModel& model = c.rec.feedforward;
+      model = control::FeedforwardModel{};  // weights and version; replay checks the taps
+      model.version = r.get<std::uint64_t>();
+      const auto future = r.get<std::uint32_t>();
+      const auto past = r.get<std::uint32_t>();
+      if (future > control::kMaxFutureTaps || past > control::kMaxPastTaps) {
+        r.fail("more taps than this build's model holds");
+      }
+      model.future_taps = future;
+      model.past_taps = past;
+      const std::vector<double> w = r.sequence<double>(control::kJoints * (future + past));
+      if (w.size() != control::kJoints * (future + past)) {
+        r.fail("weights are not 6 x (future_taps + past_taps)");
+      }
+      std::size_t i = 0;
+      for (std::size_t j = 0; j < control::kJoints; ++j) {
+        for (std::size_t k = 0; k < future; ++k) {
+          model.future[j][k] = w[i++];
+        }
+        for (std::size_t k = 0; k < past; ++k) {
+          model.past[j][k] = w[i++];
+        }
+      }
+      c.rec.feedforward_changed = true;
       break;
     }
   }

@@ -166,6 +166,9 @@ ReplaySummary replay(const std::string& file, const ReplayOptions& options) {
     // The recorded inputs stand in for the robot: its interface's own files (the RSI ethernet
     // file, on the cell) are neither needed nor there where a recording is replayed.
     overrides.emplace_back("robot.interface=sim");
+    // The arm is not simulated in a replay (its joints are the recorded ones): the rigid-body
+    // model's file, beside the recorded config, is not needed.
+    overrides.emplace_back("sim.robot.model=linear");
     overrides.insert(overrides.end(), options.overrides.begin(), options.overrides.end());
     config = load_app_config((dir.path() / "config.yaml").string(), overrides);
     config.cycle.feedforward = load_feedforward(config);
@@ -228,6 +231,23 @@ ReplaySummary replay(const std::string& file, const ReplayOptions& options) {
         c.rec.io.frame,
         c.image ? std::span<const std::uint8_t>(c.pixels) : std::span<const std::uint8_t>(),
         info.full_frames);
+    if (c.rec.feedforward_changed) {
+      // The adaptive feedforward's model the loop took at this tick (the adaptation itself is
+      // not rerun: on the wall clock its publications land where the thread's timing put them).
+      control::FeedforwardModel m = cycle.feedforward();
+      const control::FeedforwardModel& r = c.rec.feedforward;
+      if (r.future_taps != m.future_taps || r.past_taps != m.past_taps) {
+        std::ostringstream e;
+        e << file << ": /loop/feedforward at tick " << c.rec.tick << ": " << r.future_taps << " + "
+          << r.past_taps << " taps, the recorded feedforward.yaml has " << m.future_taps << " + "
+          << m.past_taps;
+        throw std::runtime_error(e.str());
+      }
+      m.future = r.future;
+      m.past = r.past;
+      m.version = r.version;
+      cycle.use_feedforward_rt(m);
+    }
     const rt::CycleRecord out = cycle.step_rt(c.rec.tick, c.rec.params);
     if (options.cycle_hook != nullptr) {
       options.cycle_hook(false);

@@ -74,6 +74,8 @@ int main(int argc, char** argv) {
     sc.axis_sign = c.rsi.robot.axis_sign;
     sc.axis_offset_deg = c.rsi.robot.axis_offset_deg;
     sc.substeps = c.sim.substeps;
+    sc.arm_model = c.sim.arm_model;  // the same arm as the cell's (sim.robot.model)
+    sc.mujoco = c.sim.mujoco;
     const linetrack::control::JointVector q0 = start_joints(c);
     for (std::size_t j = 0; j < 6; ++j) {
       const auto i = static_cast<Eigen::Index>(j);

@@ -255,6 +255,53 @@ IdentifyResult identify_external(const AppConfig& c, RobotLink& link,
 
 }  // namespace
 
+namespace {
+
+/// Tracks `identify`'s validation multisine on the simulated cell, plain and with
+/// result.model, and fills the result's errors (all joints and per joint, middle 80 %).
+void validate(const AppConfig& c, const control::JointVector& q0, std::size_t n, Progress& progress,
+              IdentifyResult& result) {
+  const double period_s = seconds(c.cycle.period);
+  const Excitation val = make_excitation(c, c.identify.seed + 1000003);
+  std::vector<control::JointVector> qd(n);
+  for (std::size_t k = 0; k < n; ++k) {
+    qd[k] = val.at(q0, static_cast<double>(k) * period_s);
+  }
+  std::vector<control::JointVector> uff(n);
+  feedforward_commands(result.model, qd, uff);
+  const auto y_plain = drive(progress, "validation, plain", c, q0, qd);
+  const auto y_ff = drive(progress, "validation, with the model", c, q0, uff);
+  control::JointVector e_plain = control::JointVector::Zero();
+  control::JointVector e_ff = control::JointVector::Zero();
+  const std::size_t skip = n / 10;
+  for (std::size_t k = skip; k + skip < n; ++k) {
+    e_plain += (y_plain[k] - qd[k]).cwiseAbs2();
+    e_ff += (y_ff[k] - qd[k]).cwiseAbs2();
+  }
+  const double cnt = static_cast<double>(n - 2 * skip);
+  result.rms_error_plain_rad = std::sqrt(e_plain.sum() / (cnt * 6.0));
+  result.rms_error_feedforward_rad = std::sqrt(e_ff.sum() / (cnt * 6.0));
+  for (std::size_t j = 0; j < control::kJoints; ++j) {
+    const auto jj = static_cast<Eigen::Index>(j);
+    result.joint_rms_plain_rad[j] = std::sqrt(e_plain[jj] / cnt);
+    result.joint_rms_feedforward_rad[j] = std::sqrt(e_ff[jj] / cnt);
+  }
+  result.per_joint = true;
+}
+
+}  // namespace
+
+IdentifyResult validate_feedforward(const AppConfig& c, const control::FeedforwardModel& model) {
+  const control::JointVector q0 = start_joints(c);
+  const auto n =
+      static_cast<std::size_t>(std::llround(c.identify.duration_s / seconds(c.cycle.period)));
+  Progress progress("validate");
+  IdentifyResult result;
+  result.model = model;
+  validate(c, q0, n, progress, result);
+  return result;
+}
+
 IdentifyResult identify(const AppConfig& c, RobotLink* link, const std::atomic<bool>* stop) {
   if (link != nullptr && link->robot() != nullptr) {
     return identify_external(c, *link, stop);
@@ -273,26 +320,7 @@ IdentifyResult identify(const AppConfig& c, RobotLink* link, const std::atomic<b
   result.model = control::identify_feedforward(u, y, c.cycle.period, c.identify.future_taps,
                                                c.identify.past_taps, c.identify.ridge);
 
-  // Validation on another multisine: track it as a desired trajectory, plain and with the model.
-  const Excitation val = make_excitation(c, c.identify.seed + 1000003);
-  std::vector<control::JointVector> qd(n);
-  for (std::size_t k = 0; k < n; ++k) {
-    qd[k] = val.at(q0, static_cast<double>(k) * period_s);
-  }
-  std::vector<control::JointVector> uff(n);
-  feedforward_commands(result.model, qd, uff);
-  const auto y_plain = drive(progress, "validation, plain", c, q0, qd);
-  const auto y_ff = drive(progress, "validation, with the model", c, q0, uff);
-  double e_plain = 0.0;
-  double e_ff = 0.0;
-  const std::size_t skip = n / 10;
-  for (std::size_t k = skip; k + skip < n; ++k) {
-    e_plain += (y_plain[k] - qd[k]).squaredNorm();
-    e_ff += (y_ff[k] - qd[k]).squaredNorm();
-  }
-  const double cnt = static_cast<double>(n - 2 * skip) * 6.0;
-  result.rms_error_plain_rad = std::sqrt(e_plain / cnt);
-  result.rms_error_feedforward_rad = std::sqrt(e_ff / cnt);
+  validate(c, q0, n, progress, result);
   return result;
 }
 
@@ -319,6 +347,36 @@ const char* to_string(RunEnd end) noexcept {
 RunSummary run_sim(const AppConfig& c, const RunOptions& options) {
   SimSession session(c, options.initial, options.adapt_online);
   return session.run_pass(options);
+}
+
+void print_pass_line(std::ostream& os, std::size_t pass, const RunSummary& s) {
+  const std::ios::fmtflags flags = os.flags();
+  os << std::fixed << std::setprecision(3) << "pass " << pass << ": path error ";
+  if (s.path_error_measured) {
+    os << "mean " << s.mean_path_error_mm << " mm, max " << s.max_path_error_mm << " mm";
+  } else {
+    os << "not measured";
+  }
+  if (s.feedforward_adaptive) {
+    double sum = 0.0;
+    std::size_t n = 0;
+    for (const adapt::FeedforwardWindow& w : s.feedforward_windows) {
+      for (const double e : w.tracking_rms_rad) {
+        sum += e * e;
+        ++n;
+      }
+    }
+    os << "; joint tracking RMS ";
+    if (n > 0) {
+      os << std::setprecision(1) << std::sqrt(sum / static_cast<double>(n)) * 1e6 << " urad";
+    } else {
+      os << "not measured (no adaptation window in this pass)";
+    }
+    os << "; feedforward model version " << s.feedforward_version << " (" << s.feedforward_published
+       << " published, " << s.feedforward_stats.reverted << " reverted so far)";
+  }
+  os << "; end " << to_string(s.end) << "\n";
+  os.flags(flags);
 }
 
 void print_summary_text(std::ostream& os, const RunSummary& s) {
@@ -358,6 +416,23 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
     os << "  calibration       dk " << s.params.time_offset_s * 1e3 << " ms, dalpha "
        << s.params.optical_axis_rotation_rad * 1e3 << " mrad, dm " << s.params.scale_error << " ("
        << s.params_published << " published, " << s.records_dropped << " records dropped)\n";
+  }
+  if (s.feedforward_adaptive) {
+    os << "  feedforward adapt model version " << s.feedforward_version << " ("
+       << s.feedforward_published << " published this pass, " << s.feedforward_stats.reverted
+       << " reverted" << (s.feedforward_failed ? ", FAILED: stopped" : "") << ")";
+    if (!s.feedforward_windows.empty()) {
+      auto mean = [](const adapt::FeedforwardWindow& w) {
+        double m = 0.0;
+        for (const double e : w.tracking_rms_rad) {
+          m += e;
+        }
+        return m / static_cast<double>(w.tracking_rms_rad.size());
+      };
+      os << "; joint tracking RMS first window " << mean(s.feedforward_windows.front()) * 1e6
+         << " urad, last " << mean(s.feedforward_windows.back()) * 1e6 << " urad";
+    }
+    os << "\n";
   }
   if (s.has_rotation) {
     os << "  rotation fit      " << s.rotation_equations << " equations, SE "
@@ -418,11 +493,21 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
        << std::setprecision(3) << "\n";
     if (c.served == "gige") {
       os << "    served          " << c.served_frames << " frames rendered, " << c.served_blank
-         << " blank, " << k.triggers << " software triggers (" << k.triggers_skipped
-         << " skipped: fired too late), injected GVSP loss " << std::defaultfloat
-         << c.lost_ratio_injected << std::fixed << "\n    exposure        " << std::setprecision(0)
-         << c.served_trigger_delay_mean_us << " us mean, " << c.served_trigger_delay_max_us
-         << " us max after the slot's trigger instant (truth: the software trigger's way)"
+         << " blank, ";
+      if (c.served_wired) {
+        os << c.served_triggers << " edges on its trigger line (" << c.served_late
+           << " exposures the readout fell behind on)";
+      } else {
+        os << k.triggers << " software triggers (" << k.triggers_skipped
+           << " skipped: fired too late)";
+      }
+      os << ", injected GVSP loss " << std::defaultfloat << c.lost_ratio_injected << std::fixed
+         << "\n    exposure        " << std::setprecision(0) << c.served_trigger_delay_mean_us
+         << " us mean, " << c.served_trigger_delay_max_us
+         << (c.served_wired ? " us max after the slot's trigger instant (truth: the pulse, the "
+                              "edge's way and the camera's delay)"
+                            : " us max after the slot's trigger instant (truth: the software "
+                              "trigger's way)")
          << std::setprecision(3) << "\n";
     } else if (c.served == "v4l2") {
       os << "    served          " << c.served_frames << " frames written, " << c.served_blank
@@ -502,6 +587,30 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
                         {"published", s.params_published},
                         {"records_dropped", s.records_dropped}};
   }
+  if (s.feedforward_adaptive) {
+    nlohmann::json verdicts = nlohmann::json::object();
+    for (std::size_t v = 0; v < static_cast<std::size_t>(adapt::FeedforwardVerdict::kCount); ++v) {
+      nlohmann::json per_joint = nlohmann::json::array();
+      for (const auto& joint : s.feedforward_stats.verdicts) {
+        per_joint.push_back(joint[v]);
+      }
+      verdicts[adapt::to_string(static_cast<adapt::FeedforwardVerdict>(v))] = per_joint;
+    }
+    nlohmann::json windows = nlohmann::json::array();
+    for (const adapt::FeedforwardWindow& w : s.feedforward_windows) {
+      windows.push_back({{"end_tick", w.end_tick},
+                         {"model_version", w.model_version},
+                         {"tracking_rms_rad", w.tracking_rms_rad},
+                         {"residual_rms_rad", w.residual_rms_rad}});
+    }
+    j["feedforward_adaptation"] = {{"model_version", s.feedforward_version},
+                                   {"published", s.feedforward_published},
+                                   {"reverted", s.feedforward_stats.reverted},
+                                   {"updates", s.feedforward_stats.updates},
+                                   {"failed", s.feedforward_failed},
+                                   {"verdicts", verdicts},
+                                   {"windows", windows}};
+  }
   if (s.has_rotation) {
     j["rotation_fit"] = {{"equations", s.rotation_equations},
                          {"se_rad", s.rotation_se_rad},
@@ -566,6 +675,8 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
                    {"skipped", k.skipped},
                    {"unstamped", k.unstamped},
                    {"served_late", c.served_late},
+                   {"served_wired", c.served_wired},
+                   {"served_triggers", c.served_triggers},
                    {"frames", k.frames},
                    {"incomplete", k.incomplete},
                    {"timeouts", k.timeouts},
@@ -588,6 +699,8 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
                    {"served_blank", c.served_blank},
                    {"served_trigger_delay_mean_us", c.served_trigger_delay_mean_us},
                    {"served_trigger_delay_max_us", c.served_trigger_delay_max_us},
+                   {"served_readout_delay_mean_us", c.served_readout_delay_mean_us},
+                   {"served_readout_delay_max_us", c.served_readout_delay_max_us},
                    {"frames_misassociated", c.frames_misassociated},
                    {"frames_untagged", c.frames_untagged},
                    {"triggers", k.triggers}};

@@ -121,11 +121,18 @@ SimSession::SimSession(const AppConfig& config, const control::CalibrationParams
       cell_.set_trigger(trigger_.get());
     }
   }
-  if (online) {
+  const bool adapt_feedforward = config.adapt.feedforward.enabled && setup_.feedforward_enabled;
+  if (online || adapt_feedforward) {
     adapt::AdaptationConfig ac = config_.adapt.adaptation;
-    ac.online_rotation = true;
+    ac.online_rotation = online;  // the thread may run for the feedforward alone
     adaptation_ = std::make_unique<adapt::Adaptation>(setup_, ac, initial);
     thread_ = std::make_unique<adapt::AdaptationThread>(*adaptation_, 5);
+  }
+  calibration_online_ = online;
+  if (adapt_feedforward) {
+    feedforward_ = std::make_unique<adapt::FeedforwardAdaptation>(setup_.feedforward, setup_.period,
+                                                                  config.adapt.feedforward);
+    thread_->set_feedforward(feedforward_.get());
   }
 }
 
@@ -205,6 +212,11 @@ void SimSession::camera_summary(RunSummary& summary, const PassState& st) const 
     c.served_blank = g.blank;
     c.served_trigger_delay_mean_us = static_cast<double>(g.trigger_delay_mean.count()) * 1e-3;
     c.served_trigger_delay_max_us = static_cast<double>(g.trigger_delay_max.count()) * 1e-3;
+    c.served_readout_delay_mean_us = static_cast<double>(g.readout_delay_mean.count()) * 1e-3;
+    c.served_readout_delay_max_us = static_cast<double>(g.readout_delay_max.count()) * 1e-3;
+    c.served_late = g.missed;
+    c.served_wired = !config_.camera.gige.gpio_sim_dir.empty();
+    c.served_triggers = g.triggers;
   }
   if (cameras_->v4l2_output) {
     c.served = "v4l2";
@@ -272,6 +284,8 @@ void SimSession::begin_pass(PassState& st, Recorder* recorder) {
   if (thread_) {
     thread_->start();  // no-op when running; started late so tests can set a hook first
     st.published_before = thread_->published();
+    st.feedforward_published_before = thread_->feedforward_published();
+    st.feedforward_windows_before = feedforward_ && lockstep_ ? feedforward_->windows().size() : 0;
   }
   st.dropped_before = dropped_;
   st.skip = std::chrono::nanoseconds(static_cast<std::int64_t>(config_.evaluation.skip_s * 1e9));
@@ -303,6 +317,9 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
   RunSummary& s = st.summary;
   s.stop_cycles += st.stopping ? 1 : 0;
   st.params = thread_ ? thread_->parameters().read_rt() : fixed_;
+  if (feedforward_) {
+    cycle_.use_feedforward_rt(thread_->feedforward().read_rt());
+  }
   std::chrono::steady_clock::time_point t0;
   if (recorder_ != nullptr) {
     io_ = drivers::CycleIo{};
@@ -330,6 +347,11 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
             .count();
     pending_.tick = k;
     pending_.params = st.params;
+    pending_.feedforward_changed = cycle_.feedforward_version() != recorded_feedforward_version_;
+    if (pending_.feedforward_changed) {
+      pending_.feedforward = cycle_.feedforward();
+      recorded_feedforward_version_ = cycle_.feedforward_version();
+    }
     pending_.io = io_;
     pending_.pixels =
         io_.frame.status == drivers::DriverStatus::kOk && camera_tap_.frame_buffered();
@@ -504,7 +526,20 @@ void SimSession::finish_pass(PassState& st, double wall_s) {
   }
   s.sim = cell_.stats();
   s.params = this->params();
-  if (thread_) {
+  if (feedforward_) {
+    s.feedforward_adaptive = true;
+    s.feedforward_version = cycle_.feedforward_version();
+    s.feedforward_published = thread_->feedforward_published() - st.feedforward_published_before;
+    s.feedforward_failed = thread_->feedforward_failed();
+    if (lockstep_) {  // the thread idles between records: its state can be read
+      s.feedforward_stats = feedforward_->stats();
+      const auto& w = feedforward_->windows();  // this pass's
+      s.feedforward_windows.assign(w.begin() + static_cast<std::ptrdiff_t>(std::min(
+                                                   st.feedforward_windows_before, w.size())),
+                                   w.end());
+    }
+  }
+  if (thread_ && calibration_online_) {
     s.adapting = true;
     s.params_published = thread_->published() - st.published_before;
     s.records_dropped = dropped_ - st.dropped_before;

@@ -133,17 +133,30 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
     rows_.eta[0] = in.eta_of(in.cy_px);
     rows_.xi[0] = last_column_[0] >= 0.0 ? in.xi_of(last_column_[0]) : 0.0;
     rows_.valid[0] = true;
+    if (!in.distortion.none() && last_column_[0] >= 0.0) {
+      // Through a lens: the ideal point of that pixel of the middle row (read back exactly).
+      rows_.valid[0] = in.normalised_of(last_column_[0], in.cy_px, rows_.xi[0], rows_.eta[0]);
+    }
   }
   mark(Stage::kUpperLevel);
+  const bool lens = !in.distortion.none();
+  // Each row's measurement first, then the frame's width gate, then their use.
+  constexpr std::size_t kRows = control::kMaxLookahead + 1;
+  std::array<vision::RowStatus, kRows> status{};
+  std::array<double, kRows> column{};
+  std::array<double, kRows> width{};
+  std::array<double, kRows> image_row{};
   for (std::size_t i = 0; i < rows_.count; ++i) {
-    const double row = in.row_of(rows_.eta[i]);
+    // The planned point's pixel through the lens: its row is read, searched around its column.
+    double predicted = 0.0;
+    double row = 0.0;
+    in.pixel_of(rows_.xi[i], rows_.eta[i], predicted, row);
+    image_row[i] = row;
     // Range-check before the cast: eta can be huge (or NaN) for a point far outside the view.
     const bool in_range = std::isfinite(row) && row >= 0.0 && row < in.height_px;
     const int r0 = in_range ? static_cast<int>(std::floor(row)) : -1;
-    vision::RowStatus status = vision::RowStatus::kOutsideImage;
-    double column = 0.0;
+    status[i] = vision::RowStatus::kOutsideImage;
     if (rows_.valid[i] && r0 >= 0 && r0 + 1 < info.height) {
-      const double predicted = in.column_of(rows_.xi[i]);
       std::array<vision::RowMeasurement, 2> m{};
       for (int k = 0; k < 2; ++k) {
         const auto pixels = drivers_.camera.row_rt(r0 + k);
@@ -153,15 +166,49 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
           m[static_cast<std::size_t>(k)] = extractor_.measure_rt(pixels, -1.0);
         }
       }
-      status = m[0].status != vision::RowStatus::kOk ? m[0].status : m[1].status;
+      status[i] = m[0].status != vision::RowStatus::kOk ? m[0].status : m[1].status;
       const double w = row - r0;
-      column = (1.0 - w) * m[0].column_px + w * m[1].column_px;
+      column[i] = (1.0 - w) * m[0].column_px + w * m[1].column_px;
+      width[i] = (1.0 - w) * m[0].width_px + w * m[1].width_px;
     }
-    ++record.row_status[static_cast<std::size_t>(status)];
-    rows_.valid[i] = status == vision::RowStatus::kOk;
+  }
+  // The width gate: the cable is about as wide in every row of one frame; a run much narrower
+  // or wider than the frame's median is not the cable as a whole (cut by a cover's edge, merged
+  // with a crossing cable or a glint) and gives no line point.
+  const double tolerance = extractor_.config().max_width_deviation;
+  if (tolerance > 0.0) {
+    std::array<double, kRows> sorted{};
+    std::size_t n = 0;
+    for (std::size_t i = 0; i < rows_.count; ++i) {
+      if (status[i] == vision::RowStatus::kOk) {
+        sorted[n++] = width[i];
+      }
+    }
+    if (n >= 3) {
+      std::sort(sorted.begin(), sorted.begin() + static_cast<std::ptrdiff_t>(n));
+      const double median = n % 2 == 1 ? sorted[n / 2] : 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]);
+      for (std::size_t i = 0; i < rows_.count; ++i) {
+        if (status[i] == vision::RowStatus::kOk &&
+            std::abs(width[i] - median) > tolerance * median) {
+          status[i] = vision::RowStatus::kBadWidth;
+        }
+      }
+    }
+  }
+  for (std::size_t i = 0; i < rows_.count; ++i) {
+    // Through the pinhole eta stays the planned (fractional) row; through a lens the measured
+    // pixel is undistorted as a whole (the row's eta varies along it).
+    if (status[i] == vision::RowStatus::kOk && lens &&
+        !in.normalised_of(column[i], image_row[i], rows_.xi[i], rows_.eta[i])) {
+      status[i] = vision::RowStatus::kOutsideImage;  // beyond where the lens model inverts
+    }
+    ++record.row_status[static_cast<std::size_t>(status[i])];
+    rows_.valid[i] = status[i] == vision::RowStatus::kOk;
     if (rows_.valid[i]) {
-      rows_.xi[i] = in.xi_of(column);  // eta stays the planned (fractional) row
-      last_column_[i] = column;
+      if (!lens) {
+        rows_.xi[i] = in.xi_of(column[i]);
+      }
+      last_column_[i] = column[i];
       ++record.rows_ok;
     } else {
       ++record.rows_failed;

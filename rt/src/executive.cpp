@@ -168,8 +168,10 @@ ExecutiveResult Executive::run(CycleBody& body, TimingRing* timing,
     ++stats_.cycles;
     stats_.last_tick = n;
     progress_.store(stats_.cycles, std::memory_order_relaxed);
-    // >=: a skipped slot must not step over the stall.
-    if (config_.stall_at_cycle >= 0 && n >= config_.stall_at_cycle) {
+    // Counted in cycles run, not slots: skipped slots (an overrun, a late master) neither step
+    // over the stall nor bring it earlier, so the drives see a known count of SYNCs before it.
+    if (config_.stall_at_cycle >= 0 &&
+        stats_.cycles > static_cast<std::uint64_t>(config_.stall_at_cycle)) {
       // Fault injection only: the thread makes no progress any more (as if stuck in a driver
       // call); a supervisor (the service watchdog) must notice it and end the process.
       while (true) {

@@ -5,7 +5,9 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 
 namespace linetrack::control {
 namespace {
@@ -31,27 +33,80 @@ TEST(DesiredLateral, StepsBetweenTheCamerasGridFollowACubicClosely) {
   EXPECT_DOUBLE_EQ(d.get_rt(25), cubic(25.0));
   // Between the last two (no outer neighbour): linear.
   EXPECT_NEAR(d.get_rt(47), 0.6 * cubic(45.0) + 0.4 * cubic(50.0), 1e-15);
-  // Beyond the newest: along the slope of the newest two, per step.
+  // Beyond the newest (no parabola asked for): along the slope of the newest two, per step.
   EXPECT_NEAR(d.get_rt(52), cubic(50.0) + 2.0 * (cubic(50.0) - cubic(45.0)) / 5.0, 1e-15);
 }
 
-TEST(DesiredLateral, StrideOneHoldsAGapAsBefore) {
-  // The loop's own grid (stride 1): a step whose row failed keeps the last measured value (the
-  // committed recording replays bit-exact on this).
+// Past the newest measured step on a bend (frames lost, or the far rows over a cover): the
+// parabola through the newest 8 steps continues a bend exactly for as many steps as it spans,
+// then straight on along its slope there; with fewer than 8 measured, along the newest two's
+// slope.
+TEST(DesiredLateral, PastTheNewestStepABendContinuesAlongItsParabola) {
+  DesiredLateral d(1, 8);
+  d.reset_rt(0.0);
+  auto bend = [](double step) { return 1e-4 * step * step - 2e-3 * step + 0.01; };
+  for (std::int64_t k = 0; k <= 20; ++k) {
+    d.add_rt(k, bend(static_cast<double>(k)), Fusion::kNewest);
+  }
+  for (std::int64_t k = 21; k <= 28; ++k) {
+    EXPECT_NEAR(d.get_rt(k), bend(static_cast<double>(k)), 1e-12) << k;
+  }
+  const double h = 28.0;
+  const double slope = 2e-4 * h - 2e-3;
+  EXPECT_NEAR(d.get_rt(40), bend(h) + slope * (40.0 - h), 1e-12);
+  DesiredLateral few(1, 8);
+  few.reset_rt(0.0);
+  few.add_rt(9, 1.0, Fusion::kNewest);
+  few.add_rt(10, 2.0, Fusion::kNewest);
+  EXPECT_DOUBLE_EQ(few.get_rt(13), 5.0);
+}
+
+TEST(DesiredLateral, AHoleWithoutOuterNeighboursIsBridgedAlongTheChord) {
+  // A step whose row failed, between two measured ones: on the chord (no slope measured beyond
+  // either side), never held at the last value (a held value puts a step into the path).
   DesiredLateral d(1);
   d.reset_rt(0.0);
   d.add_rt(10, 1.0, Fusion::kNewest);
   d.add_rt(12, 3.0, Fusion::kNewest);
-  EXPECT_EQ(d.get_rt(11), 1.0);
+  EXPECT_DOUBLE_EQ(d.get_rt(11), 2.0);
   EXPECT_EQ(d.get_rt(12), 3.0);
+  DesiredLateral wide(5);
+  wide.reset_rt(0.0);
+  wide.add_rt(0, 1.0, Fusion::kNewest);
+  wide.add_rt(15, 4.0, Fusion::kNewest);  // the rows of 5 and 10 failed
+  EXPECT_NEAR(wide.get_rt(7), 1.0 + 3.0 * 7.0 / 15.0, 1e-12);
 }
 
-TEST(DesiredLateral, AWiderGapThanOneStrideIsHeld) {
-  DesiredLateral d(5);
+// A covered stretch of the cable on a bend: the steps under it never measured, both sides
+// measured with a step beyond each. The Hermite bridge through both sides' slopes stays within
+// a small fraction of what holding the last value (the former behaviour) or the chord leaves.
+TEST(DesiredLateral, ACoveredStretchOnABendIsBridgedByBothSidesSlopes) {
+  DesiredLateral d(1);
   d.reset_rt(0.0);
-  d.add_rt(0, 1.0, Fusion::kNewest);
-  d.add_rt(15, 4.0, Fusion::kNewest);  // the rows of 5 and 10 failed
-  EXPECT_EQ(d.get_rt(7), 1.0);
+  // A bend of 0.14 m radius sampled every 14 mm (0.7 m/s at 50 Hz): y = s^2 / (2 R).
+  auto bend = [](double step) {
+    const double s = 0.014 * (step - 9.5);  // the bend's apex under the cover: slopes +-0.2
+    return s * s / (2.0 * 0.14);
+  };
+  for (int k = 0; k <= 20; ++k) {
+    if (k < 8 || k > 11) {  // 8..11 covered (56 mm)
+      d.add_rt(k, bend(k), Fusion::kNewest);
+    }
+  }
+  double worst = 0.0;
+  double worst_hold = 0.0;
+  double worst_chord = 0.0;
+  for (int k = 8; k <= 11; ++k) {
+    worst = std::max(worst, std::abs(d.get_rt(k) - bend(k)));
+    worst_hold = std::max(worst_hold, std::abs(bend(7) - bend(k)));
+    const double w = (k - 7) / 5.0;
+    worst_chord = std::max(worst_chord, std::abs((1 - w) * bend(7) + w * bend(12) - bend(k)));
+  }
+  std::printf("bridge over 56 mm of a 0.14 m bend: %.3f mm (held %.3f mm, chord %.3f mm)\n",
+              1e3 * worst, 1e3 * worst_hold, 1e3 * worst_chord);
+  // Second-order slopes on both sides: exact on a parabola (up to rounding).
+  EXPECT_LT(worst, 1e-9);
+  EXPECT_GT(worst_chord, 1e-3);
 }
 
 }  // namespace

@@ -10,6 +10,7 @@
 
 #include "linetrack/drivers/canopen/cia402_master.hpp"
 #include "linetrack/drivers/canopen/drive_sim.hpp"
+#include "linetrack/firmware/app_config.hpp"
 
 namespace linetrack::drivers::canopen {
 namespace {
@@ -82,8 +83,13 @@ struct Bus {
 constexpr double kCounts = 1048576.0;
 
 struct Rig {
-  Rig() {
+  /// @p arm: the rigid-body arm behind the drives (null: six linear joints).
+  explicit Rig(const sim::MujocoArmConfig* arm = nullptr) {
     DriveSimConfig dc;
+    if (arm != nullptr) {
+      dc.arm_model = sim::ArmModel::kMujoco;
+      dc.mujoco = *arm;
+    }
     for (std::size_t j = 0; j < kJoints; ++j) {
       dc.counts_per_rev[j] = kCounts;
       dc.gear_ratio[j] = 1.0;
@@ -239,6 +245,55 @@ TEST(Cia402Master, EachCycleIsSyncTwelveTpdosSixRpdosAndTheDrivesFollow) {
     EXPECT_GT(n.heartbeats, 30U);
   }
   EXPECT_FALSE(r.master->faulted());
+}
+
+/// The servo of the shipped configuration's rigid-body arm.
+sim::MujocoArmConfig shipped_arm() {
+  return firmware::load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-paper.yaml",
+                                   {"sim.robot.model=mujoco"})
+      .sim.mujoco;
+}
+
+// Moves joint 2 alone (the shoulder, 0.3 rad in 1 s) and holds the other five at their start;
+// returns the largest deviation of the held joints from their setpoints.
+double held_joints_deviation(Rig& r) {
+  r.master->start();
+  const JointArray q0 = r.start_position();
+  double worst = 0.0;
+  for (int k = 0; k < 400; ++k) {
+    JointArray q = q0;
+    const double t = std::min(1.0, 0.004 * k);
+    q[1] += 0.15 * (1.0 - std::cos(std::numbers::pi * t));
+    JointSample s;
+    EXPECT_EQ(r.cycle(q, &s), DriverStatus::kOk) << k;
+    for (std::size_t j = 0; j < kJoints; ++j) {
+      if (j != 1 && k > 10) {
+        worst = std::max(worst, std::abs(s.position[j] - q0[j]));
+      }
+    }
+  }
+  EXPECT_EQ(r.sim->setpoint_violations(), 0U);
+  return worst;
+}
+
+// The drive simulator with sim.robot.model mujoco: one rigid body behind the six drives, stepped
+// once per period after all six took their setpoints. The shoulder's motion moves the arm's
+// inertia and gravity under the other joints: their servos see it (a small deviation, then
+// corrected), where six independent linear joints stay within an encoder count.
+TEST(Cia402Master, TheSixDrivesMoveOneRigidBodyArm) {
+  const sim::MujocoArmConfig arm = shipped_arm();
+  Rig rigid(&arm);
+  const double coupled = held_joints_deviation(rigid);
+  Rig linear;
+  const double independent = held_joints_deviation(linear);
+  RecordProperty("held_joints_deviation_rad", std::to_string(coupled));
+  // One encoder count is 6e-6 rad: the independent joints stay within it (quantisation only).
+  EXPECT_LT(independent, 6.1e-6) << "coupled " << coupled;
+  EXPECT_GT(coupled, 10.0 * 6e-6) << "independent " << independent;
+  EXPECT_LT(coupled, 0.01);  // held by their servos all the same
+  // And the moved joint follows on the rigid-body arm too.
+  EXPECT_NEAR(rigid.sim->position_rad(1), rigid.start_position()[1] + 0.3, 0.01);
+  EXPECT_FALSE(rigid.master->faulted());
 }
 
 // A loop preempted between taking the time and sending its SYNC (an emulator stall, seen in the

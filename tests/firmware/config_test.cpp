@@ -131,8 +131,12 @@ TEST_F(ConfigTest, CameraEveryCyclesKeysAndRefusals) {
   EXPECT_THAT(error_of(p, {"camera.every_cycles=2"}),
               HasSubstr("inconsistent value 'vision.lookahead_steps'"));
   EXPECT_THAT(error_of(p, {"camera.every_cycles=2", "camera.driver=aravis"}),
-              HasSubstr("inconsistent value 'camera.every_cycles': above 1 only with "
-                        "camera.driver sim"));
+              HasSubstr("inconsistent value 'camera.every_cycles': above 1 with camera.driver "
+                        "aravis or v4l2 needs camera.triggered"));
+  EXPECT_THAT(
+      error_of(p, {"camera.every_cycles=2", "camera.driver=v4l2", "camera.triggered=true",
+                   "trigger.driver=gpiod", "vision.lookahead_steps=3", "identify.future_taps=4"}),
+      ::testing::Eq("no error"));
   // The shipped 50 Hz cell: rows 5 robot cycles apart, 6 x 5 within the frames kept for the
   // rotation's pairs; 13 x 5 would not be.
   const std::string fifty = std::string(LINETRACK_SOURCE_DIR) + "/config/sim-50hz.yaml";
@@ -142,13 +146,134 @@ TEST_F(ConfigTest, CameraEveryCyclesKeysAndRefusals) {
                         "must be at most 63"));
 }
 
+TEST_F(ConfigTest, AdaptiveFeedforwardKeysAndRefusals) {
+  const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
+  const AppConfig c =
+      load_app_config(p, {"adapt.feedforward.enabled=true", "adapt.feedforward.window_s=9",
+                          "adapt.feedforward.fault_injection.scale_candidate=2"});
+  EXPECT_TRUE(c.adapt.feedforward.enabled);
+  EXPECT_EQ(c.adapt.feedforward.window_s, 9.0);
+  EXPECT_EQ(c.adapt.feedforward.fault_scale_candidate, 2.0);
+  EXPECT_FALSE(load_app_config(p, {}).adapt.feedforward.enabled);  // off unless asked
+  EXPECT_THAT(error_of(p, {"adapt.feedforward.enabled=true", "control.feedforward=false"}),
+              HasSubstr("inconsistent value 'adapt.feedforward.enabled': needs "
+                        "control.feedforward: true"));
+  EXPECT_THAT(error_of(p, {"adapt.feedforward.enabled=true", "adapt.feedforward.window_s=1",
+                           "adapt.feedforward.update_every_s=2"}),
+              HasSubstr("inconsistent value 'adapt.feedforward.window_s': must hold at least"));
+  // sim-paper: 20 ms, 6 + 2 taps: each part needs 98 periods (1.96 s); 4 s x 0.25 is 50.
+  EXPECT_THAT(error_of(p, {"adapt.feedforward.enabled=true", "adapt.feedforward.window_s=4"}),
+              HasSubstr("needs at least 98 loop periods"));
+  EXPECT_THAT(error_of(p, {"adapt.feedforward.max_noise_gain=0.5"}),
+              HasSubstr("out of range 'adapt.feedforward.max_noise_gain'"));
+}
+
+TEST_F(ConfigTest, CameraFlawKeysAndRefusals) {
+  const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
+  // The shipped configs carry a real camera's flaws; unset, the keys give an ideal camera.
+  for (const char* shipped : {"/config/sim-paper.yaml", "/config/sim-fast.yaml"}) {
+    const AppConfig s = load_app_config(std::string(LINETRACK_SOURCE_DIR) + shipped, {});
+    EXPECT_LT(s.cycle.intrinsics.distortion.k1, -0.05) << shipped;
+    EXPECT_FALSE(s.sim.intrinsics.distortion.none()) << shipped;
+    EXPECT_NE(s.sim.intrinsics.distortion.k1, s.cycle.intrinsics.distortion.k1) << shipped;
+    EXPECT_GT(s.sim.render.vignetting, 0.1) << shipped;
+    EXPECT_GT(s.sim.render.illumination_gradient, 0.05) << shipped;
+  }
+  {
+    const AppConfig ideal =
+        load_app_config(p, {"camera.distortion=[0,0,0,0]", "sim.camera.distortion_error=[0,0,0,0]",
+                            "sim.camera.vignetting=0", "sim.camera.illumination_gradient=0"});
+    EXPECT_TRUE(ideal.cycle.intrinsics.distortion.none());
+    EXPECT_TRUE(ideal.sim.intrinsics.distortion.none());
+  }
+  EXPECT_THAT(
+      error_of(p, {"sim.camera.distortion_error=[-1,-1,0,0]", "camera.focal_length_px=[400,400]"}),
+      HasSubstr("inconsistent value 'sim.camera.distortion_error'"));
+  EXPECT_THAT(error_of(p, {"sim.camera.vignetting=0.99"}),
+              HasSubstr("out of range 'sim.camera.vignetting'"));
+  const AppConfig c = load_app_config(p, {"camera.distortion=[-0.2,0.08,0.001,-0.0005]"});
+  EXPECT_EQ(c.cycle.intrinsics.distortion.k1, -0.2);
+  EXPECT_EQ(c.cycle.intrinsics.distortion.k2, 0.08);
+  EXPECT_EQ(c.cycle.intrinsics.distortion.p1, 0.001);
+  EXPECT_EQ(c.cycle.intrinsics.distortion.p2, -0.0005);
+  EXPECT_THAT(error_of(p, {"camera.distortion=[0.1,0.2]"}), HasSubstr("camera.distortion"));
+  EXPECT_THAT(error_of(p, {"camera.distortion=[-2,0,0,0]"}),
+              HasSubstr("out of range 'camera.distortion"));
+  // Strong barrel distortion on a short focal length: the radius' image turns back inside the
+  // frame (a fold): refused by name.
+  EXPECT_THAT(error_of(p, {"camera.distortion=[-1,-1,0,0]", "camera.focal_length_px=[400,400]"}),
+              HasSubstr("inconsistent value 'camera.distortion': the lens model does not invert"));
+}
+
+TEST_F(ConfigTest, CoveredStretchKeyAndRefusals) {
+  const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
+  EXPECT_EQ(load_app_config(p, {}).sim.render.gap_count, 0U);
+  EXPECT_EQ(load_app_config(p, {"sim.line.gaps_m=[]"}).sim.render.gap_count, 0U);
+  const AppConfig c = load_app_config(p, {"sim.line.gaps_m=[0.3,0.34,0.5,0.52]"});
+  ASSERT_EQ(c.sim.render.gap_count, 2U);
+  EXPECT_EQ(c.sim.render.gaps[1].begin_m, 0.5);
+  EXPECT_EQ(c.sim.render.gaps[1].end_m, 0.52);
+  EXPECT_THAT(error_of(p, {"sim.line.gaps_m=[0.3,0.34,0.5]"}),
+              HasSubstr("inconsistent value 'sim.line.gaps_m': must be begin, end pairs"));
+  EXPECT_THAT(error_of(p, {"sim.line.gaps_m=[0.3,0.6]"}),
+              HasSubstr("inconsistent value 'sim.line.gaps_m[0]': each gap must end after it"));
+  EXPECT_THAT(error_of(p, {"sim.line.gaps_m=[0.3,0.34,0.32,0.36]"}),
+              HasSubstr("inconsistent value 'sim.line.gaps_m[2]'"));
+  EXPECT_THAT(error_of(p, {"camera.distortion=[]"}), HasSubstr("camera.distortion"));
+}
+
+TEST_F(ConfigTest, ElasticGearKeysAndRefusals) {
+  const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
+  const AppConfig rigid = load_app_config(p, {});
+  for (std::size_t j = 0; j < 6; ++j) {
+    EXPECT_EQ(rigid.sim.mujoco.joint_stiffness[j], 0.0);  // rigid unless asked
+  }
+  const AppConfig c =
+      load_app_config(p, {"sim.robot.mujoco.joint_stiffness_nm_per_rad=[3e5,3e5,1.5e5,0,0,0]",
+                          "sim.robot.mujoco.joint_spring_damping_nms_per_rad=[80,80,40,0,0,0]"});
+  EXPECT_EQ(c.sim.mujoco.joint_stiffness[2], 1.5e5);
+  EXPECT_EQ(c.sim.mujoco.joint_spring_damping[0], 80.0);
+  EXPECT_THAT(
+      error_of(p, {"sim.robot.mujoco.joint_spring_damping_nms_per_rad=[0,0,0,4,0,0]"}),
+      HasSubstr("inconsistent value 'sim.robot.mujoco.joint_spring_damping_nms_per_rad[3]': "
+                "damps a rigid gear"));
+  EXPECT_THAT(error_of(p, {"sim.robot.mujoco.joint_stiffness_nm_per_rad=[-1,0,0,0,0,0]"}),
+              HasSubstr("out of range 'sim.robot.mujoco.joint_stiffness_nm_per_rad"));
+}
+
 TEST_F(ConfigTest, CameraTriggeredKeysAndRefusals) {
   const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
   EXPECT_TRUE(load_app_config(p, {"camera.triggered=true"}).camera.triggered);
   EXPECT_FALSE(load_app_config(p, {}).camera.triggered);
+  // A GigE camera too is triggered on a wire, on its line; the served one must see the line.
+  EXPECT_THAT(error_of(p, {"camera.triggered=true", "camera.driver=aravis"}),
+              HasSubstr("inconsistent value 'camera.triggered': with camera.driver aravis needs "
+                        "trigger.driver gpiod"));
   EXPECT_THAT(
-      error_of(p, {"camera.triggered=true", "camera.driver=aravis"}),
-      HasSubstr("inconsistent value 'camera.triggered': not yet with camera.driver aravis"));
+      error_of(p, {"camera.triggered=true", "camera.driver=aravis", "trigger.driver=gpiod"}),
+      HasSubstr("inconsistent value 'camera.aravis.trigger': is Software while "
+                "trigger.driver is gpiod"));
+  EXPECT_THAT(error_of(p, {"camera.triggered=true", "camera.driver=aravis", "trigger.driver=gpiod",
+                           "camera.aravis.trigger=Off"}),
+              HasSubstr("inconsistent value 'camera.aravis.trigger': is Off (free run) while "
+                        "camera.triggered"));
+  EXPECT_THAT(error_of(p, {"camera.triggered=true", "camera.driver=aravis", "trigger.driver=gpiod",
+                           "camera.aravis.trigger=Line1", "sim.gige.serve=true"}),
+              HasSubstr("inconsistent value 'camera.triggered': with sim.gige.serve needs "
+                        "sim.gige.gpio_sim_dir"));
+  EXPECT_THAT(error_of(p, {"camera.driver=aravis", "sim.gige.serve=true",
+                           "sim.gige.gpio_sim_dir=/sys/devices/platform/gpio-sim.0/gpiochip1"}),
+              HasSubstr("inconsistent value 'sim.gige.gpio_sim_dir': wires the served camera's "
+                        "trigger input Line1: needs camera.aravis.trigger: Line1"));
+  EXPECT_THAT(error_of(p, {"sim.gige.trigger_line=2", "sim.gige.strobe_line=2"}),
+              HasSubstr("inconsistent value 'sim.gige.strobe_line': must differ"));
+  const AppConfig g =
+      load_app_config(p, {"camera.triggered=true", "camera.driver=aravis", "trigger.driver=gpiod",
+                          "camera.aravis.trigger=Line1", "sim.gige.serve=true",
+                          "sim.gige.gpio_sim_dir=/sys/devices/platform/gpio-sim.0/gpiochip1",
+                          "sim.gige.strobe_line=1", "sim.gige.strobe_delay_s=0.003"});
+  EXPECT_EQ(g.camera.gige.strobe_line, 1);
+  EXPECT_EQ(g.camera.gige.strobe_delay, std::chrono::milliseconds(3));
   // A V4L2 camera is triggered on a wire; the served one must see the line.
   EXPECT_THAT(error_of(p, {"camera.triggered=true", "camera.driver=v4l2"}),
               HasSubstr("inconsistent value 'camera.triggered': with camera.driver v4l2 needs "

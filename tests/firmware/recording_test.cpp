@@ -213,51 +213,86 @@ TEST(RecordReplay, DamagedOrForeignFilesGiveExitCode2WithTheOffset) {
 // recorder writes it after a full ring.
 void copy_without(const std::string& out_file,
                   const std::function<bool(const std::string&, std::int64_t)>& keep,
-                  std::int64_t stats_tick = -1, std::uint64_t cycles_dropped = 0) {
-  rewrite(paper_recording(), out_file, [&](drivers::mcap::Reader& in, drivers::mcap::Writer& out) {
-    std::vector<std::pair<std::vector<std::uint8_t>, drivers::mcap::MessageView>> msgs;
-    (void)in.read([&](const drivers::mcap::MessageView& m) {
-      msgs.emplace_back(std::vector<std::uint8_t>(m.data.begin(), m.data.end()), m);
-    });
-    std::map<std::uint16_t, std::uint16_t> sid;
-    for (const auto& [id, sc] : in.schemas()) {
-      sid[id] = out.add_schema(sc.name, sc.encoding, sc.data);
-    }
-    std::map<std::uint16_t, std::uint16_t> cid;
-    std::map<std::uint16_t, std::string> topic;
-    std::uint16_t stats_channel = 0;
-    for (const auto& [id, c] : in.channels()) {
-      cid[id] = out.add_channel(c.topic, sid[c.schema_id], c.message_encoding);
-      topic[id] = c.topic;
-      if (c.topic == "/recorder/stats") {
-        stats_channel = cid[id];
-      }
-    }
-    for (const auto& m : in.metadata()) {
-      out.write_metadata(m);
-    }
-    for (const auto& a : in.attachments()) {
-      out.write_attachment(a);
-    }
-    std::int64_t tick = 0;
-    bool stats_written = false;
-    for (const auto& [d, m] : msgs) {
-      const std::string& t = topic[m.channel_id];
-      if (t != "/camera/image" && t != "/recorder/stats") {
-        std::memcpy(&tick, d.data() + 4, sizeof tick);  // after the CDR header
-      }
-      if (!stats_written && stats_tick >= 0 && tick == stats_tick) {
-        drivers::mcap::CdrWriter w;
-        w.put<std::int64_t>(stats_tick).put<std::uint64_t>(cycles_dropped);
-        w.put<std::uint64_t>(0).put<std::uint64_t>(0);
-        out.write_message(stats_channel, 0, m.log_time, m.log_time, w.bytes());
-        stats_written = true;
-      }
-      if (keep(t, tick)) {
-        out.write_message(cid[m.channel_id], m.sequence, m.log_time, m.publish_time, d);
-      }
-    }
-  });
+                  std::int64_t stats_tick = -1, std::uint64_t cycles_dropped = 0,
+                  const std::string& source = "") {
+  rewrite(source.empty() ? paper_recording() : source, out_file,
+          [&](drivers::mcap::Reader& in, drivers::mcap::Writer& out) {
+            std::vector<std::pair<std::vector<std::uint8_t>, drivers::mcap::MessageView>> msgs;
+            (void)in.read([&](const drivers::mcap::MessageView& m) {
+              msgs.emplace_back(std::vector<std::uint8_t>(m.data.begin(), m.data.end()), m);
+            });
+            std::map<std::uint16_t, std::uint16_t> sid;
+            for (const auto& [id, sc] : in.schemas()) {
+              sid[id] = out.add_schema(sc.name, sc.encoding, sc.data);
+            }
+            std::map<std::uint16_t, std::uint16_t> cid;
+            std::map<std::uint16_t, std::string> topic;
+            std::uint16_t stats_channel = 0;
+            for (const auto& [id, c] : in.channels()) {
+              cid[id] = out.add_channel(c.topic, sid[c.schema_id], c.message_encoding);
+              topic[id] = c.topic;
+              if (c.topic == "/recorder/stats") {
+                stats_channel = cid[id];
+              }
+            }
+            for (const auto& m : in.metadata()) {
+              out.write_metadata(m);
+            }
+            for (const auto& a : in.attachments()) {
+              out.write_attachment(a);
+            }
+            std::int64_t tick = 0;
+            bool stats_written = false;
+            for (const auto& [d, m] : msgs) {
+              const std::string& t = topic[m.channel_id];
+              if (t != "/camera/image" && t != "/recorder/stats") {
+                std::memcpy(&tick, d.data() + 4, sizeof tick);  // after the CDR header
+              }
+              if (!stats_written && stats_tick >= 0 && tick == stats_tick) {
+                drivers::mcap::CdrWriter w;
+                w.put<std::int64_t>(stats_tick).put<std::uint64_t>(cycles_dropped);
+                w.put<std::uint64_t>(0).put<std::uint64_t>(0);
+                out.write_message(stats_channel, 0, m.log_time, m.log_time, w.bytes());
+                stats_written = true;
+              }
+              if (keep(t, tick)) {
+                out.write_message(cid[m.channel_id], m.sequence, m.log_time, m.publish_time, d);
+              }
+            }
+          });
+}
+
+// The adaptive feedforward on the rigid-body arm (sim-fast's model identified on the linear
+// arm: much to adapt): its models reach the loop during the run, are recorded at the tick the
+// loop took them, and replay takes them there. Without them (the messages removed) the replay
+// differs from the first publication on.
+TEST(RecordReplay, TheAdaptiveFeedforwardsModelsReplayAtTheirTicks) {
+  const std::string file = temp("ff_adapt.mcap");
+  const Result rec = sh(kBin + " run -c " + kSrc + "/config/sim-fast.yaml" +
+                        " --set sim.robot.model=mujoco --set adapt.feedforward.enabled=true"
+                        " --set adapt.feedforward.window_s=1.7"
+                        " --set adapt.feedforward.holdout_fraction=0.5"
+                        " --set adapt.feedforward.update_every_s=0.85 --json --record " +
+                        file);
+  ASSERT_EQ(rec.status, 0) << rec.err;
+  const auto summary = nlohmann::json::parse(rec.out);
+  const auto& ff = summary["feedforward_adaptation"];
+  ASSERT_GE(ff["published"].get<int>(), 1) << ff.dump();
+  EXPECT_EQ(ff["model_version"].get<int>(), ff["published"].get<int>());
+  const Result r = sh(kBin + " replay " + file + " --check --json");
+  ASSERT_EQ(r.status, 0) << r.out << r.err;
+  EXPECT_TRUE(nlohmann::json::parse(r.out)["check"]["identical"].get<bool>());
+  const std::string stripped = temp("ff_adapt_stripped.mcap");
+  copy_without(
+      stripped, [](const std::string& topic, std::int64_t) { return topic != "/loop/feedforward"; },
+      -1, 0, file);
+  const Result s = sh(kBin + " replay " + stripped + " --check --json");
+  EXPECT_EQ(s.status, 1) << s.out << s.err;
+  const auto j = nlohmann::json::parse(s.out);
+  EXPECT_FALSE(j["check"]["identical"].get<bool>());
+  EXPECT_GT(j["check"]["first_difference"]["tick"].get<int>(), 200);  // after the first update
+  fs::remove(file);
+  fs::remove(stripped);
 }
 
 // A wall-clock recording whose recorder fell behind lacks inputs the cycle had. Replay cannot

@@ -9,6 +9,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cctype>
 #include <chrono>
 #include <cstdio>
@@ -75,11 +76,11 @@ struct Pair {
 
 /// The robot simulator with @p sim_args, then linetrack on the same configuration and a fresh
 /// port; the simulator ends by the stop flag of linetrack's last replies (or SIGINT after).
-Pair run_pair(const std::vector<std::string>& sim_args, const std::vector<std::string>& sets,
-              double duration_s = 2.0,
-              const std::string& ethernet_file = "linetrack_axis_corrections.xml",
-              const std::vector<std::string>& command = {}, int timeout_s = 60,
-              const std::string& config = "sim-fast") {
+Pair run_pair_once(const std::vector<std::string>& sim_args, const std::vector<std::string>& sets,
+                   double duration_s = 2.0,
+                   const std::string& ethernet_file = "linetrack_axis_corrections.xml",
+                   const std::vector<std::string>& command = {}, int timeout_s = 60,
+                   const std::string& config = "sim-fast") {
   const std::string src = LINETRACK_SOURCE_DIR;
   const auto dir = std::filesystem::temp_directory_path() /
                    ("lt-rsi-" + std::to_string(::getpid()) + "-" +
@@ -173,6 +174,60 @@ void expect_safe_end(const Pair& p) {
   EXPECT_EQ(cell, 0) << r.dump();
 }
 
+/// For the runs that must go on: a simulator that stalls (this machine's hypervisor has
+/// descheduled it for 90 ms, SCHED_FIFO or not) sends no packets meanwhile, as a controller that
+/// stopped RSI would; robot.rsi.max_missing 50 (200 ms) keeps such a stall from ending the run,
+/// where the default 10 (40 ms) would. The tests of max_missing itself keep it.
+const std::string kStallTolerant = "robot.rsi.max_missing=50";
+
+/// A run the host disturbed: the loop's own cycle ran past its period again and again or skipped
+/// slots (this shared machine's hypervisor descheduled it; the loop's compute is some 0.1 ms of
+/// the 4 ms period), so its replies came late and the controller held, which decides how the
+/// run ends.
+bool disturbed_by_host(const Pair& p) {
+  if (!p.summary.is_object() || !p.summary.contains("timing")) {
+    // A command whose summary has no loop timing (experiment table1, some 80 s through the
+    // controller): a run that failed while the controller held more than 5 cycles (the loop's
+    // replies late: CI saw 62 HOLDON cycles and a pass ending in vision lost after one burst).
+    const std::int64_t holds = sim_count(p.robotsim, "HOLDON cycles");
+    return p.linetrack_exit != 0 && holds > 5;
+  }
+  const auto& t = p.summary["timing"];
+  // A lost robot packet makes one overrun by design; the stalls CI saw made 17 and more. A
+  // reply can also be late for the controller without an overrun of the loop's own period (the
+  // host delayed the loop's thread or the simulator's socket): the controller held for it.
+  const std::int64_t holds = sim_count(p.robotsim, "HOLDON cycles");
+  return t.value("overruns", 0) > 5 || t.value("skipped_slots", 0) > 0 || holds > 5;
+}
+
+/// run_pair_once, again (at most 3 attempts) while the host disturbed the loop, for the runs
+/// that must go on (kStallTolerant; a fault injected on purpose makes overruns of its own): only
+/// such a run is repeated, and each repeated one must still have kept the limits at the loop's
+/// setpoints. The last attempt is judged whatever it was.
+Pair run_pair(const std::vector<std::string>& sim_args, const std::vector<std::string>& sets,
+              double duration_s = 2.0,
+              const std::string& ethernet_file = "linetrack_axis_corrections.xml",
+              const std::vector<std::string>& command = {}, int timeout_s = 60,
+              const std::string& config = "sim-fast") {
+  for (int attempt = 1;; ++attempt) {
+    Pair p = run_pair_once(sim_args, sets, duration_s, ethernet_file, command, timeout_s, config);
+    const bool go_on = std::find(sets.begin(), sets.end(), kStallTolerant) != sets.end();
+    if (attempt == 3 || !go_on || !disturbed_by_host(p)) {
+      return p;
+    }
+    if (p.summary.is_object() && p.summary.contains("timing")) {
+      std::cout << "attempt " << attempt << " not judged: the host stalled the loop ("
+                << p.summary["timing"].value("overruns", 0) << " overruns, "
+                << p.summary["timing"].value("skipped_slots", 0) << " skipped slots)\n";
+    } else {
+      std::cout << "attempt " << attempt << " not judged: it failed while the controller held "
+                << sim_count(p.robotsim, "HOLDON cycles") << " cycles (" << p.linetrack_err
+                << ")\n";
+    }
+    EXPECT_EQ(sim_count(p.robotsim, "setpoint limit violations"), 0) << p.robotsim;
+  }
+}
+
 /// The line followed (truth: the simulated cell renders from what the robot reports): a mean
 /// path error below 1 mm. Each controller hold at speed (a late reply: load on this machine, or
 /// the ASan build's slower cycle) costs up to some 0.3 mm of that mean, so the bound is judged
@@ -181,31 +236,44 @@ void expect_line_followed(const Pair& p) {
   const double mean = p.summary["mean_path_error_mm"].get<double>();
   const std::int64_t holds = sim_count(p.robotsim, "HOLDON cycles");
   if (holds >= 0 && holds <= 5) {
-    EXPECT_LT(mean, 1.0);
+    EXPECT_LT(mean, 1.0) << p.linetrack_out;
   } else {
     std::cout << "not judged: the controller held " << holds << " cycles (mean path error " << mean
               << " mm)\n";
   }
 }
 
-/// For the runs that must go on: a simulator that stalls (this machine's hypervisor has
-/// descheduled it for 90 ms, SCHED_FIFO or not) sends no packets meanwhile, as a controller that
-/// stopped RSI would; robot.rsi.max_missing 50 (200 ms) keeps such a stall from ending the run,
-/// where the default 10 (40 ms) would. The tests of max_missing itself keep it.
-const std::string kStallTolerant = "robot.rsi.max_missing=50";
-
 }  // namespace
 
 TEST(RsiLoop, TheLoopClockedByTheRobotFollowsTheLine) {
   const Pair p = run_pair({}, {kStallTolerant}, 3.0);
-  ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err;
+  ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err << p.linetrack_out;
   expect_safe_end(p);
-  EXPECT_EQ(p.summary["end"]["reason"], "completed");
+  EXPECT_EQ(p.summary["end"]["reason"], "completed") << p.linetrack_out;
   // Truth exists (the simulated cell renders from what the robot reports): the line followed.
   expect_line_followed(p);
-  EXPECT_GT(p.summary["rsi"]["replies"].get<int>(), 500);
-  EXPECT_EQ(p.summary["rsi"]["malformed"].get<int>() + p.summary["rsi"]["foreign"].get<int>(), 0);
+  EXPECT_GT(p.summary["rsi"]["replies"].get<int>(), 500) << p.linetrack_out;
+  EXPECT_EQ(p.summary["rsi"]["malformed"].get<int>() + p.summary["rsi"]["foreign"].get<int>(), 0)
+      << p.linetrack_out;
   EXPECT_NE(p.robotsim.find("stopped by the sensor's stop flag"), std::string::npos) << p.robotsim;
+}
+
+// sim.robot.model mujoco reaches the controller simulator: its arm is the rigid-body one, which
+// the feedforward identified on the linear arm (the shipped file) does not fit: the line is
+// followed with millimetres of error where the linear arm gives hundredths (see docs/arm.md),
+// and the run still ends at rest within the limits.
+TEST(RsiLoop, TheControllerSimulatorDrivesTheRigidBodyArm) {
+  const Pair p = run_pair({}, {kStallTolerant, "sim.robot.model=mujoco"}, 3.0);
+  ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err;
+  expect_safe_end(p);
+  EXPECT_NE(p.robotsim.find("arm rigid-body (mujoco)"), std::string::npos) << p.robotsim;
+  const double mean = p.summary["mean_path_error_mm"].get<double>();
+  RecordProperty("mean_path_error_mm", std::to_string(mean));
+  const std::int64_t holds = sim_count(p.robotsim, "HOLDON cycles");
+  if (holds >= 0 && holds <= 5) {
+    EXPECT_GT(mean, 0.5);  // not the linear arm's response
+    EXPECT_LT(mean, 10.0);
+  }
 }
 
 TEST(RsiLoop, TheFiftyHertzCameraCellOverRsiTracksTheLine) {

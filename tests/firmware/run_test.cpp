@@ -90,6 +90,81 @@ TEST(SimRun, TheCalibrationErrorsMatter) {
   EXPECT_GT(wrong.mean_pixel_error_px, perfect.mean_pixel_error_px);
 }
 
+// Through a distorting lens the loop reads the rows where its planned points fall and
+// undistorts what it measures: it tracks as through the pinhole. The check fails on a lens the
+// controller does not know (the same distortion as the calibration's error, nominal none).
+TEST(SimRun, ThroughALensTheUndistortedPointsTrackAsThePinhole) {
+  const std::string lens = "[-0.25,0.1,0.001,-0.0008]";
+  const RunSummary pinhole = run_sim(paper({"camera.distortion=[0,0,0,0]"}), {});
+  const RunSummary known = run_sim(paper({"camera.distortion=" + lens}), {});
+  const RunSummary unknown =
+      run_sim(paper({"camera.distortion=[0,0,0,0]", "sim.camera.distortion_error=" + lens}), {});
+  std::printf("mean path error: pinhole %.4f mm, lens known %.4f mm, lens unknown %.4f mm\n",
+              pinhole.mean_path_error_mm, known.mean_path_error_mm, unknown.mean_path_error_mm);
+  EXPECT_EQ(known.rows_failed, 0U);
+  EXPECT_LE(known.mean_path_error_mm, 1.5 * pinhole.mean_path_error_mm);
+  EXPECT_GE(unknown.mean_path_error_mm, 3.0 * pinhole.mean_path_error_mm);
+}
+
+// A covered stretch of the cable (4 cm, at full speed 57 ms): the rows over it find no line and
+// are counted failed, the upper level bridges it as it bridges missing frames, and the run
+// tracks on. A cover longer than the look-ahead can bridge stops the run under control.
+TEST(SimRun, ACoveredStretchIsBridgedAndALongerOneStopsUnderControl) {
+  // Even light: a row over the cover sees no contrast at all (under the shipped vignetting the
+  // whole-row retry finds the dark image border instead: at_window_border, rejected as well).
+  const std::vector<std::string> even = {"sim.camera.vignetting=0",
+                                         "sim.camera.illumination_gradient=0"};
+  auto with = [&](const std::string& gaps) {
+    std::vector<std::string> sets = even;
+    sets.push_back("sim.line.gaps_m=" + gaps);
+    return paper(sets);
+  };
+  const RunSummary plain = run_sim(with("[]"), {});
+  const RunSummary gap = run_sim(with("[0.40,0.44]"), {});
+  const RunSummary cover = run_sim(with("[0.40,0.60]"), {});
+  std::printf(
+      "covered 4 cm: %llu rows failed (%llu no contrast), mean path error %.4f mm (%.4f "
+      "without); 20 cm: %s at step %lld\n",
+      static_cast<unsigned long long>(gap.rows_failed),
+      static_cast<unsigned long long>(
+          gap.row_status[static_cast<std::size_t>(vision::RowStatus::kNoContrast)]),
+      gap.mean_path_error_mm, plain.mean_path_error_mm, cover.vision_lost ? "lost" : "kept",
+      static_cast<long long>(cover.vision_lost_step));
+  EXPECT_EQ(plain.rows_failed, 0U);
+  EXPECT_GT(gap.row_status[static_cast<std::size_t>(vision::RowStatus::kNoContrast)], 10U);
+  EXPECT_FALSE(gap.vision_lost);
+  EXPECT_EQ(std::string(to_string(gap.end)), "completed");
+  EXPECT_LE(gap.mean_path_error_mm, 2.0 * plain.mean_path_error_mm);
+  EXPECT_LE(gap.max_path_error_mm, 0.5);  // held flat instead of bridged: 5.5 mm
+  EXPECT_TRUE(cover.vision_lost);
+  EXPECT_EQ(cover.sim.position_limit_violations + cover.sim.velocity_limit_violations +
+                cover.sim.acceleration_limit_violations,
+            0U);
+}
+
+// Through the lens a cover's edge cuts the cable's run in a row obliquely: a narrower run whose
+// centre is off the cable's. The frame's width gate rejects it (bad_width); without the gate
+// those few points bend the path (sim-fast, 25 rows a frame, each step seen 25 times).
+TEST(SimRun, TheWidthGateKeepsACoversCutRunsOutOfThePath) {
+  auto fast = [](const std::vector<std::string>& sets) {
+    return load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-fast.yaml", sets);
+  };
+  const RunSummary plain = run_sim(fast({"sim.line.gaps_m=[]"}), {});
+  const RunSummary gated = run_sim(fast({"sim.line.gaps_m=[0.52,0.555]"}), {});
+  const RunSummary ungated =
+      run_sim(fast({"sim.line.gaps_m=[0.52,0.555]", "vision.max_width_deviation=0"}), {});
+  std::printf(
+      "sim-fast, a 35 mm cover: %.4f mm mean path error with the width gate (%llu rows "
+      "bad_width), %.4f mm without it, %.4f mm uncovered\n",
+      gated.mean_path_error_mm,
+      static_cast<unsigned long long>(
+          gated.row_status[static_cast<std::size_t>(vision::RowStatus::kBadWidth)]),
+      ungated.mean_path_error_mm, plain.mean_path_error_mm);
+  EXPECT_GT(gated.row_status[static_cast<std::size_t>(vision::RowStatus::kBadWidth)], 0U);
+  EXPECT_LE(gated.mean_path_error_mm, 1.5 * plain.mean_path_error_mm);
+  EXPECT_GE(ungated.mean_path_error_mm, 5.0 * plain.mean_path_error_mm);
+}
+
 TEST(SimRun, DeterministicForASeed) {
   const RunSummary a = run_sim(paper(), {});
   const RunSummary b = run_sim(paper(), {});

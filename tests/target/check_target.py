@@ -216,26 +216,40 @@ check(len(frames) > want_cycles * 13, f"capture: {len(frames)} frames decoded by
 # SYNC is the start-up read of the joints (no setpoint follows it). A cycle whose setpoint was
 # ready only after the next slot sends none (the master counts it: setpoints_late).
 syncs = [i for i, f in enumerate(frames) if f[0] == SYNC]
-good = bad = no_rpdo = 0
+# Frames the capture itself lost (candump -d: its socket's overflow count, SO_RXQ_OVFL), if any.
+dropped = max([int(m) for m in re.findall(r"^DROPCOUNT: .*\(total drops (\d+)\)",
+                                           open(f"{out}/vcan0.candump.log").read(), re.M)] or [0])
+good = bad = no_rpdo = short = short_frames = 0
 first_bad = None
 want = sorted([(TPDO1, n) for n in range(1, 7)] + [(TPDO2, n) for n in range(1, 7)])
+want_all = want + [(RPDO1, n) for n in range(1, 7)]
 for k in range(1, len(syncs)):
     end = syncs[k + 1] if k + 1 < len(syncs) else len(frames)
     seq = [f for f in frames[syncs[k] + 1:end] if f[0] in (TPDO1, TPDO2, RPDO1)]
     got_t = sorted((f[0], f[1]) for f in seq[:12])
     got_r = sorted((f[0], f[1]) for f in seq[12:])
+    got = sorted((f[0], f[1]) for f in seq)
     if got_t == want and got_r == [(RPDO1, n) for n in range(1, 7)]:
         good += 1
     elif got_t == want and not got_r and k + 1 < len(syncs):
         no_rpdo += 1
+    elif dropped and len(got) < 18 and all(got.count(x) <= 1 for x in got) and \
+            set(got) <= set(want_all):
+        # A cycle with frames missing, none extra or repeated: explained only by frames the
+        # capture reported lost (counted against them below), never by the master.
+        short += 1
+        short_frames += 18 - len(got)
     else:
         bad += 1
         first_bad = first_bad or (k, seq)
 late = co.get("setpoints_late", 0) + co.get("setpoints_withheld", 0) if co else 0
 slots = run.get("timing", {}).get("skipped_slots", 0) if run else 0
-check(bad == 0 and good + no_rpdo + max(slots, 0) >= want_cycles and no_rpdo == late,
+# A cycle without RPDOs beyond the master's count of late ones: its 6 RPDOs lost by the capture.
+check(bad == 0 and no_rpdo >= late and short_frames + 6 * (no_rpdo - late) <= dropped and
+      good + no_rpdo + short + max(slots, 0) >= want_cycles,
       f"capture: {good} cycles of SYNC, 12 TPDOs, 6 RPDOs; {no_rpdo} without RPDOs (the master "
-      f"reports {late} setpoints too late to send or withheld); {bad} other" +
+      f"reports {late} setpoints too late to send or withheld); {bad} other; the capture lost "
+      f"{dropped} frames (candump's count), {short} cycles short of {short_frames} frames" +
       (f" (first: cycle {first_bad[0]}: {first_bad[1][:20]})" if first_bad else ""))
 expected = [(0x1017, 0), (0x6060, 0), (0x60C2, 1), (0x60C2, 2), (0x1400, 1), (0x1600, 0),
             (0x1600, 1), (0x1600, 2), (0x1600, 0), (0x1400, 2), (0x1400, 1), (0x1800, 1),
@@ -410,6 +424,80 @@ for key, names in (("v4l2-bad-size", ["/dev/video0", "700x480"]),
     check(text.startswith("1 ") and all(n in text for n in names),
           f"v4l2: refused by name ({key}): {text[:150]}")
 
+# 7. The triggered GigE Vision camera in the loop: GPIO pulses -> the served camera's trigger
+#    input (gpio-sim, sysfs) -> its exposure and strobe -> GVSP on loopback -> Aravis -> tied to
+#    its pulse by the camera's stamp; the truth tag checks the tie.
+try:
+    gj = json.loads(files.get("gige.json", "") or "{}")
+except json.JSONDecodeError:
+    gj = {}
+gc = gj.get("camera", {})
+check(bool(gc) and gc.get("driver") == "aravis" and gc.get("served_wired") is True,
+      "gige: summary with a GigE camera section, served camera wired to the trigger line")
+if gc:
+    tie = gc.get("pulse_tie", {})
+    trig = gj.get("trigger", {})
+    check(gj["cycles"] >= 90 and not gj["vision_lost"] and gj["end"]["reason"] == "completed",
+          f"gige: {gj['cycles']} cycles at 5 Hz, vision kept, ended {gj['end']['reason']}")
+    # The camera sees the loop's pulses on its input and strobes each exposure; a strobe that
+    # does not reach the loop in its window under TCG is counted missing, never tied to another
+    # pulse (extra 0). The trigger's count is the loop's last read: a pulse or two fired while
+    # the run ended reach the camera's input after it (115 edges for 114 counted pulses once),
+    # and the last pulse's window may still be open: every edge the camera saw is associated,
+    # counted missing or one of those two. Missing strobes are a drop count (CI saw 1 and 2 of
+    # ~115 on an otherwise idle host): bounded, not zero.
+    check(bool(trig) and trig["pulses"] >= gj["cycles"] - 3 and
+          gc["served_triggers"] <= trig["pulses"] + 2 and
+          gc["served_triggers"] - trig["associated"] - trig["missing_edges"] <= 2 and
+          trig["missing_edges"] <= 3 + trig["pulses"] // 20 and trig["extra_edges"] == 0,
+          f"gige: the loop's GPIO trigger fired {trig.get('pulses')} pulses, the camera's input "
+          f"saw {gc['served_triggers']} edges, {trig.get('associated')} strobes associated "
+          f"({trig.get('missing_edges')} missing, {trig.get('extra_edges')} extra)")
+    check(gc["frames_misassociated"] == 0 and gc["frames_untagged"] == 0,
+          f"gige: every frame taken for the step of its own pulse ({gc['frames_misassociated']} "
+          f"misassociated, {gc['frames_untagged']} without the truth tag)")
+    # Every frame the driver handed on was tied to its pulse or not used for a counted reason,
+    # or replaced by a newer one before the loop's take (how many depends on TCG's stalls).
+    unused = sum(tie.get(k, 0) for k in ("no_pulse", "ambiguous", "pulse_taken", "unstamped"))
+    check(bool(tie) and gc["served_frames"] - 3 <= gc["frames"] <= gc["served_frames"] and
+          tie["tied"] + unused + gc["overwritten"] >= gc["frames"] - 3 and
+          2 * tie["tied"] >= gc["frames"],
+          f"gige: {gc['frames']} frames received of the {gc['served_frames']} sent, "
+          f"{tie.get('tied')} tied to their pulse by the camera's stamp (largest error "
+          f"{tie.get('max_error_ns', 0) / 1e3:.0f} us; not used: {unused}), {gc['overwritten']} "
+          f"replaced before the loop took them; readout {gc['served_readout_delay_mean_us'] / 1e3:.0f} ms "
+          f"mean after the exposure, {gc['served_late']} exposures the readout fell behind on")
+    check(gj["mean_path_error_mm"] < 1.0,
+          f"gige: tracking from triggered GigE Vision frames: mean path error "
+          f"{gj['mean_path_error_mm']:.3f} mm, max {gj['max_path_error_mm']:.3f} mm over "
+          f"{gj['cycles_evaluated']} cycles")
+try:
+    gs = json.loads(files.get("gige-shift.json", "") or "{}")
+except json.JSONDecodeError:
+    gs = {}
+gsc = gs.get("camera", {})
+check(bool(gsc) and gsc.get("pulse_tie", {}).get("tied", 0) > 0 and
+      gsc["frames_misassociated"] >= gsc["pulse_tie"]["tied"] - 2,
+      f"gige: the check fails on an injected fault: frames labelled one slot off their pulse, "
+      f"{gsc.get('frames_misassociated')} of {gsc.get('pulse_tie', {}).get('tied')} tied frames "
+      f"reported misassociated by the truth tag")
+
+try:
+    g2 = json.loads(files.get("gige-n2.json", "") or "{}")
+except json.JSONDecodeError:
+    g2 = {}
+g2c = g2.get("camera", {})
+g2t = g2.get("trigger", {})
+g2tie = g2c.get("pulse_tie", {})
+check(bool(g2c) and g2["cycles"] >= 60 and not g2["vision_lost"] and
+      abs(g2t["pulses"] - g2["cycles"] / 2) <= 3 and g2c["frames_misassociated"] == 0 and
+      g2c["frames_untagged"] == 0 and 2 * g2tie.get("tied", 0) >= g2c["frames"] and
+      g2["mean_path_error_mm"] < 1.0,
+      f"gige, camera every 2 loop cycles: {g2.get('cycles')} cycles, {g2t.get('pulses')} pulses, "
+      f"{g2tie.get('tied')} frames tied of {g2c.get('frames')}, {g2c.get('frames_misassociated')} "
+      f"misassociated, mean path error {g2.get('mean_path_error_mm', float('nan')):.3f} mm "
+      f"({files.get('gige-n2.err', '')[:120]})")
+
 # 6. trigger-test with the GPIO trigger and the V4L2 camera, against the injection schedule.
 try:
     tc = json.load(open(f"{out}/results/trigger-cam.json"))
@@ -457,7 +545,8 @@ if cam:
 
 # The allocation probe in the loop runs (tests/alloc_probe): one thread named lt-loop, and no
 # allocator call on it while its executive ran.
-for name, what in (("alloc-canopen", "CANopen master over vcan0"), ("alloc-v4l2", "V4L2 over vivid")):
+for name, what in (("alloc-canopen", "CANopen master over vcan0"), ("alloc-v4l2", "V4L2 over vivid"),
+                   ("alloc-gige", "GigE Vision (Aravis) triggered on gpio-sim")):
     line = files.get(name, "")
     counts = dict(kv.split("=", 1) for kv in line.split() if "=" in kv)
     allocs = sum(int(counts.get(k, "-1")) for k in ("malloc", "calloc", "realloc", "memalign", "new"))

@@ -2,7 +2,15 @@
 # Runs inside the emulated PREEMPT_RT target (busybox, real kernel drivers). Prints one
 # "TARGET-RESULT <name> PASS|FAIL <detail>" line per test; the host (scripts/target.sh) decides.
 # The vcan0 capture goes to the second serial port for the host's tshark check.
-cfg=/cfg/sim-paper.yaml
+# The shipped cell with the ideal camera: under TCG the shipped camera's flaws (the lens' table,
+# the per-pixel uneven light) cost the emulated loop and cameras their rate (measured once: the
+# served V4L2 camera delivered 24 of 45 untriggered frames, 1.0 mm mean path error; more stalls
+# in the CANopen runs). The stage tests the drivers and the RT path; the image's realism is the
+# host's tests'. Beside the shipped file: its relative paths (the feedforward model) hold.
+sed -e 's/^\(  distortion:\).*/\1 [0, 0, 0, 0]/' -e 's/^\(    distortion_error:\).*/\1 [0, 0, 0, 0]/' \
+  -e 's/^\(    vignetting:\).*/\1 0/' -e 's/^\(    illumination_gradient:\).*/\1 0/' \
+  /cfg/sim-paper.yaml >/cfg/sim-paper-ideal.yaml
+cfg=/cfg/sim-paper-ideal.yaml
 probe=/lib/liblinetrack_alloc_probe_preload.so
 result() { echo "TARGET-RESULT $1 $2 $3"; }
 kernel_rt=$(cat /sys/kernel/realtime 2>/dev/null || echo 0)
@@ -33,7 +41,11 @@ attempt=0
 while :; do
   attempt=$((attempt + 1))
   rm -f /tmp/candump-*.log
-  candump -l vcan0 >/dev/null 2>&1 &
+  # The capture runs at normal priority beside the real-time loop and drive simulator: a 16 MB
+  # socket buffer (SO_RCVBUFFORCE, root) rides out the emulator's long stalls of it (the default
+  # ~200 frames overflowed once in 2 s without a turn), and -d writes any frame it still lost
+  # into the log (DROPCOUNT), so a gap in the capture is never read as the master's.
+  candump -l -d -r 16777216 vcan0 >/dev/null 2>&1 &
   dump=$!
   linetrack-drivesim --priority 90 --late-after 0.7 -c $cfg 2>/tmp/drivesim.err &
   sim=$!
@@ -220,6 +232,56 @@ if [ -n "$chip" ] && [ -e /dev/video0 ]; then
   result trigger_camera "$([ $rc = 0 ] && echo PASS || echo FAIL)" "trigger-test exit=$rc"
 else
   result trigger_camera FAIL "no gpio-sim chip or no V4L2 device"
+fi
+
+# 7. The triggered GigE Vision camera in the loop: the same GPIO trigger on gpio-sim line 0; the
+#    simulated cell served as Aravis' fake camera on loopback (in-process), its trigger input
+#    wired to line 0 (TriggerSource Line1 in its GenICam, set by the loop's Aravis driver): each
+#    rising level fires its internal trigger 2 ms later, it exposes, strobes on line 1 and sends
+#    the frame over GVCP/GVSP; the loop ties it to its pulse by the camera's stamp and the truth
+#    tag checks the tie. In a private network namespace with loopback alone (GigE Vision
+#    discovery broadcasts on every interface: vcan0 is up here). 5 Hz as in 5. The emulated
+#    camera's threads run at normal priority (on one CPU a real-time render would starve the
+#    rest) and the arm stands still for 2 s at the start: under TCG the first frames of a cold
+#    process take about a second.
+gigeset="--set camera.driver=aravis --set sim.gige.serve=true --set camera.aravis.trigger=Line1
+  --set camera.width_px=640 --set camera.height_px=480 --set camera.focal_length_px=[800,800]
+  --set camera.principal_point_px=[319.5,239.5] --set loop.period_s=0.2 --set sim.speed_mps=0.07
+  --set control.feedforward=false --set identify.max_frequency_hz=1
+  --set camera.max_stamp_error_s=0.02 --set camera.triggered=true --set trigger.driver=gpiod
+  --set trigger.chip=$chip --set trigger.output_line=0 --set trigger.strobe_line=1
+  --set trigger.pulse_width_s=0.1 --set trigger.strobe_window_s=0.15
+  --set sim.gige.gpio_sim_dir=$simdir --set sim.gige.trigger_line=0 --set sim.gige.strobe_line=1
+  --set sim.gige.priority=0 --set cell.reference.start_delay_s=2"
+# One line: the options go into `sh -c`, where a newline would end the command.
+# shellcheck disable=SC2086
+gigeset=$(echo $gigeset)
+if [ -n "$chip" ]; then
+  LD_PRELOAD=$probe LINETRACK_ALLOC_REPORT=/tmp/alloc-gige.txt unshare -n sh -c \
+    "ip link set lo up && exec linetrack run --realtime --require-rt -c $cfg $gigeset --json" \
+    >/tmp/gige.json 2>/tmp/gige.err
+  rc=$?
+  echo "TARGET-FILE alloc-gige $(cat /tmp/alloc-gige.txt 2>/dev/null)"
+  echo "TARGET-FILE gige.json $(cat /tmp/gige.json)"
+  echo "TARGET-FILE gige.err $(tr '\n' ' ' </tmp/gige.err | cut -c1-600)"
+  result gige_loop "$([ $rc = 0 ] && echo PASS || echo FAIL)" "exit=$rc"
+  # The check of the check: every frame labelled one slot off its pulse must be reported.
+  # shellcheck disable=SC2086
+  unshare -n sh -c "ip link set lo up && exec linetrack run --realtime -c $cfg $gigeset \
+    --set camera.fault_injection.pulse_slot_shift=1 --duration 8 --json" \
+    >/tmp/gige-shift.json 2>/tmp/gige-shift.err
+  echo "TARGET-FILE gige-shift.json $(cat /tmp/gige-shift.json)"
+  # A sensor interval of 2 loop cycles (camera.every_cycles): the loop pulses every other slot,
+  # vision and the upper level run on those cycles (look-ahead rows 2 steps apart, 3 of them).
+  # shellcheck disable=SC2086
+  unshare -n sh -c "ip link set lo up && exec linetrack run --realtime -c $cfg $gigeset \
+    --set camera.every_cycles=2 --set vision.lookahead_steps=3 --set identify.future_taps=4 \
+    --set adapt.rotation.min_equations=5 --duration 14 --json" \
+    >/tmp/gige-n2.json 2>/tmp/gige-n2.err
+  echo "TARGET-FILE gige-n2.json $(cat /tmp/gige-n2.json)"
+  echo "TARGET-FILE gige-n2.err $(tr '\n' ' ' </tmp/gige-n2.err | cut -c1-400)"
+else
+  result gige_loop FAIL "no gpio-sim chip"
 fi
 
 log=$(ls /tmp/candump.log 2>/dev/null | head -1)

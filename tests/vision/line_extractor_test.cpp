@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <vector>
 
+#include "camera_over.hpp"
 #include "linetrack/drivers/sim/line_curve.hpp"
 #include "linetrack/drivers/sim/line_renderer.hpp"
 
@@ -16,17 +17,6 @@ using drivers::sim::ExposurePoses;
 using drivers::sim::LineCurve;
 using drivers::sim::LineRenderer;
 using drivers::sim::RenderConfig;
-
-control::Pose camera_over(double x, double y, double height, double yaw) {
-  control::Pose p = control::Pose::Identity();
-  control::Mat3 r;
-  r.col(0) = control::Vec3(0, 1, 0);
-  r.col(1) = control::Vec3(1, 0, 0);
-  r.col(2) = control::Vec3(0, 0, -1);
-  p.linear() = Eigen::AngleAxisd(yaw, control::Vec3::UnitZ()).toRotationMatrix() * r;
-  p.translation() = control::Vec3(x, y, height);
-  return p;
-}
 
 struct Scene {
   std::vector<std::array<double, 2>> points{

@@ -66,9 +66,13 @@ RowMeasurement LineExtractor::measure_rt(std::span<const std::uint8_t> row,
   }
   const double v_min = s_min * 0.25;
   const double v_max = s_max * 0.25;
-  // Background: first the brightest (smoothed) level, then the mean of the pixels outside the
-  // dark run found with it, so that a wide run cannot pull the estimate down.
+  // Background: first the brightest (smoothed) level, then the means of the pixels outside the
+  // dark run found with it, left and right of it, so that a wide run cannot pull the estimate
+  // down and uneven light (vignetting, a lamp to one side) is a straight line between the two
+  // sides, not a level: a level would weight one margin of the run brighter than the other and
+  // pull the centroid (0.04 px at 0.2 grey levels per pixel).
   double background = v_max;
+  double slope = 0.0;  // grey levels per pixel, about u_min
   double xl = 0.0;
   double xr = 0.0;
   for (int pass = 0; pass < 2; ++pass) {
@@ -108,18 +112,31 @@ RowMeasurement LineExtractor::measure_rt(std::span<const std::uint8_t> row,
     const int left_end = left > hi ? hi + 1 : std::max(lo, static_cast<int>(std::ceil(left)));
     const int right_begin =
         right < lo ? lo : std::min(hi + 1, static_cast<int>(std::floor(right)) + 1);
-    int sum = 0;
+    int sum_l = 0;
+    int sum_r = 0;
     for (int u = lo; u < left_end; ++u) {
-      sum += p[u];
+      sum_l += p[u];
     }
-    for (int u = std::max(right_begin, left_end); u <= hi; ++u) {
-      sum += p[u];
+    const int r_begin = std::max(right_begin, left_end);
+    for (int u = r_begin; u <= hi; ++u) {
+      sum_r += p[u];
     }
-    const int n = (left_end - lo) + (hi + 1 - std::max(right_begin, left_end));
-    if (n < 4) {
+    const int n_l = left_end - lo;
+    const int n_r = hi + 1 - r_begin;
+    if (n_l + n_r < 4) {
       break;
     }
-    background = static_cast<double>(sum) / n;
+    if (n_l >= 2 && n_r >= 2) {
+      // Each side's mean at its pixels' mean column: the line through the two.
+      const double b_l = static_cast<double>(sum_l) / n_l;
+      const double b_r = static_cast<double>(sum_r) / n_r;
+      const double u_l = 0.5 * (lo + left_end - 1);
+      const double u_r = 0.5 * (r_begin + hi);
+      slope = (b_r - b_l) / (u_r - u_l);
+      background = b_l + slope * (u_min - u_l);
+    } else {
+      background = static_cast<double>(sum_l + sum_r) / (n_l + n_r);
+    }
   }
   m.width_px = xr - xl;
   if (!(m.width_px >= config_.min_width_px && m.width_px <= config_.max_width_px)) {
@@ -145,7 +162,7 @@ RowMeasurement LineExtractor::measure_rt(std::span<const std::uint8_t> row,
     const double cover = lo_edge >= a && hi_edge <= b
                              ? 1.0
                              : std::clamp(std::min(hi_edge, b) - std::max(lo_edge, a), 0.0, 1.0);
-    const double w = (background - px(u)) * cover;
+    const double w = (background + slope * (u - u_min) - px(u)) * cover;
     sw += w;
     swu += w * u;
   }

@@ -12,6 +12,7 @@
 #include <thread>
 #include <vector>
 
+#include "gpio_sim_pins.hpp"
 #include "linetrack/drivers/camera/embedded_info.hpp"
 #include "linetrack/drivers/camera/frame_tag.hpp"
 #include "linetrack/drivers/clock.hpp"
@@ -39,9 +40,8 @@ struct V4l2SimOutput::Impl {
   std::thread writer;
   std::atomic<std::uint64_t> frames{0}, late{0}, no_buffer{0}, blank{0}, skipped{0}, triggers{0},
       strobes{0};
-  // GPIO mode: the trigger line's level and the strobe line's pull (sysfs, opened at start).
-  int level_fd = -1;
-  std::string strobe_pull;
+  // GPIO mode: the trigger input and strobe output (sysfs, opened at start).
+  std::unique_ptr<GpioSimPins> pins;
   std::uint32_t counter = 0;  // the camera's exposures since start (writer thread's)
 
   [[nodiscard]] std::string where() const { return "V4L2 output '" + config.device + "'"; }
@@ -62,17 +62,6 @@ struct V4l2SimOutput::Impl {
     for (std::size_t r = 0; r < static_cast<std::size_t>(renderer.height()); ++r) {
       std::copy_n(image.data() + r * w, w, dst + r * stride);
     }
-  }
-
-  static bool write_text(const std::string& path, const char* text) {
-    const int fd = ::open(path.c_str(), O_WRONLY | O_CLOEXEC);
-    if (fd < 0) {
-      return false;
-    }
-    const auto n = static_cast<ssize_t>(std::char_traits<char>::length(text));
-    const bool ok = ::write(fd, text, static_cast<size_t>(n)) == n;
-    ::close(fd);
-    return ok;
   }
 
   /// Until the cell's epoch is set (the loop's first cycle) or the output stops.
@@ -152,54 +141,42 @@ struct V4l2SimOutput::Impl {
   std::deque<Exposure> pending;
   std::thread watcher;
 
-  /// The trigger input: polls the line's level (sysfs: what the wire carries), and on each
-  /// rising edge starts an exposure strobe_delay later, answering with the strobe when wired.
+  /// The trigger input: on each rising level of the line, an exposure strobe_delay later,
+  /// answered with the strobe when wired.
   void watch_loop() {
     (void)pthread_setname_np(pthread_self(), "lt-v4l2trig");
     set_priority();
     wait_for_epoch();
-    MonotonicClock clock;
-    char prev = '1';  // a line high at start is no edge
-    while (!stop.load(std::memory_order_relaxed)) {
-      char c = '0';
-      if (::pread(level_fd, &c, 1, 0) != 1) {
-        sleep_until_monotonic(clock.now() + std::chrono::milliseconds(1));
-        continue;
+    pins->watch(stop, [this](std::chrono::nanoseconds seen) { on_trigger(seen); });
+  }
+
+  void on_trigger(std::chrono::nanoseconds seen) {
+    ++triggers;
+    // Truth for evaluation only: the slot whose pulse this is (pulses fire in their slot).
+    const std::int64_t tick = renderer.tick_at(seen, config.trigger_offset);
+    if (std::binary_search(config.skip_ticks.begin(), config.skip_ticks.end(), tick)) {
+      ++skipped;  // the camera missed this trigger: no exposure, no strobe
+      return;
+    }
+    const std::chrono::nanoseconds exposure = seen + config.strobe_delay;
+    if (pins->has_strobe()) {
+      sleep_until_monotonic(exposure);
+      if (pins->strobe(true)) {
+        ++strobes;
       }
-      const bool rising = c == '1' && prev != '1';
-      prev = c;
-      if (!rising) {
-        sleep_until_monotonic(clock.now() + std::chrono::microseconds(200));
-        continue;
+    }
+    {
+      const std::lock_guard<std::mutex> lock(pending_mutex);
+      if (pending.size() >= 4) {
+        pending.pop_front();
+        ++no_buffer;  // the writer is that far behind: the oldest exposure is lost
       }
-      const std::chrono::nanoseconds seen = clock.now();
-      ++triggers;
-      // Truth for evaluation only: the slot whose pulse this is (pulses fire in their slot).
-      const std::int64_t tick = renderer.tick_at(seen, config.trigger_offset);
-      if (std::binary_search(config.skip_ticks.begin(), config.skip_ticks.end(), tick)) {
-        ++skipped;  // the camera missed this trigger: no exposure, no strobe
-        continue;
-      }
-      const std::chrono::nanoseconds exposure = seen + config.strobe_delay;
-      if (!strobe_pull.empty()) {
-        sleep_until_monotonic(exposure);
-        if (write_text(strobe_pull, "pull-up")) {
-          ++strobes;
-        }
-      }
-      {
-        const std::lock_guard<std::mutex> lock(pending_mutex);
-        if (pending.size() >= 4) {
-          pending.pop_front();
-          ++no_buffer;  // the writer is that far behind: the oldest exposure is lost
-        }
-        pending.push_back(Exposure{exposure, tick});
-      }
-      pending_cv.notify_one();
-      if (!strobe_pull.empty()) {
-        sleep_until_monotonic(exposure + config.strobe_width);
-        (void)write_text(strobe_pull, "pull-down");
-      }
+      pending.push_back(Exposure{exposure, tick});
+    }
+    pending_cv.notify_one();
+    if (pins->has_strobe()) {
+      sleep_until_monotonic(exposure + config.strobe_width);
+      (void)pins->strobe(false);
     }
   }
 
@@ -226,7 +203,7 @@ struct V4l2SimOutput::Impl {
     (void)pthread_setname_np(pthread_self(), "lt-v4l2out");
     set_priority();
     wait_for_epoch();
-    if (level_fd >= 0) {
+    if (pins) {
       gpio_loop();
     } else {
       timer_loop();
@@ -290,23 +267,8 @@ void V4l2SimOutput::start() {
   Impl& m = *impl_;
   m.counter = 0;
   if (!m.config.gpio_sim_dir.empty()) {
-    const std::string level =
-        m.config.gpio_sim_dir + "/sim_gpio" + std::to_string(m.config.trigger_line) + "/value";
-    m.level_fd = ::open(level.c_str(), O_RDONLY | O_CLOEXEC);
-    if (m.level_fd < 0) {
-      throw CameraError(m.where() + ": trigger input '" + level +
-                        "': cannot open: " + errno_text());
-    }
-    if (m.config.strobe_line >= 0) {
-      m.strobe_pull =
-          m.config.gpio_sim_dir + "/sim_gpio" + std::to_string(m.config.strobe_line) + "/pull";
-      if (!Impl::write_text(m.strobe_pull, "pull-down")) {
-        const std::string why = errno_text();
-        ::close(m.level_fd);
-        m.level_fd = -1;
-        throw CameraError(m.where() + ": strobe output '" + m.strobe_pull + "': " + why);
-      }
-    }
+    m.pins = std::make_unique<GpioSimPins>(m.where(), m.config.gpio_sim_dir, m.config.trigger_line,
+                                           m.config.strobe_line);
   }
   // Every buffer starts queued with a plain frame (no embedded information): the output streams
   // from the start, the capture side ignores such frames before the camera's first.
@@ -325,7 +287,7 @@ void V4l2SimOutput::start() {
   m.streaming = true;
   m.stop = false;
   m.writer = std::thread([&m] { m.write_loop(); });
-  if (m.level_fd >= 0) {
+  if (m.pins) {
     m.watcher = std::thread([&m] { m.watch_loop(); });
   }
 }
@@ -345,10 +307,7 @@ void V4l2SimOutput::stop() {
     (void)xioctl(m.fd, VIDIOC_STREAMOFF, &type);
     m.streaming = false;
   }
-  if (m.level_fd >= 0) {
-    ::close(m.level_fd);
-    m.level_fd = -1;
-  }
+  m.pins.reset();
 }
 
 V4l2SimOutputStats V4l2SimOutput::stats() const noexcept {

@@ -26,7 +26,7 @@ struct DriveSimulator::Node {
   NmtState nmt = NmtState::kBootUp;
   DriveState drive = DriveState::kSwitchOnDisabled;
   std::map<std::uint32_t, Entry> od;
-  sim::JointDynamics dynamics;
+  double position = 0.0;            ///< the arm's joint position after the last period (rad)
   std::int32_t latched_target = 0;  ///< from the last RPDO, taken at the next period
   bool have_rpdo = false;
   /// A setpoint came (RPDO, or the target at enable) that no period has taken yet.
@@ -43,29 +43,12 @@ struct DriveSimulator::Node {
   std::chrono::nanoseconds next_heartbeat{0};
   std::vector<std::uint32_t> sdo_log;
 
-  Node(const sim::JointDynamicsConfig& c, double period_s, std::size_t substeps)
-      : dynamics(c, period_s, substeps),
-        dyn_config(c),
-        dyn_period(period_s),
-        dyn_substeps(substeps) {}
-  sim::JointDynamicsConfig dyn_config;
-  double dyn_period;
-  std::size_t dyn_substeps;
+  double dyn_period = 0.02;  ///< the interpolation period this node runs
 
   [[nodiscard]] double interpolation_period() const {
     const double v = static_cast<double>(od.at(key(kInterpolationPeriod, 1)).value);
     const auto e = static_cast<std::int8_t>(od.at(key(kInterpolationPeriod, 2)).value & 0xFF);
     return v > 0.0 ? v * std::pow(10.0, e) : 0.02;
-  }
-  /// The dynamics run one interpolation period per SYNC: rebuilt when the period changes.
-  void adopt_period() {
-    const double p = interpolation_period();
-    if (std::abs(p - dyn_period) > 1e-9) {
-      const double q = dynamics.position();
-      dynamics = sim::JointDynamics(dyn_config, p, dyn_substeps);
-      dynamics.reset(q);
-      dyn_period = p;
-    }
   }
 
   void reset_od() {
@@ -104,7 +87,7 @@ struct DriveSimulator::Node {
     od[key(kTargetPosition, 0)] = {0, 4, false};
   }
   [[nodiscard]] std::int32_t actual_counts() const {
-    return static_cast<std::int32_t>(std::llround(dynamics.position() * counts_per_rad));
+    return static_cast<std::int32_t>(std::llround(position * counts_per_rad));
   }
   [[nodiscard]] double decel_rad_s2() const {
     return static_cast<double>(od.at(key(kQuickStopDecel, 0)).value) / counts_per_rad;
@@ -170,17 +153,23 @@ struct DriveSimulator::Node {
 
 DriveSimulator::DriveSimulator(can::CanBus& bus, const DriveSimConfig& config)
     : bus_(bus), config_(config) {
+  // The period comes from 0x60C2 once configured; 20 ms until then (the drives are idle). A
+  // synchronous RPDO is taken at the next SYNC: one of the arm's dead time cycles is that
+  // transport.
+  arm_ = sim::make_arm(config_.arm_model, config_.dynamics, config_.mujoco, arm_period_,
+                       config_.substeps, 1);
   for (std::size_t j = 0; j < kJoints; ++j) {
-    // The period comes from 0x60C2 once configured; 20 ms until then (the drive is idle).
-    sim::JointDynamicsConfig dc = config_.dynamics[j];
-    dc.dead_time_steps = dc.dead_time_steps > 0 ? dc.dead_time_steps - 1 : 0;
-    auto n = std::make_unique<Node>(dc, 0.02, config_.substeps);
+    staged_[static_cast<Eigen::Index>(j)] = config_.initial_rad[j];
+  }
+  arm_->reset(staged_);
+  for (std::size_t j = 0; j < kJoints; ++j) {
+    auto n = std::make_unique<Node>();
     n->id = config_.node_ids[j];
     n->joint = j;
     n->counts_per_rad =
         config_.counts_per_rev[j] * config_.gear_ratio[j] / (2.0 * std::numbers::pi);
     n->default_decel_rad_s2 = config_.quick_stop_decel_rad_s2;
-    n->dynamics.reset(config_.initial_rad[j]);
+    n->position = config_.initial_rad[j];
     n->hold_rad = config_.initial_rad[j];
     n->reset_od();
     nodes_.push_back(std::move(n));
@@ -192,10 +181,36 @@ DriveSimulator::~DriveSimulator() = default;
 DriveState DriveSimulator::state(std::size_t j) const { return nodes_.at(j)->drive; }
 NmtState DriveSimulator::nmt(std::size_t j) const { return nodes_.at(j)->nmt; }
 double DriveSimulator::position_rad(std::size_t j) const {
-  return nodes_.at(j)->dynamics.position();
+  return arm_->position()[static_cast<Eigen::Index>(nodes_.at(j)->joint)];
 }
 double DriveSimulator::velocity_rad_s(std::size_t j) const {
-  return nodes_.at(j)->dynamics.velocity();
+  return arm_->velocity()[static_cast<Eigen::Index>(nodes_.at(j)->joint)];
+}
+
+void DriveSimulator::adopt_period(Node& n) {
+  const double p = n.interpolation_period();
+  n.dyn_period = p;
+  if (std::abs(p - arm_period_) > 1e-9) {
+    // One arm for the six drives: rebuilt at its pose (the drives start at rest).
+    const control::JointVector q = arm_->position();
+    arm_ =
+        sim::make_arm(config_.arm_model, config_.dynamics, config_.mujoco, p, config_.substeps, 1);
+    arm_->reset(q);
+    staged_ = q;
+    arm_period_ = p;
+  }
+}
+
+void DriveSimulator::step_arm() {
+  arm_->command(staged_);
+  arm_->begin_cycle();
+  for (std::size_t s = 0; s < config_.substeps; ++s) {
+    arm_->substep();
+  }
+  const control::JointVector q = arm_->position();
+  for (auto& n : nodes_) {
+    n->position = q[static_cast<Eigen::Index>(n->joint)];
+  }
 }
 const std::vector<std::uint32_t>& DriveSimulator::sdo_log(std::size_t j) const {
   return nodes_.at(j)->sdo_log;
@@ -242,7 +257,7 @@ double DriveSimulator::period_setpoint(Node& n, std::chrono::nanoseconds start) 
       n.fresh = false;
       n.missing = 0;
       n.following = true;
-      n.hold_rad = n.dynamics.position();
+      n.hold_rad = n.position;
       return static_cast<double>(n.latched_target) / n.counts_per_rad;
     }
     // The missing-setpoint reaction (docs/target.md): extrapolate with the last velocity for
@@ -269,7 +284,7 @@ double DriveSimulator::period_setpoint(Node& n, std::chrono::nanoseconds start) 
     return n.hold_rad;
   }
   if (n.drive != DriveState::kOperationEnabled) {
-    n.hold_rad = n.dynamics.position();
+    n.hold_rad = n.position;
     n.checked = false;  // not powered: the motor follows nothing, nothing to check
   }
   return n.hold_rad;
@@ -284,6 +299,7 @@ void DriveSimulator::advance_held(std::chrono::nanoseconds start) {
     const double setpoint = period_setpoint(n, start);
     follow(n.joint, setpoint, n.following);
   }
+  step_arm();
   ++held_periods_;
 }
 
@@ -338,6 +354,7 @@ void DriveSimulator::on_sync(std::chrono::nanoseconds stamp) {
     }
     follow(n.joint, setpoint, n.following);
   }
+  step_arm();
   ++syncs_;
 }
 
@@ -372,11 +389,7 @@ void DriveSimulator::follow(std::size_t joint, double setpoint, bool from_master
       static_cast<std::uint32_t>(std::llround(setpoint * n.counts_per_rad));
   n.od[key(kVelocityDemand, 0)].value =
       static_cast<std::uint32_t>(std::llround(n.last_velocity * n.counts_per_rad));
-  n.dynamics.command(setpoint);
-  n.dynamics.begin_cycle();
-  for (std::size_t s = 0; s < config_.substeps; ++s) {
-    n.dynamics.substep();
-  }
+  staged_[static_cast<Eigen::Index>(joint)] = setpoint;  // the arm steps once all nodes took theirs
 }
 
 void DriveSimulator::handle(const CanFrame& f) {
@@ -391,7 +404,7 @@ void DriveSimulator::handle(const CanFrame& f) {
       switch (static_cast<NmtCommand>(f.data[0])) {
         case NmtCommand::kStart:
           n->nmt = NmtState::kOperational;
-          n->adopt_period();
+          adopt_period(*n);
           break;
         case NmtCommand::kStop:
           n->nmt = NmtState::kStopped;
@@ -401,7 +414,7 @@ void DriveSimulator::handle(const CanFrame& f) {
           break;
         case NmtCommand::kResetNode:
         case NmtCommand::kResetCommunication: {
-          const double q = n->dynamics.position();
+          const double q = n->position;
           const DriveState d = n->drive;
           n->reset_od();
           n->drive = d == DriveState::kFault ? DriveState::kFault : DriveState::kSwitchOnDisabled;

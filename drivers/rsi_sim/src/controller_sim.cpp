@@ -79,13 +79,16 @@ ControllerSim::ControllerSim(const ControllerSimConfig& config) : config_(config
     }
   }
   const double period_s = static_cast<double>(config_.cycle.count()) * 1e-9;
+  // The reply to a packet takes effect at the controller's next cycle: one of the arm's dead
+  // time cycles is that transport (as with the CANopen drives' SYNC latching).
+  arm_ = sim::make_arm(config_.arm_model, config_.dynamics, config_.mujoco, period_s,
+                       config_.substeps, 1);
+  control::JointVector q0;
   for (std::size_t j = 0; j < kJoints; ++j) {
-    // The reply to a packet takes effect at the controller's next cycle: one of the arm's dead
-    // time cycles is that transport (as with the CANopen drives' SYNC latching).
-    sim::JointDynamicsConfig d = config_.dynamics[j];
-    d.dead_time_steps = d.dead_time_steps > 0 ? d.dead_time_steps - 1 : 0;
-    joints_.emplace_back(d, period_s, config_.substeps);
-    joints_.back().reset(config_.initial_rad[j]);
+    q0[static_cast<Eigen::Index>(j)] = config_.initial_rad[j];
+  }
+  arm_->reset(q0);
+  for (std::size_t j = 0; j < kJoints; ++j) {
     start_deg_[j] =
         config_.axis_sign[j] * config_.initial_rad[j] * kDegPerRad - config_.axis_offset_deg[j];
   }
@@ -115,9 +118,10 @@ ControllerSim::~ControllerSim() {
 }
 
 JointArray ControllerSim::position() const {
+  const control::JointVector p = arm_->position();
   JointArray q{};
   for (std::size_t j = 0; j < kJoints; ++j) {
-    q[j] = joints_[j].position();
+    q[j] = p[static_cast<Eigen::Index>(j)];
   }
   return q;
 }
@@ -147,9 +151,10 @@ void ControllerSim::send_packet(std::int64_t n, bool allow_faults) {
     p << " />\r\n";
   };
   std::array<double, kJoints> actual{};
+  const control::JointVector q = arm_->position();
   for (std::size_t j = 0; j < kJoints; ++j) {
-    actual[j] =
-        config_.axis_sign[j] * joints_[j].position() * kDegPerRad - config_.axis_offset_deg[j];
+    actual[j] = config_.axis_sign[j] * q[static_cast<Eigen::Index>(j)] * kDegPerRad -
+                config_.axis_offset_deg[j];
   }
   if (config_.ethernet.sends("DEF_RIst")) {
     p << "  <RIst X=\"0.0\" Y=\"0.0\" Z=\"0.0\" A=\"0.0\" B=\"0.0\" C=\"0.0\" />\r\n";
@@ -385,12 +390,15 @@ void ControllerSim::run(const std::atomic<bool>& stop, std::int64_t max_cycles) 
     }
     setpoint_deg_ = s;
     check_setpoint(s, reaction);
+    control::JointVector target;
     for (std::size_t j = 0; j < kJoints; ++j) {
-      joints_[j].command(config_.axis_sign[j] * (s[j] + config_.axis_offset_deg[j]) / kDegPerRad);
-      joints_[j].begin_cycle();
-      for (std::size_t i = 0; i < config_.substeps; ++i) {
-        joints_[j].substep();
-      }
+      target[static_cast<Eigen::Index>(j)] =
+          config_.axis_sign[j] * (s[j] + config_.axis_offset_deg[j]) / kDegPerRad;
+    }
+    arm_->command(target);
+    arm_->begin_cycle();
+    for (std::size_t i = 0; i < config_.substeps; ++i) {
+      arm_->substep();
     }
     if (stats_.stopped_by_timeout || stats_.stopped_by_sensor) {
       stats_.stop_cycle = n;
@@ -410,6 +418,7 @@ std::string ControllerSim::report() const {
     << (s.stopped_by_timeout  ? "stopped by its Timeout"
         : s.stopped_by_sensor ? "stopped by the sensor's stop flag"
                               : "still on")
+    << "; arm " << (config_.arm_model == sim::ArmModel::kMujoco ? "rigid-body (mujoco)" : "linear")
     << ";";
   if (!s.last_bad_reply.empty()) {
     m << " last bad reply: " << s.last_bad_reply << ";";

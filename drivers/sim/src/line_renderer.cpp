@@ -74,6 +74,40 @@ double coverage(double d0, double d1, double w, double s) noexcept {
 LineRenderer::LineRenderer(const LineCurve& curve, const vision::Intrinsics& intrinsics,
                            const RenderConfig& config)
     : curve_(curve), intrinsics_(intrinsics), config_(config), noise_(kNoiseTableSize) {
+  // The farthest image corner from the principal point: where the vignetting is full.
+  const double cx = intrinsics_.cx_px;
+  const double cy = intrinsics_.cy_px;
+  const double rx = std::max(cx + 0.5, intrinsics_.width_px - 0.5 - cx);
+  const double ry = std::max(cy + 0.5, intrinsics_.height_px - 0.5 - cy);
+  corner2_ = rx * rx + ry * ry;
+  // The irradiance (1 - V (dx^2 + dy^2) / corner^2) (1 + G dx / width) by column: the row's
+  // part is one multiply-add per pixel.
+  const auto w = static_cast<std::size_t>(std::max(intrinsics_.width_px, 0));
+  column_gain_.resize(w);
+  column_tilt_.resize(w);
+  for (std::size_t u = 0; u < w; ++u) {
+    const double dx = static_cast<double>(u) - cx;
+    column_tilt_[u] = 1.0 + config_.illumination_gradient * dx / intrinsics_.width_px;
+    column_gain_[u] = (1.0 - config_.vignetting * dx * dx / corner2_) * column_tilt_[u];
+  }
+  if (!intrinsics_.distortion.none()) {
+    // Every pixel's edges and centre undistorted once (the Newton steps would dominate the
+    // rendering): u = (k - 1) / 2 for k = 0 .. 2 width + 1, per row.
+    lens_stride_ = 2 * w + 2;
+    const auto h = static_cast<std::size_t>(std::max(intrinsics_.height_px, 0));
+    lens_xi_.resize(lens_stride_ * h);
+    lens_eta_.resize(lens_stride_ * h);
+    for (std::size_t v = 0; v < h; ++v) {
+      for (std::size_t k = 0; k < lens_stride_; ++k) {
+        const double u = (static_cast<double>(k) - 1.0) * 0.5;
+        const std::size_t at = v * lens_stride_ + k;
+        if (!intrinsics_.normalised_of(u, static_cast<double>(v), lens_xi_[at], lens_eta_[at])) {
+          lens_xi_[at] = intrinsics_.xi_of(u);
+          lens_eta_[at] = intrinsics_.eta_of(static_cast<double>(v));
+        }
+      }
+    }
+  }
   reseed(config_.seed);
 }
 
@@ -104,14 +138,30 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
   const int n_px = std::min(width, static_cast<int>(kMaxWidth));
   std::array<bool, kMaxWidth> touched;  // NOLINT(cppcoreguidelines-pro-type-member-init): n_px set
   std::fill_n(touched.begin(), n_px, false);
-  const double eta = intrinsics_.eta_of(row);
   struct PlanePoint {
     double x;
     double y;
     double depth;
   };
+  // The ray of a point of the row through the lens (its distortion inverted) onto the plane.
+  // Where the lens model does not invert (far outside a real lens' field) the ray is taken
+  // through the pinhole: such a pixel is not one a consistent configuration shows.
+  const bool lens = !lens_xi_.empty() && row >= 0 && row < intrinsics_.height_px;
+  const std::size_t lens_row = lens ? static_cast<std::size_t>(row) * lens_stride_ : 0;
   auto plane_point = [&](const control::Pose& cam, double u) {
-    const control::Vec3 d = cam.linear() * control::Vec3(intrinsics_.xi_of(u), eta, 1.0);
+    double xi = 0.0;
+    double eta = 0.0;
+    // The rows' rays through the lens at whole and half columns: from the table (built once).
+    const double k2 = 2.0 * u + 1.0;
+    if (lens && k2 >= 0.0 && k2 < static_cast<double>(lens_stride_) && k2 == std::floor(k2)) {
+      const std::size_t at = lens_row + static_cast<std::size_t>(k2);
+      xi = lens_xi_[at];
+      eta = lens_eta_[at];
+    } else if (!intrinsics_.normalised_of(u, row, xi, eta)) {
+      xi = intrinsics_.xi_of(u);
+      eta = intrinsics_.eta_of(row);
+    }
+    const control::Vec3 d = cam.linear() * control::Vec3(xi, eta, 1.0);
     const double lambda = -cam.translation().z() / d.z();
     return PlanePoint{cam.translation().x() + lambda * d.x(),
                       cam.translation().y() + lambda * d.y(), lambda};
@@ -165,7 +215,9 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
       const PlanePoint b = plane_point(cam, p + 0.5);
       const double db = curve_.signed_distance_rt(b.x, b.y, t);
       const double s_m = std::max(1e-6, config_.blur_sigma_px * a.depth / intrinsics_.fx_px);
-      sum[static_cast<std::size_t>(p)] += coverage(da, db, config_.line_width_m, s_m);
+      if (!covered(t)) {
+        sum[static_cast<std::size_t>(p)] += coverage(da, db, config_.line_width_m, s_m);
+      }
       a = b;
       da = db;
     }
@@ -175,22 +227,51 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
   const NoiseWalk walk = noise_walk(config_.seed, frame_id, static_cast<std::uint64_t>(row));
   constexpr std::size_t kMask = kNoiseTableSize - 1;
   std::size_t at = walk.start;
+  if (config_.vignetting == 0.0 && config_.illumination_gradient == 0.0) {
+    for (int p = 0; p < n_px; ++p, at = (at + walk.stride) & kMask) {
+      const auto pu = static_cast<std::size_t>(p);
+      if (!touched[pu]) {
+        out[pu] = plain_[at];  // no floating point: cheap under emulation too
+        continue;
+      }
+      const double cov = sum[pu] / static_cast<double>(poses.count);
+      const double noise = noise_free ? 0.0 : noise_[at];
+      out[pu] = to_pixel(config_.background - contrast * cov + config_.noise_sigma * noise);
+    }
+    return;
+  }
+  // The irradiance of each pixel scales what the plane and the cable reflect (the noise is the
+  // sensor's: not scaled).
+  const double dy2 = (row - intrinsics_.cy_px) * (row - intrinsics_.cy_px);
+  const double row_loss = config_.vignetting * dy2 / corner2_;
   for (int p = 0; p < n_px; ++p, at = (at + walk.stride) & kMask) {
     const auto pu = static_cast<std::size_t>(p);
-    if (!touched[pu]) {
-      out[pu] = plain_[at];  // no floating point: cheap under emulation too
-      continue;
-    }
-    const double cov = sum[pu] / static_cast<double>(poses.count);
+    const std::size_t c = std::min(pu, column_gain_.size() - 1);  // a row wider than the image
+    const double gain = std::max(0.0, column_gain_[c] - row_loss * column_tilt_[c]);
+    const double cov = touched[pu] ? sum[pu] / static_cast<double>(poses.count) : 0.0;
     const double noise = noise_free ? 0.0 : noise_[at];
-    out[pu] = to_pixel(config_.background - contrast * cov + config_.noise_sigma * noise);
+    out[pu] = to_pixel(gain * (config_.background - contrast * cov) + config_.noise_sigma * noise);
   }
 }
 
+bool LineRenderer::covered(double t) const noexcept {
+  for (std::size_t g = 0; g < config_.gap_count; ++g) {
+    if (t >= config_.gaps[g].begin_m && t <= config_.gaps[g].end_m) {
+      return true;
+    }
+  }
+  return false;
+}
+
 double LineRenderer::line_column(const control::Pose& camera_in_work, double row) const noexcept {
-  const double eta = intrinsics_.eta_of(row);
   auto f = [&](double u) {
-    const control::Vec3 d = camera_in_work.linear() * control::Vec3(intrinsics_.xi_of(u), eta, 1.0);
+    double xi = 0.0;
+    double eta = 0.0;
+    if (!intrinsics_.normalised_of(u, row, xi, eta)) {
+      xi = intrinsics_.xi_of(u);
+      eta = intrinsics_.eta_of(row);
+    }
+    const control::Vec3 d = camera_in_work.linear() * control::Vec3(xi, eta, 1.0);
     const double lambda = -camera_in_work.translation().z() / d.z();
     const double x = camera_in_work.translation().x() + lambda * d.x();
     const double y = camera_in_work.translation().y() + lambda * d.y();

@@ -213,9 +213,7 @@ SimCell::SimCell(const SimCellConfig& config, const control::JointVector& initia
   base_to_true_work_ = true_work.inverse();
 
   const double period_s = seconds(config_.period);
-  for (std::size_t j = 0; j < control::kJoints; ++j) {
-    joints_.emplace_back(config_.joints[j], period_s, config_.substeps);
-  }
+  arm_ = make_arm(config_.arm_model, config_.joints, config_.mujoco, period_s, config_.substeps);
   history_.resize(config_.substeps * (config_.latency_steps + config_.every_cycles + 4) + 2);
   image_.assign(static_cast<std::size_t>(config_.intrinsics.width_px) *
                     static_cast<std::size_t>(config_.intrinsics.height_px),
@@ -239,12 +237,11 @@ void SimCell::restart(const control::JointVector& q) noexcept {
   tick_ = 0;
   pending_head_ = 0;
   pending_count_ = 0;
-  for (std::size_t j = 0; j < control::kJoints; ++j) {
-    joints_[j].reset(q[static_cast<Eigen::Index>(j)]);
-  }
+  arm_->reset(q);
   history_head_ = 0;
   history_size_ = 0;
-  history_[history_head_] = Sample{std::chrono::nanoseconds(0), q};
+  // The links where the arm put them (an elastic gear sags under gravity), the encoders at q.
+  history_[history_head_] = Sample{std::chrono::nanoseconds(0), arm_->link_position()};
   history_head_ = 1;
   history_size_ = 1;
   encoder_rng_.seed(config_.seed ^ 0xE1C0DE5EEDULL);
@@ -444,17 +441,12 @@ void SimCell::advance_rt() noexcept {
     setpoint_reaction_rt();
   }
   setpoint_this_cycle_ = false;
-  for (std::size_t j = 0; j < control::kJoints; ++j) {
-    joints_[j].command(setpoint_[static_cast<Eigen::Index>(j)]);
-    joints_[j].begin_cycle();
-  }
+  arm_->command(setpoint_);
+  arm_->begin_cycle();
   const std::chrono::nanoseconds t0 = tick_ * config_.period;
   for (std::size_t s = 1; s <= config_.substeps; ++s) {
-    control::JointVector q;
-    for (std::size_t j = 0; j < control::kJoints; ++j) {
-      joints_[j].substep();
-      q[static_cast<Eigen::Index>(j)] = joints_[j].position();
-    }
+    arm_->substep();
+    const control::JointVector q = arm_->link_position();  // the truth: where the links are
     // Substep instants as tick x period split into integer parts: no summed doubles.
     const auto stamp = t0 + (config_.period * static_cast<std::int64_t>(s)) /
                                 static_cast<std::int64_t>(config_.substeps);
@@ -465,9 +457,10 @@ void SimCell::advance_rt() noexcept {
   ++tick_;
   ++stats_.cycles;
   publish_exposures_rt();
-  // Encoder: quantised to whole counts plus a little noise.
+  // Encoder: the motor side (an elastic gear's deflection is not seen), quantised to whole
+  // counts plus a little noise.
   const double counts = config_.encoder_counts_per_rev / (2.0 * std::numbers::pi);
-  const control::JointVector q = true_joints();
+  const control::JointVector q = arm_->position();
   for (Eigen::Index j = 0; j < static_cast<Eigen::Index>(control::kJoints); ++j) {
     encoder_[j] = std::round(q[j] * counts) / counts +
                   config_.encoder_noise_rad * encoder_noise_(encoder_rng_);

@@ -12,6 +12,7 @@
 #include <thread>
 
 #include "linetrack/adapt/adaptation.hpp"
+#include "linetrack/adapt/feedforward_adaptation.hpp"
 #include "linetrack/control/calibration.hpp"
 #include "linetrack/rt/cycle.hpp"
 #include "linetrack/rt/double_buffer.hpp"
@@ -24,6 +25,7 @@ class AdaptationThread {
   static constexpr std::size_t kRingCapacity = 512;
   using Ring = rt::SpscRing<rt::CycleRecord, kRingCapacity>;
   using Parameters = rt::DoubleBuffer<control::CalibrationParams>;
+  using FeedforwardBuffer = rt::DoubleBuffer<control::FeedforwardModel>;
 
   /// @p nice: niceness of the thread (SCHED_OTHER), above the loop's priority.
   AdaptationThread(Adaptation& adaptation, int nice);
@@ -35,6 +37,20 @@ class AdaptationThread {
   Ring& ring() noexcept { return *ring_; }
   /// Loop side (reader: read_rt()). RT-safe.
   Parameters& parameters() noexcept { return *parameters_; }
+
+  /// Before start(), optional: the adaptive feedforward beside the calibration, published
+  /// through feedforward(). Its model is published once here (the loop's starting model).
+  void set_feedforward(FeedforwardAdaptation* feedforward);
+  /// Loop side (reader: read_rt()). RT-safe. Holds a default model without set_feedforward.
+  FeedforwardBuffer& feedforward() noexcept { return *feedforward_buffer_; }
+  [[nodiscard]] std::uint64_t feedforward_published() const noexcept {
+    return feedforward_published_.load(std::memory_order_acquire);
+  }
+  /// True once the feedforward's adaptation threw (it then stops: the loop keeps the last
+  /// model published, the calibration goes on).
+  [[nodiscard]] bool feedforward_failed() const noexcept {
+    return feedforward_failed_.load(std::memory_order_acquire);
+  }
 
   /// Test hook, set before start(): called in the thread before each record is consumed.
   void set_hook(std::function<void(const rt::CycleRecord&)> hook) { hook_ = std::move(hook); }
@@ -60,6 +76,10 @@ class AdaptationThread {
   int nice_;
   std::unique_ptr<Ring> ring_;
   std::unique_ptr<Parameters> parameters_;
+  FeedforwardAdaptation* feedforward_ = nullptr;
+  std::unique_ptr<FeedforwardBuffer> feedforward_buffer_;
+  std::atomic<std::uint64_t> feedforward_published_{0};
+  std::atomic<bool> feedforward_failed_{false};
   std::function<void(const rt::CycleRecord&)> hook_;
   std::atomic<bool> running_{false};
   bool started_ = false;

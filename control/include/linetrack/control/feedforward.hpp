@@ -9,6 +9,7 @@
 /// approximation of the inverse joint dynamics with unit DC gain by construction. At run time
 /// y is replaced by the desired joint trajectory q_d, so that the measured joints follow q_d.
 
+#include <Eigen/Core>
 #include <array>
 #include <chrono>
 #include <cstddef>
@@ -34,6 +35,8 @@ struct FeedforwardModel {
   /// RMS of the least-squares residual of each joint (rad), a quality figure.
   std::array<double, kJoints> fit_rms_rad{};
   std::size_t samples = 0;
+  /// 0: as identified (or loaded); each publication of the adaptive feedforward adds one.
+  std::uint64_t version = 0;
 };
 
 /// Desired joint positions around step k: at(0) is q_d(k), at(i) is q_d(k+i), at(-m) q_d(k-m).
@@ -51,6 +54,37 @@ class DesiredWindow {
  private:
   std::array<JointVector, kMaxPastTaps + kMaxFutureTaps + 1> q_{};
 };
+
+/// One joint's least-squares problem over a run, as its normal equations: the regressor rows
+/// a(k) = (y(k+i) - y(k) for i = 1..F, y(k-m) - y(k) for m = 1..P) and the targets
+/// b(k) = u(k) - y(k), summed as A^T A, A^T b and b^T b over the usable rows. Sums add, so
+/// windows of a stream can be judged and refitted without keeping their rows.
+/// Not RT (Eigen's dynamic sizes allocate): identification and the adaptation thread.
+struct FeedforwardNormal {
+  Eigen::MatrixXd ata;
+  Eigen::VectorXd atb;
+  double btb = 0.0;
+  std::size_t rows = 0;
+};
+
+/// The normal equations of every joint over a run (the same rows as identify_feedforward).
+/// @p usable as there. Rows whose window reaches outside the run are left out.
+std::array<FeedforwardNormal, kJoints> feedforward_normal_equations(
+    std::span<const JointVector> commanded, std::span<const JointVector> measured,
+    std::size_t future_taps, std::size_t past_taps, std::span<const std::uint8_t> usable = {});
+
+/// RMS residual (rad) of @p model's joint @p joint on @p normal: how well it predicts the
+/// commands from the measured response there (0 rows: NaN).
+double feedforward_residual_rms(const FeedforwardModel& model, std::size_t joint,
+                                const FeedforwardNormal& normal) noexcept;
+
+/// The weights of joint @p joint refitted on @p normal with a pull toward @p prior's:
+///   w = argmin |A w - b|^2 + lambda s |w - w_prior|^2,  s = trace(A^T A) / taps
+/// (lambda = @p prior_weight; with a zero prior this is identify_feedforward's ridge). The
+/// directions the data excite move to the data, the others stay at the prior. Returns the
+/// model with only that joint's weights and fit_rms_rad changed.
+FeedforwardModel refine_feedforward_joint(const FeedforwardModel& prior, std::size_t joint,
+                                          const FeedforwardNormal& normal, double prior_weight);
 
 /// The commanded joint positions for step k. RT-safe.
 JointVector apply_feedforward_rt(const FeedforwardModel& model,

@@ -46,11 +46,16 @@ struct UpperLevelConfig {
 class DesiredLateral {
  public:
   static constexpr std::size_t kCapacity = 256;
+  static constexpr std::size_t kMaxFitPoints = 16;
   /// @p stride: the spacing of the measured steps (UpperLevelConfig::stride); a step between
-  /// two measured ones closer than that is interpolated, beyond the newest the line goes on
-  /// along the slope of the newest two stride apart. Setup time.
-  explicit DesiredLateral(std::size_t stride = 1) noexcept
-      : stride_(static_cast<std::int64_t>(std::max<std::size_t>(stride, 1))) {}
+  /// two measured ones closer than that is interpolated, a wider hole bridged between its two
+  /// sides, beyond the newest the line goes on along the parabola of the newest @p fit_points
+  /// (or the slope of the newest two). Setup time.
+  /// @p fit_points (0, or 3 to kMaxFitPoints): past the newest step the line goes on along the
+  /// parabola through the newest that many; 0: along the newest two's slope.
+  explicit DesiredLateral(std::size_t stride = 1, std::size_t fit_points = 0) noexcept
+      : stride_(static_cast<std::int64_t>(std::max<std::size_t>(stride, 1))),
+        fit_points_(fit_points >= 3 ? std::min(fit_points, kMaxFitPoints) : 0) {}
   void reset_rt(double lateral) noexcept;
   /// Adds a measurement of @p step, fused with earlier ones of the same step by @p fusion.
   void add_rt(std::int64_t step, double lateral, Fusion fusion) noexcept;
@@ -65,6 +70,7 @@ class DesiredLateral {
   std::int64_t newest_ = -1;
   double initial_ = 0.0;
   std::int64_t stride_ = 1;
+  std::size_t fit_points_ = 0;
 };
 
 class UpperLevel {

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "linetrack/adapt/adaptation.hpp"
+#include "linetrack/adapt/feedforward_adaptation.hpp"
 #include "linetrack/adapt/time_scale_estimator.hpp"
 #include "linetrack/control/feedforward.hpp"
 #include "linetrack/control/test_motion.hpp"
@@ -58,6 +59,8 @@ struct AdaptConfig {
   double settle_s = 0.2;  ///< standing still before and after the test motion
   adapt::TimeScaleConfig time_scale;
   adapt::AdaptationConfig adaptation;
+  /// adapt.feedforward.*: the adaptive feedforward (off: the identified model throughout).
+  adapt::FeedforwardAdaptationConfig feedforward;
   /// `experiment table1`: passes along the path until the rotation estimate changed by less than
   /// rotation_change_rad over a whole pass (and is accepted), at most max_passes.
   std::size_t max_passes = 6;

@@ -56,7 +56,8 @@ class ConfigReader {
                        std::optional<std::int64_t> fallback = {});
   bool boolean(const std::string& path, std::optional<bool> fallback = {});
   std::string string(const std::string& path, std::optional<std::string> fallback = {});
-  /// A list of exactly @p size numbers (size 0: any non-empty length).
+  /// A list of exactly @p size numbers (size 0: any non-empty length, or empty where
+  /// @p fallback is the empty list).
   std::vector<double> numbers(const std::string& path, std::size_t size, Range range,
                               std::optional<std::vector<double>> fallback = {});
   /// A list of [x, y] pairs.

@@ -16,6 +16,8 @@
 /// - `/camera/pulse`: for a frame tied to a trigger pulse, the loop tick of that pulse, the
 ///   frame's step (format version 4; older recordings lack it and replay as recorded: their
 ///   frames' steps came from the stamps);
+/// - `/loop/feedforward`: the adaptive feedforward's model whenever the loop takes a new version
+///   (format version 5), so that replay uses the same model at the same tick;
 /// - `/recorder/stats`: drops of the recorder's rings (the loop never waits for the recorder
 ///   on the wall clock; a full ring drops, and the drop is recorded);
 /// - attachments `config.yaml` and `feedforward.yaml` (the exact files), metadata `linetrack`
@@ -45,7 +47,8 @@ namespace linetrack::firmware {
 /// Version 2: with frames "rows" the image holds the rows read, stacked in call order.
 /// Version 3: /robot/clock (the robot's own clock per joint sample).
 /// Version 4: /camera/pulse (the pulse's loop tick of a triggered frame); 2 and 3 are read too.
-inline constexpr const char* kRecordingFormatVersion = "4";
+/// Version 5: /loop/feedforward (the adaptive feedforward's models); 2 to 4 are read too.
+inline constexpr const char* kRecordingFormatVersion = "5";
 /// The build's version, recorded and compared by replay.
 const char* build_version() noexcept;
 
@@ -83,6 +86,9 @@ struct RecordedCycle {
   drivers::CycleIo io;
   bool pixels = false;  ///< this cycle's frame went to the frame ring
   rt::CycleRecord out;
+  /// The adaptive feedforward's model, when this cycle took a new version (before its step).
+  bool feedforward_changed = false;
+  control::FeedforwardModel feedforward;
   std::int64_t compute_ns = 0;
   /// Set by push_rt: the rings' drop counts when this cycle was handed over, so the file says
   /// exactly before which recorded cycle a cycle or a frame went missing.

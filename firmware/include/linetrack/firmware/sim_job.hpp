@@ -68,12 +68,18 @@ struct CameraSummary {
   /// How the simulated cell was served: "gige" (Aravis' fake camera on loopback), "v4l2" (into a
   /// V4L2 output looped back to the capture device), "" (a real camera).
   std::string served;
-  double lost_ratio_injected = 0.0;           ///< GigE: its share of GVSP packets not sent
-  std::uint64_t served_late = 0;              ///< V4L2 output: slots the writer missed
+  double lost_ratio_injected = 0.0;  ///< GigE: its share of GVSP packets not sent
+  /// V4L2 output: slots the writer missed; GigE wired: exposures the readout fell behind on.
+  std::uint64_t served_late = 0;
+  /// GigE wired to the trigger line (sim.gige.gpio_sim_dir): rising edges its input saw.
+  bool served_wired = false;
+  std::uint64_t served_triggers = 0;
   std::uint64_t served_frames = 0;            ///< rendered and sent by the served camera
   std::uint64_t served_blank = 0;             ///< sent without the cell's image
   double served_trigger_delay_mean_us = 0.0;  ///< truth: slot's trigger instant to exposure
   double served_trigger_delay_max_us = 0.0;
+  double served_readout_delay_mean_us = 0.0;  ///< GigE wired: exposure to its readout
+  double served_readout_delay_max_us = 0.0;
   /// Evaluation of the served frames' tags: frames the loop took whose step (from the trigger
   /// stamp) is not the tick the camera was triggered in, and frames without a tag.
   std::uint64_t frames_misassociated = 0;
@@ -167,7 +173,16 @@ struct RunSummary {
   std::size_t rotation_equations = 0;
   double rotation_time_offset_s = 0.0;  ///< the time offset the fit's bends point to
   double rotation_se_time_offset_s = 0.0;
-  bool adapting = false;  ///< the adaptation thread ran
+  bool adapting = false;  ///< the calibration's adaptation ran
+  /// The adaptive feedforward (adapt.feedforward.enabled): the model version in use at the end,
+  /// publications this pass, whether its refit failed; with the virtual clock also its verdicts
+  /// (cumulative since the session began) and this pass's windows (the tracking error).
+  bool feedforward_adaptive = false;
+  std::uint64_t feedforward_version = 0;
+  std::uint64_t feedforward_published = 0;
+  bool feedforward_failed = false;
+  adapt::FeedforwardAdaptationStats feedforward_stats;
+  std::vector<adapt::FeedforwardWindow> feedforward_windows;
   /// Wall-clock runs (`run --realtime`) only.
   bool realtime = false;
   bool rt_ok = false;       ///< SCHED_FIFO and mlockall succeeded
@@ -214,6 +229,10 @@ void print_rsi_text(std::ostream& os, const RsiSummary& r);
 RunSummary run_sim(const AppConfig& config, const RunOptions& options);
 
 void print_summary_text(std::ostream& os, const RunSummary& s);
+/// One line per pass of `run --passes`: path error, the joints' tracking error (mean over the
+/// joints of the RMS of measured - desired over the pass's adaptation windows, when the
+/// feedforward adapts) and the feedforward model in use at the end.
+void print_pass_line(std::ostream& os, std::size_t pass, const RunSummary& s);
 void print_summary_json(std::ostream& os, const RunSummary& s);
 
 struct IdentifyResult {
@@ -222,6 +241,10 @@ struct IdentifyResult {
   /// replaying the same trajectory as desired positions (rad, all joints).
   double rms_error_plain_rad = 0.0;
   double rms_error_feedforward_rad = 0.0;
+  /// The same per joint (the simulated cell's identification and validation only; NaN else).
+  std::array<double, control::kJoints> joint_rms_plain_rad{};
+  std::array<double, control::kJoints> joint_rms_feedforward_rad{};
+  bool per_joint = false;
   /// Through an external robot (robot.interface canopen or rsi): what the RT session saw.
   bool external = false;
   std::int64_t cycles = 0;
@@ -236,6 +259,10 @@ struct IdentifyResult {
 };
 
 struct RobotLink;
+
+/// The simulated cell's validation of @p model (no fit): the validation multisine of
+/// `identify` tracked plain and with the model; the result's model is @p model.
+IdentifyResult validate_feedforward(const AppConfig& c, const control::FeedforwardModel& model);
 
 /// Excites every joint of the robot through its robot interface, identifies the
 /// feedforward by least squares and validates it on a fresh trajectory.

@@ -114,6 +114,10 @@ class SimSession {
   [[nodiscard]] std::optional<adapt::RotationEstimate> rotation() const;
   /// The adaptation thread (null without online adaptation); it starts with the first pass.
   [[nodiscard]] adapt::AdaptationThread* thread() noexcept { return thread_.get(); }
+  /// The feedforward model the cycle uses now (the adapted one, with adapt.feedforward).
+  [[nodiscard]] const control::FeedforwardModel& cycle_feedforward() const noexcept {
+    return cycle_.feedforward();
+  }
 
  private:
   friend class RealtimeBody;
@@ -129,6 +133,8 @@ class SimSession {
     double sum_pixel = 0.0;
     std::uint64_t n_pixel = 0;
     std::uint64_t published_before = 0;
+    std::uint64_t feedforward_published_before = 0;
+    std::size_t feedforward_windows_before = 0;
     std::uint64_t dropped_before = 0;
     std::uint64_t misassociated = 0;
     std::uint64_t untagged = 0;
@@ -233,6 +239,9 @@ class SimSession {
   bool lockstep_;
   std::unique_ptr<adapt::Adaptation> adaptation_;
   std::unique_ptr<adapt::AdaptationThread> thread_;
+  std::unique_ptr<adapt::FeedforwardAdaptation> feedforward_;
+  bool calibration_online_ = false;
+  std::uint64_t recorded_feedforward_version_ = 0;  ///< the identified model's
   std::uint64_t pushed_ = 0;
   std::uint64_t dropped_ = 0;
 };

@@ -169,6 +169,21 @@ class Cycle {
   }
   [[nodiscard]] Motion motion() const noexcept { return motion_; }
 
+  /// The adaptive feedforward's newest model (read from its double buffer each cycle): taken
+  /// for the following steps when its version differs from the one in use. RT-safe (a copy of
+  /// a fixed-size struct).
+  void use_feedforward_rt(const control::FeedforwardModel& model) noexcept {
+    if (model.version != setup_.feedforward.version) {
+      setup_.feedforward = model;
+    }
+  }
+  [[nodiscard]] std::uint64_t feedforward_version() const noexcept {
+    return setup_.feedforward.version;
+  }
+  [[nodiscard]] const control::FeedforwardModel& feedforward() const noexcept {
+    return setup_.feedforward;
+  }
+
   /// Runs step @p tick. RT-safe: no allocation, no locks, no logging, no exceptions.
   CycleRecord step_rt(std::int64_t tick, const control::CalibrationParams& params) noexcept;
 

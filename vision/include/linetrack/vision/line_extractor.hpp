@@ -34,6 +34,9 @@ struct ExtractorConfig {
   double max_width_px = 25.0;
   /// Pixels beyond each half-level edge that enter the centroid (px).
   double edge_margin_px = 3.0;
+  /// The loop's width gate over one frame's rows: a run whose width differs from the median of
+  /// the frame's measured rows by more than this fraction gives no line point (0: no gate).
+  double max_width_deviation = 0.0;
 };
 
 struct RowMeasurement {

@@ -25,7 +25,7 @@
 #include "linetrack/drivers/can/can_bus.hpp"
 #include "linetrack/drivers/canopen/canopen.hpp"
 #include "linetrack/drivers/robot_interface.hpp"
-#include "linetrack/drivers/sim/joint_dynamics.hpp"
+#include "linetrack/drivers/sim/arm_dynamics.hpp"
 
 namespace linetrack::drivers::canopen {
 
@@ -34,6 +34,10 @@ struct DriveSimConfig {
   std::array<double, kJoints> counts_per_rev{};
   std::array<double, kJoints> gear_ratio{};
   std::array<sim::JointDynamicsConfig, kJoints> dynamics{};  ///< the cell's (dead time incl.)
+  /// The arm behind the six drives: one body (kMujoco: its joints coupled) stepped once per
+  /// period after every node took its setpoint.
+  sim::ArmModel arm_model = sim::ArmModel::kLinear;
+  sim::MujocoArmConfig mujoco;
   std::size_t substeps = 8;
   std::array<double, kJoints> initial_rad{};
   double quick_stop_decel_rad_s2 = 8.0;  ///< 0x6085 until the master writes it
@@ -103,9 +107,17 @@ class DriveSimulator {
   void advance_held(std::chrono::nanoseconds start);
   double period_setpoint(Node& n, std::chrono::nanoseconds start);
   void follow(std::size_t joint, double setpoint, bool from_master);
+  /// The node's interpolation period from 0x60C2; the arm is rebuilt (at its pose, at rest)
+  /// when it changes.
+  void adopt_period(Node& n);
+  /// One period of the arm with every joint's staged setpoint (after all nodes took theirs).
+  void step_arm();
   can::CanBus& bus_;
   DriveSimConfig config_;
   std::vector<std::unique_ptr<Node>> nodes_;
+  std::unique_ptr<sim::ArmDynamics> arm_;
+  double arm_period_ = 0.02;
+  control::JointVector staged_ = control::JointVector::Zero();
   std::array<DriveFaults, kJoints> faults_{};
   std::uint64_t syncs_ = 0;
   std::uint64_t held_periods_ = 0;

@@ -31,7 +31,7 @@
 #include "linetrack/drivers/robot_interface.hpp"
 #include "linetrack/drivers/rsi/ethernet_config.hpp"
 #include "linetrack/drivers/rsi/rsi_robot.hpp"
-#include "linetrack/drivers/sim/joint_dynamics.hpp"
+#include "linetrack/drivers/sim/arm_dynamics.hpp"
 
 namespace linetrack::drivers::rsi {
 
@@ -60,7 +60,9 @@ struct ControllerSimConfig {
   std::chrono::nanoseconds cycle{4'000'000};
   double drift_ppm = 0.0;  ///< the controller's clock against CLOCK_MONOTONIC
   std::int64_t ipoc_start = 3'600'000;
-  std::array<sim::JointDynamicsConfig, kJoints> dynamics{};
+  std::array<sim::JointDynamicsConfig, kJoints> dynamics{};  ///< the linear arm's
+  sim::ArmModel arm_model = sim::ArmModel::kLinear;
+  sim::MujocoArmConfig mujoco;  ///< the rigid-body arm's (arm_model kMujoco)
   std::size_t substeps = 8;
   std::array<double, kJoints> initial_rad{};
   std::array<double, kJoints> axis_sign{1, 1, 1, 1, 1, 1};
@@ -120,7 +122,7 @@ class ControllerSim {
   ControllerSimConfig config_;
   int fd_ = -1;
   std::int64_t cycle_ms_ = 4;
-  std::vector<sim::JointDynamics> joints_;
+  std::unique_ptr<sim::ArmDynamics> arm_;
   std::array<double, kJoints> start_deg_{};
   std::array<double, kJoints> correction_{};  // deg, as the controller holds it
   std::array<double, kJoints> setpoint_deg_{};

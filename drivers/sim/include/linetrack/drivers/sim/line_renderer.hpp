@@ -1,11 +1,13 @@
 #pragma once
 /// @file
 /// Renders rows of the simulated camera image: a dark cable on a bright work plane seen through
-/// a pinhole camera, with anti-aliased edges, Gaussian optical blur, optional motion blur and
-/// Gaussian pixel noise. The noise of a pixel is an entry of a table of 2^16 standard normal
-/// samples, walked along each row from a start and with an odd stride hashed from (seed, frame,
-/// row): independent of the order in which rows are rendered, so rendering only the requested
-/// rows gives exactly the pixels of a full-frame render.
+/// a camera (pinhole and lens distortion: vision::Intrinsics), with anti-aliased edges, Gaussian
+/// optical blur, optional motion blur, vignetting and uneven illumination (the irradiance scales
+/// plane and cable alike), stretches where the cable is covered, and Gaussian pixel noise. The
+/// noise of a pixel is an entry of a table of 2^16 standard normal samples, walked along each row
+/// from a start and with an odd stride hashed from (seed, frame, row): independent of the order in
+/// which rows are rendered, so rendering only the requested rows gives exactly the pixels of a
+/// full-frame render.
 
 #include <array>
 #include <cstdint>
@@ -18,12 +20,31 @@
 
 namespace linetrack::drivers::sim {
 
+inline constexpr std::size_t kMaxLineGaps = 8;
+
+/// A stretch where the cable is covered (by a clamp, a cover, a hand): along-track [begin, end]
+/// of the line's closest point, in metres of the line's own x.
+struct LineGap {
+  double begin_m = 0.0;
+  double end_m = 0.0;
+};
+
 struct RenderConfig {
   double background = 200.0;
   double line_grey = 40.0;
   double line_width_m = 0.003;
   double blur_sigma_px = 0.8;
   double noise_sigma = 2.0;
+  /// Light lost towards the image corners (natural vignetting and the lamp's cone): the
+  /// irradiance falls as 1 - vignetting x rho^2, rho the distance from the principal point over
+  /// the farthest corner's (0: none; 0.4: 40 % darker in that corner).
+  double vignetting = 0.0;
+  /// Uneven illumination: the irradiance changes by this fraction across the image's width,
+  /// linearly, brighter to the right for a positive value (a lamp to one side of the camera).
+  double illumination_gradient = 0.0;
+  /// Covered stretches: the plane's grey over the cable there (sorted, disjoint).
+  std::array<LineGap, kMaxLineGaps> gaps{};
+  std::size_t gap_count = 0;
   std::uint64_t seed = 1;
 };
 
@@ -54,11 +75,20 @@ class LineRenderer {
   [[nodiscard]] double line_column(const control::Pose& camera_in_work, double row) const noexcept;
 
  private:
+  /// The cable's point at along-track @p t lies under a cover (RenderConfig::gaps).
+  [[nodiscard]] bool covered(double t) const noexcept;
+
   const LineCurve& curve_;
   vision::Intrinsics intrinsics_;
   RenderConfig config_;
   std::vector<double> noise_;
   std::vector<std::uint8_t> plain_;  // background + noise, per table entry
+  double corner2_ = 1.0;             // squared distance of the farthest corner (px^2)
+  std::vector<double> column_gain_;  // the irradiance's column part, on the principal row
+  std::vector<double> column_tilt_;  // the gradient's factor by column
+  std::size_t lens_stride_ = 0;      // entries per row of the lens tables
+  std::vector<double> lens_xi_;      // undistorted rays at whole and half columns (a lens only)
+  std::vector<double> lens_eta_;
 };
 
 }  // namespace linetrack::drivers::sim

@@ -16,6 +16,7 @@
 #include "linetrack/control/kinematics.hpp"
 #include "linetrack/drivers/camera.hpp"
 #include "linetrack/drivers/robot_interface.hpp"
+#include "linetrack/drivers/sim/arm_dynamics.hpp"
 #include "linetrack/drivers/sim/joint_dynamics.hpp"
 #include "linetrack/drivers/sim/line_curve.hpp"
 #include "linetrack/drivers/sim/line_renderer.hpp"
@@ -44,7 +45,9 @@ struct SimCellConfig {
   vision::Intrinsics intrinsics;
   std::vector<std::array<double, 2>> line_points;
   RenderConfig render;
-  std::array<JointDynamicsConfig, control::kJoints> joints{};
+  std::array<JointDynamicsConfig, control::kJoints> joints{};  ///< the linear arm's
+  ArmModel arm_model = ArmModel::kLinear;
+  MujocoArmConfig mujoco;  ///< the rigid-body arm's (arm_model kMujoco)
   std::size_t substeps = 20;
   double encoder_counts_per_rev = 1048576.0;
   double encoder_noise_rad = 1e-6;
@@ -202,7 +205,7 @@ class SimCell {
   LineRenderer renderer_;
   control::Pose flange_to_camera_true_;
   control::Pose base_to_true_work_;
-  std::vector<JointDynamics> joints_;
+  std::unique_ptr<ArmDynamics> arm_;
   std::mt19937_64 encoder_rng_;
   std::normal_distribution<double> encoder_noise_{0.0, 1.0};
 
