@@ -31,12 +31,13 @@ class FaultingRobot final : public drivers::RobotInterface {
 
   drivers::DriverStatus read_joints_rt(drivers::JointSample& sample) noexcept override {
     sample.stamp = stamp();
-    // The slot of the loop's grid this cycle belongs to: the read comes right after the wake,
-    // so only the wake-up latency's variation (not the cycle's compute time) blurs it.
-    if (first_read_.count() == 0) {
-      first_read_ = sample.stamp;
-    }
-    read_slot_ = (sample.stamp - first_read_ + period_ / 2) / period_;
+    // Whether the loop skipped a slot before this cycle: a gap between two reads of at most one
+    // period is the next slot (a skip begins only after a cycle ran past the next slot's start);
+    // a longer one may be a skipped slot, or only jitter or a late wake (a wake is late by any
+    // amount before the cycle it begins overruns; CI saw one 16.4 ms late in the 20 ms loop).
+    read_gap_ = reads_ == 0 || sample.stamp - last_read_ <= period_ ? Gap::kNext : Gap::kLong;
+    last_read_ = sample.stamp;
+    ++reads_;
     sample.position = q_;
     return faulted() ? drivers::DriverStatus::kFault : drivers::DriverStatus::kOk;
   }
@@ -45,25 +46,29 @@ class FaultingRobot final : public drivers::RobotInterface {
     const bool fault = faulted();
     const double t = static_cast<double>(period_.count()) * 1e-9;
     // On the wall clock a slot can be skipped (an overrun): the arm held its setpoint meanwhile
-    // and starts the next one from rest, as the loop's limiter assumes. Judged by the slots of
-    // the reads, not by when the setpoints arrive (a late cycle is not a skipped one).
-    if (wall_clock_ && setpoints > 0 && read_slot_ - sent_slot_ > 1) {
-      v_.fill(0.0);
-      ++held;
-    }
-    sent_slot_ = read_slot_;
+    // and starts the next one from rest, as the loop's limiter assumes. A robot cannot tell from
+    // its own clock (see read_joints_rt), so both are kept: the acceleration as if no slot was
+    // ever skipped, the strict figure for a run without a skipped slot (the loop's summary says),
+    // and one that after a gap of over a period takes the more favourable of the two.
+    const Gap gap = wall_clock_ && setpoints > 0 ? read_gap_ : Gap::kNext;
+    double ratio_moving = 0.0;
+    double ratio_held = 0.0;
     double speed = 0.0;
     for (std::size_t j = 0; j < drivers::kJoints; ++j) {
       const auto i = static_cast<Eigen::Index>(j);
       const double v = (setpoint.position[j] - q_[j]) / t;
-      const double a = (v - v_[j]) / t;
       speed = std::max(speed, std::abs(v));
       max_velocity_ratio = std::max(max_velocity_ratio, std::abs(v) / limits_.velocity_max[i]);
-      max_acceleration_ratio =
-          std::max(max_acceleration_ratio, std::abs(a) / limits_.acceleration_max[i]);
+      ratio_moving =
+          std::max(ratio_moving, std::abs((v - v_[j]) / t) / limits_.acceleration_max[i]);
+      ratio_held = std::max(ratio_held, std::abs(v / t) / limits_.acceleration_max[i]);
       v_[j] = v;
       q_[j] = setpoint.position[j];  // ideal: there by the next sample
     }
+    max_acceleration_ratio = std::max(max_acceleration_ratio, ratio_moving);
+    max_acceleration_ratio_if_skipped =
+        std::max(max_acceleration_ratio_if_skipped,
+                 gap == Gap::kNext ? ratio_moving : std::min(ratio_moving, ratio_held));
     if (fault) {
       ++setpoints_after_fault;
       last_speed_after_fault = speed;
@@ -75,12 +80,13 @@ class FaultingRobot final : public drivers::RobotInterface {
   }
 
   std::int64_t setpoints = 0;
-  std::int64_t held = 0;  ///< setpoints after a skipped slot (wall clock)
   std::int64_t setpoints_after_fault = 0;
   double speed_at_fault = 0.0;          ///< of the last setpoint before the fault
   double last_speed_after_fault = 0.0;  ///< of the last setpoint the loop sent
   double max_velocity_ratio = 0.0;      ///< |v| / limit, largest over all setpoints and joints
-  double max_acceleration_ratio = 0.0;
+  double max_acceleration_ratio = 0.0;  ///< as if the loop never skipped a slot
+  /// As if the loop skipped a slot wherever the gap between two reads allows one.
+  double max_acceleration_ratio_if_skipped = 0.0;
 
  private:
   [[nodiscard]] bool faulted() const noexcept { return setpoints >= fault_from_; }
@@ -99,9 +105,10 @@ class FaultingRobot final : public drivers::RobotInterface {
   bool wall_clock_;
   drivers::JointArray q_{};
   drivers::JointArray v_{};
-  std::chrono::nanoseconds first_read_{0};
-  std::int64_t read_slot_ = 0;
-  std::int64_t sent_slot_ = 0;
+  enum class Gap : std::uint8_t { kNext, kLong };
+  std::chrono::nanoseconds last_read_{0};
+  std::int64_t reads_ = 0;
+  Gap read_gap_ = Gap::kNext;
 };
 
 }  // namespace linetrack::firmware::test

@@ -58,6 +58,17 @@ void overrun_hook(bool begin) {
     }
   }
 }
+// Wakes the loop late twice without an overrun (14 ms of the 20 ms period before the cycle's
+// joint read), once while tracking and once while braking after a fault at cycle 60: a late
+// cycle, not a skipped slot, which a fake robot must not mistake for one.
+void late_wake_hook(bool begin) {
+  if (begin) {
+    const int n = g_end_cycle.fetch_add(1);
+    if (n == 30 || n == 66) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(14));
+    }
+  }
+}
 }  // namespace
 
 namespace linetrack::firmware {
@@ -245,13 +256,16 @@ TEST(RealtimeEnd, ARobotFaultBrakesTheCommandWhileTheDrivesQuickStop) {
   SimSession session(c, control::CalibrationParams{}, /*online=*/false, /*lockstep=*/false, &robot);
   RealtimeOptions ro;
   ro.executive = c.executive;
+  ro.cycle_hook = late_wake_hook;
+  g_end_cycle = 0;
   const RunSummary s = session.run_realtime({}, ro, nullptr);
   print_end("robot fault", s);
   std::printf(
       "robot fault: %.3g rad/s at the fault, %lld setpoints after it, velocity %.2f, "
-      "acceleration %.2f of the limits\n",
+      "acceleration %.2f of the limits (%.2f if a long gap was a skipped slot; %llu skipped)\n",
       robot.speed_at_fault, static_cast<long long>(robot.setpoints_after_fault),
-      robot.max_velocity_ratio, robot.max_acceleration_ratio);
+      robot.max_velocity_ratio, robot.max_acceleration_ratio,
+      robot.max_acceleration_ratio_if_skipped, static_cast<unsigned long long>(s.skipped_slots));
   EXPECT_EQ(s.end, RunEnd::kRobotFault);
   EXPECT_TRUE(s.fault);
   EXPECT_GT(robot.speed_at_fault, 0.1);
@@ -260,7 +274,10 @@ TEST(RealtimeEnd, ARobotFaultBrakesTheCommandWhileTheDrivesQuickStop) {
   EXPECT_LT(s.last_command_speed_rad_s, 1e-3);
   EXPECT_TRUE(s.end_at_rest);
   EXPECT_LE(robot.max_velocity_ratio, 1.0);
-  EXPECT_LE(robot.max_acceleration_ratio, 1.0);
+  // Strictly unless the host made the loop skip a slot (the late wakes alone do not).
+  EXPECT_LE(
+      s.skipped_slots == 0 ? robot.max_acceleration_ratio : robot.max_acceleration_ratio_if_skipped,
+      1.0);
 }
 
 TEST(RealtimeEnd, ACameraDriverFaultIsAControlledStop) {
