@@ -24,7 +24,7 @@ target_link_libraries(linetrack_driver_api PRIVATE linetrack_warnings)
 find_package(mujoco REQUIRED CONFIG)  # libmujoco-dev: the rigid-body arm
 find_package(pugixml REQUIRED)  # the arm's MJCF given elastic joints; the RSI configuration
 add_library(linetrack_sim sim/src/line_curve.cpp sim/src/joint_dynamics.cpp
-  sim/src/line_renderer.cpp sim/src/arm_dynamics.cpp sim/src/mujoco_arm.cpp sim/src/sim_cell.cpp)
+  sim/src/line_renderer.cpp sim/src/surface.cpp sim/src/arm_dynamics.cpp sim/src/mujoco_arm.cpp sim/src/sim_cell.cpp)
 add_library(linetrack::sim ALIAS linetrack_sim)
 target_include_directories(linetrack_sim PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/sim/include)
 target_link_libraries(linetrack_sim PUBLIC linetrack_driver_api linetrack_control linetrack_vision

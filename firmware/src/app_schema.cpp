@@ -257,8 +257,9 @@ void read_vision(ConfigReader& r, AppConfig& c, double period_s) {
   ex.min_contrast = r.number("vision.min_contrast", {1.0, 255.0}, 40.0);
   ex.min_width_px = r.number("vision.min_width_px", kNonNegative, 2.0);
   ex.max_width_px = r.number("vision.max_width_px", kPositive, 25.0);
-  ex.max_width_deviation = r.number("vision.max_width_deviation", {0.0, 10.0}, 0.25);
+  ex.max_width_deviation = r.number("vision.max_width_deviation", {0.0, 10.0}, 0.15);
   ex.edge_margin_px = r.number("vision.edge_margin_px", {0.0, 20.0}, 3.0);
+  ex.glint_margin = r.number("vision.glint_margin", {0.0, 255.0}, 40.0);
 
   {
     // Trigger
@@ -496,6 +497,7 @@ void read_sim(ConfigReader& r, AppConfig& c, double period_s) {
   s.render.blur_sigma_px = r.number("sim.camera.blur_sigma_px", {0.05, 20.0}, 0.8);
   s.render.vignetting = r.number("sim.camera.vignetting", {0.0, 0.95}, 0.0);
   s.render.illumination_gradient = r.number("sim.camera.illumination_gradient", {-1.0, 1.0}, 0.0);
+  s.render.background_texture = r.number("sim.camera.background_texture", {0.0, 0.5}, 0.0);
   s.motion_blur_samples = static_cast<std::size_t>(
       r.integer("sim.camera.motion_blur_samples", 1,
                 static_cast<std::int64_t>(drivers::sim::kMaxMotionSamples), 1));
@@ -570,6 +572,32 @@ void read_sim(ConfigReader& r, AppConfig& c, double period_s) {
                        "after the previous one ends");
       }
       s.render.gaps[i] = drivers::sim::LineGap{b, e};
+    }
+  }
+  s.render.line_texture = r.number("sim.line.texture", {0.0, 0.5}, 0.0);
+  s.render.width_variation = r.number("sim.line.width_variation", {0.0, 0.5}, 0.0);
+  s.render.glints_per_m = r.number("sim.line.glints_per_m", {0.0, 100.0}, 0.0);
+  {
+    // Straight cables across the line: x_m, angle_deg pairs.
+    const auto k = r.numbers("sim.line.crossings", 0, {-100.0, 100.0}, std::vector<double>{});
+    if (r.strict() && (k.size() % 2 != 0 || k.size() / 2 > drivers::sim::kMaxCrossings)) {
+      r.inconsistent("sim.line.crossings", "must be x_m, angle_deg pairs (at most 4 of them)");
+    }
+    s.render.crossing_count = std::min(k.size() / 2, drivers::sim::kMaxCrossings);
+    for (std::size_t i = 0; i < s.render.crossing_count; ++i) {
+      const double x = k[2 * i];
+      const double deg = k[2 * i + 1];
+      if (r.strict() && (std::abs(deg) < 10.0 || std::abs(deg) > 90.0)) {
+        r.inconsistent("sim.line.crossings[" + std::to_string(2 * i + 1) + "]",
+                       "a crossing's angle to the x axis must be 10 to 90 degrees either way "
+                       "(a cable nearly along the line does not cross it)");
+      }
+      if (r.strict() && !s.line_points.empty() &&
+          (x < s.line_points.front()[0] || x > s.line_points.back()[0])) {
+        r.inconsistent("sim.line.crossings[" + std::to_string(2 * i) + "]",
+                       "must lie within the line's x range (sim.line.points)");
+      }
+      s.render.crossings[i] = drivers::sim::Crossing{x, deg * std::numbers::pi / 180.0};
     }
   }
   s.truth.time_offset_s = r.number("sim.truth.time_offset_s", {-0.5, 0.5}, 0.0);

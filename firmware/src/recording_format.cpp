@@ -120,6 +120,10 @@ void encode_cycle(CdrWriter& w, const rt::CycleRecord& c) {
   w.boolean(c.limits.non_finite).boolean(c.ik_failed).put<std::uint64_t>(c.params_version);
 }
 
+namespace {
+constexpr std::size_t kRowStatusCountBeforeVersion6 = 5;
+}  // namespace
+
 rt::CycleRecord decode_cycle(CdrReader& r) {
   rt::CycleRecord c;
   c.tick = r.get<std::int64_t>();
@@ -152,8 +156,10 @@ rt::CycleRecord decode_cycle(CdrReader& r) {
   }
   c.rows_ok = r.get<std::uint32_t>();
   c.rows_failed = r.get<std::uint32_t>();
+  // Format version 6 added the statuses glint and second_line (at the end): an older file has
+  // the first 5.
   const auto status = r.sequence<std::uint32_t>(c.row_status.size());
-  if (status.size() != c.row_status.size()) {
+  if (status.size() != c.row_status.size() && status.size() != kRowStatusCountBeforeVersion6) {
     r.fail("row_status has " + std::to_string(status.size()) + " entries, expected " +
            std::to_string(c.row_status.size()));
   }

@@ -70,6 +70,7 @@ void RecordingReader::read_info() {
   const int version = info_.format_version == "2"   ? 2
                       : info_.format_version == "3" ? 3
                       : info_.format_version == "4" ? 4
+                      : info_.format_version == "5" ? 5
                       : info_.format_version == kRecordingFormatVersion
                           ? std::stoi(kRecordingFormatVersion)
                           : 0;

@@ -3,6 +3,9 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <span>
+
+#include "linetrack/vision/width_gate.hpp"
 
 namespace linetrack::rt {
 namespace {
@@ -172,29 +175,11 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
       width[i] = (1.0 - w) * m[0].width_px + w * m[1].width_px;
     }
   }
-  // The width gate: the cable is about as wide in every row of one frame; a run much narrower
-  // or wider than the frame's median is not the cable as a whole (cut by a cover's edge, merged
-  // with a crossing cable or a glint) and gives no line point.
-  const double tolerance = extractor_.config().max_width_deviation;
-  if (tolerance > 0.0) {
-    std::array<double, kRows> sorted{};
-    std::size_t n = 0;
-    for (std::size_t i = 0; i < rows_.count; ++i) {
-      if (status[i] == vision::RowStatus::kOk) {
-        sorted[n++] = width[i];
-      }
-    }
-    if (n >= 3) {
-      std::sort(sorted.begin(), sorted.begin() + static_cast<std::ptrdiff_t>(n));
-      const double median = n % 2 == 1 ? sorted[n / 2] : 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]);
-      for (std::size_t i = 0; i < rows_.count; ++i) {
-        if (status[i] == vision::RowStatus::kOk &&
-            std::abs(width[i] - median) > tolerance * median) {
-          status[i] = vision::RowStatus::kBadWidth;
-        }
-      }
-    }
-  }
+  // The frame's width gate (vision/width_gate.hpp).
+  static_assert(kRows <= vision::kMaxGatedRows);
+  vision::gate_widths_rt(std::span<vision::RowStatus>(status.data(), rows_.count),
+                         std::span<const double>(width.data(), rows_.count),
+                         extractor_.config().max_width_deviation);
   for (std::size_t i = 0; i < rows_.count; ++i) {
     // Through the pinhole eta stays the planned (fractional) row; through a lens the measured
     // pixel is undistorted as a whole (the row's eta varies along it).

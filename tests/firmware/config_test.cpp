@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <numbers>
 #include <sstream>
 
 #include "linetrack/firmware/app_config.hpp"
@@ -220,6 +221,34 @@ TEST_F(ConfigTest, CoveredStretchKeyAndRefusals) {
   EXPECT_THAT(error_of(p, {"sim.line.gaps_m=[0.3,0.34,0.32,0.36]"}),
               HasSubstr("inconsistent value 'sim.line.gaps_m[2]'"));
   EXPECT_THAT(error_of(p, {"camera.distortion=[]"}), HasSubstr("camera.distortion"));
+}
+
+TEST_F(ConfigTest, SurfaceKeysAndCrossingRefusals) {
+  const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
+  const AppConfig plain = load_app_config(p, {});
+  EXPECT_EQ(plain.sim.render.crossing_count, 0U);
+  EXPECT_EQ(plain.sim.render.glints_per_m, 0.0);
+  EXPECT_EQ(plain.cycle.extractor.glint_margin, 40.0);
+  const AppConfig c =
+      load_app_config(p, {"sim.line.crossings=[0.5,60,0.9,-35]", "sim.line.glints_per_m=20",
+                          "sim.camera.background_texture=0.05", "sim.line.texture=0.1",
+                          "sim.line.width_variation=0.1", "vision.glint_margin=30"});
+  ASSERT_EQ(c.sim.render.crossing_count, 2U);
+  EXPECT_EQ(c.sim.render.crossings[1].x_m, 0.9);
+  EXPECT_NEAR(c.sim.render.crossings[1].angle_rad, -35.0 * std::numbers::pi / 180.0, 1e-12);
+  EXPECT_EQ(c.sim.render.glints_per_m, 20.0);
+  EXPECT_EQ(c.sim.render.background_texture, 0.05);
+  EXPECT_EQ(c.sim.render.line_texture, 0.1);
+  EXPECT_EQ(c.sim.render.width_variation, 0.1);
+  EXPECT_EQ(c.cycle.extractor.glint_margin, 30.0);
+  EXPECT_THAT(error_of(p, {"sim.line.crossings=[0.5,60,0.9]"}),
+              HasSubstr("inconsistent value 'sim.line.crossings': must be x_m, angle_deg pairs"));
+  EXPECT_THAT(error_of(p, {"sim.line.crossings=[0.5,5]"}),
+              HasSubstr("inconsistent value 'sim.line.crossings[1]': a crossing's angle"));
+  EXPECT_THAT(error_of(p, {"sim.line.crossings=[9.5,60]"}),
+              HasSubstr("inconsistent value 'sim.line.crossings[0]': must lie within"));
+  EXPECT_THAT(error_of(p, {"sim.line.width_variation=0.7"}),
+              HasSubstr("out of range 'sim.line.width_variation'"));
 }
 
 TEST_F(ConfigTest, ElasticGearKeysAndRefusals) {

@@ -165,6 +165,35 @@ TEST(SimRun, TheWidthGateKeepsACoversCutRunsOutOfThePath) {
   EXPECT_GE(ungated.mean_path_error_mm, 5.0 * plain.mean_path_error_mm);
 }
 
+// The cell's surface as a real one looks: a textured plane, a textured cable of varying width
+// with glints, two cables across it. The rows that see a glint or the other cable are refused
+// (glint, second_line, bad_width), the upper level bridges them, and the run tracks on.
+TEST(SimRun, GlintsAndCrossingCablesAreRefusedAndBridged) {
+  const RunSummary plain = run_sim(paper(), {});
+  const RunSummary real =
+      run_sim(paper({"sim.camera.background_texture=0.05", "sim.line.texture=0.1",
+                     "sim.line.width_variation=0.1", "sim.line.glints_per_m=20",
+                     "sim.line.crossings=[0.5,60,0.9,-35]"}),
+              {});
+  auto count = [](const RunSummary& s, vision::RowStatus k) {
+    return static_cast<unsigned long long>(s.row_status[static_cast<std::size_t>(k)]);
+  };
+  std::printf(
+      "a real surface: %llu rows refused for a glint, %llu for a second run, %llu for their "
+      "width; mean path error %.4f mm (max %.4f), plain %.4f mm (max %.4f)\n",
+      count(real, vision::RowStatus::kGlint), count(real, vision::RowStatus::kSecondLine),
+      count(real, vision::RowStatus::kBadWidth), real.mean_path_error_mm, real.max_path_error_mm,
+      plain.mean_path_error_mm, plain.max_path_error_mm);
+  EXPECT_EQ(std::string(to_string(real.end)), "completed");
+  EXPECT_GT(count(real, vision::RowStatus::kGlint), 10U);
+  EXPECT_GT(count(real, vision::RowStatus::kSecondLine), 10U);
+  EXPECT_LE(real.mean_path_error_mm, 1.5 * plain.mean_path_error_mm);
+  EXPECT_LE(real.max_path_error_mm, 0.5);
+  EXPECT_EQ(real.sim.position_limit_violations + real.sim.velocity_limit_violations +
+                real.sim.acceleration_limit_violations,
+            0U);
+}
+
 TEST(SimRun, DeterministicForASeed) {
   const RunSummary a = run_sim(paper(), {});
   const RunSummary b = run_sim(paper(), {});

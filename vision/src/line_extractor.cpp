@@ -19,6 +19,10 @@ std::string_view to_string(RowStatus status) noexcept {
       return "bad_width";
     case RowStatus::kAtWindowBorder:
       return "at_window_border";
+    case RowStatus::kGlint:
+      return "glint";
+    case RowStatus::kSecondLine:
+      return "second_line";
   }
   return "unknown";
 }
@@ -75,6 +79,8 @@ RowMeasurement LineExtractor::measure_rt(std::span<const std::uint8_t> row,
   double slope = 0.0;  // grey levels per pixel, about u_min
   double xl = 0.0;
   double xr = 0.0;
+  int ul = u_min;  // the first pixels at or above the half level left and right of the run
+  int ur = u_min;
   for (int pass = 0; pass < 2; ++pass) {
     m.contrast = background - v_min;
     if (m.contrast < config_.min_contrast) {
@@ -83,11 +89,11 @@ RowMeasurement LineExtractor::measure_rt(std::span<const std::uint8_t> row,
     }
     // Half-level crossings left and right of the minimum, linearly interpolated.
     const double half = background - 0.5 * m.contrast;
-    int ul = u_min;
+    ul = u_min;
     while (ul > lo && px(ul) < half) {
       --ul;
     }
-    int ur = u_min;
+    ur = u_min;
     while (ur < hi && px(ur) < half) {
       ++ur;
     }
@@ -136,6 +142,26 @@ RowMeasurement LineExtractor::measure_rt(std::span<const std::uint8_t> row,
       background = b_l + slope * (u_min - u_l);
     } else {
       background = static_cast<double>(sum_l + sum_r) / (n_l + n_r);
+    }
+  }
+  // What would put the centroid on something else or pull it: a glint anywhere in the window
+  // (it lifts a side's mean, or splits the run), a second dark run (a crossing cable, or the
+  // other part of a run a glint split). Judged against the background line; a blurred edge
+  // rises monotonically beyond its half-level crossing, so any pixel below the half level
+  // outside the run belongs to another one.
+  const auto ground = [&](int u) { return background + slope * (u - u_min); };
+  if (config_.glint_margin > 0.0) {
+    for (int u = lo; u <= hi; ++u) {
+      if (px(u) > ground(u) + config_.glint_margin) {
+        m.status = RowStatus::kGlint;
+        return m;
+      }
+    }
+  }
+  for (int u = lo; u <= hi && config_.refuse_second_run; ++u) {
+    if ((u < ul || u > ur) && px(u) < ground(u) - 0.5 * m.contrast) {
+      m.status = RowStatus::kSecondLine;
+      return m;
     }
   }
   m.width_px = xr - xl;

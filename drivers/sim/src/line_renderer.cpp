@@ -69,11 +69,29 @@ double coverage(double d0, double d1, double w, double s) noexcept {
   return 0.5 * f / (k * (d1 - d0));
 }
 
+constexpr double kGlintLength = 0.002;     // m along the cable
+constexpr double kGlintWidthShare = 0.33;  // of the cable's width
+constexpr double kGlintGain = 2.0;         // the glint's radiance over the plane's
+constexpr double kTextureFeature = 0.003;  // m: the cable's texture
+constexpr double kWidthFeature = 0.025;    // m: its width variation
+constexpr std::uint64_t kTextureSalt = 0x5EED0003ULL;
+constexpr std::uint64_t kWidthSalt = 0x5EED0004ULL;
+
 }  // namespace
 
 LineRenderer::LineRenderer(const LineCurve& curve, const vision::Intrinsics& intrinsics,
                            const RenderConfig& config)
-    : curve_(curve), intrinsics_(intrinsics), config_(config), noise_(kNoiseTableSize) {
+    : curve_(curve),
+      intrinsics_(intrinsics),
+      config_(config),
+      texture_(config.background_texture),
+      glints_(curve, config.glints_per_m, kGlintLength),
+      noise_(kNoiseTableSize) {
+  for (std::size_t c = 0; c < config_.crossing_count; ++c) {
+    const Crossing& k = config_.crossings[c];
+    crossing_lines_[c] =
+        CrossingLine{k.x_m, curve_.y_rt(k.x_m), -std::sin(k.angle_rad), std::cos(k.angle_rad)};
+  }
   // The farthest image corner from the principal point: where the vignetting is full.
   const double cx = intrinsics_.cx_px;
   const double cy = intrinsics_.cy_px;
@@ -132,12 +150,19 @@ void LineRenderer::reseed(std::uint64_t seed) {
 void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame_id, int row,
                                  std::span<std::uint8_t> out) const noexcept {
   const int width = static_cast<int>(out.size());
-  // Pass 1 marks the pixels near a crossing of the cable for any exposure sample; pass 2 gives
-  // those the exact mean coverage and every pixel its noise. All other pixels are background.
+  // Pass 1 marks the pixels near a crossing of a cable for any exposure sample; pass 2 gives
+  // those the exact mean coverage and every pixel its noise. All other pixels are the plane.
   constexpr std::size_t kMaxWidth = 4096;
   const int n_px = std::min(width, static_cast<int>(kMaxWidth));
   std::array<bool, kMaxWidth> touched;  // NOLINT(cppcoreguidelines-pro-type-member-init): n_px set
   std::fill_n(touched.begin(), n_px, false);
+  auto mark = [&](double from, double to) {
+    const int lo = std::max(0, static_cast<int>(std::floor(from)));
+    const int hi = std::min(n_px - 1, static_cast<int>(std::ceil(to)));
+    for (int p = lo; p <= hi; ++p) {
+      touched[static_cast<std::size_t>(p)] = true;
+    }
+  };
   struct PlanePoint {
     double x;
     double y;
@@ -166,14 +191,34 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
     return PlanePoint{cam.translation().x() + lambda * d.x(),
                       cam.translation().y() + lambda * d.y(), lambda};
   };
+  const std::size_t crossings = config_.crossing_count;
+  auto across = [&](std::size_t c, const PlanePoint& q) {
+    const CrossingLine& l = crossing_lines_[c];
+    return l.nx * (q.x - l.px) + l.ny * (q.y - l.py);  // signed distance from crossing c
+  };
+  // The plane under the row at the coarse samples of the first exposure sample: the plane's
+  // texture is read at each pixel's point interpolated between them (features of millimetres,
+  // a pixel about half of one: the interpolation's error is far below a feature's size).
+  constexpr int kCoarse = 8;
+  constexpr std::size_t kMaxSamples = kMaxWidth / kCoarse + 2;
+  const bool textured = !texture_.none();
+  std::array<double, kMaxSamples> sample_x;  // NOLINT(cppcoreguidelines-pro-type-member-init)
+  std::array<double, kMaxSamples> sample_y;  // NOLINT(cppcoreguidelines-pro-type-member-init)
+  std::size_t samples = 0;
+  const double widest_m = config_.line_width_m * (1.0 + config_.width_variation);
   for (std::size_t m = 0; m < poses.count; ++m) {
     const control::Pose& cam = poses.camera_in_work[m];
-    constexpr int kCoarse = 8;
     double prev_f = 0.0;
     int prev_u = -1;
+    std::array<double, kMaxCrossings> prev_g{};
     for (int u = 0; u <= n_px - 1 + kCoarse; u += kCoarse) {
       const int uu = std::min(u, n_px - 1);
       const PlanePoint pp = plane_point(cam, uu);
+      if (m == 0 && textured && samples < kMaxSamples) {
+        sample_x[samples] = pp.x;
+        sample_y[samples] = pp.y;
+        ++samples;
+      }
       const double f = pp.y - curve_.y_rt(pp.x);
       if (prev_u >= 0 && (f == 0.0 || (f > 0.0) != (prev_f > 0.0))) {
         const PlanePoint mid = plane_point(cam, 0.5 * (prev_u + uu));
@@ -181,28 +226,58 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
         const double s_m = std::max(1e-6, config_.blur_sigma_px * px_m);
         const double slope = curve_.slope_rt(mid.x);
         const double cos_t = 1.0 / std::sqrt(1.0 + slope * slope);
-        const double reach_m = 0.5 * config_.line_width_m + 6.0 * s_m + px_m;
+        const double reach_m = 0.5 * widest_m + 6.0 * s_m + px_m;
         const int half = static_cast<int>(std::ceil(reach_m / (px_m * std::max(cos_t, 0.2)))) + 2;
-        for (int p = std::max(0, prev_u - half); p <= std::min(n_px - 1, uu + half); ++p) {
-          touched[static_cast<std::size_t>(p)] = true;
+        mark(prev_u - half, uu + half);
+      }
+      for (std::size_t c = 0; c < crossings; ++c) {
+        const double g = across(c, pp);
+        if (prev_u >= 0) {
+          const double px_m = pp.depth / intrinsics_.fx_px;
+          const double reach_m =
+              0.5 * config_.line_width_m + 6.0 * config_.blur_sigma_px * px_m + px_m;
+          if (std::abs(g) < reach_m || std::abs(prev_g[c]) < reach_m) {
+            mark(prev_u - 2, uu + 2);  // the cable near a sample: it may lie along the row
+          } else if ((g > 0.0) != (prev_g[c] > 0.0)) {
+            // Crossed between the samples: its band around the crossing's column, g being
+            // close to linear along the row.
+            const double rate = std::abs(g - prev_g[c]) / (uu - prev_u);  // m per px
+            const double at = prev_u + (uu - prev_u) * prev_g[c] / (prev_g[c] - g);
+            const double half = std::min(reach_m / rate, static_cast<double>(n_px)) + 2.0;
+            mark(at - half, at + half);
+          }
         }
+        prev_g[c] = g;
       }
       prev_f = f;
       prev_u = uu;
     }
   }
-  // Pass 2: the mean coverage of each touched pixel over the exposure samples. Neighbouring
-  // pixels share an edge: its plane point and signed distance are computed once.
+  // Pass 2: the mean coverage of each touched pixel over the exposure samples (sum), and what
+  // differs from a plain dark cable: its texture's grey (tex) and the glints' cover (glint).
+  // Neighbouring pixels share an edge: its plane point and signed distances are computed once.
+  const bool plain_cable = config_.line_texture == 0.0 && glints_.none();
   std::array<double, kMaxWidth> sum;  // NOLINT(cppcoreguidelines-pro-type-member-init): n_px set
+  // (floats: grey levels and covers need no more, and the loop thread's stack is pre-faulted to
+  // a bound: loop.prefault_stack_bytes)
+  std::array<float, kMaxWidth> tex;    // NOLINT(cppcoreguidelines-pro-type-member-init)
+  std::array<float, kMaxWidth> glint;  // NOLINT(cppcoreguidelines-pro-type-member-init)
   std::fill_n(sum.begin(), n_px, 0.0);
+  if (!plain_cable) {
+    std::fill_n(tex.begin(), n_px, 0.0F);
+    std::fill_n(glint.begin(), n_px, 0.0F);
+  }
+  const double contrast = config_.background - config_.line_grey;
   for (std::size_t m = 0; m < poses.count; ++m) {
     const control::Pose& cam = poses.camera_in_work[m];
     bool have_left = false;
     PlanePoint a{};
     double da = 0.0;
+    std::array<double, kMaxCrossings> ga{};
     double t = 0.0;  // the closest point of the last edge: the next one's Newton start
     for (int p = 0; p < n_px; ++p) {
-      if (!touched[static_cast<std::size_t>(p)]) {
+      const auto pu = static_cast<std::size_t>(p);
+      if (!touched[pu]) {
         have_left = false;
         continue;
       }
@@ -210,33 +285,67 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
         a = plane_point(cam, p - 0.5);
         t = a.x;
         da = curve_.signed_distance_rt(a.x, a.y, t);
+        for (std::size_t c = 0; c < crossings; ++c) {
+          ga[c] = across(c, a);
+        }
         have_left = true;
       }
       const PlanePoint b = plane_point(cam, p + 0.5);
       const double db = curve_.signed_distance_rt(b.x, b.y, t);
       const double s_m = std::max(1e-6, config_.blur_sigma_px * a.depth / intrinsics_.fx_px);
+      double cov = 0.0;
       if (!covered(t)) {
-        sum[static_cast<std::size_t>(p)] += coverage(da, db, config_.line_width_m, s_m);
+        const double w = line_width_at(t);
+        cov = coverage(da, db, w, s_m);
+        if (!plain_cable) {
+          const double g = !glints_.none() && glints_.at_rt(t)
+                               ? coverage(da, db, kGlintWidthShare * w, s_m)
+                               : 0.0;
+          glint[pu] += static_cast<float>(g);
+          if (config_.line_texture != 0.0) {
+            tex[pu] +=
+                static_cast<float>(config_.line_texture * contrast *
+                                   track_noise(t, kTextureFeature, kTextureSalt) * (cov - g));
+          }
+        }
       }
+      for (std::size_t c = 0; c < crossings; ++c) {
+        const double gb = across(c, b);
+        // Lying on the plane beside or over the followed cable: covers what is not yet covered.
+        cov += coverage(ga[c], gb, config_.line_width_m, s_m) * (1.0 - cov);
+        ga[c] = gb;
+      }
+      sum[pu] += cov;
       a = b;
       da = db;
     }
   }
-  const double contrast = config_.background - config_.line_grey;
   const bool noise_free = config_.noise_sigma == 0.0;
   const NoiseWalk walk = noise_walk(config_.seed, frame_id, static_cast<std::uint64_t>(row));
   constexpr std::size_t kMask = kNoiseTableSize - 1;
+  const auto count = static_cast<double>(poses.count);
+  // What the scene sends a pixel (before the irradiance's gain): the plane's grey @p plane,
+  // darkened by the cables' cover, plus the cable's texture and the glints' light.
+  auto radiance = [&](std::size_t pu, double plane) {
+    const double cov = sum[pu] / count;
+    const double r = plane - (plane - config_.line_grey) * cov;
+    if (plain_cable) {
+      return r;
+    }
+    const double g = static_cast<double>(glint[pu]) / count;
+    return r + static_cast<double>(tex[pu]) / count +
+           (kGlintGain * config_.background - config_.line_grey) * g;
+  };
   std::size_t at = walk.start;
-  if (config_.vignetting == 0.0 && config_.illumination_gradient == 0.0) {
+  if (config_.vignetting == 0.0 && config_.illumination_gradient == 0.0 && !textured) {
     for (int p = 0; p < n_px; ++p, at = (at + walk.stride) & kMask) {
       const auto pu = static_cast<std::size_t>(p);
       if (!touched[pu]) {
         out[pu] = plain_[at];  // no floating point: cheap under emulation too
         continue;
       }
-      const double cov = sum[pu] / static_cast<double>(poses.count);
       const double noise = noise_free ? 0.0 : noise_[at];
-      out[pu] = to_pixel(config_.background - contrast * cov + config_.noise_sigma * noise);
+      out[pu] = to_pixel(radiance(pu, config_.background) + config_.noise_sigma * noise);
     }
     return;
   }
@@ -248,10 +357,28 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
     const auto pu = static_cast<std::size_t>(p);
     const std::size_t c = std::min(pu, column_gain_.size() - 1);  // a row wider than the image
     const double gain = std::max(0.0, column_gain_[c] - row_loss * column_tilt_[c]);
-    const double cov = touched[pu] ? sum[pu] / static_cast<double>(poses.count) : 0.0;
+    double plane = config_.background;
+    if (textured && samples >= 2) {
+      // Between the coarse samples at 0, 8, 16, .. and the row's last pixel.
+      const std::size_t k = std::min(pu / static_cast<std::size_t>(kCoarse), samples - 2);
+      const double u0 = static_cast<double>(k * kCoarse);
+      const double u1 = std::min(u0 + kCoarse, static_cast<double>(n_px - 1));
+      const double f = u1 > u0 ? (static_cast<double>(p) - u0) / (u1 - u0) : 0.0;
+      plane *= texture_.factor_rt(sample_x[k] + f * (sample_x[k + 1] - sample_x[k]),
+                                  sample_y[k] + f * (sample_y[k + 1] - sample_y[k]));
+    }
+    const double r = touched[pu] ? radiance(pu, plane) : plane;
     const double noise = noise_free ? 0.0 : noise_[at];
-    out[pu] = to_pixel(gain * (config_.background - contrast * cov) + config_.noise_sigma * noise);
+    out[pu] = to_pixel(gain * r + config_.noise_sigma * noise);
   }
+}
+
+double LineRenderer::line_width_at(double t) const noexcept {
+  if (config_.width_variation == 0.0) {
+    return config_.line_width_m;
+  }
+  return config_.line_width_m *
+         (1.0 + config_.width_variation * track_noise(t, kWidthFeature, kWidthSalt));
 }
 
 bool LineRenderer::covered(double t) const noexcept {

@@ -48,7 +48,8 @@ namespace linetrack::firmware {
 /// Version 3: /robot/clock (the robot's own clock per joint sample).
 /// Version 4: /camera/pulse (the pulse's loop tick of a triggered frame); 2 and 3 are read too.
 /// Version 5: /loop/feedforward (the adaptive feedforward's models); 2 to 4 are read too.
-inline constexpr const char* kRecordingFormatVersion = "5";
+/// Version 6: a cycle's row_status has 7 entries (glint, second_line); 2 to 5 are read too.
+inline constexpr const char* kRecordingFormatVersion = "6";
 /// The build's version, recorded and compared by replay.
 const char* build_version() noexcept;
 

@@ -20,10 +20,12 @@ enum class RowStatus : std::uint8_t {
   kNoContrast,      ///< darkest value not far enough below the background
   kBadWidth,        ///< dark run narrower or wider than configured
   kAtWindowBorder,  ///< the dark run touches the search window border
+  kGlint,           ///< a pixel in the window far brighter than the background (a glint)
+  kSecondLine,      ///< a second dark run in the window (a crossing cable, a split run)
 };
 
 [[nodiscard]] std::string_view to_string(RowStatus status) noexcept;
-inline constexpr std::size_t kRowStatusCount = 5;
+inline constexpr std::size_t kRowStatusCount = 7;
 
 struct ExtractorConfig {
   /// Half width of the search window around the predicted column (px).
@@ -34,6 +36,12 @@ struct ExtractorConfig {
   double max_width_px = 25.0;
   /// Pixels beyond each half-level edge that enter the centroid (px).
   double edge_margin_px = 3.0;
+  /// A pixel of the window brighter than the background there by more than this (grey levels)
+  /// is a glint: the row gives no line point (0: no test).
+  double glint_margin = 40.0;
+  /// A second dark run in the window (below the half level outside the run) gives no line point.
+  /// Always on in the loop; the tests switch it off to show what it prevents.
+  bool refuse_second_run = true;
   /// The loop's width gate over one frame's rows: a run whose width differs from the median of
   /// the frame's measured rows by more than this fraction gives no line point (0: no gate).
   double max_width_deviation = 0.0;

@@ -3,7 +3,9 @@
 /// Renders rows of the simulated camera image: a dark cable on a bright work plane seen through
 /// a camera (pinhole and lens distortion: vision::Intrinsics), with anti-aliased edges, Gaussian
 /// optical blur, optional motion blur, vignetting and uneven illumination (the irradiance scales
-/// plane and cable alike), stretches where the cable is covered, and Gaussian pixel noise. The
+/// plane and cable alike), the plane's texture, the cable's texture, width variation and glints
+/// (surface.hpp), stretches where the cable is covered, straight cables crossing it, and
+/// Gaussian pixel noise. The
 /// noise of a pixel is an entry of a table of 2^16 standard normal samples, walked along each row
 /// from a start and with an odd stride hashed from (seed, frame, row): independent of the order in
 /// which rows are rendered, so rendering only the requested rows gives exactly the pixels of a
@@ -16,6 +18,7 @@
 
 #include "linetrack/control/types.hpp"
 #include "linetrack/drivers/sim/line_curve.hpp"
+#include "linetrack/drivers/sim/surface.hpp"
 #include "linetrack/vision/intrinsics.hpp"
 
 namespace linetrack::drivers::sim {
@@ -27,6 +30,15 @@ inline constexpr std::size_t kMaxLineGaps = 8;
 struct LineGap {
   double begin_m = 0.0;
   double end_m = 0.0;
+};
+
+inline constexpr std::size_t kMaxCrossings = 4;
+
+/// A straight cable lying across the followed one (same width and grey), through the followed
+/// line's point at along-track @p x_m, at @p angle_rad to the work plane's x axis.
+struct Crossing {
+  double x_m = 0.0;
+  double angle_rad = 0.0;
 };
 
 struct RenderConfig {
@@ -42,6 +54,18 @@ struct RenderConfig {
   /// Uneven illumination: the irradiance changes by this fraction across the image's width,
   /// linearly, brighter to the right for a positive value (a lamp to one side of the camera).
   double illumination_gradient = 0.0;
+  /// The plane's reflectance varies by up to +- this fraction of its mean (PlaneTexture).
+  double background_texture = 0.0;
+  /// The cable's grey varies along it by up to +- this fraction of the contrast (a braid or a
+  /// print: features of 3 mm).
+  double line_texture = 0.0;
+  /// The cable's width varies along it by up to +- this fraction (features of 25 mm).
+  double width_variation = 0.0;
+  /// Specular glints on the cable, per metre on average: 2 mm long, a third of its width wide,
+  /// twice the plane's grey (the sensor saturates).
+  double glints_per_m = 0.0;
+  std::array<Crossing, kMaxCrossings> crossings{};
+  std::size_t crossing_count = 0;
   /// Covered stretches: the plane's grey over the cable there (sorted, disjoint).
   std::array<LineGap, kMaxLineGaps> gaps{};
   std::size_t gap_count = 0;
@@ -67,20 +91,34 @@ class LineRenderer {
   void render_row_rt(const ExposurePoses& poses, std::uint64_t frame_id, int row,
                      std::span<std::uint8_t> out) const noexcept;
 
-  /// Sub-pixel column where the cable centre crosses row @p row for one camera pose, or a
-  /// negative value when it does not cross the row inside the image (evaluation only).
   /// New noise (setup time: rebuilds the table).
   void reseed(std::uint64_t seed);
 
+  /// Sub-pixel column where the cable centre crosses row @p row for one camera pose, or a
+  /// negative value when it does not cross the row inside the image (evaluation only).
   [[nodiscard]] double line_column(const control::Pose& camera_in_work, double row) const noexcept;
+  /// The cable's width at along-track @p t (RenderConfig::width_variation).
+  [[nodiscard]] double line_width_at(double t) const noexcept;
+  [[nodiscard]] const Glints& glints() const noexcept { return glints_; }
 
  private:
   /// The cable's point at along-track @p t lies under a cover (RenderConfig::gaps).
   [[nodiscard]] bool covered(double t) const noexcept;
 
+  /// A crossing cable as a line on the plane: its point and unit normal.
+  struct CrossingLine {
+    double px;
+    double py;
+    double nx;
+    double ny;
+  };
+
   const LineCurve& curve_;
   vision::Intrinsics intrinsics_;
   RenderConfig config_;
+  PlaneTexture texture_;
+  Glints glints_;
+  std::array<CrossingLine, kMaxCrossings> crossing_lines_{};
   std::vector<double> noise_;
   std::vector<std::uint8_t> plain_;  // background + noise, per table entry
   double corner2_ = 1.0;             // squared distance of the farthest corner (px^2)

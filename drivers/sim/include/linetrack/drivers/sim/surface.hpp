@@ -1,0 +1,55 @@
+#pragma once
+/// @file
+/// What the work plane and the cable look like beyond their mean greys: the plane's texture, the
+/// cable's own texture and width along its length, its specular glints. Each pattern is fixed to
+/// the plane or to the cable (the same in every frame, pass and run: a physical feature, not the
+/// sensor's noise) and bounded: value noise on a hashed lattice, smooth, in [-1, 1].
+
+#include <cstdint>
+#include <vector>
+
+namespace linetrack::drivers::sim {
+
+class LineCurve;
+
+/// Smooth 1-D value noise in [-1, 1] at @p t with a lattice of @p feature (the features' size),
+/// its lattice values hashed from @p salt. RT-safe.
+[[nodiscard]] double track_noise(double t, double feature, std::uint64_t salt) noexcept;
+
+/// The work plane's reflectance pattern (paper, wood, brushed metal): two octaves of value noise
+/// with 4 mm and 1 mm features, tabulated at 0.5 mm on a periodic 0.512 m tile (4 MB, built at
+/// set-up), read bilinearly.
+class PlaneTexture {
+ public:
+  PlaneTexture() = default;
+  /// @p amplitude: the reflectance varies by up to +- this fraction of its mean (0: none).
+  explicit PlaneTexture(double amplitude);
+
+  [[nodiscard]] bool none() const noexcept { return table_.empty(); }
+  /// The reflectance's factor (1 + variation) at plane point (@p x, @p y). RT-safe.
+  [[nodiscard]] double factor_rt(double x, double y) const noexcept;
+
+ private:
+  std::vector<float> table_;
+};
+
+/// Specular glints on the cable: short spots where its glossy top mirrors the lamp, at random
+/// places along it (a Poisson process of a given rate, fixed to the cable).
+class Glints {
+ public:
+  Glints() = default;
+  /// Over the curve's whole x range, @p per_m glints per metre on average (0: none), each
+  /// @p length_m long along the track.
+  Glints(const LineCurve& curve, double per_m, double length_m);
+
+  [[nodiscard]] bool none() const noexcept { return at_.empty(); }
+  /// The cable's point at along-track @p t lies in a glint. RT-safe.
+  [[nodiscard]] bool at_rt(double t) const noexcept;
+  [[nodiscard]] const std::vector<double>& centres() const noexcept { return at_; }
+
+ private:
+  std::vector<double> at_;  // centres, sorted
+  double half_ = 0.0;
+};
+
+}  // namespace linetrack::drivers::sim

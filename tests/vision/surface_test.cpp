@@ -1,0 +1,180 @@
+// The vision on a realistic surface: the plane's texture, the cable's own texture and width
+// variation keep the sub-pixel position; a glint or a crossing cable never becomes a line point
+// (the row is rejected for it: glint, second_line), and the rows beside them still measure.
+#include <gtest/gtest.h>
+
+#include <array>
+#include <cmath>
+#include <cstdio>
+#include <numbers>
+#include <numeric>
+#include <span>
+#include <vector>
+
+#include "camera_over.hpp"
+#include "linetrack/drivers/sim/line_curve.hpp"
+#include "linetrack/drivers/sim/line_renderer.hpp"
+#include "linetrack/vision/intrinsics.hpp"
+#include "linetrack/vision/line_extractor.hpp"
+#include "linetrack/vision/width_gate.hpp"
+
+namespace linetrack::vision {
+namespace {
+
+using drivers::sim::ExposurePoses;
+using drivers::sim::LineCurve;
+using drivers::sim::LineRenderer;
+using drivers::sim::RenderConfig;
+
+const std::vector<std::array<double, 2>> kPoints{
+    {-1.0, 0.0}, {0.0, 0.01}, {0.3, 0.03}, {0.6, -0.02}, {1.0, 0.0}};
+
+struct Sweep {
+  double rms_px = 0.0;
+  double max_px = 0.0;
+  int rows = 0;
+  std::array<int, kRowStatusCount> status{};
+  std::vector<double> errors;  ///< of the rows measured
+  std::vector<double> along;   ///< along-track x of each row's line point (beside errors)
+};
+
+/// The camera along the cable from x 0.05 to 0.6 (1.1 mm a frame), 0.4 m high and some cm to
+/// its side (varying), every 23rd row of each frame read around the truth (as the loop reads
+/// around its prediction) and gated by the frame's widths as the loop does (the default 0.15).
+Sweep sweep(const RenderConfig& rc, double width_gate = 0.15, double glint_margin = 40.0,
+            bool second_run = true) {
+  const LineCurve curve{kPoints};
+  const Intrinsics in{};
+  const LineRenderer renderer(curve, in, rc);
+  ExtractorConfig ec{};
+  ec.glint_margin = glint_margin;
+  ec.refuse_second_run = second_run;
+  const LineExtractor ex{ec};
+  std::vector<std::uint8_t> row(static_cast<std::size_t>(in.width_px));
+  Sweep s;
+  double sum2 = 0.0;
+  for (int f = 0; f < 500; ++f) {
+    const double x = 0.05 + 0.0011 * f;
+    ExposurePoses poses;
+    poses.camera_in_work[0] = camera_over(x, curve.y_rt(x) + 0.08 * std::sin(0.05 * f), 0.4);
+    std::array<RowStatus, kMaxGatedRows> status{};
+    std::array<double, kMaxGatedRows> width{};
+    std::array<double, kMaxGatedRows> error{};
+    std::array<double, kMaxGatedRows> along{};
+    std::size_t n = 0;
+    for (int v = 3; v < in.height_px && n < kMaxGatedRows; v += 23) {
+      renderer.render_row_rt(poses, static_cast<std::uint64_t>(f), v, row);
+      const double truth = renderer.line_column(poses.camera_in_work[0], v);
+      if (truth < 40.0 || truth > in.width_px - 41.0) {
+        continue;
+      }
+      const RowMeasurement m = ex.measure_rt(row, truth + 4.0);
+      status[n] = m.status;
+      width[n] = m.width_px;
+      error[n] = m.column_px - truth;
+      along[n] = x + (v - in.cy_px) / in.fy_px * 0.4;
+      ++n;
+    }
+    gate_widths_rt(std::span<RowStatus>(status.data(), n), std::span<const double>(width.data(), n),
+                   width_gate);
+    for (std::size_t i = 0; i < n; ++i) {
+      ++s.status[static_cast<std::size_t>(status[i])];
+      if (status[i] != RowStatus::kOk) {
+        continue;
+      }
+      sum2 += error[i] * error[i];
+      s.max_px = std::max(s.max_px, std::abs(error[i]));
+      s.errors.push_back(error[i]);
+      s.along.push_back(along[i]);
+      ++s.rows;
+    }
+  }
+  s.rms_px = s.rows > 0 ? std::sqrt(sum2 / s.rows) : 0.0;
+  return s;
+}
+
+int failed(const Sweep& s) { return std::accumulate(s.status.begin() + 1, s.status.end(), 0); }
+
+TEST(Surface, ATexturedPlaneAndCableKeepTheSubPixelPosition) {
+  RenderConfig rc{};
+  const Sweep plain = sweep(rc);
+  rc.background_texture = 0.05;
+  const Sweep plane = sweep(rc);
+  rc.background_texture = 0.0;
+  rc.line_texture = 0.1;
+  rc.width_variation = 0.1;
+  const Sweep cable = sweep(rc);
+  std::printf(
+      "plain %.4f px RMS (%d rows); plane textured +-5 %%: %.4f px (max %.3f, %d failed); "
+      "cable textured +-10 %% and its width +-10 %%: %.4f px (max %.3f, %d failed)\n",
+      plain.rms_px, plain.rows, plane.rms_px, plane.max_px, failed(plane), cable.rms_px,
+      cable.max_px, failed(cable));
+  EXPECT_EQ(failed(plain), 0);
+  EXPECT_GT(plain.rows, 5000);
+  EXPECT_EQ(failed(plane), 0);
+  EXPECT_EQ(failed(cable), 0);
+  EXPECT_LE(plane.rms_px, 0.1);
+  EXPECT_LE(cable.rms_px, 0.1);
+  // The texture is there: it costs accuracy (a check that cannot pass on the plain image).
+  EXPECT_GT(plane.rms_px, 1.2 * plain.rms_px);
+}
+
+TEST(Surface, AGlintIsNeverALinePoint) {
+  RenderConfig rc{};
+  rc.glints_per_m = 40.0;
+  const Sweep s = sweep(rc);
+  const LineCurve curve{kPoints};
+  const LineRenderer renderer(curve, Intrinsics{}, rc);
+  std::printf(
+      "glints: %zu on the cable, %d rows refused for a glint, %d for a second run, %d "
+      "measured, %.4f px RMS, max %.3f px\n",
+      renderer.glints().centres().size(), s.status[static_cast<std::size_t>(RowStatus::kGlint)],
+      s.status[static_cast<std::size_t>(RowStatus::kSecondLine)], s.rows, s.rms_px, s.max_px);
+  EXPECT_GT(s.status[static_cast<std::size_t>(RowStatus::kGlint)], 20);
+  EXPECT_LE(s.max_px, 0.3);  // no point pulled by a glint: a split run is off by pixels
+  EXPECT_LE(s.rms_px, 0.05);
+  // Without the glint test the split runs are still refused, for the second run beside them.
+  const Sweep unnamed = sweep(rc, 0.15, 0.0);
+  EXPECT_EQ(unnamed.status[static_cast<std::size_t>(RowStatus::kGlint)], 0);
+  EXPECT_GT(unnamed.status[static_cast<std::size_t>(RowStatus::kSecondLine)],
+            s.status[static_cast<std::size_t>(RowStatus::kSecondLine)] + 20);
+  EXPECT_LE(unnamed.max_px, 0.3);
+  // The check fails where the vision looks for none of it.
+  const Sweep blind = sweep(rc, 0.0, 0.0, false);
+  std::printf(
+      "without the glint test: %d rows refused for a second run, max %.3f px; without "
+      "any check: max %.3f px\n",
+      unnamed.status[static_cast<std::size_t>(RowStatus::kSecondLine)], unnamed.max_px,
+      blind.max_px);
+  EXPECT_GT(blind.max_px, 1.0);
+}
+
+TEST(Surface, ACrossingCableIsNeverALinePoint) {
+  RenderConfig rc{};
+  rc.crossings[0] = drivers::sim::Crossing{0.2, 45.0 * std::numbers::pi / 180.0};
+  rc.crossings[1] = drivers::sim::Crossing{0.45, -80.0 * std::numbers::pi / 180.0};
+  rc.crossing_count = 2;
+  const Sweep s = sweep(rc);
+  std::printf(
+      "two crossings: %d rows refused for a second run, %d for their width, %d measured, "
+      "%.4f px RMS, max %.3f px\n",
+      s.status[static_cast<std::size_t>(RowStatus::kSecondLine)],
+      s.status[static_cast<std::size_t>(RowStatus::kBadWidth)], s.rows, s.rms_px, s.max_px);
+  EXPECT_GT(s.status[static_cast<std::size_t>(RowStatus::kSecondLine)], 20);
+  EXPECT_LE(s.max_px, 0.3);  // on the other cable: pixels to tens of pixels off
+  // The rows away from the crossings still measure.
+  int near = 0;
+  for (std::size_t i = 0; i < s.along.size(); ++i) {
+    near += std::abs(s.along[i] - 0.2) < 0.01 || std::abs(s.along[i] - 0.45) < 0.01 ? 1 : 0;
+  }
+  EXPECT_GT(s.rows, 4000);
+  std::printf("%d measured rows within 10 mm of a crossing\n", near);
+  EXPECT_GT(near, 100);
+  // The check fails without the width gate: the rows where the two cables merge into one run.
+  const Sweep ungated = sweep(rc, 0.0);
+  std::printf("without the width gate: max %.3f px\n", ungated.max_px);
+  EXPECT_GT(ungated.max_px, 1.0);
+}
+
+}  // namespace
+}  // namespace linetrack::vision
