@@ -35,9 +35,9 @@ class FaultingRobot final : public drivers::RobotInterface {
     // period is the next slot (a skip begins only after a cycle ran past the next slot's start);
     // a longer one may be a skipped slot, or only jitter or a late wake (a wake is late by any
     // amount before the cycle it begins overruns; CI saw one 16.4 ms late in the 20 ms loop).
-    read_gap_ = reads_ == 0 || sample.stamp - last_read_ <= period_ ? Gap::kNext : Gap::kLong;
+    read_gap_ = !have_read_ || sample.stamp - last_read_ <= period_ ? Gap::kNext : Gap::kLong;
     last_read_ = sample.stamp;
-    ++reads_;
+    have_read_ = true;
     sample.position = q_;
     return faulted() ? drivers::DriverStatus::kFault : drivers::DriverStatus::kOk;
   }
@@ -107,7 +107,7 @@ class FaultingRobot final : public drivers::RobotInterface {
   drivers::JointArray v_{};
   enum class Gap : std::uint8_t { kNext, kLong };
   std::chrono::nanoseconds last_read_{0};
-  std::int64_t reads_ = 0;
+  bool have_read_ = false;
   Gap read_gap_ = Gap::kNext;
 };
 

@@ -460,6 +460,7 @@ TEST(RsiLoop, IdentifyThroughRsiFitsAFeedforwardThatTracks) {
     p = run_pair({}, {kStallTolerant, "identify.duration_s=6"}, 0.0,
                  "linetrack_axis_corrections.xml", {"identify", "--out", out.string()});
     holds = sim_count(p.robotsim, "HOLDON cycles");
+    // Every correction within the limits as the robot took them, holds or not (each attempt).
     EXPECT_EQ(sim_count(p.robotsim, "setpoint limit violations"), 0) << p.robotsim;
     if (p.linetrack_exit != 0 || (holds >= 0 && holds <= 5)) {
       break;
@@ -470,8 +471,6 @@ TEST(RsiLoop, IdentifyThroughRsiFitsAFeedforwardThatTracks) {
   ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err;
   EXPECT_TRUE(std::filesystem::exists(out));
   std::filesystem::remove(out);
-  // Every correction within the limits as the robot took them, holds or not.
-  EXPECT_EQ(sim_count(p.robotsim, "setpoint limit violations"), 0) << p.robotsim;
   EXPECT_NE(p.linetrack_out.find("through robot.interface rsi"), std::string::npos);
   const auto at = p.linetrack_out.find("(ratio ");
   ASSERT_NE(at, std::string::npos) << p.linetrack_out;

@@ -4,15 +4,12 @@
 #include <cmath>
 #include <numbers>
 
+#include "splitmix64.hpp"
+
 namespace linetrack::drivers::sim {
 namespace {
 
-std::uint64_t splitmix64(std::uint64_t x) noexcept {
-  x += 0x9E3779B97F4A7C15ULL;
-  x = (x ^ (x >> 30U)) * 0xBF58476D1CE4E5B9ULL;
-  x = (x ^ (x >> 27U)) * 0x94D049BB133111EBULL;
-  return x ^ (x >> 31U);
-}
+using detail::splitmix64;
 
 /// Where a row's pixels take their noise: a walk through the table from a start with an odd
 /// stride (a full cycle: no entry twice in a row), both hashed from (seed, frame, row). Pixel p

@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "linetrack/drivers/sim/line_curve.hpp"
+#include "splitmix64.hpp"
 
 namespace linetrack::drivers::sim {
 namespace {
@@ -15,12 +16,7 @@ constexpr double kCell = 0.0005;       // m per entry: the tile repeats every 0.
 constexpr std::int64_t kCoarse = 128;  // 4 mm lattice cells per tile side
 constexpr std::int64_t kFine = 512;    // 1 mm ones
 
-std::uint64_t splitmix64(std::uint64_t x) noexcept {
-  x += 0x9E3779B97F4A7C15ULL;
-  x = (x ^ (x >> 30U)) * 0xBF58476D1CE4E5B9ULL;
-  x = (x ^ (x >> 27U)) * 0x94D049BB133111EBULL;
-  return x ^ (x >> 31U);
-}
+using detail::splitmix64;
 
 /// A lattice value in [-1, 1].
 double lattice(std::uint64_t salt, std::int64_t i, std::int64_t j = 0) noexcept {
