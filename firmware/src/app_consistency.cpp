@@ -167,6 +167,18 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
     if (ids.size() != 6) {
       r.inconsistent("robot.canopen.node_ids", "the six node ids must differ");
     }
+    if (c.canopen.master.sync_window_fraction <= c.canopen.master.tpdo_deadline_fraction) {
+      r.inconsistent("robot.canopen.sync_window_fraction",
+                     "must exceed robot.canopen.tpdo_deadline_fraction (the setpoint goes out "
+                     "after the reports and the cycle's computation, inside the window)");
+    }
+    if (c.canopen.master.sync_window_fraction * static_cast<double>(c.cycle.period.count()) +
+            static_cast<double>(drivers::canopen::kSyncWireMargin.count()) >=
+        static_cast<double>(c.cycle.period.count())) {
+      r.inconsistent("robot.canopen.sync_window_fraction",
+                     "leaves less than 0.2 ms of loop.period_s before the next SYNC (a late report "
+                     "could not be told from the next one)");
+    }
     if (c.canopen.master.heartbeat_timeout_ms <= c.canopen.master.heartbeat_ms) {
       r.inconsistent("robot.canopen.heartbeat_timeout_ms",
                      "must exceed robot.canopen.heartbeat_ms");

@@ -362,6 +362,7 @@ void read_control(ConfigReader& r, AppConfig& c) {
       m.gear_ratio[j] = gear[j];
     }
     m.tpdo_deadline_fraction = r.number("robot.canopen.tpdo_deadline_fraction", {0.05, 0.95}, 0.5);
+    m.sync_window_fraction = r.number("robot.canopen.sync_window_fraction", {0.1, 0.95}, 0.8);
     m.missed_tpdo_limit =
         static_cast<std::uint32_t>(r.integer("robot.canopen.missed_tpdo_limit", 1, 1000, 3));
     m.heartbeat_ms =

@@ -84,7 +84,9 @@ int main(int argc, char** argv) {
     }
     linetrack::drivers::can::SocketCanBus bus(interface.empty() ? c.canopen.interface : interface,
                                               filters);
-    co::DriveSimulator sim(bus, dc);
+    // The synchronous window is judged on the same clock the kernel stamps are mapped into.
+    const linetrack::drivers::can::MonotonicClock clock;
+    co::DriveSimulator sim(bus, dc, &clock);
     auto joint_of = [&](std::uint64_t node) -> std::size_t {
       for (std::size_t j = 0; j < 6; ++j) {
         if (dc.node_ids[j] == node) {
@@ -117,7 +119,6 @@ int main(int argc, char** argv) {
     }
     install_stop_handler(on_signal);
     set_fifo_priority(priority, "linetrack-drivesim");
-    const linetrack::drivers::can::MonotonicClock clock;
     std::cerr << "linetrack-drivesim: six drives on "
               << (interface.empty() ? c.canopen.interface : interface) << "\n";
     // Replies later than --late-after (the master's TPDO deadline) after the SYNC's arrival (its
@@ -147,7 +148,11 @@ int main(int argc, char** argv) {
               << sim.braked() << " braking), " << sim.setpoint_violations()
               << " setpoint limit violations, " << sim.reaction_violations()
               << " reaction limit violations, " << late_replies << " late replies (longest "
-              << static_cast<double>(longest.count()) * 1e-6 << " ms after the SYNC);";
+              << static_cast<double>(longest.count()) * 1e-6 << " ms after the SYNC), "
+              << sim.tpdo_window_expired()
+              << " drive SYNCs handled past their window (not answered), " << sim.tpdo_sent_late()
+              << " TPDOs sent late, " << sim.rpdo_discarded()
+              << " RPDOs discarded outside the window;";
     for (std::size_t j = 0; j < 6; ++j) {
       std::cerr << " node " << int(dc.node_ids[j]) << " " << co::to_string(sim.state(j)) << ";";
     }

@@ -461,8 +461,8 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
     for (std::size_t j = 0; j < c.node.size(); ++j) {
       const auto& n = c.node[j];
       os << "    joint " << j + 1 << "         TPDO received " << n.tpdo_received << ", missed "
-         << n.tpdo_missed << ", late " << n.tpdo_late << ", EMCY " << n.emcy << ", heartbeats "
-         << n.heartbeats << "\n";
+         << n.tpdo_missed << ", late " << n.tpdo_late << ", uncertain " << n.tpdo_uncertain
+         << ", EMCY " << n.emcy << ", heartbeats " << n.heartbeats << "\n";
     }
     os << "  drives moved on   " << c.drives_moved_on
        << " cycles (after missed periods, continued from their state); setpoints late "
@@ -647,6 +647,7 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
       nodes.push_back({{"tpdo_received", n.tpdo_received},
                        {"tpdo_missed", n.tpdo_missed},
                        {"tpdo_late", n.tpdo_late},
+                       {"tpdo_uncertain", n.tpdo_uncertain},
                        {"emcy", n.emcy},
                        {"last_emcy_code", n.last_emcy_code},
                        {"heartbeats", n.heartbeats}});

@@ -38,12 +38,26 @@ struct Bus {
       if (f_in.id == kSync && bus->clock != nullptr) {
         bus->clock->t += bus->preempt_before_sync;  // the loop preempted just before its send
       }
+      if (f_in.id > kRpdo1Base && f_in.id <= kRpdo1Base + 127 && bus->clock != nullptr) {
+        bus->clock->t += bus->preempt_before_rpdo;  // preempted between its checks and the send
+        bus->preempt_before_rpdo = std::chrono::nanoseconds(0);
+      }
       CanFrame f = f_in;
       f.stamp = bus->clock != nullptr ? bus->clock->t : std::chrono::nanoseconds(0);
       bus->log.push_back(f);
-      if (bus->sim != nullptr) {
-        bus->sim->handle(f);
+      if (bus->sim == nullptr) {
+        return true;
       }
+      if (bus->drive_stalled) {
+        bus->to_sim.push_back(f);  // the drives' process stalled: its frames wait in the socket
+        return true;
+      }
+      // The drives' process runs again: it works through what waited, in bus order, late.
+      while (!bus->to_sim.empty()) {
+        bus->sim->handle(bus->to_sim.front());
+        bus->to_sim.pop_front();
+      }
+      bus->sim->handle(f);
       return true;
     }
     bool receive_rt(CanFrame& f, std::chrono::nanoseconds) noexcept override {
@@ -58,7 +72,9 @@ struct Bus {
   };
   struct Sim final : can::CanBus {
     Bus* bus = nullptr;
-    bool send_rt(const CanFrame& f) noexcept override {
+    bool send_rt(const CanFrame& f_in) noexcept override {
+      CanFrame f = f_in;  // the master's kernel stamps it on arrival: now
+      f.stamp = bus->clock != nullptr ? bus->clock->t : std::chrono::nanoseconds(0);
       bus->log.push_back(f);
       bus->to_master.push_back(f);
       return true;
@@ -75,6 +91,9 @@ struct Bus {
   DriveSimulator* sim = nullptr;
   ManualClock* clock = nullptr;
   std::chrono::nanoseconds preempt_before_sync{0};
+  std::chrono::nanoseconds preempt_before_rpdo{0};  // once, before the next RPDO
+  bool drive_stalled = false;
+  std::deque<CanFrame> to_sim;
   std::deque<CanFrame> to_master;
   std::vector<CanFrame> log;
   bool down = false;
@@ -98,7 +117,7 @@ struct Rig {
       dc.velocity_max[j] = 2.0;
       dc.acceleration_max[j] = 12.0;
     }
-    sim = std::make_unique<DriveSimulator>(bus.sim_end, dc);
+    sim = std::make_unique<DriveSimulator>(bus.sim_end, dc, &clock);
     bus.sim = sim.get();
     bus.clock = &clock;
     mc.period = std::chrono::milliseconds(4);
@@ -165,19 +184,29 @@ TEST(Cia402Master, StartUpConfiguresEveryNodeAndEnablesAtTheActualPosition) {
   Rig r;
   r.master->start();
   const std::vector<std::uint32_t> config = {
-      key(0x1017, 0), key(0x6060, 0), key(0x60C2, 1), key(0x60C2, 2), key(0x1400, 1),
-      key(0x1600, 0), key(0x1600, 1), key(0x1600, 2), key(0x1600, 0), key(0x1400, 2),
-      key(0x1400, 1), key(0x1800, 1), key(0x1A00, 0), key(0x1A00, 1), key(0x1A00, 2),
-      key(0x1A00, 0), key(0x1800, 2), key(0x1800, 1), key(0x1801, 1), key(0x1A01, 0),
-      key(0x1A01, 1), key(0x1A01, 2), key(0x1A01, 0), key(0x1801, 2), key(0x1801, 1),
-      key(0x605A, 0), key(0x605E, 0), key(0x6085, 0), key(0x2070, 0), key(0x6041, 0),
-      key(0x6064, 0), key(0x607A, 0), key(0x6040, 0), key(0x6041, 0), key(0x6040, 0),
-      key(0x6041, 0), key(0x6040, 0), key(0x6041, 0)};
+      key(0x1017, 0), key(0x1007, 0), key(0x6060, 0), key(0x60C2, 1), key(0x60C2, 2),
+      key(0x1400, 1), key(0x1600, 0), key(0x1600, 1), key(0x1600, 2), key(0x1600, 0),
+      key(0x1400, 2), key(0x1400, 1), key(0x1800, 1), key(0x1A00, 0), key(0x1A00, 1),
+      key(0x1A00, 2), key(0x1A00, 0), key(0x1800, 2), key(0x1800, 1), key(0x1801, 1),
+      key(0x1A01, 0), key(0x1A01, 1), key(0x1A01, 2), key(0x1A01, 0), key(0x1801, 2),
+      key(0x1801, 1), key(0x605A, 0), key(0x605E, 0), key(0x6085, 0), key(0x2070, 0),
+      key(0x6041, 0), key(0x6064, 0), key(0x607A, 0), key(0x6040, 0), key(0x6041, 0),
+      key(0x6040, 0), key(0x6041, 0), key(0x6040, 0), key(0x6041, 0)};
   for (std::size_t j = 0; j < kJoints; ++j) {
     EXPECT_EQ(r.sim->state(j), DriveState::kOperationEnabled) << "joint " << j;
     EXPECT_EQ(r.sim->nmt(j), NmtState::kOperational);
     EXPECT_EQ(r.sim->sdo_log(j), config) << "joint " << j;
   }
+  // The synchronous window: 0.8 of the 4 ms period, in us, to every node.
+  int windows = 0;
+  for (const CanFrame& f : r.bus.log) {
+    if (f.id > kSdoRxBase && f.id <= kSdoRxBase + 6 && f.data[1] == 0x07 && f.data[2] == 0x10) {
+      EXPECT_EQ(f.data[0], 0x23);  // expedited download, 4 bytes
+      EXPECT_EQ(f.data[4] | (f.data[5] << 8) | (f.data[6] << 16) | (f.data[7] << 24), 3200);
+      ++windows;
+    }
+  }
+  EXPECT_EQ(windows, 6);
   // The first cycles hold the start pose: nothing jumps.
   for (int k = 0; k < 50; ++k) {
     JointSample s;
@@ -708,6 +737,91 @@ TEST(Cia402Master, ASetpointTooLateForItsPeriodIsNotSent) {
   EXPECT_EQ(r.sim->setpoint_violations(), 0U) << ::testing::PrintToString(r.sim->violation_log());
   EXPECT_EQ(r.sim->reaction_violations(), 0U);
   EXPECT_FALSE(r.master->faulted());
+}
+
+// The three ways a report or a setpoint can belong to another period than the one it seems to
+// (CI: drives that replied up to 92 ms late under the emulator, and 3 to 5 setpoints the drives
+// counted as limit violations). Joint 2 moves at 0.4 rad/s, the master's loop resumes as the
+// real one does.
+struct WindowRun {
+  Rig r;
+  Follower loop;
+  JointSample s;
+  WindowRun() {
+    r.mc.missed_tpdo_limit = 10;
+    r.master = std::make_unique<Cia402Master>(r.bus.master, r.clock, r.mc);
+    r.master->start();
+    loop.q = r.start_position();
+    for (int k = 0; k < 60; ++k) {
+      loop.v[1] = std::min(0.4, loop.v[1] + 10.0 * 0.004);
+      EXPECT_EQ(r.cycle_with(loop.step(0.004), &s), DriverStatus::kOk);
+    }
+  }
+  std::uint64_t moved_on_after(int cycles) {
+    std::uint64_t moved = 0;
+    for (int k = 0; k < cycles; ++k) {
+      (void)r.cycle_with(loop.step(0.004), &s);
+      moved += s.drives_moved_on ? 1 : 0;
+    }
+    return moved;
+  }
+};
+
+// The drives' process stalled for four SYNCs and then works through them at once: the reports
+// of the four earlier SYNCs would arrive in this cycle's window before this SYNC's. The drives
+// send a synchronous TPDO only inside the synchronous window (0x1007) after its SYNC, so the
+// master gets this SYNC's report alone and continues from where the drives went.
+TEST(Cia402Master, ADriveLateWithItsReportsIsNeverTakenForThisSync) {
+  WindowRun run;
+  run.r.bus.drive_stalled = true;
+  for (int k = 0; k < 4; ++k) {
+    EXPECT_EQ(run.r.cycle_with(run.loop.step(0.004), &run.s), DriverStatus::kNoData);
+  }
+  run.r.bus.drive_stalled = false;  // it catches up at the next SYNC
+  EXPECT_GE(run.moved_on_after(40), 1U);
+  EXPECT_EQ(run.r.sim->syncs(), 60U + 4U + 40U);
+  EXPECT_EQ(run.r.sim->tpdo_window_expired(), 4U * kJoints) << "the four late SYNCs unanswered";
+  EXPECT_EQ(run.r.sim->setpoint_violations(), 0U)
+      << ::testing::PrintToString(run.r.sim->violation_log());
+  EXPECT_EQ(run.r.sim->reaction_violations(), 0U);
+  EXPECT_FALSE(run.r.master->faulted()) << run.r.master->fault_text();
+}
+
+// The loop passed its send check and was then preempted for three periods before its RPDOs went
+// out: the drives, which ran those periods on their own timer, discard a synchronous RPDO that
+// comes after the window of the last SYNC (CiA 301), instead of taking a target computed for a
+// period long gone.
+TEST(Cia402Master, ASetpointThatReachesTheDrivesAfterItsWindowIsDiscarded) {
+  WindowRun run;
+  run.r.bus.preempt_before_rpdo = 3 * run.r.mc.period;
+  (void)run.r.cycle_with(run.loop.step(0.004), &run.s);
+  EXPECT_GE(run.moved_on_after(40), 1U);
+  EXPECT_EQ(run.r.sim->rpdo_discarded(), 1U * kJoints);
+  EXPECT_EQ(run.r.sim->setpoint_violations(), 0U)
+      << ::testing::PrintToString(run.r.sim->violation_log());
+  EXPECT_EQ(run.r.sim->reaction_violations(), 0U);
+  EXPECT_FALSE(run.r.master->faulted()) << run.r.master->fault_text();
+}
+
+// The loop woke half a period late, so its next SYNC follows after half a period, inside the
+// window of the one before, and the drives were stalled over it: the earlier SYNC's report
+// (sent inside its window, so not discarded) arrives after this SYNC. A report inside the
+// earlier SYNC's window from a node that had not answered that SYNC is not taken for this one;
+// the cycle has no report (the setpoint is withheld) and the next continues from the drives.
+TEST(Cia402Master, AReportInsideTheWindowOfTheSyncBeforeIsNotTakenForThisOne) {
+  WindowRun run;
+  const auto half = run.r.mc.period / 2;
+  run.r.clock.t += half;  // the late wake
+  run.r.bus.drive_stalled = true;
+  EXPECT_EQ(run.r.cycle_with(run.loop.step(0.004), &run.s), DriverStatus::kNoData);
+  run.r.bus.drive_stalled = false;
+  run.r.clock.t -= half;  // the next slot is on time again
+  EXPECT_EQ(run.r.cycle_with(run.loop.step(0.004), &run.s), DriverStatus::kNoData);
+  EXPECT_GE(run.r.master->stats().node[1].tpdo_uncertain, 2U);  // TPDO1 and TPDO2 of one SYNC
+  EXPECT_GE(run.moved_on_after(40), 1U);
+  EXPECT_EQ(run.r.sim->setpoint_violations(), 0U)
+      << ::testing::PrintToString(run.r.sim->violation_log());
+  EXPECT_FALSE(run.r.master->faulted()) << run.r.master->fault_text();
 }
 
 // Fault injection for the target stage's own test: one target goes out off by the set amount,

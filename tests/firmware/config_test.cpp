@@ -449,12 +449,23 @@ TEST_F(ConfigTest, CanopenRobotInterfaceKeysAndRefusals) {
   EXPECT_THAT(error_of(p, {"robot.interface=canopen",
                            "robot.canopen.setpoint_loss.extrapolation_periods=300"}),
               HasSubstr("robot.canopen.setpoint_loss.extrapolation_periods"));
+  // The synchronous window: after the TPDO deadline (the setpoint goes out after the reports),
+  // short of the next SYNC (a late report must be told from the next one).
+  EXPECT_THAT(error_of(p, {"robot.interface=canopen", "robot.canopen.sync_window_fraction=0.5"}),
+              HasSubstr("robot.canopen.sync_window_fraction': must exceed "
+                        "robot.canopen.tpdo_deadline_fraction"));
+  EXPECT_THAT(error_of(p, {"robot.interface=canopen", "robot.canopen.sync_window_fraction=0.96"}),
+              HasSubstr("robot.canopen.sync_window_fraction"));
+  EXPECT_THAT(error_of(p, {"robot.interface=canopen", "loop.period_s=0.002",
+                           "robot.canopen.sync_window_fraction=0.95"}),
+              HasSubstr("leaves less than 0.2 ms of loop.period_s"));
   const AppConfig c = load_app_config(
       p, {"robot.interface=canopen", "robot.canopen.gear_ratio=[100, 100, 80, 50, 50, 50]"});
   EXPECT_EQ(c.robot_interface, RobotInterfaceKind::kCanopen);
   EXPECT_EQ(c.canopen.master.gear_ratio[2], 80.0);
   EXPECT_EQ(c.canopen.master.period, c.cycle.period);
   EXPECT_EQ(c.canopen.master.extrapolation_periods, 2);
+  EXPECT_EQ(c.canopen.master.sync_window_fraction, 0.8);
   EXPECT_EQ(c.canopen.master.quick_stop_decel_rad_s2, 8.0);
   EXPECT_EQ(c.canopen.master.inject_jump_at_cycle, -1);  // fault injection off by default
   // The defence in depth checks against the robot's own limits.

@@ -92,6 +92,9 @@ for name, (verdict, detail) in results.items():
 check(bool(co), "closed loop: summary with a CANopen section")
 if co:
     missed = [n["tpdo_missed"] for n in co["nodes"]]
+    # Reports not taken because they might answer the SYNC before (a node that had missed it,
+    # and this SYNC inside that one's window after a late wake): each costs its cycle.
+    uncertain = max(n.get("tpdo_uncertain", 0) for n in co["nodes"])
     dr = DriveReport(files.get("drivesim.err", ""))
     skipped = run.get("timing", {}).get("skipped_slots", -1)
     # Slots the loop skipped (emulator stalls) count: the drives ran them by their reaction.
@@ -106,9 +109,10 @@ if co:
     # skipped slots: seen once, 1 TPDO of node 1 missed in a run with 36 skipped slots and no
     # late reply): survived by the product, explained by the stalls. A product fault (a wrong
     # COB-ID, a misparsed PDO) misses them in every cycle.
-    check(max(missed) <= max(dr.late, 0) + max(skipped, 0),
+    check(max(missed) <= max(dr.late, 0) + max(skipped, 0) + uncertain,
           f"closed loop: missed TPDOs per node {missed}, at most the {dr.late} late replies of "
-          f"the drive simulator plus the loop's {skipped} skipped slots (emulator stalls)")
+          f"the drive simulator plus the loop's {skipped} skipped slots (emulator stalls) plus "
+          f"{uncertain} uncertain reports")
     check(co["fault"] == "none", f"closed loop: robot fault '{co['fault']}' {co.get('fault_text', '')}")
     check(co["bad_frames"] == 0 and co["error_frames"] == 0,
           f"closed loop: bad frames {co['bad_frames']}, error frames {co['error_frames']}")
@@ -182,10 +186,16 @@ for name, (code, fault, joint) in expect.items():
     if name == "tpdo_once" and c:
         # The one dropped TPDO on top of any that a stall of the simulator (its late replies)
         # made every node miss.
+        # A late wake right after the drop can make node 3's next report uncertain (inside the
+        # window of the SYNC it had not answered): that cycle is missed too, and counted.
         others = max(n["tpdo_missed"] for i, n in enumerate(c["nodes"]) if i != 2)
-        check(c["nodes"][2]["tpdo_missed"] == 1 + others and others <= max(dr.late, 0),
-              f"fault tpdo_once: node 3 missed {c['nodes'][2]['tpdo_missed']} TPDO, the others "
-              f"{others} ({dr.late} late simulator replies), survived")
+        n3 = c["nodes"][2]
+        u3 = n3.get("tpdo_uncertain", 0)
+        uo = max(n.get("tpdo_uncertain", 0) for i, n in enumerate(c["nodes"]) if i != 2)
+        check(1 + others <= n3["tpdo_missed"] <= 1 + others + u3 and
+              others <= max(dr.late, 0) + uo,
+              f"fault tpdo_once: node 3 missed {n3['tpdo_missed']} TPDO ({u3} uncertain "
+              f"reports), the others {others} ({dr.late} late simulator replies), survived")
 # The check of the checks: a setpoint jump injected into the master's RPDOs at cycle 60 (past
 # its own checks) is found by the drives' check, at that SYNC, while the loop's own setpoints
 # are clean: a product fault fails the stage. (The drives' own reactions stay clean.)

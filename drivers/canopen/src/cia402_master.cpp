@@ -136,6 +136,16 @@ std::uint32_t Cia402Master::sdo(std::uint8_t node, bool write, std::uint16_t ind
 void Cia402Master::start() {
   stats_ = MasterStats{};
   quick_stop_sent_ = false;
+  // A window that reached the next SYNC could not tell a late report from the next one.
+  if (sync_window() + kSyncWireMargin >= config_.period ||
+      config_.sync_window_fraction <= config_.tpdo_deadline_fraction) {
+    throw CanopenError("CANopen: synchronous window " + std::to_string(sync_window().count()) +
+                       " ns must lie between the TPDO deadline and the period less " +
+                       std::to_string(kSyncWireMargin.count()) + " ns");
+  }
+  sync_time_ = std::chrono::nanoseconds(0);
+  answered_last_.fill(false);
+  answered_last_demand_.fill(false);
   if (!bus_.send_rt(nmt_frame(NmtCommand::kResetCommunication, 0))) {
     throw CanopenError("CANopen: cannot send NMT reset communication (interface down?)");
   }
@@ -169,6 +179,7 @@ void Cia402Master::start() {
   for (std::size_t j = 0; j < kJoints; ++j) {
     const std::uint8_t n = config_.node_ids[j];
     sdo(n, true, kHeartbeatProducer, 0, config_.heartbeat_ms, 2);
+    sdo(n, true, kSyncWindowLength, 0, static_cast<std::uint32_t>(sync_window().count() / 1000), 4);
     sdo(n, true, kModesOfOperation, 0, static_cast<std::uint8_t>(kModeCsp), 1);
     sdo(n, true, kInterpolationPeriod, 1, ip_value, 1);
     sdo(n, true, kInterpolationPeriod, 2, ip_exp, 1);
@@ -271,6 +282,11 @@ void Cia402Master::raise_rt(MasterFault fault, int joint) noexcept {
   }
 }
 
+std::chrono::nanoseconds Cia402Master::sync_window() const noexcept {
+  return std::chrono::nanoseconds(static_cast<std::int64_t>(
+      std::llround(config_.sync_window_fraction * static_cast<double>(config_.period.count()))));
+}
+
 void Cia402Master::handle_rt(const CanFrame& f, bool in_window) noexcept {
   if (f.error) {
     ++stats_.error_frames;
@@ -287,6 +303,11 @@ void Cia402Master::handle_rt(const CanFrame& f, bool in_window) noexcept {
       ++n.tpdo_late;  // belongs to an earlier SYNC
       return;
     }
+    if (!answered_last_[static_cast<std::size_t>(j)] && f.stamp.count() != 0 &&
+        f.stamp <= last_window_end_) {
+      ++n.tpdo_uncertain;
+      return;
+    }
     n.statusword = get_u16(f, 0);
     position_[static_cast<std::size_t>(j)] = static_cast<std::int32_t>(get_u32(f, 2));
     got_[static_cast<std::size_t>(j)] = true;
@@ -300,6 +321,11 @@ void Cia402Master::handle_rt(const CanFrame& f, bool in_window) noexcept {
     }
     if (!in_window) {
       ++stats_.node[static_cast<std::size_t>(j)].tpdo_late;
+      return;
+    }
+    if (!answered_last_demand_[static_cast<std::size_t>(j)] && f.stamp.count() != 0 &&
+        f.stamp <= last_window_end_) {
+      ++stats_.node[static_cast<std::size_t>(j)].tpdo_uncertain;
       return;
     }
     demand_[static_cast<std::size_t>(j)] = static_cast<std::int32_t>(get_u32(f, 0));
@@ -344,6 +370,10 @@ DriverStatus Cia402Master::read_joints_rt(JointSample& sample) noexcept {
   for (int n = 0; n < kMaxDrainFrames && bus_.receive_rt(f, std::chrono::nanoseconds(0)); ++n) {
     handle_rt(f, false);
   }
+  answered_last_ = got_;
+  answered_last_demand_ = got_demand_;
+  last_window_end_ = sync_time_.count() == 0 ? std::chrono::nanoseconds(0)
+                                             : sync_time_ + sync_window() + kSyncWireMargin;
   got_.fill(false);
   got_demand_.fill(false);
   // The SYNC goes out between these two stamps. Replies count from the first (none can come
@@ -454,10 +484,11 @@ DriverStatus Cia402Master::send_setpoint_rt(const JointSetpoint& setpoint) noexc
     return DriverStatus::kNoData;
   }
   if (!faulted()) {
-    if (clock_.now() - sync_time_ >= config_.period) {
-      // The next period has begun: the drives would apply this setpoint a period late (a
-      // jump). Their missing-setpoint reaction covers this period; the next cycle continues
-      // from where it takes them (TPDO2).
+    if (clock_.now() - sync_time_ >= sync_window()) {
+      // The window of this cycle's SYNC has passed: the drives would discard this setpoint
+      // (had they taken it, it would be a period late: a jump). Their missing-setpoint reaction
+      // covers this period; the next cycle continues from where it takes them (TPDO2). A
+      // preemption between this check and the send is caught by the drives' own window.
       ++stats_.setpoints_late;
       unsent_ = true;
       return DriverStatus::kNoData;

@@ -54,6 +54,7 @@ struct DriveSimulator::Node {
   void reset_od() {
     od.clear();
     od[key(kHeartbeatProducer, 0)] = {0, 2, false};
+    od[key(kSyncWindowLength, 0)] = {0, 4, false};  // 0: no window (CiA 301's default)
     od[key(kModesOfOperation, 0)] = {0, 1, false};
     od[key(kInterpolationPeriod, 1)] = {0, 1, false};
     od[key(kInterpolationPeriod, 2)] = {0, 1, false};
@@ -151,8 +152,9 @@ struct DriveSimulator::Node {
   }
 };
 
-DriveSimulator::DriveSimulator(can::CanBus& bus, const DriveSimConfig& config)
-    : bus_(bus), config_(config) {
+DriveSimulator::DriveSimulator(can::CanBus& bus, const DriveSimConfig& config,
+                               const can::Clock* clock)
+    : bus_(bus), config_(config), clock_(clock) {
   // The period comes from 0x60C2 once configured; 20 ms until then (the drives are idle). A
   // synchronous RPDO is taken at the next SYNC: one of the arm's dead time cycles is that
   // transport.
@@ -177,6 +179,12 @@ DriveSimulator::DriveSimulator(can::CanBus& bus, const DriveSimConfig& config)
 }
 
 DriveSimulator::~DriveSimulator() = default;
+
+std::chrono::nanoseconds DriveSimulator::sync_window() const {
+  return nodes_.empty()
+             ? std::chrono::nanoseconds(0)
+             : std::chrono::microseconds(nodes_.front()->od.at(key(kSyncWindowLength, 0)).value);
+}
 
 DriveState DriveSimulator::state(std::size_t j) const { return nodes_.at(j)->drive; }
 NmtState DriveSimulator::nmt(std::size_t j) const { return nodes_.at(j)->nmt; }
@@ -304,6 +312,14 @@ void DriveSimulator::advance_held(std::chrono::nanoseconds start) {
 }
 
 void DriveSimulator::on_sync(std::chrono::nanoseconds stamp) {
+  // Handled after the window of this SYNC (the simulator's process was late): the periods run,
+  // the reports are not sent (CiA 301), so no report can pass for a later SYNC's.
+  const std::chrono::nanoseconds window = sync_window();
+  auto past_window = [&] {
+    return window.count() > 0 && clock_ != nullptr && stamp.count() > 0 &&
+           clock_->now() - stamp > window;
+  };
+  const bool expired = past_window();
   for (auto& np : nodes_) {
     Node& n = *np;
     if (n.nmt != NmtState::kOperational) {
@@ -331,8 +347,9 @@ void DriveSimulator::on_sync(std::chrono::nanoseconds stamp) {
     const std::int32_t actual = n.actual_counts();
     const double setpoint = period_setpoint(n, stamp);
     const double velocity = n.checked ? (setpoint - n.last_setpoint) / n.dyn_period : 0.0;
-    const bool dropped =
-        syncs_ >= f.drop_tpdo_from_sync && syncs_ < f.drop_tpdo_from_sync + f.drop_tpdo_count;
+    const bool dropped = expired || (syncs_ >= f.drop_tpdo_from_sync &&
+                                     syncs_ < f.drop_tpdo_from_sync + f.drop_tpdo_count);
+    tpdo_window_expired_ += expired ? 1 : 0;
     const std::uint16_t sw =
         static_cast<std::uint16_t>(statusword_of(n.drive) | (n.following ? kSwFollowsCommand : 0));
     n.od[key(kStatusword, 0)].value = sw;
@@ -351,6 +368,8 @@ void DriveSimulator::on_sync(std::chrono::nanoseconds stamp) {
       put_u32(t, 0, static_cast<std::uint32_t>(std::llround(setpoint * n.counts_per_rad)));
       put_u32(t, 4, static_cast<std::uint32_t>(std::llround(velocity * n.counts_per_rad)));
       (void)bus_.send_rt(t);
+      // The check and the send are not one step: a stall between them puts a report out late.
+      tpdo_sent_late_ += past_window() ? 1 : 0;
     }
     follow(n.joint, setpoint, n.following);
   }
@@ -460,6 +479,14 @@ void DriveSimulator::handle(const CanFrame& f) {
     if (f.id == (n.od[key(0x1400, 1)].value & 0x7FF) &&
         (n.od[key(0x1400, 1)].value & 0x80000000U) == 0) {
       if (n.nmt != NmtState::kOperational || f.dlc != 6) {
+        return;
+      }
+      const std::chrono::nanoseconds window = sync_window();
+      if (window.count() > 0 && last_sync_.count() > 0 && f.stamp.count() > 0 &&
+          f.stamp - last_sync_ > window) {
+        // Outside the window of the last SYNC (CiA 301): discarded, the controlword with it. The
+        // master computed it for a period that has begun on the drive's own timer.
+        ++rpdo_discarded_;
         return;
       }
       n.controlword(get_u16(f, 0));

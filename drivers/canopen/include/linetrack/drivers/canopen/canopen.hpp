@@ -53,6 +53,10 @@ inline constexpr std::uint16_t kFaultReactionOption = 0x605E;  ///< fault reacti
 inline constexpr std::uint16_t kQuickStopDecel = 0x6085;       ///< counts/s^2
 inline constexpr std::uint16_t kInterpolationPeriod = 0x60C2;
 inline constexpr std::uint16_t kHeartbeatProducer = 0x1017;
+/// CiA 301 synchronous window length (UNSIGNED32, us): a synchronous TPDO is sent, and a
+/// synchronous RPDO taken, only inside this window after its SYNC; outside it the TPDO is not
+/// sent and the RPDO is discarded. What ties a report and a setpoint to one period.
+inline constexpr std::uint16_t kSyncWindowLength = 0x1007;
 /// Manufacturer-specific (like the setpoint-loss objects of real CSP drives): periods a drive
 /// in CSP extrapolates the last setpoint with its last velocity when no new setpoint came for a
 /// period (SYNC or RPDO missing); after them it brakes on the quick-stop deceleration (0x6085)

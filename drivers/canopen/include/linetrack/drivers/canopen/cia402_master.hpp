@@ -59,6 +59,9 @@ class CanopenError : public std::runtime_error {
 };
 
 inline constexpr double kNoLimit = std::numeric_limits<double>::infinity();
+/// What a SYNC may take on the wire after the master's send returned (a frame in progress,
+/// then its own): the drives' window begins at most this much after the master's stamp.
+inline constexpr std::chrono::nanoseconds kSyncWireMargin{200'000};
 
 struct MasterConfig {
   std::array<std::uint8_t, kJoints> node_ids{1, 2, 3, 4, 5, 6};
@@ -66,6 +69,10 @@ struct MasterConfig {
   std::array<double, kJoints> gear_ratio{};      ///< motor revolutions per joint revolution
   std::chrono::nanoseconds period{4'000'000};
   double tpdo_deadline_fraction = 0.5;  ///< of the period after SYNC
+  /// The synchronous window (0x1007) written to every drive, as a part of the period: a report
+  /// is sent and a setpoint taken only inside it after its SYNC. Above the TPDO deadline: the
+  /// setpoint goes out after the reports and the cycle's computation.
+  double sync_window_fraction = 0.8;
   std::uint32_t missed_tpdo_limit = 3;  ///< in a row: fault
   std::uint16_t heartbeat_ms = 50;
   std::uint16_t heartbeat_timeout_ms = 150;
@@ -110,6 +117,9 @@ struct NodeStats {
   std::uint64_t tpdo_received = 0;
   std::uint64_t tpdo_missed = 0;
   std::uint64_t tpdo_late = 0;  ///< arrived after the deadline (found at the next cycle)
+  /// Arrived in this cycle's window but also inside the window of the SYNC before, from a node
+  /// that had not answered that one: it may be its late answer, so not taken for this SYNC's.
+  std::uint64_t tpdo_uncertain = 0;
   std::uint32_t missed_in_a_row = 0;
   std::uint64_t emcy = 0;
   std::uint16_t last_emcy_code = 0;
@@ -130,7 +140,8 @@ struct MasterStats {
   /// Cycles in which the drives were found to have moved on without our setpoint (their
   /// missing-setpoint reaction) and the loop continued from their state.
   std::uint64_t drives_moved_on = 0;
-  /// Setpoints not sent because the next period had begun (the drives' reaction covered it).
+  /// Setpoints not sent because the synchronous window of this cycle's SYNC had passed (the
+  /// drives would discard them; their reaction covered the period).
   std::uint64_t setpoints_late = 0;
   /// Setpoints not sent because a drive's setpoint state (TPDO2) was missing that cycle.
   std::uint64_t setpoints_withheld = 0;
@@ -161,6 +172,8 @@ class Cia402Master final : public RobotInterface {
   [[nodiscard]] bool faulted() const noexcept { return stats_.fault != MasterFault::kNone; }
 
  private:
+  /// The synchronous window as time (config_.sync_window_fraction of the period).
+  [[nodiscard]] std::chrono::nanoseconds sync_window() const noexcept;
   void handle_rt(const can::CanFrame& f, bool in_window) noexcept;
   void raise_rt(MasterFault fault, int joint) noexcept;
   /// The defence in depth: raises kSetpointRejected for the first bad joint.
@@ -183,6 +196,11 @@ class Cia402Master final : public RobotInterface {
   std::array<double, kJoints> expected_vel_{};  ///< counts/s the last target implies
   std::array<bool, kJoints> got_demand_{};
   std::chrono::nanoseconds sync_time_{0};
+  /// Reports inside the window of the last SYNC may answer it: taken for this SYNC's only from
+  /// a node that answered the last one already (one TPDO of each kind per SYNC, in order).
+  std::chrono::nanoseconds last_window_end_{0};
+  std::array<bool, kJoints> answered_last_{};         ///< TPDO1 of the last SYNC came in time
+  std::array<bool, kJoints> answered_last_demand_{};  ///< TPDO2 likewise
   bool unsent_ = false;  ///< the last setpoint the loop gave was not sent (late or withheld)
   std::array<std::chrono::nanoseconds, kJoints> last_heartbeat_{};
   bool started_ = false;

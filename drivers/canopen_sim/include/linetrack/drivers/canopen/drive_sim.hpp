@@ -11,6 +11,10 @@
 /// drive's own timer; or no RPDO since the last period) runs the missing-setpoint reaction:
 /// extrapolation with the last velocity for 0x2070 periods, then braking on 0x6085 to rest, the
 /// drive staying in "operation enabled" (statusword bit 12 clear while it does not follow).
+/// The synchronous window (0x1007, CiA 301): a SYNC the simulator handles after its window
+/// (the simulator's process was late: an emulator stall) is run but not answered, and an RPDO
+/// whose kernel stamp is past the window of the last SYNC is discarded, so neither a report nor
+/// a setpoint is ever taken for a later period than its own.
 /// Fault injection per node: drop TPDOs, send an EMCY, go to fault, stop the heartbeat. Not RT
 /// (a simulator).
 
@@ -58,7 +62,9 @@ struct DriveFaults {
 
 class DriveSimulator {
  public:
-  DriveSimulator(can::CanBus& bus, const DriveSimConfig& config);
+  /// @p clock: when the simulator handles a frame (the synchronous window is judged against
+  /// it); null: at the frame's own stamp (never late).
+  DriveSimulator(can::CanBus& bus, const DriveSimConfig& config, const can::Clock* clock = nullptr);
   ~DriveSimulator();
 
   /// Processes one frame from the bus (replies go out on the bus).
@@ -94,6 +100,13 @@ class DriveSimulator {
   /// The same for the drives' own reactions (missing setpoint, quick stop, fault): zero unless
   /// a reaction is defined outside the limits (e.g. 0x6085 above a joint's acceleration).
   [[nodiscard]] std::uint64_t reaction_violations() const noexcept { return reaction_violations_; }
+  /// SYNCs handled after their synchronous window, over all drives: their TPDOs not sent.
+  [[nodiscard]] std::uint64_t tpdo_window_expired() const noexcept { return tpdo_window_expired_; }
+  /// TPDOs that still went out after the window: the simulator was preempted between its check
+  /// and the send (microseconds; an emulator stall landing there). Reported, not prevented.
+  [[nodiscard]] std::uint64_t tpdo_sent_late() const noexcept { return tpdo_sent_late_; }
+  /// RPDOs received after the window of the last SYNC, over all drives: discarded.
+  [[nodiscard]] std::uint64_t rpdo_discarded() const noexcept { return rpdo_discarded_; }
   /// The first few violations, described (node, SYNC, velocity, acceleration), for the report.
   [[nodiscard]] const std::vector<std::string>& violation_log() const noexcept {
     return violation_log_;
@@ -112,8 +125,11 @@ class DriveSimulator {
   void adopt_period(Node& n);
   /// One period of the arm with every joint's staged setpoint (after all nodes took theirs).
   void step_arm();
+  /// 0x1007 of the first node (the master writes the same on all), 0: no window.
+  [[nodiscard]] std::chrono::nanoseconds sync_window() const;
   can::CanBus& bus_;
   DriveSimConfig config_;
+  const can::Clock* clock_;
   std::vector<std::unique_ptr<Node>> nodes_;
   std::unique_ptr<sim::ArmDynamics> arm_;
   double arm_period_ = 0.02;
@@ -126,6 +142,9 @@ class DriveSimulator {
   std::uint64_t missing_setpoints_ = 0;
   std::uint64_t extrapolated_ = 0;
   std::uint64_t braked_ = 0;
+  std::uint64_t tpdo_window_expired_ = 0;
+  std::uint64_t tpdo_sent_late_ = 0;
+  std::uint64_t rpdo_discarded_ = 0;
   std::vector<std::string> violation_log_;
   std::chrono::nanoseconds last_sync_{0};  // receive stamp of the last SYNC
   std::int64_t own_periods_ = 0;           // periods since last_sync_ already run by the SYNC watch
