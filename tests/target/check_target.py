@@ -43,6 +43,9 @@ class DriveReport:
         self.missing = num(r"(\d+) drive periods without a setpoint")
         self.extrapolated = num(r"(\d+) extrapolated")
         self.braking = num(r"(\d+) braking")
+        self.expired = num(r"(\d+) drive SYNCs handled past their window")
+        self.sent_late = num(r"(\d+) TPDOs sent late")
+        self.discarded = num(r"(\d+) RPDOs discarded")
         self.log = re.findall(r"violation: ([^;]*);", text or "")
 
     def clean(self):
@@ -52,7 +55,9 @@ class DriveReport:
         return (f"{self.violations} at the master's setpoints and {self.reaction} in their own "
                 f"reactions; {self.held} periods without SYNC, {self.missing} drive periods "
                 f"without a setpoint ({self.extrapolated} extrapolated, {self.braking} braking), "
-                f"{self.late} late simulator replies" +
+                f"{self.late} late simulator replies; synchronous window: {self.expired} SYNCs "
+                f"past it unanswered, {self.sent_late} TPDOs sent past it, {self.discarded} "
+                f"RPDOs discarded" +
                 (f"; first: {self.log[0]}" if self.log else ""))
 
 
@@ -261,13 +266,13 @@ check(bad == 0 and no_rpdo >= late and short_frames + 6 * (no_rpdo - late) <= dr
       f"reports {late} setpoints too late to send or withheld); {bad} other; the capture lost "
       f"{dropped} frames (candump's count), {short} cycles short of {short_frames} frames" +
       (f" (first: cycle {first_bad[0]}: {first_bad[1][:20]})" if first_bad else ""))
-expected = [(0x1017, 0), (0x6060, 0), (0x60C2, 1), (0x60C2, 2), (0x1400, 1), (0x1600, 0),
-            (0x1600, 1), (0x1600, 2), (0x1600, 0), (0x1400, 2), (0x1400, 1), (0x1800, 1),
-            (0x1A00, 0), (0x1A00, 1), (0x1A00, 2), (0x1A00, 0), (0x1800, 2), (0x1800, 1),
-            (0x1801, 1), (0x1A01, 0), (0x1A01, 1), (0x1A01, 2), (0x1A01, 0), (0x1801, 2),
-            (0x1801, 1), (0x605A, 0), (0x605E, 0), (0x6085, 0), (0x2070, 0), (0x6041, 0),
-            (0x6064, 0), (0x607A, 0), (0x6040, 0), (0x6041, 0), (0x6040, 0), (0x6041, 0),
-            (0x6040, 0), (0x6041, 0)]
+expected = [(0x1017, 0), (0x1007, 0), (0x6060, 0), (0x60C2, 1), (0x60C2, 2), (0x1400, 1),
+            (0x1600, 0), (0x1600, 1), (0x1600, 2), (0x1600, 0), (0x1400, 2), (0x1400, 1),
+            (0x1800, 1), (0x1A00, 0), (0x1A00, 1), (0x1A00, 2), (0x1A00, 0), (0x1800, 2),
+            (0x1800, 1), (0x1801, 1), (0x1A01, 0), (0x1A01, 1), (0x1A01, 2), (0x1A01, 0),
+            (0x1801, 2), (0x1801, 1), (0x605A, 0), (0x605E, 0), (0x6085, 0), (0x2070, 0),
+            (0x6041, 0), (0x6064, 0), (0x607A, 0), (0x6040, 0), (0x6041, 0), (0x6040, 0),
+            (0x6041, 0), (0x6040, 0), (0x6041, 0)]
 first_sync = syncs[0] if syncs else len(frames)
 for node in range(1, 7):
     seq = [(f[2], f[3]) for f in frames[:first_sync] if f[0] == SDO_RX and f[1] == node]
