@@ -161,12 +161,15 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
     status[i] = vision::RowStatus::kOutsideImage;
     if (rows_.valid[i] && r0 >= 0 && r0 + 1 < info.height) {
       std::array<vision::RowMeasurement, 2> m{};
+      // Only the search window is asked for (a camera that renders on demand renders that).
+      const vision::LineExtractor::Window win = extractor_.window(info.width, predicted);
       for (int k = 0; k < 2; ++k) {
-        const auto pixels = drivers_.camera.row_rt(r0 + k);
+        const auto pixels = drivers_.camera.row_part_rt(r0 + k, win.first, win.last + 1);
         m[static_cast<std::size_t>(k)] = extractor_.measure_rt(pixels, predicted);
         if (m[static_cast<std::size_t>(k)].status != vision::RowStatus::kOk) {
           // One bounded retry over the whole row (the prediction may be off after a jump).
-          m[static_cast<std::size_t>(k)] = extractor_.measure_rt(pixels, -1.0);
+          m[static_cast<std::size_t>(k)] =
+              extractor_.measure_rt(drivers_.camera.row_rt(r0 + k), -1.0);
         }
       }
       status[i] = m[0].status != vision::RowStatus::kOk ? m[0].status : m[1].status;

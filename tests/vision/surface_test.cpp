@@ -176,5 +176,77 @@ TEST(Surface, ACrossingCableIsNeverALinePoint) {
   EXPECT_GT(ungated.max_px, 1.0);
 }
 
+// The loop asks the simulated camera for its search windows only; the renderer then renders a
+// window of a row, whose pixels must be exactly the whole row's (the rows a recording holds
+// and the served cameras' frames are whole-row renders). Every effect on, motion blur, a lens,
+// windows across the cable's band, a crossing and the row's ends.
+TEST(Surface, AWindowOfARowIsRenderedExactlyAsTheWholeRow) {
+  const LineCurve curve{kPoints};
+  Intrinsics in{};
+  in.distortion = Distortion{-0.12, 0.05, 0.0005, -0.0003};
+  RenderConfig rc{};
+  rc.background_texture = 0.05;
+  rc.line_texture = 0.1;
+  rc.width_variation = 0.1;
+  rc.glints_per_m = 40.0;
+  rc.vignetting = 0.3;
+  rc.illumination_gradient = 0.15;
+  rc.crossings[0] = drivers::sim::Crossing{0.2, 60.0 * std::numbers::pi / 180.0};
+  rc.crossing_count = 1;
+  const LineRenderer renderer(curve, in, rc);
+  const auto w = static_cast<std::size_t>(in.width_px);
+  std::vector<std::uint8_t> whole(w);
+  std::vector<std::uint8_t> part(w);
+  const LineExtractor ex{ExtractorConfig{}};
+  int windows = 0;
+  int measured = 0;
+  int differing = 0;
+  std::uint64_t touched_outside = 0;
+  for (int f = 0; f < 40; ++f) {
+    const double x = 0.15 + 0.003 * f;
+    ExposurePoses poses;
+    poses.count = 3;
+    for (std::size_t m = 0; m < poses.count; ++m) {
+      poses.camera_in_work[m] =
+          camera_over(x + 0.0005 * static_cast<double>(m), curve.y_rt(x) + 0.01, 0.4, 0.05);
+    }
+    for (int row = 0; row < in.height_px; row += 37) {
+      renderer.render_row_rt(poses, static_cast<std::uint64_t>(f), row, whole);
+      const double c = renderer.line_column(poses.camera_in_work[0], row);
+      // Around the cable, starting and ending inside its band, at the row's ends, elsewhere.
+      const int cc = static_cast<int>(c);
+      for (const int centre : {cc, cc + 27, cc - 30, 3, in.width_px - 5, in.width_px / 2}) {
+        std::fill(part.begin(), part.end(), 0xA5);  // what was there: unspecified
+        const int b = centre - 30;
+        const int e = centre + 31;
+        renderer.render_row_rt(poses, static_cast<std::uint64_t>(f), row, part, b, e);
+        ++windows;
+        // The extractor reads its window alone: the unrendered rest does not enter.
+        const LineExtractor::Window win = ex.window(in.width_px, centre);
+        if (centre == static_cast<int>(c) && win.first >= b && win.last < e) {
+          const RowMeasurement a = ex.measure_rt(whole, centre);
+          const RowMeasurement p = ex.measure_rt(part, centre);
+          EXPECT_EQ(a.status, p.status);
+          EXPECT_EQ(a.column_px, p.column_px);
+          EXPECT_EQ(a.width_px, p.width_px);
+          measured += a.status == RowStatus::kOk ? 1 : 0;
+        }
+        for (int u = 0; u < in.width_px; ++u) {
+          const auto uu = static_cast<std::size_t>(u);
+          if (u >= std::max(b, 0) && u < std::min(e, in.width_px)) {
+            differing += part[uu] != whole[uu] ? 1 : 0;
+          } else {
+            touched_outside += part[uu] != 0xA5 ? 1 : 0;
+          }
+        }
+      }
+    }
+  }
+  EXPECT_EQ(windows, 40 * 16 * 6);
+  EXPECT_GT(measured, 200);
+  EXPECT_EQ(differing, 0);
+  EXPECT_EQ(touched_outside, 0U);
+}
+
 }  // namespace
 }  // namespace linetrack::vision

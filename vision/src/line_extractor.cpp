@@ -27,17 +27,23 @@ std::string_view to_string(RowStatus status) noexcept {
   return "unknown";
 }
 
+LineExtractor::Window LineExtractor::window(int width, double predicted_column) const noexcept {
+  Window w{0, width - 1};
+  if (predicted_column >= 0.0) {
+    const auto c = static_cast<int>(std::lround(predicted_column));
+    w.first = std::max(0, c - config_.search_halfwidth_px);
+    w.last = std::min(width - 1, c + config_.search_halfwidth_px);
+  }
+  return w;
+}
+
 RowMeasurement LineExtractor::measure_rt(std::span<const std::uint8_t> row,
                                          double predicted_column) const noexcept {
   RowMeasurement m;
   const int width = static_cast<int>(row.size());
-  int lo = 0;
-  int hi = width - 1;
-  if (predicted_column >= 0.0) {
-    const auto c = static_cast<int>(std::lround(predicted_column));
-    lo = std::max(0, c - config_.search_halfwidth_px);
-    hi = std::min(width - 1, c + config_.search_halfwidth_px);
-  }
+  const Window win = window(width, predicted_column);
+  const int lo = win.first;
+  const int hi = win.last;
   if (hi - lo < 4) {
     m.status = RowStatus::kOutsideImage;
     return m;

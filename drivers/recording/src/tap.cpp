@@ -50,15 +50,27 @@ DriverStatus CameraTap::try_take_frame_rt(FrameInfo& info) noexcept {
 
 std::span<const std::uint8_t> CameraTap::row_rt(int row) noexcept {
   const std::span<const std::uint8_t> pixels = inner_.row_rt(row);
+  note_row_rt(row);
+  if (buffered_ && !full_frame_) {
+    copy_row_rt(row, pixels);
+  }
+  return pixels;
+}
+
+std::span<const std::uint8_t> CameraTap::row_part_rt(int row, int begin, int end) noexcept {
+  if (buffered_) {
+    return row_rt(row);
+  }
+  note_row_rt(row);
+  return inner_.row_part_rt(row, begin, end);
+}
+
+void CameraTap::note_row_rt(int row) noexcept {
   if (io_.frame.rows_read < kMaxRowsRead) {
     io_.frame.rows[io_.frame.rows_read++] = static_cast<std::int16_t>(std::clamp(row, -1, 32767));
   } else {
     ++io_.frame.rows_not_noted;
   }
-  if (buffered_ && !full_frame_) {
-    copy_row_rt(row, pixels);
-  }
-  return pixels;
 }
 
 void CameraTap::copy_row_rt(int row, std::span<const std::uint8_t> pixels) noexcept {

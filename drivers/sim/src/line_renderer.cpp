@@ -29,7 +29,15 @@ std::uint8_t to_pixel(double v) noexcept {
 }
 
 /// Integral of the blurred box profile 0.5*(erf((d+w/2)/(sqrt2 s)) - erf((d-w/2)/(sqrt2 s))).
+/// Beyond |x| = 6 it is |x| to the last bit (erf rounds to 1, the exp term is below half an ulp of
+/// |x|): returned as such, which spares the far pixels' exp and its underflow path (profiled:
+/// 17 % of sim-fast's run time with the surface's effects on).
+constexpr double kErfIntegralLinear = 6.0;
+
 double erf_integral(double x) noexcept {
+  if (std::abs(x) > kErfIntegralLinear) {
+    return std::abs(x);
+  }
   return x * std::erf(x) + std::exp(-x * x) / std::sqrt(std::numbers::pi);
 }
 
@@ -37,6 +45,9 @@ double erf_integral(double x) noexcept {
 /// exp(-x^2) with the integral's own: one exp instead of an erf and an exp.
 double erf_integral_fast(double x) noexcept {
   const double ax = std::abs(x);
+  if (ax > kErfIntegralLinear) {
+    return ax;
+  }
   const double e = std::exp(-ax * ax);
   const double t = 1.0 / (1.0 + 0.3275911 * ax);
   const double poly =
@@ -146,6 +157,11 @@ void LineRenderer::reseed(std::uint64_t seed) {
 
 void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame_id, int row,
                                  std::span<std::uint8_t> out) const noexcept {
+  render_row_rt(poses, frame_id, row, out, 0, static_cast<int>(out.size()));
+}
+
+void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame_id, int row,
+                                 std::span<std::uint8_t> out, int begin, int end) const noexcept {
   const int width = static_cast<int>(out.size());
   // Pass 1 marks the pixels near a crossing of a cable for any exposure sample; pass 2 gives
   // those the exact mean coverage and every pixel its noise. All other pixels are the plane.
@@ -259,10 +275,20 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
   // a bound: loop.prefault_stack_bytes)
   std::array<float, kMaxWidth> tex;    // NOLINT(cppcoreguidelines-pro-type-member-init)
   std::array<float, kMaxWidth> glint;  // NOLINT(cppcoreguidelines-pro-type-member-init)
-  std::fill_n(sum.begin(), n_px, 0.0);
+  // The window, and where pass 2 starts: a band of touched pixels is computed from its start
+  // (each pixel's left edge and Newton start are its left neighbour's), so one reaching into
+  // the window is taken from there and its pixels come out as in the whole row's render.
+  const int first = std::clamp(begin, 0, n_px);
+  const int last = std::clamp(end, first, n_px);  // one past
+  int from = first;
+  while (from > 0 && from < n_px && touched[static_cast<std::size_t>(from)] &&
+         touched[static_cast<std::size_t>(from - 1)]) {
+    --from;
+  }
+  std::fill(sum.begin() + from, sum.begin() + last, 0.0);
   if (!plain_cable) {
-    std::fill_n(tex.begin(), n_px, 0.0F);
-    std::fill_n(glint.begin(), n_px, 0.0F);
+    std::fill(tex.begin() + from, tex.begin() + last, 0.0F);
+    std::fill(glint.begin() + from, glint.begin() + last, 0.0F);
   }
   const double contrast = config_.background - config_.line_grey;
   for (std::size_t m = 0; m < poses.count; ++m) {
@@ -272,7 +298,7 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
     double da = 0.0;
     std::array<double, kMaxCrossings> ga{};
     double t = 0.0;  // the closest point of the last edge: the next one's Newton start
-    for (int p = 0; p < n_px; ++p) {
+    for (int p = from; p < last; ++p) {
       const auto pu = static_cast<std::size_t>(p);
       if (!touched[pu]) {
         have_left = false;
@@ -333,9 +359,10 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
     return r + static_cast<double>(tex[pu]) / count +
            (kGlintGain * config_.background - config_.line_grey) * g;
   };
-  std::size_t at = walk.start;
+  // The noise table's walk, at the window's first pixel (the walk is start + p x stride).
+  std::size_t at = (walk.start + static_cast<std::size_t>(first) * walk.stride) & kMask;
   if (config_.vignetting == 0.0 && config_.illumination_gradient == 0.0 && !textured) {
-    for (int p = 0; p < n_px; ++p, at = (at + walk.stride) & kMask) {
+    for (int p = first; p < last; ++p, at = (at + walk.stride) & kMask) {
       const auto pu = static_cast<std::size_t>(p);
       if (!touched[pu]) {
         out[pu] = plain_[at];  // no floating point: cheap under emulation too
@@ -350,7 +377,7 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
   // sensor's: not scaled).
   const double dy2 = (row - intrinsics_.cy_px) * (row - intrinsics_.cy_px);
   const double row_loss = config_.vignetting * dy2 / corner2_;
-  for (int p = 0; p < n_px; ++p, at = (at + walk.stride) & kMask) {
+  for (int p = first; p < last; ++p, at = (at + walk.stride) & kMask) {
     const auto pu = static_cast<std::size_t>(p);
     const std::size_t c = std::min(pu, column_gain_.size() - 1);  // a row wider than the image
     const double gain = std::max(0.0, column_gain_[c] - row_loss * column_tilt_[c]);

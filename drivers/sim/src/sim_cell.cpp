@@ -93,6 +93,11 @@ class SimCell::CameraImpl final : public Camera {
     return DriverStatus::kOk;
   }
   std::span<const std::uint8_t> row_rt(int row) noexcept override {
+    return row_part_rt(row, 0, cell_.config_.intrinsics.width_px);
+  }
+  /// Renders what of [begin, end) is not rendered yet: the row's rendered columns stay one
+  /// interval (the hull of the requests), each pixel as a whole-row render gives it.
+  std::span<const std::uint8_t> row_part_rt(int row, int begin, int end) noexcept override {
     const int w = cell_.config_.intrinsics.width_px;
     if (cell_.frame_taken_tick_ < 0 || row < 0 || row >= cell_.config_.intrinsics.height_px) {
       return {};
@@ -100,11 +105,31 @@ class SimCell::CameraImpl final : public Camera {
     const auto r = static_cast<std::size_t>(row);
     std::span<std::uint8_t> pixels(cell_.image_.data() + r * static_cast<std::size_t>(w),
                                    static_cast<std::size_t>(w));
-    if (cell_.row_done_[r] == 0U) {
-      cell_.renderer_.render_row_rt(cell_.exposure_, cell_.frame_id_, row, pixels);
-      cell_.row_done_[r] = 1U;
-      ++cell_.stats_.rows_rendered;
+    const int b = std::clamp(begin, 0, w);
+    const int e = std::clamp(end, b, w);
+    int& lo = cell_.row_lo_[r];
+    int& hi = cell_.row_hi_[r];
+    if (b >= e || (b >= lo && e <= hi)) {
+      return pixels;
     }
+    if (lo == hi) {
+      cell_.renderer_.render_row_rt(cell_.exposure_, cell_.frame_id_, row, pixels, b, e);
+      ++cell_.stats_.rows_rendered;
+      cell_.stats_.pixels_rendered += static_cast<std::uint64_t>(e - b);
+      lo = b;
+      hi = e;
+      return pixels;
+    }
+    if (b < lo) {
+      cell_.renderer_.render_row_rt(cell_.exposure_, cell_.frame_id_, row, pixels, b, lo);
+      cell_.stats_.pixels_rendered += static_cast<std::uint64_t>(lo - b);
+    }
+    if (e > hi) {
+      cell_.renderer_.render_row_rt(cell_.exposure_, cell_.frame_id_, row, pixels, hi, e);
+      cell_.stats_.pixels_rendered += static_cast<std::uint64_t>(e - hi);
+    }
+    lo = std::min(lo, b);
+    hi = std::max(hi, e);
     return pixels;
   }
 
@@ -218,7 +243,8 @@ SimCell::SimCell(const SimCellConfig& config, const control::JointVector& initia
   image_.assign(static_cast<std::size_t>(config_.intrinsics.width_px) *
                     static_cast<std::size_t>(config_.intrinsics.height_px),
                 0U);
-  row_done_.assign(static_cast<std::size_t>(config_.intrinsics.height_px), 0U);
+  row_lo_.assign(static_cast<std::size_t>(config_.intrinsics.height_px), 0);
+  row_hi_.assign(static_cast<std::size_t>(config_.intrinsics.height_px), 0);
   exposure_.count = std::clamp<std::size_t>(config_.motion_blur_samples, 1, kMaxMotionSamples);
   restart(initial_joints);
 }
@@ -526,7 +552,8 @@ bool SimCell::exposure_known_rt(std::chrono::nanoseconds centre) const noexcept 
 void SimCell::take_frame_rt(std::uint64_t frame_id, std::chrono::nanoseconds centre) noexcept {
   frame_id_ = frame_id;
   frame_taken_tick_ = tick_;
-  std::fill(row_done_.begin(), row_done_.end(), 0U);
+  std::fill(row_lo_.begin(), row_lo_.end(), 0);
+  std::fill(row_hi_.begin(), row_hi_.end(), 0);
   exposure_at_rt(centre, exposure_);
 }
 

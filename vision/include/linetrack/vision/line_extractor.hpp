@@ -65,6 +65,13 @@ class LineExtractor {
   /// the darkest point is looked for in its first 4096 only.
   [[nodiscard]] RowMeasurement measure_rt(std::span<const std::uint8_t> row,
                                           double predicted_column) const noexcept;
+  /// The columns [first, last] of a row of @p width pixels that measure_rt reads for
+  /// @p predicted_column (the whole row for a negative one); nothing else of the row enters.
+  struct Window {
+    int first = 0;
+    int last = -1;
+  };
+  [[nodiscard]] Window window(int width, double predicted_column) const noexcept;
 
   [[nodiscard]] const ExtractorConfig& config() const noexcept { return config_; }
 

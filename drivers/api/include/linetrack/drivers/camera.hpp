@@ -70,6 +70,14 @@ class Camera {
   virtual DriverStatus try_take_frame_rt(FrameInfo& info) noexcept = 0;
   /// Pixels of one row of the current frame; empty when @p row is outside the image. RT-safe.
   virtual std::span<const std::uint8_t> row_rt(int row) noexcept = 0;
+  /// The same row, of which only the pixels [begin, end) need to be valid: a camera that renders
+  /// on demand (the simulated cell's) need not render the rest, whose values are then
+  /// unspecified. The loop reads a search window this way. RT-safe.
+  virtual std::span<const std::uint8_t> row_part_rt(int row, int begin, int end) noexcept {
+    (void)begin;
+    (void)end;
+    return row_rt(row);
+  }
 };
 
 }  // namespace linetrack::drivers

@@ -67,8 +67,11 @@ class CameraTap final : public Camera {
   void set_trigger_tick_base_rt(std::int64_t base) noexcept { trigger_tick_base_ = base; }
   DriverStatus try_take_frame_rt(FrameInfo& info) noexcept override;
   std::span<const std::uint8_t> row_rt(int row) noexcept override;
+  /// A window only when the pixels are not recorded: a recorded row is the whole row.
+  std::span<const std::uint8_t> row_part_rt(int row, int begin, int end) noexcept override;
 
  private:
+  void note_row_rt(int row) noexcept;
   void copy_row_rt(int row, std::span<const std::uint8_t> pixels) noexcept;
   Camera& inner_;
   CycleIo& io_;

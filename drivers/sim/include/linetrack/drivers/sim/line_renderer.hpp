@@ -90,6 +90,12 @@ class LineRenderer {
   /// Renders image row @p row of frame @p frame_id into @p out (width pixels). RT-safe.
   void render_row_rt(const ExposurePoses& poses, std::uint64_t frame_id, int row,
                      std::span<std::uint8_t> out) const noexcept;
+  /// Only the pixels [begin, end) of that row (the rest of @p out untouched), each exactly as
+  /// the whole row's render gives it: the row's coarse pass runs in full, the per-pixel work
+  /// only over the window (and back to the start of a cable's band that reaches into it: its
+  /// pixels are computed in order). RT-safe.
+  void render_row_rt(const ExposurePoses& poses, std::uint64_t frame_id, int row,
+                     std::span<std::uint8_t> out, int begin, int end) const noexcept;
 
   /// New noise (setup time: rebuilds the table).
   void reseed(std::uint64_t seed);

@@ -93,6 +93,8 @@ struct SimCellStats {
   std::uint64_t velocity_limit_violations = 0;
   std::uint64_t acceleration_limit_violations = 0;
   std::uint64_t rows_rendered = 0;
+  /// Pixels rendered (the loop's search windows; a whole row where it searched the row).
+  std::uint64_t pixels_rendered = 0;
 };
 
 class SimCell {
@@ -231,7 +233,9 @@ class SimCell {
 
   // Camera state: the current frame's exposure poses and lazily rendered rows.
   std::vector<std::uint8_t> image_;
-  std::vector<std::uint8_t> row_done_;
+  // Per row the columns [row_lo_, row_hi_) rendered so far for the current frame (empty: lo == hi).
+  std::vector<int> row_lo_;
+  std::vector<int> row_hi_;
   ExposurePoses exposure_;
   std::uint64_t frame_id_ = 0;
   std::int64_t frame_taken_tick_ = -1;

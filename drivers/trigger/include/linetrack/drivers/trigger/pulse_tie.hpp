@@ -89,6 +89,9 @@ class PulseTiedCamera final : public Camera {
   void poll_trigger_rt() noexcept;
   DriverStatus try_take_frame_rt(FrameInfo& info) noexcept override;
   std::span<const std::uint8_t> row_rt(int row) noexcept override { return inner_.row_rt(row); }
+  std::span<const std::uint8_t> row_part_rt(int row, int begin, int end) noexcept override {
+    return inner_.row_part_rt(row, begin, end);
+  }
   /// The pulses taken, oldest first, for a report (trigger-test); those not read within
   /// kObserved are dropped. RT-safe.
   DriverStatus try_take_pulse_rt(TriggerEvent& event) noexcept;
