@@ -287,6 +287,10 @@ std::chrono::nanoseconds Cia402Master::sync_window() const noexcept {
       std::llround(config_.sync_window_fraction * static_cast<double>(config_.period.count()))));
 }
 
+bool Cia402Master::uncertain_rt(const CanFrame& f, bool answered_last) const noexcept {
+  return !answered_last && f.stamp.count() != 0 && f.stamp <= last_window_end_;
+}
+
 void Cia402Master::handle_rt(const CanFrame& f, bool in_window) noexcept {
   if (f.error) {
     ++stats_.error_frames;
@@ -303,8 +307,7 @@ void Cia402Master::handle_rt(const CanFrame& f, bool in_window) noexcept {
       ++n.tpdo_late;  // belongs to an earlier SYNC
       return;
     }
-    if (!answered_last_[static_cast<std::size_t>(j)] && f.stamp.count() != 0 &&
-        f.stamp <= last_window_end_) {
+    if (uncertain_rt(f, answered_last_[static_cast<std::size_t>(j)])) {
       ++n.tpdo_uncertain;
       return;
     }
@@ -323,8 +326,7 @@ void Cia402Master::handle_rt(const CanFrame& f, bool in_window) noexcept {
       ++stats_.node[static_cast<std::size_t>(j)].tpdo_late;
       return;
     }
-    if (!answered_last_demand_[static_cast<std::size_t>(j)] && f.stamp.count() != 0 &&
-        f.stamp <= last_window_end_) {
+    if (uncertain_rt(f, answered_last_demand_[static_cast<std::size_t>(j)])) {
       ++stats_.node[static_cast<std::size_t>(j)].tpdo_uncertain;
       return;
     }

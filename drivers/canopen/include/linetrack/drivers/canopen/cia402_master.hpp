@@ -175,6 +175,9 @@ class Cia402Master final : public RobotInterface {
   /// The synchronous window as time (config_.sync_window_fraction of the period).
   [[nodiscard]] std::chrono::nanoseconds sync_window() const noexcept;
   void handle_rt(const can::CanFrame& f, bool in_window) noexcept;
+  /// A report of a node that had not answered the last SYNC (@p answered_last false), stamped
+  /// inside that SYNC's window: it may be that answer, so it is not taken for this SYNC's.
+  [[nodiscard]] bool uncertain_rt(const can::CanFrame& f, bool answered_last) const noexcept;
   void raise_rt(MasterFault fault, int joint) noexcept;
   /// The defence in depth: raises kSetpointRejected for the first bad joint.
   void check_setpoint_rt(const JointSetpoint& setpoint) noexcept;
