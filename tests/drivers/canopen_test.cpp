@@ -757,6 +757,12 @@ struct WindowRun {
       EXPECT_EQ(r.cycle_with(loop.step(0.004), &s), DriverStatus::kOk);
     }
   }
+  // No limit broken, by the master's setpoints or the drives' reactions; no fault.
+  void expect_clean() const {
+    EXPECT_EQ(r.sim->setpoint_violations(), 0U) << ::testing::PrintToString(r.sim->violation_log());
+    EXPECT_EQ(r.sim->reaction_violations(), 0U);
+    EXPECT_FALSE(r.master->faulted()) << r.master->fault_text();
+  }
   std::uint64_t moved_on_after(int cycles) {
     std::uint64_t moved = 0;
     for (int k = 0; k < cycles; ++k) {
@@ -781,10 +787,7 @@ TEST(Cia402Master, ADriveLateWithItsReportsIsNeverTakenForThisSync) {
   EXPECT_GE(run.moved_on_after(40), 1U);
   EXPECT_EQ(run.r.sim->syncs(), 60U + 4U + 40U);
   EXPECT_EQ(run.r.sim->tpdo_window_expired(), 4U * kJoints) << "the four late SYNCs unanswered";
-  EXPECT_EQ(run.r.sim->setpoint_violations(), 0U)
-      << ::testing::PrintToString(run.r.sim->violation_log());
-  EXPECT_EQ(run.r.sim->reaction_violations(), 0U);
-  EXPECT_FALSE(run.r.master->faulted()) << run.r.master->fault_text();
+  run.expect_clean();
 }
 
 // The loop passed its send check and was then preempted for three periods before its RPDOs went
@@ -797,10 +800,7 @@ TEST(Cia402Master, ASetpointThatReachesTheDrivesAfterItsWindowIsDiscarded) {
   (void)run.r.cycle_with(run.loop.step(0.004), &run.s);
   EXPECT_GE(run.moved_on_after(40), 1U);
   EXPECT_EQ(run.r.sim->rpdo_discarded(), 1U * kJoints);
-  EXPECT_EQ(run.r.sim->setpoint_violations(), 0U)
-      << ::testing::PrintToString(run.r.sim->violation_log());
-  EXPECT_EQ(run.r.sim->reaction_violations(), 0U);
-  EXPECT_FALSE(run.r.master->faulted()) << run.r.master->fault_text();
+  run.expect_clean();
 }
 
 // The loop woke half a period late, so its next SYNC follows after half a period, inside the
@@ -819,9 +819,7 @@ TEST(Cia402Master, AReportInsideTheWindowOfTheSyncBeforeIsNotTakenForThisOne) {
   EXPECT_EQ(run.r.cycle_with(run.loop.step(0.004), &run.s), DriverStatus::kNoData);
   EXPECT_GE(run.r.master->stats().node[1].tpdo_uncertain, 2U);  // TPDO1 and TPDO2 of one SYNC
   EXPECT_GE(run.moved_on_after(40), 1U);
-  EXPECT_EQ(run.r.sim->setpoint_violations(), 0U)
-      << ::testing::PrintToString(run.r.sim->violation_log());
-  EXPECT_FALSE(run.r.master->faulted()) << run.r.master->fault_text();
+  run.expect_clean();
 }
 
 // Fault injection for the target stage's own test: one target goes out off by the set amount,
