@@ -25,6 +25,56 @@ void DesiredLateral::add_rt(std::int64_t step, double lateral, Fusion fusion) no
   newest_ = std::max(newest_, step);
 }
 
+DesiredLateral::SideFit DesiredLateral::fit_side_rt(std::int64_t end, std::int64_t dir,
+                                                    std::size_t want) const noexcept {
+  std::array<double, kMaxFitPoints> t{};
+  std::array<double, kMaxFitPoints> y{};
+  std::size_t n = 0;
+  want = std::min(want, kMaxFitPoints);
+  const auto reach = static_cast<std::int64_t>(want + kMaxSkippedSteps);
+  SideFit fit;
+  for (std::int64_t k = 0; k < reach && n < want; ++k) {
+    const std::int64_t at = end + dir * k * stride_;
+    if (at < 0 || at > newest_) {
+      break;
+    }
+    const auto slot = static_cast<std::size_t>(at) % kCapacity;
+    if (step_[slot] == at) {
+      t[n] = static_cast<double>(dir * k);
+      y[n] = lateral_[slot];
+      fit.span = k + 1;
+      ++n;
+    }
+  }
+  fit.points = n;
+  fit.value = y[0];
+  if (n == 2) {
+    fit.slope = (y[1] - y[0]) / t[1];
+  } else if (n >= 3) {
+    // Least squares y = a + b u + c u^2 in u = t - mean(t) (centred: a tame normal matrix),
+    // evaluated at t = 0.
+    double tm = 0.0;
+    for (std::size_t i = 0; i < n; ++i) {
+      tm += t[i];
+    }
+    tm /= static_cast<double>(n);
+    Eigen::Matrix3d ata = Eigen::Matrix3d::Zero();
+    Eigen::Vector3d atb = Eigen::Vector3d::Zero();
+    for (std::size_t i = 0; i < n; ++i) {
+      const double u = t[i] - tm;
+      const Eigen::Vector3d basis(1.0, u, u * u);
+      ata += basis * basis.transpose();
+      atb += basis * y[i];
+    }
+    const Eigen::Vector3d abc = ata.ldlt().solve(atb);
+    const double u0 = -tm;
+    fit.value = abc[0] + abc[1] * u0 + abc[2] * u0 * u0;
+    fit.slope = abc[1] + 2.0 * abc[2] * u0;
+    fit.curvature = 2.0 * abc[2];
+  }
+  return fit;
+}
+
 double DesiredLateral::get_rt(std::int64_t step) const noexcept {
   if (newest_ < 0) {
     return initial_;
@@ -33,50 +83,23 @@ double DesiredLateral::get_rt(std::int64_t step) const noexcept {
     // Beyond the newest measured step (frames lost, rows outside the image or over a cover):
     // the line is continued, not held flat; holding would bend the future path the feedforward
     // already acts on, and the arm would have to catch up when frames come back. Along the
-    // least-squares parabola through the newest fit_points_ steps of the grid where the setup
-    // asked for one (they span about 20 mm of path: on a 250 Hz camera's bend the slope alone
-    // leaves the square of the distance), for as many strides as it spans, straight on along
-    // its slope beyond; else (or with fewer measured) along the newest two's slope. A parabola
-    // through a longer stretch would carry an earlier bend's curvature past an inflection.
-    std::array<double, kMaxFitPoints> y{};
-    std::size_t n = 0;
-    const std::size_t want = std::max<std::size_t>(fit_points_, 2);
-    for (; n < want; ++n) {
-      const std::int64_t at = newest_ - static_cast<std::int64_t>(n) * stride_;
-      const auto k = static_cast<std::size_t>(at < 0 ? 0 : at) % kCapacity;
-      if (at < 0 || step_[k] != at) {
-        break;
-      }
-      y[n] = lateral_[k];
-    }
+    // least-squares parabola through the newest fit_points_ measured steps of the grid where the
+    // setup asked for one (about 20 mm of path, extrapolation_points), for as many strides as
+    // they span, straight on along its slope beyond; else (or with fewer measured) along the
+    // newest two's slope. The points skip steps a frame refused (a glint, a crossing cable): a
+    // refused step just before the newest must not turn the continuation into a hold (3 lost
+    // frames right after a crossing on the shipped 50 Hz cell: 2.4 mm of path error held, 0.8
+    // continued).
+    const SideFit fit = fit_side_rt(newest_, -1, std::max<std::size_t>(fit_points_, 2));
     const double x = static_cast<double>(step - newest_) / static_cast<double>(stride_);
-    if (fit_points_ >= 3 && n == fit_points_) {
-      // y = a + b u + c u^2 in u = t + m (t = 0, -1, .., -(n-1): the newest at t = 0), centred
-      // (m = (n - 1) / 2): the odd sums of u vanish and the normal equations split.
-      const double m = 0.5 * static_cast<double>(n - 1);
-      double s0 = 0.0;
-      double s1 = 0.0;
-      double s2 = 0.0;
-      double u2 = 0.0;
-      double u4 = 0.0;
-      for (std::size_t i = 0; i < n; ++i) {
-        const double u = m - static_cast<double>(i);
-        s0 += y[i];
-        s1 += u * y[i];
-        s2 += u * u * y[i];
-        u2 += u * u;
-        u4 += u * u * u * u;
-      }
-      const auto nn = static_cast<double>(n);
-      const double c = (nn * s2 - u2 * s0) / (nn * u4 - u2 * u2);
-      const double b = s1 / u2;
-      const double a = (s0 - c * u2) / nn;
-      const double h = std::min(x, static_cast<double>(n));
-      const double slope_h = b + 2.0 * c * (h + m);
-      return a + b * (h + m) + c * (h + m) * (h + m) + slope_h * (x - h);
+    if (fit_points_ >= 3 && fit.points == fit_points_) {
+      // Along the parabola for as many strides as its points cover, straight on beyond.
+      const double h = std::min(x, static_cast<double>(fit.span));
+      const double slope_h = fit.slope + fit.curvature * h;
+      return fit.value + fit.slope * h + 0.5 * fit.curvature * h * h + slope_h * (x - h);
     }
-    if (n >= 2) {
-      return y[0] + x * (y[0] - y[1]);
+    if (fit.points >= 2) {
+      return fit.value + x * fit.slope;
     }
   }
   std::int64_t s = std::min(step, newest_);
@@ -128,29 +151,18 @@ double DesiredLateral::get_rt(std::int64_t step) const noexcept {
         const double w = static_cast<double>(step - s) / h;
         const double p1 = lateral_[slot];
         const double p2 = lateral_[up];
-        // Each side's slope from its own steps: second order (exact on a parabola) from two
-        // steps, first order from one, else the chord.
-        auto stored = [&](std::int64_t at, double& value) {
-          const auto k = static_cast<std::size_t>(at < 0 ? 0 : at) % kCapacity;
-          if (at < 0 || at > newest_ || step_[k] != at) {
-            return false;
-          }
-          value = lateral_[k];
-          return true;
-        };
-        const auto d = static_cast<double>(stride_);
+        // Each side's slope from its own steps: second order (the parabola through three:
+        // exact on a parabola), first order from two, else the chord. (Tried: the quintic
+        // through both sides' curvature too, from the parabola of the newest 20 mm on each
+        // side: on sim-fast, 4 cm covered at 20 places, the worst path error 5.9 -> 4.7 mm, on
+        // sim-paper 1.19 -> 1.23 mm; from three steps each, sim-fast's noise made it 9.0 mm.
+        // Not kept: where it matters the limiter engages, see docs/cameras.md.)
+        const SideFit near = fit_side_rt(s, -1, 3);
+        const SideFit far = fit_side_rt(u, 1, 3);
+        const auto d = static_cast<double>(stride_);  // the fits are per stride, h in steps
         const double chord = (p2 - p1) / h;
-        double m1 = chord;
-        double m2 = chord;
-        double o1 = 0.0;
-        double o2 = 0.0;
-        if (stored(s - stride_, o1)) {
-          m1 = stored(s - 2 * stride_, o2) ? (3.0 * p1 - 4.0 * o1 + o2) / (2.0 * d) : (p1 - o1) / d;
-        }
-        if (stored(u + stride_, o1)) {
-          m2 =
-              stored(u + 2 * stride_, o2) ? (-3.0 * p2 + 4.0 * o1 - o2) / (2.0 * d) : (o1 - p2) / d;
-        }
+        const double m1 = near.points >= 2 ? near.slope / d : chord;
+        const double m2 = far.points >= 2 ? far.slope / d : chord;
         const double w2 = w * w;
         const double w3 = w2 * w;
         return (2.0 * w3 - 3.0 * w2 + 1.0) * p1 + (w3 - 2.0 * w2 + w) * h * m1 +
@@ -165,14 +177,17 @@ double DesiredLateral::get_rt(std::int64_t step) const noexcept {
 namespace {
 
 /// The points of the extrapolating parabola: the measured steps of the newest ~20 mm of path at
-/// the cruise speed, 0 (the slope alone) where fewer than 5 fall in it.
+/// the cruise speed, at least 3 (on the 50 Hz cell's 14 mm grid: 28 mm). The newest two's slope
+/// alone (tried: 3 frames lost at 14 places along the shipped line) left up to 13 mm of path error
+/// where a tight bend began during the loss, the parabola 0.8 mm; more points (42, 56 mm) carried
+/// an earlier bend's curvature past an inflection (up to 3.5 mm).
 std::size_t extrapolation_points(double speed_mps, std::chrono::nanoseconds step) {
   const double step_m = speed_mps * static_cast<double>(step.count()) * 1e-9;
   if (!(step_m > 0.0)) {
     return 0;
   }
   const auto n = static_cast<std::size_t>(std::floor(0.02 / step_m)) + 1;
-  return n >= 5 ? std::min(n, DesiredLateral::kMaxFitPoints) : 0;
+  return std::clamp<std::size_t>(n, 3, DesiredLateral::kMaxFitPoints);
 }
 
 /// Lateral position at along-track @p s from the valid points (ordered along the line), linear

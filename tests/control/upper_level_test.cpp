@@ -61,6 +61,38 @@ TEST(DesiredLateral, PastTheNewestStepABendContinuesAlongItsParabola) {
   EXPECT_DOUBLE_EQ(few.get_rt(13), 5.0);
 }
 
+// Past the newest step when a step just before it was refused (a glint or a crossing cable in
+// that row): the continuation takes the newest measured steps around the hole, never holds the
+// newest value (that held a bend flat: 2.4 mm of path error after 3 frames lost at a crossing).
+TEST(DesiredLateral, PastTheNewestStepARefusedStepBeforeItIsSkipped) {
+  auto bend = [](double step) { return 1e-4 * step * step - 2e-3 * step + 0.01; };
+  DesiredLateral d(1, 3);
+  d.reset_rt(0.0);
+  DesiredLateral slope(1);
+  slope.reset_rt(0.0);
+  for (std::int64_t k = 0; k <= 20; ++k) {
+    if (k != 19) {
+      d.add_rt(k, bend(static_cast<double>(k)), Fusion::kNewest);
+      slope.add_rt(k, bend(static_cast<double>(k)), Fusion::kNewest);
+    }
+  }
+  // The parabola through 17, 18 and 20 is the bend: exact for the 3 strides it spans.
+  for (std::int64_t k = 21; k <= 23; ++k) {
+    EXPECT_NEAR(d.get_rt(k), bend(static_cast<double>(k)), 1e-12) << k;
+  }
+  EXPECT_GT(std::abs(d.get_rt(23) - bend(20.0)), 1e-4);  // not held
+  // Without a parabola: along the slope of 18 and 20.
+  EXPECT_NEAR(slope.get_rt(22), bend(20.0) + 2.0 * (bend(20.0) - bend(18.0)) / 2.0, 1e-15);
+  // More refused steps than the continuation skips: the newest two's slope, else held.
+  DesiredLateral sparse(1, 3);
+  sparse.reset_rt(0.0);
+  sparse.add_rt(10, 1.0, Fusion::kNewest);
+  sparse.add_rt(20, 3.0, Fusion::kNewest);
+  EXPECT_DOUBLE_EQ(sparse.get_rt(22), 3.0);
+  sparse.add_rt(17, 2.0, Fusion::kNewest);
+  EXPECT_DOUBLE_EQ(sparse.get_rt(24), 3.0 + 4.0 * (1.0 / 3.0));
+}
+
 TEST(DesiredLateral, AHoleWithoutOuterNeighboursIsBridgedAlongTheChord) {
   // A step whose row failed, between two measured ones: on the chord (no slope measured beyond
   // either side), never held at the last value (a held value puts a step into the path).

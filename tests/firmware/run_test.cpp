@@ -106,6 +106,11 @@ TEST(SimRun, ThroughALensTheUndistortedPointsTrackAsThePinhole) {
   EXPECT_GE(unknown.mean_path_error_mm, 3.0 * pinhole.mean_path_error_mm);
 }
 
+std::uint64_t limit_violations(const RunSummary& s) {
+  return s.sim.position_limit_violations + s.sim.velocity_limit_violations +
+         s.sim.acceleration_limit_violations;
+}
+
 // A covered stretch of the cable (4 cm, at full speed 57 ms): the rows over it find no line and
 // are counted failed, the upper level bridges it as it bridges missing frames, and the run
 // tracks on. A cover longer than the look-ahead can bridge stops the run under control.
@@ -123,8 +128,8 @@ TEST(SimRun, ACoveredStretchIsBridgedAndALongerOneStopsUnderControl) {
   const RunSummary gap = run_sim(with("[0.40,0.44]"), {});
   const RunSummary cover = run_sim(with("[0.40,0.60]"), {});
   std::printf(
-      "covered 4 cm: %llu rows failed (%llu no contrast), mean path error %.4f mm (%.4f "
-      "without); 20 cm: %s at step %lld\n",
+      "covered 4 cm at 0.40 m: %llu rows failed (%llu no contrast), mean path error %.4f mm "
+      "(%.4f without); 20 cm: %s at step %lld\n",
       static_cast<unsigned long long>(gap.rows_failed),
       static_cast<unsigned long long>(
           gap.row_status[static_cast<std::size_t>(vision::RowStatus::kNoContrast)]),
@@ -132,14 +137,35 @@ TEST(SimRun, ACoveredStretchIsBridgedAndALongerOneStopsUnderControl) {
       static_cast<long long>(cover.vision_lost_step));
   EXPECT_EQ(plain.rows_failed, 0U);
   EXPECT_GT(gap.row_status[static_cast<std::size_t>(vision::RowStatus::kNoContrast)], 10U);
-  EXPECT_FALSE(gap.vision_lost);
-  EXPECT_EQ(std::string(to_string(gap.end)), "completed");
-  EXPECT_LE(gap.mean_path_error_mm, 2.0 * plain.mean_path_error_mm);
-  EXPECT_LE(gap.max_path_error_mm, 0.5);  // held flat instead of bridged: 5.5 mm
+  // The 4 cm cover at 20 places along the line (its bends and inflections): each bridged. Held
+  // flat instead: 5.5 mm at 0.40 m; continued along the newest two's slope until the far side
+  // is seen: up to 15 mm (at 0.75 m), 0.26 mm mean over the places.
+  double worst = 0.0;
+  double worst_at = 0.0;
+  double sum = 0.0;
+  int places = 0;
+  for (int at = 25; at <= 120; at += 5) {
+    std::string gaps = "[";
+    gaps += std::to_string(0.01 * at) + "," + std::to_string(0.01 * at + 0.04) + "]";
+    const RunSummary s = run_sim(with(gaps), {});
+    EXPECT_FALSE(s.vision_lost) << gaps;
+    EXPECT_EQ(std::string(to_string(s.end)), "completed") << gaps;
+    EXPECT_EQ(limit_violations(s), 0U) << gaps;
+    if (s.max_path_error_mm > worst) {
+      worst = s.max_path_error_mm;
+      worst_at = 0.01 * at;
+    }
+    sum += s.mean_path_error_mm;
+    ++places;
+  }
+  std::printf(
+      "4 cm covered at %d places: worst max path error %.3f mm (at %.2f m), mean of the "
+      "means %.4f mm\n",
+      places, worst, worst_at, sum / places);
+  EXPECT_LE(worst, 1.5);
+  EXPECT_LE(sum / places, 2.5 * plain.mean_path_error_mm);
   EXPECT_TRUE(cover.vision_lost);
-  EXPECT_EQ(cover.sim.position_limit_violations + cover.sim.velocity_limit_violations +
-                cover.sim.acceleration_limit_violations,
-            0U);
+  EXPECT_EQ(limit_violations(cover), 0U);
 }
 
 // Through the lens a cover's edge cuts the cable's run in a row obliquely: a narrower run whose
@@ -279,9 +305,33 @@ TEST(SimRun, LosingTheLineForLongerIsAControlledStopWithinTheLimits) {
   EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 1) << status;
 }
 
-std::uint64_t limit_violations(const RunSummary& s) {
-  return s.sim.position_limit_violations + s.sim.velocity_limit_violations +
-         s.sim.acceleration_limit_violations;
+// Three frames lost at each of 14 places along the shipped line (its bends, its inflections): the
+// continuation past the last frame's look-ahead (a parabola through its newest 28 mm) keeps the
+// path within a millimetre. Along the newest two's slope it was up to 13.3 mm where a tight bend
+// began during the loss.
+TEST(SimRun, ThreeFramesLostAnywhereAlongTheLineCostLessThanAMillimetre) {
+  double worst = 0.0;
+  double worst_at = 0.0;
+  double sum = 0.0;
+  int runs = 0;
+  for (int tenth = 4; tenth <= 17; ++tenth) {
+    const std::string from = "sim.drop_frames_from_s=" + std::to_string(0.1 * tenth);
+    const RunSummary s = run_sim(paper({from, "sim.drop_frames=3"}), {});
+    ASSERT_EQ(s.sim.frames_dropped, 3U) << from;
+    ASSERT_FALSE(s.vision_lost) << from;
+    EXPECT_EQ(limit_violations(s), 0U) << from;
+    if (s.max_path_error_mm > worst) {
+      worst = s.max_path_error_mm;
+      worst_at = 0.1 * tenth;
+    }
+    sum += s.mean_path_error_mm;
+    ++runs;
+  }
+  std::printf(
+      "3 frames lost at 14 places: worst max path error %.3f mm (lost from %.1f s), mean of "
+      "the means %.4f mm\n",
+      worst, worst_at, sum / runs);
+  EXPECT_LT(worst, 1.0);
 }
 
 TEST(RunEnd, TheWholePathIsCompletedAndEndsAtRest) {

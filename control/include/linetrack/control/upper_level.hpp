@@ -47,6 +47,8 @@ class DesiredLateral {
  public:
   static constexpr std::size_t kCapacity = 256;
   static constexpr std::size_t kMaxFitPoints = 16;
+  /// Refused steps a side's fit (the continuation past the newest, a bridge's ends) may skip.
+  static constexpr std::size_t kMaxSkippedSteps = 3;
   /// @p stride: the spacing of the measured steps (UpperLevelConfig::stride); a step between
   /// two measured ones closer than that is interpolated, a wider hole bridged between its two
   /// sides, beyond the newest the line goes on along the parabola of the newest @p fit_points
@@ -63,6 +65,21 @@ class DesiredLateral {
   [[nodiscard]] std::int64_t newest_step() const noexcept { return newest_; }
 
  private:
+  /// The line at the measured step @p end from its measured neighbours on one side (@p dir -1:
+  /// before it, +1: after it, up to the newest): the least-squares parabola through up to
+  /// @p want of them (end included, refused steps skipped), its value, slope and second
+  /// derivative at end, per stride. Returns the points used: >= 3 all three, 2 the value and
+  /// slope (the line through both), 1 the value only.
+  struct SideFit {
+    std::size_t points = 0;
+    double value = 0.0;
+    double slope = 0.0;
+    double curvature = 0.0;
+    std::int64_t span = 0;  ///< strides from end to the farthest point used, plus one
+  };
+  [[nodiscard]] SideFit fit_side_rt(std::int64_t end, std::int64_t dir,
+                                    std::size_t want) const noexcept;
+
   std::array<double, kCapacity> lateral_{};
   std::array<double, kCapacity> sum_{};
   std::array<std::uint32_t, kCapacity> count_{};
