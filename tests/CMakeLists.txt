@@ -72,7 +72,8 @@ linetrack_test(control_tests control/kinematics_test.cpp control/setpoint_limite
   control/upper_level_test.cpp
   control/feedforward_test.cpp control/camera_module_test.cpp)
 linetrack_test(vision_tests vision/line_extractor_test.cpp vision/lens_test.cpp
-  vision/illumination_test.cpp vision/gap_test.cpp vision/surface_test.cpp)
+  vision/illumination_test.cpp vision/gap_test.cpp vision/surface_test.cpp
+  vision/width_gate_test.cpp)
 linetrack_test(drivers_tests drivers/sim_cell_test.cpp drivers/mcap_test.cpp drivers/canopen_test.cpp
   drivers/trigger_test.cpp drivers/rsi_test.cpp drivers/rsi_robot_test.cpp)
 # The rigid-body arm (MuJoCo, Debian's libmujoco-dev): its model against the cell's kinematics.

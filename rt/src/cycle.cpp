@@ -64,6 +64,7 @@ void Cycle::start_rt(const control::JointVector& q, std::chrono::nanoseconds epo
   history_.clear_rt();
   past_desired_.fill(q);
   last_column_.fill(-1.0);
+  width_reference_ = 0.0;
   const control::Vec3 tcp_work =
       setup_.reference.work_frame.inverse() *
       (kinematics_.forward_rt(q) * setup_.mount.flange_to_tcp).translation();
@@ -180,9 +181,16 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
   }
   // The frame's width gate (vision/width_gate.hpp).
   static_assert(kRows <= vision::kMaxGatedRows);
-  vision::gate_widths_rt(std::span<vision::RowStatus>(status.data(), rows_.count),
-                         std::span<const double>(width.data(), rows_.count),
-                         extractor_.config().max_width_deviation);
+  // A frame with too few measured rows for its own median is judged by the last tracking
+  // frame's (the cable's width in the image changes little in one period).
+  const bool tracking = motion_ == Motion::kTrack;
+  const double median = vision::gate_widths_rt(
+      std::span<vision::RowStatus>(status.data(), rows_.count),
+      std::span<const double>(width.data(), rows_.count), extractor_.config().max_width_deviation,
+      tracking ? width_reference_ : 0.0);
+  if (tracking && median > 0.0) {
+    width_reference_ = median;
+  }
   for (std::size_t i = 0; i < rows_.count; ++i) {
     // Through the pinhole eta stays the planned (fractional) row; through a lens the measured
     // pixel is undistorted as a whole (the row's eta varies along it).

@@ -6,6 +6,7 @@
 #include <map>
 
 #include "linetrack/firmware/experiment.hpp"
+#include "linetrack/firmware/sim_job.hpp"
 
 namespace linetrack::firmware {
 namespace {
@@ -133,6 +134,33 @@ TEST(Table1, LineCWithNegativeErrorsOnBothConfigs) {
   // The input stays as first written; the assertion says which two rows may swap, and by how
   // much at most.
   expect_criteria(run({"sim-fast", -0.009, -0.020, -0.002, kLineC}), Swap::kTimeOrientationAndAll);
+}
+
+// A second cable crossing line D at x 0.9 m at 35 degrees, where D's own slope makes the two
+// nearly parallel in the image over some 20 mm, on a realistic surface: many rows merge the two
+// runs (wider, their centre off) while the frame's other rows see both and are refused. Those
+// merged runs passed the width gate (too few rows left for a median, or a median of merged
+// runs), bent the continuation onto the other cable and the loop followed it out (288 mm on
+// sim-paper, 523 on sim-fast). Judged by the last clean frame's width they are refused. The loop
+// does not track through this crossing yet: it stops under control where no frame shows the line
+// (a run that tracks through would pass too).
+TEST(Crossing, AShallowCrossingOnLineDIsNeverFollowed) {
+  for (const char* config : {"sim-paper", "sim-fast"}) {
+    const AppConfig c =
+        load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/" + config + ".yaml",
+                        {std::string("sim.line.points=") + kLineD, "sim.line.crossings=[0.9,-35]",
+                         "sim.camera.background_texture=0.05", "sim.line.texture=0.1",
+                         "sim.line.width_variation=0.1", "sim.line.glints_per_m=20"});
+    const RunSummary s = run_sim(c, {});
+    std::printf("%s, line D crossed at 0.9 m: %s, mean %.3f mm, max %.3f mm\n", config,
+                to_string(s.end), s.mean_path_error_mm, s.max_path_error_mm);
+    EXPECT_LT(s.max_path_error_mm, 20.0) << config;  // the other cable: hundreds of mm
+    EXPECT_TRUE(s.end_at_rest) << config;
+    EXPECT_EQ(s.sim.position_limit_violations + s.sim.velocity_limit_violations +
+                  s.sim.acceleration_limit_violations,
+              0U)
+        << config;
+  }
 }
 
 TEST(Table1, LineDWithMixedSigns) {
