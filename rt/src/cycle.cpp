@@ -181,8 +181,9 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
   }
   // The frame's width gate (vision/width_gate.hpp).
   static_assert(kRows <= vision::kMaxGatedRows);
-  // A frame with too few measured rows for its own median is judged by the last tracking
-  // frame's (the cable's width in the image changes little in one period).
+  // A frame whose own median is not to be trusted (too few measured rows, another cable in
+  // view) is judged by the last clean tracking frame's (the cable's width in the image changes
+  // little in a few periods).
   const bool tracking = motion_ == Motion::kTrack;
   const double median = vision::gate_widths_rt(
       std::span<vision::RowStatus>(status.data(), rows_.count),

@@ -65,18 +65,18 @@ class DesiredLateral {
   [[nodiscard]] std::int64_t newest_step() const noexcept { return newest_; }
 
  private:
+  /// The line at one end of the measured steps, from that end's side (fit_side_rt).
+  struct SideFit {
+    std::size_t points = 0;  ///< >= 3: value, slope and curvature; 2: value and slope; 1: value
+    double value = 0.0;
+    double slope = 0.0;      ///< per stride
+    double curvature = 0.0;  ///< second derivative, per stride squared
+    std::int64_t span = 0;   ///< strides from end to the farthest point used, plus one
+  };
   /// The line at the measured step @p end from its measured neighbours on one side (@p dir -1:
   /// before it, +1: after it, up to the newest): the least-squares parabola through up to
-  /// @p want of them (end included, refused steps skipped), its value, slope and second
-  /// derivative at end, per stride. Returns the points used: >= 3 all three, 2 the value and
-  /// slope (the line through both), 1 the value only.
-  struct SideFit {
-    std::size_t points = 0;
-    double value = 0.0;
-    double slope = 0.0;
-    double curvature = 0.0;
-    std::int64_t span = 0;  ///< strides from end to the farthest point used, plus one
-  };
+  /// @p want of them (end included, up to kMaxSkippedSteps refused steps skipped) evaluated at
+  /// end; through two, their line.
   [[nodiscard]] SideFit fit_side_rt(std::int64_t end, std::int64_t dir,
                                     std::size_t want) const noexcept;
 

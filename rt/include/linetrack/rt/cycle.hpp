@@ -223,7 +223,7 @@ class Cycle {
   control::LookaheadRows rows_;
   std::array<control::JointVector, control::kMaxPastTaps> past_desired_{};
   std::array<double, control::kMaxLookahead + 1> last_column_{};
-  double width_reference_ = 0.0;  ///< the last tracking frame's median run width (width gate)
+  double width_reference_ = 0.0;  ///< the last clean tracking frame's median run width (gate)
   double period_s_;
   std::chrono::nanoseconds epoch_{0};
   /// The newest joint sample of this run (frame_step_from_samples): its stamp and step.
