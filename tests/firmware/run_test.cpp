@@ -111,6 +111,24 @@ std::uint64_t limit_violations(const RunSummary& s) {
          s.sim.acceleration_limit_violations;
 }
 
+/// Runs of one fault at several places along the line: the worst max path error and where, the
+/// mean of the runs' means.
+struct PlaceSweep {
+  double worst = 0.0;
+  double worst_at = 0.0;
+  double sum = 0.0;
+  int runs = 0;
+  void add(const RunSummary& s, double at) {
+    if (s.max_path_error_mm > worst) {
+      worst = s.max_path_error_mm;
+      worst_at = at;
+    }
+    sum += s.mean_path_error_mm;
+    ++runs;
+  }
+  [[nodiscard]] double mean() const { return sum / runs; }
+};
+
 // A covered stretch of the cable (4 cm, at full speed 57 ms): the rows over it find no line and
 // are counted failed, the upper level bridges it as it bridges missing frames, and the run
 // tracks on. A cover longer than the look-ahead can bridge stops the run under control.
@@ -140,10 +158,7 @@ TEST(SimRun, ACoveredStretchIsBridgedAndALongerOneStopsUnderControl) {
   // The 4 cm cover at 20 places along the line (its bends and inflections): each bridged. Held
   // flat instead: 5.5 mm at 0.40 m; continued along the newest two's slope until the far side
   // is seen: up to 15 mm (at 0.75 m), 0.26 mm mean over the places.
-  double worst = 0.0;
-  double worst_at = 0.0;
-  double sum = 0.0;
-  int places = 0;
+  PlaceSweep sweep;
   for (int at = 25; at <= 120; at += 5) {
     std::string gaps = "[";
     gaps += std::to_string(0.01 * at) + "," + std::to_string(0.01 * at + 0.04) + "]";
@@ -151,19 +166,14 @@ TEST(SimRun, ACoveredStretchIsBridgedAndALongerOneStopsUnderControl) {
     EXPECT_FALSE(s.vision_lost) << gaps;
     EXPECT_EQ(std::string(to_string(s.end)), "completed") << gaps;
     EXPECT_EQ(limit_violations(s), 0U) << gaps;
-    if (s.max_path_error_mm > worst) {
-      worst = s.max_path_error_mm;
-      worst_at = 0.01 * at;
-    }
-    sum += s.mean_path_error_mm;
-    ++places;
+    sweep.add(s, 0.01 * at);
   }
   std::printf(
       "4 cm covered at %d places: worst max path error %.3f mm (at %.2f m), mean of the "
       "means %.4f mm\n",
-      places, worst, worst_at, sum / places);
-  EXPECT_LE(worst, 1.5);
-  EXPECT_LE(sum / places, 2.5 * plain.mean_path_error_mm);
+      sweep.runs, sweep.worst, sweep.worst_at, sweep.mean());
+  EXPECT_LE(sweep.worst, 1.5);
+  EXPECT_LE(sweep.mean(), 2.5 * plain.mean_path_error_mm);
   EXPECT_TRUE(cover.vision_lost);
   EXPECT_EQ(limit_violations(cover), 0U);
 }
@@ -310,28 +320,20 @@ TEST(SimRun, LosingTheLineForLongerIsAControlledStopWithinTheLimits) {
 // path within a millimetre. Along the newest two's slope it was up to 13.3 mm where a tight bend
 // began during the loss.
 TEST(SimRun, ThreeFramesLostAnywhereAlongTheLineCostLessThanAMillimetre) {
-  double worst = 0.0;
-  double worst_at = 0.0;
-  double sum = 0.0;
-  int runs = 0;
+  PlaceSweep sweep;
   for (int tenth = 4; tenth <= 17; ++tenth) {
     const std::string from = "sim.drop_frames_from_s=" + std::to_string(0.1 * tenth);
     const RunSummary s = run_sim(paper({from, "sim.drop_frames=3"}), {});
     ASSERT_EQ(s.sim.frames_dropped, 3U) << from;
     ASSERT_FALSE(s.vision_lost) << from;
     EXPECT_EQ(limit_violations(s), 0U) << from;
-    if (s.max_path_error_mm > worst) {
-      worst = s.max_path_error_mm;
-      worst_at = 0.1 * tenth;
-    }
-    sum += s.mean_path_error_mm;
-    ++runs;
+    sweep.add(s, 0.1 * tenth);
   }
   std::printf(
-      "3 frames lost at 14 places: worst max path error %.3f mm (lost from %.1f s), mean of "
+      "3 frames lost at %d places: worst max path error %.3f mm (lost from %.1f s), mean of "
       "the means %.4f mm\n",
-      worst, worst_at, sum / runs);
-  EXPECT_LT(worst, 1.0);
+      sweep.runs, sweep.worst, sweep.worst_at, sweep.mean());
+  EXPECT_LT(sweep.worst, 1.0);
 }
 
 TEST(RunEnd, TheWholePathIsCompletedAndEndsAtRest) {
