@@ -145,7 +145,11 @@ control::JointVector read_robot_joints(drivers::RobotInterface& robot) {
   if (status != drivers::DriverStatus::kOk) {
     throw TaskError("robot interface gave no joint sample at start-up");
   }
-  return to_vector(s.position);
+  // A robot that reports the setpoint it holds starts the next loop there: after a loop that
+  // just ended, the actual joints still trail it by the servo's lag, and a first setpoint at
+  // them would be a one-cycle jump (seen through RSI after the test motion: 0.3 mrad, 20 rad/s^2
+  // on a 4 ms cycle).
+  return to_vector(s.has_demand ? s.demand_position : s.position);
 }
 
 TrajectoryStats run_trajectory_session(const AppConfig& config, RobotLink& link,

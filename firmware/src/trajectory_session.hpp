@@ -43,7 +43,8 @@ struct TrajectoryStats {
   std::string rt_problems;
 };
 
-/// Reads the robot's joints before any loop runs (a few tries). Throws TaskError.
+/// Where the next loop starts (a few tries): the setpoint the robot holds where it reports one
+/// (JointSample::has_demand), else its measured joints. Throws TaskError.
 control::JointVector read_robot_joints(drivers::RobotInterface& robot);
 
 /// Runs @p segments through @p link's robot from @p start (where it stands); blocks until the

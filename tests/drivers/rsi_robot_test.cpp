@@ -301,6 +301,7 @@ struct ScriptedController {
   sockaddr_in to{};
   std::array<double, 6> setpoint_deg{};  ///< what it reports as ASPos (and AIPos)
   std::array<double, 6> start_deg{};
+  std::array<double, 6> lag_deg{};  ///< AIPos = ASPos - lag: the servo still settling
 
   explicit ScriptedController(std::uint16_t port) {
     fd = socket(AF_INET, SOCK_DGRAM, 0);
@@ -324,9 +325,10 @@ struct ScriptedController {
     std::ostringstream p;
     p << std::fixed << std::setprecision(4) << "<Rob Type=\"KUKA\">";
     for (const char* name : {"AIPos", "ASPos"}) {
+      const bool actual = name[1] == 'I';
       p << "<" << name;
       for (std::size_t j = 0; j < 6; ++j) {
-        p << " A" << j + 1 << "=\"" << setpoint_deg[j] << "\"";
+        p << " A" << j + 1 << "=\"" << setpoint_deg[j] - (actual ? lag_deg[j] : 0.0) << "\"";
       }
       p << "/>";
     }
@@ -511,6 +513,8 @@ TEST(RsiRobot, BetweenTwoLoopsTheParkedDriverHoldsTheArmAndTheNextLoopContinuesW
   }
   const std::array<double, 6> here = ctrl.setpoint_deg;  // plan 11
   const std::uint64_t replies0 = robot.stats().replies;
+  // The arm trails its setpoint for a while after the loop ended (the servo's lag).
+  ctrl.lag_deg = {0.02, -0.03, 0.01, 0.0, 0.0, 0.04};
   ASSERT_TRUE(robot.park());
   // Parked: every packet answered (by the set-up thread) with the correction that keeps the
   // controller's setpoint where it stands; the joints are those of the newest packet.
@@ -529,7 +533,16 @@ TEST(RsiRobot, BetweenTwoLoopsTheParkedDriverHoldsTheArmAndTheNextLoopContinuesW
     ctrl.take(r, n);
   }
   ASSERT_EQ(robot.read_joints_rt(s), DriverStatus::kOk);
-  EXPECT_NEAR(s.position[0] * 180.0 / std::numbers::pi, here[0], 1e-4);
+  // Parked, the joints are the newest packet's actual axes and the setpoint the controller
+  // holds is reported beside them: the next loop starts there (a start at the trailing actual
+  // axes was a one-cycle jump of the lag through RSI).
+  ASSERT_TRUE(s.has_demand);
+  for (std::size_t j = 0; j < 6; ++j) {
+    EXPECT_NEAR(s.position[j] * 180.0 / std::numbers::pi, here[j] - ctrl.lag_deg[j], 1e-4) << j;
+    EXPECT_NEAR(s.demand_position[j] * 180.0 / std::numbers::pi, here[j], 1e-4) << j;
+    EXPECT_EQ(s.demand_velocity[j], 0.0) << j;
+  }
+  ctrl.lag_deg = {};
   // The next loop: a fresh start where the arm stands, no hold reported, no jump.
   // Its first wait takes the socket over (nothing queued: a cycle without a packet, the one
   // after the last the set-up thread answered, not one after the first loop's last); from

@@ -279,6 +279,14 @@ bool RsiRobot::take_packet() noexcept {
   return true;
 }
 
+void RsiRobot::note_setup_pose() noexcept {
+  setup_axes_deg_ = current_.actual_axes_deg;
+  setup_setpoint_deg_ = current_.setpoint_axes_deg;
+  setup_has_setpoint_ = current_.has_setpoint_axes;
+  setup_stamp_ = clock_.to_monotonic(current_.ipoc);
+  setup_have_ = true;
+}
+
 void RsiRobot::keep_alive() noexcept {
   // Until the loop takes over: every packet answered with a zero correction (absolute: the
   // last one), so that the controller counts no late replies while the application sets up.
@@ -287,9 +295,7 @@ void RsiRobot::keep_alive() noexcept {
     if (r == Receive::kPacket && take_packet()) {
       send_hold_rt();
       const std::lock_guard<std::mutex> lock(setup_mutex_);
-      setup_axes_deg_ = current_.actual_axes_deg;
-      setup_stamp_ = clock_.to_monotonic(current_.ipoc);
-      setup_have_ = true;
+      note_setup_pose();
     }
   }
   keeper_done_.store(true, std::memory_order_release);
@@ -397,6 +403,16 @@ DriverStatus RsiRobot::read_joints_rt(JointSample& sample) noexcept {
     for (std::size_t j = 0; j < kJoints; ++j) {
       sample.position[j] =
           config_.axis_sign[j] * (setup_axes_deg_[j] + config_.axis_offset_deg[j]) / kDegPerRad;
+    }
+    if (setup_has_setpoint_) {
+      // Held by the set-up thread's replies: standing (the actual axes may still settle).
+      sample.has_demand = true;
+      for (std::size_t j = 0; j < kJoints; ++j) {
+        sample.demand_position[j] = config_.axis_sign[j] *
+                                    (setup_setpoint_deg_[j] + config_.axis_offset_deg[j]) /
+                                    kDegPerRad;
+        sample.demand_velocity[j] = 0.0;
+      }
     }
     sample.stamp = setup_stamp_;
     return DriverStatus::kOk;
@@ -669,9 +685,7 @@ void RsiRobot::start() {
   }
   last_tick_ = (last_ipoc_ - ipoc0_) / period_ms_;
   stats_.lost = 0;
-  setup_axes_deg_ = current_.actual_axes_deg;
-  setup_stamp_ = clock_.to_monotonic(current_.ipoc);
-  setup_have_ = true;
+  note_setup_pose();
   keeper_running_ = true;
   keeper_ = std::thread([this] {
     (void)pthread_setname_np(pthread_self(), "lt-rsi-setup");
@@ -706,9 +720,7 @@ bool RsiRobot::park() {
   consecutive_missing_ = 0;
   {
     const std::lock_guard<std::mutex> lock(setup_mutex_);
-    setup_axes_deg_ = current_.actual_axes_deg;
-    setup_stamp_ = clock_.to_monotonic(current_.ipoc);
-    setup_have_ = true;
+    note_setup_pose();
   }
   handover_.store(false, std::memory_order_release);
   keeper_done_.store(false, std::memory_order_release);

@@ -202,6 +202,9 @@ class RsiRobot final : public RobotInterface, public CycleSource {
                             const std::array<double, kJoints>& b) noexcept;
   [[nodiscard]] std::chrono::nanoseconds now() const noexcept;
   void keep_alive() noexcept;
+  // The newest packet's axes as the set-up pose (the caller holds setup_mutex_ or no other
+  // thread runs).
+  void note_setup_pose() noexcept;
   void take_over_rt() noexcept;
 
   RsiRobotConfig config_;
@@ -258,6 +261,10 @@ class RsiRobot final : public RobotInterface, public CycleSource {
   std::atomic<bool> keeper_done_{false};
   std::mutex setup_mutex_;
   std::array<double, kJoints> setup_axes_deg_{};
+  // The controller's setpoint (ASPos) while no loop runs: the arm's actual axes trail it after
+  // a loop ended, and the next loop must start from the setpoint, not from them (a jump).
+  std::array<double, kJoints> setup_setpoint_deg_{};
+  bool setup_has_setpoint_ = false;
   std::chrono::nanoseconds setup_stamp_{0};
   bool setup_have_ = false;
 };
