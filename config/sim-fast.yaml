@@ -60,7 +60,7 @@ vision:
 control:
   feedforward: true
   feedforward_file: feedforward/sim-fast.yaml   # written by `linetrack identify`
-  smoothing_degree: -1
+  smoothing_degree: 3               # a cubic through each frame's points (docs/cameras.md, "The surface")
   fusion: mean                    # repeated measurements of a step: newest | mean
   limit_margin: 0.02
 

@@ -3,6 +3,7 @@
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace linetrack::control {
 
@@ -267,7 +268,19 @@ std::size_t UpperLevel::update_rt(std::int64_t j, const Pose& camera, const Look
   const int degree = config_.smoothing_degree;
   constexpr int kMaxDegree = 3;
   Eigen::Matrix<double, kMaxDegree + 1, 1> coeff = Eigen::Matrix<double, kMaxDegree + 1, 1>::Zero();
-  const bool smooth = degree >= 0 && n_ok >= 2 * static_cast<std::size_t>(degree + 1);
+  double x_lo = std::numeric_limits<double>::infinity();
+  double x_hi = -std::numeric_limits<double>::infinity();
+  for (std::size_t i = 0; i < rows.count; ++i) {
+    if (ok[i]) {
+      x_lo = std::min(x_lo, points[i].x());
+      x_hi = std::max(x_hi, points[i].x());
+    }
+  }
+  // The fit needs its points spread along the line: where the path ends the look-ahead rows all
+  // look at its end point, the normal matrix is singular and the polynomial anything (seen: the
+  // desired joints jumping at 100x the acceleration limit on sim-fast once the path had ended).
+  const bool smooth = degree >= 0 && n_ok >= 2 * static_cast<std::size_t>(degree + 1) &&
+                      x_hi - x_lo >= kMinSmoothingSpanM;
   double s0 = 0.0;
   if (smooth) {
     const Eigen::Index m = static_cast<Eigen::Index>(degree) + 1;

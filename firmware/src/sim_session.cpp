@@ -370,9 +370,11 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
   push_record(rec);
   ++s.cycles;
   s.frames += rec.frame ? 1 : 0;
-  // The joint sample's stamp (nominal when none came).
-  st.tick_stamps[static_cast<std::size_t>(rec.tick) % PassState::kTickStamps] = {rec.tick,
-                                                                                 rec.stamp};
+  // The joint sample's stamp. A tick without a sample (a cycle without the robot's packet) has
+  // only the nominal stamp, off the robot's drifting grid by the drift so far (1000 ppm: half a
+  // 4 ms period after 2 s): a frame used for it is not judged, not called misassociated.
+  st.tick_stamps[static_cast<std::size_t>(rec.tick) % PassState::kTickStamps] = {
+      rec.robot_status == drivers::DriverStatus::kOk ? rec.tick : -1, rec.stamp};
   if (rec.frame && trigger_ && !cameras_) {
     // The pulse that exposed the frame (the cell's truth) was planned for the instant of the
     // joint sample of the loop tick the frame was used for, plus the trigger's offset: the

@@ -230,6 +230,43 @@ TEST(SimRun, GlintsAndCrossingCablesAreRefusedAndBridged) {
             0U);
 }
 
+// A textured plane makes the measured line rough at the scale of a few mm (the plane's pattern
+// is fixed, so frames agree on it and their mean keeps it); the feedforward amplifies that into
+// accelerations beyond the limits on the 4 ms cell. The frame's cubic (control.smoothing_degree)
+// keeps the plan smooth. Where the path ends the look-ahead rows all see its end point: a fit
+// through points that do not spread along the line is not made (it was singular there and,
+// with a rotation error making the points differ a little, its polynomial anything: 157
+// limited setpoints, the desired joints jumping by 100x the acceleration limit).
+TEST(SimRun, OnATexturedPlaneTheSmoothedPlanKeepsTheLimiterIdle) {
+  auto fast = [](std::vector<std::string> sets) {
+    sets.emplace_back("sim.camera.background_texture=0.05");
+    return load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-fast.yaml", sets);
+  };
+  const RunSummary raw = run_sim(fast({"control.smoothing_degree=-1"}), {});
+  const RunSummary smoothed = run_sim(fast({"control.smoothing_degree=3"}), {});
+  // Table 1's time+scale row: the paper's errors, the rotation uncorrected (the look-ahead
+  // points that see the path's end differ a little).
+  std::vector<std::string> errors = kPaperErrors;
+  errors.emplace_back("control.smoothing_degree=3");
+  RunOptions time_scale;
+  time_scale.initial.time_offset_s = 0.01;
+  time_scale.initial.scale_error = 0.003;
+  const RunSummary rotated = run_sim(fast(errors), time_scale);
+  std::printf(
+      "sim-fast on a textured plane: %llu limited setpoints as measured (%.4f mm), %llu smoothed "
+      "(%.4f mm), %llu smoothed with 15 mrad uncorrected (%.4f mm, %s)\n",
+      static_cast<unsigned long long>(raw.setpoints_limited), raw.mean_path_error_mm,
+      static_cast<unsigned long long>(smoothed.setpoints_limited), smoothed.mean_path_error_mm,
+      static_cast<unsigned long long>(rotated.setpoints_limited), rotated.mean_path_error_mm,
+      to_string(rotated.end));
+  EXPECT_GT(raw.setpoints_limited, 50U);
+  EXPECT_LE(smoothed.setpoints_limited, 5U);
+  EXPECT_LE(smoothed.mean_path_error_mm, raw.mean_path_error_mm);
+  EXPECT_LE(rotated.setpoints_limited, 5U);
+  EXPECT_EQ(rotated.end, RunEnd::kCompleted);
+  EXPECT_EQ(limit_violations(smoothed) + limit_violations(rotated), 0U);
+}
+
 TEST(SimRun, DeterministicForASeed) {
   const RunSummary a = run_sim(paper(), {});
   const RunSummary b = run_sim(paper(), {});

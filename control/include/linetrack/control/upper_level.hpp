@@ -38,9 +38,14 @@ struct UpperLevelConfig {
   std::size_t stride = 1;
   Fusion fusion = Fusion::kNewest;
   /// Degree of a least-squares polynomial (lateral over along-track) through the points of one
-  /// frame before they become desired positions; -1 uses every point as measured (eq. 1).
+  /// frame before they become desired positions; -1 uses every point as measured (eq. 1). A
+  /// frame whose measured points span less than kMinSmoothingSpanM along the line is taken as
+  /// measured.
   int smoothing_degree = -1;
 };
+
+/// The least along-track spread of a frame's points that the smoothing polynomial is fitted to.
+inline constexpr double kMinSmoothingSpanM = 0.01;
 
 /// Lateral desired offsets (work y) per absolute step, held beyond the newest measured step.
 class DesiredLateral {

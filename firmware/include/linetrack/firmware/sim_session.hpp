@@ -141,7 +141,7 @@ class SimSession {
     /// The cell's triggered frames whose pulse was planned for another instant than the joint
     /// sample of the loop tick the frame was used for (more than half a period apart).
     std::uint64_t trigger_misassociated = 0;
-    std::uint64_t trigger_not_judged = 0;  ///< their tick has no joint sample (skipped)
+    std::uint64_t trigger_not_judged = 0;  ///< their tick has no joint sample (skipped, no packet)
     /// The joint sample stamp of each of the last kTickStamps loop ticks (by tick), for that.
     struct TickStamp {
       std::int64_t tick = -1;
