@@ -178,11 +178,41 @@ TEST(SimRun, ACoveredStretchIsBridgedAndALongerOneStopsUnderControl) {
   EXPECT_EQ(limit_violations(cover), 0U);
 }
 
+// The 250 Hz cell smooths each frame's points by a cubic (control.smoothing_degree 3): the rows
+// a cover refuses between measured ones take the frame's cubic. Bridged between what other
+// frames saw on either side instead, the path kinked where the far side came into view and the
+// feedforward amplified the kink beyond the limits: up to 5.9 mm (at 0.90 m), 0.078 mm mean.
+TEST(SimRun, OnTheFastCellEachFramesCubicSpansACover) {
+  auto fast = [](const std::string& gaps) {
+    return load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-fast.yaml",
+                           {"sim.line.gaps_m=" + gaps});
+  };
+  const RunSummary plain = run_sim(fast("[]"), {});
+  PlaceSweep sweep;
+  for (int at = 25; at <= 120; at += 5) {
+    std::string gaps = "[";
+    gaps += std::to_string(0.01 * at) + "," + std::to_string(0.01 * at + 0.04) + "]";
+    const RunSummary s = run_sim(fast(gaps), {});
+    EXPECT_FALSE(s.vision_lost) << gaps;
+    EXPECT_EQ(limit_violations(s), 0U) << gaps;
+    sweep.add(s, 0.01 * at);
+  }
+  std::printf(
+      "sim-fast, 4 cm covered at %d places: worst max path error %.3f mm (at %.2f m), mean of "
+      "the means %.4f mm (%.4f uncovered)\n",
+      sweep.runs, sweep.worst, sweep.worst_at, sweep.mean(), plain.mean_path_error_mm);
+  EXPECT_LE(sweep.worst, 0.5);
+  EXPECT_LE(sweep.mean(), 1.5 * plain.mean_path_error_mm);
+}
+
 // Through the lens a cover's edge cuts the cable's run in a row obliquely: a narrower run whose
 // centre is off the cable's. The frame's width gate rejects it (bad_width); without the gate
 // those few points bend the path (sim-fast, 25 rows a frame, each step seen 25 times).
+// Judged on the points as measured (control.smoothing_degree -1): sim-fast's shipped cubic
+// through each frame's 25 points evens a few cut rows out as well (0.0243 mm without the gate).
 TEST(SimRun, TheWidthGateKeepsACoversCutRunsOutOfThePath) {
-  auto fast = [](const std::vector<std::string>& sets) {
+  auto fast = [](std::vector<std::string> sets) {
+    sets.emplace_back("control.smoothing_degree=-1");
     return load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-fast.yaml", sets);
   };
   const RunSummary plain = run_sim(fast({"sim.line.gaps_m=[]"}), {});
