@@ -18,6 +18,11 @@ control::JointVector to_vector(const drivers::JointArray& a) noexcept {
   return q;
 }
 
+vision::ExtractorConfig widened(vision::ExtractorConfig c, int factor) {
+  c.search_halfwidth_px *= factor;
+  return c;
+}
+
 }  // namespace
 
 control::JointLimits commanded_limits(const control::JointLimits& limits, double margin) noexcept {
@@ -38,6 +43,7 @@ Cycle::Cycle(const CycleSetup& setup, CycleDrivers drivers)
       camera_module_(kinematics_, setup_.mount, setup_.reference.work_frame),
       upper_(reference_, camera_module_, setup_.upper, setup_.period),
       extractor_(setup_.extractor),
+      retry_extractor_(widened(setup_.extractor, kRetryWidening)),
       limits_(commanded_limits(setup_.limits, setup_.limit_margin)),
       limiter_(limits_, static_cast<double>(setup_.period.count()) * 1e-9),
       period_s_(static_cast<double>(setup_.period.count()) * 1e-9) {}
@@ -168,9 +174,12 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
         const auto pixels = drivers_.camera.row_part_rt(r0 + k, win.first, win.last + 1);
         m[static_cast<std::size_t>(k)] = extractor_.measure_rt(pixels, predicted);
         if (m[static_cast<std::size_t>(k)].status != vision::RowStatus::kOk) {
-          // One bounded retry over the whole row (the prediction may be off after a jump).
-          m[static_cast<std::size_t>(k)] =
-              extractor_.measure_rt(drivers_.camera.row_rt(r0 + k), -1.0);
+          // One retry over the widened window (the prediction may be off after a jump).
+          // (A negative column would ask for the whole row: a point left of the image.)
+          const double from = std::max(predicted, 0.0);
+          const vision::LineExtractor::Window wide = retry_extractor_.window(info.width, from);
+          m[static_cast<std::size_t>(k)] = retry_extractor_.measure_rt(
+              drivers_.camera.row_part_rt(r0 + k, wide.first, wide.last + 1), from);
         }
       }
       status[i] = m[0].status != vision::RowStatus::kOk ? m[0].status : m[1].status;

@@ -178,6 +178,25 @@ TEST(SimRun, ACoveredStretchIsBridgedAndALongerOneStopsUnderControl) {
   EXPECT_EQ(limit_violations(cover), 0U);
 }
 
+// A row that misses the cable in its window is searched again over a wider window, not the
+// whole row: over a cover at 1.05 m the whole row held only the -35 degree crossing cable from
+// 0.9 m, 150 mm aside, and its point was taken as the line (15.9 mm max path error, 15 limited
+// setpoints, rows outside the image after it).
+TEST(SimRun, ARowOverACoverNeverTakesACableFarAsideForTheLine) {
+  const RunSummary s =
+      run_sim(paper({"sim.line.crossings=[0.9,-35]", "sim.line.gaps_m=[1.05,1.09]"}), {});
+  std::printf(
+      "a cover 15 cm past a crossing: %.4f mm mean, %.4f mm max path error, %llu rows "
+      "no_contrast\n",
+      s.mean_path_error_mm, s.max_path_error_mm,
+      static_cast<unsigned long long>(
+          s.row_status[static_cast<std::size_t>(vision::RowStatus::kNoContrast)]));
+  EXPECT_LE(s.max_path_error_mm, 0.5);
+  EXPECT_EQ(s.row_status[static_cast<std::size_t>(vision::RowStatus::kOutsideImage)], 0U);
+  EXPECT_GT(s.row_status[static_cast<std::size_t>(vision::RowStatus::kNoContrast)], 10U);
+  EXPECT_EQ(s.setpoints_limited, 0U);
+}
+
 // The 250 Hz cell smooths each frame's points by a cubic (control.smoothing_degree 3): the rows
 // a cover refuses between measured ones take the frame's cubic. Bridged between what other
 // frames saw on either side instead, the path kinked where the far side came into view and the

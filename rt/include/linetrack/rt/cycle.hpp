@@ -216,6 +216,11 @@ class Cycle {
   control::CameraModule camera_module_;
   control::UpperLevel upper_;
   vision::LineExtractor extractor_;
+  // After a miss in its window a row is searched again over kRetryWidening times the window:
+  // the prediction may be off after a jump, but not by the whole row. Searched whole, a row over
+  // a cover found the crossing cable 150 mm aside as the line (sim-paper: 33 mm path error).
+  static constexpr int kRetryWidening = 4;
+  vision::LineExtractor retry_extractor_;
   control::JointLimits limits_;
   control::SetpointLimiter limiter_;
   control::PoseHistory history_;
