@@ -89,9 +89,17 @@ sim:
     blur_sigma_px: 0.8
     vignetting: 0.3                   # 30 % less light in the farthest corner (lens and lamp)
     illumination_gradient: 0.15       # a lamp to one side: 15 % brighter across the image
+    background_texture: 0.05          # the work plane's pattern: +- 5 % reflectance
     motion_blur_samples: 1
   line:
     width_m: 0.003
+    # A real cable on a real plane (docs/cameras.md, "The surface"): a braid, a width that varies,
+    # glints on its top, a 4 cm cover, two cables lying across it.
+    texture: 0.1
+    width_variation: 0.1
+    glints_per_m: 20
+    gaps_m: [1.05, 1.09]
+    crossings: [0.5, 60, 0.9, -35]      # x_m, angle_deg pairs
     # Shaped like the paper's figure 1: lateral deviations of several cm, bends down to ~140 mm.
     points: [[-0.2, 0.0], [-0.15, 0.0], [-0.1, 0.0], [-0.05, 0.0], [0.0, 0.0], [0.05, 0.0],
              [0.1, 0.0], [0.15, 0.0], [0.2, 0.00287], [0.25, 0.0155], [0.3, 0.02913],

@@ -208,7 +208,10 @@ TEST_F(ConfigTest, CameraFlawKeysAndRefusals) {
 
 TEST_F(ConfigTest, CoveredStretchKeyAndRefusals) {
   const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
-  EXPECT_EQ(load_app_config(p, {}).sim.render.gap_count, 0U);
+  // The shipped cell's cover (config/sim-paper.yaml); none when emptied.
+  const AppConfig shipped = load_app_config(p, {});
+  ASSERT_EQ(shipped.sim.render.gap_count, 1U);
+  EXPECT_EQ(shipped.sim.render.gaps[0].begin_m, 1.05);
   EXPECT_EQ(load_app_config(p, {"sim.line.gaps_m=[]"}).sim.render.gap_count, 0U);
   const AppConfig c = load_app_config(p, {"sim.line.gaps_m=[0.3,0.34,0.5,0.52]"});
   ASSERT_EQ(c.sim.render.gap_count, 2U);
@@ -225,14 +228,15 @@ TEST_F(ConfigTest, CoveredStretchKeyAndRefusals) {
 
 TEST_F(ConfigTest, SurfaceKeysAndCrossingRefusals) {
   const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
-  const AppConfig plain = load_app_config(p, {});
+  const AppConfig plain = load_app_config(
+      p, {"sim.line.crossings=[]", "sim.line.glints_per_m=0", "sim.camera.background_texture=0",
+          "sim.line.texture=0", "sim.line.width_variation=0"});
   EXPECT_EQ(plain.sim.render.crossing_count, 0U);
   EXPECT_EQ(plain.sim.render.glints_per_m, 0.0);
+  EXPECT_EQ(plain.sim.render.background_texture, 0.0);
   EXPECT_EQ(plain.cycle.extractor.glint_margin, 40.0);
-  const AppConfig c =
-      load_app_config(p, {"sim.line.crossings=[0.5,60,0.9,-35]", "sim.line.glints_per_m=20",
-                          "sim.camera.background_texture=0.05", "sim.line.texture=0.1",
-                          "sim.line.width_variation=0.1", "vision.glint_margin=30"});
+  // The shipped cell's surface (config/sim-paper.yaml), the glint margin set.
+  const AppConfig c = load_app_config(p, {"vision.glint_margin=30"});
   ASSERT_EQ(c.sim.render.crossing_count, 2U);
   EXPECT_EQ(c.sim.render.crossings[1].x_m, 0.9);
   EXPECT_NEAR(c.sim.render.crossings[1].angle_rad, -35.0 * std::numbers::pi / 180.0, 1e-12);

@@ -128,7 +128,11 @@ TEST(Realtime, AStalledLoopIsBridgedByTheRobotsReactionAndResumedWithinTheLimits
   // path-synchronously, and reports where that took it. The loop continues from there, and its
   // plan pauses only by the slots the robot did not advance along its path.
   const std::string src = LINETRACK_SOURCE_DIR;
-  const AppConfig c = load_app_config(src + "/config/sim-paper.yaml", {});
+  // On a plain surface (no cover, glints or crossings): the stall's own cost is judged.
+  const AppConfig c = load_app_config(
+      src + "/config/sim-paper.yaml",
+      {"sim.camera.background_texture=0", "sim.line.texture=0", "sim.line.width_variation=0",
+       "sim.line.glints_per_m=0", "sim.line.gaps_m=[]", "sim.line.crossings=[]"});
   RunOptions o;  // the whole path
   RealtimeOptions ro;
   ro.executive = c.executive;

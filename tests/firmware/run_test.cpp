@@ -20,6 +20,18 @@ AppConfig paper(const std::vector<std::string>& sets = {}) {
   return load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-paper.yaml", sets);
 }
 
+/// The shipped cell's surface made plain (no texture, glints, cover or crossing): for tests of
+/// one effect at a time. The shipped surface is the cell's, tested as shipped where said.
+const std::vector<std::string> kPlainSurface = {
+    "sim.camera.background_texture=0", "sim.line.texture=0", "sim.line.width_variation=0",
+    "sim.line.glints_per_m=0",         "sim.line.gaps_m=[]", "sim.line.crossings=[]"};
+
+std::vector<std::string> plain_surface(const std::vector<std::string>& sets = {}) {
+  std::vector<std::string> all = kPlainSurface;
+  all.insert(all.end(), sets.begin(), sets.end());
+  return all;
+}
+
 const std::vector<std::string> kPaperErrors = {"sim.truth.time_offset_s=0.01",
                                                "sim.truth.optical_axis_rotation_rad=0.015",
                                                "sim.truth.scale_error=0.003"};
@@ -30,7 +42,17 @@ TEST(SimRun, PerfectCalibrationFollowsTheLineClosely) {
   EXPECT_GT(s.cycles_evaluated, 50U);
   EXPECT_LE(s.mean_path_error_mm, 0.15);
   EXPECT_GT(s.mean_path_error_mm, 0.0);
-  EXPECT_EQ(s.rows_failed, 0U);
+  // The rows refused are those the shipped surface explains (the cover, glints, the crossing
+  // cables), none outside the image or at a window's border; on a plain surface none.
+  auto rows = [](const RunSummary& r, vision::RowStatus k) {
+    return r.row_status[static_cast<std::size_t>(k)];
+  };
+  EXPECT_GT(rows(s, vision::RowStatus::kNoContrast), 0U);
+  EXPECT_GT(rows(s, vision::RowStatus::kGlint), 0U);
+  EXPECT_GT(rows(s, vision::RowStatus::kSecondLine), 0U);
+  EXPECT_EQ(rows(s, vision::RowStatus::kOutsideImage), 0U);
+  EXPECT_EQ(rows(s, vision::RowStatus::kAtWindowBorder), 0U);
+  EXPECT_EQ(run_sim(paper(kPlainSurface), {}).rows_failed, 0U);
   EXPECT_EQ(s.sim.position_limit_violations + s.sim.velocity_limit_violations +
                 s.sim.acceleration_limit_violations,
             0U);
@@ -95,10 +117,11 @@ TEST(SimRun, TheCalibrationErrorsMatter) {
 // controller does not know (the same distortion as the calibration's error, nominal none).
 TEST(SimRun, ThroughALensTheUndistortedPointsTrackAsThePinhole) {
   const std::string lens = "[-0.25,0.1,0.001,-0.0008]";
-  const RunSummary pinhole = run_sim(paper({"camera.distortion=[0,0,0,0]"}), {});
-  const RunSummary known = run_sim(paper({"camera.distortion=" + lens}), {});
-  const RunSummary unknown =
-      run_sim(paper({"camera.distortion=[0,0,0,0]", "sim.camera.distortion_error=" + lens}), {});
+  const RunSummary pinhole = run_sim(paper(plain_surface({"camera.distortion=[0,0,0,0]"})), {});
+  const RunSummary known = run_sim(paper(plain_surface({"camera.distortion=" + lens})), {});
+  const RunSummary unknown = run_sim(
+      paper(plain_surface({"camera.distortion=[0,0,0,0]", "sim.camera.distortion_error=" + lens})),
+      {});
   std::printf("mean path error: pinhole %.4f mm, lens known %.4f mm, lens unknown %.4f mm\n",
               pinhole.mean_path_error_mm, known.mean_path_error_mm, unknown.mean_path_error_mm);
   EXPECT_EQ(known.rows_failed, 0U);
@@ -138,7 +161,7 @@ TEST(SimRun, ACoveredStretchIsBridgedAndALongerOneStopsUnderControl) {
   const std::vector<std::string> even = {"sim.camera.vignetting=0",
                                          "sim.camera.illumination_gradient=0"};
   auto with = [&](const std::string& gaps) {
-    std::vector<std::string> sets = even;
+    std::vector<std::string> sets = plain_surface(even);
     sets.push_back("sim.line.gaps_m=" + gaps);
     return paper(sets);
   };
@@ -204,7 +227,7 @@ TEST(SimRun, ARowOverACoverNeverTakesACableFarAsideForTheLine) {
 TEST(SimRun, OnTheFastCellEachFramesCubicSpansACover) {
   auto fast = [](const std::string& gaps) {
     return load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-fast.yaml",
-                           {"sim.line.gaps_m=" + gaps});
+                           plain_surface({"sim.line.gaps_m=" + gaps}));
   };
   const RunSummary plain = run_sim(fast("[]"), {});
   PlaceSweep sweep;
@@ -231,6 +254,7 @@ TEST(SimRun, OnTheFastCellEachFramesCubicSpansACover) {
 // through each frame's 25 points evens a few cut rows out as well (0.0243 mm without the gate).
 TEST(SimRun, TheWidthGateKeepsACoversCutRunsOutOfThePath) {
   auto fast = [](std::vector<std::string> sets) {
+    sets = plain_surface(sets);
     sets.emplace_back("control.smoothing_degree=-1");
     return load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-fast.yaml", sets);
   };
@@ -288,6 +312,7 @@ TEST(SimRun, GlintsAndCrossingCablesAreRefusedAndBridged) {
 // limited setpoints, the desired joints jumping by 100x the acceleration limit).
 TEST(SimRun, OnATexturedPlaneTheSmoothedPlanKeepsTheLimiterIdle) {
   auto fast = [](std::vector<std::string> sets) {
+    sets = plain_surface(sets);
     sets.emplace_back("sim.camera.background_texture=0.05");
     return load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-fast.yaml", sets);
   };
@@ -364,9 +389,12 @@ TEST(Identify, ReproducesTheCommittedModelAndBeatsPlainCommands) {
 }
 
 TEST(SimRun, AFewLostFramesAreBridgedByTheLastLookAhead) {
-  const RunSummary base = run_sim(paper(), {});
+  // On a plain surface: on the shipped one the camera looks at the 60 degree crossing when
+  // these frames are lost (below).
+  const RunSummary base = run_sim(paper(kPlainSurface), {});
   // Frames of 1.0 s .. 1.06 s never arrive (the arm at full speed on the line).
-  const RunSummary s = run_sim(paper({"sim.drop_frames_from_s=1.0", "sim.drop_frames=3"}), {});
+  const RunSummary s =
+      run_sim(paper(plain_surface({"sim.drop_frames_from_s=1.0", "sim.drop_frames=3"})), {});
   std::printf("3 frames lost: %.4f mm (none lost: %.4f mm)\n", s.mean_path_error_mm,
               base.mean_path_error_mm);
   EXPECT_EQ(s.sim.frames_dropped, 3U);
@@ -409,7 +437,7 @@ TEST(SimRun, ThreeFramesLostAnywhereAlongTheLineCostLessThanAMillimetre) {
   PlaceSweep sweep;
   for (int tenth = 4; tenth <= 17; ++tenth) {
     const std::string from = "sim.drop_frames_from_s=" + std::to_string(0.1 * tenth);
-    const RunSummary s = run_sim(paper({from, "sim.drop_frames=3"}), {});
+    const RunSummary s = run_sim(paper(plain_surface({from, "sim.drop_frames=3"})), {});
     ASSERT_EQ(s.sim.frames_dropped, 3U) << from;
     ASSERT_FALSE(s.vision_lost) << from;
     EXPECT_EQ(limit_violations(s), 0U) << from;
