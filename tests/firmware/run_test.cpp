@@ -206,8 +206,8 @@ TEST(SimRun, ACoveredStretchIsBridgedAndALongerOneStopsUnderControl) {
 // 0.9 m, 150 mm aside, and its point was taken as the line (15.9 mm max path error, 15 limited
 // setpoints, rows outside the image after it).
 TEST(SimRun, ARowOverACoverNeverTakesACableFarAsideForTheLine) {
-  const RunSummary s =
-      run_sim(paper({"sim.line.crossings=[0.9,-35]", "sim.line.gaps_m=[1.05,1.09]"}), {});
+  const RunSummary s = run_sim(
+      paper(plain_surface({"sim.line.crossings=[0.9,-35]", "sim.line.gaps_m=[1.05,1.09]"})), {});
   std::printf(
       "a cover 15 cm past a crossing: %.4f mm mean, %.4f mm max path error, %llu rows "
       "no_contrast\n",
@@ -278,11 +278,12 @@ TEST(SimRun, TheWidthGateKeepsACoversCutRunsOutOfThePath) {
 // with glints, two cables across it. The rows that see a glint or the other cable are refused
 // (glint, second_line, bad_width), the upper level bridges them, and the run tracks on.
 TEST(SimRun, GlintsAndCrossingCablesAreRefusedAndBridged) {
-  const RunSummary plain = run_sim(paper(), {});
+  // Against the plain surface, the shipped surface's effects without its cover.
+  const RunSummary plain = run_sim(paper(kPlainSurface), {});
   const RunSummary real =
-      run_sim(paper({"sim.camera.background_texture=0.05", "sim.line.texture=0.1",
-                     "sim.line.width_variation=0.1", "sim.line.glints_per_m=20",
-                     "sim.line.crossings=[0.5,60,0.9,-35]"}),
+      run_sim(paper(plain_surface({"sim.camera.background_texture=0.05", "sim.line.texture=0.1",
+                                   "sim.line.width_variation=0.1", "sim.line.glints_per_m=20",
+                                   "sim.line.crossings=[0.5,60,0.9,-35]"})),
               {});
   auto count = [](const RunSummary& s, vision::RowStatus k) {
     return static_cast<unsigned long long>(s.row_status[static_cast<std::size_t>(k)]);
