@@ -270,10 +270,14 @@ std::size_t UpperLevel::update_rt(std::int64_t j, const Pose& camera, const Look
   Eigen::Matrix<double, kMaxDegree + 1, 1> coeff = Eigen::Matrix<double, kMaxDegree + 1, 1>::Zero();
   double x_lo = std::numeric_limits<double>::infinity();
   double x_hi = -std::numeric_limits<double>::infinity();
+  std::size_t first_ok = rows.count;
+  std::size_t last_ok = 0;
   for (std::size_t i = 0; i < rows.count; ++i) {
     if (ok[i]) {
       x_lo = std::min(x_lo, points[i].x());
       x_hi = std::max(x_hi, points[i].x());
+      first_ok = std::min(first_ok, i);
+      last_ok = i;
     }
   }
   // The fit needs its points spread along the line: where the path ends the look-ahead rows all
@@ -318,14 +322,6 @@ std::size_t UpperLevel::update_rt(std::int64_t j, const Pose& camera, const Look
     }
     return lateral;
   };
-  std::size_t first_ok = rows.count;
-  std::size_t last_ok = 0;
-  for (std::size_t i = 0; i < rows.count; ++i) {
-    if (ok[i]) {
-      first_ok = std::min(first_ok, i);
-      last_ok = i;
-    }
-  }
   std::size_t updated = 0;
   const auto stride = static_cast<std::int64_t>(std::max<std::size_t>(config_.stride, 1));
   for (std::size_t i = 0; i < rows.count; ++i) {

@@ -32,6 +32,12 @@ std::vector<std::string> plain_surface(const std::vector<std::string>& sets = {}
   return all;
 }
 
+/// The 250 Hz cell on a plain surface, @p sets after it.
+AppConfig fast_plain(const std::vector<std::string>& sets) {
+  return load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-fast.yaml",
+                         plain_surface(sets));
+}
+
 const std::vector<std::string> kPaperErrors = {"sim.truth.time_offset_s=0.01",
                                                "sim.truth.optical_axis_rotation_rad=0.015",
                                                "sim.truth.scale_error=0.003"};
@@ -225,10 +231,7 @@ TEST(SimRun, ARowOverACoverNeverTakesACableFarAsideForTheLine) {
 // frames saw on either side instead, the path kinked where the far side came into view and the
 // feedforward amplified the kink beyond the limits: up to 5.9 mm (at 0.90 m), 0.078 mm mean.
 TEST(SimRun, OnTheFastCellEachFramesCubicSpansACover) {
-  auto fast = [](const std::string& gaps) {
-    return load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-fast.yaml",
-                           plain_surface({"sim.line.gaps_m=" + gaps}));
-  };
+  auto fast = [](const std::string& gaps) { return fast_plain({"sim.line.gaps_m=" + gaps}); };
   const RunSummary plain = run_sim(fast("[]"), {});
   PlaceSweep sweep;
   for (int at = 25; at <= 120; at += 5) {
@@ -254,9 +257,8 @@ TEST(SimRun, OnTheFastCellEachFramesCubicSpansACover) {
 // through each frame's 25 points evens a few cut rows out as well (0.0243 mm without the gate).
 TEST(SimRun, TheWidthGateKeepsACoversCutRunsOutOfThePath) {
   auto fast = [](std::vector<std::string> sets) {
-    sets = plain_surface(sets);
     sets.emplace_back("control.smoothing_degree=-1");
-    return load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-fast.yaml", sets);
+    return fast_plain(sets);
   };
   const RunSummary plain = run_sim(fast({"sim.line.gaps_m=[]"}), {});
   const RunSummary gated = run_sim(fast({"sim.line.gaps_m=[0.52,0.555]"}), {});
@@ -313,9 +315,8 @@ TEST(SimRun, GlintsAndCrossingCablesAreRefusedAndBridged) {
 // limited setpoints, the desired joints jumping by 100x the acceleration limit).
 TEST(SimRun, OnATexturedPlaneTheSmoothedPlanKeepsTheLimiterIdle) {
   auto fast = [](std::vector<std::string> sets) {
-    sets = plain_surface(sets);
     sets.emplace_back("sim.camera.background_texture=0.05");
-    return load_app_config(std::string(LINETRACK_SOURCE_DIR) + "/config/sim-fast.yaml", sets);
+    return fast_plain(sets);
   };
   const RunSummary raw = run_sim(fast({"control.smoothing_degree=-1"}), {});
   const RunSummary smoothed = run_sim(fast({"control.smoothing_degree=3"}), {});
