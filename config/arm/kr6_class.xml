@@ -17,6 +17,10 @@
 -->
 <mujoco model="kr6_class">
   <compiler angle="radian" autolimits="true"/>
+  <!-- No geoms, no contacts: the constraints are the six joints' friction and limits. MuJoCo's
+       defaults (500 constraints, 100 contacts) size each mjData's arena at 10 MB, zeroed at
+       every set-up (profiled: a tenth of a run's set-up); these give 130 kB. -->
+  <size njmax="50" nconmax="10"/>
   <option timestep="0.0005" gravity="0 0 -9.81" integrator="Euler"/>
   <default>
     <joint type="hinge" axis="0 0 1" limited="true"/>

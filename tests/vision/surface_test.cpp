@@ -248,5 +248,78 @@ TEST(Surface, AWindowOfARowIsRenderedExactlyAsTheWholeRow) {
   EXPECT_EQ(touched_outside, 0U);
 }
 
+// The renderer marks the pixels a cable can reach from samples of the row every 16 columns;
+// between two of them it takes the cable's distance as linear. That must hold whatever the
+// cable's angle to the row, up to a cable lying along the row (whose band starts far left of
+// a window: the window's marks are then taken from samples further left). Every pixel whose
+// centre lies on a cable, its whole area within the cable's core, is dark; every pixel beyond
+// the blurred edges of all cables is the plane's grey; a window equals the whole row. (The
+// marks of session 21's renderer, a band from the crossing of the row, missed a cable at more
+// than 78 degrees to the row.)
+TEST(Surface, EveryPixelOnACableIsRenderedWhateverTheCablesAngleToTheRow) {
+  const LineCurve curve{kPoints};
+  const Intrinsics in{};
+  const double height = 0.4;
+  const double px_m = height / in.fx_px;
+  const double deg = std::numbers::pi / 180.0;
+  int dark = 0;
+  int plain = 0;
+  int wrong_dark = 0;
+  int wrong_plain = 0;
+  int differing = 0;
+  // Crossing angles to the plane's x axis: the rows run along y, so 90 degrees lies along a
+  // row; yaws turn the rows towards the followed cable (1.56 rad: 0.6 degrees off it).
+  for (const double angle : {30.0, 80.0, 88.0, 89.7, 90.0, -89.9}) {
+    RenderConfig rc{};
+    rc.noise_sigma = 0.0;
+    rc.crossings[0] = drivers::sim::Crossing{0.2, angle * deg};
+    rc.crossing_count = 1;
+    const LineRenderer renderer(curve, in, rc);
+    const double s_m = rc.blur_sigma_px * px_m;
+    for (const double yaw : {0.0, 0.7, 1.4, 1.56}) {
+      ExposurePoses poses;
+      poses.camera_in_work[0] = camera_over(0.2, curve.y_rt(0.2) + 0.004, height, yaw);
+      const control::Pose& cam = poses.camera_in_work[0];
+      const auto w = static_cast<std::size_t>(in.width_px);
+      std::vector<std::uint8_t> whole(w);
+      std::vector<std::uint8_t> part(w);
+      for (int row = 1; row < in.height_px; row += 23) {
+        renderer.render_row_rt(poses, 0, row, whole);
+        for (int u = 0; u < in.width_px; ++u) {
+          const control::Vec3 d = cam.linear() * control::Vec3(in.xi_of(u), in.eta_of(row), 1.0);
+          const double lambda = -cam.translation().z() / d.z();
+          const double x = cam.translation().x() + lambda * d.x();
+          const double y = cam.translation().y() + lambda * d.y();
+          const double k = rc.crossings[0].angle_rad;
+          const double to_crossing =
+              std::abs(-std::sin(k) * (x - 0.2) + std::cos(k) * (y - curve.y_rt(0.2)));
+          const double nearest = std::min(std::abs(curve.signed_distance_rt(x, y)), to_crossing);
+          const std::uint8_t v = whole[static_cast<std::size_t>(u)];
+          if (nearest < 0.5 * rc.line_width_m - px_m) {
+            ++dark;
+            wrong_dark += v > 0.5 * (rc.background + rc.line_grey) ? 1 : 0;
+          } else if (nearest > 0.5 * rc.line_width_m + 6.0 * s_m + px_m) {
+            ++plain;
+            wrong_plain += v != static_cast<std::uint8_t>(rc.background) ? 1 : 0;
+          }
+        }
+        for (const int centre : {40, in.width_px / 2, in.width_px - 60}) {
+          std::fill(part.begin(), part.end(), 0xA5);
+          renderer.render_row_rt(poses, 0, row, part, centre - 30, centre + 31);
+          for (int u = centre - 30; u < centre + 31; ++u) {
+            differing += part[static_cast<std::size_t>(u)] != whole[static_cast<std::size_t>(u)];
+          }
+        }
+      }
+    }
+  }
+  std::printf("%d pixels on a cable, %d beyond\n", dark, plain);
+  EXPECT_GT(dark, 5000);
+  EXPECT_GT(plain, 100000);
+  EXPECT_EQ(wrong_dark, 0);
+  EXPECT_EQ(wrong_plain, 0);
+  EXPECT_EQ(differing, 0);
+}
+
 }  // namespace
 }  // namespace linetrack::vision

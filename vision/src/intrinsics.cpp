@@ -11,11 +11,9 @@ void Distortion::distort(double x, double y, double& xd, double& yd) const noexc
   yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
 }
 
-bool Distortion::undistort(double xd, double yd, double& x, double& y) const noexcept {
-  // Newton on F(x, y) = distort(x, y) - (xd, yd), from the distorted point itself: the map is
-  // near the identity over a lens' field, so a few steps reach 1e-12.
-  x = xd;
-  y = yd;
+bool Distortion::undistort_from(double xd, double yd, double& x, double& y) const noexcept {
+  // Newton on F(x, y) = distort(x, y) - (xd, yd), from the distorted point itself (undistort):
+  // the map is near the identity over a lens' field, so a few steps reach 1e-12.
   for (int it = 0; it < 20; ++it) {
     double fx = 0.0;
     double fy = 0.0;

@@ -87,9 +87,20 @@ LineCurve::Point LineCurve::eval_rt(double x) const noexcept {
     const double y0 = front ? y_.front() : y_.back();
     return {y0 + slope * (x - x0), slope, 0.0};
   }
-  const std::size_t i = segment(x);
-  const std::array<double, 4>& c = poly_[i];
-  const double t = x - x_[i];
+  std::size_t seg = kNoSegment;
+  return eval_near_rt(x, seg);
+}
+
+LineCurve::Point LineCurve::eval_near_rt(double x, std::size_t& seg) const noexcept {
+  if (!(seg < poly_.size() && x >= x_[seg] && x < x_[seg + 1])) {
+    if (x < x_.front() || x > x_.back()) {
+      seg = kNoSegment;
+      return eval_rt(x);
+    }
+    seg = segment(x);
+  }
+  const std::array<double, 4>& c = poly_[seg];
+  const double t = x - x_[seg];
   return {c[0] + t * (c[1] + t * (c[2] + t * c[3])), c[1] + t * (2.0 * c[2] + 3.0 * c[3] * t),
           2.0 * c[2] + 6.0 * c[3] * t};
 }
@@ -113,7 +124,8 @@ double LineCurve::signed_distance_rt(double x, double y, double& t) const noexce
   if (!std::isfinite(t)) {
     t = x;
   }
-  Point p = eval_rt(t);
+  std::size_t seg = kNoSegment;
+  Point p = eval_near_rt(t, seg);
   double yt = p.y;
   double d1 = p.slope;
   for (int it = 0; it < 6; ++it) {
@@ -124,10 +136,13 @@ double LineCurve::signed_distance_rt(double x, double y, double& t) const noexce
     }
     const double step = g / gp;
     t -= step;
-    p = eval_rt(t);
+    p = eval_near_rt(t, seg);
     yt = p.y;
     d1 = p.slope;
-    if (std::abs(step) < 1e-11) {
+    // Quadratic convergence: after a step of 1 um the closest point is off by < 1e-10 m (the
+    // step squared times g''/2g', below 30 /m for the curvatures a cable takes), and the
+    // distance by no more (a 2.5e-7 th of a pixel here).
+    if (std::abs(step) < 1e-6) {
       break;
     }
   }

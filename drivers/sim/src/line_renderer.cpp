@@ -1,6 +1,7 @@
 #include "linetrack/drivers/sim/line_renderer.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <numbers>
 
@@ -41,21 +42,48 @@ double erf_integral(double x) noexcept {
   return x * std::erf(x) + std::exp(-x * x) / std::sqrt(std::numbers::pi);
 }
 
-/// erf_integral with erf by Abramowitz & Stegun 7.1.26 (|error| <= 1.5e-7), sharing its
-/// exp(-x^2) with the integral's own: one exp instead of an erf and an exp.
-double erf_integral_fast(double x) noexcept {
-  const double ax = std::abs(x);
-  if (ax > kErfIntegralLinear) {
-    return ax;
+/// erf_integral on [0, 6] by cubic Hermite interpolation between tabled values and slopes (its
+/// slope is erf): |error| <= h^4 / 384 max|4th derivative| = 3.5e-10 at h = 1/64, below the
+/// 1.5e-7 of the Abramowitz & Stegun erf it replaced, and no exp per call (the exp was the
+/// rendering's largest cost: profiled, some 30 % of sim-fast's run time).
+class ErfIntegralTable {
+ public:
+  static constexpr int kPerUnit = 64;
+  static constexpr int kNodes = static_cast<int>(kErfIntegralLinear) * kPerUnit + 1;
+
+  ErfIntegralTable() noexcept {
+    for (int i = 0; i < kNodes; ++i) {
+      const double x = static_cast<double>(i) / kPerUnit;
+      nodes_[static_cast<std::size_t>(i)] = {erf_integral(x), std::erf(x) / kPerUnit};
+    }
   }
-  const double e = std::exp(-ax * ax);
-  const double t = 1.0 / (1.0 + 0.3275911 * ax);
-  const double poly =
-      t *
-      (0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429))));
-  const double erf_abs = 1.0 - poly * e;
-  return ax * erf_abs + e / std::sqrt(std::numbers::pi);  // even in x
-}
+
+  [[nodiscard]] double operator()(double x) const noexcept {
+    const double ax = std::abs(x);
+    if (!(ax < kErfIntegralLinear)) {
+      return ax;  // erf_integral is |x| there (and NaN stays NaN)
+    }
+    const double f = ax * kPerUnit;
+    const auto i = static_cast<std::size_t>(f);
+    const double s = f - static_cast<double>(i);
+    const Node& a = nodes_[i];
+    const Node& b = nodes_[i + 1];
+    const double s2 = s * s;
+    const double s3 = s2 * s;
+    return (2.0 * s3 - 3.0 * s2 + 1.0) * a.value + (s3 - 2.0 * s2 + s) * a.slope_h +
+           (3.0 * s2 - 2.0 * s3) * b.value + (s3 - s2) * b.slope_h;
+  }
+
+ private:
+  struct Node {
+    double value;
+    double slope_h;  // erf(x) h
+  };
+  std::array<Node, static_cast<std::size_t>(kNodes)> nodes_{};
+};
+
+// Built before main: no initialisation guard on the loop's path.
+const ErfIntegralTable tabled_erf_integral;
 
 /// Mean coverage of the cable over signed distances [d0, d1] (m), blur s (m), width w (m).
 double coverage(double d0, double d1, double w, double s) noexcept {
@@ -63,18 +91,26 @@ double coverage(double d0, double d1, double w, double s) noexcept {
   if (std::abs(d1 - d0) < 1e-12) {
     return 0.5 * (std::erf((d0 + 0.5 * w) * k) - std::erf((d0 - 0.5 * w) * k));
   }
-  // The fast erf's error is divided by k (d1 - d0): across a pixel (k (d1 - d0) ~ 1 here) it
-  // stays below 1e-6 of the contrast, a ten-thousandth of a grey level; a pixel whose edges lie
-  // nearly at the same distance (the cable along the row) takes the exact functions.
+  // The table's error is divided by k (d1 - d0): across a pixel (k (d1 - d0) ~ 1 here) it
+  // stays below 1e-8 of the contrast; a pixel whose edges lie nearly at the same distance (the
+  // cable along the row) takes the exact functions.
   if (k * std::abs(d1 - d0) > 0.05) {
     const double f =
-        (erf_integral_fast((d1 + 0.5 * w) * k) - erf_integral_fast((d0 + 0.5 * w) * k)) -
-        (erf_integral_fast((d1 - 0.5 * w) * k) - erf_integral_fast((d0 - 0.5 * w) * k));
+        (tabled_erf_integral((d1 + 0.5 * w) * k) - tabled_erf_integral((d0 + 0.5 * w) * k)) -
+        (tabled_erf_integral((d1 - 0.5 * w) * k) - tabled_erf_integral((d0 - 0.5 * w) * k));
     return 0.5 * f / (k * (d1 - d0));
   }
   const double f = (erf_integral((d1 + 0.5 * w) * k) - erf_integral((d0 + 0.5 * w) * k)) -
                    (erf_integral((d1 - 0.5 * w) * k) - erf_integral((d0 - 0.5 * w) * k));
   return 0.5 * f / (k * (d1 - d0));
+}
+
+/// Whether the pixel [d0, d1] lies beyond the reach of a cable of half width @p half_w and blur
+/// @p s on one side: where erf_integral is linear in all four of coverage()'s arguments, whose
+/// differences then cancel (coverage 0 but for rounding): not computed.
+bool beyond(double d0, double d1, double half_w, double s) noexcept {
+  const double reach = half_w + kErfIntegralLinear * std::sqrt(2.0) * s;
+  return (d0 > reach && d1 > reach) || (d0 < -reach && d1 < -reach);
 }
 
 constexpr double kGlintLength = 0.002;     // m along the cable
@@ -84,6 +120,7 @@ constexpr double kTextureFeature = 0.003;  // m: the cable's texture
 constexpr double kWidthFeature = 0.025;    // m: its width variation
 constexpr std::uint64_t kTextureSalt = 0x5EED0003ULL;
 constexpr std::uint64_t kWidthSalt = 0x5EED0004ULL;
+constexpr double kTrackMargin = 0.5;  // m beyond the curve's ends where its texture is tabled
 
 }  // namespace
 
@@ -94,6 +131,10 @@ LineRenderer::LineRenderer(const LineCurve& curve, const vision::Intrinsics& int
       config_(config),
       texture_(config.background_texture),
       glints_(curve, config.glints_per_m, kGlintLength),
+      cable_texture_(kTextureFeature, kTextureSalt, curve.x_min() - kTrackMargin,
+                     curve.x_max() + kTrackMargin),
+      cable_width_(kWidthFeature, kWidthSalt, curve.x_min() - kTrackMargin,
+                   curve.x_max() + kTrackMargin),
       noise_(kNoiseTableSize) {
   for (std::size_t c = 0; c < config_.crossing_count; ++c) {
     const Crossing& k = config_.crossings[c];
@@ -123,14 +164,26 @@ LineRenderer::LineRenderer(const LineCurve& curve, const vision::Intrinsics& int
     const auto h = static_cast<std::size_t>(std::max(intrinsics_.height_px, 0));
     lens_xi_.resize(lens_stride_ * h);
     lens_eta_.resize(lens_stride_ * h);
+    // Each from its two left neighbours' rays extrapolated (off by some 1e-7: one or two Newton
+    // steps instead of five), where those inverted.
     for (std::size_t v = 0; v < h; ++v) {
+      int inverted = 0;            // of the last entries in a row
+      std::array<double, 2> x1{};  // the last entry's ray
+      std::array<double, 2> x2{};  // the one before
       for (std::size_t k = 0; k < lens_stride_; ++k) {
         const double u = (static_cast<double>(k) - 1.0) * 0.5;
         const std::size_t at = v * lens_stride_ + k;
-        if (!intrinsics_.normalised_of(u, static_cast<double>(v), lens_xi_[at], lens_eta_[at])) {
-          lens_xi_[at] = intrinsics_.xi_of(u);
-          lens_eta_[at] = intrinsics_.eta_of(static_cast<double>(v));
-        }
+        const double xd = intrinsics_.xi_of(u);
+        const double yd = intrinsics_.eta_of(static_cast<double>(v));
+        double x = inverted >= 2 ? 2.0 * x1[0] - x2[0] : inverted == 1 ? x1[0] : xd;
+        double y = inverted >= 2 ? 2.0 * x1[1] - x2[1] : inverted == 1 ? x1[1] : yd;
+        const bool ok = intrinsics_.distortion.undistort_from(xd, yd, x, y) ||
+                        intrinsics_.distortion.undistort(xd, yd, x, y);
+        inverted = ok ? inverted + 1 : 0;
+        x2 = x1;
+        x1 = {x, y};
+        lens_xi_[at] = static_cast<float>(ok ? x : xd);
+        lens_eta_[at] = static_cast<float>(ok ? y : yd);
       }
     }
   }
@@ -163,8 +216,8 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
 void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame_id, int row,
                                  std::span<std::uint8_t> out, int begin, int end) const noexcept {
   const int width = static_cast<int>(out.size());
-  // Pass 1 marks the pixels near a crossing of a cable for any exposure sample; pass 2 gives
-  // those the exact mean coverage and every pixel its noise. All other pixels are the plane.
+  // Pass 1 marks the pixels a cable can reach for any exposure sample; pass 2 gives those the
+  // exact mean coverage and every pixel its noise. All other pixels are the plane.
   constexpr std::size_t kMaxWidth = 4096;
   const int n_px = std::min(width, static_cast<int>(kMaxWidth));
   std::array<bool, kMaxWidth> touched;  // NOLINT(cppcoreguidelines-pro-type-member-init): n_px set
@@ -193,8 +246,8 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
     const double k2 = 2.0 * u + 1.0;
     if (lens && k2 >= 0.0 && k2 < static_cast<double>(lens_stride_) && k2 == std::floor(k2)) {
       const std::size_t at = lens_row + static_cast<std::size_t>(k2);
-      xi = lens_xi_[at];
-      eta = lens_eta_[at];
+      xi = static_cast<double>(lens_xi_[at]);
+      eta = static_cast<double>(lens_eta_[at]);
     } else if (!intrinsics_.normalised_of(u, row, xi, eta)) {
       xi = intrinsics_.xi_of(u);
       eta = intrinsics_.eta_of(row);
@@ -209,61 +262,115 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
     const CrossingLine& l = crossing_lines_[c];
     return l.nx * (q.x - l.px) + l.ny * (q.y - l.py);  // signed distance from crossing c
   };
-  // The plane under the row at the coarse samples of the first exposure sample: the plane's
+  // The row is sampled on a fixed grid: every kCoarse columns and its last pixel. Between two
+  // neighbouring samples each cable's signed distance is close to linear along the row (the
+  // row's trace on the plane is close to a line, a cable close to straight over 3 mm: off by
+  // some 1e-5 m at 10 /m curvature, a pixel's margin is 4e-4), so the pixels within a cable's
+  // reach are found from the interval's two samples. A pixel's mark thus depends only on the
+  // samples beside it: a window is marked from the samples around it alone, as the whole row's
+  // render marks it.
+  constexpr int kCoarse = 16;
+  const int grid_last = n_px <= 1 ? 0 : (n_px - 2) / kCoarse + 1;  // sample grid_last: n_px - 1
+  auto grid_u = [&](int k) { return std::min(k * kCoarse, n_px - 1); };
+  const double widest_m = config_.line_width_m * (1.0 + config_.width_variation);
+  struct Sample {
+    double u;
+    double px_m;  // a pixel's size on the plane there
+    double d;     // signed distance from the followed cable
+    std::array<double, kMaxCrossings> g;
+  };
+  auto sample = [&](const control::Pose& cam, int k) {
+    Sample q{};
+    q.u = grid_u(k);
+    const PlanePoint pp = plane_point(cam, q.u);
+    q.px_m = pp.depth / intrinsics_.fx_px;
+    double t = pp.x;
+    q.d = curve_.signed_distance_rt(pp.x, pp.y, t);
+    for (std::size_t c = 0; c < crossings; ++c) {
+      q.g[c] = across(c, pp);
+    }
+    return q;
+  };
+  // The pixels of [a.u, b.u] where the distance, linear between a's and b's, is within reach,
+  // and a pixel beyond on each side (a pixel reaches half a pixel past its centre).
+  auto mark_within = [&](double ua, double va, double ub, double vb, double reach) {
+    if (va == vb) {
+      if (std::abs(va) < reach) {
+        mark(ua - 0.5, ub + 0.5);
+      }
+      return;
+    }
+    const double r0 = ua + (ub - ua) * (-reach - va) / (vb - va);
+    const double r1 = ua + (ub - ua) * (reach - va) / (vb - va);
+    const double lo = std::max(ua, std::min(r0, r1));
+    const double hi = std::min(ub, std::max(r0, r1));
+    if (lo <= hi) {
+      mark(lo - 0.5, hi + 0.5);
+    }
+  };
+  // Marks from the intervals between samples k0 .. k1 (k0 < k1) of every exposure sample.
+  auto mark_grid = [&](int k0, int k1) {
+    for (std::size_t m = 0; m < poses.count; ++m) {
+      const control::Pose& cam = poses.camera_in_work[m];
+      Sample a = sample(cam, k0);
+      for (int k = k0 + 1; k <= k1; ++k) {
+        const Sample b = sample(cam, k);
+        const double px_m = std::max(a.px_m, b.px_m);
+        const double s_m = std::max(1e-6, config_.blur_sigma_px * px_m);
+        // The blurred edge's reach (6 sigma: the coverage beyond is below 1e-9) and half a
+        // pixel's margin for the distance's nonlinearity between the samples.
+        mark_within(a.u, a.d, b.u, b.d, 0.5 * widest_m + 6.0 * s_m + 0.5 * px_m);
+        for (std::size_t c = 0; c < crossings; ++c) {
+          mark_within(a.u, a.g[c], b.u, b.g[c],
+                      0.5 * config_.line_width_m + 6.0 * s_m + 0.5 * px_m);
+        }
+        a = b;
+      }
+    }
+  };
+  // The window's samples: an interval [u_k, u_k+1] marks within [u_k - 1, u_k+1 + 1].
+  const int first = std::clamp(begin, 0, n_px);
+  const int last = std::clamp(end, first, n_px);  // one past
+  int k_lo = std::max(0, (first - 2) / kCoarse - 1);
+  const int k_hi = std::min(grid_last, (last + 2) / kCoarse + 1);
+  if (k_hi > k_lo) {
+    mark_grid(k_lo, k_hi);
+  }
+  // Where pass 2 starts: a band of touched pixels is computed from its start (each pixel's left
+  // edge and Newton start are its left neighbour's), so one reaching into the window is taken
+  // from there and its pixels come out as in the whole row's render. Its start's marks need the
+  // samples to its left: taken in steps of kExtend intervals. A pixel is marked for good from
+  // u_k_lo + 2 on (the interval before k_lo marks up to u_k_lo + 1).
+  constexpr int kExtend = 8;
+  int from = first;
+  while (from > 0 && from < n_px && touched[static_cast<std::size_t>(from)]) {
+    if (k_lo > 0 && from - 1 < grid_u(k_lo) + 2) {
+      const int k_new = std::max(0, k_lo - kExtend);
+      mark_grid(k_new, k_lo);
+      k_lo = k_new;
+      continue;
+    }
+    if (!touched[static_cast<std::size_t>(from - 1)]) {
+      break;
+    }
+    --from;
+  }
+  // The plane under the window at the grid's samples of the first exposure sample: the plane's
   // texture is read at each pixel's point interpolated between them (features of millimetres,
   // a pixel about half of one: the interpolation's error is far below a feature's size).
-  constexpr int kCoarse = 8;
+  const bool textured = !texture_.none() && grid_last >= 1;
   constexpr std::size_t kMaxSamples = kMaxWidth / kCoarse + 2;
-  const bool textured = !texture_.none();
   std::array<double, kMaxSamples> sample_x;  // NOLINT(cppcoreguidelines-pro-type-member-init)
   std::array<double, kMaxSamples> sample_y;  // NOLINT(cppcoreguidelines-pro-type-member-init)
-  std::size_t samples = 0;
-  const double widest_m = config_.line_width_m * (1.0 + config_.width_variation);
-  for (std::size_t m = 0; m < poses.count; ++m) {
-    const control::Pose& cam = poses.camera_in_work[m];
-    double prev_f = 0.0;
-    int prev_u = -1;
-    std::array<double, kMaxCrossings> prev_g{};
-    for (int u = 0; u <= n_px - 1 + kCoarse; u += kCoarse) {
-      const int uu = std::min(u, n_px - 1);
-      const PlanePoint pp = plane_point(cam, uu);
-      if (m == 0 && textured && samples < kMaxSamples) {
-        sample_x[samples] = pp.x;
-        sample_y[samples] = pp.y;
-        ++samples;
-      }
-      const double f = pp.y - curve_.y_rt(pp.x);
-      if (prev_u >= 0 && (f == 0.0 || (f > 0.0) != (prev_f > 0.0))) {
-        const PlanePoint mid = plane_point(cam, 0.5 * (prev_u + uu));
-        const double px_m = mid.depth / intrinsics_.fx_px;
-        const double s_m = std::max(1e-6, config_.blur_sigma_px * px_m);
-        const double slope = curve_.slope_rt(mid.x);
-        const double cos_t = 1.0 / std::sqrt(1.0 + slope * slope);
-        const double reach_m = 0.5 * widest_m + 6.0 * s_m + px_m;
-        const int half = static_cast<int>(std::ceil(reach_m / (px_m * std::max(cos_t, 0.2)))) + 2;
-        mark(prev_u - half, uu + half);
-      }
-      for (std::size_t c = 0; c < crossings; ++c) {
-        const double g = across(c, pp);
-        if (prev_u >= 0) {
-          const double px_m = pp.depth / intrinsics_.fx_px;
-          const double reach_m =
-              0.5 * config_.line_width_m + 6.0 * config_.blur_sigma_px * px_m + px_m;
-          if (std::abs(g) < reach_m || std::abs(prev_g[c]) < reach_m) {
-            mark(prev_u - 2, uu + 2);  // the cable near a sample: it may lie along the row
-          } else if ((g > 0.0) != (prev_g[c] > 0.0)) {
-            // Crossed between the samples: its band around the crossing's column, g being
-            // close to linear along the row.
-            const double rate = std::abs(g - prev_g[c]) / (uu - prev_u);  // m per px
-            const double at = prev_u + (uu - prev_u) * prev_g[c] / (prev_g[c] - g);
-            const double half = std::min(reach_m / rate, static_cast<double>(n_px)) + 2.0;
-            mark(at - half, at + half);
-          }
-        }
-        prev_g[c] = g;
-      }
-      prev_f = f;
-      prev_u = uu;
+  // The samples k_tex .. around the window: pixel p lies in interval min(p / kCoarse,
+  // grid_last - 1).
+  const int k_tex = std::min(first / kCoarse, std::max(grid_last - 1, 0));
+  if (textured && last > first) {
+    const int k_end = std::min((last - 1) / kCoarse, grid_last - 1) + 1;
+    for (int k = k_tex; k <= k_end; ++k) {
+      const PlanePoint pp = plane_point(poses.camera_in_work[0], grid_u(k));
+      sample_x[static_cast<std::size_t>(k - k_tex)] = pp.x;
+      sample_y[static_cast<std::size_t>(k - k_tex)] = pp.y;
     }
   }
   // Pass 2: the mean coverage of each touched pixel over the exposure samples (sum), and what
@@ -275,16 +382,6 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
   // a bound: loop.prefault_stack_bytes)
   std::array<float, kMaxWidth> tex;    // NOLINT(cppcoreguidelines-pro-type-member-init)
   std::array<float, kMaxWidth> glint;  // NOLINT(cppcoreguidelines-pro-type-member-init)
-  // The window, and where pass 2 starts: a band of touched pixels is computed from its start
-  // (each pixel's left edge and Newton start are its left neighbour's), so one reaching into
-  // the window is taken from there and its pixels come out as in the whole row's render.
-  const int first = std::clamp(begin, 0, n_px);
-  const int last = std::clamp(end, first, n_px);  // one past
-  int from = first;
-  while (from > 0 && from < n_px && touched[static_cast<std::size_t>(from)] &&
-         touched[static_cast<std::size_t>(from - 1)]) {
-    --from;
-  }
   std::fill(sum.begin() + from, sum.begin() + last, 0.0);
   if (!plain_cable) {
     std::fill(tex.begin() + from, tex.begin() + last, 0.0F);
@@ -297,7 +394,8 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
     PlanePoint a{};
     double da = 0.0;
     std::array<double, kMaxCrossings> ga{};
-    double t = 0.0;  // the closest point of the last edge: the next one's Newton start
+    double t = 0.0;   // the closest point of the last edge
+    double dt = 0.0;  // and its step from the edge before: the next Newton start is t + dt
     for (int p = from; p < last; ++p) {
       const auto pu = static_cast<std::size_t>(p);
       if (!touched[pu]) {
@@ -308,16 +406,20 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
         a = plane_point(cam, p - 0.5);
         t = a.x;
         da = curve_.signed_distance_rt(a.x, a.y, t);
+        dt = 0.0;
         for (std::size_t c = 0; c < crossings; ++c) {
           ga[c] = across(c, a);
         }
         have_left = true;
       }
       const PlanePoint b = plane_point(cam, p + 0.5);
+      const double t_left = t;
+      t += dt;
       const double db = curve_.signed_distance_rt(b.x, b.y, t);
+      dt = t - t_left;
       const double s_m = std::max(1e-6, config_.blur_sigma_px * a.depth / intrinsics_.fx_px);
       double cov = 0.0;
-      if (!covered(t)) {
+      if (!beyond(da, db, 0.5 * widest_m, s_m) && !covered(t)) {
         const double w = line_width_at(t);
         cov = coverage(da, db, w, s_m);
         if (!plain_cable) {
@@ -326,16 +428,17 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
                                : 0.0;
           glint[pu] += static_cast<float>(g);
           if (config_.line_texture != 0.0) {
-            tex[pu] +=
-                static_cast<float>(config_.line_texture * contrast *
-                                   track_noise(t, kTextureFeature, kTextureSalt) * (cov - g));
+            tex[pu] += static_cast<float>(config_.line_texture * contrast *
+                                          cable_texture_.at_rt(t) * (cov - g));
           }
         }
       }
       for (std::size_t c = 0; c < crossings; ++c) {
         const double gb = across(c, b);
         // Lying on the plane beside or over the followed cable: covers what is not yet covered.
-        cov += coverage(ga[c], gb, config_.line_width_m, s_m) * (1.0 - cov);
+        if (!beyond(ga[c], gb, 0.5 * config_.line_width_m, s_m)) {
+          cov += coverage(ga[c], gb, config_.line_width_m, s_m) * (1.0 - cov);
+        }
         ga[c] = gb;
       }
       sum[pu] += cov;
@@ -377,20 +480,30 @@ void LineRenderer::render_row_rt(const ExposurePoses& poses, std::uint64_t frame
   // sensor's: not scaled).
   const double dy2 = (row - intrinsics_.cy_px) * (row - intrinsics_.cy_px);
   const double row_loss = config_.vignetting * dy2 / corner2_;
+  // The plane's grey at each pixel: its texture read between the grid's samples.
+  std::array<float, kMaxWidth> grey;  // NOLINT(cppcoreguidelines-pro-type-member-init)
+  if (textured) {
+    for (int p = first; p < last;) {
+      const int kp = std::min(p / kCoarse, grid_last - 1);
+      const auto k = static_cast<std::size_t>(kp - k_tex);
+      const double u0 = grid_u(kp);
+      const double u1 = grid_u(kp + 1);
+      const double per_px = u1 > u0 ? 1.0 / (u1 - u0) : 0.0;
+      const double dx = sample_x[k + 1] - sample_x[k];
+      const double dy = sample_y[k + 1] - sample_y[k];
+      const int stop = kp + 1 == grid_last ? last : std::min(last, (kp + 1) * kCoarse);
+      for (; p < stop; ++p) {
+        const double f = (static_cast<double>(p) - u0) * per_px;
+        grey[static_cast<std::size_t>(p)] = static_cast<float>(
+            config_.background * texture_.factor_rt(sample_x[k] + f * dx, sample_y[k] + f * dy));
+      }
+    }
+  }
   for (int p = first; p < last; ++p, at = (at + walk.stride) & kMask) {
     const auto pu = static_cast<std::size_t>(p);
     const std::size_t c = std::min(pu, column_gain_.size() - 1);  // a row wider than the image
     const double gain = std::max(0.0, column_gain_[c] - row_loss * column_tilt_[c]);
-    double plane = config_.background;
-    if (textured && samples >= 2) {
-      // Between the coarse samples at 0, 8, 16, .. and the row's last pixel.
-      const std::size_t k = std::min(pu / static_cast<std::size_t>(kCoarse), samples - 2);
-      const double u0 = static_cast<double>(k * kCoarse);
-      const double u1 = std::min(u0 + kCoarse, static_cast<double>(n_px - 1));
-      const double f = u1 > u0 ? (static_cast<double>(p) - u0) / (u1 - u0) : 0.0;
-      plane *= texture_.factor_rt(sample_x[k] + f * (sample_x[k + 1] - sample_x[k]),
-                                  sample_y[k] + f * (sample_y[k + 1] - sample_y[k]));
-    }
+    const double plane = textured ? static_cast<double>(grey[pu]) : config_.background;
     const double r = touched[pu] ? radiance(pu, plane) : plane;
     const double noise = noise_free ? 0.0 : noise_[at];
     out[pu] = to_pixel(gain * r + config_.noise_sigma * noise);
@@ -401,8 +514,7 @@ double LineRenderer::line_width_at(double t) const noexcept {
   if (config_.width_variation == 0.0) {
     return config_.line_width_m;
   }
-  return config_.line_width_m *
-         (1.0 + config_.width_variation * track_noise(t, kWidthFeature, kWidthSalt));
+  return config_.line_width_m * (1.0 + config_.width_variation * cable_width_.at_rt(t));
 }
 
 bool LineRenderer::covered(double t) const noexcept {

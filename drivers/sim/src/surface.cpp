@@ -11,8 +11,7 @@ namespace {
 
 constexpr std::uint64_t kPlaneSalt = 0x5EED0001ULL;
 constexpr std::uint64_t kGlintSalt = 0x5EED0002ULL;
-constexpr std::size_t kTile = 1024;    // table entries per side (a power of two)
-constexpr double kCell = 0.0005;       // m per entry: the tile repeats every 0.512 m
+constexpr std::size_t kTile = PlaneTexture::kTile;
 constexpr std::int64_t kCoarse = 128;  // 4 mm lattice cells per tile side
 constexpr std::int64_t kFine = 512;    // 1 mm ones
 
@@ -27,23 +26,41 @@ double lattice(std::uint64_t salt, std::int64_t i, std::int64_t j = 0) noexcept 
 
 double smooth(double f) noexcept { return f * f * (3.0 - 2.0 * f); }
 
-/// 2-D value noise on a lattice of @p cells per tile side, periodic over the tile, at table
-/// entry (@p u, @p v).
-double tile_noise(std::size_t u, std::size_t v, std::int64_t cells, std::uint64_t salt) noexcept {
-  const double per = static_cast<double>(kTile) / static_cast<double>(cells);
-  const double fu = static_cast<double>(u) / per;
-  const double fv = static_cast<double>(v) / per;
-  const auto i = static_cast<std::int64_t>(std::floor(fu));
-  const auto j = static_cast<std::int64_t>(std::floor(fv));
-  const double a = smooth(fu - static_cast<double>(i));
-  const double b = smooth(fv - static_cast<double>(j));
-  auto at = [&](std::int64_t ii, std::int64_t jj) {
-    return lattice(salt, ii % cells, jj % cells);  // periodic over the tile
-  };
-  const double top = (1.0 - a) * at(i, j) + a * at(i + 1, j);
-  const double bottom = (1.0 - a) * at(i, j + 1) + a * at(i + 1, j + 1);
-  return (1.0 - b) * top + b * bottom;
-}
+/// 2-D value noise on a lattice of cells per tile side, periodic over the tile: the lattice's
+/// values hashed once (cells^2 hashes instead of four per table entry), then read at entries.
+class TileNoise {
+ public:
+  TileNoise(std::int64_t cells, std::uint64_t salt)
+      : cells_(cells), per_(static_cast<double>(kTile) / static_cast<double>(cells)) {
+    values_.resize(static_cast<std::size_t>(cells * cells));
+    for (std::int64_t j = 0; j < cells; ++j) {
+      for (std::int64_t i = 0; i < cells; ++i) {
+        values_[static_cast<std::size_t>(j * cells + i)] = lattice(salt, i, j);
+      }
+    }
+  }
+
+  /// At table entry (@p u, @p v).
+  [[nodiscard]] double at(std::size_t u, std::size_t v) const noexcept {
+    const double fu = static_cast<double>(u) / per_;
+    const double fv = static_cast<double>(v) / per_;
+    const auto i = static_cast<std::int64_t>(std::floor(fu));
+    const auto j = static_cast<std::int64_t>(std::floor(fv));
+    const double a = smooth(fu - static_cast<double>(i));
+    const double b = smooth(fv - static_cast<double>(j));
+    auto value = [&](std::int64_t ii, std::int64_t jj) {
+      return values_[static_cast<std::size_t>((jj % cells_) * cells_ + ii % cells_)];
+    };
+    const double top = (1.0 - a) * value(i, j) + a * value(i + 1, j);
+    const double bottom = (1.0 - a) * value(i, j + 1) + a * value(i + 1, j + 1);
+    return (1.0 - b) * top + b * bottom;
+  }
+
+ private:
+  std::int64_t cells_;
+  double per_;
+  std::vector<double> values_;
+};
 
 }  // namespace
 
@@ -55,39 +72,46 @@ double track_noise(double t, double feature, std::uint64_t salt) noexcept {
   return (1.0 - a) * lattice(salt, k) + a * lattice(salt, k + 1);
 }
 
+TrackNoise::TrackNoise(double feature, std::uint64_t salt, double t_min, double t_max)
+    : feature_(feature), salt_(salt) {
+  if (!(feature > 0.0) || !(t_max >= t_min)) {
+    return;
+  }
+  first_ = static_cast<std::int64_t>(std::floor(t_min / feature));
+  const auto last = static_cast<std::int64_t>(std::floor(t_max / feature)) + 1;
+  lattice_.reserve(static_cast<std::size_t>(last - first_ + 1));
+  for (std::int64_t k = first_; k <= last; ++k) {
+    lattice_.push_back(lattice(salt, k));
+  }
+}
+
+double TrackNoise::at_rt(double t) const noexcept {
+  const double f = t / feature_;
+  const double i = std::floor(f);
+  const double a = smooth(f - i);
+  // Both lattice values tabled: i - first_ in [0, size - 2].
+  if (i >= static_cast<double>(first_) &&
+      i + 1.0 < static_cast<double>(first_) + static_cast<double>(lattice_.size())) {
+    const auto j = static_cast<std::size_t>(static_cast<std::int64_t>(i) - first_);
+    return (1.0 - a) * lattice_[j] + a * lattice_[j + 1];
+  }
+  const auto k = static_cast<std::int64_t>(i);
+  return (1.0 - a) * lattice(salt_, k) + a * lattice(salt_, k + 1);
+}
+
 PlaneTexture::PlaneTexture(double amplitude) {
   if (amplitude <= 0.0) {
     return;
   }
   table_.resize(kTile * kTile);
+  const TileNoise coarse(kCoarse, kPlaneSalt);
+  const TileNoise fine(kFine, kPlaneSalt + 1);
   for (std::size_t v = 0; v < kTile; ++v) {
     for (std::size_t u = 0; u < kTile; ++u) {
-      const double n = 0.6 * tile_noise(u, v, kCoarse, kPlaneSalt) +
-                       0.4 * tile_noise(u, v, kFine, kPlaneSalt + 1);  // in [-1, 1]
+      const double n = 0.6 * coarse.at(u, v) + 0.4 * fine.at(u, v);  // in [-1, 1]
       table_[v * kTile + u] = static_cast<float>(1.0 + amplitude * n);
     }
   }
-}
-
-double PlaneTexture::factor_rt(double x, double y) const noexcept {
-  if (table_.empty()) {
-    return 1.0;
-  }
-  const double fx = x / kCell;
-  const double fy = y / kCell;
-  const double ix = std::floor(fx);
-  const double iy = std::floor(fy);
-  const double a = fx - ix;
-  const double b = fy - iy;
-  constexpr auto kMask = static_cast<std::int64_t>(kTile - 1);
-  // Two's complement: & wraps negative indices onto the tile as well.
-  const auto u0 = static_cast<std::size_t>(static_cast<std::int64_t>(ix) & kMask);
-  const auto v0 = static_cast<std::size_t>(static_cast<std::int64_t>(iy) & kMask);
-  const std::size_t u1 = (u0 + 1) & (kTile - 1);
-  const std::size_t v1 = (v0 + 1) & (kTile - 1);
-  const double top = (1.0 - a) * table_[v0 * kTile + u0] + a * table_[v0 * kTile + u1];
-  const double bottom = (1.0 - a) * table_[v1 * kTile + u0] + a * table_[v1 * kTile + u1];
-  return (1.0 - b) * top + b * bottom;
 }
 
 Glints::Glints(const LineCurve& curve, double per_m, double length_m) : half_(0.5 * length_m) {

@@ -24,7 +24,14 @@ struct Distortion {
   void distort(double x, double y, double& xd, double& yd) const noexcept;
   /// The ideal point whose distorted image is (xd, yd): Newton on the 2x2 map from (xd, yd),
   /// to 1e-12 or 20 steps. false: no convergence (a point beyond where the map folds). RT-safe.
-  bool undistort(double xd, double yd, double& x, double& y) const noexcept;
+  bool undistort(double xd, double yd, double& x, double& y) const noexcept {
+    x = xd;
+    y = yd;
+    return undistort_from(xd, yd, x, y);
+  }
+  /// The same Newton from the start given in (@p x, @p y): a neighbouring point's ideal point
+  /// saves most of its steps (the renderer's table of every pixel's ray). RT-safe.
+  bool undistort_from(double xd, double yd, double& x, double& y) const noexcept;
 };
 
 struct Intrinsics {

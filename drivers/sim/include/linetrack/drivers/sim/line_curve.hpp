@@ -40,6 +40,10 @@ class LineCurve {
 
  private:
   [[nodiscard]] std::size_t segment(double x) const noexcept;
+  /// eval_rt with the segment of the last call in @p seg: kept while x stays in it (the
+  /// closest-point search's steps are well inside one), else looked up and updated.
+  [[nodiscard]] Point eval_near_rt(double x, std::size_t& seg) const noexcept;
+  static constexpr std::size_t kNoSegment = ~std::size_t{0};
   std::vector<double> x_;
   // The segment of x without a binary search: the knot interval of each of kBuckets equal
   // slices of [x_min, x_max], corrected by a step or two (the renderer asks millions of times).

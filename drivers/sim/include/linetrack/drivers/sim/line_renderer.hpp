@@ -124,6 +124,8 @@ class LineRenderer {
   RenderConfig config_;
   PlaneTexture texture_;
   Glints glints_;
+  TrackNoise cable_texture_;  // the cable's own texture along it
+  TrackNoise cable_width_;    // and its width variation
   std::array<CrossingLine, kMaxCrossings> crossing_lines_{};
   std::vector<double> noise_;
   std::vector<std::uint8_t> plain_;  // background + noise, per table entry
@@ -131,8 +133,10 @@ class LineRenderer {
   std::vector<double> column_gain_;  // the irradiance's column part, on the principal row
   std::vector<double> column_tilt_;  // the gradient's factor by column
   std::size_t lens_stride_ = 0;      // entries per row of the lens tables
-  std::vector<double> lens_xi_;      // undistorted rays at whole and half columns (a lens only)
-  std::vector<double> lens_eta_;
+  // The undistorted rays at whole and half columns (a lens only). Floats: 3e-8 of a normalised
+  // coordinate is 3e-5 of a pixel, and half the memory to fill at set-up (7 MB at 768 x 576).
+  std::vector<float> lens_xi_;
+  std::vector<float> lens_eta_;
 };
 
 }  // namespace linetrack::drivers::sim
