@@ -52,7 +52,8 @@ vision:
 
 control:
   feedforward: true
-  feedforward_file: feedforward/sim-paper.yaml   # written by `linetrack identify`
+  feedforward_file: feedforward/sim-paper-mujoco.yaml   # written by `linetrack identify` (the MuJoCo arm;
+                                                     # sim-paper.yaml: the linear arm's)
   smoothing_degree: -1
   fusion: newest                    # repeated measurements of a step: newest | mean
   limit_margin: 0.02
@@ -71,8 +72,9 @@ sim:
   seed: 1
   speed_mps: 0.7
   robot:
-    model: linear                  # linear | mujoco: the rigid-body arm (docs/arm.md), then with
-                                   # control.feedforward_file: feedforward/sim-paper-mujoco.yaml
+    model: mujoco                  # mujoco: the rigid-body arm under the vendor servo (docs/arm.md) |
+                                   # linear: six second-order lags (the unit tests' arm), then with
+                                   # control.feedforward_file: feedforward/sim-paper.yaml
     mujoco:
       model_file: arm/kr6_class.xml
     dead_time_steps: 2

@@ -300,7 +300,7 @@ result vcan0 "$([ $rc = 0 ] && [ $rc2 = 0 ] && echo PASS || echo FAIL)" \
 # then (measured: 84 ms, 4 periods, with the drive simulator at SCHED_FIFO 90), which the
 # defaults (3 missed TPDOs in a row, 150 ms heartbeat timeout) take for dead drives: this test is
 # about the service, not the emulator's timing, so 0.5 s of silence are tolerated. The camera is
-# the ideal one on a plain surface, as in the target stage (tests/target/guest-tests.sh): under TCG the shipped
+# the ideal one on a plain surface and the arm the linear one, as in the target stage (tests/target/guest-tests.sh): under TCG the shipped
 # camera's flaws cost the guest's CPU (compute p99 11 ms of the 20 ms period measured), and the
 # late TPDOs that follow cost frames (CI once: vision lost at tick 17 of the watchdog run).
 sed -e '/^robot:/a\  interface: canopen\n  canopen:\n    interface: vcan0\n    tpdo_deadline_fraction: 0.7\n    missed_tpdo_limit: 25\n    heartbeat_timeout_ms: 1000' \
@@ -309,6 +309,8 @@ sed -e '/^robot:/a\  interface: canopen\n  canopen:\n    interface: vcan0\n    t
   -e 's/^\(    background_texture:\).*/\1 0/' -e 's/^\(    texture:\).*/\1 0/' \
   -e 's/^\(    width_variation:\).*/\1 0/' -e 's/^\(    glints_per_m:\).*/\1 0/' \
   -e 's/^\(    gaps_m:\).*/\1 []/' -e 's/^\(    crossings:\).*/\1 []/' \
+  -e 's/^\(    model:\) mujoco/\1 linear/' \
+  -e 's#^\(  feedforward_file: .*feedforward/sim-paper\)-mujoco\.yaml#\1.yaml#' \
   /etc/linetrack/sim-paper.yaml >/etc/linetrack/vcan.yaml
 dfile vcan.yaml.robot <(sed -n '/^robot:/,/^  dh:/p' /etc/linetrack/vcan.yaml)
 linetrack doctor -c /etc/linetrack/vcan.yaml --probe 0 --json >$w/doctor-vcan.json 2>&1

@@ -29,10 +29,14 @@ class ConfigTest : public ::testing::Test {
            ("linetrack-config-" + std::to_string(::getpid()) + "-" +
             ::testing::UnitTest::GetInstance()->current_test_info()->name());
     std::filesystem::create_directories(dir_ / "feedforward");
+    std::filesystem::create_directories(dir_ / "arm");
     const std::string src = LINETRACK_SOURCE_DIR;
     paper_ = read_file(src + "/config/sim-paper.yaml");
-    std::filesystem::copy_file(src + "/config/feedforward/sim-paper.yaml",
-                               dir_ / "feedforward" / "sim-paper.yaml");
+    // What the config names relative to itself: both arms' models and the MuJoCo arm.
+    for (const char* f : {"sim-paper.yaml", "sim-paper-mujoco.yaml"}) {
+      std::filesystem::copy_file(src + "/config/feedforward/" + f, dir_ / "feedforward" / f);
+    }
+    std::filesystem::copy_file(src + "/config/arm/kr6_class.xml", dir_ / "arm" / "kr6_class.xml");
   }
   void TearDown() override { std::filesystem::remove_all(dir_); }
 
@@ -390,7 +394,7 @@ TEST_F(ConfigTest, FeedforwardFileIsCheckedAgainstTheLoop) {
     (void)load_feedforward(c);
     FAIL() << "no error";
   } catch (const ConfigError& e) {
-    EXPECT_THAT(e.what(), HasSubstr("feedforward/sim-paper.yaml:"));
+    EXPECT_THAT(e.what(), HasSubstr("feedforward/sim-paper-mujoco.yaml:"));
     EXPECT_THAT(e.what(), HasSubstr("inconsistent value 'period_s'"));
   }
 }

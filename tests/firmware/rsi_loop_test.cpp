@@ -262,17 +262,32 @@ TEST(RsiLoop, TheLoopClockedByTheRobotFollowsTheLine) {
 // the feedforward identified on the linear arm (the shipped file) does not fit: the line is
 // followed with millimetres of error where the linear arm gives hundredths (see docs/arm.md),
 // and the run still ends at rest within the limits.
+// The shipped cell's arm is the MuJoCo one, in the controller simulator too: with the model
+// identified on it the loop tracks; the peer, the linear arm's model on the same arm, does not
+// fit it (not the linear arm's response behind the controller).
 TEST(RsiLoop, TheControllerSimulatorDrivesTheRigidBodyArm) {
-  const Pair p = run_pair({}, {kStallTolerant, "sim.robot.model=mujoco"}, 3.0);
+  const Pair p = run_pair({}, {kStallTolerant}, 3.0);
   ASSERT_EQ(p.linetrack_exit, 0) << p.linetrack_err;
   expect_safe_end(p);
   EXPECT_NE(p.robotsim.find("arm rigid-body (mujoco)"), std::string::npos) << p.robotsim;
+  const Pair linear_model =
+      run_pair({}, {kStallTolerant, "control.feedforward_file=feedforward/sim-fast.yaml"}, 3.0);
+  ASSERT_EQ(linear_model.linetrack_exit, 0) << linear_model.linetrack_err;
+  expect_safe_end(linear_model);
   const double mean = p.summary["mean_path_error_mm"].get<double>();
+  const double mean_linear = linear_model.summary["mean_path_error_mm"].get<double>();
   RecordProperty("mean_path_error_mm", std::to_string(mean));
-  const std::int64_t holds = sim_count(p.robotsim, "HOLDON cycles");
-  if (holds >= 0 && holds <= 5) {
-    EXPECT_GT(mean, 0.5);  // not the linear arm's response
-    EXPECT_LT(mean, 10.0);
+  std::printf(
+      "through RSI on the MuJoCo arm: %.4f mm with its model, %.4f mm with the linear "
+      "arm's\n",
+      mean, mean_linear);
+  auto calm = [](const Pair& q) {
+    const std::int64_t holds = sim_count(q.robotsim, "HOLDON cycles");
+    return holds >= 0 && holds <= 5;
+  };
+  if (calm(p) && calm(linear_model)) {
+    EXPECT_LT(mean, 0.3);
+    EXPECT_GT(mean_linear, 3.0 * mean);
   }
 }
 
@@ -457,7 +472,10 @@ TEST(RsiLoop, IdentifyThroughRsiFitsAFeedforwardThatTracks) {
   Pair p;
   std::int64_t holds = 0;
   for (int attempt = 1; attempt <= 3; ++attempt) {
-    p = run_pair({}, {kStallTolerant, "identify.duration_s=6"}, 0.0,
+    // On the linear arm, whose response a FIR model fits to the noise (the bounds below). The
+    // shipped MuJoCo arm's gravity and Coulomb friction leave a linear model a floor: the same
+    // 6 s through RSI measured a ratio of 4.9 (the adaptive feedforward's case, docs/arm.md).
+    p = run_pair({}, {kStallTolerant, "identify.duration_s=6", "sim.robot.model=linear"}, 0.0,
                  "linetrack_axis_corrections.xml", {"identify", "--out", out.string()});
     holds = sim_count(p.robotsim, "HOLDON cycles");
     // Every correction within the limits as the robot took them, holds or not (each attempt).

@@ -38,6 +38,20 @@ AppConfig fast_plain(const std::vector<std::string>& sets) {
                          plain_surface(sets));
 }
 
+/// The linear arm (six second-order lags and their identified model) instead of the shipped
+/// MuJoCo arm: for tests of one effect whose peer figures need the linear arm's low floor (on
+/// the MuJoCo arm the cell's own residual, 0.09 mm on sim-paper, hides a 0.02 mm effect).
+const std::vector<std::string> kLinearArmPaper = {
+    "sim.robot.model=linear", "control.feedforward_file=feedforward/sim-paper.yaml"};
+const std::vector<std::string> kLinearArmFast = {
+    "sim.robot.model=linear", "control.feedforward_file=feedforward/sim-fast.yaml"};
+
+/// @p a, then @p b.
+std::vector<std::string> operator+(std::vector<std::string> a, const std::vector<std::string>& b) {
+  a.insert(a.end(), b.begin(), b.end());
+  return a;
+}
+
 const std::vector<std::string> kPaperErrors = {"sim.truth.time_offset_s=0.01",
                                                "sim.truth.optical_axis_rotation_rad=0.015",
                                                "sim.truth.scale_error=0.003"};
@@ -67,7 +81,9 @@ TEST(SimRun, PerfectCalibrationFollowsTheLineClosely) {
 
 TEST(SimRun, ATriggeredCameraExposesAtThePulsesAndTheStrobeTellsTheLoopWhen) {
   // The cell's camera exposed by the simulated trigger's pulses: a frame per pulse.
-  const RunSummary plain = run_sim(paper({"camera.triggered=true"}), {});
+  // On the linear arm: its floor shows a frame's wrong stamp (0.09 mm on the MuJoCo arm).
+  const RunSummary plain =
+      run_sim(paper(kLinearArmPaper + std::vector<std::string>{"camera.triggered=true"}), {});
   ASSERT_TRUE(plain.trigger.has_value());
   EXPECT_EQ(plain.end, RunEnd::kCompleted);
   EXPECT_GT(plain.trigger->pulses, 150U);
@@ -80,7 +96,10 @@ TEST(SimRun, ATriggeredCameraExposesAtThePulsesAndTheStrobeTellsTheLoopWhen) {
   // hardly sees it: the points are placed from the pose at the frame's exposure stamp, and one
   // step along the path moves the plan along the line, printed below.)
   const RunSummary shifted =
-      run_sim(paper({"camera.triggered=true", "camera.fault_injection.pulse_slot_shift=1"}), {});
+      run_sim(paper(kLinearArmPaper +
+                    std::vector<std::string>{"camera.triggered=true",
+                                             "camera.fault_injection.pulse_slot_shift=1"}),
+              {});
   EXPECT_GE(shifted.trigger_frames_misassociated * 10, shifted.frames * 9);
   std::cout << "labelled one slot off: " << shifted.trigger_frames_misassociated << " of "
             << shifted.frames << " frames reported, mean path error " << shifted.mean_path_error_mm
@@ -90,23 +109,35 @@ TEST(SimRun, ATriggeredCameraExposesAtThePulsesAndTheStrobeTellsTheLoopWhen) {
   const std::vector<std::string> late = {"camera.triggered=true",
                                          "trigger.sim.strobe_delay_s=0.008",
                                          "trigger.sim.strobe_jitter_s=0.0005"};
-  const RunSummary strobe = run_sim(paper(late), {});
+  const RunSummary strobe = run_sim(paper(kLinearArmPaper + late), {});
   EXPECT_LT(strobe.mean_path_error_mm, 0.05);
   // ...the peer: the same 8 ms unknown to the loop (the cell's own camera with that true time
   // offset, Table 1's uncompensated dk) is ten times worse.
-  const RunSummary unknown = run_sim(paper({"sim.truth.time_offset_s=0.008"}), {});
+  const RunSummary unknown = run_sim(
+      paper(kLinearArmPaper + std::vector<std::string>{"sim.truth.time_offset_s=0.008"}), {});
   EXPECT_GT(unknown.mean_path_error_mm, 10.0 * strobe.mean_path_error_mm);
   std::cout << "mean path error: triggered " << plain.mean_path_error_mm << " mm, strobe 8 ms "
             << strobe.mean_path_error_mm << " mm, the same delay unknown "
             << unknown.mean_path_error_mm << " mm\n";
 }
 
+// The identified feedforward against plain setpoints. On the linear arm (second-order lags
+// cutting the bends) at least 5x; on the shipped MuJoCo arm, whose vendor servo feeds its own
+// velocity forward (close to a pure delay, which moves the tool along the path, not off it),
+// less: measured 0.088 mm with, 0.119 mm without (1.35x), asserted at 1.2x.
 TEST(SimRun, TheLowerLevelMatters) {
-  const RunSummary with = run_sim(paper(), {});
-  const RunSummary without = run_sim(paper({"control.feedforward=false"}), {});
+  const RunSummary with = run_sim(paper(kLinearArmPaper), {});
+  const RunSummary without =
+      run_sim(paper(kLinearArmPaper + std::vector<std::string>{"control.feedforward=false"}), {});
   EXPECT_FALSE(without.feedforward);
   EXPECT_GE(without.mean_path_error_mm, 5.0 * with.mean_path_error_mm)
       << with.mean_path_error_mm << " mm with, " << without.mean_path_error_mm << " mm without";
+  const RunSummary rigid_with = run_sim(paper(), {});
+  const RunSummary rigid_without = run_sim(paper({"control.feedforward=false"}), {});
+  std::printf("the lower level: linear arm %.4f / %.4f mm, MuJoCo arm %.4f / %.4f mm\n",
+              with.mean_path_error_mm, without.mean_path_error_mm, rigid_with.mean_path_error_mm,
+              rigid_without.mean_path_error_mm);
+  EXPECT_GE(rigid_without.mean_path_error_mm, 1.2 * rigid_with.mean_path_error_mm);
 }
 
 TEST(SimRun, TheCalibrationErrorsMatter) {
@@ -123,11 +154,14 @@ TEST(SimRun, TheCalibrationErrorsMatter) {
 // controller does not know (the same distortion as the calibration's error, nominal none).
 TEST(SimRun, ThroughALensTheUndistortedPointsTrackAsThePinhole) {
   const std::string lens = "[-0.25,0.1,0.001,-0.0008]";
-  const RunSummary pinhole = run_sim(paper(plain_surface({"camera.distortion=[0,0,0,0]"})), {});
-  const RunSummary known = run_sim(paper(plain_surface({"camera.distortion=" + lens})), {});
-  const RunSummary unknown = run_sim(
-      paper(plain_surface({"camera.distortion=[0,0,0,0]", "sim.camera.distortion_error=" + lens})),
-      {});
+  // On the linear arm: its floor (0.02 mm) shows what the lens adds.
+  auto cell = [](const std::vector<std::string>& sets) {
+    return paper(plain_surface(kLinearArmPaper + sets));
+  };
+  const RunSummary pinhole = run_sim(cell({"camera.distortion=[0,0,0,0]"}), {});
+  const RunSummary known = run_sim(cell({"camera.distortion=" + lens}), {});
+  const RunSummary unknown =
+      run_sim(cell({"camera.distortion=[0,0,0,0]", "sim.camera.distortion_error=" + lens}), {});
   std::printf("mean path error: pinhole %.4f mm, lens known %.4f mm, lens unknown %.4f mm\n",
               pinhole.mean_path_error_mm, known.mean_path_error_mm, unknown.mean_path_error_mm);
   EXPECT_EQ(known.rows_failed, 0U);
@@ -256,9 +290,11 @@ TEST(SimRun, OnTheFastCellEachFramesCubicSpansACover) {
 // Judged on the points as measured (control.smoothing_degree -1): sim-fast's shipped cubic
 // through each frame's 25 points evens a few cut rows out as well (0.0243 mm without the gate).
 TEST(SimRun, TheWidthGateKeepsACoversCutRunsOutOfThePath) {
+  // On the linear arm: its floor shows the cut runs' 0.1 mm (on the MuJoCo arm 0.157 mm
+  // uncovered, 0.158 gated, 0.223 ungated).
   auto fast = [](std::vector<std::string> sets) {
     sets.emplace_back("control.smoothing_degree=-1");
-    return fast_plain(sets);
+    return fast_plain(kLinearArmFast + sets);
   };
   const RunSummary plain = run_sim(fast({"sim.line.gaps_m=[]"}), {});
   const RunSummary gated = run_sim(fast({"sim.line.gaps_m=[0.52,0.555]"}), {});
@@ -314,9 +350,11 @@ TEST(SimRun, GlintsAndCrossingCablesAreRefusedAndBridged) {
 // with a rotation error making the points differ a little, its polynomial anything: 157
 // limited setpoints, the desired joints jumping by 100x the acceleration limit).
 TEST(SimRun, OnATexturedPlaneTheSmoothedPlanKeepsTheLimiterIdle) {
+  // On the linear arm, whose identified model amplifies the measurement's roughness most (on
+  // the MuJoCo arm's model: 11 limited as measured, 0 smoothed, 0.158 mm either way).
   auto fast = [](std::vector<std::string> sets) {
     sets.emplace_back("sim.camera.background_texture=0.05");
-    return fast_plain(sets);
+    return fast_plain(kLinearArmFast + sets);
   };
   const RunSummary raw = run_sim(fast({"control.smoothing_degree=-1"}), {});
   const RunSummary smoothed = run_sim(fast({"control.smoothing_degree=3"}), {});

@@ -2,16 +2,18 @@
 # Runs inside the emulated PREEMPT_RT target (busybox, real kernel drivers). Prints one
 # "TARGET-RESULT <name> PASS|FAIL <detail>" line per test; the host (scripts/target.sh) decides.
 # The vcan0 capture goes to the second serial port for the host's tshark check.
-# The shipped cell with the ideal camera on a plain surface: under TCG the shipped camera's flaws (the lens' table,
+# The shipped cell with the ideal camera on a plain surface and the linear arm: under TCG the shipped camera's flaws (the lens' table,
 # the per-pixel uneven light) cost the emulated loop and cameras their rate (measured once: the
 # served V4L2 camera delivered 24 of 45 untriggered frames, 1.0 mm mean path error; more stalls
-# in the CANopen runs). The stage tests the drivers and the RT path; the image's realism is the
-# host's tests'. Beside the shipped file: its relative paths (the feedforward model) hold.
+# in the CANopen runs), and the MuJoCo arm's 40 physics steps a cycle add to it. The stage tests the drivers and the RT path; the image's
+# and the arm's realism are the host's tests'. Beside the shipped file: its relative paths (the feedforward model) hold.
 sed -e 's/^\(  distortion:\).*/\1 [0, 0, 0, 0]/' -e 's/^\(    distortion_error:\).*/\1 [0, 0, 0, 0]/' \
   -e 's/^\(    vignetting:\).*/\1 0/' -e 's/^\(    illumination_gradient:\).*/\1 0/' \
   -e 's/^\(    background_texture:\).*/\1 0/' -e 's/^\(    texture:\).*/\1 0/' \
   -e 's/^\(    width_variation:\).*/\1 0/' -e 's/^\(    glints_per_m:\).*/\1 0/' \
   -e 's/^\(    gaps_m:\).*/\1 []/' -e 's/^\(    crossings:\).*/\1 []/' \
+  -e 's/^\(    model:\) mujoco/\1 linear/' \
+  -e 's#^\(  feedforward_file: .*feedforward/sim-paper\)-mujoco\.yaml#\1.yaml#' \
   /cfg/sim-paper.yaml >/cfg/sim-paper-ideal.yaml
 cfg=/cfg/sim-paper-ideal.yaml
 probe=/lib/liblinetrack_alloc_probe_preload.so
