@@ -37,6 +37,7 @@ camera:
   principal_point_px: [319.5, 239.5]
   distortion: [-0.12, 0.05, 0.0005, -0.0003]   # k1 k2 p1 p2: a 12 mm C-mount lens (2.5 % barrel in the corners)
   exposure_s: 0.001
+  line_time_s: 0                      # a global shutter (a rolling one: s per row, docs/cameras.md)
   latency_steps: 3                    # exposure, readout and transfer: the frame of step k arrives at k+3
 
 cell:

@@ -30,6 +30,7 @@ camera:
   principal_point_px: [383.5, 287.5]
   distortion: [-0.12, 0.05, 0.0005, -0.0003]   # k1 k2 p1 p2: a 12 mm C-mount lens (2.5 % barrel in the corners)
   exposure_s: 0.002
+  line_time_s: 0                      # a global shutter (a rolling one: s per row, docs/cameras.md)
   latency_steps: 1                    # the frame triggered at step k reaches the loop at k+1
 
 cell:

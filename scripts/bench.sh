@@ -84,25 +84,43 @@ PREEMPT_RT: $(cat /sys/kernel/realtime 2>/dev/null || echo no). Shared, virtuali
   echo "## 4. Simulation speed"
   echo
   echo "Whole command (\`linetrack run -c CONFIG --json\`, virtual clock: the closed loop with the cell's"
-  echo "rendering, encoders and dynamics), timed by GNU time from start to exit: simulated seconds /"
-  echo "wall seconds of the process. Peer: the run's own figure (the loop alone, without start-up)."
-  echo "Target: >= 50x on both."
+  echo "rendering, encoders and dynamics: the shipped MuJoCo arm; the linear arm as a second row),"
+  echo "timed by GNU time from start to exit: simulated seconds / wall seconds of the process. Peer:"
+  echo "the run's own figure (the loop alone, without start-up). Each the best of 3 runs (the machine"
+  echo "is shared: another tenant's load only slows a run). Targets: the loop >= 20x on both shipped"
+  echo "configs (issue 18, the MuJoCo cell); the whole process >= 50x (the earlier target)."
   echo
-  echo "| config | simulated s | process wall s | realtime factor (process) | in-run factor (peer) | peak memory MB | target 50x |"
-  echo "|---|---|---|---|---|---|---|"
+  echo "| config | arm | simulated s | process wall s | realtime factor (process) | in-run factor (peer) | peak memory MB | loop 20x | process 50x |"
+  echo "|---|---|---|---|---|---|---|---|---|"
   declare -A simrf simwall simcycles
   tmp=$(mktemp -d)
   for c in sim-paper sim-fast; do
-    /usr/bin/time -f "%e %M" -o "$tmp/time" build/release/firmware/linetrack run -c config/$c.yaml --json >"$tmp/run.json"
-    read -r wall kb <"$tmp/time"
-    sim_s=$(sed -n 's/.*"simulated_s":\([0-9.e+-]*\).*/\1/p' "$tmp/run.json")
-    inrun=$(sed -n 's/.*"realtime_factor":\([0-9.e+-]*\).*/\1/p' "$tmp/run.json")
-    rf=$(awk -v s="$sim_s" -v w="$wall" 'BEGIN { printf "%.1f", s / (w > 0 ? w : 0.01) }')
-    simrf[$c]=$rf
-    simwall[$c]=$wall
-    simcycles[$c]=$(sed -n 's/.*"cycles":\([0-9]*\).*/\1/p' "$tmp/run.json" | head -1)
-    met=$(awk -v r="$rf" 'BEGIN { print (r >= 50 ? "met" : "NOT met") }')
-    echo "| $c | $sim_s | $wall | ${rf}x | $(printf '%.1f' "$inrun")x | $(awk -v k="$kb" 'BEGIN { printf "%.1f", k / 1024 }') | $met |"
+    for arm in mujoco linear; do
+      armset=()
+      [ "$arm" = linear ] && armset=(--set sim.robot.model=linear --set control.feedforward_file=feedforward/$c.yaml)
+      best_wall="" best_inrun=0 best_kb=0
+      for run in 1 2 3; do
+        /usr/bin/time -f "%e %M" -o "$tmp/time" build/release/firmware/linetrack run -c config/$c.yaml \
+          "${armset[@]}" --json >"$tmp/run.json"
+        read -r wall kb <"$tmp/time"
+        inrun=$(sed -n 's/.*"realtime_factor":\([0-9.e+-]*\).*/\1/p' "$tmp/run.json")
+        if [ -z "$best_wall" ] || awk -v a="$wall" -v b="$best_wall" 'BEGIN { exit !(a < b) }'; then
+          best_wall=$wall
+        fi
+        awk -v a="$inrun" -v b="$best_inrun" 'BEGIN { exit !(a > b) }' && best_inrun=$inrun
+        [ "$kb" -gt "$best_kb" ] && best_kb=$kb
+      done
+      sim_s=$(sed -n 's/.*"simulated_s":\([0-9.e+-]*\).*/\1/p' "$tmp/run.json")
+      rf=$(awk -v s="$sim_s" -v w="$best_wall" 'BEGIN { printf "%.1f", s / (w > 0 ? w : 0.01) }')
+      if [ "$arm" = mujoco ]; then
+        simrf[$c]=$rf
+        simwall[$c]=$best_wall
+        simcycles[$c]=$(sed -n 's/.*"cycles":\([0-9]*\).*/\1/p' "$tmp/run.json" | head -1)
+      fi
+      loop_met=$(awk -v r="$best_inrun" 'BEGIN { print (r >= 20 ? "met" : "NOT met") }')
+      met=$(awk -v r="$rf" 'BEGIN { print (r >= 50 ? "met" : "NOT met") }')
+      echo "| $c | $arm | $sim_s | $best_wall | ${rf}x | $(printf '%.1f' "$best_inrun")x | $(awk -v k="$best_kb" 'BEGIN { printf "%.1f", k / 1024 }') | $loop_met | $met |"
+    done
   done
   echo
   echo "(GNU time reports the wall time to 10 ms: a run of 0.02 s is timed to +-50 %.)"

@@ -27,10 +27,11 @@ if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
   # Preloading needs the process's own malloc: not under a sanitizer.
   add_test(NAME alloc_probe.negative_control COMMAND sh -c "${probe_check} \
 --expect-allocations $<TARGET_FILE:linetrack_allocating_loop>")
-  # The real binary: the simulated cell with recording and online adaptation, on the wall clock.
+  # The real binary: the simulated cell with recording and online adaptation, on the wall clock,
+  # through a rolling shutter (each row's pose from the joint history, in the loop).
   add_test(NAME alloc_probe.run_sim COMMAND sh -c "${probe_check} $<TARGET_FILE:linetrack> run \
 --realtime -c ${PROJECT_SOURCE_DIR}/config/sim-paper.yaml --adapt --duration 2 \
---record ${CMAKE_CURRENT_BINARY_DIR}/alloc_probe_run.mcap")
+--set camera.line_time_s=2e-5 --record ${CMAKE_CURRENT_BINARY_DIR}/alloc_probe_run.mcap")
   # The rigid-body arm (MuJoCo, stepped in the loop thread by the simulated cell) with the
   # adaptive feedforward publishing new models that the loop takes and the recorder records.
   add_test(NAME alloc_probe.run_mujoco COMMAND sh -c "${probe_check} $<TARGET_FILE:linetrack> run \
@@ -156,6 +157,10 @@ add_executable(bench_cycle bench/bench_cycle.cpp)
 target_link_libraries(bench_cycle PRIVATE linetrack_app linetrack_warnings)
 add_executable(bench_latency bench/bench_latency.cpp)
 target_link_libraries(bench_latency PRIVATE linetrack_rt linetrack_warnings)
+# In a block of its own: ViSP's package config sets variables (CMAKE_CXX_STANDARD 17, -fopenmp
+# in the flags) that would otherwise apply to every target defined after it in this directory
+# (seen: the RSI loop tests compiled as C++17 once scripts/setup-bench.sh had installed ViSP).
+block(SCOPE_FOR VARIABLES)
 find_package(OpenCV QUIET COMPONENTS core imgproc)
 if(OpenCV_FOUND)
   add_executable(bench_extraction bench/bench_extraction.cpp)
@@ -173,6 +178,7 @@ if(OpenCV_FOUND)
     target_link_libraries(bench_extraction PRIVATE bench_visp_peer ${VISP_LIBRARIES})
   endif()
 endif()
+endblock()
 
 # `run --realtime` over KUKA RSI against linetrack-robotsim on 127.0.0.1 (two processes).
 # On the wall clock like the GigE loop: alone, so that the parallel tests' load does not decide

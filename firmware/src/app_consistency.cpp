@@ -150,6 +150,12 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
   if (c.camera.serve_gige && c.camera.kind != CameraKind::kAravis) {
     r.inconsistent("sim.gige.serve", "serves a GigE Vision camera: needs camera.driver: aravis");
   }
+  if ((c.camera.serve_gige || c.camera.serve_v4l2) && c.sim.intrinsics.line_time_s != 0.0) {
+    r.inconsistent(c.camera.serve_gige ? "sim.gige.serve" : "sim.v4l2.serve",
+                   "the served cameras render each frame at one pose (a global shutter): a "
+                   "rolling shutter (camera.line_time_s, sim.camera.line_time_error_s) is the "
+                   "simulated cell's own camera's");
+  }
   if (c.camera.kind == CameraKind::kAravis && c.camera.aravis.trigger == "Software" &&
       c.trigger.kind == TriggerKind::kGpiod) {
     r.inconsistent("camera.aravis.trigger",
@@ -242,16 +248,28 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
                    "more than 200000 loop periods (the least squares would need gigabytes)");
   }
   // The simulated cell keeps the joint states of the last (latency + 4) periods.
-  if (c.sim.truth.time_offset_s - 0.5 * c.sim.exposure_s < -3.0 * period_s) {
+  // With a rolling shutter the first row is exposed cy line times before the frame's stamp,
+  // the last one (height - 1 - cy) after it.
+  const vision::Intrinsics& true_in = c.sim.intrinsics;
+  const double first_row_s = std::chrono::duration<double>(true_in.row_time_offset(0.0)).count();
+  const double last_row_s =
+      std::chrono::duration<double>(true_in.row_time_offset(true_in.height_px - 1.0)).count();
+  if (true_in.line_time_s < 0.0) {
+    r.inconsistent("sim.camera.line_time_error_s",
+                   "camera.line_time_s plus this error must be at least 0 (the simulated camera "
+                   "exposes its rows top to bottom)");
+  }
+  if (c.sim.truth.time_offset_s - 0.5 * c.sim.exposure_s + first_row_s < -3.0 * period_s) {
     r.inconsistent("sim.truth.time_offset_s",
-                   "the exposure may start at most 3 loop periods before its trigger");
+                   "the exposure (of the first row, with camera.line_time_s) may start at most 3 "
+                   "loop periods before its trigger");
   }
   // The frame of step k arrives latency steps later: the exposure must be over by then.
-  const double exposure_end = c.sim.truth.time_offset_s + 0.5 * c.sim.exposure_s;
+  const double exposure_end = c.sim.truth.time_offset_s + 0.5 * c.sim.exposure_s + last_row_s;
   if (exposure_end > static_cast<double>(c.sim.latency_steps) * period_s) {
-    r.inconsistent("sim.truth.time_offset_s",
-                   "the exposure would end after its frame is delivered (camera.latency_steps x "
-                   "loop.period_s)");
+    r.inconsistent(true_in.line_time_s > 0.0 ? "camera.line_time_s" : "sim.truth.time_offset_s",
+                   "the exposure (of the last row, with camera.line_time_s) would end after its "
+                   "frame is delivered (camera.latency_steps x loop.period_s)");
   }
   const std::size_t every = c.cycle.upper.stride;
   if (c.identify.future_taps + c.sim.latency_steps > c.cycle.upper.lookahead_steps * every) {

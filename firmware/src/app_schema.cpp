@@ -84,6 +84,7 @@ void read_camera(ConfigReader& r, AppConfig& c, double period_s) {
     const auto d = r.numbers("camera.distortion", 4, {-1.0, 1.0}, std::vector<double>(4, 0.0));
     in.distortion = vision::Distortion{d[0], d[1], d[2], d[3]};
   }
+  in.line_time_s = r.number("camera.line_time_s", {0.0, 1e-4}, 0.0);
   c.sim.exposure_s = r.number("camera.exposure_s", {1e-6, 0.1}, 0.002);
   c.sim.latency_steps = static_cast<std::size_t>(r.integer("camera.latency_steps", 0, 16, 1));
   {
@@ -492,6 +493,8 @@ void read_sim(ConfigReader& r, AppConfig& c, double period_s) {
     vision::Distortion& d = s.intrinsics.distortion;
     d = vision::Distortion{d.k1 + e[0], d.k2 + e[1], d.p1 + e[2], d.p2 + e[3]};
   }
+  // The true rolling shutter: the nominal line time (camera.line_time_s) plus its error.
+  s.intrinsics.line_time_s += r.number("sim.camera.line_time_error_s", {-1e-4, 1e-4}, 0.0);
   s.render.noise_sigma = r.number("sim.camera.noise_sigma", {0.0, 100.0}, 2.0);
   s.render.background = r.number("sim.camera.background_grey", {0.0, 255.0}, 200.0);
   s.render.line_grey = r.number("sim.camera.line_grey", {0.0, 255.0}, 40.0);

@@ -105,6 +105,39 @@ control::Pose Cycle::desired_flange_rt(std::int64_t step) const noexcept {
   return hold_flange_;
 }
 
+void Cycle::plan_rows_at_their_instants_rt(const drivers::FrameInfo& info,
+                                           const control::CalibrationParams& params,
+                                           const control::Pose& camera) noexcept {
+  // A rolling shutter: where the planned point appears in the image depends on when its row is
+  // exposed. From the frame's pose the row, from the row's instant its pose, the point projected
+  // again: twice (the row moves by the camera's motion over a few ms, the second pass by far
+  // less). A row planned so sees the planned point, not one some mm along the line from it.
+  const vision::Intrinsics& in = setup_.intrinsics;
+  control::CalibrationParams unscaled = params;
+  unscaled.scale_error = 0.0;
+  for (std::size_t i = 0; i < rows_.count; ++i) {
+    control::Vec3 on_plane;
+    if (!rows_.valid[i] ||
+        !camera_module_.line_point_rt(camera, rows_.xi[i], rows_.eta[i], unscaled, on_plane)) {
+      continue;
+    }
+    const control::Vec3 world = camera_module_.work_frame() * on_plane;
+    for (int pass = 0; pass < 2; ++pass) {
+      double u = 0.0;
+      double v = 0.0;
+      in.pixel_of(rows_.xi[i], rows_.eta[i], u, v);
+      control::Pose at_row;
+      if (!std::isfinite(v) ||
+          !camera_module_.camera_pose_at_rt(history_, info.trigger_stamp + in.row_time_offset(v),
+                                            params, at_row) ||
+          !camera_module_.project_rt(at_row, world, params, rows_.xi[i], rows_.eta[i])) {
+        rows_.valid[i] = false;
+        break;
+      }
+    }
+  }
+}
+
 void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
                              const control::CalibrationParams& params,
                              CycleRecord& record) noexcept {
@@ -136,6 +169,9 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
   const vision::Intrinsics& in = setup_.intrinsics;
   if (motion_ == Motion::kTrack) {
     upper_.plan_rt(j, camera, params, rows_);  // eq. 8
+    if (setup_.intrinsics.line_time_s != 0.0) {
+      plan_rows_at_their_instants_rt(info, params, camera);
+    }
   } else {
     // Holding or in the test motion only the middle row is read (paper sec. 2.1), searched
     // around where the line was last seen.
@@ -208,12 +244,31 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
         !in.normalised_of(column[i], image_row[i], rows_.xi[i], rows_.eta[i])) {
       status[i] = vision::RowStatus::kOutsideImage;  // beyond where the lens model inverts
     }
+    if (status[i] == vision::RowStatus::kOk && !lens) {
+      rows_.xi[i] = in.xi_of(column[i]);
+    }
+    // A rolling shutter: the row was exposed at its own instant. Its point on the plane is
+    // placed from the camera's pose then (eq. 8 at the row's time) and handed on as the frame's
+    // pose sees it, so that the upper level, the adaptation and the record keep one pose per
+    // frame. (The scale dm then acts about the frame's camera instead of the row's: off by dm
+    // times the camera's motion between the two, 12 um for 0.3 % and 4 mm.)
+    const std::chrono::nanoseconds row_offset = in.row_time_offset(image_row[i]);
+    if (status[i] == vision::RowStatus::kOk && row_offset.count() != 0) {
+      control::CalibrationParams unscaled = params;
+      unscaled.scale_error = 0.0;
+      control::Pose at_row;
+      control::Vec3 on_plane;
+      if (!camera_module_.camera_pose_at_rt(history_, info.trigger_stamp + row_offset, params,
+                                            at_row) ||
+          !camera_module_.line_point_rt(at_row, rows_.xi[i], rows_.eta[i], unscaled, on_plane) ||
+          !camera_module_.project_rt(camera, camera_module_.work_frame() * on_plane, params,
+                                     rows_.xi[i], rows_.eta[i])) {
+        status[i] = vision::RowStatus::kOutsideImage;  // no pose for that instant
+      }
+    }
     ++record.row_status[static_cast<std::size_t>(status[i])];
     rows_.valid[i] = status[i] == vision::RowStatus::kOk;
     if (rows_.valid[i]) {
-      if (!lens) {
-        rows_.xi[i] = in.xi_of(column[i]);
-      }
       last_column_[i] = column[i];
       ++record.rows_ok;
     } else {

@@ -210,6 +210,33 @@ TEST_F(ConfigTest, CameraFlawKeysAndRefusals) {
               HasSubstr("inconsistent value 'camera.distortion': the lens model does not invert"));
 }
 
+TEST_F(ConfigTest, RollingShutterKeysAndRefusals) {
+  const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
+  // Unset: a global shutter, in the controller's model and in the simulated camera.
+  const AppConfig global = load_app_config(p, {});
+  EXPECT_EQ(global.cycle.intrinsics.line_time_s, 0.0);
+  EXPECT_EQ(global.sim.intrinsics.line_time_s, 0.0);
+  // The nominal line time is the controller's and the camera's; the error the camera's alone.
+  const AppConfig c =
+      load_app_config(p, {"camera.line_time_s=2e-5", "sim.camera.line_time_error_s=-5e-6"});
+  EXPECT_EQ(c.cycle.intrinsics.line_time_s, 2e-5);
+  EXPECT_DOUBLE_EQ(c.sim.intrinsics.line_time_s, 1.5e-5);
+  EXPECT_THAT(error_of(p, {"camera.line_time_s=-1e-6"}),
+              HasSubstr("out of range 'camera.line_time_s'"));
+  EXPECT_THAT(error_of(p, {"sim.camera.line_time_error_s=-1e-6"}),
+              HasSubstr("inconsistent value 'sim.camera.line_time_error_s': camera.line_time_s "
+                        "plus this error must be at least 0"));
+  // 1e-4 s a row: the last of 576 rows exposed 29 ms after the stamp, after the frame of the
+  // 20 ms cell is delivered (camera.latency_steps 1).
+  EXPECT_THAT(error_of(p, {"camera.line_time_s=1e-4"}),
+              HasSubstr("inconsistent value 'camera.line_time_s': the exposure (of the last row"));
+  // The served cameras render a frame at one pose.
+  EXPECT_THAT(error_of(p, {"camera.driver=aravis", "sim.gige.serve=true",
+                           "sim.camera.line_time_error_s=2e-5"}),
+              HasSubstr("inconsistent value 'sim.gige.serve': the served cameras render each "
+                        "frame at one pose"));
+}
+
 TEST_F(ConfigTest, CoveredStretchKeyAndRefusals) {
   const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
   // The shipped cell's cover (config/sim-paper.yaml); none when emptied.

@@ -312,6 +312,27 @@ TEST(SimRun, TheWidthGateKeepsACoversCutRunsOutOfThePath) {
   EXPECT_GE(ungated.mean_path_error_mm, 5.0 * plain.mean_path_error_mm);
 }
 
+// A rolling shutter (camera.line_time_s: rows exposed 20 us apart, 11.5 ms from the first row
+// to the last): the loop plans each look-ahead row from the pose of its own instant and places
+// its point from that pose (docs/cameras.md). Known to the loop it tracks as with a global
+// shutter; the check of the check: the same camera with the loop unaware (the line time as the
+// camera's error) is far worse. On the linear arm and a plain surface (a floor of 0.02 mm).
+TEST(SimRun, ARollingShutterKnownToTheLoopTracksAsAGlobalOne) {
+  auto cell = [](const std::vector<std::string>& sets) {
+    return paper(plain_surface(kLinearArmPaper + sets));
+  };
+  const RunSummary global = run_sim(cell({}), {});
+  const RunSummary known = run_sim(cell({"camera.line_time_s=2e-5"}), {});
+  const RunSummary unknown = run_sim(cell({"sim.camera.line_time_error_s=2e-5"}), {});
+  std::printf(
+      "rolling shutter 20 us a row: known %.4f mm, unknown %.4f mm, a global shutter %.4f mm\n",
+      known.mean_path_error_mm, unknown.mean_path_error_mm, global.mean_path_error_mm);
+  EXPECT_EQ(known.end, RunEnd::kCompleted);
+  EXPECT_LE(known.mean_path_error_mm, 1.2 * global.mean_path_error_mm);
+  EXPECT_GE(unknown.mean_path_error_mm, 5.0 * global.mean_path_error_mm);
+  EXPECT_EQ(limit_violations(known), 0U);
+}
+
 // The cell's surface as a real one looks: a textured plane, a textured cable of varying width
 // with glints, two cables across it. The rows that see a glint or the other cable are refused
 // (glint, second_line, bad_width), the upper level bridges them, and the run tracks on.

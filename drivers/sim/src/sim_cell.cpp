@@ -112,8 +112,9 @@ class SimCell::CameraImpl final : public Camera {
     if (b >= e || (b >= lo && e <= hi)) {
       return pixels;
     }
+    const ExposurePoses& poses = cell_.row_exposure_rt(row);
     if (lo == hi) {
-      cell_.renderer_.render_row_rt(cell_.exposure_, cell_.frame_id_, row, pixels, b, e);
+      cell_.renderer_.render_row_rt(poses, cell_.frame_id_, row, pixels, b, e);
       ++cell_.stats_.rows_rendered;
       cell_.stats_.pixels_rendered += static_cast<std::uint64_t>(e - b);
       lo = b;
@@ -121,11 +122,11 @@ class SimCell::CameraImpl final : public Camera {
       return pixels;
     }
     if (b < lo) {
-      cell_.renderer_.render_row_rt(cell_.exposure_, cell_.frame_id_, row, pixels, b, lo);
+      cell_.renderer_.render_row_rt(poses, cell_.frame_id_, row, pixels, b, lo);
       cell_.stats_.pixels_rendered += static_cast<std::uint64_t>(lo - b);
     }
     if (e > hi) {
-      cell_.renderer_.render_row_rt(cell_.exposure_, cell_.frame_id_, row, pixels, hi, e);
+      cell_.renderer_.render_row_rt(poses, cell_.frame_id_, row, pixels, hi, e);
       cell_.stats_.pixels_rendered += static_cast<std::uint64_t>(e - hi);
     }
     lo = std::min(lo, b);
@@ -534,19 +535,31 @@ bool SimCell::exposure_known_rt(std::chrono::nanoseconds centre) const noexcept 
   if (history_size_ == 0) {
     return false;
   }
+  // From the first row's exposure to the last's (a rolling shutter: the rows' own instants).
+  const vision::Intrinsics& in = config_.intrinsics;
+  const std::chrono::nanoseconds first = centre + in.row_time_offset(0.0);
+  const std::chrono::nanoseconds last = centre + in.row_time_offset(in.height_px - 1.0);
   const std::chrono::nanoseconds half = from_seconds(0.5 * config_.exposure_s);
   const std::size_t n = history_.size();
   const auto at = [&](std::size_t i) -> const Sample& {  // 0 = oldest
     return history_[(history_head_ + n - history_size_ + i) % n];
   };
-  if (at(history_size_ - 1).stamp < centre + half) {
+  if (at(history_size_ - 1).stamp < last + half) {
     return false;
   }
   // Between two samples the pose is interpolated: after slots the loop skipped (the robot's
   // packets were stale behind a newer one) that spans a few cycles, an approximation of the
   // arm's smooth motion there. Before the oldest sample the arm stood at its restart pose,
   // unless the ring has dropped older samples since.
-  return at(0).stamp <= centre - half || history_size_ < n;
+  return at(0).stamp <= first - half || history_size_ < n;
+}
+
+const ExposurePoses& SimCell::row_exposure_rt(int row) noexcept {
+  if (config_.intrinsics.line_time_s == 0.0) {
+    return exposure_;
+  }
+  exposure_at_rt(frame_centre_ + config_.intrinsics.row_time_offset(row), row_exposure_);
+  return row_exposure_;
 }
 
 void SimCell::take_frame_rt(std::uint64_t frame_id, std::chrono::nanoseconds centre) noexcept {
@@ -554,6 +567,7 @@ void SimCell::take_frame_rt(std::uint64_t frame_id, std::chrono::nanoseconds cen
   frame_taken_tick_ = tick_;
   std::fill(row_lo_.begin(), row_lo_.end(), 0);
   std::fill(row_hi_.begin(), row_hi_.end(), 0);
+  frame_centre_ = centre;
   exposure_at_rt(centre, exposure_);
 }
 

@@ -196,6 +196,10 @@ class Cycle {
   [[nodiscard]] const CycleSetup& setup() const noexcept { return setup_; }
 
  private:
+  /// With a rolling shutter: each planned row re-projected from the pose of its own instant.
+  void plan_rows_at_their_instants_rt(const drivers::FrameInfo& info,
+                                      const control::CalibrationParams& params,
+                                      const control::Pose& camera) noexcept;
   void measure_frame_rt(const drivers::FrameInfo& info, const control::CalibrationParams& params,
                         CycleRecord& record) noexcept;
   [[nodiscard]] std::size_t horizon() const noexcept;

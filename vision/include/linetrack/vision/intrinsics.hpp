@@ -6,6 +6,9 @@
 /// image (a row stays a row of pixels to search). Without distortion the mappings are the
 /// pinhole's, bit for bit.
 
+#include <chrono>
+#include <cmath>
+
 namespace linetrack::vision {
 
 /// Lens distortion on normalised coordinates (x, y) = (xi, eta), r^2 = x^2 + y^2:
@@ -42,6 +45,14 @@ struct Intrinsics {
   double cx_px = 383.5;
   double cy_px = 287.5;
   Distortion distortion{};
+  /// A rolling shutter: the rows are exposed this long apart (s per row, top to bottom), the
+  /// principal row cy at the frame's stamp; 0: a global shutter (every row at the stamp).
+  double line_time_s = 0.0;
+
+  /// When row @p row was exposed, relative to the frame's stamp (a rolling shutter). RT-safe.
+  [[nodiscard]] std::chrono::nanoseconds row_time_offset(double row) const noexcept {
+    return std::chrono::nanoseconds(std::llround((row - cy_px) * line_time_s * 1e9));
+  }
 
   // The pinhole part alone: pixel <-> distorted normalised coordinates. RT-safe.
   [[nodiscard]] double column_of(double xi) const noexcept { return cx_px + fx_px * xi; }

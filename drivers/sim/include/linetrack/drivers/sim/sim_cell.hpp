@@ -198,6 +198,9 @@ class SimCell {
   /// The joint controller's reaction to a cycle without a setpoint (SimCellConfig).
   void setpoint_reaction_rt() noexcept;
   void exposure_at_rt(std::chrono::nanoseconds centre, ExposurePoses& out) const noexcept;
+  /// The poses row @p row of the current frame was exposed at: the frame's, or with a rolling
+  /// shutter (intrinsics.line_time_s) those of the row's own instant.
+  const ExposurePoses& row_exposure_rt(int row) noexcept;
   void publish_exposures_rt() noexcept;
   std::chrono::nanoseconds published_until_{-1};
 
@@ -237,6 +240,8 @@ class SimCell {
   std::vector<int> row_lo_;
   std::vector<int> row_hi_;
   ExposurePoses exposure_;
+  std::chrono::nanoseconds frame_centre_{0};  // the principal row's exposure centre
+  ExposurePoses row_exposure_;                // a rolling shutter's row (row_exposure_rt)
   std::uint64_t frame_id_ = 0;
   std::int64_t frame_taken_tick_ = -1;
   std::int64_t last_frame_offered_ = -1;
