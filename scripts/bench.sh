@@ -130,7 +130,8 @@ PREEMPT_RT: $(cat /sys/kernel/realtime 2>/dev/null || echo no). Shared, virtuali
   echo "Each config recorded (\`run --record\`, the rows read and, separately, whole frames), then"
   echo "\`replay --check --json\` (virtual clock, bit-for-bit comparison of every output), timed as a whole"
   echo "command by GNU time: opening, reading, decoding, the cycles and the check. The long recordings"
-  echo "are the same configs at 2 mm/s (the path takes over 11 minutes). Peer: the simulation of section 4."
+  echo "are the same configs at 2 mm/s (the path takes over 11 minutes; without glints, cover and crossing"
+  echo "cables: at that speed they blind every look-ahead row at once). Peer: the simulation of section 4."
   echo "Target: >= 200x, bit-identical, memory bounded whatever the length (<= 64 MB)."
   echo
   declare -A longwall longcycles
@@ -140,7 +141,11 @@ PREEMPT_RT: $(cat /sys/kernel/realtime 2>/dev/null || echo no). Shared, virtuali
     for mode in rows full long; do
       f="$tmp/$c-$mode.mcap"
       if [[ $mode == long ]]; then
+        # Without the glints, the cover and the crossings: at 2 mm/s the look-ahead rows all
+        # look at the same millimetre, and a glint (2 mm) or the cover (4 cm) refuses every row
+        # of a frame for longer than vision.max_missing_frames (measured: vision lost at 4.6 s).
         build/release/firmware/linetrack run -c config/$c.yaml --set sim.speed_mps=0.002 \
+          --set sim.line.glints_per_m=0 --set "sim.line.gaps_m=[]" --set "sim.line.crossings=[]" \
           --record "$f" --record-frames rows >/dev/null 2>&1
       else
         build/release/firmware/linetrack run -c config/$c.yaml --record "$f" \
