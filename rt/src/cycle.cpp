@@ -105,6 +105,14 @@ control::Pose Cycle::desired_flange_rt(std::int64_t step) const noexcept {
   return hold_flange_;
 }
 
+bool Cycle::pose_at_row_rt(const drivers::FrameInfo& info, double row,
+                           const control::CalibrationParams& params,
+                           control::Pose& camera) const noexcept {
+  return std::isfinite(row) &&
+         camera_module_.camera_pose_at_rt(
+             history_, info.trigger_stamp + setup_.intrinsics.row_time_offset(row), params, camera);
+}
+
 void Cycle::plan_rows_at_their_instants_rt(const drivers::FrameInfo& info,
                                            const control::CalibrationParams& params,
                                            const control::Pose& camera) noexcept {
@@ -127,9 +135,7 @@ void Cycle::plan_rows_at_their_instants_rt(const drivers::FrameInfo& info,
       double v = 0.0;
       in.pixel_of(rows_.xi[i], rows_.eta[i], u, v);
       control::Pose at_row;
-      if (!std::isfinite(v) ||
-          !camera_module_.camera_pose_at_rt(history_, info.trigger_stamp + in.row_time_offset(v),
-                                            params, at_row) ||
+      if (!pose_at_row_rt(info, v, params, at_row) ||
           !camera_module_.project_rt(at_row, world, params, rows_.xi[i], rows_.eta[i])) {
         rows_.valid[i] = false;
         break;
@@ -252,14 +258,13 @@ void Cycle::measure_frame_rt(const drivers::FrameInfo& info,
     // pose sees it, so that the upper level, the adaptation and the record keep one pose per
     // frame. (The scale dm then acts about the frame's camera instead of the row's: off by dm
     // times the camera's motion between the two, 12 um for 0.3 % and 4 mm.)
-    const std::chrono::nanoseconds row_offset = in.row_time_offset(image_row[i]);
-    if (status[i] == vision::RowStatus::kOk && row_offset.count() != 0) {
+    if (status[i] == vision::RowStatus::kOk && in.line_time_s != 0.0 &&
+        in.row_time_offset(image_row[i]).count() != 0) {
       control::CalibrationParams unscaled = params;
       unscaled.scale_error = 0.0;
       control::Pose at_row;
       control::Vec3 on_plane;
-      if (!camera_module_.camera_pose_at_rt(history_, info.trigger_stamp + row_offset, params,
-                                            at_row) ||
+      if (!pose_at_row_rt(info, image_row[i], params, at_row) ||
           !camera_module_.line_point_rt(at_row, rows_.xi[i], rows_.eta[i], unscaled, on_plane) ||
           !camera_module_.project_rt(camera, camera_module_.work_frame() * on_plane, params,
                                      rows_.xi[i], rows_.eta[i])) {

@@ -95,8 +95,7 @@ double TrackNoise::at_rt(double t) const noexcept {
     const auto j = static_cast<std::size_t>(static_cast<std::int64_t>(i) - first_);
     return (1.0 - a) * lattice_[j] + a * lattice_[j + 1];
   }
-  const auto k = static_cast<std::int64_t>(i);
-  return (1.0 - a) * lattice(salt_, k) + a * lattice(salt_, k + 1);
+  return track_noise(t, feature_, salt_);  // beyond the table: hashed
 }
 
 PlaneTexture::PlaneTexture(double amplitude) {

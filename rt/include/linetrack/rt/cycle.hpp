@@ -196,6 +196,10 @@ class Cycle {
   [[nodiscard]] const CycleSetup& setup() const noexcept { return setup_; }
 
  private:
+  /// With a rolling shutter: the camera's pose when image row @p row of the frame was exposed.
+  bool pose_at_row_rt(const drivers::FrameInfo& info, double row,
+                      const control::CalibrationParams& params,
+                      control::Pose& camera) const noexcept;
   /// With a rolling shutter: each planned row re-projected from the pose of its own instant.
   void plan_rows_at_their_instants_rt(const drivers::FrameInfo& info,
                                       const control::CalibrationParams& params,
