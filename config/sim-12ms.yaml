@@ -40,6 +40,7 @@ cell:
     tcp_height_m: 0.25
     start_m: 0.0
     end_m: 1.35
+    speed_mps: 0.7            # the programmed speed (the controller's)
     accel_mps2: 3.0
 
 vision:
@@ -69,7 +70,6 @@ identify:
 
 sim:
   seed: 1
-  speed_mps: 0.7
   robot:
     dead_time_steps: 2
     bandwidth_hz: [4.0, 4.0, 4.0, 6.0, 6.0, 6.0]

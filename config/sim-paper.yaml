@@ -41,10 +41,11 @@ cell:
     tcp_height_m: 0.25
     start_m: 0.0
     end_m: 1.35
+    speed_mps: 0.7            # the programmed speed (the controller's)
     accel_mps2: 3.0
 
 vision:
-  lookahead_steps: 7
+  lookahead_steps: auto              # as many steps as fit the image at the speed (7 at 0.7 m/s)
   search_halfwidth_px: 30
   min_contrast: 40
   min_width_px: 2.0
@@ -71,7 +72,6 @@ identify:
 
 sim:
   seed: 1
-  speed_mps: 0.7
   robot:
     model: mujoco                  # mujoco: the rigid-body arm under the vendor servo (docs/arm.md) |
                                    # linear: six second-order lags (the unit tests' arm), then with

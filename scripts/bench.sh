@@ -144,7 +144,7 @@ PREEMPT_RT: $(cat /sys/kernel/realtime 2>/dev/null || echo no). Shared, virtuali
         # Without the glints, the cover and the crossings: at 2 mm/s the look-ahead rows all
         # look at the same millimetre, and a glint (2 mm) or the cover (4 cm) refuses every row
         # of a frame for longer than vision.max_missing_frames (measured: vision lost at 4.6 s).
-        build/release/firmware/linetrack run -c config/$c.yaml --set sim.speed_mps=0.002 \
+        build/release/firmware/linetrack run -c config/$c.yaml --set cell.reference.speed_mps=0.002 \
           --set sim.line.glints_per_m=0 --set "sim.line.gaps_m=[]" --set "sim.line.crossings=[]" \
           --record "$f" --record-frames rows >/dev/null 2>&1
       else

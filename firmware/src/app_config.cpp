@@ -96,11 +96,6 @@ control::FeedforwardModel load_feedforward(const AppConfig& config) {
     reader.inconsistent("period_s", "identified for another loop period than loop.period_s of " +
                                         config.file + " (run `linetrack identify` again)");
   }
-  if (m.future_taps + config.sim.latency_steps >
-      config.cycle.upper.lookahead_steps * config.cycle.upper.stride) {
-    reader.inconsistent("future_taps", "needs more look-ahead than vision.lookahead_steps of " +
-                                           config.file + " provides");
-  }
   return m;
 }
 

@@ -272,11 +272,6 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
                    "frame is delivered (camera.latency_steps x loop.period_s)");
   }
   const std::size_t every = c.cycle.upper.stride;
-  if (c.identify.future_taps + c.sim.latency_steps > c.cycle.upper.lookahead_steps * every) {
-    r.inconsistent("identify.future_taps",
-                   "the feedforward would need desired positions beyond what the camera sees "
-                   "(vision.lookahead_steps x camera.every_cycles - camera.latency_steps)");
-  }
   if (c.cycle.upper.lookahead_steps * every > control::kMaxLookahead) {
     r.inconsistent("vision.lookahead_steps",
                    "times camera.every_cycles must be at most " +

@@ -7,8 +7,11 @@
 #include <iomanip>
 #include <limits>
 #include <numbers>
+#include <optional>
 #include <string>
 #include <vector>
+
+#include "linetrack/control/kinematics.hpp"
 
 namespace linetrack::firmware {
 namespace {
@@ -229,14 +232,46 @@ void read_cell(ConfigReader& r, AppConfig& c) {
   ref.end_m = r.number("cell.reference.end_m", {-5.0, 5.0});
   ref.accel_mps2 = r.number("cell.reference.accel_mps2", {0.01, 50.0}, 3.0);
   ref.start_delay_s = r.number("cell.reference.start_delay_s", {0.0, 10.0}, 0.2);
-  ref.speed_mps = r.number("sim.speed_mps", {0.001, 5.0}, 0.7);
+  // The programmed speed is the controller's (the cell's), not the simulator's.
+  ref.speed_mps = r.number("cell.reference.speed_mps", {0.001, 5.0}, 0.7);
+  r.moved("sim.speed_mps", "cell.reference.speed_mps");
+}
+
+/// vision.lookahead_steps: auto. As many camera steps as fit the image at the programmed speed:
+/// the farthest row at most kAutoLookaheadFill of the way from the principal row to the last
+/// row that can be read (the extractor reads two), at the nominal camera height of the start
+/// pose (eq. 8 through the pinhole; a barrel lens moves the row inward). The margin leaves room
+/// for what the plan does not know at set-up: the camera's height over an uneven plane, the
+/// rows a corrected time offset moves. At least 1, at most what kMaxLookahead allows.
+std::size_t auto_lookahead_steps(const AppConfig& c, double period_s) {
+  const auto stride = std::max<std::size_t>(c.cycle.upper.stride, 1);
+  const std::size_t most = control::kMaxLookahead / stride;
+  const auto& in = c.cycle.intrinsics;
+  const control::ArmKinematics kin(c.cycle.dh);
+  const control::ReferencePath path(c.cycle.reference);
+  const control::CameraModule camera(kin, c.cycle.mount, c.cycle.reference.work_frame);
+  control::UpperLevel upper(path, camera, c.cycle.upper, c.cycle.period);
+  upper.reset_rt(0.0);
+  const control::Vec3 cam =
+      c.cycle.reference.work_frame.inverse() *
+      (upper.desired_flange_rt(0) * c.cycle.mount.flange_to_camera).translation();
+  const double step_m = c.cycle.reference.speed_mps * period_s * static_cast<double>(stride);
+  const double rows = kAutoLookaheadFill * (in.height_px - 2.0 - in.cy_px);
+  if (!(cam.z() > 0.0) || !(in.fy_px > 0.0) || !(step_m > 0.0) || !(rows > 0.0)) {
+    return 1;  // refused by the consistency checks (or a recording pass)
+  }
+  const double n = std::floor(rows * cam.z() / in.fy_px / step_m);
+  return std::clamp<std::size_t>(
+      n >= static_cast<double>(most) ? most : static_cast<std::size_t>(n), 1, most);
 }
 
 /// vision.*, trigger.*: the extractor, missing frames, the camera trigger.
 void read_vision(ConfigReader& r, AppConfig& c, double period_s) {
   const auto& ref = c.cycle.reference;
-  c.cycle.upper.lookahead_steps = static_cast<std::size_t>(
-      r.integer("vision.lookahead_steps", 0, static_cast<std::int64_t>(control::kMaxLookahead)));
+  const std::optional<std::int64_t> steps = r.integer_or_auto(
+      "vision.lookahead_steps", 0, static_cast<std::int64_t>(control::kMaxLookahead));
+  c.cycle.upper.lookahead_steps =
+      steps ? static_cast<std::size_t>(*steps) : auto_lookahead_steps(c, period_s);
   {
     const auto n = static_cast<std::int64_t>(c.cycle.upper.lookahead_steps);
     const auto latency = static_cast<std::int64_t>(c.sim.latency_steps);

@@ -18,6 +18,9 @@ inline constexpr double kInf = std::numeric_limits<double>::infinity();
 inline constexpr Range kPositive{0.0, kInf, true};
 inline constexpr Range kNonNegative{0.0, kInf};
 inline constexpr Range kAny{};
+/// vision.lookahead_steps: auto fills this fraction of the image between the principal row and
+/// the last readable row at the programmed speed.
+inline constexpr double kAutoLookaheadFill = 0.9;
 
 /// Seconds as the config gives them, in whole nanoseconds (rounded once).
 inline std::chrono::nanoseconds to_ns(double s) {

@@ -199,6 +199,41 @@ std::int64_t ConfigReader::integer(const std::string& path, std::int64_t min, st
   return v;
 }
 
+std::optional<std::int64_t> ConfigReader::integer_or_auto(const std::string& path, std::int64_t min,
+                                                          std::int64_t max) {
+  {
+    ConfigKey k;
+    k.key = path;
+    k.type = "integer|auto";
+    k.required = false;
+    k.string_default = "auto";
+    k.range = Range{static_cast<double>(min), static_cast<double>(max)};
+    learn(std::move(k));
+  }
+  const YAML::Node n = find(path);
+  if (!n.IsDefined() || (n.IsScalar() && n.Scalar() == "auto")) {
+    return std::nullopt;
+  }
+  std::int64_t v = 0;
+  try {
+    if (!n.IsScalar()) {
+      throw YAML::Exception(n.Mark(), "not a scalar");
+    }
+    v = n.as<std::int64_t>();
+  } catch (const YAML::Exception&) {
+    if (!strict_) {
+      return std::nullopt;
+    }
+    fail_at(path, n.Mark(), "wrong type", "expected an integer or auto");
+  }
+  if (strict_ && (v < min || v > max)) {
+    fail_at(path, n.Mark(), "out of range",
+            std::to_string(v) + " not in [" + std::to_string(min) + ", " + std::to_string(max) +
+                "] (or auto)");
+  }
+  return v;
+}
+
 bool ConfigReader::boolean(const std::string& path, std::optional<bool> fallback) {
   {
     ConfigKey k;
@@ -363,6 +398,10 @@ void ConfigReader::check_unknown(const YAML::Node& node, const std::string& pref
     if (known_.count(path) != 0) {
       continue;
     }
+    if (const auto m = moved_.find(path); m != moved_.end()) {
+      throw ConfigError(where(path, kv.first.Mark()) + ": moved key '" + path + "': it is now '" +
+                        m->second + "'");
+    }
     bool is_parent = false;
     for (auto it = known_.lower_bound(path + ".");
          it != known_.end() && it->rfind(path + ".", 0) == 0; ++it) {
@@ -374,6 +413,10 @@ void ConfigReader::check_unknown(const YAML::Node& node, const std::string& pref
     }
     check_unknown(kv.second, path);
   }
+}
+
+void ConfigReader::moved(const std::string& old_path, const std::string& new_path) {
+  moved_[old_path] = new_path;
 }
 
 bool ConfigReader::learn(ConfigKey k) {
@@ -391,7 +434,7 @@ std::string ConfigKey::default_text() const {
   if (type == "bool") {
     return number_default != 0.0 ? "true" : "false";
   }
-  if (type == "string") {
+  if (type == "string" || type == "integer|auto") {
     return string_default;
   }
   if (type == "numbers") {
@@ -405,7 +448,7 @@ std::string ConfigKey::default_text() const {
 }
 
 std::string ConfigKey::range_text() const {
-  if (type == "number" || type == "numbers" || type == "integer") {
+  if (type == "number" || type == "numbers" || type == "integer" || type == "integer|auto") {
     std::string t = ::linetrack::firmware::range_text(range);
     if (type == "numbers") {
       t += size == 0 ? " each" : " x " + std::to_string(size);

@@ -39,6 +39,7 @@ struct Case {
   double scale_error;
   std::string line;         // empty: the config's own line
   bool linear_arm = false;  // the linear arm and its model instead of the shipped MuJoCo arm
+  std::size_t lookahead_steps = 0;  // 0: the config's (auto)
 };
 
 Table1 run(const Case& c) {
@@ -48,6 +49,9 @@ Table1 run(const Case& c) {
       "sim.truth.scale_error=" + std::to_string(c.scale_error)};
   if (!c.line.empty()) {
     sets.push_back("sim.line.points=" + c.line);
+  }
+  if (c.lookahead_steps > 0) {
+    sets.push_back("vision.lookahead_steps=" + std::to_string(c.lookahead_steps));
   }
   if (c.linear_arm) {
     sets.emplace_back("sim.robot.model=linear");
@@ -159,8 +163,11 @@ TEST(Table1, LineCWithNegativeErrorsOnBothConfigs) {
   // -9 ms left uncompensated dominates none and orientation alike: orientation / none 1.06,
   // 0.91, 1.04 (0.94, 0.90, 0.95 before the renderer's speed-up rounded a few pixels the other
   // way: how close the two rows are, not a better or worse renderer). The input stays as first
-  // written; the assertion says which rows may swap, and by how much at most.
-  expect_criteria(run({"sim-fast", -0.009, -0.020, -0.002, kLineC, true}),
+  // written; the assertion says which rows may swap, and by how much at most. Pinned to the 24
+  // look-ahead steps (67 mm) these figures were measured with: with `auto`'s 30 (86 mm) the
+  // farther rows feel the scale error more and the cancellation grows, time+orientation / all
+  // 0.55 (0.0205 / 0.0371 mm; perfect 0.0345).
+  expect_criteria(run({"sim-fast", -0.009, -0.020, -0.002, kLineC, true, 24}),
                   Swaps{.time_orientation_and_all = true, .none_and_orientation = true});
 }
 

@@ -140,7 +140,7 @@ void check_default(const ConfigKey& k, const DocRow& d, const std::string& where
     ++n.defaults_compared;
     return;
   }
-  if (k.type == "bool" && (t == "true" || t == "false")) {
+  if ((k.type == "bool" && (t == "true" || t == "false")) || k.type == "integer|auto") {
     EXPECT_EQ(t, k.default_text()) << where;
     ++n.defaults_compared;
     return;
@@ -189,7 +189,8 @@ void check_range(const ConfigKey& k, const DocRow& d, const std::string& where, 
     ++n.ranges_compared;
     return;
   }
-  if (k.type != "number" && k.type != "integer" && k.type != "numbers") {
+  if (k.type != "number" && k.type != "integer" && k.type != "numbers" &&
+      k.type != "integer|auto") {
     ++n.ranges_not_compared;
     return;
   }

@@ -83,10 +83,23 @@ TEST_F(ConfigTest, ShippedConfigsLoad) {
 }
 
 TEST_F(ConfigTest, UnknownKeyNamesFileLineColumnAndPath) {
-  const std::string p = variant("  speed_mps: 0.7\n", "  speed_mps: 0.7\n  speed_mpss: 0.9\n");
+  const std::string p = variant("    speed_mps: 0.7 ", "    speed_mps: 0.7\n    speed_mpss: 0.9 ");
   const std::string e = error_of(p);
   EXPECT_THAT(e, HasSubstr(p + ":" + std::to_string(line_of(p, "speed_mpss")) +
-                           ":3: unknown key 'sim.speed_mpss'"));
+                           ":5: unknown key 'cell.reference.speed_mpss'"));
+}
+
+// The speed is the controller's: the simulator's old key names the one that replaced it.
+TEST_F(ConfigTest, TheMovedSpeedKeyNamesItsNewPlace) {
+  const std::string p = variant("  seed: 1\n", "  seed: 1\n  speed_mps: 1.0\n");
+  EXPECT_THAT(error_of(p), HasSubstr(p + ":" + std::to_string(line_of(p, "speed_mps: 1.0")) +
+                                     ":3: moved key 'sim.speed_mps': it is now "
+                                     "'cell.reference.speed_mps'"));
+  const std::string q = variant("  seed: 1\n", "  seed: 1\n");
+  EXPECT_THAT(error_of(q, {"sim.speed_mps=1.0"}),
+              HasSubstr("--set sim.speed_mps=1.0: moved key 'sim.speed_mps': it is now "
+                        "'cell.reference.speed_mps'"));
+  EXPECT_EQ(load_app_config(q, {"cell.reference.speed_mps=1.0"}).cycle.reference.speed_mps, 1.0);
 }
 
 TEST_F(ConfigTest, MissingKeyNamesItsParent) {
@@ -108,15 +121,28 @@ TEST_F(ConfigTest, WrongTypeNamesTheValue) {
 
 TEST_F(ConfigTest, OutOfRangeNamesTheBounds) {
   const std::string p = variant("speed_mps: 0.7", "speed_mps: -0.7");
-  EXPECT_THAT(error_of(p), HasSubstr(":" + std::to_string(line_of(p, "speed_mps: -0.7")) +
-                                     ":14: out of range 'sim.speed_mps': -0.7 not in [0.001, 5]"));
+  EXPECT_THAT(error_of(p),
+              HasSubstr(":" + std::to_string(line_of(p, "speed_mps: -0.7")) +
+                        ":16: out of range 'cell.reference.speed_mps': -0.7 not in [0.001, 5]"));
   const std::string q =
       variant("bandwidth_hz: [4.0, 4.0, 4.0, 6.0", "bandwidth_hz: [4.0, 4.0, 4.0, 600.0");
   EXPECT_THAT(error_of(q), HasSubstr("out of range 'sim.robot.bandwidth_hz[3]'"));
 }
 
+// auto: as many steps as fit 90 % of the image at the programmed speed (sim-paper: 114.6 mm from
+// the principal row to row 574 at 0.4 m; 0.9 of it is 7.4 steps of 14 mm, 5.2 of 20 mm).
+TEST_F(ConfigTest, AutoLookaheadFollowsTheSpeed) {
+  const std::string p = variant("  seed: 1\n", "  seed: 1\n");
+  EXPECT_EQ(load_app_config(p, {}).cycle.upper.lookahead_steps, 7U);
+  EXPECT_EQ(load_app_config(p, {"cell.reference.speed_mps=1.0"}).cycle.upper.lookahead_steps, 5U);
+  EXPECT_EQ(load_app_config(p, {"cell.reference.speed_mps=3.0"}).cycle.upper.lookahead_steps, 1U);
+  EXPECT_EQ(load_app_config(p, {"cell.reference.speed_mps=0.01"}).cycle.upper.lookahead_steps, 63U);
+  EXPECT_THAT(error_of(p, {"vision.lookahead_steps=fast"}),
+              HasSubstr("wrong type 'vision.lookahead_steps': expected an integer or auto"));
+}
+
 TEST_F(ConfigTest, InconsistentLookaheadOutsideTheImage) {
-  const std::string p = variant("lookahead_steps: 7", "lookahead_steps: 12");
+  const std::string p = variant("lookahead_steps: auto", "lookahead_steps: 12");
   const std::string e = error_of(p);
   EXPECT_THAT(e, HasSubstr(p + ":" + std::to_string(line_of(p, "lookahead_steps: 12")) +
                            ":20: inconsistent value 'vision.lookahead_steps'"));
@@ -132,9 +158,10 @@ TEST_F(ConfigTest, CameraEveryCyclesKeysAndRefusals) {
   EXPECT_EQ(c.adapt.adaptation.rotation.stride, 2U);
   EXPECT_THAT(error_of(p, {"camera.every_cycles=0"}),
               HasSubstr("out of range 'camera.every_cycles': 0 not in [1, 16]"));
-  // The look-ahead rows every 2 steps reach twice as far: 7 x 2 leaves the image.
-  EXPECT_THAT(error_of(p, {"camera.every_cycles=2"}),
+  // The look-ahead rows every 2 steps reach twice as far: 7 x 2 leaves the image; auto takes 3.
+  EXPECT_THAT(error_of(p, {"camera.every_cycles=2", "vision.lookahead_steps=7"}),
               HasSubstr("inconsistent value 'vision.lookahead_steps'"));
+  EXPECT_EQ(load_app_config(p, {"camera.every_cycles=2"}).cycle.upper.lookahead_steps, 3U);
   EXPECT_THAT(error_of(p, {"camera.every_cycles=2", "camera.driver=aravis"}),
               HasSubstr("inconsistent value 'camera.every_cycles': above 1 with camera.driver "
                         "aravis or v4l2 needs camera.triggered"));
@@ -392,14 +419,16 @@ TEST_F(ConfigTest, InconsistentTimeOffsetBeyondTheFrameLatency) {
 TEST_F(ConfigTest, OverridesAreValidatedLikeTheFile) {
   const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
   const AppConfig c = load_app_config(
-      p, {"sim.speed_mps=0.8", "sim.seed=5", "sim.line.points=[[-1, 0], [3, 0.01]]"});
+      p, {"cell.reference.speed_mps=0.8", "sim.seed=5", "sim.line.points=[[-1, 0], [3, 0.01]]"});
   EXPECT_EQ(c.cycle.reference.speed_mps, 0.8);
   EXPECT_EQ(c.sim.seed, 5U);
   EXPECT_EQ(c.sim.line_points.size(), 2U);
-  EXPECT_THAT(error_of(p, {"sim.speed_mps=abc"}),
-              HasSubstr("--set sim.speed_mps=abc: wrong type 'sim.speed_mps'"));
-  EXPECT_THAT(error_of(p, {"sim.speed_mps=9"}),
-              HasSubstr("--set sim.speed_mps=9: out of range 'sim.speed_mps'"));
+  EXPECT_THAT(error_of(p, {"cell.reference.speed_mps=abc"}),
+              HasSubstr("--set cell.reference.speed_mps=abc: wrong type "
+                        "'cell.reference.speed_mps'"));
+  EXPECT_THAT(error_of(p, {"cell.reference.speed_mps=9"}),
+              HasSubstr("--set cell.reference.speed_mps=9: out of range "
+                        "'cell.reference.speed_mps'"));
   EXPECT_THAT(error_of(p, {"sim.sped_mps=1"}),
               HasSubstr("--set sim.sped_mps=1: unknown key 'sim.sped_mps'"));
   EXPECT_THAT(error_of(p, {"loop.period_s.x=1"}), HasSubstr("--set loop.period_s.x=1: wrong type"));
@@ -409,9 +438,9 @@ TEST_F(ConfigTest, OverridesAreValidatedLikeTheFile) {
 TEST_F(ConfigTest, RequiredKeysOfTheIssueExist) {
   const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7");
   EXPECT_NO_THROW((void)load_app_config(
-      p, {"loop.period_s=0.02", "sim.seed=3", "sim.speed_mps=0.7", "sim.truth.time_offset_s=0.01",
-          "sim.truth.optical_axis_rotation_rad=0.015", "sim.truth.scale_error=0.003",
-          "sim.camera.noise_sigma=2"}));
+      p, {"loop.period_s=0.02", "sim.seed=3", "cell.reference.speed_mps=0.7",
+          "sim.truth.time_offset_s=0.01", "sim.truth.optical_axis_rotation_rad=0.015",
+          "sim.truth.scale_error=0.003", "sim.camera.noise_sigma=2"}));
 }
 
 TEST_F(ConfigTest, FeedforwardFileIsCheckedAgainstTheLoop) {
@@ -427,7 +456,7 @@ TEST_F(ConfigTest, FeedforwardFileIsCheckedAgainstTheLoop) {
 }
 
 TEST_F(ConfigTest, SectionsKeysAndValuesThatWouldSilentlyMeanDefaults) {
-  const std::string p = variant("  speed_mps: 0.7\n", "  speed_mps: 0.7\n");
+  const std::string p = variant("  seed: 1\n", "  seed: 1\n");
   EXPECT_THAT(error_of(p, {"sim.truth=5"}),
               HasSubstr("wrong type 'sim.truth': expected a mapping"));
   EXPECT_THAT(error_of(p, {"sim.truth="}), HasSubstr("empty value for 'sim.truth'"));
@@ -441,9 +470,9 @@ TEST_F(ConfigTest, SectionsKeysAndValuesThatWouldSilentlyMeanDefaults) {
     EXPECT_THAT(e.what(), HasSubstr("cannot read"));
   }
   // (variant() rewrites the same file: this one last)
-  const std::string q = variant("  speed_mps: 0.7\n", "  speed_mps: 0.7\n  speed_mps: 0.9\n");
+  const std::string q = variant("    speed_mps: 0.7 ", "    speed_mps: 0.7\n    speed_mps: 0.9 ");
   EXPECT_THAT(error_of(q), HasSubstr(":" + std::to_string(line_of(q, "speed_mps: 0.9")) +
-                                     ":3: duplicate key 'sim.speed_mps'"));
+                                     ":5: duplicate key 'cell.reference.speed_mps'"));
 }
 
 TEST_F(ConfigTest, SyntaxErrorIsLocated) {
@@ -454,7 +483,7 @@ TEST_F(ConfigTest, SyntaxErrorIsLocated) {
 
 // The executable: exit code 2, one message, and nothing started (no CSV written).
 TEST_F(ConfigTest, ExecutableExitsWithCode2AndStartsNothing) {
-  const std::string p = variant("speed_mps: 0.7", "speed_mps: 0.7\n  bogus: 1");
+  const std::string p = variant("  seed: 1\n", "  seed: 1\n  bogus: 1\n");
   const std::string csv = (dir_ / "out.csv").string();
   const std::string err = (dir_ / "err.txt").string();
   const std::string cmd =

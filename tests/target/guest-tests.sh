@@ -175,7 +175,7 @@ v4l2set="--set camera.driver=v4l2 --set sim.v4l2.serve=true --set camera.v4l2.de
   --set sim.v4l2.device=/dev/video1 --set camera.v4l2.embedded_info=true
   --set camera.v4l2.set_exposure=false --set camera.v4l2.controls=0x00f0f001:2,0x00f0f025:1
   --set camera.width_px=640 --set camera.height_px=480 --set camera.focal_length_px=[800,800]
-  --set camera.principal_point_px=[319.5,239.5] --set loop.period_s=0.2 --set sim.speed_mps=0.07
+  --set camera.principal_point_px=[319.5,239.5] --set loop.period_s=0.2 --set cell.reference.speed_mps=0.07
   --set control.feedforward=false --set identify.max_frequency_hz=1
   --set camera.max_stamp_error_s=0.02"
 trigset="--set camera.triggered=true --set trigger.driver=gpiod --set trigger.chip=$chip
@@ -251,7 +251,7 @@ fi
 #    process take about a second.
 gigeset="--set camera.driver=aravis --set sim.gige.serve=true --set camera.aravis.trigger=Line1
   --set camera.width_px=640 --set camera.height_px=480 --set camera.focal_length_px=[800,800]
-  --set camera.principal_point_px=[319.5,239.5] --set loop.period_s=0.2 --set sim.speed_mps=0.07
+  --set camera.principal_point_px=[319.5,239.5] --set loop.period_s=0.2 --set cell.reference.speed_mps=0.07
   --set control.feedforward=false --set identify.max_frequency_hz=1
   --set camera.max_stamp_error_s=0.02 --set camera.triggered=true --set trigger.driver=gpiod
   --set trigger.chip=$chip --set trigger.output_line=0 --set trigger.strobe_line=1

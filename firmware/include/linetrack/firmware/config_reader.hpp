@@ -33,7 +33,7 @@ struct Range {
 /// source of the key reference: `linetrack schema` prints it, a test holds docs/config.md to it.
 struct ConfigKey {
   std::string key;
-  std::string type;  ///< number, integer, bool, string, numbers (a list), points
+  std::string type;  ///< number, integer, bool, string, numbers (a list), points, integer|auto
   bool required = true;
   double number_default = 0.0;          ///< number, integer, bool (0/1)
   std::vector<double> numbers_default;  ///< numbers
@@ -54,6 +54,9 @@ class ConfigReader {
   double number(const std::string& path, Range range, std::optional<double> fallback = {});
   std::int64_t integer(const std::string& path, std::int64_t min, std::int64_t max,
                        std::optional<std::int64_t> fallback = {});
+  /// An integer in [min, max] or the word `auto` (also the default): nullopt for auto.
+  std::optional<std::int64_t> integer_or_auto(const std::string& path, std::int64_t min,
+                                              std::int64_t max);
   bool boolean(const std::string& path, std::optional<bool> fallback = {});
   std::string string(const std::string& path, std::optional<std::string> fallback = {});
   /// A list of exactly @p size numbers (size 0: any non-empty length, or empty where
@@ -62,6 +65,11 @@ class ConfigReader {
                               std::optional<std::vector<double>> fallback = {});
   /// A list of [x, y] pairs.
   std::vector<std::array<double, 2>> points(const std::string& path, std::size_t min_size);
+
+  /// A key that moved: present in the file (or a --set), it is refused with the key that took
+  /// its place, located where it stands (reported by check_unknown_keys, before any value is
+  /// used). Not a key of the schema: docs/config.md lists the new one only.
+  void moved(const std::string& old_path, const std::string& new_path);
 
   /// Throws an "inconsistent" error located at @p path.
   [[noreturn]] void inconsistent(const std::string& path, const std::string& what) const;
@@ -93,6 +101,7 @@ class ConfigReader {
   bool strict_;
   bool learn(ConfigKey k);  // false if the key was read before
   std::set<std::string> known_;
+  std::map<std::string, std::string> moved_;  // old key path -> new key path
   std::vector<ConfigKey> keys_;
 };
 
