@@ -6,6 +6,8 @@
 #   3. loop wake-up latency against cyclictest, same period and priority, same stress-ng load
 #   4. simulation speed as a multiple of real time (the whole command)
 #   5. recording and replay speed (the whole command), peak memory, on short and >10 min files
+#   6. where the time goes
+#   7. speed sweep: set speeds 0.3 .. 2 m/s, fixed profile and time scaling (scripts/speed-sweep.py)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 report="${1:-bench-report.md}"
@@ -196,6 +198,22 @@ PREEMPT_RT: $(cat /sys/kernel/realtime 2>/dev/null || echo no). Shared, virtuali
   echo "the rendering of the rows the cycle reads (about two per look-ahead row, each pixel near the"
   echo "cable with its exact blurred coverage), the encoders and the dynamics. A replayed cycle is the"
   echo "compute plus reading and zstd-decoding its recorded rows: the columns' differences."
+  echo
+  echo "## 7. Speed sweep: the fixed profile and time scaling"
+  echo
+  echo "Command: \`scripts/speed-sweep.py build/release/firmware/linetrack DIR\`. Set speeds 0.3 to 2 m/s"
+  echo "(\`cell.reference.speed_mps\`, \`vision.lookahead_steps: auto\`) on both shipped configs and three"
+  echo "lines: the shipped cable, line C of the Table 1 tests (bends to ~100 mm), a line with a 25-degree kink"
+  echo "(without the cover and crossings). Each run on the virtual clock, the path error over the whole motion"
+  echo "(\`evaluation.window: motion\`); with time scaling the plan gets the line's tightest bend as"
+  echo "\`cell.reference.min_bend_radius_m\` (0.14 m shipped, 0.1 m line C; the kink has none and runs with"
+  echo "the default 0.1 m, which it violates). The fixed profile's ramps (3 m/s^2) cap its peak at 1.64 m/s"
+  echo "on the 1.35 m path. docs/speed.md explains the plan and what limits it."
+  echo
+  mkdir -p docs/figures
+  /usr/bin/python3 scripts/speed-sweep.py build/release/firmware/linetrack "$tmp/sweep"
+  cp "$tmp/sweep/speed-sweep.png" docs/figures/speed-sweep.png 2>/dev/null &&
+    echo "(copied to \`docs/figures/speed-sweep.png\`)"
   rm -rf "$tmp"
 } >"$report"
 echo "wrote $report"

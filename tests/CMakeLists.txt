@@ -71,7 +71,7 @@ endif()
 
 linetrack_test(control_tests control/kinematics_test.cpp control/setpoint_limiter_test.cpp
   control/upper_level_test.cpp
-  control/feedforward_test.cpp control/camera_module_test.cpp)
+  control/feedforward_test.cpp control/camera_module_test.cpp control/speed_plan_test.cpp)
 linetrack_test(vision_tests vision/line_extractor_test.cpp vision/lens_test.cpp
   vision/illumination_test.cpp vision/gap_test.cpp vision/surface_test.cpp
   vision/width_gate_test.cpp)
@@ -85,7 +85,7 @@ linetrack_test(rt_cycle_allocation_test rt/cycle_allocation_test.cpp rt/alloc_pr
 linetrack_test(rt_cycle_tests rt/cycle_silence_test.cpp rt/cycle_robot_clock_test.cpp)
 target_link_libraries(rt_cycle_allocation_test PRIVATE linetrack_alloc_probe)
 linetrack_test(firmware_tests firmware/config_test.cpp firmware/config_doc_test.cpp firmware/run_test.cpp
-  firmware/summary_test.cpp firmware/progress_test.cpp)
+  firmware/summary_test.cpp firmware/progress_test.cpp firmware/time_scaling_test.cpp)
 target_link_libraries(firmware_tests PRIVATE nlohmann_json::nlohmann_json)
 add_dependencies(firmware_tests linetrack)
 linetrack_test(rt_primitives_tests rt/spsc_ring_test.cpp rt/double_buffer_test.cpp rt/slot_ring_test.cpp

@@ -177,13 +177,12 @@ double DesiredLateral::get_rt(std::int64_t step) const noexcept {
 
 namespace {
 
-/// The points of the extrapolating parabola: the measured steps of the newest ~20 mm of path at
-/// the cruise speed, at least 3 (on the 50 Hz cell's 14 mm grid: 28 mm). The newest two's slope
-/// alone (tried: 3 frames lost at 14 places along the shipped line) left up to 13 mm of path error
-/// where a tight bend began during the loss, the parabola 0.8 mm; more points (42, 56 mm) carried
-/// an earlier bend's curvature past an inflection (up to 3.5 mm).
-std::size_t extrapolation_points(double speed_mps, std::chrono::nanoseconds step) {
-  const double step_m = speed_mps * static_cast<double>(step.count()) * 1e-9;
+/// The points of the extrapolating parabola: the measured points of the newest ~20 mm of path on
+/// the grid of @p step_m, at least 3 (on the 50 Hz cell's 14 mm grid: 28 mm). The newest two's
+/// slope alone (tried: 3 frames lost at 14 places along the shipped line) left up to 13 mm of path
+/// error where a tight bend began during the loss, the parabola 0.8 mm; more points (42, 56 mm)
+/// carried an earlier bend's curvature past an inflection (up to 3.5 mm).
+std::size_t extrapolation_points(double step_m) {
   if (!(step_m > 0.0)) {
     return 0;
   }
@@ -191,34 +190,98 @@ std::size_t extrapolation_points(double speed_mps, std::chrono::nanoseconds step
   return std::clamp<std::size_t>(n, 3, DesiredLateral::kMaxFitPoints);
 }
 
-/// Lateral position at along-track @p s from the valid points (ordered along the line), linear
-/// between the two valid neighbours of point @p i that bracket s (or the nearest pair).
+/// One camera step at the cruise speed (a floor keeps a degenerate config finite).
+double grid_step(const ReferencePath& path, double speed, std::chrono::nanoseconds period,
+                 std::size_t stride) {
+  const double v = speed > 0.0 ? std::min(speed, path.peak_speed_mps()) : path.peak_speed_mps();
+  const double step_m = v * static_cast<double>(period.count()) * 1e-9 *
+                        static_cast<double>(std::max<std::size_t>(stride, 1));
+  return std::max(step_m, 1e-6);
+}
+
+/// The grid's point 0: at or before the path's start, in phase with the cruise's steps (there a
+/// row's planned position is a grid point: no interpolation between grid and steps).
+double grid_origin(const ReferencePath& path, double step_m) {
+  const double c0 = path.cruise_origin_m();
+  const double start = path.config().start_m;
+  return c0 + std::floor((start - c0) / step_m) * step_m;
+}
+
+/// Lateral position at along-track @p s from the valid points (ordered along the line): the
+/// cubic through the two valid neighbours of point @p i that bracket s and the next valid one
+/// beyond each (Lagrange; its error falls with the fourth power of the spacing: a grid point
+/// half a row from the rows on a 140 mm bend at 14 mm rows is off by some 0.17 mm linearly),
+/// fewer where the frame has no more (or the next one lies beyond a hole: a cubic across it
+/// would swing), linear between the nearest pair at least.
 double interpolate_lateral(const std::array<Vec3, kMaxLookahead + 1>& p,
                            const std::array<bool, kMaxLookahead + 1>& ok, std::size_t count,
                            std::size_t i, double s) noexcept {
-  auto neighbour = [&](std::size_t from, int dir) -> std::ptrdiff_t {
-    for (auto j = static_cast<std::ptrdiff_t>(from) + dir;
-         j >= 0 && j < static_cast<std::ptrdiff_t>(count); j += dir) {
-      if (ok[static_cast<std::size_t>(j)]) {
+  // The next valid point in direction @p dir at least kMinSeparationM along the line from
+  // point @p from (rows planned for one place, where the path ends, measure it a few um apart:
+  // through such a pair the interpolating polynomial would swing far).
+  constexpr double kMinSeparationM = 1e-4;
+  auto neighbour = [&](std::ptrdiff_t from, int dir) -> std::ptrdiff_t {
+    for (std::ptrdiff_t j = from + dir; j >= 0 && j < static_cast<std::ptrdiff_t>(count);
+         j += dir) {
+      if (ok[static_cast<std::size_t>(j)] &&
+          std::abs(p[static_cast<std::size_t>(j)].x() - p[static_cast<std::size_t>(from)].x()) >=
+              kMinSeparationM) {
         return j;
       }
     }
     return -1;
   };
+  const auto at = static_cast<std::ptrdiff_t>(i);
   const bool ahead = s > p[i].x();
-  std::ptrdiff_t j = neighbour(i, ahead ? 1 : -1);
-  if (j < 0) {
-    j = neighbour(i, ahead ? -1 : 1);
+  std::ptrdiff_t lo = ahead ? at : neighbour(at, -1);
+  std::ptrdiff_t hi = ahead ? neighbour(at, 1) : at;
+  if (lo < 0 || hi < 0) {
+    // No bracket: the nearest pair on the side that has one.
+    const std::ptrdiff_t other = neighbour(at, ahead ? -1 : 1);
+    if (other < 0) {
+      return p[i].y();
+    }
+    lo = std::min(at, other);
+    hi = std::max(at, other);
   }
-  if (j < 0) {
+  const double width =
+      std::abs(p[static_cast<std::size_t>(hi)].x() - p[static_cast<std::size_t>(lo)].x());
+  if (width < kMinSeparationM) {
     return p[i].y();
   }
-  const Vec3& a = p[i];
-  const Vec3& b = p[static_cast<std::size_t>(j)];
-  if (std::abs(b.x() - a.x()) < 1e-9) {
-    return a.y();
+  std::array<std::ptrdiff_t, 4> use{};
+  std::size_t n = 0;
+  const std::ptrdiff_t before = neighbour(lo, -1);
+  const std::ptrdiff_t after = neighbour(hi, 1);
+  auto near = [&](std::ptrdiff_t j, std::ptrdiff_t end) {
+    return j >= 0 && std::abs(p[static_cast<std::size_t>(j)].x() -
+                              p[static_cast<std::size_t>(end)].x()) <= 1.5 * width;
+  };
+  if (near(before, lo)) {
+    use[n++] = before;
   }
-  return a.y() + (b.y() - a.y()) * (s - a.x()) / (b.x() - a.x());
+  use[n++] = lo;
+  use[n++] = hi;
+  if (near(after, hi)) {
+    use[n++] = after;
+  }
+  double y = 0.0;
+  for (std::size_t m = 0; m < n; ++m) {
+    const Vec3& pm = p[static_cast<std::size_t>(use[m])];
+    double w = 1.0;
+    for (std::size_t o = 0; o < n; ++o) {
+      if (o != m) {
+        const Vec3& po = p[static_cast<std::size_t>(use[o])];
+        const double d = pm.x() - po.x();
+        if (std::abs(d) < kMinSeparationM) {
+          return p[i].y();
+        }
+        w *= (s - po.x()) / d;
+      }
+    }
+    y += w * pm.y();
+  }
+  return y;
 }
 
 }  // namespace
@@ -229,24 +292,59 @@ UpperLevel::UpperLevel(const ReferencePath& path, const CameraModule& camera,
       camera_(camera),
       config_(config),
       period_(period),
-      desired_(config.stride,
-               extrapolation_points(
-                   path.config().speed_mps,
-                   period * static_cast<std::int64_t>(std::max<std::size_t>(config.stride, 1)))),
-      tcp_to_flange_(camera.mount().flange_to_tcp.inverse()) {}
+      grid_step_(grid_step(path, config.grid_speed_mps, period, config.stride)),
+      desired_(1, extrapolation_points(grid_step_)),
+      tcp_to_flange_(camera.mount().flange_to_tcp.inverse()) {
+  grid_origin_ = grid_origin(path, grid_step_);
+}
 
 double UpperLevel::along_rt(std::int64_t step) const noexcept {
-  return path_.along_rt(step * period_);
+  return plan_ != nullptr ? plan_->along_rt(step) : path_.along_rt(step * period_);
+}
+
+double UpperLevel::row_along_rt(std::int64_t j, std::size_t i) const noexcept {
+  const auto stride = static_cast<std::int64_t>(std::max<std::size_t>(config_.stride, 1));
+  const double at_step = along_rt(j + static_cast<std::int64_t>(i) * stride);
+  if (plan_ == nullptr) {
+    // The fixed profile: eq. 8 as it stands (its steps bunch only in the start and stop ramps;
+    // spread there, a rotation left uncorrected tilts the far rows' points at the start, 15 mrad
+    // x 86 mm: the linear arm on a textured plane then needed the limiter, 20 setpoints).
+    return at_step;
+  }
+  // Where the plan is slower than the programmed speed (the start and stop, time scaling) its
+  // steps bunch: the rows keep at least the grid's spacing, and so see as far ahead as at the
+  // programmed speed (a 40 mm cover or a glint then blinds some rows of a frame, not all; at
+  // 2 mm/s every row looked at the same millimetre). Never farther: at the programmed speed the
+  // two agree.
+  return std::min(std::max(at_step, along_rt(j) + static_cast<double>(i) * grid_step_),
+                  std::max(at_step, path_.config().end_m));
+}
+
+double UpperLevel::lateral_at_rt(double along) const noexcept {
+  const double u = (along - grid_origin_) / grid_step_;
+  const double g0 = std::floor(u);
+  const double w = u - g0;
+  const auto g = static_cast<std::int64_t>(g0);
+  const double p1 = desired_.get_rt(g);
+  if (w == 0.0) {
+    return p1;
+  }
+  const double p0 = desired_.get_rt(g - 1);
+  const double p2 = desired_.get_rt(g + 1);
+  const double p3 = desired_.get_rt(g + 2);
+  // Catmull-Rom: its error on a bend falls with the fourth power of the spacing (linear: the
+  // square; 0.17 mm mid chord on a 140 mm bend at 14 mm spacing).
+  return 0.5 * (2.0 * p1 + (p2 - p0) * w + (2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3) * w * w +
+                (3.0 * p1 - p0 - 3.0 * p2 + p3) * w * w * w);
 }
 
 void UpperLevel::plan_rt(std::int64_t j, const Pose& camera, const CalibrationParams& params,
                          LookaheadRows& rows) const noexcept {
   rows.count = std::min(config_.lookahead_steps, kMaxLookahead) + 1;
   const Pose& work = path_.config().work_frame;
-  const auto stride = static_cast<std::int64_t>(std::max<std::size_t>(config_.stride, 1));
   for (std::size_t i = 0; i < rows.count; ++i) {
-    const std::int64_t l = j + static_cast<std::int64_t>(i) * stride;
-    const Vec3 on_plane = work * Vec3(along_rt(l), desired_.get_rt(l), 0.0);
+    const double along = row_along_rt(j, i);
+    const Vec3 on_plane = work * Vec3(along, lateral_at_rt(along), 0.0);
     double xi = 0.0;
     double eta = 0.0;
     rows.valid[i] = camera_.project_rt(camera, on_plane, params, xi, eta);
@@ -312,8 +410,8 @@ std::size_t UpperLevel::update_rt(std::int64_t j, const Pose& camera, const Look
     }
     coeff = ata.ldlt().solve(atb);
   }
-  auto fitted = [&](std::int64_t l) {
-    const double ds = (along_rt(l) - s0) * 10.0;
+  auto fitted = [&](double along) {
+    const double ds = (along - s0) * 10.0;
     double lateral = 0.0;
     double p = 1.0;
     for (int d = 0; d <= degree; ++d) {
@@ -322,12 +420,45 @@ std::size_t UpperLevel::update_rt(std::int64_t j, const Pose& camera, const Look
     }
     return lateral;
   };
+  // Each row's measurement goes to the grid point nearest to where it was planned (eq. 8 from
+  // the plan's along-track position of its step); where the plan is slower than the programmed
+  // speed several rows share a point, and the row nearest to it gives it.
   std::size_t updated = 0;
-  const auto stride = static_cast<std::int64_t>(std::max<std::size_t>(config_.stride, 1));
-  for (std::size_t i = 0; i < rows.count; ++i) {
-    const std::int64_t l = j + static_cast<std::int64_t>(i) * stride;
-    if (!ok[i]) {
-      if (smooth && i > first_ok && i < last_ok) {
+  // How far beyond its measured points a frame gives grid points: half a step where the points
+  // spread over one at least (the interpolation then extrapolates from neighbours), else only
+  // the point where they are.
+  const double margin = x_hi - x_lo >= grid_step_ ? 0.5 * grid_step_ : 2e-4;
+  std::size_t i = 0;
+  while (i < rows.count) {
+    const double planned = row_along_rt(j, i);
+    const std::int64_t g = std::llround((planned - grid_origin_) / grid_step_);
+    const double at = grid_along(g);
+    std::size_t nearest = i;
+    double nearest_d = std::abs(planned - at);
+    std::size_t next = i + 1;
+    for (; next < rows.count; ++next) {
+      const double a = row_along_rt(j, next);
+      if (std::llround((a - grid_origin_) / grid_step_) != g) {
+        break;
+      }
+      if (std::abs(a - at) < nearest_d) {
+        nearest = next;
+        nearest_d = std::abs(a - at);
+      }
+    }
+    i = next;
+    if (g < 0) {
+      continue;  // before the path's start: nothing the loop will ask for
+    }
+    if (n_ok > 0 && (at < x_lo - margin || at > x_hi + margin)) {
+      // Beyond the frame's measured points: not this frame's to say. Where the path ends every
+      // row sees its end point, and the grid point nearest to it lies up to half a step away;
+      // given the end point's lateral, 7 mm from it on the shipped line's slope at 1.35 m, it put
+      // a 3 mm step into the desired path (sim-paper, time scaling: 2 limited setpoints, 5 mm).
+      continue;
+    }
+    if (!ok[nearest]) {
+      if (smooth && nearest > first_ok && nearest < last_ok) {
         // A refused row between measured ones (a crossing cable, a glint, a cover): the frame's
         // own polynomial, not a bridge between what other frames saw on either side. Those
         // disagree a little where the calibration is off (a rotation uncorrected tilts each
@@ -335,23 +466,23 @@ std::size_t UpperLevel::update_rt(std::int64_t j, const Pose& camera, const Look
         // amplifies the kink into accelerations beyond the limits (sim-fast, Table 1's
         // time+scale row, the -35 degree crossing: 7.2 mm max path error bridged, 3.9 filled;
         // the 35 mm cover at 0.52 m with the paper's errors calibrated: 0.94 -> 0.078 mm).
-        desired_.add_rt(l, fitted(l), config_.fusion);
+        desired_.add_rt(g, fitted(at), config_.fusion);
       }
       continue;
     }
     // eq. 1: x_d(k+i) = x_s(k+i), lateral component. The row of step k+i was chosen from the
     // reference (eq. 8), but with corrected time, rotation and scale the point seen lies a little
-    // before or behind along(k+i): take the line's lateral position at along(k+i) from the
-    // measured points on either side.
+    // before or behind along(k+i), and the grid point a little from that: take the line's
+    // lateral position at the grid point from the measured points on either side.
     const double lateral =
-        smooth ? fitted(l) : interpolate_lateral(points, ok, rows.count, i, along_rt(l));
-    desired_.add_rt(l, lateral, config_.fusion);
+        smooth ? fitted(at) : interpolate_lateral(points, ok, rows.count, nearest, at);
+    desired_.add_rt(g, lateral, config_.fusion);
     ++updated;
   }
   return updated;
 }
 
-Pose UpperLevel::desired_flange_rt(std::int64_t step) const noexcept {
+Pose UpperLevel::flange_at_rt(double along) const noexcept {
   Pose camera_like = Pose::Identity();
   // The TCP shares the camera's reference orientation; its frame is the flange's times
   // flange_to_tcp, so the flange pose follows by removing that transform.
@@ -359,7 +490,7 @@ Pose UpperLevel::desired_flange_rt(std::int64_t step) const noexcept {
                             camera_.mount().flange_to_camera.linear().transpose() *
                             camera_.mount().flange_to_tcp.linear();
   camera_like.linear() = tcp_rotation;
-  camera_like.translation() = path_.tcp_position_rt(along_rt(step), desired_.get_rt(step));
+  camera_like.translation() = path_.tcp_position_rt(along, lateral_at_rt(along));
   return camera_like * tcp_to_flange_;
 }
 

@@ -347,8 +347,12 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
                      "x must increase strictly along the line");
     }
   }
+  // The fastest the steps go: the set speed, with time scaling at most the rows' grid speed.
+  const double fastest = c.cycle.upper.grid_speed_mps > 0.0
+                             ? std::min(ref.speed_mps, c.cycle.upper.grid_speed_mps)
+                             : ref.speed_mps;
   const double ahead =
-      static_cast<double>(c.cycle.upper.lookahead_steps * every) * ref.speed_mps * period_s;
+      static_cast<double>(c.cycle.upper.lookahead_steps * every) * fastest * period_s;
   if (pts.front()[0] > ref.start_m - 0.02 || pts.back()[0] < ref.end_m + ahead + 0.02) {
     std::ostringstream os;
     os << "the line must cover the reference path [" << ref.start_m << ", " << ref.end_m
@@ -374,7 +378,7 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
   const double row = in.cy_px + in.fy_px * ahead / cam.z();
   if (row + 1.0 > in.height_px - 1) {
     std::ostringstream os;
-    os << "look-ahead step " << c.cycle.upper.lookahead_steps << " at " << ref.speed_mps
+    os << "look-ahead step " << c.cycle.upper.lookahead_steps << " at " << fastest
        << " m/s maps to image row " << std::fixed << std::setprecision(1) << row
        << ", outside the image (height " << in.height_px << ")";
     r.inconsistent("vision.lookahead_steps", os.str());

@@ -235,6 +235,11 @@ void read_cell(ConfigReader& r, AppConfig& c) {
   // The programmed speed is the controller's (the cell's), not the simulator's.
   ref.speed_mps = r.number("cell.reference.speed_mps", {0.001, 5.0}, 0.7);
   r.moved("sim.speed_mps", "cell.reference.speed_mps");
+  c.cycle.time_scaling = r.boolean("cell.reference.time_scaling", false);
+  auto& plan = c.cycle.speed_plan;
+  plan.jerk_mps3 = r.number("cell.reference.jerk_mps3", {0.1, 10000.0}, 30.0);
+  plan.min_bend_radius_m = r.number("cell.reference.min_bend_radius_m", {0.001, 100.0}, 0.1);
+  plan.limit_fraction = r.number("cell.reference.limit_fraction", {0.05, 1.0}, 0.6);
 }
 
 /// vision.lookahead_steps: auto. As many camera steps as fit the image at the programmed speed:
@@ -272,6 +277,22 @@ void read_vision(ConfigReader& r, AppConfig& c, double period_s) {
       "vision.lookahead_steps", 0, static_cast<std::int64_t>(control::kMaxLookahead));
   c.cycle.upper.lookahead_steps =
       steps ? static_cast<std::size_t>(*steps) : auto_lookahead_steps(c, period_s);
+  if (!steps && c.cycle.time_scaling) {
+    // Time scaling: the plan runs slower than the set speed where it must, so rows for the set
+    // speed alone would be too few (sim-paper at 1.6 m/s: 3). As many as the feedforward's
+    // horizon and the camera's latency need (the plan cannot usefully run faster than the image
+    // covers them: a step is committed that far ahead), the rows spread over the image, and the
+    // plan's speed capped where they would leave it.
+    const auto stride = std::max<std::size_t>(c.cycle.upper.stride, 1);
+    const std::size_t horizon =
+        (c.identify.future_taps + c.sim.latency_steps + stride - 1) / stride;
+    const std::size_t set = c.cycle.upper.lookahead_steps;
+    c.cycle.upper.lookahead_steps =
+        std::min(std::max(set, horizon), control::kMaxLookahead / stride);
+    const double rows_speed = c.cycle.reference.speed_mps * static_cast<double>(set) /
+                              static_cast<double>(c.cycle.upper.lookahead_steps);
+    c.cycle.upper.grid_speed_mps = std::min(c.cycle.reference.speed_mps, rows_speed);
+  }
   {
     const auto n = static_cast<std::int64_t>(c.cycle.upper.lookahead_steps);
     const auto latency = static_cast<std::int64_t>(c.sim.latency_steps);
@@ -707,6 +728,13 @@ void read_adapt(ConfigReader& r, AppConfig& c) {
   a.rotation_change_rad = r.number("adapt.convergence.rotation_change_rad", kPositive, 1e-4);
 
   c.evaluation.skip_s = r.number("evaluation.skip_s", {0.0, 100.0}, 0.1);
+  {
+    const std::string w = r.string("evaluation.window", std::string("cruise"));
+    c.evaluation.whole_motion = w == "motion";
+    if (w != "cruise" && w != "motion" && r.strict()) {
+      r.out_of_range("evaluation.window", "'" + w + "' is not one of: cruise, motion");
+    }
+  }
 }
 
 }  // namespace
@@ -742,9 +770,9 @@ AppConfig read_schema(ConfigReader& r) {
   read_robot(r, c);
   read_camera(r, c, period_s);
   read_cell(r, c);
+  read_identify(r, c);  // before vision: time scaling's look-ahead needs the feedforward's taps
   read_vision(r, c, period_s);
   read_control(r, c);
-  read_identify(r, c);
   read_sim(r, c, period_s);
   read_adapt(r, c);
   return c;

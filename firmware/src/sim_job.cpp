@@ -383,7 +383,14 @@ void print_summary_text(std::ostream& os, const RunSummary& s) {
   os << std::fixed << std::setprecision(3);
   os << "linetrack run (simulated cell, " << (s.realtime ? "wall clock" : "virtual clock") << ")\n";
   os << "  cycles            " << s.cycles << " (" << s.simulated_s << " s simulated, "
-     << s.cycles_evaluated << " evaluated at cruise speed)\n";
+     << s.cycles_evaluated << " evaluated)\n";
+  os << "  traverse          ";
+  if (s.traverse_measured) {
+    os << s.traverse_s << " s (mean " << s.mean_plan_speed_mps << " m/s, highest "
+       << s.max_plan_speed_mps << " m/s)\n";
+  } else {
+    os << "not measured (the plan did not reach the path's end)\n";
+  }
   os << "  feedforward       " << (s.feedforward ? "on" : "off") << "\n";
   if (s.path_error_measured) {
     os << "  path error        mean " << s.mean_path_error_mm << " mm, rms " << s.rms_path_error_mm
@@ -560,6 +567,9 @@ void print_summary_json(std::ostream& os, const RunSummary& s) {
       {"max_pixel_error_px", measured(s.pixel_error_measured, s.max_pixel_error_px)},
       {"cycles", s.cycles},
       {"cycles_evaluated", s.cycles_evaluated},
+      {"traverse_s", measured(s.traverse_measured, s.traverse_s)},
+      {"max_plan_speed_mps", s.max_plan_speed_mps},
+      {"mean_plan_speed_mps", measured(s.traverse_measured, s.mean_plan_speed_mps)},
       {"simulated_s", s.simulated_s},
       {"wall_s", s.wall_s},
       {"realtime_factor", s.realtime_factor},

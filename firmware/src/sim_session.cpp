@@ -50,6 +50,9 @@ std::unique_ptr<CameraRig> rig_for_motion(const AppConfig& c, drivers::sim::SimC
 constexpr std::int64_t kStillCycles = 5;
 constexpr double kStillRad = 1e-7;
 constexpr std::chrono::nanoseconds kStopTimeout = std::chrono::seconds(3);
+// With time scaling a run ends this long after its plan stood at the path's end (the fixed
+// profile's runs last the path plus 0.5 s).
+constexpr std::chrono::nanoseconds kAfterPlanEnd = std::chrono::milliseconds(500);
 // A robot interface in fault stops the drives by their own ramp (CANopen: quick stop); the loop
 // runs on this long so that it does not shut the interface down in the middle of the ramp.
 constexpr std::chrono::nanoseconds kDriveStopRamp = std::chrono::seconds(1);
@@ -450,9 +453,22 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
   }
   s.ik_failures += rec.ik_failed ? 1 : 0;
   // The reference is timed by the plan's steps (they pause while the robot is held).
-  const std::chrono::nanoseconds t = rec.step * setup_.period;
-  const bool evaluate = rec.motion == rt::Motion::kTrack && cycle_.reference().cruising_rt(t) &&
-                        cycle_.reference().cruising_rt(t - st.skip);
+  const bool evaluate = rec.motion == rt::Motion::kTrack && in_evaluation_rt(rec.step, st);
+  if (rec.motion == rt::Motion::kTrack && rec.step > moving_from_step()) {
+    const double v =
+        (cycle_.upper_level().along_rt(rec.step) - cycle_.upper_level().along_rt(rec.step - 1)) /
+        seconds(setup_.period);
+    if (v > 0.0) {
+      st.sum_plan_speed += v;
+      ++st.n_plan_speed;
+      s.max_plan_speed_mps = std::max(s.max_plan_speed_mps, v);
+    }
+  }
+  st.last_step = std::max(st.last_step, rec.step);
+  if (setup_.time_scaling && !st.stopping && cycle_.speed_plan().ended_at() >= 0 &&
+      (rec.step - cycle_.speed_plan().ended_at()) * setup_.period >= kAfterPlanEnd) {
+    end_of_cycles_rt(st, k);  // the plan stands at the path's end: the run is over
+  }
   if (evaluate) {
     ++s.cycles_evaluated;
     st.sum_path += std::abs(st.path_mm);
@@ -465,6 +481,41 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
     }
   }
   return rec;
+}
+
+std::int64_t SimSession::moving_from_step() const noexcept {
+  if (setup_.time_scaling) {
+    const std::int64_t m = cycle_.speed_plan().moving_from();
+    return m >= 0 ? m : std::numeric_limits<std::int64_t>::max();
+  }
+  return std::llround(setup_.reference.start_delay_s / seconds(setup_.period));
+}
+
+std::int64_t SimSession::ended_step() const noexcept {
+  if (setup_.time_scaling) {
+    const std::int64_t e = cycle_.speed_plan().ended_at();
+    return e >= 0 ? e : std::numeric_limits<std::int64_t>::max();
+  }
+  return (cycle_.reference().duration() + setup_.period - std::chrono::nanoseconds(1)) /
+         setup_.period;
+}
+
+bool SimSession::in_evaluation_rt(std::int64_t step, const PassState& st) const noexcept {
+  const control::ReferencePath& ref = cycle_.reference();
+  if (config_.evaluation.whole_motion) {
+    const std::int64_t from = moving_from_step();
+    return from != std::numeric_limits<std::int64_t>::max() &&
+           (step - from) * setup_.period >= st.skip && step <= ended_step();
+  }
+  if (!setup_.time_scaling) {
+    const std::chrono::nanoseconds t = step * setup_.period;
+    return ref.cruising_rt(t) && ref.cruising_rt(t - st.skip);
+  }
+  // Time scaling: the stretch of path the fixed profile at the set speed would cruise on (after
+  // the same run-in), whatever the plan's speed there.
+  const double along = cycle_.upper_level().along_rt(step);
+  return along >= ref.cruise_from_m() + ref.peak_speed_mps() * seconds(st.skip) &&
+         along < ref.cruise_to_m();
 }
 
 void SimSession::begin_stop_rt(PassState& st, std::int64_t k, RunEnd why) noexcept {
@@ -491,7 +542,10 @@ void SimSession::begin_stop_rt(PassState& st, std::int64_t k, RunEnd why) noexce
 
 void SimSession::end_of_cycles_rt(PassState& st, std::int64_t k) noexcept {
   // The reference is timed by the plan's steps (they pause while the robot is held).
-  const bool path_ended = st.step * setup_.period >= cycle_.reference().duration();
+  const bool path_ended =
+      setup_.time_scaling
+          ? cycle_.speed_plan().ended_at() >= 0 && st.step >= cycle_.speed_plan().ended_at()
+          : st.step * setup_.period >= cycle_.reference().duration();
   begin_stop_rt(
       st, k,
       path_ended && st.last_speed_rad_s < kRestSpeedRadS ? RunEnd::kCompleted : RunEnd::kDuration);
@@ -518,6 +572,16 @@ void SimSession::finish_pass(PassState& st, double wall_s) {
   // The cell's truth is the camera's only where the camera sees the cell.
   const bool truth = !cameras_ || cameras_->server || cameras_->v4l2_output;
   s.path_error_measured = truth && s.cycles_evaluated > 0;
+  {
+    const std::int64_t from = moving_from_step();
+    const std::int64_t to = ended_step();
+    s.traverse_measured = from != std::numeric_limits<std::int64_t>::max() &&
+                          to != std::numeric_limits<std::int64_t>::max() && st.last_step >= to;
+    s.traverse_s =
+        s.traverse_measured ? static_cast<double>(to - from) * seconds(setup_.period) : 0.0;
+    s.mean_plan_speed_mps =
+        st.n_plan_speed > 0 ? st.sum_plan_speed / static_cast<double>(st.n_plan_speed) : 0.0;
+  }
   s.pixel_error_measured = truth && st.n_pixel > 0;
   if (s.cycles_evaluated > 0) {
     s.mean_path_error_mm = st.sum_path / static_cast<double>(s.cycles_evaluated);
@@ -557,8 +621,14 @@ void SimSession::finish_pass(PassState& st, double wall_s) {
 }
 
 std::int64_t SimSession::pass_cycles(const RunOptions& options) const {
-  const double duration_s =
-      options.duration_s.value_or(seconds(cycle_.reference().duration()) + 0.5);
+  // With time scaling the plan's own end stops the run (0.5 s after it); this bounds a plan
+  // held up below a third of the set speed (or of 0.5 m/s) on average.
+  const double length = setup_.reference.end_m - setup_.reference.start_m;
+  const double planned_s = setup_.time_scaling
+                               ? setup_.reference.start_delay_s +
+                                     3.0 * length / std::min(setup_.reference.speed_mps, 0.5) + 1.0
+                               : seconds(cycle_.reference().duration()) + 0.5;
+  const double duration_s = options.duration_s.value_or(planned_s);
   return static_cast<std::int64_t>(std::llround(duration_s / seconds(setup_.period)));
 }
 
@@ -595,8 +665,8 @@ RunSummary SimSession::run_pass(const RunOptions& options) {
     if (csv.is_open()) {
       const std::chrono::nanoseconds t = k * setup_.period;
       const control::CalibrationParams& p = st.params;
-      csv << seconds(t) << "," << cycle_.reference().along_rt(t) << "," << st.path_mm << ","
-          << st.pixel_px << "," << rec.measured_pixel_error_px << "," << rec.rows_ok << ","
+      csv << seconds(t) << "," << cycle_.upper_level().along_rt(rec.step) << "," << st.path_mm
+          << "," << st.pixel_px << "," << rec.measured_pixel_error_px << "," << rec.rows_ok << ","
           << (rec.limits.any() ? 1 : 0) << "," << p.time_offset_s << ","
           << p.optical_axis_rotation_rad << "," << p.scale_error;
       for (const auto* q : {&rec.q_measured, &rec.q_command, &rec.q_desired}) {
@@ -672,8 +742,8 @@ class RealtimeBody final : public rt::CycleBody {
       const std::chrono::nanoseconds t = tick * s_.setup_.period;
       // The reference is timed by the plan's steps (they pause while the robot is held).
       trace_->points[trace_->count++] =
-          TracePoint{seconds(t), s_.cycle_.reference().along_rt(rec.step * s_.setup_.period),
-                     st_.path_mm, st_.pixel_px, rec.measured_pixel_error_px};
+          TracePoint{seconds(t), s_.cycle_.upper_level().along_rt(rec.step), st_.path_mm,
+                     st_.pixel_px, rec.measured_pixel_error_px};
     }
     if (rec.ik_failed) {
       (void)log_.try_push_rt(rt::LogRecord{tick, rt::LogEvent::kIkFailure, 0.0});

@@ -25,6 +25,22 @@ vision::ExtractorConfig widened(vision::ExtractorConfig c, int factor) {
 
 }  // namespace
 
+control::SpeedPlanConfig plan_config(const CycleSetup& setup) noexcept {
+  control::SpeedPlanConfig c = setup.speed_plan;
+  const auto& r = setup.reference;
+  c.start_m = r.start_m;
+  c.end_m = r.end_m;
+  // Never faster than the rows' grid: beyond it the rows planned for its steps would leave the
+  // image.
+  c.speed_mps = setup.upper.grid_speed_mps > 0.0 ? std::min(r.speed_mps, setup.upper.grid_speed_mps)
+                                                 : r.speed_mps;
+  c.accel_mps2 = r.accel_mps2;
+  c.start_delay_s = r.start_delay_s;
+  // A step the feedforward acts on is never moved: its setpoints would jump.
+  c.commit_steps = (setup.feedforward_enabled ? setup.feedforward.future_taps : 0) + 1;
+  return c;
+}
+
 control::JointLimits commanded_limits(const control::JointLimits& limits, double margin) noexcept {
   control::JointLimits l = limits;
   const control::JointVector shrink = 0.5 * margin * (limits.position_max - limits.position_min);
@@ -40,13 +56,18 @@ Cycle::Cycle(const CycleSetup& setup, CycleDrivers drivers)
       drivers_(drivers),
       kinematics_(setup_.dh),
       reference_(setup_.reference),
+      plan_(plan_config(setup_), setup_.period),
       camera_module_(kinematics_, setup_.mount, setup_.reference.work_frame),
       upper_(reference_, camera_module_, setup_.upper, setup_.period),
       extractor_(setup_.extractor),
       retry_extractor_(widened(setup_.extractor, kRetryWidening)),
       limits_(commanded_limits(setup_.limits, setup_.limit_margin)),
       limiter_(limits_, static_cast<double>(setup_.period.count()) * 1e-9),
-      period_s_(static_cast<double>(setup_.period.count()) * 1e-9) {}
+      period_s_(static_cast<double>(setup_.period.count()) * 1e-9) {
+  if (setup_.time_scaling) {
+    upper_.use_plan(&plan_);
+  }
+}
 
 void Cycle::robot_held_rt(std::int64_t skipped_slots) noexcept {
   // Applied at the next step, once the robot said whether it held (step_rt).
@@ -75,6 +96,7 @@ void Cycle::start_rt(const control::JointVector& q, std::chrono::nanoseconds epo
       setup_.reference.work_frame.inverse() *
       (kinematics_.forward_rt(q) * setup_.mount.flange_to_tcp).translation();
   upper_.reset_rt(tcp_work.y());
+  plan_.reset_rt();
 }
 
 void Cycle::hold_rt(const control::JointVector& q) noexcept {
@@ -370,6 +392,14 @@ CycleRecord Cycle::step_rt(std::int64_t tick, const control::CalibrationParams& 
       step - last_vision_step_ >
           missing_frames * static_cast<std::int64_t>(std::max<std::size_t>(setup_.upper.stride, 1));
 
+  if (setup_.time_scaling && motion_ == Motion::kTrack) {
+    // Time scaling: the envelope from the committed end to the newest seen point, then the
+    // steps up to step + horizon committed under it.
+    envelope_.update_rt(plan_.config(), upper_, kinematics_, limits_, past_desired_[0],
+                        plan_.along_rt(plan_.committed_step()));
+    plan_.advance_rt(step, envelope_);
+    mark(Stage::kUpperLevel);
+  }
   // Desired joints for steps tick .. tick + H (IK of the desired flange poses, each seeded by
   // its predecessor so the branch stays continuous), and the past desired for the filter.
   const std::size_t h = horizon();

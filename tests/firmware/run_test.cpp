@@ -86,7 +86,7 @@ TEST(SimRun, ATriggeredCameraExposesAtThePulsesAndTheStrobeTellsTheLoopWhen) {
       run_sim(paper(kLinearArmPaper + std::vector<std::string>{"camera.triggered=true"}), {});
   ASSERT_TRUE(plain.trigger.has_value());
   EXPECT_EQ(plain.end, RunEnd::kCompleted);
-  EXPECT_GT(plain.trigger->pulses, 150U);
+  EXPECT_GT(plain.trigger->pulses, 140U);  // the run is some 155 cycles (2.3 s path, 0.5 s after)
   EXPECT_EQ(plain.trigger->associated, plain.trigger->pulses);
   EXPECT_GE(plain.sim.frames_triggered + 2, plain.trigger->pulses);  // the last one or two due
   EXPECT_LT(plain.mean_path_error_mm, 0.05);

@@ -30,6 +30,8 @@ TEST(RunSummaryOutput, UnmeasuredErrorsAreNullAndSaySo) {
   print_summary_text(text, s);
   EXPECT_THAT(text.str(), HasSubstr("path error        not measured"));
   EXPECT_THAT(text.str(), HasSubstr("pixel error       not measured"));
+  EXPECT_TRUE(j["traverse_s"].is_null());
+  EXPECT_THAT(text.str(), HasSubstr("traverse          not measured"));
 }
 
 TEST(RunSummaryOutput, MeasuredErrorsAreNumbers) {
@@ -38,11 +40,14 @@ TEST(RunSummaryOutput, MeasuredErrorsAreNumbers) {
   s.pixel_error_measured = true;
   s.mean_path_error_mm = 0.25;
   s.mean_pixel_error_px = 0.5;
+  s.traverse_measured = true;
+  s.traverse_s = 2.5;
   std::ostringstream json;
   print_summary_json(json, s);
   const nlohmann::json j = nlohmann::json::parse(json.str());
   EXPECT_DOUBLE_EQ(j["mean_path_error_mm"].get<double>(), 0.25);
   EXPECT_DOUBLE_EQ(j["mean_pixel_error_px"].get<double>(), 0.5);
+  EXPECT_DOUBLE_EQ(j["traverse_s"].get<double>(), 2.5);
   std::ostringstream text;
   print_summary_text(text, s);
   EXPECT_THAT(text.str(), Not(HasSubstr("not measured")));

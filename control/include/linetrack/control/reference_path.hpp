@@ -36,6 +36,19 @@ class ReferencePath {
   /// Orientation of the camera along the path: z down onto the work plane, y along the path.
   [[nodiscard]] const Mat3& camera_orientation() const noexcept { return camera_orientation_; }
   [[nodiscard]] std::chrono::nanoseconds duration() const noexcept { return duration_; }
+  /// Where the cruise's straight line s = s0 + v t meets t = 0: the cruise's steps lie on
+  /// s0 + k v T.
+  [[nodiscard]] double cruise_origin_m() const noexcept {
+    return config_.start_m - peak_speed_ * (config_.start_delay_s + 0.5 * accel_time_s_);
+  }
+  [[nodiscard]] double peak_speed_mps() const noexcept { return peak_speed_; }
+  /// The stretch of path the profile cruises on (empty where it never reaches its peak).
+  [[nodiscard]] double cruise_from_m() const noexcept {
+    return config_.start_m + 0.5 * peak_speed_ * accel_time_s_;
+  }
+  [[nodiscard]] double cruise_to_m() const noexcept {
+    return cruise_from_m() + peak_speed_ * cruise_time_s_;
+  }
   [[nodiscard]] const ReferencePathConfig& config() const noexcept { return config_; }
 
  private:

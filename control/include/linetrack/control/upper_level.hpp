@@ -7,9 +7,11 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <limits>
 
 #include "linetrack/control/camera_module.hpp"
 #include "linetrack/control/reference_path.hpp"
+#include "linetrack/control/speed_plan.hpp"
 
 namespace linetrack::control {
 
@@ -42,6 +44,9 @@ struct UpperLevelConfig {
   /// frame whose measured points span less than kMinSmoothingSpanM along the line is taken as
   /// measured.
   int smoothing_degree = -1;
+  /// The speed whose camera steps make the line's grid (and, following a plan, the rows'
+  /// least spacing); 0: the reference's cruise speed.
+  double grid_speed_mps = 0.0;
 };
 
 /// The least along-track spread of a frame's points that the smoothing polynomial is fitted to.
@@ -107,24 +112,61 @@ class UpperLevel {
   void plan_rt(std::int64_t j, const Pose& camera, const CalibrationParams& params,
                LookaheadRows& rows) const noexcept;
 
-  /// eqs. 1, 3: desired lateral positions for the validly measured steps of frame j.
-  /// Returns the number of steps updated. RT-safe.
+  /// eqs. 1, 3: desired lateral positions for the validly measured steps of frame j: each row's
+  /// measurement goes to the grid point nearest to the along-track position it was planned for.
+  /// Returns the number of points updated. RT-safe.
   std::size_t update_rt(std::int64_t j, const Pose& camera, const LookaheadRows& rows,
                         const CalibrationParams& params) noexcept;
 
   /// Desired flange pose of step @p step (reference along-track, height and orientation;
   /// lateral from the camera). RT-safe.
-  [[nodiscard]] Pose desired_flange_rt(std::int64_t step) const noexcept;
-  [[nodiscard]] double desired_lateral_rt(std::int64_t step) const noexcept {
-    return desired_.get_rt(step);
+  [[nodiscard]] Pose desired_flange_rt(std::int64_t step) const noexcept {
+    return flange_at_rt(along_rt(step));
   }
+  /// The desired flange pose where the path is at along-track @p along. RT-safe.
+  [[nodiscard]] Pose flange_at_rt(double along) const noexcept;
+  /// The along-track position of the newest measured grid point (-inf before any).
+  [[nodiscard]] double newest_along_rt() const noexcept {
+    return desired_.newest_step() < 0 ? -std::numeric_limits<double>::infinity()
+                                      : grid_along(desired_.newest_step());
+  }
+  /// The work frame's lateral axis (work y) in the base frame.
+  [[nodiscard]] Vec3 lateral_axis() const noexcept {
+    return path_.config().work_frame.linear().col(1);
+  }
+  /// The plan the steps follow (time scaling); nullptr: the reference path's fixed profile.
+  void use_plan(const SpeedPlan* plan) noexcept { plan_ = plan; }
+  [[nodiscard]] double desired_lateral_rt(std::int64_t step) const noexcept {
+    return lateral_at_rt(along_rt(step));
+  }
+  /// The line's desired lateral position at along-track @p along: a Catmull-Rom cubic through
+  /// the four nearest points of the grid (each measured, bridged or continued: DesiredLateral).
+  /// RT-safe.
+  [[nodiscard]] double lateral_at_rt(double along) const noexcept;
   [[nodiscard]] double along_rt(std::int64_t step) const noexcept;
+  /// The along-track position row @p i of the frame of step @p j is planned for (eq. 8): its
+  /// step's, j + i stride; following a plan (time scaling), i grid steps ahead where that is
+  /// farther (the plan slower than the programmed speed), up to the path's end.
+  [[nodiscard]] double row_along_rt(std::int64_t j, std::size_t i) const noexcept;
+  /// The spacing of the line's grid: one camera step at the programmed speed.
+  [[nodiscard]] double grid_step_m() const noexcept { return grid_step_; }
 
  private:
+  [[nodiscard]] double grid_along(std::int64_t g) const noexcept {
+    return grid_origin_ + static_cast<double>(g) * grid_step_;
+  }
+
   const ReferencePath& path_;
+  const SpeedPlan* plan_ = nullptr;
   const CameraModule& camera_;
   UpperLevelConfig config_;
   std::chrono::nanoseconds period_;
+  /// The line is kept on a grid along the path, not per step: where the plan's speed changes
+  /// (the start and stop, time scaling) a point stays where it was measured. Point g lies at
+  /// grid_origin_ + g grid_step_; the grid is the camera's steps at the programmed speed, so
+  /// that there a frame's rows fall one on each point.
+  double grid_origin_ = 0.0;
+  double grid_step_ = 1.0;
   DesiredLateral desired_;
   Pose tcp_to_flange_;
 };

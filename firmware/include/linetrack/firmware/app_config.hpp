@@ -51,6 +51,9 @@ struct StateConfig {
 struct EvaluationConfig {
   /// Seconds of the cruise phase skipped before errors count (the run-in after acceleration).
   double skip_s = 0.1;
+  /// false: while the reference cruises (after skip_s); true: the whole motion along the path
+  /// (from its first moving step plus skip_s to the step it stands at its end).
+  bool whole_motion = false;
 };
 
 /// The adaptation of the calibration (paper sec. 2).

@@ -131,6 +131,13 @@ struct RunSummary {
   double simulated_s = 0.0;
   double wall_s = 0.0;
   double realtime_factor = 0.0;
+  /// From the plan's first moving step to the step it stood at the path's end (s); measured
+  /// only where it ended (traverse_measured).
+  double traverse_s = 0.0;
+  bool traverse_measured = false;
+  /// The plan's highest and mean speed along the path while moving (m/s).
+  double max_plan_speed_mps = 0.0;
+  double mean_plan_speed_mps = 0.0;
   double mean_path_error_mm = 0.0;
   double max_path_error_mm = 0.0;
   double rms_path_error_mm = 0.0;

@@ -151,6 +151,9 @@ class SimSession {
     std::array<TickStamp, kTickStamps> tick_stamps{};
     std::int64_t last_frame_cycle = -1;  ///< cycle of the last frame taken while tracking
     std::chrono::nanoseconds skip{0};
+    double sum_plan_speed = 0.0;
+    std::uint64_t n_plan_speed = 0;
+    std::int64_t last_step = -1;
     bool stopping = false;  ///< the end of the run is under way (summary.end says why)
     std::int64_t stop_deadline = 0;
     std::int64_t stop_earliest = 0;  ///< the stop does not end before this tick
@@ -178,6 +181,12 @@ class SimSession {
   /// Begins the end of the run for @p why after (or, from the executive's stop request,
   /// before) the cycle of tick @p k: a controlled stop where the last command was. RT-safe.
   void begin_stop_rt(PassState& st, std::int64_t k, RunEnd why) noexcept;
+  /// The plan's first moving step (max() before it moves) and the step it stands at the path's
+  /// end (max() before), with time scaling the plan's, else the reference's.
+  [[nodiscard]] std::int64_t moving_from_step() const noexcept;
+  [[nodiscard]] std::int64_t ended_step() const noexcept;
+  /// Whether step @p step's path error counts (evaluation.window).
+  [[nodiscard]] bool in_evaluation_rt(std::int64_t step, const PassState& st) const noexcept;
   /// The run's cycles ran out with the cycle of tick @p k: the end is "completed" when the
   /// path had ended and the arm stood still by itself, else "duration". RT-safe.
   void end_of_cycles_rt(PassState& st, std::int64_t k) noexcept;

@@ -15,6 +15,7 @@
 #include "linetrack/control/kinematics.hpp"
 #include "linetrack/control/reference_path.hpp"
 #include "linetrack/control/setpoint_limiter.hpp"
+#include "linetrack/control/speed_plan.hpp"
 #include "linetrack/control/test_motion.hpp"
 #include "linetrack/control/upper_level.hpp"
 #include "linetrack/drivers/camera.hpp"
@@ -31,6 +32,11 @@ struct CycleSetup {
   control::JointLimits limits;
   control::CameraMount mount;
   control::ReferencePathConfig reference;
+  /// Time scaling (cell.reference.time_scaling): the steps follow a plan made online from the
+  /// seen line (control/speed_plan.hpp) instead of the reference's fixed speed profile. Its
+  /// commit_steps is the cycle's (the feedforward's horizon + 1).
+  bool time_scaling = false;
+  control::SpeedPlanConfig speed_plan;
   vision::Intrinsics intrinsics;
   vision::ExtractorConfig extractor;
   control::UpperLevelConfig upper;
@@ -54,6 +60,10 @@ struct CycleSetup {
   /// drifts against CLOCK_MONOTONIC leaves by half a cycle within seconds to minutes.
   bool frame_step_from_samples = false;
 };
+
+/// The time-scaling plan's configuration for @p setup (the reference's path, speed and ramps,
+/// the feedforward's horizon).
+control::SpeedPlanConfig plan_config(const CycleSetup& setup) noexcept;
 
 /// The limits the cycle commands within: @p limits shrunk by @p margin.
 control::JointLimits commanded_limits(const control::JointLimits& limits, double margin) noexcept;
@@ -190,6 +200,9 @@ class Cycle {
   [[nodiscard]] const control::ArmKinematics& kinematics() const noexcept { return kinematics_; }
   [[nodiscard]] const control::ReferencePath& reference() const noexcept { return reference_; }
   [[nodiscard]] const control::UpperLevel& upper_level() const noexcept { return upper_; }
+  /// The plan the steps follow with time scaling (unused without).
+  [[nodiscard]] const control::SpeedPlan& speed_plan() const noexcept { return plan_; }
+  [[nodiscard]] const control::SpeedEnvelope& speed_envelope() const noexcept { return envelope_; }
   [[nodiscard]] const control::CameraModule& camera_module() const noexcept {
     return camera_module_;
   }
@@ -221,6 +234,8 @@ class Cycle {
   CycleDrivers drivers_;
   control::ArmKinematics kinematics_;
   control::ReferencePath reference_;
+  control::SpeedPlan plan_;
+  control::SpeedEnvelope envelope_;
   control::CameraModule camera_module_;
   control::UpperLevel upper_;
   vision::LineExtractor extractor_;

@@ -1,0 +1,182 @@
+#!/usr/bin/python3
+"""Speed sweep (scripts/bench.sh, section 7): set speeds 0.3 .. 2.0 m/s on both shipped configs
+and three lines (the shipped cable, line C of the Table 1 tests, a line with a 25-degree kink),
+the fixed speed profile and time scaling, each run on the virtual clock. Prints a markdown
+report; writes the figure of speed and path error along the path.
+
+usage: speed-sweep.py BINARY OUT_DIR [--quick]
+Every figure printed is measured by a run of this script; "not measured" where a run gives none.
+"""
+import json
+import math
+import os
+import subprocess
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+# Line C of tests/adapt/table1_test.cpp: bends of opposite sign down to ~100 mm radius.
+LINE_C = ("[[-0.2, 0.0], [-0.15, 0.0], [-0.1, 0.0], [-0.05, 0.0], [0.0, 0.0], [0.05, 0.0], "
+          "[0.1, 0.0], [0.15, -5e-05], [0.2, 0.00168], [0.25, 0.01066], [0.3, 0.02567], "
+          "[0.35, 0.03194], [0.4, 0.01564], [0.45, -0.015], [0.5, -0.04162], [0.55, -0.0495], "
+          "[0.6, -0.03466], [0.65, -0.00632], [0.7, 0.0195], [0.75, 0.03064], [0.8, 0.02598], "
+          "[0.85, 0.01436], [0.9, 0.00648], [0.95, 0.00632], [1.0, 0.00868], [1.05, 0.0045], "
+          "[1.1, -0.01034], [1.15, -0.03], [1.2, -0.04162], [1.25, -0.0345], [1.3, -0.00868], "
+          "[1.35, 0.02368], [1.4, 0.04548], [1.45, 0.04564], [1.5, 0.02598], [1.55, -0.00064], "
+          "[1.6, -0.0195], [1.65, -0.02368], [1.7, -0.0173], [1.75, -0.0105]]")
+
+
+def kink_line():
+    """Straight at -12.5 degrees to the path until x = 0.6 m, at +12.5 degrees after: one
+    25-degree slope discontinuity (knots 2 mm apart around it, so that the natural spline the
+    simulator draws through them turns within a few mm)."""
+    t = math.tan(math.radians(12.5))
+    xs = [-0.2 + 0.05 * i for i in range(16)]
+    xs += [0.56, 0.57, 0.58, 0.59, 0.594, 0.596, 0.598, 0.6, 0.602, 0.604, 0.606, 0.61, 0.62,
+           0.63, 0.64]
+    xs += [0.65 + 0.05 * i for i in range(23)]
+    xs = sorted(set(round(x, 4) for x in xs))
+    y = [(-t * x if x < 0.6 else -t * 0.6 + t * (x - 0.6)) for x in xs]
+    return "[" + ", ".join("[%g, %.6f]" % (x, v) for x, v in zip(xs, y)) + "]"
+
+
+# The tightest bend each line has, given to the plan as the cell's specification
+# (cell.reference.min_bend_radius_m): what an integrator states for his cable. The kink has
+# none: it is run with the shipped default (0.1 m), which it violates at the kink.
+LINES = {
+    "shipped": ([], 0.14),
+    "C": (["sim.line.points=" + LINE_C, "sim.line.crossings=[]", "sim.line.gaps_m=[]"], 0.1),
+    "kink": (["sim.line.points=" + kink_line(), "sim.line.crossings=[]", "sim.line.gaps_m=[]"],
+             0.1),
+}
+SPEEDS = [0.3, 0.5, 0.7, 0.85, 1.0, 1.2, 1.4, 1.6, 1.8, 2.0]
+
+
+def run(binary, config, sets, csv=None):
+    cmd = [binary, "run", "-c", os.path.join(ROOT, "config", config + ".yaml"), "--json"]
+    for s in sets:
+        cmd += ["--set", s]
+    if csv:
+        cmd += ["--csv", csv]
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    if p.returncode not in (0, 1):
+        return {"error": (p.stderr.strip().splitlines() or ["exit %d" % p.returncode])[-1]}
+    try:
+        return json.loads(p.stdout.strip().splitlines()[-1])
+    except (ValueError, IndexError):
+        return {"error": p.stderr.strip()[-200:]}
+
+
+def fmt(v, digits=3):
+    return "not measured" if v is None else ("%.*f" % (digits, v))
+
+
+def sets_for(line, speed, scaled):
+    extra, radius = LINES[line]
+    return extra + [
+        "cell.reference.speed_mps=%g" % speed,
+        "cell.reference.time_scaling=%s" % ("true" if scaled else "false"),
+        "cell.reference.min_bend_radius_m=%g" % radius,
+        "evaluation.window=motion",
+    ]
+
+
+def main():
+    binary, out = sys.argv[1], sys.argv[2]
+    quick = "--quick" in sys.argv
+    speeds = [0.7, 1.6] if quick else SPEEDS
+    os.makedirs(out, exist_ok=True)
+    results = {}
+    print("| config | line | set m/s | profile | end | mean mm | max mm | limited | traverse s "
+          "| plan mean m/s | plan max m/s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for config in ("sim-paper", "sim-fast"):
+        for line in LINES:
+            for speed in speeds:
+                for scaled in (False, True):
+                    j = run(binary, config, sets_for(line, speed, scaled))
+                    results[(config, line, speed, scaled)] = j
+                    prof = "time scaling" if scaled else "fixed"
+                    if "error" in j:
+                        print("| %s | %s | %g | %s | refused: %s | | | | | | |"
+                              % (config, line, speed, prof, j["error"].replace("|", "/")))
+                        continue
+                    print("| %s | %s | %g | %s | %s | %s | %s | %d | %s | %s | %s |" % (
+                        config, line, speed, prof, j["end"]["reason"],
+                        fmt(j.get("mean_path_error_mm")), fmt(j.get("max_path_error_mm")),
+                        j["setpoints_limited"], fmt(j.get("traverse_s")),
+                        fmt(j.get("mean_plan_speed_mps")), fmt(j.get("max_plan_speed_mps"))))
+    print()
+    # The best fixed speed within the limits (no limited setpoint, completed) against time
+    # scaling at 1.6 m/s, per config and line.
+    print("| config | line | best fixed speed within the limits | its traverse s | time scaling "
+          "at 1.6 m/s: traverse s | mean mm | max mm | limited | traverse fixed / scaled |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for config in ("sim-paper", "sim-fast"):
+        for line in LINES:
+            best = None
+            for speed in speeds:
+                j = results[(config, line, speed, False)]
+                if ("error" not in j and j["setpoints_limited"] == 0
+                        and j["end"]["reason"] == "completed" and j.get("traverse_s")):
+                    best = (speed, j)
+            ts = results.get((config, line, 1.6, True), {"error": "not run"})
+            if "error" in ts:
+                continue
+            if best is None:
+                print("| %s | %s | none | | %s | %s | %s | %d | not measured |" % (
+                    config, line, fmt(ts.get("traverse_s")), fmt(ts.get("mean_path_error_mm")),
+                    fmt(ts.get("max_path_error_mm")), ts["setpoints_limited"]))
+                continue
+            ratio = (best[1]["traverse_s"] / ts["traverse_s"]) if ts.get("traverse_s") else None
+            print("| %s | %s | %g m/s | %s | %s | %s | %s | %d | %s |" % (
+                config, line, best[0], fmt(best[1]["traverse_s"]), fmt(ts.get("traverse_s")),
+                fmt(ts.get("mean_path_error_mm")), fmt(ts.get("max_path_error_mm")),
+                ts["setpoints_limited"], fmt(ratio, 2)))
+    print()
+    # The figure: speed and path error along the shipped line on the 4 ms cell, set 1.6 m/s
+    # with time scaling, and the fixed profile at 1.6 (beyond the arm) and at 0.85 m/s.
+    runs = [("time scaling, set 1.6 m/s", 1.6, True), ("fixed 1.6 m/s", 1.6, False),
+            ("fixed 0.85 m/s", 0.85, False)]
+    series = []
+    for label, speed, scaled in runs:
+        csv = os.path.join(out, "sweep_%s_%g.csv" % ("scaled" if scaled else "fixed", speed))
+        run(binary, "sim-fast", sets_for("shipped", speed, scaled), csv)
+        series.append((label, csv))
+    png = os.path.join(out, "speed-sweep.png")
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+        for label, csv in series:
+            along, err, speed = [], [], []
+            prev = None
+            with open(csv) as f:
+                head = f.readline().strip().split(",")
+                ia, ie, it = head.index("along_m"), head.index("path_error_mm"), head.index("t_s")
+                for row in f:
+                    c = row.strip().split(",")
+                    a, e, t = float(c[ia]), float(c[ie]), float(c[it])
+                    if prev is not None and t > prev[1]:
+                        along.append(a)
+                        speed.append((a - prev[0]) / (t - prev[1]))
+                        err.append(e)
+                    prev = (a, t)
+            ax1.plot(along, speed, label=label)
+            ax2.plot(along, err, label=label)
+        ax1.set_ylabel("plan speed (m/s)")
+        ax2.set_ylabel("path error (mm)")
+        ax2.set_xlabel("along the path (m)")
+        ax2.set_ylim(-2, 2)
+        ax1.legend(fontsize=8)
+        ax1.set_title("sim-fast, shipped line: speed and path error along the path")
+        fig.tight_layout()
+        fig.savefig(png, dpi=110)
+        print("Figure: `%s` (path error clipped to +-2 mm)." % png)
+    except ImportError:
+        print("Figure: not drawn (python3-matplotlib missing).")
+
+
+if __name__ == "__main__":
+    main()
