@@ -33,9 +33,11 @@ if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
 --realtime -c ${PROJECT_SOURCE_DIR}/config/sim-paper.yaml --adapt --duration 2 \
 --set camera.line_time_s=2e-5 --record ${CMAKE_CURRENT_BINARY_DIR}/alloc_probe_run.mcap")
   # The rigid-body arm (MuJoCo, stepped in the loop thread by the simulated cell) with the
-  # adaptive feedforward publishing new models that the loop takes and the recorder records.
+  # adaptive feedforward publishing new models that the loop takes and the recorder records,
+  # under time scaling (the envelope's inverse kinematics and the plan, every cycle).
   add_test(NAME alloc_probe.run_mujoco COMMAND sh -c "${probe_check} $<TARGET_FILE:linetrack> run \
 --realtime -c ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --duration 3 \
+--set cell.reference.time_scaling=true --set cell.reference.speed_mps=1.2 \
 --set sim.robot.model=mujoco --set adapt.feedforward.enabled=true \
 --set adapt.feedforward.window_s=1.7 --set adapt.feedforward.holdout_fraction=0.5 \
 --set adapt.feedforward.update_every_s=0.85 \

@@ -5,6 +5,8 @@
 #include <cmath>
 #include <limits>
 
+#include "frame_fit.hpp"
+
 namespace linetrack::control {
 
 void DesiredLateral::reset_rt(double lateral) noexcept {
@@ -363,9 +365,6 @@ std::size_t UpperLevel::update_rt(std::int64_t j, const Pose& camera, const Look
         rows.valid[i] && camera_.line_point_rt(camera, rows.xi[i], rows.eta[i], params, points[i]);
     n_ok += ok[i] ? 1 : 0;
   }
-  const int degree = config_.smoothing_degree;
-  constexpr int kMaxDegree = 3;
-  Eigen::Matrix<double, kMaxDegree + 1, 1> coeff = Eigen::Matrix<double, kMaxDegree + 1, 1>::Zero();
   double x_lo = std::numeric_limits<double>::infinity();
   double x_hi = -std::numeric_limits<double>::infinity();
   std::size_t first_ok = rows.count;
@@ -378,48 +377,14 @@ std::size_t UpperLevel::update_rt(std::int64_t j, const Pose& camera, const Look
       last_ok = i;
     }
   }
-  // The fit needs its points spread along the line: where the path ends the look-ahead rows all
-  // look at its end point, the normal matrix is singular and the polynomial anything (seen: the
-  // desired joints jumping at 100x the acceleration limit on sim-fast once the path had ended).
-  const bool smooth = degree >= 0 && n_ok >= 2 * static_cast<std::size_t>(degree + 1) &&
-                      x_hi - x_lo >= kMinSmoothingSpanM;
-  double s0 = 0.0;
-  if (smooth) {
-    const Eigen::Index m = static_cast<Eigen::Index>(degree) + 1;
-    Eigen::Matrix<double, kMaxDegree + 1, kMaxDegree + 1> ata =
-        Eigen::Matrix<double, kMaxDegree + 1, kMaxDegree + 1>::Zero();
-    Eigen::Matrix<double, kMaxDegree + 1, 1> atb = Eigen::Matrix<double, kMaxDegree + 1, 1>::Zero();
-    s0 = along_rt(j);
-    for (std::size_t i = 0; i < rows.count; ++i) {
-      if (!ok[i]) {
-        continue;
-      }
-      Eigen::Matrix<double, kMaxDegree + 1, 1> basis =
-          Eigen::Matrix<double, kMaxDegree + 1, 1>::Zero();
-      double p = 1.0;
-      const double ds = (points[i].x() - s0) * 10.0;  // decimetres keep the normal matrix tame
-      for (Eigen::Index d = 0; d < m; ++d) {
-        basis[d] = p;
-        p *= ds;
-      }
-      ata += basis * basis.transpose();
-      atb += basis * points[i].y();
-    }
-    for (Eigen::Index d = m; d <= kMaxDegree; ++d) {
-      ata(d, d) = 1.0;
-    }
-    coeff = ata.ldlt().solve(atb);
-  }
-  auto fitted = [&](double along) {
-    const double ds = (along - s0) * 10.0;
-    double lateral = 0.0;
-    double p = 1.0;
-    for (int d = 0; d <= degree; ++d) {
-      lateral += coeff[d] * p;
-      p *= ds;
-    }
-    return lateral;
-  };
+  // The frame's polynomial (control.smoothing_degree), split where the line kinks; none where
+  // the points are too few or do not spread along the line (frame_fit.hpp).
+  FrameFit fit;
+  const bool smooth =
+      config_.smoothing_degree >= 0 && fit.fit_rt(std::span<const Vec3>(points.data(), rows.count),
+                                                  std::span<const bool>(ok.data(), rows.count),
+                                                  config_.smoothing_degree, along_rt(j));
+  auto fitted = [&](double along) { return fit.at_rt(along); };
   // Each row's measurement goes to the grid point nearest to where it was planned (eq. 8 from
   // the plan's along-track position of its step); where the plan is slower than the programmed
   // speed several rows share a point, and the row nearest to it gives it.

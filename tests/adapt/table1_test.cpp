@@ -40,6 +40,7 @@ struct Case {
   std::string line;         // empty: the config's own line
   bool linear_arm = false;  // the linear arm and its model instead of the shipped MuJoCo arm
   std::size_t lookahead_steps = 0;  // 0: the config's (auto)
+  std::vector<std::string> extra = {};
 };
 
 Table1 run(const Case& c) {
@@ -50,6 +51,7 @@ Table1 run(const Case& c) {
   if (!c.line.empty()) {
     sets.push_back("sim.line.points=" + c.line);
   }
+  sets.insert(sets.end(), c.extra.begin(), c.extra.end());
   if (c.lookahead_steps > 0) {
     sets.push_back("vision.lookahead_steps=" + std::to_string(c.lookahead_steps));
   }
@@ -135,6 +137,19 @@ TEST(Table1, PaperConfigWithThePapersErrors) {
 
 TEST(Table1, FastConfigWithThePapersErrors) {
   expect_criteria(run({"sim-fast", 0.010, 0.015, 0.003, ""}));
+}
+
+// Issue 19: at a set speed of 1.0 m/s with time scaling (the plan gets the shipped line's tightest
+// bend, 0.14 m, as the cell's specification). Measured: sim-paper none 0.908, time+scale 0.614,
+// orientation 0.866, all 0.074, time+orientation 0.084, perfect 0.078 mm; sim-fast 0.992, 0.635,
+// 0.988, 0.138, 0.142, 0.146. The fixed profile at 1.0 m/s (the peer) breaks the order on both:
+// orientation above none (2.114 / 2.019 and 1.649 / 1.623 mm), the arm at its limits.
+TEST(Table1, BothConfigsAtASetSpeedOfOneMetrePerSecondWithTimeScaling) {
+  const std::vector<std::string> scaled = {"cell.reference.speed_mps=1.0",
+                                           "cell.reference.time_scaling=true",
+                                           "cell.reference.min_bend_radius_m=0.14"};
+  expect_criteria(run({"sim-paper", 0.010, 0.015, 0.003, "", false, 0, scaled}));
+  expect_criteria(run({"sim-fast", 0.010, 0.015, 0.003, "", false, 0, scaled}));
 }
 
 TEST(Table1, FiftyHertzCameraOnTheFourMillisecondRobotWithThePapersErrors) {
