@@ -377,8 +377,8 @@ std::size_t UpperLevel::update_rt(std::int64_t j, const Pose& camera, const Look
       last_ok = i;
     }
   }
-  // The frame's polynomial (control.smoothing_degree), split where the line kinks; none where
-  // the points are too few or do not spread along the line (frame_fit.hpp).
+  // The frame's polynomial (control.smoothing_degree); none where the points are too few or do
+  // not spread along the line (frame_fit.hpp).
   FrameFit fit;
   const bool smooth =
       config_.smoothing_degree >= 0 && fit.fit_rt(std::span<const Vec3>(points.data(), rows.count),

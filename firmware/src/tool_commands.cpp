@@ -26,7 +26,7 @@ int schema_command(const std::string& config_file) {
       w = std::max(w, k.key.size());
     }
     for (const ConfigKey& k : keys) {
-      std::cout << std::left << std::setw(static_cast<int>(w) + 2) << k.key << std::setw(9)
+      std::cout << std::left << std::setw(static_cast<int>(w) + 2) << k.key << std::setw(14)
                 << k.type << std::setw(22) << k.default_text() << k.range_text() << "\n";
     }
     return 0;
