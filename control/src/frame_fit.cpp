@@ -11,7 +11,7 @@ namespace linetrack::control {
 bool FrameFit::fit_rt(std::span<const Vec3> p, std::span<const bool> ok, int degree,
                       double s0) noexcept {
   s0_ = s0;
-  piece_[0].degree = -1;
+  degree_ = -1;
   if (degree < 0) {
     return false;
   }
@@ -54,22 +54,20 @@ bool FrameFit::fit_rt(std::span<const Vec3> p, std::span<const bool> ok, int deg
   for (Eigen::Index k = m; k <= kMaxDegree; ++k) {
     ata(k, k) = 1.0;
   }
-  piece_[0].coeff = ata.ldlt().solve(atb);
-  piece_[0].degree = d;
+  coeff_ = ata.ldlt().solve(atb);
+  degree_ = d;
   return true;
 }
 
-double FrameFit::eval_rt(const Piece& piece, double along) const noexcept {
+double FrameFit::at_rt(double along) const noexcept {
   const double ds = (along - s0_) * 10.0;
   double lateral = 0.0;
   double q = 1.0;
-  for (int k = 0; k <= piece.degree; ++k) {
-    lateral += piece.coeff[k] * q;
+  for (int k = 0; k <= degree_; ++k) {
+    lateral += coeff_[k] * q;
     q *= ds;
   }
   return lateral;
 }
-
-double FrameFit::at_rt(double along) const noexcept { return eval_rt(piece_[0], along); }
 
 }  // namespace linetrack::control

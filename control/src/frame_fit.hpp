@@ -4,7 +4,6 @@
 /// frame's line points that the upper level smooths them with (control.smoothing_degree).
 
 #include <Eigen/Core>
-#include <array>
 #include <cstddef>
 #include <limits>
 #include <span>
@@ -31,14 +30,9 @@ class FrameFit {
   [[nodiscard]] double at_rt(double along) const noexcept;
 
  private:
-  struct Piece {
-    Eigen::Matrix<double, kMaxDegree + 1, 1> coeff =
-        Eigen::Matrix<double, kMaxDegree + 1, 1>::Zero();
-    int degree = -1;
-  };
-  [[nodiscard]] double eval_rt(const Piece& piece, double along) const noexcept;
-
-  std::array<Piece, 1> piece_{};
+  Eigen::Matrix<double, kMaxDegree + 1, 1> coeff_ =
+      Eigen::Matrix<double, kMaxDegree + 1, 1>::Zero();
+  int degree_ = -1;
   double s0_ = 0.0;
 };
 

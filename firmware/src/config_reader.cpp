@@ -158,6 +158,30 @@ double ConfigReader::number(const std::string& path, Range range, std::optional<
   return scalar_number(path, n, range);
 }
 
+std::optional<std::int64_t> ConfigReader::scalar_integer(const std::string& path,
+                                                         const YAML::Node& node, std::int64_t min,
+                                                         std::int64_t max,
+                                                         const std::string& or_what) const {
+  std::int64_t v = 0;
+  try {
+    if (!node.IsScalar()) {
+      throw YAML::Exception(node.Mark(), "not a scalar");
+    }
+    v = node.as<std::int64_t>();
+  } catch (const YAML::Exception&) {
+    if (!strict_) {
+      return std::nullopt;
+    }
+    fail_at(path, node.Mark(), "wrong type", "expected an integer" + or_what);
+  }
+  if (strict_ && (v < min || v > max)) {
+    fail_at(path, node.Mark(), "out of range",
+            std::to_string(v) + " not in [" + std::to_string(min) + ", " + std::to_string(max) +
+                "]" + (or_what.empty() ? "" : " (" + or_what.substr(1) + ")"));
+  }
+  return v;
+}
+
 std::int64_t ConfigReader::integer(const std::string& path, std::int64_t min, std::int64_t max,
                                    std::optional<std::int64_t> fallback) {
   {
@@ -179,24 +203,7 @@ std::int64_t ConfigReader::integer(const std::string& path, std::int64_t min, st
     }
     fail(path, "missing key", "required (an integer)");
   }
-  std::int64_t v = 0;
-  try {
-    if (!n.IsScalar()) {
-      throw YAML::Exception(n.Mark(), "not a scalar");
-    }
-    v = n.as<std::int64_t>();
-  } catch (const YAML::Exception&) {
-    if (!strict_) {
-      return min;
-    }
-    fail_at(path, n.Mark(), "wrong type", "expected an integer");
-  }
-  if (strict_ && (v < min || v > max)) {
-    fail_at(
-        path, n.Mark(), "out of range",
-        std::to_string(v) + " not in [" + std::to_string(min) + ", " + std::to_string(max) + "]");
-  }
-  return v;
+  return scalar_integer(path, n, min, max, "").value_or(min);
 }
 
 std::optional<std::int64_t> ConfigReader::integer_or_auto(const std::string& path, std::int64_t min,
@@ -214,24 +221,7 @@ std::optional<std::int64_t> ConfigReader::integer_or_auto(const std::string& pat
   if (!n.IsDefined() || (n.IsScalar() && n.Scalar() == "auto")) {
     return std::nullopt;
   }
-  std::int64_t v = 0;
-  try {
-    if (!n.IsScalar()) {
-      throw YAML::Exception(n.Mark(), "not a scalar");
-    }
-    v = n.as<std::int64_t>();
-  } catch (const YAML::Exception&) {
-    if (!strict_) {
-      return std::nullopt;
-    }
-    fail_at(path, n.Mark(), "wrong type", "expected an integer or auto");
-  }
-  if (strict_ && (v < min || v > max)) {
-    fail_at(path, n.Mark(), "out of range",
-            std::to_string(v) + " not in [" + std::to_string(min) + ", " + std::to_string(max) +
-                "] (or auto)");
-  }
-  return v;
+  return scalar_integer(path, n, min, max, " or auto");
 }
 
 bool ConfigReader::boolean(const std::string& path, std::optional<bool> fallback) {

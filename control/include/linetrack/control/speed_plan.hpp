@@ -62,12 +62,6 @@ class SpeedEnvelope {
   /// The speed limit at @p along (linear between grid points; beyond the seen part the unseen
   /// line's; never above the set speed, and braking to rest at the path's end).
   [[nodiscard]] double at_rt(double along) const noexcept;
-  /// The speed the unseen line allows (from min_bend_radius_m), at the last seen point.
-  [[nodiscard]] double unseen_speed_mps() const noexcept { return unseen_; }
-  [[nodiscard]] std::size_t points() const noexcept { return count_; }
-  [[nodiscard]] double seen_to_m() const noexcept {
-    return count_ > 0 ? first_ + static_cast<double>(count_ - 1) * spacing_ : first_;
-  }
 
  private:
   /// The backward pass over limit_[0..n) with the unseen speed beyond.

@@ -148,8 +148,6 @@ class UpperLevel {
   /// step's, j + i stride; following a plan (time scaling), i grid steps ahead where that is
   /// farther (the plan slower than the programmed speed), up to the path's end.
   [[nodiscard]] double row_along_rt(std::int64_t j, std::size_t i) const noexcept;
-  /// The spacing of the line's grid: one camera step at the programmed speed.
-  [[nodiscard]] double grid_step_m() const noexcept { return grid_step_; }
 
  private:
   [[nodiscard]] double grid_along(std::int64_t g) const noexcept {

@@ -94,6 +94,11 @@ class ConfigReader {
                             const std::string& kind, const std::string& what) const;
   void check_unknown(const YAML::Node& node, const std::string& prefix) const;
   double scalar_number(const std::string& path, const YAML::Node& node, Range range) const;
+  /// @p node as an integer in [min, max] (strict: else throws, "expected an integer" +
+  /// @p or_what); nullopt where a recording pass cannot read it.
+  std::optional<std::int64_t> scalar_integer(const std::string& path, const YAML::Node& node,
+                                             std::int64_t min, std::int64_t max,
+                                             const std::string& or_what) const;
 
   std::string file_;
   YAML::Node root_;

@@ -202,7 +202,6 @@ class Cycle {
   [[nodiscard]] const control::UpperLevel& upper_level() const noexcept { return upper_; }
   /// The plan the steps follow with time scaling (unused without).
   [[nodiscard]] const control::SpeedPlan& speed_plan() const noexcept { return plan_; }
-  [[nodiscard]] const control::SpeedEnvelope& speed_envelope() const noexcept { return envelope_; }
   [[nodiscard]] const control::CameraModule& camera_module() const noexcept {
     return camera_module_;
   }
