@@ -78,19 +78,24 @@ AravisCameraConfig config() {
   return c;
 }
 
-/// Polls the camera as the loop would (every 5 ms) for @p duration; checks each frame's pixels.
+/// Polls the camera as the loop would (every 5 ms) until @p enough says so or kPatience has
+/// passed; checks each frame's pixels. The tests wait for a count of frames, never for a rate:
+/// how many of a second's triggers give a frame is the machine's load (under ASan with other
+/// tests beside it 25 of 50 did not come), what each frame is is the driver's.
+constexpr std::chrono::milliseconds kPatience{30000};
 struct Collected {
   int frames = 0;
   int bad_pixels = 0;
   int out_of_order = 0;
   int before_trigger = 0;
 };
-Collected collect(AravisCamera& cam, std::chrono::milliseconds duration) {
+template <typename Enough>
+Collected collect(AravisCamera& cam, Enough enough) {
   Collected c;
   std::uint64_t last_id = 0;
   std::uint32_t last_seq = 0;
-  const auto end = mono_now() + duration;
-  while (mono_now() < end) {
+  const auto end = mono_now() + kPatience;
+  while (mono_now() < end && !enough(c)) {
     FrameInfo info;
     if (cam.try_take_frame_rt(info) == DriverStatus::kOk) {
       ++c.frames;
@@ -119,7 +124,7 @@ TEST(AravisCamera, SoftwareTriggeredFramesCrossGvspPixelExactAndInOrder) {
   FakeCamera fake;
   AravisCamera cam(config());
   cam.start(mono_now() + 20ms, 20ms);
-  const Collected c = collect(cam, 2000ms);
+  const Collected c = collect(cam, [](const Collected& got) { return got.frames >= 50; });
   cam.stop();
   const CameraStats s = cam.stats();
   std::printf(
@@ -130,7 +135,8 @@ TEST(AravisCamera, SoftwareTriggeredFramesCrossGvspPixelExactAndInOrder) {
       static_cast<unsigned long long>(s.dropped), static_cast<unsigned long long>(s.late),
       static_cast<long long>(cam.device_offset_ns()),
       static_cast<long long>(cam.device_offset_spread_ns()));
-  EXPECT_GE(c.frames, 50);  // 100 triggers in 2 s; the loop takes the newest
+  EXPECT_GE(c.frames, 50);
+  EXPECT_LE(s.frames, s.triggers);  // never a frame without its trigger
   EXPECT_EQ(c.bad_pixels, 0);
   EXPECT_EQ(c.out_of_order, 0);
   EXPECT_EQ(c.before_trigger, 0);  // each frame is stamped with a trigger fired before it came
@@ -153,7 +159,12 @@ TEST(AravisCamera, LostPacketsGiveDamagedFramesThatAreCountedNeverHandedOn) {
   c.frame_timeout = 100ms;
   AravisCamera cam(c);
   cam.start(mono_now() + 20ms, 20ms);
-  const Collected got = collect(cam, 3000ms);
+  // Until enough good frames and some damaged ones (0.2 % of ~220 packets a frame: about a
+  // third damaged).
+  const Collected got = collect(cam, [&cam](const Collected& g) {
+    const CameraStats now = cam.stats();
+    return g.frames > 10 && now.incomplete + now.timeouts + now.dropped > 0;
+  });
   cam.stop();
   const CameraStats s = cam.stats();
   std::printf(
@@ -165,7 +176,8 @@ TEST(AravisCamera, LostPacketsGiveDamagedFramesThatAreCountedNeverHandedOn) {
       static_cast<unsigned long long>(s.resent_packets));
   EXPECT_GT(got.frames, 10);  // survived: complete frames still come
   EXPECT_GT(s.incomplete + s.timeouts + s.dropped, 0U);
-  EXPECT_LE(s.frames + s.incomplete + s.timeouts + s.dropped, 160U);  // 150 triggers, no more
+  // One outcome per trigger, no more (a dropped id may follow a timed-out one: a few over).
+  EXPECT_LE(s.frames + s.incomplete + s.timeouts + s.dropped, s.triggers + 10U);
   EXPECT_EQ(got.bad_pixels, 0);  // no damaged frame reached the loop
   EXPECT_EQ(got.out_of_order, 0);
 }
@@ -176,9 +188,9 @@ TEST(AravisCamera, OpenedOnItsInterfaceWithoutDiscoveryItsFramesStillCome) {
   c.interface = "lo";  // arv_gv_device_new from 127.0.0.1: unicast GVCP only
   AravisCamera cam(c);
   cam.start(mono_now() + 20ms, 20ms);
-  const Collected got = collect(cam, 1000ms);
+  const Collected got = collect(cam, [](const Collected& g) { return g.frames >= 25; });
   cam.stop();
-  EXPECT_GE(got.frames, 25);  // 50 triggers in 1 s
+  EXPECT_GE(got.frames, 25);
   EXPECT_EQ(got.bad_pixels, 0);
   EXPECT_EQ(got.out_of_order, 0);
 }

@@ -121,7 +121,8 @@ TEST(GigeSimCamera, AWiredCameraExposesOnTheEdgesOfItsTriggerLineAndOnNothingEls
   const GigeSimCameraStats s = served.stats();
   // The input polls the level: under load it can miss a pulse (never see one that was not).
   EXPECT_LE(s.triggers, edged.size());
-  EXPECT_EQ(untagged, 0);
+  // A dark frame only where the camera counted one (its exposure gone from the cell's feed).
+  EXPECT_LE(static_cast<std::uint64_t>(untagged), s.blank);
   // A loaded machine may lose a frame on loopback or take an edge too late (the fake camera's
   // thread busy); never a frame for a slot without its edge, never two for one.
   std::size_t answered = 0;
@@ -137,12 +138,25 @@ TEST(GigeSimCamera, AWiredCameraExposesOnTheEdgesOfItsTriggerLineAndOnNothingEls
       missing << ' ' << k;
     }
   }
-  EXPECT_GE(2 * answered, edged.size())
-      << "of " << edged.size() << " edges; none for" << missing.str() << "; served " << s.frames
-      << " (blank " << s.blank << ", edges not taken " << s.missed << "), driver: " << cs.frames
-      << " frames, " << cs.overwritten << " overwritten, " << cs.dropped << " dropped";
+  std::ostringstream report;
+  report << "of " << edged.size() << " edges; none for" << missing.str() << "; seen " << s.triggers
+         << ", served " << s.frames << " (blank " << s.blank << ", edges not taken " << s.missed
+         << "), driver: " << cs.frames << " frames, " << cs.overwritten << " overwritten, "
+         << cs.dropped << " dropped";
+  // Every edge is accounted for, however slow the machine (under ASan and load the readout fell
+  // behind and dropped 14 of 26): the input saw it or missed it; the camera read it out, dropped
+  // it (two behind) or still held it when the stream stopped (two pending, one being read out);
+  // each frame sent reached the driver, is in its counts, or was on its way at the stop. No
+  // share of the edges is asserted: that is the machine's speed, not the wire's behaviour.
+  constexpr std::uint64_t kHeldAtStop = 3;
+  ASSERT_GE(answered, 1U) << report.str();
+  const std::uint64_t read_out = s.frames + s.blank + s.missed;
+  ASSERT_LE(read_out, s.triggers) << "more exposures read out or dropped than seen; "
+                                  << report.str();
+  EXPECT_LE(s.triggers - read_out, kHeldAtStop) << "exposures lost in the camera; " << report.str();
+  const std::uint64_t lost = cs.dropped + cs.overwritten + cs.incomplete + cs.timeouts;
+  EXPECT_LE(s.frames, answered + lost + kHeldAtStop) << "frames lost unseen; " << report.str();
   EXPECT_EQ(s.strobes, s.triggers);  // one exposure, strobed, per edge
-  EXPECT_LE(s.frames + s.blank + s.missed, s.triggers);
   EXPECT_EQ(get(wire.dir / "sim_gpio1" / "pull"), "pull-down");
 }
 
