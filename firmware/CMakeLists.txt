@@ -21,8 +21,20 @@ pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 # doctor reads a CAN interface's bit rate over netlink (libnl-route-3; docs/dependencies.md).
 pkg_check_modules(NLROUTE REQUIRED IMPORTED_TARGET libnl-route-3.0)
 target_include_directories(linetrack_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+# The live view's server (live_server.hpp): Debian's websocketpp 0.8.2 over standalone asio.
+# websocketpp 0.8.2 does not compile as C++20 (constructors spelled with template-ids), so the
+# server is a C++17 library whose header includes nothing of the project.
+find_path(WEBSOCKETPP_INCLUDE websocketpp/server.hpp REQUIRED)
+find_path(ASIO_INCLUDE asio.hpp REQUIRED)
+add_library(linetrack_live STATIC src/live_server.cpp)
+set_target_properties(linetrack_live PROPERTIES CXX_STANDARD 17)
+target_include_directories(linetrack_live PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_include_directories(linetrack_live SYSTEM PRIVATE ${WEBSOCKETPP_INCLUDE} ${ASIO_INCLUDE})
+target_compile_definitions(linetrack_live PRIVATE ASIO_STANDALONE)
+target_link_libraries(linetrack_live PRIVATE nlohmann_json::nlohmann_json Threads::Threads
+  linetrack_warnings)
 target_link_libraries(linetrack_app PUBLIC linetrack_rt linetrack_adapt linetrack_drivers yaml-cpp
-  PRIVATE nlohmann_json::nlohmann_json PkgConfig::SYSTEMD PkgConfig::NLROUTE linetrack_warnings)
+  linetrack_live PRIVATE nlohmann_json::nlohmann_json PkgConfig::SYSTEMD PkgConfig::NLROUTE linetrack_warnings)
 
 # `--version` of the executables (and the man pages made from it).
 set(LINETRACK_VERSION_TEXT "${PROJECT_VERSION}+${LINETRACK_GIT}")

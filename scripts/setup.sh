@@ -10,7 +10,7 @@ packages=(
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   python3 python3-matplotlib
   libzstd-dev libdeflate-dev
-  libpugixml-dev libnl-route-3-dev libmujoco-dev libqhull-dev
+  libpugixml-dev libnl-route-3-dev libwebsocketpp-dev libasio-dev libmujoco-dev libqhull-dev
   libsystemd-dev help2man lintian mmdebstrap
   clang-14 libfuzzer-14-dev libclang-rt-14-dev
   nodejs
@@ -43,11 +43,13 @@ if ((${#missing[@]} > 0)); then
   "${sudo_cmd[@]}" apt-get install -y -q --no-install-recommends "${missing[@]}"
 fi
 
-# The independent MCAP reader for the recording tests (Foxglove's @mcap/core and the ros2msg
-# decoder, pinned by package-lock.json), from the npm registry; redone only when the lock changes.
-node_dir="$(dirname "$0")/../tests/firmware/mcap_node"
-if ! cmp -s "$node_dir/package-lock.json" "$node_dir/node_modules/.linetrack-lock"; then
-  echo "setup.sh: npm ci in tests/firmware/mcap_node" >&2
-  (cd "$node_dir" && npm ci --no-audit --no-fund --loglevel=error &&
-    cp package-lock.json node_modules/.linetrack-lock)
-fi
+# Foxglove's own tools for the tests, from the npm registry, pinned by each package-lock.json and
+# redone only when a lock changes: the independent MCAP reader of the recording tests (@mcap/core
+# and the ros2msg decoder) and the live view's client (@foxglove/ws-protocol over ws).
+for node_dir in "$(dirname "$0")/../tests/firmware/mcap_node" "$(dirname "$0")/../tests/firmware/live_node"; do
+  if ! cmp -s "$node_dir/package-lock.json" "$node_dir/node_modules/.linetrack-lock"; then
+    echo "setup.sh: npm ci in ${node_dir#*/../}" >&2
+    (cd "$node_dir" && npm ci --no-audit --no-fund --loglevel=error &&
+      cp package-lock.json node_modules/.linetrack-lock)
+  fi
+done

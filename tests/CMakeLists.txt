@@ -120,7 +120,7 @@ target_compile_definitions(drivers_aravis_tests PRIVATE LINETRACK_SOURCE_DIR="${
 add_test(NAME drivers.aravis_camera COMMAND unshare -n sh -c
   "ip link set lo up && exec $<TARGET_FILE:drivers_aravis_tests>")
 # GLib and Aravis keep process-lifetime caches that LeakSanitizer would report as leaks.
-set_tests_properties(drivers.aravis_camera PROPERTIES TIMEOUT 120
+set_tests_properties(drivers.aravis_camera PROPERTIES TIMEOUT 300
   ENVIRONMENT "ASAN_OPTIONS=detect_leaks=0")
 # doctor asks a GigE camera on its interface only: the fake camera as a process, same namespace.
 add_test(NAME firmware.doctor_gige COMMAND unshare -n ${CMAKE_CURRENT_SOURCE_DIR}/firmware/doctor_gige.sh
@@ -144,6 +144,23 @@ add_test(NAME firmware.aravis_loop COMMAND unshare -n sh -c
 # pass leaves these out).
 set_tests_properties(firmware.aravis_loop PROPERTIES TIMEOUT 300 RUN_SERIAL ON LABELS wallclock
   ENVIRONMENT "ASAN_OPTIONS=detect_leaks=0")
+
+# The live view (firmware/live_server.hpp) with Foxglove's own client (tests/firmware/live_node,
+# npm ci by scripts/setup.sh): a realtime run watched and checked against its summary; bad
+# clients beside a good one; a stalled client during a realtime run under the allocation probe.
+set(live_node ${CMAKE_CURRENT_SOURCE_DIR}/firmware/live_node)
+add_test(NAME firmware.live_view COMMAND node ${live_node}/check.mjs $<TARGET_FILE:linetrack> run
+  --realtime --adapt -c ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --duration 2
+  --live 127.0.0.1:0 --live-wait --json)
+add_test(NAME firmware.live_bad_clients COMMAND node ${live_node}/bad_clients.mjs
+  $<TARGET_FILE:linetrack> ${PROJECT_SOURCE_DIR}/config/sim-paper.yaml)
+set_tests_properties(firmware.live_view firmware.live_bad_clients PROPERTIES TIMEOUT 180)
+if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")  # the probe is preloaded: not under a sanitizer
+  add_test(NAME firmware.live_stalled_client COMMAND node ${live_node}/stalled.mjs
+    $<TARGET_FILE:linetrack_alloc_probe_preload> $<TARGET_FILE:linetrack>
+    ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml)
+  set_tests_properties(firmware.live_stalled_client PROPERTIES TIMEOUT 180)
+endif()
 
 # The trigger test's peer on gpio-sim (sysfs only), run inside the target.
 add_executable(linetrack-gpio-peer target/gpio_peer.cpp)

@@ -76,6 +76,9 @@ bool Adaptation::consume(const rt::CycleRecord& record) {
   }
   frames_since_update_ = 0;
   const RotationEstimate e = rotation_.estimate();
+  last_estimate_ = e;
+  ++estimates_;
+  last_estimate_tick_ = record.tick;
   if (!e.accepted) {
     return false;
   }

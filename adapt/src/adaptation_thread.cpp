@@ -14,7 +14,8 @@ AdaptationThread::AdaptationThread(Adaptation& adaptation, int nice)
       nice_(nice),
       ring_(std::make_unique<Ring>()),
       parameters_(std::make_unique<Parameters>()),
-      feedforward_buffer_(std::make_unique<FeedforwardBuffer>()) {
+      feedforward_buffer_(std::make_unique<FeedforwardBuffer>()),
+      estimates_(std::make_unique<Estimates>()) {
   parameters_->write(adaptation_.params());
 }
 
@@ -62,9 +63,14 @@ void AdaptationThread::run() {
       if (hook_) {
         hook_(record);
       }
+      const std::uint64_t estimates_before = adaptation_.estimates();
       if (adaptation_.consume(record)) {
         parameters_->write(adaptation_.params());
         published_.fetch_add(1, std::memory_order_release);
+      }
+      if (adaptation_.estimates() != estimates_before) {
+        estimates_->write(EstimateReport{adaptation_.estimates(), adaptation_.last_estimate_tick(),
+                                         adaptation_.last_estimate(), adaptation_.params()});
       }
       if (feedforward_ != nullptr && !feedforward_failed_.load(std::memory_order_relaxed)) {
         try {

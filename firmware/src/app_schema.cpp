@@ -668,6 +668,34 @@ void read_sim(ConfigReader& r, AppConfig& c, double period_s) {
 }
 
 /// adapt.*, evaluation.*.
+/// live.*: the live view's server (firmware/live_server.hpp, docs/live.md).
+void read_live(ConfigReader& r, AppConfig& c) {
+  c.live_enabled = r.boolean("live.enabled", false);
+  c.live.address = r.string("live.address", std::string("127.0.0.1"));
+  c.live.port = static_cast<std::uint16_t>(r.integer("live.port", 0, 65535, 8765));
+  c.live.token = r.string("live.token", std::string());
+  c.live.max_clients = static_cast<std::size_t>(r.integer("live.max_clients", 1, 64, 4));
+  c.live.send_buffer_bytes =
+      static_cast<std::size_t>(r.integer("live.send_buffer_kb", 16, 1 << 20, 4096)) * 1024U;
+  c.live_image_every = static_cast<std::size_t>(r.integer("live.image_every", 1, 10000, 10));
+  c.live_image_scale = static_cast<int>(r.integer("live.image_scale", 1, 16, 4));
+  if (!r.strict()) {
+    return;
+  }
+  in_addr v4{};
+  in6_addr v6{};
+  const bool v4_ok = inet_pton(AF_INET, c.live.address.c_str(), &v4) == 1;
+  if (!v4_ok && inet_pton(AF_INET6, c.live.address.c_str(), &v6) != 1) {
+    r.out_of_range("live.address", "'" + c.live.address + "' is not an IPv4 or IPv6 address");
+  }
+  const bool loopback = v4_ok ? (ntohl(v4.s_addr) >> 24U) == 127U : IN6_IS_ADDR_LOOPBACK(&v6) != 0;
+  if (!loopback && c.live.token.empty()) {
+    r.inconsistent("live.token", "the live view on " + c.live.address +
+                                     " (not loopback) needs a token that clients present "
+                                     "(docs/live.md)");
+  }
+}
+
 void read_adapt(ConfigReader& r, AppConfig& c) {
   auto& a = c.adapt;
   a.test_motion.amplitude_m = r.number("adapt.test_motion.amplitude_m", {1e-4, 0.5}, 0.02);
@@ -767,6 +795,7 @@ AppConfig read_schema(ConfigReader& r) {
   c.state.recordings_budget_bytes = static_cast<std::uint64_t>(
       r.number("state.recordings_budget_mb", {1.0, 1e7}, 1024.0) * 1024.0 * 1024.0);
 
+  read_live(r, c);
   read_robot(r, c);
   read_camera(r, c, period_s);
   read_cell(r, c);

@@ -8,6 +8,7 @@
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <sstream>
+#include <stdexcept>
 
 #include "linetrack/drivers/can/socketcan_bus.hpp"
 #include "linetrack/drivers/canopen/cia402_master.hpp"
@@ -17,6 +18,7 @@
 #include "linetrack/firmware/calibration_state.hpp"
 #include "linetrack/firmware/doctor.hpp"
 #include "linetrack/firmware/experiment.hpp"
+#include "linetrack/firmware/live_server.hpp"
 #include "linetrack/firmware/recording.hpp"
 #include "linetrack/firmware/recording_reader.hpp"
 #include "linetrack/firmware/replay.hpp"
@@ -32,6 +34,17 @@ namespace {
 std::atomic<bool> g_stop{false};
 extern "C" void on_signal(int /*signal*/) { g_stop.store(true); }
 /// SIGINT and SIGTERM set g_stop: a loop on the wall clock brakes the arm to rest and returns.
+/// --live-wait: the run starts once a client of the live view has subscribed.
+void wait_for_live_client(linetrack::firmware::LiveServer* live, bool wait) {
+  if (live == nullptr || !wait) {
+    return;
+  }
+  std::cerr << "linetrack: waiting for a live view client to subscribe (--live-wait)\n";
+  if (!live->wait_for_subscription(std::chrono::seconds(60))) {
+    throw std::runtime_error("--live-wait: no client subscribed within 60 s");
+  }
+}
+
 void install_stop_signals() {
   struct sigaction sa {};
   sa.sa_handler = on_signal;
@@ -84,6 +97,13 @@ int main(int argc, char** argv) {
   run->add_option("--record-frames", record_frames,
                   "rows: the rows the loop read (default); full: whole frames")
       ->check(CLI::IsMember({"rows", "full"}));
+  std::string live_endpoint;
+  bool live_wait = false;
+  run->add_option("--live", live_endpoint,
+                  "serve the live view (Foxglove WebSocket protocol) on [ADDR:]PORT (live.*; "
+                  "port 0: a free one)");
+  run->add_flag("--live-wait", live_wait,
+                "with --live: start the run once a client has subscribed (at most 60 s)");
   run->add_flag("--realtime", realtime, "run on the wall clock under the RT executive");
   run->add_flag("--require-rt", require_rt,
                 "with --realtime: fail (exit code 3) without real-time scheduling");
@@ -280,10 +300,29 @@ int main(int argc, char** argv) {
         record_file = new_recording_path(config).string();
         (void)prune_recordings(config, {});
       }
+      if (live_wait && live_endpoint.empty() && !config.live_enabled) {
+        throw ConfigError("--live-wait: needs --live or live.enabled: true");
+      }
+      // Declared before the recorder that feeds it: it outlives it.
+      std::unique_ptr<LiveServer> live;
+      if (!live_endpoint.empty() || config.live_enabled) {
+        LiveConfig lc = config.live;
+        if (!live_endpoint.empty()) {
+          parse_live_endpoint(live_endpoint, lc);
+        }
+        live = std::make_unique<LiveServer>(lc, live_channels());
+        std::cerr << "linetrack: live view on ws://"
+                  << (lc.address.find(':') != std::string::npos ? "[" + lc.address + "]"
+                                                                : lc.address)
+                  << ":" << live->port() << "/ (Foxglove WebSocket protocol)\n";
+      }
       std::unique_ptr<Recorder> recorder;
-      if (!record_file.empty()) {
+      if (!record_file.empty() || live) {
         RecordingOptions ro;
         ro.file = record_file;
+        ro.live = live.get();
+        ro.live_image_every = config.live_image_every;
+        ro.live_image_scale = config.live_image_scale;
         ro.full_frames = record_frames == "full";
         ro.wait_for_space = !realtime;  // the wall-clock loop never waits: it drops and counts
         ro.config_file = config_file;
@@ -297,9 +336,17 @@ int main(int argc, char** argv) {
       auto finish_recording = [&] {
         if (recorder) {
           recorder->finish();
-          std::cerr << "linetrack: recorded " << recorder->cycles_written() << " cycles to "
-                    << record_file << " (" << recorder->cycles_dropped() << " cycles and "
-                    << recorder->frames_dropped() << " frames dropped by full rings)\n";
+          std::cerr << "linetrack: " << (record_file.empty() ? "sent " : "recorded ")
+                    << recorder->cycles_written() << " cycles "
+                    << (record_file.empty() ? "to the live view" : "to " + record_file) << " ("
+                    << recorder->cycles_dropped() << " cycles and " << recorder->frames_dropped()
+                    << " frames dropped by full rings)\n";
+        }
+        if (live) {
+          live->stop();
+          print_live_stats(std::cerr, live->stats());
+        }
+        if (recorder && !record_file.empty()) {
           const std::size_t pruned = prune_recordings(config, record_file);
           if (pruned > 0) {
             std::cerr << "linetrack: removed the " << pruned
@@ -335,6 +382,7 @@ int main(int argc, char** argv) {
         const ServiceNotifier service;
         ro.service = &service;
         RunSummary summary;
+        wait_for_live_client(live.get(), live_wait);
         try {
           summary = session.run_realtime(run_options, ro, &g_stop);
         } catch (const RtUnavailableError& e) {
@@ -368,7 +416,7 @@ int main(int argc, char** argv) {
       }
       if (passes > 1) {
         if (run_options.recorder != nullptr || !run_options.csv_file.empty()) {
-          throw ConfigError("--passes: not with --record or --csv (one pass per file)");
+          throw ConfigError("--passes: not with --record, --live or --csv (one pass per file)");
         }
         if (!save_feedforward_file.empty() && !config.adapt.feedforward.enabled) {
           throw ConfigError("--save-feedforward: needs adapt.feedforward.enabled: true");
@@ -403,6 +451,7 @@ int main(int argc, char** argv) {
         }
         return bad ? 1 : 0;
       }
+      wait_for_live_client(live.get(), live_wait);
       const RunSummary summary = run_sim(config, run_options);
       finish_recording();
       store_run_calibration(config, summary, "run --adapt -c " + config_file, std::cerr);

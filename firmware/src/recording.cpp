@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <bit>
 #include <chrono>
+#include <cmath>
 #include <cstring>
 #include <fstream>
 #include <iterator>
@@ -38,18 +39,31 @@ Recorder::Recorder(const RecordingOptions& options, const AppConfig& config)
       ring_(std::make_unique<rt::SpscRing<RecordedCycle, 256>>()),
       frames_(16, frame_bytes_),
       image_(frame_bytes_) {
+  channel_.assign(kStreams.size() + detail::kLiveStreams.size(), 0);
+  sequence_.assign(channel_.size(), 0);
+  if (!options_.file.empty()) {
+    open_file(config);
+  }
+  thread_ = std::thread([this] {
+    (void)pthread_setname_np(pthread_self(), "lt-rec");
+    run();
+  });
+}
+
+void Recorder::open_file(const AppConfig& config) {
   drivers::mcap::WriterOptions wo;
   wo.library = std::string("linetrack ") + build_version();
   writer_ = std::make_unique<drivers::mcap::Writer>(options_.file, wo);
   std::map<std::string, std::uint16_t> schema_ids;
-  for (const detail::Stream& s : kStreams) {
+  for (const detail::Stream& s : kStreams) {  // the live view's own streams are not recorded
     if (schema_ids.count(s.schema_name) == 0) {
       schema_ids[s.schema_name] = writer_->add_schema(
           s.schema_name, "ros2msg",
           std::span<const std::uint8_t>(reinterpret_cast<const std::uint8_t*>(s.schema),
                                         std::strlen(s.schema)));
     }
-    channel_[s.topic] = writer_->add_channel(s.topic, schema_ids[s.schema_name], "cdr");
+    channel_[static_cast<std::size_t>(&s - kStreams.data())] =
+        writer_->add_channel(s.topic, schema_ids[s.schema_name], "cdr");
   }
   drivers::mcap::Metadata m;
   m.name = "linetrack";
@@ -68,10 +82,18 @@ Recorder::Recorder(const RecordingOptions& options, const AppConfig& config)
   a.name = "feedforward.yaml";
   a.data = bytes_of(read_text(config.feedforward_file));
   writer_->write_attachment(a);
-  thread_ = std::thread([this] {
-    (void)pthread_setname_np(pthread_self(), "lt-rec");
-    run();
-  });
+}
+
+std::vector<LiveChannelSpec> live_channels() {
+  std::vector<LiveChannelSpec> out;
+  out.reserve(kStreams.size() + detail::kLiveStreams.size());
+  for (const detail::Stream& s : kStreams) {
+    out.push_back({s.topic, s.schema_name, s.schema});
+  }
+  for (const detail::Stream& s : detail::kLiveStreams) {
+    out.push_back({s.topic, s.schema_name, s.schema});
+  }
+  return out;
 }
 
 Recorder::~Recorder() {
@@ -91,11 +113,25 @@ std::span<std::uint8_t> Recorder::claim_frame_rt() noexcept {
   return claimed_ != nullptr ? claimed_->bytes : std::span<std::uint8_t>();
 }
 
+int Recorder::frame_view_stride_rt() noexcept {
+  view_stride_ = options_.full_frames ? 1
+                 : options_.live != nullptr && frames_to_live_image_ == 0
+                     ? options_.live_image_scale
+                     : 0;
+  return view_stride_;
+}
+
 void Recorder::push_rt(RecordedCycle& c) noexcept {
   if (c.pixels && claimed_ != nullptr) {
-    claimed_->header = FrameHeader{c.tick, c.io.frame.info.width, c.io.frame.info.height};
+    claimed_->header =
+        FrameHeader{c.tick, c.io.frame.info.width, c.io.frame.info.height, view_stride_};
     frames_.publish_rt();
     claimed_ = nullptr;
+    if (options_.live != nullptr && !options_.full_frames) {
+      frames_to_live_image_ = view_stride_ > 0
+                                  ? options_.live_image_every - 1
+                                  : frames_to_live_image_ - (frames_to_live_image_ > 0);
+    }
   }
   if (options_.wait_for_space) {
     while (ring_->size_approx() >= ring_->capacity() && !stop_.load()) {
@@ -139,9 +175,19 @@ void Recorder::write_stats(std::int64_t tick, std::uint64_t cycles_dropped,
   CdrWriter w;
   w.put<std::int64_t>(tick).put<std::uint64_t>(stats_cycles_dropped_);
   w.put<std::uint64_t>(stats_frames_dropped_).put<std::uint64_t>(frames_missing_);
-  const std::string topic = "/recorder/stats";
-  writer_->write_message(channel_[topic], sequence_[topic]++,
-                         static_cast<std::uint64_t>(std::max<std::int64_t>(0, tick)), 0, w.bytes());
+  emit(static_cast<std::size_t>(detail::StreamId::kStats),
+       static_cast<std::uint64_t>(std::max<std::int64_t>(0, tick)), 0, w.bytes());
+}
+
+void Recorder::emit(std::size_t stream, std::uint64_t log_time, std::uint64_t publish_time,
+                    std::span<const std::uint8_t> head, std::span<const std::uint8_t> tail) {
+  if (writer_ && stream < kStreams.size()) {
+    writer_->write_message(channel_[stream], sequence_[stream]++, log_time, publish_time, head,
+                           tail);
+  }
+  if (options_.live != nullptr) {
+    options_.live->publish(stream, log_time, head.data(), head.size(), tail.data(), tail.size());
+  }
 }
 
 void Recorder::write(const RecordedCycle& c) {
@@ -153,15 +199,15 @@ void Recorder::write(const RecordedCycle& c) {
     write_stats(c.tick, c.cycles_dropped_before, c.frames_dropped_before);
   }
   const auto t = static_cast<std::uint64_t>(std::max<std::int64_t>(0, c.out.stamp.count()));
-  auto emit = [&](const char* topic, const CdrWriter& w) {
-    writer_->write_message(channel_[topic], sequence_[topic]++, t, t, w.bytes());
+  auto out = [&](detail::StreamId id, const CdrWriter& w) {
+    emit(static_cast<std::size_t>(id), t, t, w.bytes());
   };
   for (std::size_t i = 0; i < c.events; ++i) {
     CdrWriter w;
     w.put<std::int64_t>(c.tick).put<std::uint8_t>(static_cast<std::uint8_t>(c.event[i].kind));
     w.put<std::int64_t>(c.event[i].epoch_ns);
     put_vec(w, c.event[i].q);
-    emit("/loop/events", w);
+    out(detail::StreamId::kEvents, w);
   }
   if (c.feedforward_changed) {
     const control::FeedforwardModel& m = c.feedforward;
@@ -176,14 +222,14 @@ void Recorder::write(const RecordedCycle& c) {
       weights.insert(weights.end(), m.past[j].begin(), m.past[j].begin() + m.past_taps);
     }
     w.sequence<double>(weights);
-    emit("/loop/feedforward", w);
+    out(detail::StreamId::kFeedforward, w);
   }
   {
     CdrWriter w;
     w.put<std::int64_t>(c.tick).put<std::uint64_t>(c.params.version);
     w.put<double>(c.params.time_offset_s).put<double>(c.params.optical_axis_rotation_rad);
     w.put<double>(c.params.scale_error);
-    emit("/loop/params", w);
+    out(detail::StreamId::kParams, w);
   }
   {
     CdrWriter w;
@@ -197,7 +243,7 @@ void Recorder::write(const RecordedCycle& c) {
     put_joints(w, c.io.joints.demand_position);
     put_joints(w, c.io.joints.demand_velocity);
     w.put<double>(c.io.joints.moved_periods);
-    emit("/robot/joints", w);
+    out(detail::StreamId::kJoints, w);
   }
   if (c.io.joints_read && c.io.joints.clock.device_time >= 0) {
     CdrWriter w;
@@ -205,7 +251,7 @@ void Recorder::write(const RecordedCycle& c) {
     w.put<std::int64_t>(c.io.joints.clock.received.count());
     w.put<std::int64_t>(c.io.joints.stamp.count());
     w.put<double>(c.io.joints.clock.drift_ppm);
-    emit("/robot/clock", w);
+    out(detail::StreamId::kRobotClock, w);
   }
   bool pixels = false;
   bool pop_slot = false;
@@ -221,6 +267,10 @@ void Recorder::write(const RecordedCycle& c) {
     if (slot != nullptr && slot->header.tick == c.tick) {
       pixels = true;
       pop_slot = true;
+      if (options_.live != nullptr && slot->header.view_stride > 0 &&
+          (!options_.full_frames || live_frames_++ % options_.live_image_every == 0)) {
+        publish_live_image(c, slot->header, slot->bytes.data());
+      }
       const auto w = static_cast<std::size_t>(slot->header.width);
       const auto h = static_cast<std::size_t>(slot->header.height);
       if (options_.full_frames) {
@@ -258,12 +308,12 @@ void Recorder::write(const RecordedCycle& c) {
     w.put<std::int32_t>(f.info.height);
     w.sequence<std::int16_t>(std::span<const std::int16_t>(f.rows.data(), f.rows_read));
     w.put<std::uint16_t>(f.rows_not_noted).boolean(pixels);
-    emit("/camera/frame", w);
+    out(detail::StreamId::kFrame, w);
   }
   if (c.io.frame.status == drivers::DriverStatus::kOk && c.io.frame.info.trigger_tick >= 0) {
     CdrWriter w;
     w.put<std::int64_t>(c.tick).put<std::int64_t>(c.io.frame.info.trigger_tick);
-    emit("/camera/pulse", w);
+    out(detail::StreamId::kPulse, w);
   }
   if (pixels) {
     const drivers::FrameInfo& info = c.io.frame.info;
@@ -277,8 +327,7 @@ void Recorder::write(const RecordedCycle& c) {
     w.string("mono8").put<std::uint8_t>(0).put<std::uint32_t>(
         static_cast<std::uint32_t>(info.width));
     w.put<std::uint32_t>(static_cast<std::uint32_t>(image.size()));  // sequence<uint8> length
-    const std::string topic = "/camera/image";
-    writer_->write_message(channel_[topic], sequence_[topic]++, t, t, w.bytes(), image);
+    emit(static_cast<std::size_t>(detail::StreamId::kImage), t, t, w.bytes(), image);
     if (pop_slot) {
       frames_.pop();
     }
@@ -289,18 +338,96 @@ void Recorder::write(const RecordedCycle& c) {
     w.put<std::uint8_t>(static_cast<std::uint8_t>(c.io.setpoint_status));
     w.put<std::int64_t>(c.io.setpoint.stamp.count());
     put_joints(w, c.io.setpoint.position);
-    emit("/robot/setpoint", w);
+    out(detail::StreamId::kSetpoint, w);
   }
   {
     CdrWriter w;
     encode_cycle(w, c.out);
-    emit("/loop/cycle", w);
+    out(detail::StreamId::kCycle, w);
   }
   {
     CdrWriter w;
     w.put<std::int64_t>(c.tick).put<std::int64_t>(c.compute_ns);
-    emit("/loop/timing", w);
+    out(detail::StreamId::kTiming, w);
   }
+  if (options_.live != nullptr) {
+    publish_live(c, t);
+  }
+}
+
+void Recorder::publish_live(const RecordedCycle& c, std::uint64_t t) {
+  const auto live = [&](detail::LiveStreamId id, const CdrWriter& w) {
+    emit(kStreams.size() + static_cast<std::size_t>(id), t, t, w.bytes());
+  };
+  adapt::AdaptationThread::Estimates* estimates = estimates_.load(std::memory_order_acquire);
+  if (estimates != nullptr) {
+    const adapt::EstimateReport e = estimates->read_rt();
+    if (e.count != estimates_sent_) {
+      estimates_sent_ = e.count;
+      CdrWriter w;
+      w.put<std::int64_t>(e.tick).put<std::uint64_t>(e.count);
+      w.put<double>(e.rotation.rotation_rad).put<double>(e.rotation.se_rad);
+      w.put<double>(e.rotation.time_offset_s).put<double>(e.rotation.se_time_offset_s);
+      w.put<std::uint64_t>(e.rotation.equations).put<std::uint64_t>(e.rotation.rejected);
+      w.boolean(e.rotation.accepted).put<std::uint64_t>(e.params.version);
+      w.put<double>(e.params.time_offset_s).put<double>(e.params.optical_axis_rotation_rad);
+      w.put<double>(e.params.scale_error);
+      live(detail::LiveStreamId::kEstimate, w);
+    }
+  }
+  if (std::isfinite(c.truth_path_error_mm)) {
+    CdrWriter w;
+    w.put<std::int64_t>(c.tick).put<double>(c.truth_path_error_mm).boolean(c.truth_evaluated);
+    live(detail::LiveStreamId::kPathError, w);
+  }
+}
+
+void Recorder::publish_live_image(const RecordedCycle& c, const FrameHeader& h,
+                                  const std::uint8_t* pixels) {
+  // Every k-th pixel of every k-th row (the rows the tap copied): a view, not a measurement.
+  const int scale = options_.live_image_scale;
+  constexpr int kMark = 8;  // px of red at each edge of a row read
+  const int w = h.width / scale;
+  const int rows = h.height / scale;
+  live_image_.assign(static_cast<std::size_t>(w) * static_cast<std::size_t>(rows) * 3U, 0);
+  for (int y = 0; y < rows; ++y) {
+    const std::uint8_t* src =
+        pixels + static_cast<std::size_t>(y) * static_cast<std::size_t>(scale) * h.width;
+    std::uint8_t* dst = live_image_.data() + static_cast<std::size_t>(y) * w * 3U;
+    for (std::size_t x = 0; x < static_cast<std::size_t>(w); ++x) {
+      const std::uint8_t v = src[x * static_cast<std::size_t>(scale)];
+      dst[3 * x] = v;
+      dst[3 * x + 1] = v;
+      dst[3 * x + 2] = v;
+    }
+  }
+  for (std::size_t i = 0; i < c.io.frame.rows_read; ++i) {
+    const int y = c.io.frame.rows[i] / scale;
+    if (c.io.frame.rows[i] < 0 || y >= rows) {
+      continue;
+    }
+    std::uint8_t* row = live_image_.data() + static_cast<std::size_t>(y) * w * 3U;
+    for (int x = 0; x < std::min(kMark, w); ++x) {
+      for (const int at : {x, w - 1 - x}) {
+        const auto px = static_cast<std::size_t>(at) * 3U;
+        row[px] = 255;
+        row[px + 1] = 0;
+        row[px + 2] = 0;
+      }
+    }
+  }
+  CdrWriter w8;
+  const std::int64_t ns = c.io.frame.info.trigger_stamp.count();
+  w8.put<std::int32_t>(static_cast<std::int32_t>(ns / 1'000'000'000));
+  w8.put<std::uint32_t>(static_cast<std::uint32_t>(ns % 1'000'000'000));
+  w8.string("camera");
+  w8.put<std::uint32_t>(static_cast<std::uint32_t>(rows))
+      .put<std::uint32_t>(static_cast<std::uint32_t>(w));
+  w8.string("rgb8").put<std::uint8_t>(0).put<std::uint32_t>(static_cast<std::uint32_t>(w * 3));
+  w8.put<std::uint32_t>(static_cast<std::uint32_t>(live_image_.size()));
+  const auto t = static_cast<std::uint64_t>(std::max<std::int64_t>(0, c.out.stamp.count()));
+  emit(kStreams.size() + static_cast<std::size_t>(detail::LiveStreamId::kImage), t, t, w8.bytes(),
+       live_image_);
 }
 
 void Recorder::finish() {
@@ -314,10 +441,13 @@ void Recorder::finish() {
   }
   if (error_.empty()) {
     write_stats(last_tick_, ring_->dropped(), frames_.dropped());
-    writer_->close();
+    if (writer_) {
+      writer_->close();
+    }
   }
   if (!error_.empty()) {
-    throw std::runtime_error(options_.file + ": recording failed: " + error_);
+    throw std::runtime_error((options_.file.empty() ? std::string("live view") : options_.file) +
+                             ": recording failed: " + error_);
   }
 }
 

@@ -64,6 +64,24 @@ const std::array<Stream, 12> kStreams = {{
      /*since_version=*/5},
 }};
 
+const std::array<Stream, 3> kLiveStreams = {{
+    // Every live.image_every-th frame, whole, halved in both directions, rgb8: the rows the
+    // loop read marked in red at both edges.
+    {"/live/image", "sensor_msgs/msg/Image", kImageSchema},
+    // The online adaptation's estimate of the camera's rotation about its optical axis (eq. 15)
+    // at each update, accepted or not, with its robust standard error; the time offset the bends
+    // point to (the joint fit's nuisance); the parameter set in use after it.
+    {"/adapt/estimate", "linetrack_msgs/msg/AdaptEstimate",
+     "int64 tick\nuint64 count\nfloat64 rotation_rad\nfloat64 rotation_se_rad\n"
+     "float64 time_offset_s\nfloat64 time_offset_se_s\nuint64 equations\nuint64 rejected\n"
+     "bool accepted\nuint64 params_version\nfloat64 params_time_offset_s\n"
+     "float64 params_rotation_rad\nfloat64 params_scale_error\n"},
+    // The simulated cell's truth: the tool's distance from the line (evaluation only), and
+    // whether the cycle counts in the run summary's path error (evaluation.window).
+    {"/sim/path_error", "linetrack_msgs/msg/PathError",
+     "int64 tick\nfloat64 path_error_mm\nbool evaluated\n"},
+}};
+
 std::string read_text(const std::string& file) {
   std::ifstream in(file, std::ios::binary);
   if (!in) {

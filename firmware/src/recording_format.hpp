@@ -40,6 +40,10 @@ enum class StreamId : std::uint8_t {
   kFeedforward,
 };
 
+/// The live view's own streams, after kStreams (their channel index: kStreams.size() + id).
+extern const std::array<Stream, 3> kLiveStreams;
+enum class LiveStreamId : std::uint8_t { kImage, kEstimate, kPathError };
+
 std::string read_text(const std::string& file);
 std::vector<std::uint8_t> bytes_of(const std::string& s);
 

@@ -279,6 +279,9 @@ void SimSession::note_event_rt(LoopEventKind kind, const control::JointVector& q
 
 void SimSession::begin_pass(PassState& st, Recorder* recorder) {
   recorder_ = recorder;
+  if (recorder_ != nullptr && thread_) {
+    recorder_->set_estimates(&thread_->estimates());
+  }
   pending_.events = 0;
   st = PassState{};
   st.summary.feedforward = setup_.feedforward_enabled;
@@ -326,7 +329,8 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
   std::chrono::steady_clock::time_point t0;
   if (recorder_ != nullptr) {
     io_ = drivers::CycleIo{};
-    camera_tap_.set_frame_buffer_rt(recorder_->claim_frame_rt(), recorder_->full_frames());
+    const int stride = recorder_->frame_view_stride_rt();
+    camera_tap_.set_frame_buffer_rt(recorder_->claim_frame_rt(), stride == 1, stride);
     t0 = std::chrono::steady_clock::now();
   }
   const rt::CycleRecord rec = cycle_.step_rt(k, st.params);
@@ -344,7 +348,13 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
       cell_.external_setpoint_rt(rec.q_command);
     }
   }
+  // Truth at the instant of this cycle's encoder sample, for evaluation only.
+  st.path_mm = cell_.true_path_error_m() * 1e3;
+  st.pixel_px = cell_.true_pixel_error_px();
   if (recorder_ != nullptr) {
+    // The live view's truth, never the loop's input; evaluated as the summary does below.
+    pending_.truth_path_error_mm = st.path_mm;
+    pending_.truth_evaluated = rec.motion == rt::Motion::kTrack && in_evaluation_rt(rec.step, st);
     pending_.compute_ns =
         std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now() - t0)
             .count();
@@ -366,9 +376,6 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
   // recording of a run with an external robot holds what the loop read from it).
   io_.joints_read = false;
   io_.setpoint_sent = false;
-  // Truth at the instant of this cycle's encoder sample, for evaluation only.
-  st.path_mm = cell_.true_path_error_m() * 1e3;
-  st.pixel_px = cell_.true_pixel_error_px();
   cell_.advance_rt();
   push_record(rec);
   ++s.cycles;

@@ -40,8 +40,9 @@ DriverStatus CameraTap::try_take_frame_rt(FrameInfo& info) noexcept {
   buffered_ =
       width_ > 0 && height_ > 0 &&
       static_cast<std::size_t>(width_) * static_cast<std::size_t>(height_) <= buffer_.size();
-  if (buffered_ && full_frame_) {
-    for (int r = 0; r < height_; ++r) {
+  if (buffered_ && (full_frame_ || view_stride_ > 0)) {
+    const int step = full_frame_ ? 1 : view_stride_;
+    for (int r = 0; r < height_; r += step) {
       copy_row_rt(r, inner_.row_rt(r));
     }
   }

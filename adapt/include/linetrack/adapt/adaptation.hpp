@@ -48,6 +48,11 @@ class Adaptation {
 
   [[nodiscard]] const control::CalibrationParams& params() const noexcept { return params_; }
   [[nodiscard]] RotationEstimate rotation() const { return rotation_.estimate(); }
+  /// The estimate of the last update (every update_every_frames frames), accepted or not, and
+  /// how many updates there were: what the live view shows converging.
+  [[nodiscard]] const RotationEstimate& last_estimate() const noexcept { return last_estimate_; }
+  [[nodiscard]] std::uint64_t estimates() const noexcept { return estimates_; }
+  [[nodiscard]] std::int64_t last_estimate_tick() const noexcept { return last_estimate_tick_; }
   /// Forget the frames (a new run starts at another place); the estimate window is kept.
   void new_run();
 
@@ -60,6 +65,9 @@ class Adaptation {
   RotationEstimator rotation_;
   control::CalibrationParams params_;
   std::size_t frames_since_update_ = 0;
+  RotationEstimate last_estimate_;
+  std::uint64_t estimates_ = 0;
+  std::int64_t last_estimate_tick_ = -1;
   std::int64_t last_publish_tick_ = -1;
   std::uint32_t run_id_ = 0;
 };

@@ -20,12 +20,21 @@
 
 namespace linetrack::adapt {
 
+/// The adaptation's newest estimate as the live view shows it (firmware/live_server.hpp).
+struct EstimateReport {
+  std::uint64_t count = 0;  ///< estimates made so far (0: none yet)
+  std::int64_t tick = -1;   ///< the cycle whose record completed it
+  RotationEstimate rotation;
+  control::CalibrationParams params;  ///< the parameter set published after it
+};
+
 class AdaptationThread {
  public:
   static constexpr std::size_t kRingCapacity = 512;
   using Ring = rt::SpscRing<rt::CycleRecord, kRingCapacity>;
   using Parameters = rt::DoubleBuffer<control::CalibrationParams>;
   using FeedforwardBuffer = rt::DoubleBuffer<control::FeedforwardModel>;
+  using Estimates = rt::DoubleBuffer<EstimateReport>;
 
   /// @p nice: niceness of the thread (SCHED_OTHER), above the loop's priority.
   AdaptationThread(Adaptation& adaptation, int nice);
@@ -43,6 +52,9 @@ class AdaptationThread {
   void set_feedforward(FeedforwardAdaptation* feedforward);
   /// Loop side (reader: read_rt()). RT-safe. Holds a default model without set_feedforward.
   FeedforwardBuffer& feedforward() noexcept { return *feedforward_buffer_; }
+  /// Each estimate as it is made (reader: one ordinary thread, the recorder's for the live
+  /// view; never the loop).
+  Estimates& estimates() noexcept { return *estimates_; }
   [[nodiscard]] std::uint64_t feedforward_published() const noexcept {
     return feedforward_published_.load(std::memory_order_acquire);
   }
@@ -78,6 +90,7 @@ class AdaptationThread {
   std::unique_ptr<Parameters> parameters_;
   FeedforwardAdaptation* feedforward_ = nullptr;
   std::unique_ptr<FeedforwardBuffer> feedforward_buffer_;
+  std::unique_ptr<Estimates> estimates_;
   std::atomic<std::uint64_t> feedforward_published_{0};
   std::atomic<bool> feedforward_failed_{false};
   std::function<void(const rt::CycleRecord&)> hook_;

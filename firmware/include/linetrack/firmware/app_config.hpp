@@ -23,6 +23,7 @@
 #include "linetrack/drivers/trigger/gpiod_trigger.hpp"
 #include "linetrack/drivers/trigger/sim_trigger.hpp"
 #include "linetrack/firmware/config_reader.hpp"
+#include "linetrack/firmware/live_server.hpp"
 #include "linetrack/rt/cycle.hpp"
 #include "linetrack/rt/executive.hpp"
 
@@ -132,6 +133,11 @@ struct AppConfig {
   AdaptConfig adapt;
   EvaluationConfig evaluation;
   StateConfig state;
+  /// The live view (docs/live.md): off unless live.enabled or `run --live`.
+  bool live_enabled = false;
+  LiveConfig live;
+  std::size_t live_image_every = 10;
+  int live_image_scale = 4;
 };
 
 /// Loads and validates @p file with `key.path=value` overrides. Throws ConfigError.

@@ -25,18 +25,28 @@
 ///
 /// The loop side (Recorder::*_rt) is RT-safe: fixed-size records into an SPSC ring, frame
 /// pixels into a SlotRing; the recorder thread encodes and writes.
+///
+/// The live view (RecordingOptions::live) gets every one of these messages as they are encoded,
+/// and three streams of its own (live_channels()): `/live/image` (every n-th frame, every k-th
+/// row and column, the rows the loop read marked in red at both edges), `/adapt/estimate` (the
+/// online adaptation's estimates with their standard errors) and, on the simulated cell only,
+/// `/sim/path_error` (the truth, for evaluation: the controller never sees it). A recorder may
+/// serve the live view alone (no file).
 
 #include <atomic>
 #include <cstdint>
+#include <limits>
 #include <map>
 #include <memory>
 #include <string>
 #include <thread>
 #include <vector>
 
+#include "linetrack/adapt/adaptation_thread.hpp"
 #include "linetrack/drivers/mcap/mcap.hpp"
 #include "linetrack/drivers/tap.hpp"
 #include "linetrack/firmware/app_config.hpp"
+#include "linetrack/firmware/live_server.hpp"
 #include "linetrack/rt/cycle.hpp"
 #include "linetrack/rt/slot_ring.hpp"
 #include "linetrack/rt/spsc_ring.hpp"
@@ -95,16 +105,26 @@ struct RecordedCycle {
   /// exactly before which recorded cycle a cycle or a frame went missing.
   std::uint64_t cycles_dropped_before = 0;
   std::uint64_t frames_dropped_before = 0;
+  /// The simulated cell's true path error at this cycle (mm), for the live view only; NaN where
+  /// there is no truth.
+  double truth_path_error_mm = std::numeric_limits<double>::quiet_NaN();
+  bool truth_evaluated = false;  ///< the cycle counts in the summary's path error
 };
 
 struct FrameHeader {
   std::int64_t tick = 0;
   std::int32_t width = 0;
   std::int32_t height = 0;
+  /// Rows in the slot besides those read: 0 none, 1 all, k every k-th (the live view's image).
+  std::int32_t view_stride = 0;
 };
 
+/// The live view's channels: the recording's streams (the same topics, schemas and encodings),
+/// then /live/image, /adapt/estimate and /sim/path_error.
+std::vector<LiveChannelSpec> live_channels();
+
 struct RecordingOptions {
-  std::string file;
+  std::string file;          ///< empty: no file (the live view alone)
   bool full_frames = false;  ///< whole frames instead of the rows the loop read
   /// Virtual clock: the session waits for ring space (simulated time stands still), so nothing
   /// is dropped. Wall clock: never waits, drops and counts.
@@ -112,11 +132,17 @@ struct RecordingOptions {
   std::string config_file;             ///< recorded as the attachment config.yaml
   std::vector<std::string> overrides;  ///< the --set arguments
   std::string command;                 ///< the command line, for the record
+  /// The live view, fed every message (not owned); nullptr: none.
+  LiveServer* live = nullptr;
+  /// The live view's image: every n-th frame, every k-th row and column.
+  std::size_t live_image_every = 10;
+  int live_image_scale = 4;
 };
 
 class Recorder {
  public:
-  /// Opens the file and starts the recorder thread. Throws std::runtime_error (file, config).
+  /// Opens the file (if any) and starts the recorder thread. Throws std::runtime_error (file,
+  /// config).
   Recorder(const RecordingOptions& options, const AppConfig& config);
   ~Recorder();
   Recorder(const Recorder&) = delete;
@@ -127,7 +153,14 @@ class Recorder {
   /// Loop side. Hands one cycle over (with its frame, if @p c.pixels). Never blocks unless
   /// wait_for_space (virtual clock only).
   void push_rt(RecordedCycle& c) noexcept;
-  [[nodiscard]] bool full_frames() const noexcept { return options_.full_frames; }
+  /// Loop side: which rows of the next frame go to the buffer besides those read: 1 all (full
+  /// frames), k every k-th (the live view's image is due: live.image_scale), 0 none.
+  [[nodiscard]] int frame_view_stride_rt() noexcept;
+  /// Before the run, optional: the adaptation's estimates for the live view (read by the
+  /// recorder thread alone).
+  void set_estimates(adapt::AdaptationThread::Estimates* estimates) noexcept {
+    estimates_.store(estimates, std::memory_order_release);
+  }
 
   /// Drains the rings, writes the summary and closes the file. Idempotent. Throws on I/O errors.
   void finish();
@@ -139,6 +172,13 @@ class Recorder {
   void run();
   void write(const RecordedCycle& c);
   void write_stats(std::int64_t tick, std::uint64_t cycles_dropped, std::uint64_t frames_dropped);
+  /// One message of stream @p stream (kStreams, then the live view's) to the file and the view.
+  void emit(std::size_t stream, std::uint64_t log_time, std::uint64_t publish_time,
+            std::span<const std::uint8_t> head, std::span<const std::uint8_t> tail = {});
+  /// The live view's own streams of cycle @p c (log time @p t).
+  void publish_live(const RecordedCycle& c, std::uint64_t t);
+  void publish_live_image(const RecordedCycle& c, const FrameHeader& h, const std::uint8_t* pixels);
+  void open_file(const AppConfig& config);
 
   RecordingOptions options_;
   std::size_t frame_bytes_;
@@ -146,8 +186,14 @@ class Recorder {
   rt::SlotRing<FrameHeader> frames_;
   rt::SlotRing<FrameHeader>::Slot* claimed_ = nullptr;
   std::unique_ptr<drivers::mcap::Writer> writer_;
-  std::map<std::string, std::uint16_t> channel_;
-  std::map<std::string, std::uint32_t> sequence_;
+  std::vector<std::uint16_t> channel_;   // by stream
+  std::vector<std::uint32_t> sequence_;  // by stream
+  std::atomic<adapt::AdaptationThread::Estimates*> estimates_{nullptr};
+  std::uint64_t estimates_sent_ = 0;
+  int view_stride_ = 0;                   // loop side
+  std::size_t frames_to_live_image_ = 0;  // loop side
+  std::vector<std::uint8_t> live_image_;
+  std::uint64_t live_frames_ = 0;  // whole frames seen, with full frames recorded
   std::vector<std::uint8_t> image_;
   std::uint32_t image_rows_ = 0;
   std::atomic<bool> stop_{false};

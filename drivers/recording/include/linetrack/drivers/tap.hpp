@@ -55,10 +55,14 @@ class CameraTap final : public Camera {
  public:
   CameraTap(Camera& inner, CycleIo& io) noexcept : inner_(inner), io_(io) {}
   /// Where the pixels of the next frame taken go (width x height bytes; empty: nowhere), and
-  /// whether the whole frame is copied at the take or only the rows the loop reads. RT-safe.
-  void set_frame_buffer_rt(std::span<std::uint8_t> buffer, bool full_frame) noexcept {
+  /// whether the whole frame is copied at the take or only the rows the loop reads; with
+  /// @p view_stride above 0 also every view_stride-th row at the take (the live view's image:
+  /// on the simulated cell each such row is rendered here, in the loop's thread). RT-safe.
+  void set_frame_buffer_rt(std::span<std::uint8_t> buffer, bool full_frame,
+                           int view_stride = 0) noexcept {
     buffer_ = buffer;
     full_frame_ = full_frame;
+    view_stride_ = view_stride;
   }
   /// Whether the current frame's pixels went to the buffer (it was large enough). RT-safe.
   [[nodiscard]] bool frame_buffered() const noexcept { return buffered_; }
@@ -77,6 +81,7 @@ class CameraTap final : public Camera {
   CycleIo& io_;
   std::span<std::uint8_t> buffer_;
   bool full_frame_ = false;
+  int view_stride_ = 0;
   bool buffered_ = false;
   std::int64_t trigger_tick_base_ = 0;
   int width_ = 0;
