@@ -20,8 +20,11 @@ const check = (ok, what) => {
 const report = {};
 
 function start(extra) {
-  const child = spawn(exe, ["run", "--realtime", "-c", config, "--duration", "60", "--live",
-    "127.0.0.1:0", "--live-wait", "--json", ...extra], { stdio: ["ignore", "pipe", "pipe"] });
+  // Slowly along the path (0.1 m/s: the shipped line takes 14 s), so that the run outlasts the
+  // checks on a loaded machine; SIGTERM ends it once they are done.
+  const child = spawn(exe, ["run", "--realtime", "-c", config, "--live", "127.0.0.1:0",
+    "--live-wait", "--json", "--set", "cell.reference.speed_mps=0.1", ...extra],
+    { stdio: ["ignore", "pipe", "pipe"] });
   let stderr = "";
   const exited = new Promise((resolve) => child.on("exit", (code) => resolve(code)));
   const url = new Promise((resolve, reject) => {
