@@ -11,6 +11,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <cstdio>
 #include <cstring>
 #include <deque>
 #include <map>
@@ -399,7 +400,9 @@ LiveServer::LiveServer(const LiveConfig& config, std::vector<LiveChannelSpec> ch
     (void)pthread_setname_np(pthread_self(), "lt-live");
     try {
       m.server.run();
-    } catch (...) {  // NOLINT(bugprone-empty-catch): a failed server ends the view, not the run
+    } catch (const std::exception& e) {
+      // The view ends, the run goes on (the recorder's messages are then dropped and counted).
+      std::fprintf(stderr, "linetrack: live view stopped: %s\n", e.what());
     }
     m.finished.store(true);
   });

@@ -2,7 +2,7 @@
 // client) watches: malformed JSON, unknown ops, subscriptions to channels that do not exist or
 // with an id in use, a flood of subscribe requests, a binary message, an oversized request, one
 // client too many, a client without the subprotocol, and (second run, with live.token) a client
-// without the token. Each must be refused or ignored with a status message (or, where the
+// without the token; and a client connecting late, which gets the current state at once. Each must be refused or ignored with a status message (or, where the
 // protocol has none, a refused handshake or a close code), and the good client must go on
 // receiving. Each run ends by SIGTERM (a controlled stop) once its checks are done, so that no
 // check races the run's end. Usage: node bad_clients.mjs LINETRACK CONFIG. Prints one JSON object; exits
@@ -30,7 +30,7 @@ function start(extra) {
   const url = new Promise((resolve, reject) => {
     child.stderr.on("data", (d) => {
       stderr += d;
-      const m = /live view on (ws:\/\/\S+)/.exec(stderr);
+      const m = /live view on (ws:\/\/\S+\/) \(/.exec(stderr);
       if (m) resolve(m[1]);
     });
     child.on("exit", () => reject(new Error("linetrack ended before its live view: " + stderr)));
@@ -88,7 +88,10 @@ const statusWith = (c, level, text) =>
 
   const bad = raw(url);
   check(await bad.opened, "the bad client could not connect");
-  await until(() => bad.advertised.length > 0, "advertise to the bad client");
+  if (!(await until(() => bad.advertised.length > 0, "advertise to the bad client"))) {
+    console.log(JSON.stringify({ failures, bad: { statuses: bad.statuses, close: bad.closeCode } }));
+    process.exit(1);
+  }
   const cycle = bad.advertised.find((c) => c.topic === "/loop/cycle").id;
   const send = (x) => bad.ws.send(typeof x === "string" ? x : JSON.stringify(x));
   send("{ this is not json");
@@ -134,11 +137,22 @@ const statusWith = (c, level, text) =>
   check(bad.closeCode === 1009, `the oversized request closed with ${bad.closeCode}, not 1009`);
   const afterBad = received;
   await until(() => received > afterBad + 10, "the good client's messages after the bad one left");
+  // A client that connects late gets the current state at once: /loop/events had its start
+  // event at the run's first cycle, long before this subscription.
+  const late = new FoxgloveClient({ ws: new WebSocket(url, [FoxgloveClient.SUPPORTED_SUBPROTOCOL]) });
+  const lateEvents = [];
+  late.on("advertise", (list) => late.subscribe(list.find((c) => c.topic === "/loop/events").id));
+  late.on("message", (m) => lateEvents.push(Number(m.data.getBigInt64(4, true)))); // CDR: header, tick
+  const cyclesBefore = received;
+  await until(() => lateEvents.length > 0, "the current state for a late client");
+  // Sent at the subscription, not a new event: its tick lies before the cycles already seen.
+  check(lateEvents[0] < cyclesBefore, `the late client's first event (tick ${lateEvents[0]}) is not the state before it came`);
+  late.close();
   run.child.kill("SIGTERM"); // a controlled stop: the checks are done
   const code = await run.exited;
   check(code === 0, `run 1 exited with ${code}: ${run.stderr().slice(-1500)}`);
   const m = /live view: \d+ messages published \(\d+ dropped: the server thread behind\), (\d+) clients served, (\d+) refused/.exec(run.stderr());
-  check(m && m[1] === "2" && m[2] === "2", `run 1's counts: ${m ? m[0] : run.stderr().slice(-500)}`);
+  check(m && m[1] === "3" && m[2] === "2", `run 1's counts: ${m ? m[0] : run.stderr().slice(-500)}`);
   report.run1 = { good_received: received, bad_statuses: bad.statuses.length, served_refused: m ? [m[1], m[2]] : null };
 }
 

@@ -5,6 +5,7 @@
 // (the arguments are linetrack's; the URL is read from its standard error). Prints one JSON
 // object; exits non-zero, naming each failed check, when one fails.
 import { spawn } from "node:child_process";
+import { readFileSync } from "node:fs";
 import wsProtocol from "@foxglove/ws-protocol";
 import WebSocket from "ws";
 
@@ -21,7 +22,7 @@ const exited = new Promise((resolve) => child.on("exit", (code) => resolve(code)
 const url = await new Promise((resolve, reject) => {
   child.stderr.on("data", (d) => {
     stderr += d;
-    const m = /live view on (ws:\/\/\S+)/.exec(stderr);
+    const m = /live view on (ws:\/\/\S+\/) \(/.exec(stderr);
     if (m) resolve(m[1]);
   });
   child.on("exit", () => reject(new Error("linetrack ended before its live view: " + stderr)));
@@ -42,7 +43,12 @@ client.on("advertise", (list) => {
     if (ch.encoding !== "cdr" || ch.schemaEncoding !== "ros2msg") {
       throw new Error(`channel ${ch.topic}: encoding ${ch.encoding}/${ch.schemaEncoding}`);
     }
-    channels.set(ch.id, { topic: ch.topic, reader: new MessageReader(parse(ch.schema, { ros2: true })) });
+    const definitions = parse(ch.schema, { ros2: true });
+    channels.set(ch.id, {
+      topic: ch.topic,
+      reader: new MessageReader(definitions),
+      fields: definitions[0].definitions.map((d) => d.name),
+    });
     bySub.set(client.subscribe(ch.id), ch.id);
   }
 });
@@ -129,6 +135,27 @@ if (args.includes("--adapt")) {
   check(estimates.every((e) => Number.isFinite(e.rotation_se_rad)), "an estimate without its standard error");
 }
 
+// The shipped layout (docs/foxglove-layout.json) names only topics and fields the server
+// advertises, so that it cannot drift from the schemas.
+const layout = JSON.parse(readFileSync(new URL("../../../docs/foxglove-layout.json", import.meta.url)));
+const schemaFields = new Map();
+for (const c of channels.values()) {
+  schemaFields.set(c.topic, c.fields);
+}
+const layoutPaths = [];
+for (const [id, cfg] of Object.entries(layout.configById)) {
+  for (const p of cfg.paths ?? []) layoutPaths.push([id, p.value]);
+  if (cfg.topicPath) layoutPaths.push([id, cfg.topicPath]);
+  if (cfg.imageMode?.imageTopic) layoutPaths.push([id, cfg.imageMode.imageTopic]);
+}
+for (const [id, path] of layoutPaths) {
+  const dot = path.indexOf(".");
+  const topic = dot < 0 ? path : path.slice(0, dot);
+  const field = dot < 0 ? null : path.slice(dot + 1);
+  check(schemaFields.has(topic), `layout ${id}: topic ${topic} not advertised`);
+  check(field === null || (schemaFields.get(topic) ?? []).includes(field), `layout ${id}: ${path}: no such field`);
+}
+
 const last = estimates.at(-1);
 console.log(JSON.stringify({
   url,
@@ -144,6 +171,7 @@ console.log(JSON.stringify({
   frames_with_pixels: frames,
   last_estimate: last ? { rotation_rad: last.rotation_rad, se_rad: last.rotation_se_rad, accepted: last.accepted } : null,
   statuses: statuses.length,
+  layout_paths: layoutPaths.length,
   failures,
 }, null, 1));
 process.exit(failures.length === 0 ? 0 : 1);

@@ -37,7 +37,7 @@ async function run(name, extra, withClient) {
     const url = await new Promise((resolve, reject) => {
       child.stderr.on("data", (d) => {
         stderr += d;
-        const m = /live view on (ws:\/\/\S+)/.exec(stderr);
+        const m = /live view on (ws:\/\/\S+\/) \(/.exec(stderr);
         if (m) resolve(m[1]);
       });
       child.on("exit", () => reject(new Error("linetrack ended before its live view: " + stderr)));
