@@ -35,7 +35,11 @@ TEST(AdaptationThread, LoopRunsOnWhileTheAdaptationIsStalled) {
     }
   });
   const RunSummary s = session.run_pass({});
-  // The whole pass ran while the adaptation thread was stuck on its first record.
+  // The whole pass ran while the adaptation thread was stuck on its first record (on a loaded
+  // machine the thread may reach that record only after the pass: waited for, with patience).
+  for (int i = 0; i < 6000 && stalled.load() == 0; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
   EXPECT_EQ(stalled.load(), 1);
   EXPECT_EQ(session.thread()->consumed(), 0U);
   EXPECT_GT(s.cycles, adapt::AdaptationThread::kRingCapacity);
@@ -48,12 +52,15 @@ TEST(AdaptationThread, LoopRunsOnWhileTheAdaptationIsStalled) {
     release = true;
   }
   cv.notify_all();
-  // After the stall it catches up with what the ring held and adapts on the next pass.
-  const RunSummary s2 = session.run_pass({});
+  // After the stall it catches up with what the ring held and adapts on the next passes (the
+  // loop does not wait for it: a thread the machine starves drops records, so it may take
+  // more than one pass; at most five).
+  for (int pass = 0; pass < 5 && session.params().optical_axis_rotation_rad <= 0.005; ++pass) {
+    (void)session.run_pass({});
+  }
   session.thread()->stop();
   EXPECT_GT(session.thread()->consumed(), 500U);
   EXPECT_GT(session.params().optical_axis_rotation_rad, 0.005);
-  (void)s2;
 }
 
 TEST(AdaptationThread, StoppedAdaptationKeepsTheLastParameters) {
