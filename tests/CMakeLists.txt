@@ -152,9 +152,15 @@ set(live_node ${CMAKE_CURRENT_SOURCE_DIR}/firmware/live_node)
 add_test(NAME firmware.live_view COMMAND node ${live_node}/check.mjs $<TARGET_FILE:linetrack> run
   --realtime --adapt -c ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --duration 2
   --live 127.0.0.1:0 --live-wait --json)
+# The virtual clock with the adaptation thread: the recorder drains the view's last cycles after
+# the session (and its estimates' buffer) is gone (ASan judges it).
+add_test(NAME firmware.live_view_virtual COMMAND node ${live_node}/check.mjs
+  $<TARGET_FILE:linetrack> run --adapt -c ${PROJECT_SOURCE_DIR}/config/sim-paper.yaml
+  --live 127.0.0.1:0 --live-wait --json)
 add_test(NAME firmware.live_bad_clients COMMAND node ${live_node}/bad_clients.mjs
   $<TARGET_FILE:linetrack> ${PROJECT_SOURCE_DIR}/config/sim-paper.yaml)
-set_tests_properties(firmware.live_view firmware.live_bad_clients PROPERTIES TIMEOUT 180)
+set_tests_properties(firmware.live_view firmware.live_view_virtual firmware.live_bad_clients
+  PROPERTIES TIMEOUT 180)
 if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")  # the probe is preloaded: not under a sanitizer
   add_test(NAME firmware.live_stalled_client COMMAND node ${live_node}/stalled.mjs
     $<TARGET_FILE:linetrack_alloc_probe_preload> $<TARGET_FILE:linetrack>

@@ -689,6 +689,11 @@ void read_live(ConfigReader& r, AppConfig& c) {
     r.out_of_range("live.address", "'" + c.live.address + "' is not an IPv4 or IPv6 address");
   }
   const bool loopback = v4_ok ? (ntohl(v4.s_addr) >> 24U) == 127U : IN6_IS_ADDR_LOOPBACK(&v6) != 0;
+  // Compared as it stands in the client's URL (no percent-decoding): URL-safe characters only.
+  if (c.live.token.find_first_not_of("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz"
+                                     "0123456789-._~") != std::string::npos) {
+    r.out_of_range("live.token", "only letters, digits and - . _ ~ (it is sent in the URL)");
+  }
   if (!loopback && c.live.token.empty()) {
     r.inconsistent("live.token", "the live view on " + c.live.address +
                                      " (not loopback) needs a token that clients present "

@@ -96,13 +96,15 @@ struct LiveServer::Impl {
   std::uint16_t port = 0;
   std::thread thread;
   std::atomic<bool> finished{false};
-  bool stopped = false;
+  bool stopped = false;  // under queue_mutex
+  bool closing = false;  // server thread: stop() has closed the connections
   std::string server_info;
   std::string advertise;
 
   // publish() -> server thread.
   std::mutex queue_mutex;
   std::deque<Message> queue;
+  std::size_t queued_bytes = 0;
   bool drain_posted = false;
 
   // Server thread only.
@@ -117,15 +119,23 @@ struct LiveServer::Impl {
     ++stats.clients[c.index].refused_requests;
   }
 
+  /// Within the client's send buffer, or nothing waits for it (a message larger than the
+  /// buffer then still goes to a client that keeps up).
+  bool room_for(const Server::connection_type& con, std::size_t size) const {
+    const std::size_t buffered = con.get_buffered_amount();
+    return buffered == 0 || buffered + size <= config.send_buffer_bytes;
+  }
+
   void status(const Hdl& h, Level level, const std::string& text) {
     const Json j = {{"op", "status"}, {"level", static_cast<int>(level)}, {"message", text}};
-    send_text(h, j.dump());
+    // Replacing invalid UTF-8 (a client's op or id cut inside a character): dump never throws.
+    send_text(h, j.dump(-1, ' ', false, Json::error_handler_t::replace));
   }
 
   bool send_text(const Hdl& h, const std::string& text) {
     websocketpp::lib::error_code ec;
     auto con = server.get_con_from_hdl(h, ec);
-    if (ec || con->get_buffered_amount() + text.size() > config.send_buffer_bytes) {
+    if (ec || !room_for(*con, text.size())) {
       return false;
     }
     return !con->send(text, websocketpp::frame::opcode::text);
@@ -138,7 +148,7 @@ struct LiveServer::Impl {
       return;
     }
     const std::size_t size = 13 + m.payload.size();
-    const bool room = con->get_buffered_amount() + size <= config.send_buffer_bytes;
+    const bool room = room_for(*con, size);
     if (room) {
       std::string frame(size, '\0');
       frame[0] = static_cast<char>(kMessageData);
@@ -162,6 +172,11 @@ struct LiveServer::Impl {
 
   void on_open(const Hdl& h) {
     auto con = server.get_con_from_hdl(h);
+    if (closing) {  // its handshake ended after stop() closed the others
+      websocketpp::lib::error_code ec;
+      server.close(h, websocketpp::close::status::going_away, "linetrack stops", ec);
+      return;
+    }
     if (!config.token.empty() &&
         !same_token(query_value(con->get_resource(), "token"), config.token)) {
       refuse(h, "this server requires a token: connect to ws://HOST:PORT/?token=TOKEN",
@@ -203,6 +218,19 @@ struct LiveServer::Impl {
   }
 
   void on_message(const Hdl& h, const Server::message_ptr& msg) {
+    // websocketpp does not catch what a handler throws: it would end the server for everyone.
+    try {
+      handle(h, msg);
+    } catch (const std::exception& e) {
+      const auto it = clients.find(h);
+      if (it != clients.end()) {
+        count_refused_request(it->second);
+      }
+      status(h, Level::kError, std::string("request not served: ") + e.what());
+    }
+  }
+
+  void handle(const Hdl& h, const Server::message_ptr& msg) {
     const auto it = clients.find(h);
     if (it == clients.end()) {
       return;  // refused, closing
@@ -315,6 +343,7 @@ struct LiveServer::Impl {
     {
       const std::lock_guard<std::mutex> lock(queue_mutex);
       batch.swap(queue);
+      queued_bytes = 0;
       drain_posted = false;
     }
     for (Message& m : batch) {
@@ -367,7 +396,9 @@ LiveServer::LiveServer(const LiveConfig& config, std::vector<LiveChannelSpec> ch
   m.server.set_reuse_addr(true);
   m.server.set_max_message_size(config.max_request_bytes);
   m.server.set_open_handshake_timeout(5000);
-  m.server.set_close_handshake_timeout(500);
+  // The close frame waits behind what the client's buffer holds (up to send_buffer_bytes): a
+  // client that reads gets all of it; one that never reads is cut off after this.
+  m.server.set_close_handshake_timeout(5000);
   m.server.set_validate_handler([&m](const Hdl& h) {
     auto con = m.server.get_con_from_hdl(h);
     for (const std::string& p : con->get_requested_subprotocols()) {
@@ -423,7 +454,8 @@ void LiveServer::publish(std::size_t channel, std::uint64_t time_ns, const std::
     ++m.stats.published;
   }
   const std::lock_guard<std::mutex> lock(m.queue_mutex);
-  if (m.stopped || m.queue.size() >= m.config.queue_messages) {
+  if (m.stopped || m.finished.load() || m.queue.size() >= m.config.queue_messages ||
+      m.queued_bytes + head_size + tail_size > m.config.queue_bytes) {
     const std::lock_guard<std::mutex> s(m.stats_mutex);
     ++m.stats.queue_dropped;
     return;
@@ -438,6 +470,7 @@ void LiveServer::publish(std::size_t channel, std::uint64_t time_ns, const std::
   if (tail_size > 0) {
     std::memcpy(msg.payload.data() + head_size, tail, tail_size);
   }
+  m.queued_bytes += msg.payload.size();
   m.queue.push_back(std::move(msg));
   if (!m.drain_posted) {
     m.drain_posted = true;
@@ -450,15 +483,26 @@ LiveStats LiveServer::stats() const {
   return impl_->stats;
 }
 
-bool LiveServer::wait_for_subscription(std::chrono::milliseconds patience) const {
+bool LiveServer::wait_for_subscription(std::chrono::milliseconds patience,
+                                       std::chrono::milliseconds settle,
+                                       const std::atomic<bool>* stop) const {
   const auto until = std::chrono::steady_clock::now() + patience;
-  while (stats().subscriptions == 0) {
-    if (std::chrono::steady_clock::now() >= until) {
+  std::uint64_t seen = 0;
+  auto quiet_since = std::chrono::steady_clock::now();
+  while (true) {
+    const auto now = std::chrono::steady_clock::now();
+    const std::uint64_t n = stats().subscriptions;
+    if (n != seen) {
+      seen = n;
+      quiet_since = now;
+    } else if (n > 0 && now - quiet_since >= settle) {
+      return true;
+    }
+    if (now >= until || (stop != nullptr && stop->load())) {
       return false;
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
-  return true;
 }
 
 void print_live_stats(std::ostream& os, const LiveStats& s) {
@@ -484,13 +528,14 @@ void LiveServer::stop() {
   }
   asio::post(m.server.get_io_service(), [&m] {
     websocketpp::lib::error_code ec;
+    m.closing = true;
     m.server.stop_listening(ec);
     for (const auto& entry : m.clients) {
       m.server.close(entry.first, websocketpp::close::status::going_away, "linetrack stops", ec);
     }
   });
-  // A client that never reads holds its close handshake until the timeout (0.5 s).
-  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(2);
+  // A client that never reads holds its close handshake until the timeout (5 s).
+  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(8);
   while (!m.finished.load() && std::chrono::steady_clock::now() < until) {
     std::this_thread::sleep_for(std::chrono::milliseconds(5));
   }

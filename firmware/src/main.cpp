@@ -40,8 +40,11 @@ void wait_for_live_client(linetrack::firmware::LiveServer* live, bool wait) {
     return;
   }
   std::cerr << "linetrack: waiting for a live view client to subscribe (--live-wait)\n";
-  if (!live->wait_for_subscription(std::chrono::seconds(60))) {
-    throw std::runtime_error("--live-wait: no client subscribed within 60 s");
+  // Half a second without a new subscription: a client subscribes channel by channel.
+  if (!live->wait_for_subscription(std::chrono::seconds(60), std::chrono::milliseconds(500),
+                                   &g_stop)) {
+    throw std::runtime_error(g_stop.load() ? "--live-wait: stopped while waiting for a client"
+                                           : "--live-wait: no client subscribed within 60 s");
   }
 }
 

@@ -355,14 +355,26 @@ void Recorder::write(const RecordedCycle& c) {
   }
 }
 
+void Recorder::set_estimates(adapt::AdaptationThread::Estimates* estimates) {
+  const std::lock_guard<std::mutex> lock(estimates_mutex_);
+  estimates_ = estimates;
+}
+
 void Recorder::publish_live(const RecordedCycle& c, std::uint64_t t) {
   const auto live = [&](detail::LiveStreamId id, const CdrWriter& w) {
     emit(kStreams.size() + static_cast<std::size_t>(id), t, t, w.bytes());
   };
-  adapt::AdaptationThread::Estimates* estimates = estimates_.load(std::memory_order_acquire);
-  if (estimates != nullptr) {
-    const adapt::EstimateReport e = estimates->read_rt();
-    if (e.count != estimates_sent_) {
+  adapt::EstimateReport e;
+  bool have = false;
+  {
+    const std::lock_guard<std::mutex> lock(estimates_mutex_);
+    if (estimates_ != nullptr) {
+      e = estimates_->read_rt();
+      have = true;
+    }
+  }
+  {
+    if (have && e.count != estimates_sent_) {
       estimates_sent_ = e.count;
       CdrWriter w;
       w.put<std::int64_t>(e.tick).put<std::uint64_t>(e.count);

@@ -65,8 +65,8 @@ const std::array<Stream, 12> kStreams = {{
 }};
 
 const std::array<Stream, 3> kLiveStreams = {{
-    // Every live.image_every-th frame, whole, halved in both directions, rgb8: the rows the
-    // loop read marked in red at both edges.
+    // Every live.image_every-th frame, every live.image_scale-th row and column, rgb8: the rows
+    // the loop read marked in red at both edges.
     {"/live/image", "sensor_msgs/msg/Image", kImageSchema},
     // The online adaptation's estimate of the camera's rotation about its optical axis (eq. 15)
     // at each update, accepted or not, with its robust standard error; the time offset the bends

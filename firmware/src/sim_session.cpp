@@ -277,6 +277,15 @@ void SimSession::note_event_rt(LoopEventKind kind, const control::JointVector& q
   }
 }
 
+void SimSession::release_recorder() {
+  // The recorder may drain this pass's cycles after the session is gone: it must not read the
+  // adaptation's buffer by then.
+  if (recorder_ != nullptr) {
+    recorder_->set_estimates(nullptr);
+  }
+  recorder_ = nullptr;
+}
+
 void SimSession::begin_pass(PassState& st, Recorder* recorder) {
   recorder_ = recorder;
   if (recorder_ != nullptr && thread_) {
@@ -348,6 +357,9 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
       cell_.external_setpoint_rt(rec.q_command);
     }
   }
+  // The loop's own work ends here (the truth below is the evaluation's).
+  const std::chrono::steady_clock::time_point t1 =
+      recorder_ != nullptr ? std::chrono::steady_clock::now() : t0;
   // Truth at the instant of this cycle's encoder sample, for evaluation only.
   st.path_mm = cell_.true_path_error_m() * 1e3;
   st.pixel_px = cell_.true_pixel_error_px();
@@ -355,9 +367,7 @@ rt::CycleRecord SimSession::step_once(std::int64_t k, PassState& st) noexcept {
     // The live view's truth, never the loop's input; evaluated as the summary does below.
     pending_.truth_path_error_mm = st.path_mm;
     pending_.truth_evaluated = rec.motion == rt::Motion::kTrack && in_evaluation_rt(rec.step, st);
-    pending_.compute_ns =
-        std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now() - t0)
-            .count();
+    pending_.compute_ns = std::chrono::duration_cast<std::chrono::nanoseconds>(t1 - t0).count();
     pending_.tick = k;
     pending_.params = st.params;
     pending_.feedforward_changed = cycle_.feedforward_version() != recorded_feedforward_version_;
@@ -692,7 +702,7 @@ RunSummary SimSession::run_pass(const RunOptions& options) {
   }
   finish_pass(st,
               std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count());
-  recorder_ = nullptr;
+  release_recorder();
   return st.summary;
 }
 
@@ -873,7 +883,7 @@ RunSummary SimSession::run_realtime(const RunOptions& options, const RealtimeOpt
   if (trigger_) {
     trigger_->stop();
   }
-  recorder_ = nullptr;
+  release_recorder();
   lockstep_ = lockstep;
   const double wall =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();

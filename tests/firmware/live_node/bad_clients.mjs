@@ -20,10 +20,10 @@ const check = (ok, what) => {
 const report = {};
 
 function start(extra) {
-  // Slowly along the path (0.1 m/s: the shipped line takes 14 s), so that the run outlasts the
-  // checks on a loaded machine; SIGTERM ends it once they are done.
+  // Slowly along the path (0.03 m/s: the shipped line takes some 50 s), so that the run outlasts
+  // the checks on a loaded machine; SIGTERM ends it once they are done.
   const child = spawn(exe, ["run", "--realtime", "-c", config, "--live", "127.0.0.1:0",
-    "--live-wait", "--json", "--set", "cell.reference.speed_mps=0.1", ...extra],
+    "--live-wait", "--json", "--set", "cell.reference.speed_mps=0.03", ...extra],
     { stdio: ["ignore", "pipe", "pipe"] });
   let stderr = "";
   const exited = new Promise((resolve) => child.on("exit", (code) => resolve(code)));
@@ -82,8 +82,19 @@ const statusWith = (c, level, text) =>
   // The good client: Foxglove's own, subscribed to the cycles.
   const good = new FoxgloveClient({ ws: new WebSocket(url, [FoxgloveClient.SUPPORTED_SUBPROTOCOL]) });
   let received = 0;
-  good.on("advertise", (list) => good.subscribe(list.find((c) => c.topic === "/loop/cycle").id));
-  good.on("message", () => ++received);
+  const goodEvents = []; // the ticks of the /loop/events the good client got
+  let eventsSub = -1;
+  good.on("advertise", (list) => {
+    good.subscribe(list.find((c) => c.topic === "/loop/cycle").id);
+    eventsSub = good.subscribe(list.find((c) => c.topic === "/loop/events").id);
+  });
+  good.on("message", (m) => {
+    if (m.subscriptionId === eventsSub) {
+      goodEvents.push(Number(m.data.getBigInt64(4, true))); // CDR: header, then the tick
+    } else {
+      ++received;
+    }
+  });
   await until(() => received > 0, "the good client's first message");
 
   const bad = raw(url);
@@ -142,11 +153,15 @@ const statusWith = (c, level, text) =>
   const late = new FoxgloveClient({ ws: new WebSocket(url, [FoxgloveClient.SUPPORTED_SUBPROTOCOL]) });
   const lateEvents = [];
   late.on("advertise", (list) => late.subscribe(list.find((c) => c.topic === "/loop/events").id));
-  late.on("message", (m) => lateEvents.push(Number(m.data.getBigInt64(4, true)))); // CDR: header, tick
-  const cyclesBefore = received;
+  late.on("message", (m) => lateEvents.push(Number(m.data.getBigInt64(4, true))));
+  const eventsBefore = [...goodEvents];
   await until(() => lateEvents.length > 0, "the current state for a late client");
-  // Sent at the subscription, not a new event: its tick lies before the cycles already seen.
-  check(lateEvents[0] < cyclesBefore, `the late client's first event (tick ${lateEvents[0]}) is not the state before it came`);
+  // Sent at the subscription: the newest event the good client had before the late one came
+  // (a new event in between would be newer still: then the good client has it too).
+  await until(() => goodEvents.includes(lateEvents[0]), "the late client's event at the good one");
+  check(goodEvents.includes(lateEvents[0]) && lateEvents[0] >= (eventsBefore.at(-1) ?? -1),
+    `the late client's first event (tick ${lateEvents[0]}) is not the newest state ` +
+    `(the good client's: ${goodEvents.slice(-3)})`);
   late.close();
   run.child.kill("SIGTERM"); // a controlled stop: the checks are done
   const code = await run.exited;

@@ -22,6 +22,7 @@
 /// This header and its implementation are C++17 (Debian's websocketpp 0.8.2 does not compile as
 /// C++20): no project headers are included here.
 
+#include <atomic>
 #include <chrono>
 #include <cstddef>
 #include <cstdint>
@@ -40,8 +41,10 @@ struct LiveConfig {
   std::size_t max_clients = 4;
   /// Per client: bytes queued for sending beyond which messages are dropped for it.
   std::size_t send_buffer_bytes = 4U << 20U;
-  /// Messages between publish() and the server thread beyond which publish() drops.
+  /// Messages (and their bytes) between publish() and the server thread beyond which
+  /// publish() drops.
   std::size_t queue_messages = 4096;
+  std::size_t queue_bytes = 64U << 20U;
   /// Largest message a client may send (a larger one closes its connection: 1009).
   std::size_t max_request_bytes = 64U << 10U;
 };
@@ -88,8 +91,11 @@ class LiveServer {
                std::size_t head_size, const std::uint8_t* tail = nullptr,
                std::size_t tail_size = 0);
   [[nodiscard]] LiveStats stats() const;
-  /// Blocks until some client has subscribed to a channel, at most @p patience; false: none.
-  bool wait_for_subscription(std::chrono::milliseconds patience) const;
+  /// Blocks until some client has subscribed to a channel and then subscribed to nothing more
+  /// for @p settle (a client subscribes channel by channel), at most @p patience; false: none,
+  /// or @p stop was set.
+  bool wait_for_subscription(std::chrono::milliseconds patience, std::chrono::milliseconds settle,
+                             const std::atomic<bool>* stop) const;
   /// Closes every connection (1001, going away) and joins the thread. Idempotent.
   void stop();
 

@@ -38,6 +38,7 @@
 #include <limits>
 #include <map>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <thread>
 #include <vector>
@@ -156,11 +157,10 @@ class Recorder {
   /// Loop side: which rows of the next frame go to the buffer besides those read: 1 all (full
   /// frames), k every k-th (the live view's image is due: live.image_scale), 0 none.
   [[nodiscard]] int frame_view_stride_rt() noexcept;
-  /// Before the run, optional: the adaptation's estimates for the live view (read by the
-  /// recorder thread alone).
-  void set_estimates(adapt::AdaptationThread::Estimates* estimates) noexcept {
-    estimates_.store(estimates, std::memory_order_release);
-  }
+  /// Not the loop's thread: the adaptation's estimates for the live view (read by the recorder
+  /// thread alone), nullptr to stop reading them. Once it returns the recorder thread no longer
+  /// reads the previous buffer (a pass's end clears it before the buffer can go).
+  void set_estimates(adapt::AdaptationThread::Estimates* estimates);
 
   /// Drains the rings, writes the summary and closes the file. Idempotent. Throws on I/O errors.
   void finish();
@@ -188,7 +188,8 @@ class Recorder {
   std::unique_ptr<drivers::mcap::Writer> writer_;
   std::vector<std::uint16_t> channel_;   // by stream
   std::vector<std::uint32_t> sequence_;  // by stream
-  std::atomic<adapt::AdaptationThread::Estimates*> estimates_{nullptr};
+  std::mutex estimates_mutex_;           // set_estimates() against the recorder thread's read
+  adapt::AdaptationThread::Estimates* estimates_ = nullptr;
   std::uint64_t estimates_sent_ = 0;
   int view_stride_ = 0;                   // loop side
   std::size_t frames_to_live_image_ = 0;  // loop side

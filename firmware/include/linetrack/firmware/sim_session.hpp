@@ -185,6 +185,8 @@ class SimSession {
   /// end (max() before), with time scaling the plan's, else the reference's.
   [[nodiscard]] std::int64_t moving_from_step() const noexcept;
   [[nodiscard]] std::int64_t ended_step() const noexcept;
+  /// The pass's end: the recorder no longer reads this session's estimates.
+  void release_recorder();
   /// Whether step @p step's path error counts (evaluation.window).
   [[nodiscard]] bool in_evaluation_rt(std::int64_t step, const PassState& st) const noexcept;
   /// The run's cycles ran out with the cycle of tick @p k: the end is "completed" when the
