@@ -40,7 +40,7 @@ function start(extra) {
 
 // A raw client: its statuses, and how it ended.
 function raw(url, protocols = [FoxgloveClient.SUPPORTED_SUBPROTOCOL]) {
-  const ws = new WebSocket(url, protocols);
+  const ws = new WebSocket(url, protocols, { handshakeTimeout: 20000 });
   const c = { ws, statuses: [], advertised: [], closeCode: null, refused: null };
   c.opened = new Promise((resolve) => {
     ws.on("open", () => resolve(true));
@@ -61,7 +61,9 @@ function raw(url, protocols = [FoxgloveClient.SUPPORTED_SUBPROTOCOL]) {
 }
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 // Waits (with patience, never a fixed time) until @p pred holds.
+// After a first failure the rest is not waited for (the first says what broke).
 async function until(pred, what, patienceMs = 20000) {
+  if (failures.length > 0) return pred();
   const end = Date.now() + patienceMs;
   while (!pred()) {
     if (Date.now() > end) {
@@ -71,6 +73,11 @@ async function until(pred, what, patienceMs = 20000) {
     await sleep(10);
   }
   return true;
+}
+// A client's close, with patience (a dead server would never close it).
+async function closed(c, what) {
+  const r = await Promise.race([c.closed, sleep(failures.length > 0 ? 0 : 20000).then(() => "timeout")]);
+  if (r === "timeout") failures.push(`timed out waiting for ${what} to be closed`);
 }
 const statusWith = (c, level, text) =>
   c.statuses.some((s) => s.level === level && s.message.includes(text));
@@ -111,6 +118,9 @@ const statusWith = (c, level, text) =>
   await until(() => statusWith(bad, 2, "no string field 'op'"), "a status for a non-string op");
   send({ op: "getParameters", parameterNames: [] });
   await until(() => statusWith(bad, 1, "op 'getParameters' is not served"), "a status for an unknown op");
+  // An op whose echo in the status is cut inside a UTF-8 character (it ended the server once).
+  send({ op: "a" + "\u00e9".repeat(40) });
+  await until(() => statusWith(bad, 1, "op 'a\u00e9\u00e9"), "a status for a non-ASCII op");
   send({ op: "subscribe", subscriptions: [{ id: 7, channelId: 9999 }] });
   await until(() => statusWith(bad, 1, "no channel 9999"), "a status for an unknown channel");
   send({ op: "subscribe", subscriptions: [{ id: 7, channelId: cycle }] });
@@ -134,7 +144,7 @@ const statusWith = (c, level, text) =>
 
   // One client too many (the good and the bad one are two).
   const third = raw(url);
-  await third.closed;
+  await closed(third, "the client too many");
   check(third.closeCode === 1013, `the third client closed with ${third.closeCode}, not 1013`);
   check(statusWith(third, 2, "too many clients"), "no status for the client too many");
   check(third.advertised.length === 0, "the client too many got the channels");
@@ -144,7 +154,7 @@ const statusWith = (c, level, text) =>
     `a client without the subprotocol: ${plain.refused}`);
   // An oversized request closes only its own connection (1009, message too big).
   bad.ws.send(JSON.stringify({ op: "subscribe", pad: "x".repeat(200000) }));
-  await bad.closed;
+  await closed(bad, "the oversized request's client");
   check(bad.closeCode === 1009, `the oversized request closed with ${bad.closeCode}, not 1009`);
   const afterBad = received;
   await until(() => received > afterBad + 10, "the good client's messages after the bad one left");
@@ -176,12 +186,12 @@ const statusWith = (c, level, text) =>
   const run = start(["--set", "live.token=s3cret-token"]);
   const url = await run.url;
   const without = raw(url);
-  await without.closed;
+  await closed(without, "the client without the token");
   check(without.closeCode === 1008, `without the token: closed with ${without.closeCode}, not 1008`);
   check(statusWith(without, 2, "requires a token"), "no status for the missing token");
   check(without.advertised.length === 0, "a client without the token got the channels");
   const wrong = raw(url + "?token=s3cret-tokeN");
-  await wrong.closed;
+  await closed(wrong, "the client with a wrong token");
   check(wrong.closeCode === 1008, `a wrong token: closed with ${wrong.closeCode}`);
   const good = new FoxgloveClient({ ws: new WebSocket(url + "?token=s3cret-token", [FoxgloveClient.SUPPORTED_SUBPROTOCOL]) });
   let received = 0;
