@@ -16,6 +16,8 @@
 #include <fstream>
 #include <mutex>
 #include <sstream>
+#include <string>
+#include <string_view>
 #include <thread>
 #include <vector>
 
@@ -49,6 +51,10 @@ class NotifyPeer {
         const ssize_t n = ::recv(fd_, buf, sizeof(buf), 0);
         if (n > 0) {
           const std::lock_guard<std::mutex> lock(mutex_);
+          if (std::string_view(buf, static_cast<std::size_t>(n)) == kMark) {
+            ++marks_;  // the test's own marker (drain), not the notifier's
+            continue;
+          }
           messages_.emplace_back(buf, static_cast<std::size_t>(n));
           at_.push_back(std::chrono::duration_cast<std::chrono::milliseconds>(
               std::chrono::steady_clock::now() - t0_));
@@ -65,9 +71,34 @@ class NotifyPeer {
   NotifyPeer(const NotifyPeer&) = delete;
   NotifyPeer& operator=(const NotifyPeer&) = delete;
   [[nodiscard]] const std::string& path() const { return path_; }
-  /// The messages that arrived since the last call.
+  /// The messages sent before this call and not returned before. Not what happened to arrive:
+  /// a marker datagram is sent to the socket and waited for (with patience), and datagrams on
+  /// one socket queue in the order they were sent, so every one sent before is in.
   std::vector<std::string> drain() {
+    std::uint64_t want = 0;
+    {
+      const std::lock_guard<std::mutex> lock(mutex_);
+      want = marks_ + 1;
+    }
+    const int fd = ::socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
+    sockaddr_un a{};
+    a.sun_family = AF_UNIX;
+    std::snprintf(a.sun_path, sizeof(a.sun_path), "%s", path_.c_str());
+    EXPECT_EQ(
+        ::sendto(fd, kMark.data(), kMark.size(), 0, reinterpret_cast<sockaddr*>(&a), sizeof(a)),
+        static_cast<ssize_t>(kMark.size()));
+    ::close(fd);
+    for (int i = 0; i < 6000; ++i) {
+      {
+        const std::lock_guard<std::mutex> lock(mutex_);
+        if (marks_ >= want) {
+          break;
+        }
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
     const std::lock_guard<std::mutex> lock(mutex_);
+    EXPECT_GE(marks_, want) << "the marker never came back";
     std::vector<std::string> out;
     for (std::size_t i = taken_; i < messages_.size(); ++i) {
       out.push_back(messages_[i]);
@@ -95,6 +126,8 @@ class NotifyPeer {
   std::vector<std::string> messages_;
   std::vector<std::chrono::milliseconds> at_;
   std::size_t taken_ = 0;
+  std::uint64_t marks_ = 0;
+  static constexpr std::string_view kMark = "LT-TEST-MARK";
   std::thread receiver_;
 };
 
@@ -257,7 +290,7 @@ Child run_service(NotifyPeer& peer, const std::vector<std::string>& args,
     }
     ended = ::waitpid(pid, &c.status, WNOHANG) == pid;
   }
-  std::this_thread::sleep_for(50ms);  // the receiver's last datagrams
+  (void)peer.drain();  // the child has ended: every datagram it sent is received after this
   for (auto& [at, m] : peer.all()) {
     c.notes.push_back(m);
     c.at.push_back(at - ready_at);
