@@ -32,8 +32,10 @@ target_include_directories(linetrack_live PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/inc
 target_include_directories(linetrack_live SYSTEM PRIVATE ${WEBSOCKETPP_INCLUDE} ${ASIO_INCLUDE})
 target_compile_definitions(linetrack_live PRIVATE ASIO_STANDALONE)
 # Under ThreadSanitizer GCC warns that asio's atomic_thread_fence is not instrumented (-Wtsan);
-# the TSan tests do not run the server.
-target_compile_options(linetrack_live PRIVATE $<$<CXX_COMPILER_ID:GNU>:-Wno-tsan>)
+# the TSan tests do not run the server. Only there: clang (clang-tidy) knows no -Wno-tsan.
+if(CMAKE_CXX_FLAGS MATCHES "sanitize=thread" AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  target_compile_options(linetrack_live PRIVATE -Wno-tsan)
+endif()
 target_link_libraries(linetrack_live PRIVATE nlohmann_json::nlohmann_json Threads::Threads
   linetrack_warnings)
 target_link_libraries(linetrack_app PUBLIC linetrack_rt linetrack_adapt linetrack_drivers yaml-cpp
