@@ -427,10 +427,13 @@ dfile doctor.nogroups.json $w/doctor-nogroups.json
 # directories in the order of their file names: this one sorts after test.conf and wins.
 step watchdog
 mkdir -p /etc/systemd/system/linetrack@vcan.service.d
-# The run must reach its stall: frames missed in an emulator stall before it end nothing
-# (vision.max_missing_frames at its bound, the look-ahead's 7 steps).
-stall="--set loop.fault_injection.stall_at_cycle=50 --set vision.max_missing_frames=7"
-injected no-stall && stall="--set vision.max_missing_frames=7"
+# The run must reach its stall: frames missed in an emulator stall before it end nothing. At
+# 0.7 m/s the look-ahead's 7 steps bounded vision.max_missing_frames, and CI once lost the line
+# at tick 29 (a 30 ms cycle under TCG, a gap of 8): at 0.3 m/s the look-ahead is 16 steps and
+# 15 frames may be missed.
+slow="--set cell.reference.speed_mps=0.3 --set vision.max_missing_frames=15"
+stall="--set loop.fault_injection.stall_at_cycle=50 $slow"
+injected no-stall && stall="$slow"
 cat >/etc/systemd/system/linetrack@vcan.service.d/zz-watchdog.conf <<EOT
 # The deploy test's watchdog run: the loop stops at cycle 50, as if stuck in a driver call.
 [Service]
