@@ -114,9 +114,13 @@ struct LiveServer::Impl {
   mutable std::mutex stats_mutex;
   LiveStats stats;
 
-  void count_refused_request(const Client& c) {
-    const std::lock_guard<std::mutex> lock(stats_mutex);
-    ++stats.clients[c.index].refused_requests;
+  /// A request not served: counted for its client and answered with a status.
+  void refuse_request(const Hdl& h, const Client& c, Level level, const std::string& why) {
+    {
+      const std::lock_guard<std::mutex> lock(stats_mutex);
+      ++stats.clients[c.index].refused_requests;
+    }
+    status(h, level, why);
   }
 
   /// Within the client's send buffer, or nothing waits for it (a message larger than the
@@ -224,9 +228,9 @@ struct LiveServer::Impl {
     } catch (const std::exception& e) {
       const auto it = clients.find(h);
       if (it != clients.end()) {
-        count_refused_request(it->second);
+        refuse_request(h, it->second, Level::kError,
+                       std::string("request not served: ") + e.what());
       }
-      status(h, Level::kError, std::string("request not served: ") + e.what());
     }
   }
 
@@ -237,21 +241,18 @@ struct LiveServer::Impl {
     }
     Client& c = it->second;
     if (msg->get_opcode() != websocketpp::frame::opcode::text) {
-      count_refused_request(c);
-      status(h, Level::kError,
-             "binary messages from clients are not accepted (no clientPublish capability)");
+      refuse_request(h, c, Level::kError,
+                     "binary messages from clients are not accepted (no clientPublish capability)");
       return;
     }
     const Json j = Json::parse(msg->get_payload(), nullptr, false);
     if (j.is_discarded() || !j.is_object()) {
-      count_refused_request(c);
-      status(h, Level::kError, "malformed request: not a JSON object");
+      refuse_request(h, c, Level::kError, "malformed request: not a JSON object");
       return;
     }
     const auto op = j.find("op");
     if (op == j.end() || !op->is_string()) {
-      count_refused_request(c);
-      status(h, Level::kError, "malformed request: no string field 'op'");
+      refuse_request(h, c, Level::kError, "malformed request: no string field 'op'");
       return;
     }
     const std::string name = op->get<std::string>();
@@ -260,18 +261,17 @@ struct LiveServer::Impl {
     } else if (name == "unsubscribe") {
       unsubscribe(h, c, j);
     } else {
-      count_refused_request(c);
-      status(h, Level::kWarning,
-             "op '" + name.substr(0, 64) +
-                 "' is not served here (this server offers subscribe and unsubscribe only)");
+      refuse_request(
+          h, c, Level::kWarning,
+          "op '" + name.substr(0, 64) +
+              "' is not served here (this server offers subscribe and unsubscribe only)");
     }
   }
 
   void subscribe(const Hdl& h, Client& c, const Json& j) {
     const auto subs = j.find("subscriptions");
     if (subs == j.end() || !subs->is_array()) {
-      count_refused_request(c);
-      status(h, Level::kError, "subscribe: no array 'subscriptions'");
+      refuse_request(h, c, Level::kError, "subscribe: no array 'subscriptions'");
       return;
     }
     for (const Json& s : *subs) {
@@ -279,30 +279,27 @@ struct LiveServer::Impl {
       const auto channel = s.is_object() ? s.find("channelId") : s.end();
       if (!s.is_object() || id == s.end() || channel == s.end() || !id->is_number_unsigned() ||
           !channel->is_number_unsigned() || id->get<std::uint64_t>() > 0xFFFFFFFFU) {
-        count_refused_request(c);
-        status(h, Level::kError,
-               "subscribe: each subscription needs an unsigned 32-bit 'id' and a 'channelId'");
+        refuse_request(
+            h, c, Level::kError,
+            "subscribe: each subscription needs an unsigned 32-bit 'id' and a 'channelId'");
         continue;
       }
       const auto sid = static_cast<std::uint32_t>(id->get<std::uint64_t>());
       const std::uint64_t ch = channel->get<std::uint64_t>();
       if (ch == 0 || ch > channels.size()) {
-        count_refused_request(c);
-        status(h, Level::kWarning, "subscribe: no channel " + std::to_string(ch));
+        refuse_request(h, c, Level::kWarning, "subscribe: no channel " + std::to_string(ch));
         continue;
       }
       const std::size_t index = static_cast<std::size_t>(ch) - 1;
       if (c.by_id.count(sid) != 0) {
-        count_refused_request(c);
-        status(h, Level::kError,
-               "subscribe: subscription id " + std::to_string(sid) + " is in use");
+        refuse_request(h, c, Level::kError,
+                       "subscribe: subscription id " + std::to_string(sid) + " is in use");
         continue;
       }
       if (c.by_channel.count(index) != 0) {
-        count_refused_request(c);
-        status(h, Level::kError,
-               "subscribe: channel " + std::to_string(ch) + " is subscribed already (id " +
-                   std::to_string(c.by_channel[index]) + ")");
+        refuse_request(h, c, Level::kError,
+                       "subscribe: channel " + std::to_string(ch) + " is subscribed already (id " +
+                           std::to_string(c.by_channel[index]) + ")");
         continue;
       }
       c.by_id[sid] = index;
@@ -320,8 +317,7 @@ struct LiveServer::Impl {
   void unsubscribe(const Hdl& h, Client& c, const Json& j) {
     const auto ids = j.find("subscriptionIds");
     if (ids == j.end() || !ids->is_array()) {
-      count_refused_request(c);
-      status(h, Level::kError, "unsubscribe: no array 'subscriptionIds'");
+      refuse_request(h, c, Level::kError, "unsubscribe: no array 'subscriptionIds'");
       return;
     }
     for (const Json& id : *ids) {
@@ -329,8 +325,8 @@ struct LiveServer::Impl {
                              ? c.by_id.find(static_cast<std::uint32_t>(id.get<std::uint64_t>()))
                              : c.by_id.end();
       if (found == c.by_id.end()) {
-        count_refused_request(c);
-        status(h, Level::kWarning, "unsubscribe: no subscription " + id.dump().substr(0, 32));
+        refuse_request(h, c, Level::kWarning,
+                       "unsubscribe: no subscription " + id.dump().substr(0, 32));
         continue;
       }
       c.by_channel.erase(found->second);

@@ -10,6 +10,7 @@
 #include <fstream>
 #include <iterator>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <sstream>
 
 #include "linetrack/firmware/config_reader.hpp"
@@ -364,28 +365,25 @@ void Recorder::publish_live(const RecordedCycle& c, std::uint64_t t) {
   const auto live = [&](detail::LiveStreamId id, const CdrWriter& w) {
     emit(kStreams.size() + static_cast<std::size_t>(id), t, t, w.bytes());
   };
-  adapt::EstimateReport e;
-  bool have = false;
+  std::optional<adapt::EstimateReport> newest;
   {
     const std::lock_guard<std::mutex> lock(estimates_mutex_);
     if (estimates_ != nullptr) {
-      e = estimates_->read_rt();
-      have = true;
+      newest = estimates_->read_rt();
     }
   }
-  {
-    if (have && e.count != estimates_sent_) {
-      estimates_sent_ = e.count;
-      CdrWriter w;
-      w.put<std::int64_t>(e.tick).put<std::uint64_t>(e.count);
-      w.put<double>(e.rotation.rotation_rad).put<double>(e.rotation.se_rad);
-      w.put<double>(e.rotation.time_offset_s).put<double>(e.rotation.se_time_offset_s);
-      w.put<std::uint64_t>(e.rotation.equations).put<std::uint64_t>(e.rotation.rejected);
-      w.boolean(e.rotation.accepted).put<std::uint64_t>(e.params.version);
-      w.put<double>(e.params.time_offset_s).put<double>(e.params.optical_axis_rotation_rad);
-      w.put<double>(e.params.scale_error);
-      live(detail::LiveStreamId::kEstimate, w);
-    }
+  if (newest && newest->count != estimates_sent_) {
+    const adapt::EstimateReport& e = *newest;
+    estimates_sent_ = e.count;
+    CdrWriter w;
+    w.put<std::int64_t>(e.tick).put<std::uint64_t>(e.count);
+    w.put<double>(e.rotation.rotation_rad).put<double>(e.rotation.se_rad);
+    w.put<double>(e.rotation.time_offset_s).put<double>(e.rotation.se_time_offset_s);
+    w.put<std::uint64_t>(e.rotation.equations).put<std::uint64_t>(e.rotation.rejected);
+    w.boolean(e.rotation.accepted).put<std::uint64_t>(e.params.version);
+    w.put<double>(e.params.time_offset_s).put<double>(e.params.optical_axis_rotation_rad);
+    w.put<double>(e.params.scale_error);
+    live(detail::LiveStreamId::kEstimate, w);
   }
   if (std::isfinite(c.truth_path_error_mm)) {
     CdrWriter w;

@@ -7,9 +7,9 @@
 // receiving. Each run ends by SIGTERM (a controlled stop) once its checks are done, so that no
 // check races the run's end. Usage: node bad_clients.mjs LINETRACK CONFIG. Prints one JSON object; exits
 // non-zero naming each failed check.
-import { spawn } from "node:child_process";
 import wsProtocol from "@foxglove/ws-protocol";
 import WebSocket from "ws";
+import { startLinetrack } from "./linetrack.mjs";
 
 const { FoxgloveClient } = wsProtocol;
 const [exe, config] = process.argv.slice(2);
@@ -22,20 +22,8 @@ const report = {};
 function start(extra) {
   // Slowly along the path (0.03 m/s: the shipped line takes some 50 s), so that the run outlasts
   // the checks on a loaded machine; SIGTERM ends it once they are done.
-  const child = spawn(exe, ["run", "--realtime", "-c", config, "--live", "127.0.0.1:0",
-    "--live-wait", "--json", "--set", "cell.reference.speed_mps=0.03", ...extra],
-    { stdio: ["ignore", "pipe", "pipe"] });
-  let stderr = "";
-  const exited = new Promise((resolve) => child.on("exit", (code) => resolve(code)));
-  const url = new Promise((resolve, reject) => {
-    child.stderr.on("data", (d) => {
-      stderr += d;
-      const m = /live view on (ws:\/\/\S+\/) \(/.exec(stderr);
-      if (m) resolve(m[1]);
-    });
-    child.on("exit", () => reject(new Error("linetrack ended before its live view: " + stderr)));
-  });
-  return { child, exited, url, stderr: () => stderr };
+  return startLinetrack(exe, ["run", "--realtime", "-c", config, "--live", "127.0.0.1:0",
+    "--live-wait", "--json", "--set", "cell.reference.speed_mps=0.03", ...extra]);
 }
 
 // A raw client: its statuses, and how it ended.

@@ -4,7 +4,6 @@
 // summary. Usage: node check.mjs LINETRACK run ... --live 127.0.0.1:0 --live-wait --json
 // (the arguments are linetrack's; the URL is read from its standard error). Prints one JSON
 // object; exits non-zero, naming each failed check, when one fails.
-import { spawn } from "node:child_process";
 import { readFileSync } from "node:fs";
 import wsProtocol from "@foxglove/ws-protocol";
 import WebSocket from "ws";
@@ -12,21 +11,11 @@ import WebSocket from "ws";
 const { FoxgloveClient } = wsProtocol;
 import { parse } from "@foxglove/rosmsg";
 import { MessageReader } from "@foxglove/rosmsg2-serialization";
+import { startLinetrack } from "./linetrack.mjs";
 
 const [exe, ...args] = process.argv.slice(2);
-const child = spawn(exe, args, { stdio: ["ignore", "pipe", "pipe"] });
-let stdout = "";
-let stderr = "";
-child.stdout.on("data", (d) => (stdout += d));
-const exited = new Promise((resolve) => child.on("exit", (code) => resolve(code)));
-const url = await new Promise((resolve, reject) => {
-  child.stderr.on("data", (d) => {
-    stderr += d;
-    const m = /live view on (ws:\/\/\S+\/) \(/.exec(stderr);
-    if (m) resolve(m[1]);
-  });
-  child.on("exit", () => reject(new Error("linetrack ended before its live view: " + stderr)));
-});
+const run = startLinetrack(exe, args);
+const url = await run.url;
 
 const client = new FoxgloveClient({
   ws: new WebSocket(url, [FoxgloveClient.SUPPORTED_SUBPROTOCOL]),
@@ -58,7 +47,8 @@ client.on("message", ({ subscriptionId, data }) => {
   (topics[ch.topic] ??= []).push(ch.reader.readMessage(bytes));
 });
 const closed = new Promise((resolve) => client.on("close", resolve));
-const code = await exited;
+const code = await run.exited;
+const stderr = run.stderr();
 await Promise.race([closed, new Promise((r) => setTimeout(r, 5000))]);
 client.close();
 
@@ -67,7 +57,7 @@ const check = (ok, what) => {
   if (!ok) failures.push(what);
 };
 check(code === 0, `linetrack exited with ${code}: ${stderr.slice(-2000)}`);
-const summary = JSON.parse(stdout);
+const summary = JSON.parse(run.stdout());
 const count = (t) => (topics[t] ?? []).length;
 const expected = ["/robot/joints", "/camera/frame", "/camera/image", "/loop/params", "/loop/events",
   "/robot/setpoint", "/loop/cycle", "/loop/timing", "/recorder/stats", "/robot/clock",

@@ -7,12 +7,12 @@
 // asserted: the machine is shared): the loop's timing of the three. Usage:
 // node stalled.mjs PROBE.so LINETRACK CONFIG. Prints one JSON object; exits non-zero naming each
 // failed check.
-import { spawn } from "node:child_process";
 import { mkdtempSync, readFileSync, rmSync } from "node:fs";
 import { tmpdir } from "node:os";
 import { join } from "node:path";
 import wsProtocol from "@foxglove/ws-protocol";
 import WebSocket from "ws";
+import { startLinetrack } from "./linetrack.mjs";
 
 const { FoxgloveClient } = wsProtocol;
 const [probe, exe, config] = process.argv.slice(2);
@@ -24,24 +24,11 @@ const dir = mkdtempSync(join(tmpdir(), "linetrack-stalled-"));
 
 async function run(name, extra, withClient) {
   const reportFile = join(dir, name + ".alloc");
-  const child = spawn(exe, ["run", "--realtime", "-c", config, "--duration", "3", "--json", ...extra], {
-    stdio: ["ignore", "pipe", "pipe"],
-    env: { ...process.env, LD_PRELOAD: probe, LINETRACK_ALLOC_REPORT: reportFile },
-  });
-  let stdout = "";
-  let stderr = "";
-  child.stdout.on("data", (d) => (stdout += d));
-  const exited = new Promise((resolve) => child.on("exit", (code) => resolve(code)));
+  const linetrack = startLinetrack(exe, ["run", "--realtime", "-c", config, "--duration", "3",
+    "--json", ...extra], { ...process.env, LD_PRELOAD: probe, LINETRACK_ALLOC_REPORT: reportFile });
   let ws = null;
   if (withClient) {
-    const url = await new Promise((resolve, reject) => {
-      child.stderr.on("data", (d) => {
-        stderr += d;
-        const m = /live view on (ws:\/\/\S+\/) \(/.exec(stderr);
-        if (m) resolve(m[1]);
-      });
-      child.on("exit", () => reject(new Error("linetrack ended before its live view: " + stderr)));
-    });
+    const url = await linetrack.url;
     ws = new WebSocket(url, [FoxgloveClient.SUPPORTED_SUBPROTOCOL]);
     ws.on("message", (data, binary) => {
       if (binary) return;
@@ -50,10 +37,10 @@ async function run(name, extra, withClient) {
       ws.send(JSON.stringify({ op: "subscribe", subscriptions: m.channels.map((c) => ({ id: c.id, channelId: c.id })) }));
       ws._socket.pause(); // from here on it never reads: the kernel's buffers, then the server's, fill
     });
-  } else {
-    child.stderr.on("data", (d) => (stderr += d));
   }
-  const code = await exited;
+  const code = await linetrack.exited;
+  const stdout = linetrack.stdout();
+  const stderr = linetrack.stderr();
   if (ws) ws.terminate();
   const line = readFileSync(reportFile, "utf8").trim().split("\n").filter((l) => l.startsWith("alloc-probe ")).at(-1) ?? "";
   const value = (k) => Number((new RegExp(`\\b${k}=(\\d+)`).exec(line) ?? [])[1] ?? NaN);
