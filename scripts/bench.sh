@@ -208,7 +208,10 @@ PREEMPT_RT: $(cat /sys/kernel/realtime 2>/dev/null || echo no). Shared, virtuali
   echo "(\`evaluation.window: motion\`); with time scaling the plan gets the line's tightest bend as"
   echo "\`cell.reference.min_bend_radius_m\` (0.14 m shipped, 0.1 m line C; the kink has none and runs with"
   echo "the default 0.1 m, which it violates). The fixed profile's ramps (3 m/s^2) cap its peak at 1.64 m/s"
-  echo "on the 1.35 m path. docs/speed.md explains the plan and what limits it."
+  echo "on the 1.35 m path. The fixed speeds are 0.05 m/s apart between 0.6 and 0.9 m/s: whether a fixed"
+  echo "run needs the limiter is not monotone in its speed, so \"the best fixed speed within the limits\" is"
+  echo "the shortest traverse among the fixed runs with no limited setpoint. docs/speed.md explains the plan"
+  echo "and what limits it."
   echo
   mkdir -p docs/figures
   /usr/bin/python3 scripts/speed-sweep.py build/release/firmware/linetrack "$tmp/sweep"

@@ -49,11 +49,15 @@ LINES = {
     "kink": (["sim.line.points=" + kink_line(), "sim.line.crossings=[]", "sim.line.gaps_m=[]"],
              0.1),
 }
-SPEEDS = [0.3, 0.5, 0.7, 0.85, 1.0, 1.2, 1.4, 1.6, 1.8, 2.0]
+# 0.05 m/s apart where the fixed profile leaves the limits on the shipped lines, so that the best
+# fixed speed within them is not missed between two coarse steps.
+SPEEDS = [0.3, 0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.9, 1.0, 1.2, 1.4, 1.6, 1.8, 2.0]
 
 
-def run(binary, config, sets, csv=None):
+def run(binary, config, sets, csv=None, passes=1):
     cmd = [binary, "run", "-c", os.path.join(ROOT, "config", config + ".yaml"), "--json"]
+    if passes > 1:
+        cmd += ["--passes", str(passes)]
     for s in sets:
         cmd += ["--set", s]
     if csv:
@@ -62,6 +66,8 @@ def run(binary, config, sets, csv=None):
     if p.returncode not in (0, 1):
         return {"error": (p.stderr.strip().splitlines() or ["exit %d" % p.returncode])[-1]}
     try:
+        if passes > 1:
+            return json.loads(p.stdout)  # one document over several lines: {"passes": [...]}
         return json.loads(p.stdout.strip().splitlines()[-1])
     except (ValueError, IndexError):
         return {"error": p.stderr.strip()[-200:]}
@@ -107,33 +113,70 @@ def main():
                         j["setpoints_limited"], fmt(j.get("traverse_s")),
                         fmt(j.get("mean_plan_speed_mps")), fmt(j.get("max_plan_speed_mps"))))
     print()
-    # The best fixed speed within the limits (no limited setpoint, completed) against time
-    # scaling at 1.6 m/s, per config and line.
-    print("| config | line | best fixed speed within the limits | its traverse s | time scaling "
-          "at 1.6 m/s: traverse s | mean mm | max mm | limited | traverse fixed / scaled |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    # The best fixed speed within the limits (no limited setpoint, completed: the shortest
+    # traverse among those) and the fastest fixed speed within the limits at <= 0.1 mm mean path
+    # error (the accuracy), against time scaling at 1.6 m/s, per config and line.
+    print("| config | line | best fixed within the limits: speed, traverse s, mean mm | "
+          "fastest fixed within the limits at <= 0.1 mm mean: speed, traverse s | time scaling "
+          "at 1.6 m/s: traverse s | mean mm | max mm | limited | best fixed / scaled | "
+          "fixed at <= 0.1 mm / scaled |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+
+    def within(j):
+        return ("error" not in j and j["setpoints_limited"] == 0
+                and j["end"]["reason"] == "completed" and j.get("traverse_s"))
+
     for config in ("sim-paper", "sim-fast"):
         for line in LINES:
-            best = None
-            for speed in speeds:
-                j = results[(config, line, speed, False)]
-                if ("error" not in j and j["setpoints_limited"] == 0
-                        and j["end"]["reason"] == "completed" and j.get("traverse_s")):
-                    best = (speed, j)
+            ok = [(speed, results[(config, line, speed, False)]) for speed in speeds
+                  if within(results[(config, line, speed, False)])]
+            best = min(ok, key=lambda b: b[1]["traverse_s"]) if ok else None
+            accurate = [b for b in ok if b[1].get("mean_path_error_mm", 1e9) <= 0.1]
+            acc = min(accurate, key=lambda b: b[1]["traverse_s"]) if accurate else None
             ts = results.get((config, line, 1.6, True), {"error": "not run"})
             if "error" in ts:
                 continue
-            if best is None:
-                print("| %s | %s | none | | %s | %s | %s | %d | not measured |" % (
-                    config, line, fmt(ts.get("traverse_s")), fmt(ts.get("mean_path_error_mm")),
-                    fmt(ts.get("max_path_error_mm")), ts["setpoints_limited"]))
-                continue
-            ratio = (best[1]["traverse_s"] / ts["traverse_s"]) if ts.get("traverse_s") else None
-            print("| %s | %s | %g m/s | %s | %s | %s | %s | %d | %s |" % (
-                config, line, best[0], fmt(best[1]["traverse_s"]), fmt(ts.get("traverse_s")),
-                fmt(ts.get("mean_path_error_mm")), fmt(ts.get("max_path_error_mm")),
-                ts["setpoints_limited"], fmt(ratio, 2)))
+
+            def ratio(b):
+                if b is None or not ts.get("traverse_s"):
+                    return "not measured"
+                return fmt(b[1]["traverse_s"] / ts["traverse_s"], 2)
+
+            print("| %s | %s | %s | %s | %s | %s | %s | %d | %s | %s |" % (
+                config, line,
+                "none" if best is None else "%g m/s, %s s, %s" % (
+                    best[0], fmt(best[1]["traverse_s"]), fmt(best[1].get("mean_path_error_mm"))),
+                "none" if acc is None else "%g m/s, %s s" % (acc[0], fmt(acc[1]["traverse_s"])),
+                fmt(ts.get("traverse_s")), fmt(ts.get("mean_path_error_mm")),
+                fmt(ts.get("max_path_error_mm")), ts["setpoints_limited"], ratio(best),
+                ratio(acc)))
     print()
+    # The adaptive feedforward (adapt.feedforward, docs/feedforward.md) over passes on the 4 ms
+    # cell's shipped line: time scaling at 1.6 m/s and, its peer, the best fixed speed found
+    # above, each pass's figures.
+    fast = [(speed, results[("sim-fast", "shipped", speed, False)]) for speed in speeds
+            if within(results[("sim-fast", "shipped", speed, False)])]
+    if fast:
+        best_speed = min(fast, key=lambda b: b[1]["traverse_s"])[0]
+        adapt = ["adapt.feedforward.enabled=true", "adapt.feedforward.window_s=1.7",
+                 "adapt.feedforward.holdout_fraction=0.5", "adapt.feedforward.update_every_s=0.85"]
+        print("The adaptive feedforward over 6 passes (sim-fast, shipped line; window 1.7 s, "
+              "hold-out half, a refit every 0.85 s), each pass:")
+        print()
+        print("| profile | pass | mean mm | max mm | limited | traverse s |")
+        print("|---|---|---|---|---|---|")
+        for label, speed, scaled in (("time scaling, set 1.6 m/s", 1.6, True),
+                                     ("fixed %g m/s" % best_speed, best_speed, False)):
+            j = run(binary, "sim-fast", sets_for("shipped", speed, scaled) + adapt,
+                    passes=6)
+            if "error" in j:
+                print("| %s | refused: %s | | | | |" % (label, j["error"].replace("|", "/")))
+                continue
+            for n, p in enumerate(j.get("passes", []), 1):
+                print("| %s | %d | %s | %s | %d | %s |" % (
+                    label, n, fmt(p.get("mean_path_error_mm")), fmt(p.get("max_path_error_mm")),
+                    p["setpoints_limited"], fmt(p.get("traverse_s"))))
+        print()
     # The figure: speed and path error along the shipped line on the 4 ms cell, set 1.6 m/s
     # with time scaling, and the fixed profile at 1.6 (beyond the arm) and at 0.85 m/s.
     runs = [("time scaling, set 1.6 m/s", 1.6, True), ("fixed 1.6 m/s", 1.6, False),
