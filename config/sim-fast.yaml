@@ -64,6 +64,7 @@ control:
   feedforward_file: feedforward/sim-fast-mujoco.yaml   # written by `linetrack identify` (the MuJoCo arm;
                                                      # sim-fast.yaml: the linear arm's)
   smoothing_degree: 3               # a cubic through each frame's points (docs/cameras.md, "The surface")
+  smoothing_halfwidth_m: 0.008      # with time scaling: a local quadratic within +-8 mm about each grid point, the cubic where too few points (docs/speed.md)
   fusion: mean                    # repeated measurements of a step: newest | mean
   limit_margin: 0.02
 

@@ -46,6 +46,7 @@ cell:
 
 vision:
   lookahead_steps: auto              # as many steps as fit the image at the speed (7 at 0.7 m/s)
+  time_scaling_rows: 16              # with time scaling: the rows a frame reads, one grid step apart (6 mm; docs/speed.md)
   search_halfwidth_px: 30
   min_contrast: 40
   min_width_px: 2.0
@@ -57,6 +58,7 @@ control:
   feedforward_file: feedforward/sim-paper-mujoco.yaml   # written by `linetrack identify` (the MuJoCo arm;
                                                      # sim-paper.yaml: the linear arm's)
   smoothing_degree: -1
+  smoothing_halfwidth_m: 0.008      # with time scaling: a local quadratic within +-8 mm about each grid point (docs/speed.md)
   fusion: newest                    # repeated measurements of a step: newest | mean
   limit_margin: 0.02
 

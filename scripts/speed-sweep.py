@@ -41,13 +41,16 @@ def kink_line():
 
 
 # The tightest bend each line has, given to the plan as the cell's specification
-# (cell.reference.min_bend_radius_m): what an integrator states for his cable. The kink has
-# none: it is run with the shipped default (0.1 m), which it violates at the kink.
+# (cell.reference.min_bend_radius_m): what an integrator states for his cable. The kink has a
+# corner: 0.012 m is the bend the shipped local fit (control.smoothing_halfwidth_m 0.008, a
+# tricube-weighted quadratic through points 1.35 mm apart) makes of a 25-degree corner (11.4 mm
+# radius at most, computed from the ideal corner), what an integrator states for a seam with
+# corners of up to 25 degrees.
 LINES = {
     "shipped": ([], 0.14),
     "C": (["sim.line.points=" + LINE_C, "sim.line.crossings=[]", "sim.line.gaps_m=[]"], 0.1),
     "kink": (["sim.line.points=" + kink_line(), "sim.line.crossings=[]", "sim.line.gaps_m=[]"],
-             0.1),
+             0.012),
 }
 # 0.05 m/s apart where the fixed profile leaves the limits on the shipped lines, so that the best
 # fixed speed within them is not missed between two coarse steps.

@@ -73,7 +73,10 @@ endif()
 
 linetrack_test(control_tests control/kinematics_test.cpp control/setpoint_limiter_test.cpp
   control/upper_level_test.cpp
-  control/feedforward_test.cpp control/camera_module_test.cpp control/speed_plan_test.cpp)
+  control/feedforward_test.cpp control/camera_module_test.cpp control/speed_plan_test.cpp
+  control/frame_fit_test.cpp)
+# FrameFit is private to control/ (its header beside its source).
+target_include_directories(control_tests PRIVATE ${PROJECT_SOURCE_DIR}/control/src)
 linetrack_test(vision_tests vision/line_extractor_test.cpp vision/lens_test.cpp
   vision/illumination_test.cpp vision/gap_test.cpp vision/surface_test.cpp
   vision/width_gate_test.cpp)

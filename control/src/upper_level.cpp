@@ -318,6 +318,10 @@ double UpperLevel::row_along_rt(std::int64_t j, std::size_t i) const noexcept {
   // programmed speed (a 40 mm cover or a glint then blinds some rows of a frame, not all; at
   // 2 mm/s every row looked at the same millimetre). Never farther: at the programmed speed the
   // two agree.
+  if (config_.rows_on_grid) {
+    return std::min(along_rt(j) + static_cast<double>(i) * grid_step_,
+                    std::max(along_rt(j), path_.config().end_m));
+  }
   return std::min(std::max(at_step, along_rt(j) + static_cast<double>(i) * grid_step_),
                   std::max(at_step, path_.config().end_m));
 }
@@ -377,14 +381,18 @@ std::size_t UpperLevel::update_rt(std::int64_t j, const Pose& camera, const Look
       last_ok = i;
     }
   }
-  // The frame's polynomial (control.smoothing_degree); none where the points are too few or do
-  // not spread along the line (frame_fit.hpp).
+  // The frame's polynomial (control.smoothing_degree) or, on rows one grid step apart, its local
+  // fit (smoothing_halfwidth_m); none where the points are too few or do not spread along the
+  // line (frame_fit.hpp). Not on rows at the fixed profile's steps: 2.8 mm (sim-fast) or 14 mm
+  // (sim-paper) apart at 0.7 m/s a window rarely holds six, and where they bunch (the start and
+  // stop ramps) a local fit let a textured plane's roughness through (the linear arm's
+  // feedforward then needed the limiter 3 to 10 times).
   FrameFit fit;
-  const bool smooth =
-      config_.smoothing_degree >= 0 && fit.fit_rt(std::span<const Vec3>(points.data(), rows.count),
-                                                  std::span<const bool>(ok.data(), rows.count),
-                                                  config_.smoothing_degree, along_rt(j));
-  auto fitted = [&](double along) { return fit.at_rt(along); };
+  const double halfwidth = config_.rows_on_grid ? config_.smoothing_halfwidth_m : 0.0;
+  const bool smooth = (config_.smoothing_degree >= 0 || halfwidth > 0.0) &&
+                      fit.fit_rt(std::span<const Vec3>(points.data(), rows.count),
+                                 std::span<const bool>(ok.data(), rows.count),
+                                 config_.smoothing_degree, along_rt(j), halfwidth);
   // Each row's measurement goes to the grid point nearest to where it was planned (eq. 8 from
   // the plan's along-track position of its step); where the plan is slower than the programmed
   // speed several rows share a point, and the row nearest to it gives it.
@@ -431,7 +439,10 @@ std::size_t UpperLevel::update_rt(std::int64_t j, const Pose& camera, const Look
         // amplifies the kink into accelerations beyond the limits (sim-fast, Table 1's
         // time+scale row, the -35 degree crossing: 7.2 mm max path error bridged, 3.9 filled;
         // the 35 mm cover at 0.52 m with the paper's errors calibrated: 0.94 -> 0.078 mm).
-        desired_.add_rt(g, fitted(at), config_.fusion);
+        double lateral = 0.0;
+        if (fit.at_rt(at, lateral)) {
+          desired_.add_rt(g, lateral, config_.fusion);
+        }
       }
       continue;
     }
@@ -439,8 +450,10 @@ std::size_t UpperLevel::update_rt(std::int64_t j, const Pose& camera, const Look
     // reference (eq. 8), but with corrected time, rotation and scale the point seen lies a little
     // before or behind along(k+i), and the grid point a little from that: take the line's
     // lateral position at the grid point from the measured points on either side.
-    const double lateral =
-        smooth ? fitted(at) : interpolate_lateral(points, ok, rows.count, nearest, at);
+    double lateral = 0.0;
+    if (!smooth || !fit.at_rt(at, lateral)) {
+      lateral = interpolate_lateral(points, ok, rows.count, nearest, at);
+    }
     desired_.add_rt(g, lateral, config_.fusion);
     ++updated;
   }

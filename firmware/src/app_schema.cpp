@@ -277,21 +277,41 @@ void read_vision(ConfigReader& r, AppConfig& c, double period_s) {
       "vision.lookahead_steps", 0, static_cast<std::int64_t>(control::kMaxLookahead));
   c.cycle.upper.lookahead_steps =
       steps ? static_cast<std::size_t>(*steps) : auto_lookahead_steps(c, period_s);
+  const auto scaled_rows = static_cast<std::size_t>(
+      r.integer("vision.time_scaling_rows", 0, static_cast<std::int64_t>(control::kMaxLookahead),
+                static_cast<std::int64_t>(control::kMaxLookahead)));
   if (!steps && c.cycle.time_scaling) {
     // Time scaling: the plan runs slower than the set speed where it must, so rows for the set
-    // speed alone would be too few (sim-paper at 1.6 m/s: 3). As many as the feedforward's
-    // horizon and the camera's latency need (the plan cannot usefully run faster than the image
-    // covers them: a step is committed that far ahead), the rows spread over the image, and the
-    // plan's speed capped where they would leave it.
+    // speed alone would be too few (sim-paper at 1.6 m/s: 3). The steps the plan commits (the
+    // feedforward's horizon and the camera's latency) must stay in view: the plan is capped at
+    // the speed at which they fill what the set speed's rows would.
     const auto stride = std::max<std::size_t>(c.cycle.upper.stride, 1);
     const std::size_t horizon =
         (c.identify.future_taps + c.sim.latency_steps + stride - 1) / stride;
     const std::size_t set = c.cycle.upper.lookahead_steps;
-    c.cycle.upper.lookahead_steps =
-        std::min(std::max(set, horizon), control::kMaxLookahead / stride);
-    const double rows_speed = c.cycle.reference.speed_mps * static_cast<double>(set) /
-                              static_cast<double>(c.cycle.upper.lookahead_steps);
-    c.cycle.upper.grid_speed_mps = std::min(c.cycle.reference.speed_mps, rows_speed);
+    const std::size_t most = control::kMaxLookahead / stride;
+    const double reach_steps = c.cycle.reference.speed_mps * static_cast<double>(set);
+    const std::size_t at_steps = std::min(std::max(set, horizon), most);
+    const double cap =
+        std::min(c.cycle.reference.speed_mps, reach_steps / static_cast<double>(at_steps));
+    if (scaled_rows == 0) {
+      // The rows at the plan's steps (eq. 8 with the planned s(t)), spread to at least one step
+      // at that cap apart where the plan is slower (a grid of 4.5 mm on sim-fast, 15 mm on
+      // sim-paper).
+      c.cycle.upper.lookahead_steps = at_steps;
+      c.cycle.upper.grid_speed_mps = cap;
+    } else {
+      // vision.time_scaling_rows rows one grid step apart over the same reach, whatever the
+      // plan's speed: sim-fast's 63 measure the seen line every 1.3 mm. At 4.5 mm the frame's
+      // cubic rounded a 25-degree kink by 1.2 mm, and a local fit over so few points met a
+      // corner the plan had not slowed for (20 limited setpoints).
+      const std::size_t rows = std::min(scaled_rows, most);
+      c.cycle.upper.lookahead_steps = rows;
+      c.cycle.upper.grid_speed_mps =
+          std::min(c.cycle.reference.speed_mps, reach_steps / static_cast<double>(rows));
+      c.cycle.upper.max_plan_speed_mps = cap;
+      c.cycle.upper.rows_on_grid = true;
+    }
   }
   {
     const auto n = static_cast<std::int64_t>(c.cycle.upper.lookahead_steps);
@@ -449,6 +469,7 @@ void read_control(ConfigReader& r, AppConfig& c) {
   c.cycle.limit_margin = r.number("control.limit_margin", {0.0, 0.5}, 0.02);
   c.cycle.upper.smoothing_degree =
       static_cast<int>(r.integer("control.smoothing_degree", -1, 3, -1));
+  c.cycle.upper.smoothing_halfwidth_m = r.number("control.smoothing_halfwidth_m", {0.0, 0.5}, 0.0);
 }
 
 /// identify.*: the excitation run.

@@ -30,10 +30,11 @@ control::SpeedPlanConfig plan_config(const CycleSetup& setup) noexcept {
   const auto& r = setup.reference;
   c.start_m = r.start_m;
   c.end_m = r.end_m;
-  // Never faster than the rows' grid: beyond it the rows planned for its steps would leave the
-  // image.
-  c.speed_mps = setup.upper.grid_speed_mps > 0.0 ? std::min(r.speed_mps, setup.upper.grid_speed_mps)
-                                                 : r.speed_mps;
+  // Never faster than the rows' grid (beyond it the rows planned for its steps would leave the
+  // image), or with the rows on the grid than the speed at which the committed steps stay in view.
+  const double cap = setup.upper.max_plan_speed_mps > 0.0 ? setup.upper.max_plan_speed_mps
+                                                          : setup.upper.grid_speed_mps;
+  c.speed_mps = cap > 0.0 ? std::min(r.speed_mps, cap) : r.speed_mps;
   c.accel_mps2 = r.accel_mps2;
   c.start_delay_s = r.start_delay_s;
   // A step the feedforward acts on is never moved: its setpoints would jump.

@@ -41,13 +41,17 @@ struct SpeedPlanConfig {
   double limit_fraction = 0.6;     ///< of the joint velocity and acceleration limits
   double min_bend_radius_m = 0.1;  ///< the tightest bend the line may have where not yet seen
   double brake_fraction = 0.5;     ///< of accel_mps2, for the envelope's backward pass
-  double spacing_m = 0.01;         ///< the envelope's grid
+  /// The envelope's grid: fine enough for the tightest bend the desired path has (a 25-degree
+  /// corner rounded by the frame's fit over +-8 mm, about 36 mm radius: at 10 mm the central
+  /// differences missed most of its curvature and the plan met it too fast, 1 to 7 limited
+  /// setpoints per set speed on sim-fast).
+  double spacing_m = 0.0025;
 };
 
 /// The highest speed along the path ahead (see the file comment). RT-safe.
 class SpeedEnvelope {
  public:
-  static constexpr std::size_t kMaxPoints = 48;
+  static constexpr std::size_t kMaxPoints = 64;  ///< 160 mm at the default spacing
 
   /// Recomputes the envelope from @p from_along to the newest seen point of @p upper, the
   /// inverse kinematics seeded by @p seed (the current desired joints).

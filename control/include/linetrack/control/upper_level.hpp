@@ -44,9 +44,20 @@ struct UpperLevelConfig {
   /// frame whose measured points span less than kMinSmoothingSpanM along the line is taken as
   /// measured.
   int smoothing_degree = -1;
+  /// > 0 and rows_on_grid: the frame's points are smoothed by a local quadratic within +- this
+  /// along the line about each grid point (FrameFit), the frame's polynomial (if any) only where
+  /// the window holds too few points; 0: the frame's polynomial everywhere.
+  double smoothing_halfwidth_m = 0.0;
   /// The speed whose camera steps make the line's grid (and, following a plan, the rows'
   /// least spacing); 0: the reference's cruise speed.
   double grid_speed_mps = 0.0;
+  /// Following a plan: the rows lie one grid step apart from the current step's position on,
+  /// whatever the plan's speed (the image read evenly, every grid point measured by every frame
+  /// that sees it), instead of at the plan's steps spread to at least the grid's spacing.
+  bool rows_on_grid = false;
+  /// The fastest the plan may go (0: grid_speed_mps): with rows_on_grid the grid is finer than
+  /// the plan's steps, and this is the speed at which the steps the plan commits stay in view.
+  double max_plan_speed_mps = 0.0;
 };
 
 /// The least along-track spread of a frame's points that the smoothing polynomial is fitted to.
