@@ -37,12 +37,12 @@ class FrameFit {
   /// quadratic through the points within +-halfwidth of @p along (tricube weights: LOESS), where
   /// at least kMinLocalPoints lie in the window, two on either side and filling it to half its
   /// width; elsewhere (the frame's ends, a cover, rows too sparse) the whole frame's polynomial.
-  /// False where there is neither (the caller takes the points as measured). A local fit follows
-  /// a corner to within about a sixth of the halfwidth times the slope change (a 25-degree kink,
-  /// +-8 mm: 0.33 mm at the vertex), where a frame's cubic rounds it over the whole frame; it
-  /// smooths less (tried: blended into the cubic where the two agree within 0.1 mm, the blend's
-  /// seams bent the desired path at the kink and the limiter acted 1 to 3 times per set speed on
-  /// sim-fast). RT-safe.
+  /// False where there is neither (the caller takes the points as measured). A local fit cuts a
+  /// corner by about a fourteenth of the halfwidth times the slope change (a 25-degree kink,
+  /// +-8 mm: 0.25 mm at the vertex, a bend of 11 mm radius), where a frame's cubic rounds it
+  /// over the whole frame (1.2 mm on sim-fast); it smooths less (tried: blended into the cubic
+  /// where the two agree within 0.1 mm, the blend's seams bent the desired path at the kink and
+  /// the limiter acted 1 to 3 times per set speed on sim-fast). RT-safe.
   [[nodiscard]] bool at_rt(double along, double& lateral) const noexcept;
 
  private:

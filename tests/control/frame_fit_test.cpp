@@ -53,7 +53,8 @@ TEST(FrameFit, ALocalQuadraticFollowsAKinkTheFramesCubicRounds) {
     FrameFit local;
     ASSERT_TRUE(local.fit_rt(f.p, f.ok, 3, kKinkAt, 0.008));
     // At the vertex: a quadratic's least-squares fit to |x| over +-h is h x 0.19 x the half
-    // slope change (0.33 mm for +-8 mm); the frame's cubic rounds the corner over 86 mm.
+    // slope change with even weights (0.33 mm for +-8 mm), less with tricube ones (0.25 mm); the
+    // frame's cubic rounds the corner over 86 mm.
     EXPECT_LT(std::abs(at(local, kKinkAt) - kink(kKinkAt)), 0.4e-3) << seed;
     EXPECT_GT(std::abs(at(cubic, kKinkAt) - kink(kKinkAt)), 1.0e-3) << seed;
     // A window's width from the corner the local fit is the straight line again, to the noise.

@@ -42,9 +42,9 @@ struct SpeedPlanConfig {
   double min_bend_radius_m = 0.1;  ///< the tightest bend the line may have where not yet seen
   double brake_fraction = 0.5;     ///< of accel_mps2, for the envelope's backward pass
   /// The envelope's grid: fine enough for the tightest bend the desired path has (a 25-degree
-  /// corner rounded by the frame's fit over +-8 mm, about 36 mm radius: at 10 mm the central
-  /// differences missed most of its curvature and the plan met it too fast, 1 to 7 limited
-  /// setpoints per set speed on sim-fast).
+  /// corner, which the frame's local fit over +-8 mm makes a bend of 11 mm radius: at 10 mm the
+  /// central differences missed most of its curvature and the plan met it too fast, 1 to 7
+  /// limited setpoints per set speed on sim-fast).
   double spacing_m = 0.0025;
 };
 
