@@ -319,6 +319,8 @@ double UpperLevel::row_along_rt(std::int64_t j, std::size_t i) const noexcept {
   // 2 mm/s every row looked at the same millimetre). Never farther: at the programmed speed the
   // two agree.
   if (config_.rows_on_grid) {
+    // Time scaling's rows on the grid (vision.time_scaling_rows): one grid step apart from the
+    // current position, whatever the plan's steps do.
     return std::min(along_rt(j) + static_cast<double>(i) * grid_step_,
                     std::max(along_rt(j), path_.config().end_m));
   }

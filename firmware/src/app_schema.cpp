@@ -277,9 +277,12 @@ void read_vision(ConfigReader& r, AppConfig& c, double period_s) {
       "vision.lookahead_steps", 0, static_cast<std::int64_t>(control::kMaxLookahead));
   c.cycle.upper.lookahead_steps =
       steps ? static_cast<std::size_t>(*steps) : auto_lookahead_steps(c, period_s);
-  const auto scaled_rows = static_cast<std::size_t>(
-      r.integer("vision.time_scaling_rows", 0, static_cast<std::int64_t>(control::kMaxLookahead),
-                static_cast<std::int64_t>(control::kMaxLookahead)));
+  // At most what the loop takes (63 rows over camera.every_cycles): a larger value is refused
+  // naming the key, not cut silently.
+  const auto most_rows = static_cast<std::int64_t>(control::kMaxLookahead /
+                                                   std::max<std::size_t>(c.cycle.upper.stride, 1));
+  const auto scaled_rows =
+      static_cast<std::size_t>(r.integer("vision.time_scaling_rows", 0, most_rows, most_rows));
   if (!steps && c.cycle.time_scaling) {
     // Time scaling: the plan runs slower than the set speed where it must, so rows for the set
     // speed alone would be too few (sim-paper at 1.6 m/s: 3). The steps the plan commits (the
@@ -305,7 +308,7 @@ void read_vision(ConfigReader& r, AppConfig& c, double period_s) {
       // plan's speed: sim-fast's 63 measure the seen line every 1.3 mm. At 4.5 mm the frame's
       // cubic rounded a 25-degree kink by 1.2 mm, and a local fit over so few points met a
       // corner the plan had not slowed for (20 limited setpoints).
-      const std::size_t rows = std::min(scaled_rows, most);
+      const std::size_t rows = scaled_rows;
       c.cycle.upper.lookahead_steps = rows;
       c.cycle.upper.grid_speed_mps =
           std::min(c.cycle.reference.speed_mps, reach_steps / static_cast<double>(rows));

@@ -141,6 +141,25 @@ TEST_F(ConfigTest, AutoLookaheadFollowsTheSpeed) {
               HasSubstr("wrong type 'vision.lookahead_steps': expected an integer or auto"));
 }
 
+// With time scaling the rows lie on the grid: as many as asked, the plan capped where its committed
+// steps leave their reach; more than the loop takes is refused naming the key.
+TEST_F(ConfigTest, TimeScalingRowsOnTheGrid) {
+  const std::string p = variant("  seed: 1\n", "  seed: 1\n");  // sim-paper: 16 rows
+  const AppConfig c = load_app_config(p, {"cell.reference.time_scaling=true"});
+  EXPECT_EQ(c.cycle.upper.lookahead_steps, 16U);
+  EXPECT_TRUE(c.cycle.upper.rows_on_grid);
+  EXPECT_GT(c.cycle.upper.max_plan_speed_mps, c.cycle.upper.grid_speed_mps);
+  const AppConfig at_steps =
+      load_app_config(p, {"cell.reference.time_scaling=true", "vision.time_scaling_rows=0"});
+  EXPECT_FALSE(at_steps.cycle.upper.rows_on_grid);
+  EXPECT_EQ(load_app_config(p, {"cell.reference.time_scaling=true", "camera.every_cycles=3",
+                                "identify.future_taps=4", "vision.time_scaling_rows=21"})
+                .cycle.upper.lookahead_steps,
+            21U);
+  EXPECT_THAT(error_of(p, {"camera.every_cycles=3", "vision.time_scaling_rows=22"}),
+              HasSubstr("out of range 'vision.time_scaling_rows': 22 not in [0, 21]"));
+}
+
 TEST_F(ConfigTest, InconsistentLookaheadOutsideTheImage) {
   const std::string p = variant("lookahead_steps: auto", "lookahead_steps: 12");
   const std::string e = error_of(p);
