@@ -277,12 +277,20 @@ void read_vision(ConfigReader& r, AppConfig& c, double period_s) {
       "vision.lookahead_steps", 0, static_cast<std::int64_t>(control::kMaxLookahead));
   c.cycle.upper.lookahead_steps =
       steps ? static_cast<std::size_t>(*steps) : auto_lookahead_steps(c, period_s);
-  // At most what the loop takes (63 rows over camera.every_cycles): a larger value is refused
-  // naming the key, not cut silently.
+  // The default is what the loop takes (63 rows over camera.every_cycles). Where the rows are
+  // in effect (time scaling, look-ahead auto) a larger value is refused naming the key, not cut
+  // silently; elsewhere it is not read by the loop and another camera.every_cycles must not
+  // make it an error.
   const auto most_rows = static_cast<std::int64_t>(control::kMaxLookahead /
                                                    std::max<std::size_t>(c.cycle.upper.stride, 1));
-  const auto scaled_rows =
-      static_cast<std::size_t>(r.integer("vision.time_scaling_rows", 0, most_rows, most_rows));
+  const auto scaled_rows = static_cast<std::size_t>(r.integer(
+      "vision.time_scaling_rows", 0, static_cast<std::int64_t>(control::kMaxLookahead), most_rows));
+  if (!steps && c.cycle.time_scaling && scaled_rows > static_cast<std::size_t>(most_rows)) {
+    r.inconsistent("vision.time_scaling_rows",
+                   std::to_string(scaled_rows) + " rows with camera.every_cycles " +
+                       std::to_string(c.cycle.upper.stride) + " exceed the " +
+                       std::to_string(most_rows) + " the loop takes (63 / camera.every_cycles)");
+  }
   if (!steps && c.cycle.time_scaling) {
     // Time scaling: the plan runs slower than the set speed where it must, so rows for the set
     // speed alone would be too few (sim-paper at 1.6 m/s: 3). The steps the plan commits (the

@@ -156,8 +156,17 @@ TEST_F(ConfigTest, TimeScalingRowsOnTheGrid) {
                                 "identify.future_taps=4", "vision.time_scaling_rows=21"})
                 .cycle.upper.lookahead_steps,
             21U);
-  EXPECT_THAT(error_of(p, {"camera.every_cycles=3", "vision.time_scaling_rows=22"}),
-              HasSubstr("out of range 'vision.time_scaling_rows': 22 not in [0, 21]"));
+  EXPECT_THAT(error_of(p, {"cell.reference.time_scaling=true", "camera.every_cycles=3",
+                           "identify.future_taps=4", "vision.time_scaling_rows=22"}),
+              HasSubstr("inconsistent value 'vision.time_scaling_rows': 22 rows with "
+                        "camera.every_cycles 3 exceed the 21 the loop takes"));
+  // Not in effect without time scaling: sim-paper's 16 with a camera every fifth cycle loads.
+  EXPECT_EQ(load_app_config(p, {"camera.every_cycles=5", "vision.lookahead_steps=1",
+                                "identify.future_taps=4", "adapt.rotation.min_equations=10"})
+                .cycle.upper.lookahead_steps,
+            1U);
+  EXPECT_THAT(error_of(p, {"vision.time_scaling_rows=64"}),
+              HasSubstr("out of range 'vision.time_scaling_rows': 64 not in [0, 63]"));
 }
 
 TEST_F(ConfigTest, InconsistentLookaheadOutsideTheImage) {
