@@ -61,8 +61,10 @@ vision:
 
 control:
   feedforward: true
-  feedforward_file: feedforward/sim-fast-mujoco.yaml   # written by `linetrack identify` (the MuJoCo arm;
-                                                     # sim-fast.yaml: the linear arm's)
+  feedforward_file: feedforward/sim-fast-mujoco.yaml   # the MuJoCo arm's, coupled, written by
+                                                     # scripts/refine-feedforward.py (identify, then
+                                                     # identify --from-recording on a commissioning
+                                                     # line; sim-fast.yaml: the linear arm's)
   smoothing_degree: 3               # a cubic through each frame's points (docs/cameras.md, "The surface")
   smoothing_halfwidth_m: 0.008      # with time scaling: a local quadratic within +-8 mm about each grid point, the cubic where too few points (docs/speed.md)
   fusion: mean                    # repeated measurements of a step: newest | mean
@@ -73,8 +75,10 @@ identify:
   amplitude_rad: 0.02
   min_frequency_hz: 0.2
   max_frequency_hz: 8.0
-  future_taps: 16
+  future_taps: 8                   # 32 ms: the multisine's fit is as good as with 16, and the
+                                   # plan's committed steps leave more of the view (docs/speed.md)
   past_taps: 2
+  cross_taps: 8                    # the coupled model: each joint also from the others (docs/feedforward.md)
   ridge: 1.0e-6
   seed: 7
 

@@ -2,7 +2,7 @@
 
 # The application library: configuration, the simulated job, identification. The executable
 # and the tests link it.
-add_library(linetrack_app src/config_reader.cpp src/app_config.cpp src/app_schema.cpp src/app_consistency.cpp src/sim_job.cpp
+add_library(linetrack_app src/config_reader.cpp src/app_config.cpp src/app_schema.cpp src/app_consistency.cpp src/sim_job.cpp src/feedforward_refit.cpp
   src/sim_session.cpp src/experiment.cpp src/table1_runner.cpp src/recording.cpp src/recording_format.cpp
   src/recording_reader.cpp src/replay.cpp src/trigger_test.cpp src/progress.cpp
   src/camera_rig.cpp src/rsi_summary.cpp src/robot_link.cpp src/trajectory_session.cpp

@@ -35,13 +35,22 @@ if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
   # The rigid-body arm (MuJoCo, stepped in the loop thread by the simulated cell) with the
   # adaptive feedforward publishing new models that the loop takes and the recorder records,
   # under time scaling (the envelope's inverse kinematics and the plan, every cycle).
+  # The adaptive feedforward's publications reach the loop (a model per joint: its windows fit
+  # the 3 s run) ...
   add_test(NAME alloc_probe.run_mujoco COMMAND sh -c "${probe_check} $<TARGET_FILE:linetrack> run \
 --realtime -c ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --duration 3 \
 --set cell.reference.time_scaling=true --set cell.reference.speed_mps=1.2 \
 --set sim.robot.model=mujoco --set adapt.feedforward.enabled=true \
+--set control.feedforward_file=feedforward/sim-fast-mujoco-per-joint.yaml \
+--set identify.future_taps=16 --set identify.cross_taps=0 \
 --set adapt.feedforward.window_s=1.7 --set adapt.feedforward.holdout_fraction=0.5 \
 --set adapt.feedforward.update_every_s=0.85 \
 --record ${CMAKE_CURRENT_BINARY_DIR}/alloc_probe_mujoco.mcap")
+  # ... and the shipped coupled model (control/feedforward.hpp) drives the loop.
+  add_test(NAME alloc_probe.run_mujoco_coupled COMMAND sh -c "${probe_check} \
+$<TARGET_FILE:linetrack> run --realtime -c ${PROJECT_SOURCE_DIR}/config/sim-fast.yaml --duration 3 \
+--set cell.reference.time_scaling=true --set cell.reference.speed_mps=1.2 \
+--record ${CMAKE_CURRENT_BINARY_DIR}/alloc_probe_mujoco_coupled.mcap")
   # The same over GigE Vision: the Aravis driver in the loop (namespace rule as below).
   add_test(NAME alloc_probe.run_aravis COMMAND unshare -n sh -c "ip link set lo up && exec \
     ${probe_check} $<TARGET_FILE:linetrack> run --realtime -c \

@@ -18,20 +18,14 @@ void require(bool ok, const char* what) {
 }
 
 double noise_gain(const control::FeedforwardModel& m, std::size_t j) {
-  double g = 1.0;
-  for (std::size_t i = 0; i < m.future_taps; ++i) {
-    g += std::abs(m.future[j][i]);
-  }
-  for (std::size_t i = 0; i < m.past_taps; ++i) {
-    g += std::abs(m.past[j][i]);
-  }
-  return g;
+  return 1.0 + control::joint_weights(m, j).cwiseAbs().sum();
 }
 
 void copy_joint(control::FeedforwardModel& to, const control::FeedforwardModel& from,
                 std::size_t j) {
   to.future[j] = from.future[j];
   to.past[j] = from.past[j];
+  to.cross[j] = from.cross[j];
   to.fit_rms_rad[j] = from.fit_rms_rad[j];
 }
 
@@ -81,8 +75,11 @@ FeedforwardAdaptation::FeedforwardAdaptation(const control::FeedforwardModel& in
   // Each part of the window must overdetermine the fit several times over.
   const auto holdout_n =
       static_cast<std::size_t>(config.holdout_fraction * static_cast<double>(window_n_));
-  // A part of n samples holds n - taps rows (each row's window lies inside the part).
-  const std::size_t part_min = 10 * (taps + 1) + taps;
+  // A part of n samples holds n - taps rows (each row's window lies inside the part), and
+  // must hold ten per weight.
+  const std::size_t weights = control::feedforward_joint_weights(
+      initial.future_taps, initial.past_taps, initial.cross_taps);
+  const std::size_t part_min = 10 * (weights + 1) + taps;
   require(holdout_n >= part_min && window_n_ - holdout_n >= part_min && every_n_ >= part_min,
           "window_s, update_every_s or holdout_fraction too short for the model's taps");
   ring_.resize(window_n_);
@@ -144,7 +141,8 @@ bool FeedforwardAdaptation::update(std::int64_t tick) {
   }
   const std::size_t ft = model_.future_taps;
   const std::size_t pt = model_.past_taps;
-  const auto whole = control::feedforward_normal_equations(u, y, ft, pt, ok);
+  const std::size_t ct = model_.cross_taps;
+  const auto whole = control::feedforward_normal_equations(u, y, ft, pt, ct, ok);
   for (std::size_t j = 0; j < control::kJoints; ++j) {
     report.tracking_rms_rad[j] = tracked > 0 ? std::sqrt(sq[j] / static_cast<double>(tracked))
                                              : std::numeric_limits<double>::quiet_NaN();
@@ -162,20 +160,20 @@ bool FeedforwardAdaptation::update(std::int64_t tick) {
   // Probation: the newest update_every_s were all taken with the last publication.
   const auto [pu, py] = span_of(n - every_n_, n);
   const auto recent =
-      control::feedforward_normal_equations(pu, py, ft, pt, mask_of(n - every_n_, n));
+      control::feedforward_normal_equations(pu, py, ft, pt, ct, mask_of(n - every_n_, n));
   const auto holdout_n =
       static_cast<std::size_t>(config_.holdout_fraction * static_cast<double>(n));
   const std::size_t split = n - holdout_n;
   const auto [fu, fy] = span_of(0, split);
-  const auto fit = control::feedforward_normal_equations(fu, fy, ft, pt, mask_of(0, split));
+  const auto fit = control::feedforward_normal_equations(fu, fy, ft, pt, ct, mask_of(0, split));
   const auto [hu, hy] = span_of(split, n);
-  const auto held = control::feedforward_normal_equations(hu, hy, ft, pt, mask_of(split, n));
+  const auto held = control::feedforward_normal_equations(hu, hy, ft, pt, ct, mask_of(split, n));
 
   bool changed = false;
   auto count = [this](std::size_t j, FeedforwardVerdict v) {
     ++stats_.verdicts[j][static_cast<std::size_t>(v)];
   };
-  const std::size_t min_rows = 10 * (ft + pt + 1);
+  const std::size_t min_rows = 10 * (control::feedforward_joint_weights(ft, pt, ct) + 1);
   for (std::size_t j = 0; j < control::kJoints; ++j) {
     if (probation_[j]) {
       probation_[j] = false;
@@ -221,22 +219,11 @@ bool FeedforwardAdaptation::update(std::int64_t tick) {
         control::refine_feedforward_joint(model_, j, fit[j], config_.prior_weight);
     // Rate: the step scaled as a whole so that no weight moves more than max_step (along the
     // line to the refit, on which the fitted residual falls monotonically).
-    double largest = 0.0;
-    for (std::size_t i = 0; i < ft; ++i) {
-      largest = std::max(largest, std::abs(cand.future[j][i] - model_.future[j][i]));
-    }
-    for (std::size_t i = 0; i < pt; ++i) {
-      largest = std::max(largest, std::abs(cand.past[j][i] - model_.past[j][i]));
-    }
+    const Eigen::VectorXd w_now = control::joint_weights(model_, j);
+    const Eigen::VectorXd step = control::joint_weights(cand, j) - w_now;
+    const double largest = step.cwiseAbs().maxCoeff();
     const double alpha = largest > config_.max_step ? config_.max_step / largest : 1.0;
-    for (std::size_t i = 0; i < ft; ++i) {
-      cand.future[j][i] = config_.fault_scale_candidate *
-                          (model_.future[j][i] + alpha * (cand.future[j][i] - model_.future[j][i]));
-    }
-    for (std::size_t i = 0; i < pt; ++i) {
-      cand.past[j][i] = config_.fault_scale_candidate *
-                        (model_.past[j][i] + alpha * (cand.past[j][i] - model_.past[j][i]));
-    }
+    control::set_joint_weights(cand, j, config_.fault_scale_candidate * (w_now + alpha * step));
     if (!(noise_gain(cand, j) <= config_.max_noise_gain)) {
       count(j, FeedforwardVerdict::kOutOfBounds);
       continue;

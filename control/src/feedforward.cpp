@@ -25,6 +25,28 @@ JointVector apply_feedforward_rt(const FeedforwardModel& model,
       u[static_cast<Eigen::Index>(j)] += model.past[j][m - 1] * dq[static_cast<Eigen::Index>(j)];
     }
   }
+  if (model.cross_taps == 0) {
+    return u;
+  }
+  // The coupling: joint j's command from the other joints' windows.
+  const auto add_cross = [&](std::ptrdiff_t offset, std::size_t slot) {
+    const JointVector dq = desired.at(offset) - q0;
+    for (std::size_t j = 0; j < kJoints; ++j) {
+      double sum = 0.0;
+      for (std::size_t l = 0; l < kJoints; ++l) {
+        if (l != j) {
+          sum += model.cross[j][l][slot] * dq[static_cast<Eigen::Index>(l)];
+        }
+      }
+      u[static_cast<Eigen::Index>(j)] += sum;
+    }
+  };
+  for (std::size_t i = 1; i <= model.cross_taps; ++i) {
+    add_cross(static_cast<std::ptrdiff_t>(i), i - 1);
+  }
+  for (std::size_t m = 1; m <= model.past_taps; ++m) {
+    add_cross(-static_cast<std::ptrdiff_t>(m), kMaxCrossTaps + m - 1);
+  }
   return u;
 }
 
@@ -54,23 +76,35 @@ std::vector<std::size_t> usable_rows(std::size_t n, std::size_t future_taps, std
   return keep;
 }
 
-Eigen::VectorXd weights_of(const FeedforwardModel& m, std::size_t j) {
-  Eigen::VectorXd w(static_cast<Eigen::Index>(m.future_taps + m.past_taps));
-  for (std::size_t i = 0; i < m.future_taps; ++i) {
-    w[static_cast<Eigen::Index>(i)] = m.future[j][i];
+/// Joint @p j's regressor row at step k of @p y (joint_weights' order) into @p a.
+void fill_row(std::span<const JointVector> y, std::size_t k, std::size_t j, std::size_t future_taps,
+              std::size_t past_taps, std::size_t cross_taps,
+              Eigen::Ref<Eigen::VectorXd, 0, Eigen::InnerStride<>> a) {
+  Eigen::Index c = 0;
+  const auto window = [&](std::size_t l, std::size_t future) {
+    const auto ll = static_cast<Eigen::Index>(l);
+    const double y0 = y[k][ll];
+    for (std::size_t i = 1; i <= future; ++i) {
+      a[c++] = y[k + i][ll] - y0;
+    }
+    for (std::size_t m = 1; m <= past_taps; ++m) {
+      a[c++] = y[k - m][ll] - y0;
+    }
+  };
+  window(j, future_taps);
+  if (cross_taps > 0) {
+    for (std::size_t l = 0; l < kJoints; ++l) {
+      if (l != j) {
+        window(l, cross_taps);
+      }
+    }
   }
-  for (std::size_t i = 0; i < m.past_taps; ++i) {
-    w[static_cast<Eigen::Index>(m.future_taps + i)] = m.past[j][i];
-  }
-  return w;
 }
 
-void set_weights(FeedforwardModel& m, std::size_t j, const Eigen::VectorXd& w) {
-  for (std::size_t i = 0; i < m.future_taps; ++i) {
-    m.future[j][i] = w[static_cast<Eigen::Index>(i)];
-  }
-  for (std::size_t i = 0; i < m.past_taps; ++i) {
-    m.past[j][i] = w[static_cast<Eigen::Index>(m.future_taps + i)];
+void check_taps(std::size_t future_taps, std::size_t past_taps, std::size_t cross_taps) {
+  if (future_taps > kMaxFutureTaps || past_taps > kMaxPastTaps || cross_taps > kMaxCrossTaps ||
+      cross_taps > future_taps) {
+    throw std::invalid_argument("too many feedforward taps");
   }
 }
 
@@ -96,19 +130,71 @@ Eigen::VectorXd solve_regularised(const FeedforwardNormal& n, const Eigen::Vecto
 
 }  // namespace
 
+Eigen::VectorXd joint_weights(const FeedforwardModel& m, std::size_t j) {
+  Eigen::VectorXd w(static_cast<Eigen::Index>(
+      feedforward_joint_weights(m.future_taps, m.past_taps, m.cross_taps)));
+  Eigen::Index c = 0;
+  for (std::size_t i = 0; i < m.future_taps; ++i) {
+    w[c++] = m.future[j][i];
+  }
+  for (std::size_t i = 0; i < m.past_taps; ++i) {
+    w[c++] = m.past[j][i];
+  }
+  if (m.cross_taps > 0) {
+    for (std::size_t l = 0; l < kJoints; ++l) {
+      if (l == j) {
+        continue;
+      }
+      for (std::size_t i = 0; i < m.cross_taps; ++i) {
+        w[c++] = m.cross[j][l][i];
+      }
+      for (std::size_t i = 0; i < m.past_taps; ++i) {
+        w[c++] = m.cross[j][l][kMaxCrossTaps + i];
+      }
+    }
+  }
+  return w;
+}
+
+void set_joint_weights(FeedforwardModel& m, std::size_t j, const Eigen::VectorXd& w) {
+  if (w.size() != static_cast<Eigen::Index>(
+                      feedforward_joint_weights(m.future_taps, m.past_taps, m.cross_taps))) {
+    throw std::invalid_argument("the weights do not fit the model's taps");
+  }
+  Eigen::Index c = 0;
+  for (std::size_t i = 0; i < m.future_taps; ++i) {
+    m.future[j][i] = w[c++];
+  }
+  for (std::size_t i = 0; i < m.past_taps; ++i) {
+    m.past[j][i] = w[c++];
+  }
+  if (m.cross_taps > 0) {
+    for (std::size_t l = 0; l < kJoints; ++l) {
+      if (l == j) {
+        continue;
+      }
+      for (std::size_t i = 0; i < m.cross_taps; ++i) {
+        m.cross[j][l][i] = w[c++];
+      }
+      for (std::size_t i = 0; i < m.past_taps; ++i) {
+        m.cross[j][l][kMaxCrossTaps + i] = w[c++];
+      }
+    }
+  }
+}
+
 std::array<FeedforwardNormal, kJoints> feedforward_normal_equations(
     std::span<const JointVector> commanded, std::span<const JointVector> measured,
-    std::size_t future_taps, std::size_t past_taps, std::span<const std::uint8_t> usable) {
-  if (future_taps > kMaxFutureTaps || past_taps > kMaxPastTaps) {
-    throw std::invalid_argument("too many feedforward taps");
-  }
+    std::size_t future_taps, std::size_t past_taps, std::size_t cross_taps,
+    std::span<const std::uint8_t> usable) {
+  check_taps(future_taps, past_taps, cross_taps);
   if (commanded.size() != measured.size()) {
     throw std::invalid_argument("commanded and measured runs differ in length");
   }
   if (!usable.empty() && usable.size() != measured.size()) {
     throw std::invalid_argument("the usable mask differs in length from the run");
   }
-  const std::size_t taps = future_taps + past_taps;
+  const std::size_t taps = feedforward_joint_weights(future_taps, past_taps, cross_taps);
   const std::vector<std::size_t> keep =
       usable_rows(measured.size(), future_taps, past_taps, usable);
   std::array<FeedforwardNormal, kJoints> out;
@@ -119,14 +205,8 @@ std::array<FeedforwardNormal, kJoints> feedforward_normal_equations(
     n.ata = Eigen::MatrixXd::Zero(a.size(), a.size());
     n.atb = Eigen::VectorXd::Zero(a.size());
     for (const std::size_t k : keep) {
-      const double y0 = measured[k][jj];
-      for (std::size_t i = 1; i <= future_taps; ++i) {
-        a[static_cast<Eigen::Index>(i - 1)] = measured[k + i][jj] - y0;
-      }
-      for (std::size_t m = 1; m <= past_taps; ++m) {
-        a[static_cast<Eigen::Index>(future_taps + m - 1)] = measured[k - m][jj] - y0;
-      }
-      const double b = commanded[k][jj] - y0;
+      fill_row(measured, k, j, future_taps, past_taps, cross_taps, a);
+      const double b = commanded[k][jj] - measured[k][jj];
       n.ata.selfadjointView<Eigen::Lower>().rankUpdate(a);
       n.atb += b * a;
       n.btb += b * b;
@@ -140,7 +220,7 @@ std::array<FeedforwardNormal, kJoints> feedforward_normal_equations(
 double feedforward_residual_rms(const FeedforwardModel& model, std::size_t joint,
                                 const FeedforwardNormal& normal) noexcept {
   try {
-    return residual_rms(weights_of(model, joint), normal);
+    return residual_rms(joint_weights(model, joint), normal);
   } catch (...) {  // allocation failure only
     return std::numeric_limits<double>::quiet_NaN();
   }
@@ -149,12 +229,13 @@ double feedforward_residual_rms(const FeedforwardModel& model, std::size_t joint
 FeedforwardModel refine_feedforward_joint(const FeedforwardModel& prior, std::size_t joint,
                                           const FeedforwardNormal& normal, double prior_weight) {
   if (joint >= kJoints ||
-      normal.ata.rows() != static_cast<Eigen::Index>(prior.future_taps + prior.past_taps)) {
+      normal.ata.rows() != static_cast<Eigen::Index>(feedforward_joint_weights(
+                               prior.future_taps, prior.past_taps, prior.cross_taps))) {
     throw std::invalid_argument("the normal equations do not fit the model's taps");
   }
   FeedforwardModel m = prior;
-  const Eigen::VectorXd w = solve_regularised(normal, weights_of(prior, joint), prior_weight);
-  set_weights(m, joint, w);
+  const Eigen::VectorXd w = solve_regularised(normal, joint_weights(prior, joint), prior_weight);
+  set_joint_weights(m, joint, w);
   m.fit_rms_rad[joint] = residual_rms(w, normal);
   return m;
 }
@@ -162,15 +243,13 @@ FeedforwardModel refine_feedforward_joint(const FeedforwardModel& prior, std::si
 FeedforwardModel identify_feedforward(std::span<const JointVector> commanded,
                                       std::span<const JointVector> measured,
                                       std::chrono::nanoseconds period, std::size_t future_taps,
-                                      std::size_t past_taps, double ridge,
+                                      std::size_t past_taps, std::size_t cross_taps, double ridge,
                                       std::span<const std::uint8_t> usable) {
-  if (future_taps > kMaxFutureTaps || past_taps > kMaxPastTaps) {
-    throw std::invalid_argument("too many feedforward taps");
-  }
+  check_taps(future_taps, past_taps, cross_taps);
   if (commanded.size() != measured.size()) {
     throw std::invalid_argument("commanded and measured runs differ in length");
   }
-  const std::size_t taps = future_taps + past_taps;
+  const std::size_t taps = feedforward_joint_weights(future_taps, past_taps, cross_taps);
   if (measured.size() < past_taps + future_taps + 10 * (taps + 1)) {
     throw std::invalid_argument("excitation run too short for the requested taps");
   }
@@ -186,6 +265,7 @@ FeedforwardModel identify_feedforward(std::span<const JointVector> commanded,
   model.period = period;
   model.future_taps = future_taps;
   model.past_taps = past_taps;
+  model.cross_taps = cross_taps;
   model.samples = keep.size();
   const auto rows = static_cast<Eigen::Index>(keep.size());
   const Eigen::VectorXd zero = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(taps));
@@ -198,14 +278,8 @@ FeedforwardModel identify_feedforward(std::span<const JointVector> commanded,
     for (std::size_t ri = 0; ri < keep.size(); ++ri) {
       const std::size_t k = keep[ri];
       const auto r = static_cast<Eigen::Index>(ri);
-      const double y0 = measured[k][jj];
-      for (std::size_t i = 1; i <= future_taps; ++i) {
-        a(r, static_cast<Eigen::Index>(i - 1)) = measured[k + i][jj] - y0;
-      }
-      for (std::size_t m = 1; m <= past_taps; ++m) {
-        a(r, static_cast<Eigen::Index>(future_taps + m - 1)) = measured[k - m][jj] - y0;
-      }
-      b[r] = commanded[k][jj] - y0;
+      fill_row(measured, k, j, future_taps, past_taps, cross_taps, a.row(r).transpose());
+      b[r] = commanded[k][jj] - measured[k][jj];
     }
     FeedforwardNormal n;
     n.ata = a.transpose() * a;
@@ -213,7 +287,7 @@ FeedforwardModel identify_feedforward(std::span<const JointVector> commanded,
     n.btb = b.squaredNorm();
     n.rows = keep.size();
     const Eigen::VectorXd w = solve_regularised(n, zero, ridge);
-    set_weights(model, j, w);
+    set_joint_weights(model, j, w);
     model.fit_rms_rad[j] = std::sqrt((a * w - b).squaredNorm() / static_cast<double>(rows));
   }
   return model;

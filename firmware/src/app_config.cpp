@@ -69,6 +69,10 @@ control::FeedforwardModel load_feedforward(const AppConfig& config) {
         r.integer("future_taps", 1, static_cast<std::int64_t>(control::kMaxFutureTaps)));
     m.past_taps = static_cast<std::size_t>(
         r.integer("past_taps", 0, static_cast<std::int64_t>(control::kMaxPastTaps)));
+    // Absent: a model per joint (files written before the coupled model).
+    m.cross_taps = static_cast<std::size_t>(
+        r.integer("cross_taps", 0,
+                  static_cast<std::int64_t>(std::min(control::kMaxCrossTaps, m.future_taps)), 0));
     m.samples = static_cast<std::size_t>(
         r.integer("samples", 0, std::numeric_limits<std::int64_t>::max(), 0));
     (void)r.string("source", std::string());
@@ -77,7 +81,22 @@ control::FeedforwardModel load_feedforward(const AppConfig& config) {
       const auto f = r.numbers(p + ".future", m.future_taps, kAny);
       const auto pa =
           m.past_taps > 0 ? r.numbers(p + ".past", m.past_taps, kAny) : std::vector<double>{};
+      // The other joints' windows in ascending joint order, C future then P past taps each.
+      const auto cr = m.cross_taps > 0
+                          ? r.numbers(p + ".cross", 5 * (m.cross_taps + m.past_taps), kAny)
+                          : std::vector<double>{};
       m.fit_rms_rad[j] = r.number(p + ".fit_rms_rad", kNonNegative, 0.0);
+      for (std::size_t l = 0, i = 0; l < 6 && i < cr.size(); ++l) {
+        if (l == j) {
+          continue;
+        }
+        for (std::size_t t = 0; t < m.cross_taps && i < cr.size(); ++t) {
+          m.cross[j][l][t] = cr[i++];
+        }
+        for (std::size_t t = 0; t < m.past_taps && i < cr.size(); ++t) {
+          m.cross[j][l][control::kMaxCrossTaps + t] = cr[i++];
+        }
+      }
       for (std::size_t i = 0; i < f.size() && i < control::kMaxFutureTaps; ++i) {
         m.future[j][i] = f[i];
       }
@@ -153,6 +172,9 @@ void save_feedforward(const std::string& file, const control::FeedforwardModel& 
   os << "period_s: " << static_cast<double>(model.period.count()) * 1e-9 << "\n";
   os << "future_taps: " << model.future_taps << "\n";
   os << "past_taps: " << model.past_taps << "\n";
+  if (model.cross_taps > 0) {
+    os << "cross_taps: " << model.cross_taps << "\n";
+  }
   os << "samples: " << model.samples << "\n";
   for (std::size_t j = 0; j < 6; ++j) {
     os << "joint" << j + 1 << ":\n  future: [";
@@ -164,6 +186,23 @@ void save_feedforward(const std::string& file, const control::FeedforwardModel& 
       os << "  past: [";
       for (std::size_t i = 0; i < model.past_taps; ++i) {
         os << (i ? ", " : "") << model.past[j][i];
+      }
+      os << "]\n";
+    }
+    if (model.cross_taps > 0) {
+      os << "  cross: [";
+      bool first = true;
+      for (std::size_t l = 0; l < 6; ++l) {
+        if (l == j) {
+          continue;
+        }
+        for (std::size_t t = 0; t < model.cross_taps; ++t) {
+          os << (first ? "" : ", ") << model.cross[j][l][t];
+          first = false;
+        }
+        for (std::size_t t = 0; t < model.past_taps; ++t) {
+          os << ", " << model.cross[j][l][control::kMaxCrossTaps + t];
+        }
       }
       os << "]\n";
     }

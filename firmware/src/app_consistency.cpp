@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "app_schema.hpp"
+#include "linetrack/control/feedforward.hpp"
 #include "linetrack/control/kinematics.hpp"
 
 namespace linetrack::firmware {
@@ -108,16 +109,19 @@ void check_consistency(ConfigReader& r, AppConfig& c) {
                      "must hold at least adapt.feedforward.update_every_s");
     }
     // Each part of the window (fit, hold-out, the newest update for the probation) must
-    // overdetermine the model's taps ten times: the same rule as the identification's.
+    // overdetermine a joint's weights ten times: the same rule as the identification's.
     const double taps = static_cast<double>(c.identify.future_taps + c.identify.past_taps);
+    const double weights = static_cast<double>(control::feedforward_joint_weights(
+        c.identify.future_taps, c.identify.past_taps, c.identify.cross_taps));
     const double shortest =
         std::min({ff.window_s * ff.holdout_fraction, ff.window_s * (1.0 - ff.holdout_fraction),
                   ff.update_every_s});
-    const double part_min = 10.0 * (taps + 1.0) + taps;  // rows: the part minus the taps
+    const double part_min = 10.0 * (weights + 1.0) + taps;  // rows: the part minus the taps
     if (shortest / period_s < part_min) {
       r.inconsistent(
           "adapt.feedforward.window_s",
-          "too short for the model's identify.future_taps + past_taps: each of the "
+          "too short for the model's weights (identify.future_taps + past_taps, with "
+          "identify.cross_taps 5 (cross + past) more): each of the "
           "hold-out, the fitted part and adapt.feedforward.update_every_s needs at least " +
               std::to_string(static_cast<int>(part_min)) + " loop periods");
     }

@@ -240,6 +240,7 @@ void read_cell(ConfigReader& r, AppConfig& c) {
   plan.jerk_mps3 = r.number("cell.reference.jerk_mps3", {0.1, 10000.0}, 30.0);
   plan.min_bend_radius_m = r.number("cell.reference.min_bend_radius_m", {0.001, 100.0}, 0.1);
   plan.limit_fraction = r.number("cell.reference.limit_fraction", {0.05, 1.0}, 0.6);
+  plan.brake_fraction = r.number("cell.reference.brake_fraction", {0.05, 0.95}, 0.5);
 }
 
 /// vision.lookahead_steps: auto. As many camera steps as fit the image at the programmed speed:
@@ -494,7 +495,11 @@ void read_identify(ConfigReader& r, AppConfig& c) {
       r.integer("identify.future_taps", 1, static_cast<std::int64_t>(control::kMaxFutureTaps), 6));
   id.past_taps = static_cast<std::size_t>(
       r.integer("identify.past_taps", 0, static_cast<std::int64_t>(control::kMaxPastTaps), 2));
+  id.cross_taps = static_cast<std::size_t>(
+      r.integer("identify.cross_taps", 0,
+                static_cast<std::int64_t>(std::min(control::kMaxCrossTaps, id.future_taps)), 0));
   id.ridge = r.number("identify.ridge", {0.0, 1.0}, 1e-6);
+  id.prior_weight = r.number("identify.prior_weight", {1e-9, 1e3}, 1e-3);
   id.seed = static_cast<std::uint64_t>(
       r.integer("identify.seed", 0, std::numeric_limits<std::int64_t>::max(), 7));
 }

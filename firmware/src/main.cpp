@@ -18,6 +18,7 @@
 #include "linetrack/firmware/calibration_state.hpp"
 #include "linetrack/firmware/doctor.hpp"
 #include "linetrack/firmware/experiment.hpp"
+#include "linetrack/firmware/feedforward_refit.hpp"
 #include "linetrack/firmware/live_server.hpp"
 #include "linetrack/firmware/recording.hpp"
 #include "linetrack/firmware/recording_reader.hpp"
@@ -135,6 +136,10 @@ int main(int argc, char** argv) {
   ident->add_option("-c,--config", config_file, "cell configuration (YAML)")->required();
   ident->add_option("--set", overrides, "override a key: key.path=value (repeatable)");
   ident->add_option("--out", out_file, "model file (default: control.feedforward_file)");
+  std::vector<std::string> from_recordings;
+  ident->add_option("--from-recording", from_recordings,
+                    "no excitation: refit control.feedforward_file's model on recorded runs "
+                    "(run --record; repeatable, the last judges the fit of the others)");
   bool validate_only = false;
   ident->add_flag("--validate", validate_only,
                   "no fit: validate control.feedforward_file (the simulated cell), per joint");
@@ -489,6 +494,40 @@ int main(int argc, char** argv) {
                 << " rad with the model (ratio "
                 << r.rms_error_plain_rad / r.rms_error_feedforward_rad << ")\n";
       print_per_joint(r);
+      return 0;
+    }
+    if (!from_recordings.empty()) {
+      if (validate_only) {
+        throw ConfigError("identify: --from-recording and --validate exclude each other");
+      }
+      const RefitResult r = refit_feedforward(config, from_recordings);
+      const std::string target = out_file.empty() ? config.feedforward_file : out_file;
+      std::ostringstream comment;
+      comment << "refitted by identify --from-recording on " << r.files.size() << " recording(s), "
+              << r.model.samples << " rows, pulled toward "
+              << std::filesystem::path(config.feedforward_file).filename().string()
+              << " (identify.prior_weight " << config.identify.prior_weight << ")";
+      save_feedforward(target, r.model, comment.str());
+      for (const RecordingEvidence& f : r.files) {
+        std::cout << f.file << ": " << f.cycles << " cycles, " << f.rows << " rows\n";
+      }
+      std::cout << "refitted " << r.model.future_taps << " future + " << r.model.past_taps
+                << " past + " << r.model.cross_taps << " cross taps per joint from "
+                << r.model.samples << " rows\n";
+      std::cout << "residual (RMS, urad): all recordings, the model before / refitted"
+                << (r.held_out ? "; the last recording, refitted without it" : "") << "\n";
+      for (std::size_t j = 0; j < linetrack::control::kJoints; ++j) {
+        std::cout << "  joint " << j + 1 << "  " << std::setw(10) << std::fixed
+                  << std::setprecision(1) << r.prior_rms_rad[j] * 1e6 << std::setw(10)
+                  << r.refit_rms_rad[j] * 1e6;
+        if (r.held_out) {
+          std::cout << "  |" << std::setw(10) << r.held_prior_rms_rad[j] * 1e6 << std::setw(10)
+                    << r.held_refit_rms_rad[j] * 1e6;
+        }
+        std::cout << "\n";
+      }
+      std::cout.unsetf(std::ios::fixed);
+      std::cout << "wrote " << target << "\n";
       return 0;
     }
     // Through the configured robot interface: an external robot is driven in real time (the

@@ -224,6 +224,27 @@ void Recorder::write(const RecordedCycle& c) {
     }
     w.sequence<double>(weights);
     out(detail::StreamId::kFeedforward, w);
+    CdrWriter wc;
+    wc.put<std::int64_t>(c.tick).put<std::uint64_t>(m.version);
+    wc.put<std::uint32_t>(static_cast<std::uint32_t>(m.cross_taps));
+    wc.put<std::uint32_t>(static_cast<std::uint32_t>(m.past_taps));
+    std::vector<double> cross;
+    if (m.cross_taps > 0) {
+      cross.reserve(control::kJoints * (control::kJoints - 1) * (m.cross_taps + m.past_taps));
+      for (std::size_t j = 0; j < control::kJoints; ++j) {
+        for (std::size_t l = 0; l < control::kJoints; ++l) {
+          if (l == j) {
+            continue;
+          }
+          const auto& from = m.cross[j][l];
+          cross.insert(cross.end(), from.begin(), from.begin() + m.cross_taps);
+          cross.insert(cross.end(), from.begin() + control::kMaxCrossTaps,
+                       from.begin() + control::kMaxCrossTaps + m.past_taps);
+        }
+      }
+    }
+    wc.sequence<double>(cross);
+    out(detail::StreamId::kFeedforwardCross, wc);
   }
   {
     CdrWriter w;

@@ -17,7 +17,7 @@ constexpr const char* kImageSchema =
 }  // namespace
 
 // One channel per stream; the schema texts are the exact field order of the encoders below.
-const std::array<Stream, 12> kStreams = {{
+const std::array<Stream, 13> kStreams = {{
     {"/robot/joints", "linetrack_msgs/msg/JointSample",
      "int64 tick\nbool read\nuint8 status\nint64 stamp_ns\nfloat64[6] position\n"
      "bool has_demand\nbool drives_moved_on\nfloat64[6] demand_position\n"
@@ -62,6 +62,13 @@ const std::array<Stream, 12> kStreams = {{
      "int64 tick\nuint64 version\nuint32 future_taps\nuint32 past_taps\n"
      "float64[] weights  # joint 1 future, joint 1 past, joint 2 future, ...\n",
      /*since_version=*/5},
+    // With each /loop/feedforward message (same tick): the coupled model's cross weights
+    // (identify.cross_taps; none for a model per joint). Joint 1's from joint 2 (C future,
+    // then P past taps), from joint 3, ..., then joint 2's from joint 1, joint 3, ...
+    {"/loop/feedforward_cross", "linetrack_msgs/msg/FeedforwardCoupling",
+     "int64 tick\nuint64 version\nuint32 cross_taps\nuint32 past_taps\n"
+     "float64[] weights  # joint 1 from joint 2 future, past, from joint 3, ..., joint 2 ...\n",
+     /*since_version=*/7},
 }};
 
 const std::array<Stream, 3> kLiveStreams = {{

@@ -24,7 +24,7 @@ struct Stream {
 };
 
 /// One channel per stream, in this order (StreamId indexes it).
-extern const std::array<Stream, 12> kStreams;
+extern const std::array<Stream, 13> kStreams;
 enum class StreamId : std::uint8_t {
   kJoints,
   kFrame,
@@ -38,6 +38,7 @@ enum class StreamId : std::uint8_t {
   kRobotClock,
   kPulse,
   kFeedforward,
+  kFeedforwardCross,
 };
 
 /// The live view's own streams, after kStreams (their channel index: kStreams.size() + id).

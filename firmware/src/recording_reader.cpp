@@ -71,6 +71,7 @@ void RecordingReader::read_info() {
                       : info_.format_version == "3" ? 3
                       : info_.format_version == "4" ? 4
                       : info_.format_version == "5" ? 5
+                      : info_.format_version == "6" ? 6
                       : info_.format_version == kRecordingFormatVersion
                           ? std::stoi(kRecordingFormatVersion)
                           : 0;
@@ -375,6 +376,41 @@ void RecordingReader::decode(int stream, const MessageView& m) {
         }
       }
       c.rec.feedforward_changed = true;
+      break;
+    }
+    case StreamId::kFeedforwardCross: {
+      (void)r.get<std::int64_t>();
+      control::FeedforwardModel& model = c.rec.feedforward;
+      if (!c.rec.feedforward_changed || r.get<std::uint64_t>() != model.version) {
+        r.fail("cross weights without the /loop/feedforward message of their version");
+      }
+      const auto cross = r.get<std::uint32_t>();
+      const auto past = r.get<std::uint32_t>();
+      if (cross > control::kMaxCrossTaps || cross > model.future_taps || past != model.past_taps) {
+        r.fail(
+            "cross taps beyond this build's model or the model's future taps, or other past taps");
+      }
+      model.cross_taps = cross;
+      const std::size_t per = cross > 0 ? cross + past : 0;
+      const std::vector<double> w =
+          r.sequence<double>(control::kJoints * (control::kJoints - 1) * per);
+      if (w.size() != control::kJoints * (control::kJoints - 1) * per) {
+        r.fail("cross weights are not 6 x 5 x (cross_taps + past_taps)");
+      }
+      std::size_t i = 0;
+      for (std::size_t j = 0; j < control::kJoints && per > 0; ++j) {
+        for (std::size_t l = 0; l < control::kJoints; ++l) {
+          if (l == j) {
+            continue;
+          }
+          for (std::size_t k = 0; k < cross; ++k) {
+            model.cross[j][l][k] = w[i++];
+          }
+          for (std::size_t k = 0; k < past; ++k) {
+            model.cross[j][l][control::kMaxCrossTaps + k] = w[i++];
+          }
+        }
+      }
       break;
     }
   }

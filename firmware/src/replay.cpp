@@ -236,15 +236,18 @@ ReplaySummary replay(const std::string& file, const ReplayOptions& options) {
       // not rerun: on the wall clock its publications land where the thread's timing put them).
       control::FeedforwardModel m = cycle.feedforward();
       const control::FeedforwardModel& r = c.rec.feedforward;
-      if (r.future_taps != m.future_taps || r.past_taps != m.past_taps) {
+      if (r.future_taps != m.future_taps || r.past_taps != m.past_taps ||
+          r.cross_taps != m.cross_taps) {
         std::ostringstream e;
         e << file << ": /loop/feedforward at tick " << c.rec.tick << ": " << r.future_taps << " + "
-          << r.past_taps << " taps, the recorded feedforward.yaml has " << m.future_taps << " + "
-          << m.past_taps;
+          << r.past_taps << " + " << r.cross_taps
+          << " cross taps, the recorded feedforward.yaml has " << m.future_taps << " + "
+          << m.past_taps << " + " << m.cross_taps;
         throw std::runtime_error(e.str());
       }
       m.future = r.future;
       m.past = r.past;
+      m.cross = r.cross;
       m.version = r.version;
       cycle.use_feedforward_rt(m);
     }

@@ -205,9 +205,9 @@ IdentifyResult identify_external(const AppConfig& c, RobotLink& link,
     if (!fitted && done.load(std::memory_order_acquire) >= 1) {
       fitted = true;
       try {
-        result.model = control::identify_feedforward(seg[0].sent, seg[0].measured, c.cycle.period,
-                                                     c.identify.future_taps, c.identify.past_taps,
-                                                     c.identify.ridge, seg[0].usable);
+        result.model = control::identify_feedforward(
+            seg[0].sent, seg[0].measured, c.cycle.period, c.identify.future_taps,
+            c.identify.past_taps, c.identify.cross_taps, c.identify.ridge, seg[0].usable);
         feedforward_commands(result.model, seg[2].target, seg[4].target);
       } catch (const std::exception& e) {
         fit_error = e.what();
@@ -317,8 +317,9 @@ IdentifyResult identify(const AppConfig& c, RobotLink* link, const std::atomic<b
   Progress progress("identify");
   const std::vector<control::JointVector> y = drive(progress, "excitation run", c, q0, u);
   IdentifyResult result;
-  result.model = control::identify_feedforward(u, y, c.cycle.period, c.identify.future_taps,
-                                               c.identify.past_taps, c.identify.ridge);
+  result.model =
+      control::identify_feedforward(u, y, c.cycle.period, c.identify.future_taps,
+                                    c.identify.past_taps, c.identify.cross_taps, c.identify.ridge);
 
   validate(c, q0, n, progress, result);
   return result;

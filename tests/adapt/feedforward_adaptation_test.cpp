@@ -77,7 +77,7 @@ FeedforwardModel identify_on(double bandwidth_hz) {
     y[k] = p.y();
     p.step(u[k]);
   }
-  return control::identify_feedforward(u, y, kPeriod, 6, 2, 1e-6);
+  return control::identify_feedforward(u, y, kPeriod, 6, 2, 0, 1e-6);
 }
 
 struct TrackRun {

@@ -262,17 +262,23 @@ void copy_without(const std::string& out_file,
           });
 }
 
-// The adaptive feedforward on the rigid-body arm (sim-fast's model identified on the linear
-// arm: much to adapt): its models reach the loop during the run, are recorded at the tick the
-// loop took them, and replay takes them there. Without them (the messages removed) the replay
-// differs from the first publication on.
+// The adaptive feedforward on the rigid-body arm, sim-fast's coupled model (its cross weights
+// adapt too): its models reach the loop during the run, are recorded at the tick the loop took
+// them (/loop/feedforward and /loop/feedforward_cross), and replay takes them there. Without
+// them (both removed) the replay differs from the first publication on; without the cross
+// weights alone it refuses at that tick (the model would run uncoupled). A slow pass (0.2 m/s, 7
+// s): the coupled model's 60 weights a joint need 2.5 s parts of the window. Without the shipped
+// line's cover: a recording of a pass that slow over it does not replay bit-exact (found here,
+// model per joint and no adaptation alike: at 0.3 m/s the first difference is at tick 916, a row
+// outside the image in the replay only; not fixed yet).
 TEST(RecordReplay, TheAdaptiveFeedforwardsModelsReplayAtTheirTicks) {
   const std::string file = temp("ff_adapt.mcap");
   const Result rec = sh(kBin + " run -c " + kSrc + "/config/sim-fast.yaml" +
-                        " --set sim.robot.model=mujoco --set adapt.feedforward.enabled=true"
-                        " --set adapt.feedforward.window_s=1.7"
+                        " --set cell.reference.speed_mps=0.2 --set sim.line.gaps_m=[]"
+                        " --set adapt.feedforward.enabled=true"
+                        " --set adapt.feedforward.window_s=5"
                         " --set adapt.feedforward.holdout_fraction=0.5"
-                        " --set adapt.feedforward.update_every_s=0.85 --json --record " +
+                        " --set adapt.feedforward.update_every_s=2.5 --json --record " +
                         file);
   ASSERT_EQ(rec.status, 0) << rec.err;
   const auto summary = nlohmann::json::parse(rec.out);
@@ -284,15 +290,77 @@ TEST(RecordReplay, TheAdaptiveFeedforwardsModelsReplayAtTheirTicks) {
   EXPECT_TRUE(nlohmann::json::parse(r.out)["check"]["identical"].get<bool>());
   const std::string stripped = temp("ff_adapt_stripped.mcap");
   copy_without(
-      stripped, [](const std::string& topic, std::int64_t) { return topic != "/loop/feedforward"; },
+      stripped,
+      [](const std::string& topic, std::int64_t) {
+        return topic != "/loop/feedforward" && topic != "/loop/feedforward_cross";
+      },
       -1, 0, file);
   const Result s = sh(kBin + " replay " + stripped + " --check --json");
   EXPECT_EQ(s.status, 1) << s.out << s.err;
   const auto j = nlohmann::json::parse(s.out);
   EXPECT_FALSE(j["check"]["identical"].get<bool>());
-  EXPECT_GT(j["check"]["first_difference"]["tick"].get<int>(), 200);  // after the first update
-  fs::remove(file);
+  EXPECT_GE(j["check"]["first_difference"]["tick"].get<int>(), 1250);  // the first update
+  // The cross weights alone removed: the published model is not the one the file started with
+  // (no coupling), and replay says so at its tick instead of running another controller.
+  copy_without(
+      stripped,
+      [](const std::string& topic, std::int64_t) { return topic != "/loop/feedforward_cross"; }, -1,
+      0, file);
+  const Result c = sh(kBin + " replay " + stripped + " --check --json");
+  EXPECT_NE(c.status, 0);
+  EXPECT_THAT(c.err,
+              ContainsRegex("/loop/feedforward at tick [0-9]+: 8 \\+ 2 \\+ 0 cross taps, the "
+                            "recorded feedforward.yaml has 8 \\+ 2 \\+ 8"));
   fs::remove(stripped);
+  fs::remove(file);
+}
+
+// `identify --from-recording`: the coupled model identified on the multisine, refitted on two
+// recorded runs of the task (fixed 0.7 m/s, time scaling at 1.2), tracks the task better; the
+// last recording judges the fit of the others. Bad input is refused naming the file: another
+// loop period (the committed 20 ms recording), other taps than the model's.
+TEST(RecordReplay, IdentifyFromRecordingsRefitsTheModelOnTheTask) {
+  const std::string cfg = " -c " + kSrc + "/config/sim-fast.yaml";
+  const std::string ms = temp("multisine.yaml");
+  const std::string refit = temp("refit.yaml");
+  ASSERT_EQ(sh(kBin + " identify" + cfg + " --out " + ms).status, 0);
+  const std::string with_ms = " --set control.feedforward_file=" + ms;
+  const std::string a = temp("task_a.mcap");
+  const std::string b = temp("task_b.mcap");
+  ASSERT_EQ(sh(kBin + " run" + cfg + with_ms + " --record " + a).status, 0);
+  ASSERT_EQ(sh(kBin + " run" + cfg + with_ms +
+               " --set cell.reference.time_scaling=true --set cell.reference.speed_mps=1.2"
+               " --record " +
+               b)
+                .status,
+            0);
+  const Result r = sh(kBin + " identify" + cfg + with_ms + " --out " + refit +
+                      " --from-recording " + a + " --from-recording " + b);
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_THAT(r.out, HasSubstr("refitted 8 future + 2 past + 8 cross taps per joint"));
+  EXPECT_THAT(r.out, HasSubstr("the last recording, refitted without it"));
+  const auto mean_at = [&](const std::string& model) {
+    const Result run = sh(kBin + " run" + cfg + " --set control.feedforward_file=" + model +
+                          " --set cell.reference.speed_mps=0.8 --json");
+    EXPECT_EQ(run.status, 0) << run.err;
+    return nlohmann::json::parse(run.out)["mean_path_error_mm"].get<double>();
+  };
+  const double before = mean_at(ms);
+  const double after = mean_at(refit);
+  std::printf("mean path error at 0.8 m/s: multisine model %.4f mm, refitted %.4f mm\n", before,
+              after);
+  EXPECT_LT(after, 0.8 * before);
+  const Result period = sh(kBin + " identify" + cfg + with_ms + " --out " + refit +
+                           " --from-recording " + kSrc + "/tests/data/sim-paper.mcap");
+  EXPECT_EQ(period.status, 2);
+  EXPECT_THAT(period.err, HasSubstr("sim-paper.mcap: recorded with a loop period of 0.02"));
+  const Result taps = sh(kBin + " identify" + cfg + with_ms +
+                         " --set identify.cross_taps=4 --out " + refit + " --from-recording " + a);
+  EXPECT_EQ(taps.status, 2);
+  EXPECT_THAT(taps.err, HasSubstr(ms + ": the model has 8 future, 2 past and 8 cross taps"));
+  for (const auto& f : {ms, refit, a, b}) {
+    fs::remove(f);
+  }
 }
 
 // A wall-clock recording whose recorder fell behind lacks inputs the cycle had. Replay cannot

@@ -44,7 +44,8 @@ AppConfig fast_plain(const std::vector<std::string>& sets) {
 const std::vector<std::string> kLinearArmPaper = {
     "sim.robot.model=linear", "control.feedforward_file=feedforward/sim-paper.yaml"};
 const std::vector<std::string> kLinearArmFast = {
-    "sim.robot.model=linear", "control.feedforward_file=feedforward/sim-fast.yaml"};
+    "sim.robot.model=linear", "control.feedforward_file=feedforward/sim-fast.yaml",
+    "identify.future_taps=16", "identify.cross_taps=0"};
 
 /// @p a, then @p b.
 std::vector<std::string> operator+(std::vector<std::string> a, const std::vector<std::string>& b) {

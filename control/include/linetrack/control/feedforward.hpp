@@ -8,6 +8,13 @@
 /// where u is the commanded and y the measured joint position. The weights are an FIR
 /// approximation of the inverse joint dynamics with unit DC gain by construction. At run time
 /// y is replaced by the desired joint trajectory q_d, so that the measured joints follow q_d.
+///
+/// Coupled (cross_taps C > 0): each joint's command also from every other joint l's response,
+///   + sum_{l != j} ( sum_{i=1..C} c_{l,i} (y_l(k+i) - y_l(k)) + sum_{m=1..P} d_{l,m} (y_l(k-m) -
+///   y_l(k)) ),
+/// an FIR approximation of the arm's coupling: one joint's acceleration is a torque on the
+/// others' servos (the inertia matrix's off-diagonal terms), which the per-joint model cannot
+/// see. Still unit DC gain: a joint standing still is commanded where it is.
 
 #include <Eigen/Core>
 #include <array>
@@ -23,6 +30,7 @@ namespace linetrack::control {
 
 inline constexpr std::size_t kMaxFutureTaps = 64;
 inline constexpr std::size_t kMaxPastTaps = 8;
+inline constexpr std::size_t kMaxCrossTaps = 16;
 
 struct FeedforwardModel {
   std::chrono::nanoseconds period{0};
@@ -32,6 +40,13 @@ struct FeedforwardModel {
   std::array<std::array<double, kMaxFutureTaps>, kJoints> future{};
   /// past[j][m-1] weighs y(k-m) - y(k) of joint j.
   std::array<std::array<double, kMaxPastTaps>, kJoints> past{};
+  /// 0: each joint's command from its own response alone. C > 0: the coupled model (above).
+  std::size_t cross_taps = 0;
+  /// cross[j][l][i-1] weighs y_l(k+i) - y_l(k) in joint j's command (i = 1..cross_taps),
+  /// cross[j][l][kMaxCrossTaps + m - 1] weighs y_l(k-m) - y_l(k) (m = 1..past_taps);
+  /// cross[j][j] is unused (zero).
+  std::array<std::array<std::array<double, kMaxCrossTaps + kMaxPastTaps>, kJoints>, kJoints>
+      cross{};
   /// RMS of the least-squares residual of each joint (rad), a quality figure.
   std::array<double, kJoints> fit_rms_rad{};
   std::size_t samples = 0;
@@ -55,8 +70,22 @@ class DesiredWindow {
   std::array<JointVector, kMaxPastTaps + kMaxFutureTaps + 1> q_{};
 };
 
+/// The weights of one joint's command: F + P, and with cross_taps C > 0 another 5 (C + P).
+[[nodiscard]] constexpr std::size_t feedforward_joint_weights(std::size_t future_taps,
+                                                              std::size_t past_taps,
+                                                              std::size_t cross_taps) noexcept {
+  return future_taps + past_taps + (cross_taps > 0 ? (kJoints - 1) * (cross_taps + past_taps) : 0);
+}
+
+/// Joint @p joint's weights as one vector, in the regressor's order: its own future taps, its
+/// own past taps, then for every other joint l in ascending order its C future and P past taps.
+Eigen::VectorXd joint_weights(const FeedforwardModel& model, std::size_t joint);
+/// Sets joint @p joint's weights from @p w (joint_weights' order and size).
+void set_joint_weights(FeedforwardModel& model, std::size_t joint, const Eigen::VectorXd& w);
+
 /// One joint's least-squares problem over a run, as its normal equations: the regressor rows
-/// a(k) = (y(k+i) - y(k) for i = 1..F, y(k-m) - y(k) for m = 1..P) and the targets
+/// a(k) = (y(k+i) - y(k) for i = 1..F, y(k-m) - y(k) for m = 1..P; with cross taps the other
+/// joints' in joint_weights' order) and the targets
 /// b(k) = u(k) - y(k), summed as A^T A, A^T b and b^T b over the usable rows. Sums add, so
 /// windows of a stream can be judged and refitted without keeping their rows.
 /// Not RT (Eigen's dynamic sizes allocate): identification and the adaptation thread.
@@ -71,7 +100,8 @@ struct FeedforwardNormal {
 /// @p usable as there. Rows whose window reaches outside the run are left out.
 std::array<FeedforwardNormal, kJoints> feedforward_normal_equations(
     std::span<const JointVector> commanded, std::span<const JointVector> measured,
-    std::size_t future_taps, std::size_t past_taps, std::span<const std::uint8_t> usable = {});
+    std::size_t future_taps, std::size_t past_taps, std::size_t cross_taps,
+    std::span<const std::uint8_t> usable = {});
 
 /// RMS residual (rad) of @p model's joint @p joint on @p normal: how well it predicts the
 /// commands from the measured response there (0 rows: NaN).
@@ -92,6 +122,7 @@ JointVector apply_feedforward_rt(const FeedforwardModel& model,
 
 /// Least-squares identification from one excitation run (setup time, allocates).
 /// @p commanded and @p measured hold one joint vector per period, aligned by step.
+/// @p cross_taps 0: per joint; > 0: the coupled model (at most future_taps and kMaxCrossTaps).
 /// @p usable (empty: all): per step, 0 where the pair is not evidence of the plant (no joint
 /// sample, a robot that held or moved on without the command); every regression row whose
 /// window holds such a step is left out.
@@ -99,7 +130,7 @@ JointVector apply_feedforward_rt(const FeedforwardModel& model,
 FeedforwardModel identify_feedforward(std::span<const JointVector> commanded,
                                       std::span<const JointVector> measured,
                                       std::chrono::nanoseconds period, std::size_t future_taps,
-                                      std::size_t past_taps, double ridge,
+                                      std::size_t past_taps, std::size_t cross_taps, double ridge,
                                       std::span<const std::uint8_t> usable = {});
 
 }  // namespace linetrack::control

@@ -37,6 +37,10 @@ struct IdentifyConfig {
   double max_frequency_hz = 6.0;
   std::size_t future_taps = 6;
   std::size_t past_taps = 2;
+  /// 0: a model per joint; C > 0: the coupled model (control/feedforward.hpp).
+  std::size_t cross_taps = 0;
+  /// identify --from-recording: the pull toward control.feedforward_file's model.
+  double prior_weight = 1e-3;
   double ridge = 1e-6;
   std::uint64_t seed = 7;
 };

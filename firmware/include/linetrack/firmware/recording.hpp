@@ -17,7 +17,8 @@
 ///   frame's step (format version 4; older recordings lack it and replay as recorded: their
 ///   frames' steps came from the stamps);
 /// - `/loop/feedforward`: the adaptive feedforward's model whenever the loop takes a new version
-///   (format version 5), so that replay uses the same model at the same tick;
+///   (format version 5), so that replay uses the same model at the same tick, and with it
+///   `/loop/feedforward_cross`, a coupled model's cross weights (format version 7);
 /// - `/recorder/stats`: drops of the recorder's rings (the loop never waits for the recorder
 ///   on the wall clock; a full ring drops, and the drop is recorded);
 /// - attachments `config.yaml` and `feedforward.yaml` (the exact files), metadata `linetrack`
@@ -60,7 +61,8 @@ namespace linetrack::firmware {
 /// Version 4: /camera/pulse (the pulse's loop tick of a triggered frame); 2 and 3 are read too.
 /// Version 5: /loop/feedforward (the adaptive feedforward's models); 2 to 4 are read too.
 /// Version 6: a cycle's row_status has 7 entries (glint, second_line); 2 to 5 are read too.
-inline constexpr const char* kRecordingFormatVersion = "6";
+/// Version 7: /loop/feedforward_cross (the coupled feedforward's cross weights); 2 to 6 too.
+inline constexpr const char* kRecordingFormatVersion = "7";
 /// The build's version, recorded and compared by replay.
 const char* build_version() noexcept;
 
