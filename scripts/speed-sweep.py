@@ -154,6 +154,59 @@ def main():
                 fmt(ts.get("max_path_error_mm")), ts["setpoints_limited"], ratio(best),
                 ratio(acc)))
     print()
+    # The lower level's share, its peer run here: sim-fast's coupled model refitted on the task
+    # (shipped; scripts/refine-feedforward.py) against the model per joint identified on the
+    # multisine alone (sim-fast-mujoco-per-joint.yaml, shipped before it), same runs otherwise.
+    per_joint = ["control.feedforward_file=feedforward/sim-fast-mujoco-per-joint.yaml",
+                 "identify.future_taps=16", "identify.cross_taps=0"]
+    print("The lower level on sim-fast: the coupled model refitted on the task (shipped) and the "
+          "model per joint identified on the multisine alone (its peer), mean / max path error "
+          "mm, limited setpoints, traverse s:")
+    print()
+    print("| line | profile | coupled, refitted | per joint, multisine | per joint / coupled "
+          "(mean) |")
+    print("|---|---|---|---|---|")
+    for line in LINES:
+        for speed, scaled in ((0.7, False), (0.9, False), (1.6, True)):
+            prof = ("time scaling, set %g" if scaled else "fixed %g") % speed
+            c = results.get(("sim-fast", line, speed, scaled)) or run(
+                binary, "sim-fast", sets_for(line, speed, scaled))
+            o = run(binary, "sim-fast", sets_for(line, speed, scaled) + per_joint)
+            cells = []
+            for j in (c, o):
+                cells.append("refused" if "error" in j else "%s / %s, %d, %s s" % (
+                    fmt(j.get("mean_path_error_mm")), fmt(j.get("max_path_error_mm")),
+                    j["setpoints_limited"], fmt(j.get("traverse_s"))))
+            r = ("not measured" if "error" in c or "error" in o or not c.get("mean_path_error_mm")
+                 else fmt(o["mean_path_error_mm"] / c["mean_path_error_mm"], 2))
+            print("| %s | %s | %s | %s | %s |" % (line, prof, cells[0], cells[1], r))
+    print()
+    # The plan's settings on sim-fast's shipped line at a set 1.6 m/s (the shipped ones first):
+    # what a faster plan costs in path error, against the best fixed speed within the limits.
+    fixed_best = min([results[("sim-fast", "shipped", sp, False)] for sp in speeds
+                      if within(results[("sim-fast", "shipped", sp, False)])],
+                     key=lambda j: j["traverse_s"], default=None)
+    print("The plan's settings (sim-fast, shipped line, time scaling at a set 1.6 m/s; "
+          "cell.reference.*), against the best fixed speed within the limits (%s s):" %
+          (fmt(fixed_best["traverse_s"]) if fixed_best else "none"))
+    print()
+    print("| limit_fraction | brake_fraction | jerk_mps3 | mean mm | max mm | limited | traverse s "
+          "| best fixed / scaled |")
+    print("|---|---|---|---|---|---|---|---|")
+    for lf, bf, jerk in ((0.6, 0.5, 30), (0.8, 0.5, 100), (1.0, 0.5, 100), (0.8, 0.9, 100),
+                         (1.0, 0.7, 100), (1.0, 0.9, 100)):
+        j = run(binary, "sim-fast", sets_for("shipped", 1.6, True) + [
+            "cell.reference.limit_fraction=%g" % lf, "cell.reference.brake_fraction=%g" % bf,
+            "cell.reference.jerk_mps3=%g" % jerk])
+        if "error" in j:
+            print("| %g | %g | %g | refused | | | | |" % (lf, bf, jerk))
+            continue
+        print("| %g | %g | %g | %s | %s | %d | %s | %s |" % (
+            lf, bf, jerk, fmt(j.get("mean_path_error_mm")), fmt(j.get("max_path_error_mm")),
+            j["setpoints_limited"], fmt(j.get("traverse_s")),
+            fmt(fixed_best["traverse_s"] / j["traverse_s"], 2)
+            if fixed_best and j.get("traverse_s") else "not measured"))
+    print()
     # The adaptive feedforward (adapt.feedforward, docs/feedforward.md) over passes on the 4 ms
     # cell's shipped line: time scaling at 1.6 m/s and, its peer, the best fixed speed found
     # above, each pass's figures.
@@ -161,10 +214,12 @@ def main():
             if within(results[("sim-fast", "shipped", speed, False)])]
     if fast:
         best_speed = min(fast, key=lambda b: b[1]["traverse_s"])[0]
-        adapt = ["adapt.feedforward.enabled=true", "adapt.feedforward.window_s=1.7",
-                 "adapt.feedforward.holdout_fraction=0.5", "adapt.feedforward.update_every_s=0.85"]
-        print("The adaptive feedforward over 6 passes (sim-fast, shipped line; window 1.7 s, "
-              "hold-out half, a refit every 0.85 s), each pass:")
+        # The coupled model's 60 weights a joint need 2.5 s parts of the window, with the breaks
+    # between passes more.
+        adapt = ["adapt.feedforward.enabled=true", "adapt.feedforward.window_s=6",
+                 "adapt.feedforward.holdout_fraction=0.5", "adapt.feedforward.update_every_s=3"]
+        print("The adaptive feedforward over 6 passes (sim-fast, shipped line, the coupled model; "
+              "window 6 s, hold-out half, a refit every 3 s), each pass:")
         print()
         print("| profile | pass | mean mm | max mm | limited | traverse s |")
         print("|---|---|---|---|---|---|")
@@ -181,9 +236,12 @@ def main():
                     p["setpoints_limited"], fmt(p.get("traverse_s"))))
         print()
     # The figure: speed and path error along the shipped line on the 4 ms cell, set 1.6 m/s
-    # with time scaling, and the fixed profile at 1.6 (beyond the arm) and at 0.85 m/s.
+    # with time scaling, and the fixed profile at 1.6 (beyond the arm) and at the best fixed
+    # speed within the limits found above.
+    best_fixed_speed = next((sp for sp in speeds if fixed_best is not None
+                             and results[("sim-fast", "shipped", sp, False)] is fixed_best), 0.85)
     runs = [("time scaling, set 1.6 m/s", 1.6, True), ("fixed 1.6 m/s", 1.6, False),
-            ("fixed 0.85 m/s", 0.85, False)]
+            ("fixed %g m/s" % best_fixed_speed, best_fixed_speed, False)]
     series = []
     for label, speed, scaled in runs:
         csv = os.path.join(out, "sweep_%s_%g.csv" % ("scaled" if scaled else "fixed", speed))

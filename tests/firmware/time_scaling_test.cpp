@@ -13,18 +13,19 @@
 namespace linetrack::firmware {
 namespace {
 
-RunSummary fast_at(double speed, bool time_scaling) {
+RunSummary fast_at(double speed, bool time_scaling, double brake_fraction = 0.5) {
   const AppConfig c = load_app_config(
       std::string(LINETRACK_SOURCE_DIR) + "/config/sim-fast.yaml",
       {"cell.reference.speed_mps=" + std::to_string(speed),
        std::string("cell.reference.time_scaling=") + (time_scaling ? "true" : "false"),
        "cell.reference.min_bend_radius_m=0.14", "cell.reference.limit_fraction=0.8",
+       "cell.reference.brake_fraction=" + std::to_string(brake_fraction),
        "evaluation.window=motion"});
   const RunSummary s = run_sim(c, {});
   std::printf(
-      "sim-fast at %.1f m/s, time scaling %s: %s, mean %.3f mm, max %.3f mm, %llu limited, "
-      "traverse %.3f s, plan speed mean %.3f max %.3f m/s\n",
-      speed, time_scaling ? "on" : "off", to_string(s.end), s.mean_path_error_mm,
+      "sim-fast at %.1f m/s, time scaling %s, brake_fraction %.1f: %s, mean %.3f mm, max %.3f "
+      "mm, %llu limited, traverse %.3f s, plan speed mean %.3f max %.3f m/s\n",
+      speed, time_scaling ? "on" : "off", brake_fraction, to_string(s.end), s.mean_path_error_mm,
       s.max_path_error_mm, static_cast<unsigned long long>(s.setpoints_limited), s.traverse_s,
       s.mean_plan_speed_mps, s.max_plan_speed_mps);
   return s;
@@ -46,6 +47,21 @@ TEST(TimeScaling, ASetSpeedBeyondTheArmIsFlownWithinItsLimits) {
   EXPECT_EQ(scaled.sim.velocity_limit_violations + scaled.sim.acceleration_limit_violations +
                 scaled.sim.position_limit_violations,
             0U);
+}
+
+// cell.reference.brake_fraction: the envelope braking harder for what lies ahead (bends, the
+// unseen line, the path's end) lets the plan brake later: a shorter traverse, still within the
+// limits (the emergency brake at accel_mps2 stays below the envelope).
+TEST(TimeScaling, ALaterBrakeIsFasterAndStaysWithinTheLimits) {
+  const RunSummary half = fast_at(1.6, true, 0.5);
+  const RunSummary late = fast_at(1.6, true, 0.9);
+  for (const RunSummary* s : {&half, &late}) {
+    EXPECT_EQ(s->end, RunEnd::kCompleted);
+    EXPECT_EQ(s->setpoints_limited, 0U);
+    EXPECT_LT(s->max_path_error_mm, 0.5);
+    ASSERT_TRUE(s->traverse_measured);
+  }
+  EXPECT_LT(late.traverse_s, half.traverse_s - 0.1);
 }
 
 /// The speed sweep's kink line (scripts/speed-sweep.py): straight at -12.5 degrees to the path
@@ -100,7 +116,8 @@ RunSummary kink_at(const char* config, double speed, std::vector<std::string> ex
 // the frame's local fit (control.smoothing_halfwidth_m) and the plan given the bend that fit
 // makes of a 25-degree corner (11 mm) fly it within half a millimetre and within the limits. The
 // peers: the frame's cubic alone rounds the corner by a millimetre; the rows at the plan's
-// steps (their grid 4.5 mm) give the local fit too few points and the corner again.
+// steps (a coarser grid: 4.5 mm with sim-fast's former 16 future taps) give the local fit too
+// few points and the corner again.
 TEST(TimeScaling, ACornerIsFlownWithinHalfAMillimetre) {
   for (const char* config : {"sim-fast", "sim-paper"}) {
     const RunSummary s = kink_at(config, 1.2, {});
