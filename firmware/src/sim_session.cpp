@@ -20,6 +20,11 @@
 #include "trajectory_session.hpp"
 
 namespace linetrack::firmware {
+
+// The camera tap notes every row a cycle reads (rt/src/cycle.cpp: two image rows per look-ahead
+// row, each retried once over a widened window): none may go unrecorded, or replay lacks it.
+static_assert(drivers::kMaxRowsRead >= 4 * (control::kMaxLookahead + 1));
+
 namespace {
 
 double seconds(std::chrono::nanoseconds t) { return static_cast<double>(t.count()) * 1e-9; }

@@ -267,15 +267,13 @@ void copy_without(const std::string& out_file,
 // them (/loop/feedforward and /loop/feedforward_cross), and replay takes them there. Without
 // them (both removed) the replay differs from the first publication on; without the cross
 // weights alone it refuses at that tick (the model would run uncoupled). A slow pass (0.2 m/s, 7
-// s): the coupled model's 60 weights a joint need 2.5 s parts of the window. Without the shipped
-// line's cover: a recording of a pass that slow over it does not replay bit-exact (found here,
-// model per joint and no adaptation alike: at 0.3 m/s the first difference is at tick 916, a row
-// outside the image in the replay only; not fixed yet).
+// s): the coupled model's 60 weights a joint need 2.5 s parts of the window. Over the shipped
+// line's cover, where most rows are read twice: with 192 noted rows a frame the recording lacked
+// rows at this speed and the replay differed from tick 1346 on (drivers/tap.hpp notes 256 now).
 TEST(RecordReplay, TheAdaptiveFeedforwardsModelsReplayAtTheirTicks) {
   const std::string file = temp("ff_adapt.mcap");
   const Result rec = sh(kBin + " run -c " + kSrc + "/config/sim-fast.yaml" +
-                        " --set cell.reference.speed_mps=0.2 --set sim.line.gaps_m=[]"
-                        " --set adapt.feedforward.enabled=true"
+                        " --set cell.reference.speed_mps=0.2 --set adapt.feedforward.enabled=true"
                         " --set adapt.feedforward.window_s=5"
                         " --set adapt.feedforward.holdout_fraction=0.5"
                         " --set adapt.feedforward.update_every_s=2.5 --json --record " +
@@ -288,6 +286,7 @@ TEST(RecordReplay, TheAdaptiveFeedforwardsModelsReplayAtTheirTicks) {
   const Result r = sh(kBin + " replay " + file + " --check --json");
   ASSERT_EQ(r.status, 0) << r.out << r.err;
   EXPECT_TRUE(nlohmann::json::parse(r.out)["check"]["identical"].get<bool>());
+  EXPECT_EQ(nlohmann::json::parse(r.out)["rows_missing"].get<int>(), 0);
   const std::string stripped = temp("ff_adapt_stripped.mcap");
   copy_without(
       stripped,

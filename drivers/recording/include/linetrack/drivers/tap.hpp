@@ -15,9 +15,12 @@
 
 namespace linetrack::drivers {
 
-/// Rows the loop may read of one frame: two per look-ahead row (control::kMaxLookahead + 1),
-/// with room to spare; reads beyond are counted, not noted.
-inline constexpr std::size_t kMaxRowsRead = 192;
+/// Rows the loop may read of one frame: per look-ahead row (control::kMaxLookahead + 1 = 64) the
+/// two image rows it lies between, each once more over the widened window where the first read
+/// failed: 4 x 64 (firmware/src/sim_session.cpp asserts it). Reads beyond are counted, not noted,
+/// and replay then lacks those rows: at 192 a slow pass over the shipped line's cover (most rows
+/// retried) did not replay bit-exact.
+inline constexpr std::size_t kMaxRowsRead = 256;
 
 /// The camera's answer to the cycle's take, and the rows the cycle then read, in call order.
 struct FrameTake {
