@@ -130,9 +130,45 @@ Eigen::VectorXd solve_regularised(const FeedforwardNormal& n, const Eigen::Vecto
 
 }  // namespace
 
+std::vector<double> cross_weights(const FeedforwardModel& m, std::size_t j) {
+  std::vector<double> w;
+  if (m.cross_taps == 0) {
+    return w;
+  }
+  w.reserve((kJoints - 1) * (m.cross_taps + m.past_taps));
+  for (std::size_t l = 0; l < kJoints; ++l) {
+    if (l != j) {
+      const auto& from = m.cross[j][l];
+      w.insert(w.end(), from.begin(), from.begin() + static_cast<std::ptrdiff_t>(m.cross_taps));
+      w.insert(w.end(), from.begin() + kMaxCrossTaps,
+               from.begin() + static_cast<std::ptrdiff_t>(kMaxCrossTaps + m.past_taps));
+    }
+  }
+  return w;
+}
+
+void set_cross_weights(FeedforwardModel& m, std::size_t j, std::span<const double> w) {
+  const std::size_t per = m.cross_taps > 0 ? m.cross_taps + m.past_taps : 0;
+  if (w.size() != (kJoints - 1) * per) {
+    throw std::invalid_argument("the cross weights do not fit the model's taps");
+  }
+  std::size_t c = 0;
+  for (std::size_t l = 0; l < kJoints && per > 0; ++l) {
+    if (l == j) {
+      continue;
+    }
+    for (std::size_t i = 0; i < m.cross_taps; ++i) {
+      m.cross[j][l][i] = w[c++];
+    }
+    for (std::size_t i = 0; i < m.past_taps; ++i) {
+      m.cross[j][l][kMaxCrossTaps + i] = w[c++];
+    }
+  }
+}
+
 Eigen::VectorXd joint_weights(const FeedforwardModel& m, std::size_t j) {
-  Eigen::VectorXd w(static_cast<Eigen::Index>(
-      feedforward_joint_weights(m.future_taps, m.past_taps, m.cross_taps)));
+  const std::vector<double> cross = cross_weights(m, j);
+  Eigen::VectorXd w(static_cast<Eigen::Index>(m.future_taps + m.past_taps + cross.size()));
   Eigen::Index c = 0;
   for (std::size_t i = 0; i < m.future_taps; ++i) {
     w[c++] = m.future[j][i];
@@ -140,47 +176,26 @@ Eigen::VectorXd joint_weights(const FeedforwardModel& m, std::size_t j) {
   for (std::size_t i = 0; i < m.past_taps; ++i) {
     w[c++] = m.past[j][i];
   }
-  if (m.cross_taps > 0) {
-    for (std::size_t l = 0; l < kJoints; ++l) {
-      if (l == j) {
-        continue;
-      }
-      for (std::size_t i = 0; i < m.cross_taps; ++i) {
-        w[c++] = m.cross[j][l][i];
-      }
-      for (std::size_t i = 0; i < m.past_taps; ++i) {
-        w[c++] = m.cross[j][l][kMaxCrossTaps + i];
-      }
-    }
+  for (const double x : cross) {
+    w[c++] = x;
   }
   return w;
 }
 
 void set_joint_weights(FeedforwardModel& m, std::size_t j, const Eigen::VectorXd& w) {
+  const std::size_t own = m.future_taps + m.past_taps;
   if (w.size() != static_cast<Eigen::Index>(
                       feedforward_joint_weights(m.future_taps, m.past_taps, m.cross_taps))) {
     throw std::invalid_argument("the weights do not fit the model's taps");
   }
-  Eigen::Index c = 0;
   for (std::size_t i = 0; i < m.future_taps; ++i) {
-    m.future[j][i] = w[c++];
+    m.future[j][i] = w[static_cast<Eigen::Index>(i)];
   }
   for (std::size_t i = 0; i < m.past_taps; ++i) {
-    m.past[j][i] = w[c++];
+    m.past[j][i] = w[static_cast<Eigen::Index>(m.future_taps + i)];
   }
-  if (m.cross_taps > 0) {
-    for (std::size_t l = 0; l < kJoints; ++l) {
-      if (l == j) {
-        continue;
-      }
-      for (std::size_t i = 0; i < m.cross_taps; ++i) {
-        m.cross[j][l][i] = w[c++];
-      }
-      for (std::size_t i = 0; i < m.past_taps; ++i) {
-        m.cross[j][l][kMaxCrossTaps + i] = w[c++];
-      }
-    }
-  }
+  set_cross_weights(
+      m, j, std::span<const double>(w.data() + own, static_cast<std::size_t>(w.size()) - own));
 }
 
 std::array<FeedforwardNormal, kJoints> feedforward_normal_equations(

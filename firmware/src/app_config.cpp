@@ -86,16 +86,8 @@ control::FeedforwardModel load_feedforward(const AppConfig& config) {
                           ? r.numbers(p + ".cross", 5 * (m.cross_taps + m.past_taps), kAny)
                           : std::vector<double>{};
       m.fit_rms_rad[j] = r.number(p + ".fit_rms_rad", kNonNegative, 0.0);
-      for (std::size_t l = 0, i = 0; l < 6 && i < cr.size(); ++l) {
-        if (l == j) {
-          continue;
-        }
-        for (std::size_t t = 0; t < m.cross_taps && i < cr.size(); ++t) {
-          m.cross[j][l][t] = cr[i++];
-        }
-        for (std::size_t t = 0; t < m.past_taps && i < cr.size(); ++t) {
-          m.cross[j][l][control::kMaxCrossTaps + t] = cr[i++];
-        }
+      if (cr.size() == 5 * (m.cross_taps + m.past_taps)) {  // else the reader said why
+        control::set_cross_weights(m, j, cr);
       }
       for (std::size_t i = 0; i < f.size() && i < control::kMaxFutureTaps; ++i) {
         m.future[j][i] = f[i];
@@ -191,18 +183,9 @@ void save_feedforward(const std::string& file, const control::FeedforwardModel& 
     }
     if (model.cross_taps > 0) {
       os << "  cross: [";
-      bool first = true;
-      for (std::size_t l = 0; l < 6; ++l) {
-        if (l == j) {
-          continue;
-        }
-        for (std::size_t t = 0; t < model.cross_taps; ++t) {
-          os << (first ? "" : ", ") << model.cross[j][l][t];
-          first = false;
-        }
-        for (std::size_t t = 0; t < model.past_taps; ++t) {
-          os << ", " << model.cross[j][l][control::kMaxCrossTaps + t];
-        }
+      const std::vector<double> cross = control::cross_weights(model, j);
+      for (std::size_t i = 0; i < cross.size(); ++i) {
+        os << (i ? ", " : "") << cross[i];
       }
       os << "]\n";
     }

@@ -229,19 +229,9 @@ void Recorder::write(const RecordedCycle& c) {
     wc.put<std::uint32_t>(static_cast<std::uint32_t>(m.cross_taps));
     wc.put<std::uint32_t>(static_cast<std::uint32_t>(m.past_taps));
     std::vector<double> cross;
-    if (m.cross_taps > 0) {
-      cross.reserve(control::kJoints * (control::kJoints - 1) * (m.cross_taps + m.past_taps));
-      for (std::size_t j = 0; j < control::kJoints; ++j) {
-        for (std::size_t l = 0; l < control::kJoints; ++l) {
-          if (l == j) {
-            continue;
-          }
-          const auto& from = m.cross[j][l];
-          cross.insert(cross.end(), from.begin(), from.begin() + m.cross_taps);
-          cross.insert(cross.end(), from.begin() + control::kMaxCrossTaps,
-                       from.begin() + control::kMaxCrossTaps + m.past_taps);
-        }
-      }
+    for (std::size_t j = 0; j < control::kJoints; ++j) {
+      const std::vector<double> of = control::cross_weights(m, j);
+      cross.insert(cross.end(), of.begin(), of.end());
     }
     wc.sequence<double>(cross);
     out(detail::StreamId::kFeedforwardCross, wc);

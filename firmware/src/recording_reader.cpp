@@ -397,19 +397,10 @@ void RecordingReader::decode(int stream, const MessageView& m) {
       if (w.size() != control::kJoints * (control::kJoints - 1) * per) {
         r.fail("cross weights are not 6 x 5 x (cross_taps + past_taps)");
       }
-      std::size_t i = 0;
-      for (std::size_t j = 0; j < control::kJoints && per > 0; ++j) {
-        for (std::size_t l = 0; l < control::kJoints; ++l) {
-          if (l == j) {
-            continue;
-          }
-          for (std::size_t k = 0; k < cross; ++k) {
-            model.cross[j][l][k] = w[i++];
-          }
-          for (std::size_t k = 0; k < past; ++k) {
-            model.cross[j][l][control::kMaxCrossTaps + k] = w[i++];
-          }
-        }
+      const std::size_t of_joint = (control::kJoints - 1) * per;
+      for (std::size_t j = 0; j < control::kJoints; ++j) {
+        control::set_cross_weights(model, j,
+                                   std::span<const double>(w).subspan(j * of_joint, of_joint));
       }
       break;
     }

@@ -23,6 +23,7 @@
 #include <cstdint>
 #include <span>
 #include <string>
+#include <vector>
 
 #include "linetrack/control/types.hpp"
 
@@ -82,6 +83,13 @@ class DesiredWindow {
 Eigen::VectorXd joint_weights(const FeedforwardModel& model, std::size_t joint);
 /// Sets joint @p joint's weights from @p w (joint_weights' order and size).
 void set_joint_weights(FeedforwardModel& model, std::size_t joint, const Eigen::VectorXd& w);
+/// Joint @p joint's cross weights alone, joint_weights' tail: for every other joint l in
+/// ascending order its C future and P past taps, 5 (C + P) values (none without cross taps).
+/// The one layout of the model file's `cross` and the recording's /loop/feedforward_cross.
+std::vector<double> cross_weights(const FeedforwardModel& model, std::size_t joint);
+/// Sets joint @p joint's cross weights from @p w (cross_weights' order and size; another size
+/// throws std::invalid_argument).
+void set_cross_weights(FeedforwardModel& model, std::size_t joint, std::span<const double> w);
 
 /// One joint's least-squares problem over a run, as its normal equations: the regressor rows
 /// a(k) = (y(k+i) - y(k) for i = 1..F, y(k-m) - y(k) for m = 1..P; with cross taps the other
