@@ -96,7 +96,7 @@ RefitResult refit_feedforward(const AppConfig& config, const std::vector<std::st
     throw ConfigError("identify --from-recording: no recording given");
   }
   const auto& id = config.identify;
-  control::FeedforwardModel prior = load_feedforward(config);
+  control::FeedforwardModel prior = load_feedforward(config, FeedforwardUse::kPrior);
   if (prior.future_taps != id.future_taps || prior.past_taps != id.past_taps ||
       (prior.cross_taps != id.cross_taps && prior.cross_taps != 0)) {
     throw ConfigError(

@@ -483,6 +483,44 @@ TEST_F(ConfigTest, FeedforwardFileIsCheckedAgainstTheLoop) {
   }
 }
 
+// The look-ahead of time scaling and the adaptive feedforward's windows are sized from
+// identify.*'s taps before the model is read: a model of other taps is refused where they are
+// used, naming the model file, its key and the --set that fits it; the fixed profile takes it.
+TEST_F(ConfigTest, AModelOfOtherTapsThanIdentifysIsRefusedWhereTheyAreUsed) {
+  const std::string cfg = std::string(LINETRACK_SOURCE_DIR) + "/config/sim-fast.yaml";
+  const std::string per_joint = "control.feedforward_file=feedforward/sim-fast-mujoco-per-joint.yaml";
+  const auto error_loading = [&](const std::vector<std::string>& sets) -> std::string {
+    const AppConfig c = load_app_config(cfg, sets);
+    try {
+      (void)load_feedforward(c);
+    } catch (const ConfigError& e) {
+      return e.what();
+    }
+    return "no error";
+  };
+  EXPECT_EQ(error_loading({per_joint}), "no error");  // the fixed profile
+  const std::string scaled = error_loading({per_joint, "cell.reference.time_scaling=true"});
+  EXPECT_THAT(scaled, HasSubstr("feedforward/sim-fast-mujoco-per-joint.yaml:"));
+  EXPECT_THAT(scaled, HasSubstr("inconsistent value 'future_taps'"));
+  EXPECT_THAT(scaled, HasSubstr("--set identify.future_taps=16"));
+  EXPECT_EQ(error_loading({per_joint, "cell.reference.time_scaling=true",
+                           "identify.future_taps=16"}),
+            "no error");
+  const std::string adapted = error_loading({per_joint, "adapt.feedforward.enabled=true",
+                                             "adapt.feedforward.window_s=12",
+                                             "adapt.feedforward.update_every_s=6",
+                                             "identify.future_taps=16"});
+  EXPECT_THAT(adapted, HasSubstr("inconsistent value 'cross_taps'"));
+  EXPECT_THAT(adapted, HasSubstr("--set identify.past_taps=2 --set identify.cross_taps=0"));
+  EXPECT_EQ(error_loading({per_joint, "adapt.feedforward.enabled=true",
+                           "adapt.feedforward.window_s=12", "adapt.feedforward.update_every_s=6",
+                           "identify.future_taps=16", "identify.cross_taps=0"}),
+            "no error");
+  EXPECT_EQ(error_loading({"cell.reference.time_scaling=true", "adapt.feedforward.enabled=true",
+                           "adapt.feedforward.window_s=12", "adapt.feedforward.update_every_s=6"}),
+            "no error");  // the shipped model
+}
+
 TEST_F(ConfigTest, SectionsKeysAndValuesThatWouldSilentlyMeanDefaults) {
   const std::string p = variant("  seed: 1\n", "  seed: 1\n");
   EXPECT_THAT(error_of(p, {"sim.truth=5"}),

@@ -155,8 +155,18 @@ std::vector<ConfigKey> config_schema(const std::string& file);
 /// Throws ConfigError when the pose is unreachable.
 control::JointVector start_joints(const AppConfig& config);
 
-/// Reads an identified feedforward model; checks it against the loop period and look-ahead.
-control::FeedforwardModel load_feedforward(const AppConfig& config);
+/// Which taps a loaded model must have.
+enum class FeedforwardUse {
+  kLoop,   ///< a run: with time scaling the model's future taps are identify.future_taps (the
+           ///< plan's horizon), with the adaptive feedforward all of identify.*'s taps (its
+           ///< windows)
+  kPrior,  ///< identify --from-recording's prior (it checks the taps itself)
+};
+
+/// Reads an identified feedforward model; checks it against the loop period and, for
+/// FeedforwardUse::kLoop, against identify.*'s taps where the config derives figures from them.
+control::FeedforwardModel load_feedforward(const AppConfig& config,
+                                           FeedforwardUse use = FeedforwardUse::kLoop);
 
 /// Reads a calibration file written by `linetrack calibrate` (keys time_offset_s, scale_error,
 /// optical_axis_rotation_rad). Throws ConfigError naming file, line and key.
