@@ -211,8 +211,9 @@ PREEMPT_RT: $(cat /sys/kernel/realtime 2>/dev/null || echo no). Shared, virtuali
   echo "on the 1.35 m path. The fixed speeds are 0.05 m/s apart between 0.6 and 0.9 m/s: whether a fixed"
   echo "run needs the limiter is not monotone in its speed, so \"the best fixed speed within the limits\" is"
   echo "the shortest traverse among the fixed runs with no limited setpoint. sim-fast's feedforward is the"
-  echo "coupled model refitted on the task (docs/feedforward.md); its per-joint peer, the plan's settings"
-  echo "and the adaptive feedforward follow the sweep. docs/speed.md explains the plan and what limits it."
+  echo "coupled model refitted on the task (docs/feedforward.md); its per-joint peer, the plan's settings,"
+  echo "the adaptive feedforward and the bound on any plan (scripts/speed_bound.py) follow the sweep."
+  echo "docs/speed.md explains the plan and what limits it."
   echo
   mkdir -p docs/figures
   /usr/bin/python3 scripts/speed-sweep.py build/release/firmware/linetrack "$tmp/sweep"

@@ -247,6 +247,32 @@ def main():
         csv = os.path.join(out, "sweep_%s_%g.csv" % ("scaled" if scaled else "fixed", speed))
         run(binary, "sim-fast", sets_for("shipped", speed, scaled), csv)
         series.append((label, csv))
+    # How fast any plan could be (scripts/speed_bound.py): bounds from each line's desired
+    # joints, against which the measured factors above are to be read.
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import speed_bound
+    print("How fast any plan could be (scripts/speed_bound.py; computed from the desired joints "
+          "of a fixed 0.5 m/s run over each line, not flown): the tightest bend's speed (the "
+          "best fixed speed, were the profile exact), the highest speed a plan that sees only "
+          "the camera's view could brake from in time, the traverse at the fixed bend speed, "
+          "of that view-limited plan and of a plan that knows the whole line (all without the "
+          "jerk limit), and the factors fixed / view-limited and fixed / oracle:")
+    print()
+    print("| config | line | bend m/s | view-limited cap m/s | fixed s | view-limited s | "
+          "oracle s | fixed / view-limited | fixed / oracle |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for config in ("sim-paper", "sim-fast"):
+        for line in ("shipped", "C"):
+            csv = os.path.join(out, "desired_%s_%s.csv" % (config, line))
+            j = run(binary, config, sets_for(line, 0.5, False), csv)
+            if "error" in j:
+                print("| %s | %s | refused: %s | | | | | | |" % (config, line, j["error"]))
+                continue
+            b = speed_bound.bound(os.path.join(ROOT, "config", config + ".yaml"), csv)
+            print("| %s | %s | %.3f | %.3f | %.3f | %.3f | %.3f | %.3f | %.3f |" % (
+                config, line, b["bend_mps"], b["cap_mps"], b["fixed_s"], b["view_limited_s"],
+                b["oracle_s"], b["fixed_s"] / b["view_limited_s"], b["fixed_s"] / b["oracle_s"]))
+    print()
     png = os.path.join(out, "speed-sweep.png")
     try:
         import matplotlib
