@@ -9,8 +9,9 @@
 #
 # Usage: scripts/cabinet.sh [OUTDIR]   (default build/cabinet-out; relative to the repository)
 #
-# Inputs: build/package/*.deb (made with scripts/package.sh --no-build if there are none; copied
-# at the start, so a later rebuild of the packages does not change a run); the RT kernel of
+# Inputs: build/package/*.deb (made with scripts/package.sh --no-build if there are none or any is
+# older than the release binaries, config/ or firmware/deploy/; copied at the start, so a later
+# rebuild of the packages does not change a run); the RT kernel of
 # scripts/target.sh's cache build/target-cache/<kver>/ (downloaded and unpacked as there if
 # missing). The root file system is cached in build/cabinet-cache/rootfs-<key>/, the key a hash
 # of the sorted package list and of ROOTFS_RECIPE below: a new dependency of the packages makes a
@@ -42,7 +43,23 @@ out=$(cd "$out" && pwd)
 t_start=$(date +%s)
 log() { echo "cabinet: $*"; }
 
-# 1. The packages, copied: they may be rebuilt while this runs.
+# 1. The packages, copied: they may be rebuilt while this runs. Made again where any is older
+# than what goes into it (the release binaries, config/, firmware/deploy/): a package of an
+# earlier build would test that build.
+stale=""
+for d in build/package/*.deb; do
+  [[ -e "$d" ]] || continue
+  if [[ -n "$(find build/release/firmware/linetrack build/release/firmware/linetrack-drivesim \
+    build/release/firmware/linetrack-robotsim config firmware/deploy -newer "$d" -print -quit \
+    2>/dev/null)" ]]; then
+    stale="$d"
+    break
+  fi
+done
+if [[ -n "$stale" ]]; then
+  log "$stale is older than the build or its files: scripts/package.sh --no-build"
+  rm -f build/package/*.deb
+fi
 if ! ls build/package/*.deb >/dev/null 2>&1; then
   log "no packages in build/package: scripts/package.sh --no-build"
   scripts/package.sh --no-build >"$out/package.log" 2>&1 ||
