@@ -116,23 +116,23 @@ control::FeedforwardModel load_feedforward(const AppConfig& config, FeedforwardU
     const bool adapt = config.adapt.feedforward.enabled;
     if ((config.cycle.time_scaling || adapt) && m.future_taps != id.future_taps) {
       reader.inconsistent(
-          "future_taps", std::to_string(m.future_taps) + " future taps, identify.future_taps of " +
-                             config.file + " is " + std::to_string(id.future_taps) + " (" +
-                             (adapt ? "the adaptive feedforward's windows"
-                                    : "time scaling's look-ahead") +
-                             " are sized from it: --set identify.future_taps=" +
-                             std::to_string(m.future_taps) + ")");
+          "future_taps",
+          std::to_string(m.future_taps) + " future taps, identify.future_taps of " + config.file +
+              " is " + std::to_string(id.future_taps) + " (" +
+              (adapt ? "the adaptive feedforward's windows" : "time scaling's look-ahead") +
+              " are sized from it: --set identify.future_taps=" + std::to_string(m.future_taps) +
+              ")");
     }
     if (adapt && (m.past_taps != id.past_taps || m.cross_taps != id.cross_taps)) {
-      reader.inconsistent(
-          m.past_taps != id.past_taps ? "past_taps" : "cross_taps",
-          std::to_string(m.past_taps) + " past and " + std::to_string(m.cross_taps) +
-              " cross taps, identify.* of " + config.file + " ask " +
-              std::to_string(id.past_taps) + " and " + std::to_string(id.cross_taps) +
-              " (the adaptive feedforward's windows are sized from them: --set "
-              "identify.past_taps=" +
-              std::to_string(m.past_taps) + " --set identify.cross_taps=" +
-              std::to_string(m.cross_taps) + ")");
+      reader.inconsistent(m.past_taps != id.past_taps ? "past_taps" : "cross_taps",
+                          std::to_string(m.past_taps) + " past and " +
+                              std::to_string(m.cross_taps) + " cross taps, identify.* of " +
+                              config.file + " ask " + std::to_string(id.past_taps) + " and " +
+                              std::to_string(id.cross_taps) +
+                              " (the adaptive feedforward's windows are sized from them: --set "
+                              "identify.past_taps=" +
+                              std::to_string(m.past_taps) +
+                              " --set identify.cross_taps=" + std::to_string(m.cross_taps) + ")");
     }
   }
   return m;

@@ -488,7 +488,8 @@ TEST_F(ConfigTest, FeedforwardFileIsCheckedAgainstTheLoop) {
 // used, naming the model file, its key and the --set that fits it; the fixed profile takes it.
 TEST_F(ConfigTest, AModelOfOtherTapsThanIdentifysIsRefusedWhereTheyAreUsed) {
   const std::string cfg = std::string(LINETRACK_SOURCE_DIR) + "/config/sim-fast.yaml";
-  const std::string per_joint = "control.feedforward_file=feedforward/sim-fast-mujoco-per-joint.yaml";
+  const std::string per_joint =
+      "control.feedforward_file=feedforward/sim-fast-mujoco-per-joint.yaml";
   const auto error_loading = [&](const std::vector<std::string>& sets) -> std::string {
     const AppConfig c = load_app_config(cfg, sets);
     try {
@@ -503,13 +504,12 @@ TEST_F(ConfigTest, AModelOfOtherTapsThanIdentifysIsRefusedWhereTheyAreUsed) {
   EXPECT_THAT(scaled, HasSubstr("feedforward/sim-fast-mujoco-per-joint.yaml:"));
   EXPECT_THAT(scaled, HasSubstr("inconsistent value 'future_taps'"));
   EXPECT_THAT(scaled, HasSubstr("--set identify.future_taps=16"));
-  EXPECT_EQ(error_loading({per_joint, "cell.reference.time_scaling=true",
-                           "identify.future_taps=16"}),
-            "no error");
-  const std::string adapted = error_loading({per_joint, "adapt.feedforward.enabled=true",
-                                             "adapt.feedforward.window_s=12",
-                                             "adapt.feedforward.update_every_s=6",
-                                             "identify.future_taps=16"});
+  EXPECT_EQ(
+      error_loading({per_joint, "cell.reference.time_scaling=true", "identify.future_taps=16"}),
+      "no error");
+  const std::string adapted =
+      error_loading({per_joint, "adapt.feedforward.enabled=true", "adapt.feedforward.window_s=12",
+                     "adapt.feedforward.update_every_s=6", "identify.future_taps=16"});
   EXPECT_THAT(adapted, HasSubstr("inconsistent value 'cross_taps'"));
   EXPECT_THAT(adapted, HasSubstr("--set identify.past_taps=2 --set identify.cross_taps=0"));
   EXPECT_EQ(error_loading({per_joint, "adapt.feedforward.enabled=true",
