@@ -119,9 +119,8 @@ control::FeedforwardModel load_feedforward(const AppConfig& config, FeedforwardU
           "future_taps",
           std::to_string(m.future_taps) + " future taps, identify.future_taps of " + config.file +
               " is " + std::to_string(id.future_taps) + " (" +
-              (adapt ? "the adaptive feedforward's windows" : "time scaling's look-ahead") +
-              " are sized from it: --set identify.future_taps=" + std::to_string(m.future_taps) +
-              ")");
+              (adapt ? "the adaptive feedforward's windows are" : "time scaling's look-ahead is") +
+              " sized from it: --set identify.future_taps=" + std::to_string(m.future_taps) + ")");
     }
     if (adapt && (m.past_taps != id.past_taps || m.cross_taps != id.cross_taps)) {
       reader.inconsistent(m.past_taps != id.past_taps ? "past_taps" : "cross_taps",
