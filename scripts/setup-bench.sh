@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
 # Packages the benchmarks need beyond scripts/setup.sh: the peers (ViSP, OpenCV) and the
 # latency tools (cyclictest from rt-tests, stress-ng), GNU time (whole-command wall time and peak
-# memory). Idempotent. Not needed by the tests.
+# memory), PyYAML (scripts/speed_bound.py reads the config). Idempotent. Not needed by the tests.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
-packages=(libvisp-dev libopencv-dev rt-tests stress-ng time)
+packages=(libvisp-dev libopencv-dev rt-tests stress-ng time python3-yaml)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

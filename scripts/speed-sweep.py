@@ -13,6 +13,8 @@ import os
 import subprocess
 import sys
 
+import speed_bound  # beside this script
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 # Line C of tests/adapt/table1_test.cpp: bends of opposite sign down to ~100 mm radius.
@@ -249,8 +251,6 @@ def main():
         series.append((label, csv))
     # How fast any plan could be (scripts/speed_bound.py): bounds from each line's desired
     # joints, against which the measured factors above are to be read.
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    import speed_bound
     print("How fast any plan could be (scripts/speed_bound.py; computed from the desired joints "
           "of a fixed 0.5 m/s run over each line, not flown): the tightest bend's speed (the "
           "best fixed speed, were the profile exact), the highest speed a plan that sees only "

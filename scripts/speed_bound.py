@@ -25,44 +25,26 @@ ratios; nothing here is measured but the desired joints.
 import math
 import sys
 
+import yaml  # python3-yaml (scripts/setup-bench.sh)
+
 GRID_M = 0.002
 SMOOTH_M = 0.004
 
 
 def read_config(path):
-    """The few keys needed, from the project's YAML (nested mappings, scalars, flow lists of
-    numbers; a Debian python3 without PyYAML reads it)."""
-    values, stack = {}, []
     with open(path) as f:
-        for raw in f:
-            line = raw.split("#", 1)[0].rstrip()
-            if not line.strip() or line.strip().startswith("-"):
-                continue
-            indent = len(line) - len(line.lstrip())
-            key, _, value = line.strip().partition(":")
-            while stack and stack[-1][0] >= indent:
-                stack.pop()
-            path_key = ".".join([k for _, k in stack] + [key.strip()])
-            value = value.strip()
-            if value:
-                values[path_key] = value
-            else:
-                stack.append((indent, key.strip()))
-    return values
+        return yaml.safe_load(f)
 
 
-def number(values, key, default=None):
-    if key not in values:
-        if default is None:
-            sys.exit("speed_bound: %s has no %s" % ("the config", key))
-        return default
-    return float(values[key])
-
-
-def numbers(values, key):
-    if key not in values:
-        sys.exit("speed_bound: the config has no %s" % key)
-    return [float(x) for x in values[key].strip("[]").split(",")]
+def value(config, key):
+    """config's value at the dotted @p key; the keys used here are in every shipped config (no
+    defaults copied from the schema: a config without one is refused, naming it)."""
+    node = config
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            sys.exit("speed_bound: the config has no %s" % key)
+        node = node[part]
+    return node
 
 
 def desired_path(csv_path):
@@ -134,17 +116,17 @@ def traverse(limit, accel):
 
 def bound(config_path, csv_path):
     c = read_config(config_path)
-    vmax = numbers(c, "robot.limits.velocity_rad_s")
-    amax = numbers(c, "robot.limits.acceleration_rad_s2")
-    accel = number(c, "cell.reference.accel_mps2", 3.0)
-    period = number(c, "loop.period_s")
-    height = number(c, "camera.height_px")
-    focal = numbers(c, "camera.focal_length_px")[1]
-    latency = number(c, "camera.latency_steps", 1)
-    taps = number(c, "identify.future_taps", 6)
-    camera_z = (number(c, "cell.reference.tcp_height_m") +
-                numbers(c, "robot.tool.flange_to_tcp_m")[2] -
-                numbers(c, "robot.camera_mount.flange_to_camera_m")[2])
+    vmax = [float(x) for x in value(c, "robot.limits.velocity_rad_s")]
+    amax = [float(x) for x in value(c, "robot.limits.acceleration_rad_s2")]
+    accel = float(value(c, "cell.reference.accel_mps2"))
+    period = float(value(c, "loop.period_s"))
+    height = float(value(c, "camera.height_px"))
+    focal = float(value(c, "camera.focal_length_px")[1])
+    latency = float(value(c, "camera.latency_steps"))
+    taps = float(value(c, "identify.future_taps"))
+    camera_z = (float(value(c, "cell.reference.tcp_height_m")) +
+                float(value(c, "robot.tool.flange_to_tcp_m")[2]) -
+                float(value(c, "robot.camera_mount.flange_to_camera_m")[2]))
     view = 0.5 * height * camera_z / focal
     committed_s = (taps + 1 + latency) * period
     brake = 0.95 * accel
